@@ -1,0 +1,52 @@
+# ukf_orientation developer entry points.
+#
+# Hard rule: every process that creates a ROS context runs with DDS discovery
+# limited to this machine. Everything started from this Makefile inherits it.
+export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
+export ROS_STATIC_PEERS :=
+# Default domain for demos; tests set their own (see test/conftest.py).
+export ROS_DOMAIN_ID ?= 77
+
+PYTHON ?= python3
+VENV := .venv
+# The stamp lives inside the venv: deleting .venv also forces a reinstall.
+STAMP := $(VENV)/.install.stamp
+DATA_ROOT ?= ../shared/data/ese650
+
+.PHONY: all .venv test demo bench clean
+
+all: test
+
+.venv: $(STAMP)
+
+# Re-run whenever the pins or the packaging change.
+# --use-pep517: without it pip falls back to `setup.py develop` whenever the
+# `wheel` package happens to be installed, and setup.cfg's [develop]
+# script_dir would then put the console script in .venv/lib/ukf_orientation/
+# instead of .venv/bin/. --no-build-isolation builds with the pinned
+# setuptools; --no-deps + pip check: requirements.txt must already satisfy
+# setup.py's install_requires (nothing unpinned sneaks in).
+# editable_mode=compat: a plain .pth path entry instead of setuptools' default
+# import-hook finder, which sits on sys.meta_path and would shadow any other
+# copy of ukf_orientation, even one put first on PYTHONPATH (e.g. a colcon
+# install/ tree used by `ros2 run`, see test/test_colcon.py).
+$(STAMP): requirements.txt setup.py setup.cfg package.xml Makefile
+	test -x $(VENV)/bin/python || $(PYTHON) -m venv $(VENV)
+	$(VENV)/bin/pip install -r requirements.txt
+	$(VENV)/bin/pip install --no-build-isolation --use-pep517 --no-deps \
+		--config-settings editable_mode=compat -e .
+	$(VENV)/bin/pip check
+	touch $@
+
+test: .venv
+	$(VENV)/bin/python -m pytest -q test
+
+demo: .venv
+	$(VENV)/bin/ukf-orientation evaluate $(DATA_ROOT)
+
+bench: .venv
+	$(VENV)/bin/python benchmarks/bench_filter.py
+
+clean:
+	rm -rf $(VENV) build install log .pytest_cache *.egg-info
+	find . -name __pycache__ -type d -prune -exec rm -rf {} +

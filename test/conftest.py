@@ -1,0 +1,63 @@
+"""Shared pytest configuration for ukf_orientation.
+
+Set at import time, before any test module can import rclpy:
+
+* ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` (hard rule: DDS discovery must
+  never leave this machine), with no static peers;
+* a test-private ``ROS_DOMAIN_ID`` so tests never talk to a demo running with
+  the Makefile's domain. This always overrides whatever the caller set.
+"""
+
+import os
+from pathlib import Path
+
+import pytest
+
+os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+os.environ['ROS_STATIC_PEERS'] = ''
+TEST_ROS_DOMAIN_ID = '61'
+os.environ['ROS_DOMAIN_ID'] = TEST_ROS_DOMAIN_ID
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+DEFAULT_DATA_ROOT = REPO_ROOT.parent / 'shared' / 'data' / 'ese650'
+
+
+@pytest.fixture(scope='session')
+def repo_root() -> Path:
+    """Path of the repository root (the directory holding package.xml)."""
+    return REPO_ROOT
+
+
+@pytest.fixture(scope='session')
+def data_root() -> Path:
+    """Path of the ESE 650 IMU/Vicon data set.
+
+    Defaults to ``../shared/data/ese650`` next to the repository; the
+    environment variable ``UKF_DATA_ROOT`` overrides it. Skips the test when
+    the directory is missing.
+    """
+    override = os.environ.get('UKF_DATA_ROOT')
+    root = Path(override).expanduser() if override else DEFAULT_DATA_ROOT
+    if not root.is_dir():
+        source = 'UKF_DATA_ROOT' if override else 'default location'
+        pytest.skip(f'ESE 650 data set not found at {root} ({source}); '
+                    'set UKF_DATA_ROOT to its directory')
+    return root
+
+
+@pytest.fixture
+def ros_context():
+    """A fresh, initialised rclpy Context, shut down after the test.
+
+    rclpy is imported lazily (here, not at module level) so that the core,
+    non-ROS tests run even where rclpy is not installed.
+    """
+    import rclpy
+    import rclpy.context
+
+    ctx = rclpy.context.Context()
+    rclpy.init(context=ctx)
+    try:
+        yield ctx
+    finally:
+        rclpy.try_shutdown(context=ctx)

@@ -1,0 +1,212 @@
+"""Raw 10-bit IMU counts → SI units in body axes, and the calibration that does it.
+
+Body frame (REP 103): x forward (the camera's optical axis), y left, z up. At rest the
+calibrated accelerometer reads the specific force ``+g`` on body z (9.80665 m/s²).
+
+The raw file rows are ``ax, ay, az, wz, wx, wy``. Per body axis ``i``::
+
+    accel_i [m/s²]  = (counts_ai - accel_bias_i) * accel_scale_i
+    gyro_i  [rad/s] = (counts_wi - gyro_bias_i)  * gyro_scale_i
+
+Scales are signed: the accelerometer's x and y read with reversed sign, so their datasheet
+scales are negative. Datasheet sensitivities: Vref 3300 mV over 1023 counts, accelerometer
+330 mV/g, gyro (4× outputs) 3.33 mV/(°/s).
+
+Known fault: the three gyro channels sometimes freeze together at about
+``(wx, wy, wz) = (382.6, 383.7, 382.0)`` counts for 1–3 s while the body moves. Such
+samples carry no information; :meth:`Calibration.gyro_frozen` flags them so the filter
+treats the gyro as missing there.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .errors import UkfOrientationError
+
+__all__ = [
+    "CalibrationError", "Calibration", "GRAVITY", "VREF_MV", "ADC_COUNTS", "ACCEL_MV_PER_G",
+    "GYRO_MV_PER_DPS", "detect_rest", "GYRO_ROWS", "ACCEL_ROWS",
+]
+
+#: Standard gravity, m/s².
+GRAVITY = 9.80665
+VREF_MV = 3300.0
+ADC_COUNTS = 1023.0
+ACCEL_MV_PER_G = 330.0
+GYRO_MV_PER_DPS = 3.33
+#: Rows of the raw ``vals`` holding body x, y, z of each sensor.
+ACCEL_ROWS = (0, 1, 2)
+GYRO_ROWS = (4, 5, 3)
+
+_ACCEL_COUNT = VREF_MV / ADC_COUNTS / ACCEL_MV_PER_G * GRAVITY          # m/s² per count
+_GYRO_COUNT = math.radians(VREF_MV / ADC_COUNTS / GYRO_MV_PER_DPS)       # rad/s per count
+#: Rest-period values used when no rest period can be found (typical of the sensor).
+_TYPICAL_ACCEL_BIAS = (511.0, 501.0, 605.9 - GRAVITY / _ACCEL_COUNT)
+_TYPICAL_GYRO_BIAS = (373.6, 375.4, 369.6)
+
+
+class CalibrationError(UkfOrientationError):
+    """A calibration file or value is missing, malformed or unusable."""
+
+
+def _vec3(name: str, value: object) -> tuple[float, float, float]:
+    try:
+        arr = np.asarray(value, dtype=np.float64).reshape(-1)
+    except (TypeError, ValueError):
+        raise CalibrationError(f"'{name}' must be a list of 3 numbers, got {value!r}") from None
+    if arr.size != 3:
+        raise CalibrationError(f"'{name}' must be a list of 3 numbers, got {value!r}")
+    if not np.isfinite(arr).all():
+        raise CalibrationError(f"'{name}' must be finite, got {value!r}")
+    return (float(arr[0]), float(arr[1]), float(arr[2]))
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """Per-axis bias (counts) and signed scale (SI per count) of both sensors, body x, y, z.
+
+    ``source`` says where it came from (``datasheet``, ``factory``, a file name).
+    """
+
+    accel_bias: tuple[float, float, float] = _TYPICAL_ACCEL_BIAS
+    accel_scale: tuple[float, float, float] = (-_ACCEL_COUNT, -_ACCEL_COUNT, _ACCEL_COUNT)
+    gyro_bias: tuple[float, float, float] = _TYPICAL_GYRO_BIAS
+    gyro_scale: tuple[float, float, float] = (_GYRO_COUNT, _GYRO_COUNT, _GYRO_COUNT)
+    gyro_freeze: tuple[float, float, float] = (382.6, 383.7, 382.0)
+    gyro_freeze_tolerance: float = 1.5
+    source: str = "datasheet"
+
+    def __post_init__(self) -> None:
+        for name in ("accel_bias", "accel_scale", "gyro_bias", "gyro_scale", "gyro_freeze"):
+            object.__setattr__(self, name, _vec3(name, getattr(self, name)))
+        for name in ("accel_scale", "gyro_scale"):
+            if min(abs(v) for v in getattr(self, name)) < 1e-9:
+                raise CalibrationError(f"'{name}' must be non-zero on every axis")
+        tol = self.gyro_freeze_tolerance
+        if not (isinstance(tol, (int, float)) and math.isfinite(tol) and tol >= 0):
+            raise CalibrationError(f"'gyro_freeze_tolerance' must be a number >= 0, got {tol!r}")
+
+    # ---- conversion -------------------------------------------------------------------
+    def accel(self, counts: NDArray[np.float64]) -> NDArray[np.float64]:
+        """``(N, 6)`` raw rows → ``(N, 3)`` specific force, m/s², body frame."""
+        c = np.asarray(counts, dtype=np.float64)[..., ACCEL_ROWS]
+        return (c - np.asarray(self.accel_bias)) * np.asarray(self.accel_scale)
+
+    def gyro(self, counts: NDArray[np.float64]) -> NDArray[np.float64]:
+        """``(N, 6)`` raw rows → ``(N, 3)`` angular velocity, rad/s, body frame."""
+        c = np.asarray(counts, dtype=np.float64)[..., GYRO_ROWS]
+        return (c - np.asarray(self.gyro_bias)) * np.asarray(self.gyro_scale)
+
+    def gyro_frozen(self, counts: NDArray[np.float64]) -> NDArray[np.bool_]:
+        """``(N,)`` True where all three gyro channels sit at the known freeze value."""
+        c = np.asarray(counts, dtype=np.float64)[..., GYRO_ROWS]
+        return np.all(np.abs(c - np.asarray(self.gyro_freeze)) <= self.gyro_freeze_tolerance,
+                      axis=-1)
+
+    def apply(self, counts: NDArray[np.float64]) -> tuple[NDArray, NDArray, NDArray]:
+        """``(accel m/s², gyro rad/s, frozen mask)`` for ``(N, 6)`` raw counts."""
+        return self.accel(counts), self.gyro(counts), self.gyro_frozen(counts)
+
+    # ---- construction -----------------------------------------------------------------
+    @classmethod
+    def datasheet(cls) -> "Calibration":
+        """Datasheet sensitivities with typical biases (no data used)."""
+        return cls()
+
+    @classmethod
+    def from_rest(cls, counts: NDArray[np.float64], ts: NDArray[np.float64],
+                  base: "Calibration | None" = None) -> "Calibration":
+        """``base`` (default: datasheet) with biases measured over the initial rest period.
+
+        The gyro bias is the mean rest reading. The accelerometer bias assumes the body is
+        level at rest: x and y read zero and z reads ``+g``.
+        """
+        base = base or cls.datasheet()
+        rest = detect_rest(counts, ts)
+        if rest < 20:
+            return replace(base, source=f"{base.source} (no rest period found: typical biases)")
+        c = np.asarray(counts, dtype=np.float64)[:rest]
+        gyro_bias = c[:, GYRO_ROWS].mean(axis=0)
+        acc = c[:, ACCEL_ROWS].mean(axis=0)
+        acc_bias = acc - np.array([0.0, 0.0, GRAVITY]) / np.asarray(base.accel_scale)
+        return replace(base, gyro_bias=tuple(gyro_bias), accel_bias=tuple(acc_bias),
+                       source=f"{base.source} + rest biases ({ts[rest - 1] - ts[0]:.1f} s)")
+
+    # ---- YAML -------------------------------------------------------------------------
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        return {k: (list(v) if isinstance(v, tuple) else v) for k, v in d.items()}
+
+    @classmethod
+    def from_dict(cls, d: object, where: str = "calibration") -> "Calibration":
+        if not isinstance(d, dict):
+            raise CalibrationError(f"{where}: expected a mapping of calibration fields")
+        known = {f for f in cls.__dataclass_fields__}
+        unknown = sorted(set(d) - known)
+        if unknown:
+            raise CalibrationError(
+                f"{where}: unknown field(s) {', '.join(unknown)} (known: {', '.join(sorted(known))})")
+        required = ("accel_bias", "accel_scale", "gyro_bias", "gyro_scale")
+        missing = [k for k in required if k not in d]
+        if missing:
+            raise CalibrationError(f"{where}: missing field(s) {', '.join(missing)}")
+        try:
+            return cls(**d)
+        except CalibrationError as exc:
+            raise CalibrationError(f"{where}: {exc}") from None
+        except (TypeError, ValueError) as exc:
+            raise CalibrationError(f"{where}: {exc}") from None
+
+    def save(self, path: str | Path) -> None:
+        import yaml
+
+        text = ("# ukf_orientation IMU calibration: bias in raw counts, signed scale in SI per\n"
+                "# count (m/s² and rad/s), body axes x, y, z. See ukf_orientation.core.calibration.\n")
+        text += yaml.safe_dump(self.to_dict(), sort_keys=False)
+        Path(path).write_text(text)
+
+    @classmethod
+    def load(cls, path: str | Path) -> "Calibration":
+        import yaml
+
+        path = Path(path)
+        if not path.is_file():
+            raise CalibrationError(f"{path}: no such calibration file")
+        try:
+            d = yaml.safe_load(path.read_text())
+        except (yaml.YAMLError, UnicodeDecodeError) as exc:
+            raise CalibrationError(f"{path}: not valid YAML ({str(exc).splitlines()[0]})") from None
+        cal = cls.from_dict(d, where=str(path))
+        return cal if cal.source != "datasheet" else replace(cal, source=path.name)
+
+
+def detect_rest(counts: NDArray[np.float64], ts: NDArray[np.float64], *,
+                gyro_tol: float = 4.0, accel_tol: float = 4.0, window: float = 0.2,
+                margin: float = 0.3) -> int:
+    """Number of samples of the rest period at the start (0 if there is none).
+
+    The rest ends at the first moment a short moving average of any gyro or accelerometer
+    channel departs from the initial median by more than ``gyro_tol``/``accel_tol`` counts;
+    ``margin`` seconds before that are dropped too.
+    """
+    c = np.asarray(counts, dtype=np.float64)
+    t = np.asarray(ts, dtype=np.float64)
+    n = c.shape[0]
+    if n < 10:
+        return 0
+    dt = float(np.median(np.diff(t))) if n > 1 else 0.01
+    w = max(1, int(round(window / max(dt, 1e-6))))
+    head = c[: min(n, max(w * 2, int(round(0.5 / max(dt, 1e-6)))))]
+    ref = np.median(head, axis=0)
+    kernel = np.ones(w) / w
+    smooth = np.stack([np.convolve(c[:, j], kernel, mode="valid") for j in range(6)], axis=1)
+    tol = np.array([accel_tol] * 3 + [gyro_tol] * 3)
+    moved = np.any(np.abs(smooth - ref) > tol, axis=1)
+    end = int(np.argmax(moved)) if moved.any() else smooth.shape[0]
+    end = max(0, end - int(round(margin / max(dt, 1e-6))))
+    return end

@@ -88,8 +88,11 @@ class Calibration:
             if min(abs(v) for v in getattr(self, name)) < 1e-9:
                 raise CalibrationError(f"'{name}' must be non-zero on every axis")
         tol = self.gyro_freeze_tolerance
-        if not (isinstance(tol, (int, float)) and math.isfinite(tol) and tol >= 0):
+        if not (isinstance(tol, (int, float)) and not isinstance(tol, bool)
+                and math.isfinite(tol) and tol >= 0):
             raise CalibrationError(f"'gyro_freeze_tolerance' must be a number >= 0, got {tol!r}")
+        if not isinstance(self.source, str):
+            raise CalibrationError(f"'source' must be a string, got {self.source!r}")
 
     # ---- conversion -------------------------------------------------------------------
     def accel(self, counts: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -147,7 +150,7 @@ class Calibration:
         if not isinstance(d, dict):
             raise CalibrationError(f"{where}: expected a mapping of calibration fields")
         known = {f for f in cls.__dataclass_fields__}
-        unknown = sorted(set(d) - known)
+        unknown = sorted(str(k) for k in set(d) - known)
         if unknown:
             raise CalibrationError(
                 f"{where}: unknown field(s) {', '.join(unknown)} (known: {', '.join(sorted(known))})")

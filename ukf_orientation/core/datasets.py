@@ -112,7 +112,11 @@ def _loadmat(path: Path, keys: tuple[str, ...]) -> dict[str, np.ndarray]:
             f"{reason}") from None
     missing = [k for k in keys if k not in data]
     if missing:
-        found = sorted(k for k in data if not k.startswith("__"))
+        # `data` holds only the requested names; list what the file really has.
+        try:
+            found = sorted(name for name, _, _ in scipy.io.whosmat(str(path)))
+        except Exception:  # noqa: BLE001 - best effort, the message is what matters
+            found = sorted(k for k in data if not k.startswith("__"))
         raise DatasetError(
             f"{path}: missing variable(s) {', '.join(map(repr, missing))}"
             f" (found: {', '.join(found) if found else 'none'})")
@@ -128,11 +132,15 @@ def _numeric(path: Path, name: str, a: np.ndarray) -> np.ndarray:
     return a
 
 
+def _vector(path: Path, name: str, a: np.ndarray) -> NDArray[np.float64]:
+    a = _numeric(path, name, a)
+    if a.ndim > 2 or (a.ndim == 2 and min(a.shape) != 1):
+        raise DatasetError(f"{path}: '{name}' must be a 1×N vector, got shape {a.shape}")
+    return a.astype(np.float64).ravel()
+
+
 def _stamps(path: Path, ts: np.ndarray, n: int | None = None) -> NDArray[np.float64]:
-    ts = _numeric(path, "ts", ts)
-    if ts.ndim > 2 or (ts.ndim == 2 and min(ts.shape) != 1):
-        raise DatasetError(f"{path}: 'ts' must be a 1×N vector, got shape {ts.shape}")
-    t = ts.astype(np.float64).ravel()
+    t = _vector(path, "ts", ts)
     if n is not None and t.size != n:
         raise DatasetError(f"{path}: 'ts' has {t.size} stamps but the data has {n} samples")
     bad = ~np.isfinite(t)
@@ -183,7 +191,7 @@ def load_vicon(path: str | Path) -> ViconRecording:
     if rots.ndim != 3 or rots.shape[:2] != (3, 3):
         raise DatasetError(f"{path}: 'rots' must be 3×3×M, got shape {rots.shape}")
     r = np.moveaxis(rots.astype(np.float64), 2, 0)
-    ts = _numeric(path, "ts", data["ts"]).astype(np.float64).ravel()
+    ts = _vector(path, "ts", data["ts"])
     if ts.size != r.shape[0]:
         raise DatasetError(f"{path}: 'ts' has {ts.size} stamps but 'rots' has {r.shape[0]} frames")
     ok = np.isfinite(r).all(axis=(1, 2)) & np.isfinite(ts)

@@ -1,0 +1,285 @@
+"""Calibration (datasheet, rest biases, YAML, frozen gyro) and the factory fit against
+Vicon (ukf_orientation.core.calibration_fit). No rclpy."""
+import math
+
+import numpy as np
+import pytest
+
+from ukf_orientation.core import calibration as calmod
+from ukf_orientation.core import datasets as ds
+from ukf_orientation.core.calibration import GRAVITY, Calibration, CalibrationError
+from ukf_orientation.core.calibration_fit import (
+    dejitter_stamps, factory_sets, factory_then_rest, fit_calibration, fit_calibration_report,
+)
+from ukf_orientation.core.evaluation import evaluate
+from ukf_orientation.core.ukf import estimate, kernel_available
+
+VICON_SETS = (1, 2, 3, 4, 5, 6)
+ALL_SETS = (1, 2, 3, 4, 5, 6, 11, 12, 13)
+
+
+@pytest.fixture(scope="module")
+def recordings(data_root):
+    """{N: (ImuRecording, ViconRecording)} of the Vicon sets, loaded once."""
+    return {n: (ds.get_set(data_root, n).imu(), ds.get_set(data_root, n).vicon())
+            for n in VICON_SETS}
+
+
+@pytest.fixture(scope="module")
+def fitted(recordings):
+    return fit_calibration_report([recordings[n] for n in VICON_SETS])
+
+
+# ---- datasheet -----------------------------------------------------------------------
+def test_datasheet_numbers():
+    cal = Calibration.datasheet()
+    assert cal.source == "datasheet"
+    accel_count = 3300.0 / 1023.0 / 330.0 * GRAVITY          # m/s² per count
+    gyro_count = math.radians(3300.0 / 1023.0 / 3.33)          # rad/s per count
+    np.testing.assert_allclose(cal.accel_scale, [-accel_count, -accel_count, accel_count],
+                               rtol=1e-12)
+    np.testing.assert_allclose(cal.gyro_scale, [gyro_count] * 3, rtol=1e-12)
+    # the documented figures: 102.3 counts per g, 0.9687 °/s per count
+    assert GRAVITY / accel_count == pytest.approx(102.3, abs=0.05)
+    assert math.degrees(gyro_count) == pytest.approx(0.9687, abs=1e-4)
+    assert calmod.GYRO_ROWS == (4, 5, 3) and calmod.ACCEL_ROWS == (0, 1, 2)
+
+
+def test_apply_maps_rows_to_body_axes():
+    cal = Calibration.datasheet()
+    counts = np.zeros((1, 6))
+    counts[0, calmod.ACCEL_ROWS] = cal.accel_bias
+    counts[0, calmod.GYRO_ROWS] = cal.gyro_bias
+    counts[0, 4] += 10.0                                   # raw row 4 is wx
+    accel, gyro, frozen = cal.apply(counts)
+    np.testing.assert_allclose(accel, 0.0, atol=1e-12)
+    np.testing.assert_allclose(gyro[0], [10.0 * cal.gyro_scale[0], 0.0, 0.0], atol=1e-12)
+    assert frozen.shape == (1,) and not frozen[0]
+
+
+def test_calibration_rejects_bad_values():
+    with pytest.raises(CalibrationError, match="accel_scale"):
+        Calibration(accel_scale=(0.0, 1.0, 1.0))
+    with pytest.raises(CalibrationError, match="gyro_bias"):
+        Calibration(gyro_bias=(1.0, 2.0))
+    with pytest.raises(CalibrationError, match="gyro_freeze_tolerance"):
+        Calibration(gyro_freeze_tolerance=-1.0)
+    with pytest.raises(CalibrationError, match="finite"):
+        Calibration(gyro_scale=(1.0, float("nan"), 1.0))
+
+
+# ---- rest period ---------------------------------------------------------------------
+@pytest.mark.parametrize("number", ALL_SETS)
+def test_rest_detection_on_real_sets(data_root, number):
+    imu = ds.get_set(data_root, number).imu()
+    rest = calmod.detect_rest(imu.counts, imu.ts)
+    seconds = imu.ts[rest - 1] - imu.ts[0]
+    assert 2.0 <= seconds <= 8.0, seconds
+    cal = Calibration.from_rest(imu.counts, imu.ts)
+    assert "rest biases" in cal.source
+    accel, gyro, _ = cal.apply(imu.counts[:rest])
+    np.testing.assert_allclose(accel.mean(axis=0), [0.0, 0.0, GRAVITY], atol=1e-9)
+    np.testing.assert_allclose(gyro.mean(axis=0), 0.0, atol=1e-9)
+    # really at rest: the samples scatter little around those means
+    assert np.percentile(np.abs(gyro), 99) < math.radians(3.0)
+    assert np.abs(gyro).max() < math.radians(10.0)
+    dev = np.abs(np.linalg.norm(accel, axis=1) - GRAVITY)
+    assert np.percentile(dev, 99) < 0.03 * GRAVITY and dev.max() < 0.2 * GRAVITY
+    # the gyro bias matches the documented one (±1 count)
+    np.testing.assert_allclose(cal.gyro_bias, [373.6, 375.4, 369.6], atol=1.0)
+
+
+def test_from_rest_keeps_base_scales(data_root):
+    imu = ds.get_set(data_root, 3).imu()
+    base = Calibration(accel_scale=(-0.09, -0.095, 0.096), gyro_scale=(0.015, 0.016, 0.0175),
+                       source="factory (sets 1, 2)")
+    cal = Calibration.from_rest(imu.counts, imu.ts, base=base)
+    assert cal.accel_scale == base.accel_scale and cal.gyro_scale == base.gyro_scale
+    assert cal.gyro_freeze == base.gyro_freeze
+    assert cal.source.startswith("factory (sets 1, 2) + rest biases")
+    # ...but it replaces the accelerometer bias too (level assumption): factory_then_rest
+    # keeps the base's accelerometer bias and takes only the gyro bias
+    assert cal.accel_bias != base.accel_bias
+    ftr = factory_then_rest(base, imu.counts, imu.ts)
+    assert ftr.accel_bias == base.accel_bias and ftr.gyro_bias == cal.gyro_bias
+    assert ftr.accel_scale == base.accel_scale and ftr.gyro_scale == base.gyro_scale
+    assert ftr.source.startswith("factory (sets 1, 2) + rest gyro bias")
+    assert factory_sets(ftr) == ["1", "2"]
+    assert factory_then_rest(base, imu.counts, imu.ts, accel=True) == cal
+
+
+def test_from_rest_without_rest_period_keeps_typical_biases():
+    rng = np.random.default_rng(3)
+    ts = np.arange(300) * 0.01
+    counts = 500 + rng.uniform(-100, 100, size=(300, 6))      # moving from the start
+    cal = Calibration.from_rest(counts, ts)
+    assert "no rest period" in cal.source
+    assert cal.gyro_bias == Calibration().gyro_bias
+    assert factory_then_rest(Calibration(source="x"), counts, ts).gyro_bias \
+        == Calibration().gyro_bias
+
+
+# ---- YAML ----------------------------------------------------------------------------
+def test_yaml_round_trip(tmp_path):
+    cal = Calibration(accel_bias=(511.1, 500.25, 502.0), accel_scale=(-0.0937, -0.0944, 0.0948),
+                      gyro_bias=(373.4, 375.3, 369.6), gyro_scale=(0.0155, 0.0160, 0.0175),
+                      gyro_freeze=(382.5, 383.5, 382.5), gyro_freeze_tolerance=2.0,
+                      source="factory (sets 1, 2, 3)")
+    path = tmp_path / "calib.yaml"
+    cal.save(path)
+    assert Calibration.load(path) == cal
+    # a datasheet calibration comes back named after its file
+    Calibration.datasheet().save(tmp_path / "ds.yaml")
+    back = Calibration.load(tmp_path / "ds.yaml")
+    assert back.source == "ds.yaml"
+    assert back.to_dict() | {"source": "datasheet"} == Calibration.datasheet().to_dict()
+
+
+GOOD = ("accel_bias: [511, 501, 503]\naccel_scale: [-0.094, -0.094, 0.094]\n"
+        "gyro_bias: [373.6, 375.4, 369.6]\ngyro_scale: [0.0169, 0.0169, 0.0169]\n")
+
+
+def test_yaml_minimal_file_loads(tmp_path):
+    path = tmp_path / "min.yaml"
+    path.write_text(GOOD)
+    cal = Calibration.load(path)
+    assert cal.gyro_bias == (373.6, 375.4, 369.6) and cal.source == "min.yaml"
+
+
+@pytest.mark.parametrize("label,text,fragment", [
+    ("missing_field", GOOD.replace("gyro_scale: [0.0169, 0.0169, 0.0169]\n", ""),
+     "missing field.*gyro_scale"),
+    ("non_numeric", GOOD.replace("[511, 501, 503]", "[a, b, c]"), "accel_bias"),
+    ("non_numeric_scalar", GOOD + "gyro_freeze_tolerance: wide\n", "gyro_freeze_tolerance"),
+    ("wrong_length", GOOD.replace("[373.6, 375.4, 369.6]", "[373.6, 375.4]"), "gyro_bias.*3"),
+    ("nested_list", GOOD.replace("[511, 501, 503]", "[[511], 501, 503]"), "accel_bias"),
+    ("unknown_field", GOOD + "temperature: 20\n", "unknown field.*temperature"),
+    ("non_string_key", GOOD + "1: 2\n", "unknown field"),
+    ("not_a_mapping", "- 1\n- 2\n", "mapping"),
+    ("scalar", "42\n", "mapping"),
+    ("empty", "", "mapping"),
+    ("not_yaml", "accel_bias: [1, 2\n  gyro: {", "not valid YAML"),
+    ("zero_scale", GOOD.replace("[-0.094, -0.094, 0.094]", "[0, -0.094, 0.094]"), "non-zero"),
+    ("nan", GOOD.replace("[511, 501, 503]", "[.nan, 501, 503]"), "finite"),
+    ("bool_tolerance", GOOD + "gyro_freeze_tolerance: true\n", "gyro_freeze_tolerance"),
+    ("source_not_string", GOOD + "source: 12\n", "source"),
+])
+def test_yaml_bad_files(tmp_path, label, text, fragment):
+    path = tmp_path / f"{label}.yaml"
+    path.write_text(text)
+    with pytest.raises(CalibrationError, match=fragment) as info:
+        Calibration.load(path)
+    assert path.name in str(info.value)
+    assert "\n" not in str(info.value)
+
+
+def test_yaml_binary_and_missing_files(tmp_path):
+    path = tmp_path / "binary.yaml"
+    path.write_bytes(b"\xff\xfe\x00\x81" * 10)
+    with pytest.raises(CalibrationError, match="binary.yaml"):
+        Calibration.load(path)
+    with pytest.raises(CalibrationError, match="absent.yaml.*no such"):
+        Calibration.load(tmp_path / "absent.yaml")
+
+
+# ---- frozen gyro ---------------------------------------------------------------------
+def runs(mask):
+    d = np.diff(np.r_[0, mask.astype(int), 0])
+    return list(zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1)))
+
+
+def test_frozen_gyro_set4_one_run_of_2_to_3_s(data_root):
+    imu = ds.get_set(data_root, 4).imu()
+    frozen = Calibration().gyro_frozen(imu.counts)
+    found = runs(frozen)
+    assert len(found) == 1, found
+    a, b = found[0]
+    assert 2.0 <= imu.ts[b - 1] - imu.ts[a] <= 3.0
+    # it is a fault while moving: Vicon shows rotation during the run
+    assert a > calmod.detect_rest(imu.counts, imu.ts)
+
+
+def test_frozen_gyro_none_in_set3(data_root):
+    imu = ds.get_set(data_root, 3).imu()
+    assert not Calibration().gyro_frozen(imu.counts).any()
+
+
+# ---- factory fit ---------------------------------------------------------------------
+def test_dejitter_stamps_keeps_steady_rate_and_gaps():
+    rng = np.random.default_rng(5)
+    k = np.arange(400)
+    true = 10.0 + 0.01 * k
+    jittered = true + rng.uniform(0, 0.004, k.size)
+    jittered[200:] += 0.5                                     # a gap of half a second
+    out = dejitter_stamps(np.sort(jittered))
+    assert (np.diff(out) > 0).all()
+    inner = np.r_[10:190, 210:390]
+    d = np.diff(out)[inner]
+    assert np.abs(d - 0.01).max() < 0.0015
+    assert np.diff(out)[199] > 0.4
+
+
+def test_fit_calibration_on_sets_1_to_6(fitted):
+    cal = fitted.calibration
+    dsheet = Calibration.datasheet()
+    assert cal.source == "factory (sets 1, 2, 3, 4, 5, 6)"
+    assert factory_sets(cal) == [str(n) for n in VICON_SETS]
+    g = np.array(cal.gyro_scale) / np.array(dsheet.gyro_scale)
+    a = np.array(cal.accel_scale) / np.array(dsheet.accel_scale)
+    assert (np.abs(g - 1.0) < 0.15).all(), g               # same sign, within 15 %
+    assert (np.abs(a - 1.0) < 0.10).all(), a               # same sign, within 10 %
+    assert cal.accel_scale[0] < 0 and cal.accel_scale[1] < 0 and cal.accel_scale[2] > 0
+    assert all(s > 0 for s in cal.gyro_scale)
+    # the documented sensitivity errors: about -9 %, -6 %, +3 % on x, y, z
+    np.testing.assert_allclose(g, [0.91, 0.94, 1.03], atol=0.025)
+    np.testing.assert_allclose(cal.gyro_bias, [373.6, 375.4, 369.6], atol=0.6)
+    # the fit explains the gyro better than the datasheet scales do
+    assert all(f < d for f, d in zip(fitted.gyro_residual_rms,
+                                     fitted.gyro_residual_rms_datasheet))
+    assert max(fitted.gyro_residual_rms) < math.radians(6.0)
+    assert max(fitted.accel_residual_rms) < 0.3                 # m/s²
+    # Vicon lags the IMU ~25 ms in sets 1-2, a few ms in the others
+    lag = {s.label: s.time_offset for s in fitted.sets}
+    assert 0.015 < lag["1"] < 0.035 and 0.015 < lag["2"] < 0.035
+    assert all(-0.005 < lag[str(n)] < 0.015 for n in (3, 4, 5, 6))
+
+
+def test_fit_needs_vicon_sets():
+    with pytest.raises(CalibrationError):
+        fit_calibration([])
+
+
+def _score(recordings, calibration_for, seconds):
+    totals, tilts = [], []
+    for n in VICON_SETS:
+        imu, vicon = recordings[n]
+        if seconds is not None:
+            k = int(np.searchsorted(imu.ts, imu.ts[0] + seconds))
+            imu = ds.ImuRecording(imu.path, imu.ts[:k], imu.counts[:k])
+        cal = calibration_for(n, imu)
+        accel, gyro, frozen = cal.apply(imu.counts)
+        q = estimate(imu.ts, accel, gyro, ~frozen)
+        m, _ = evaluate(imu.ts, q, vicon.ts, vicon.quats)
+        totals.append(m.total)
+        tilts.append(m.tilt)
+    return float(np.mean(totals)), float(np.mean(tilts))
+
+
+def test_factory_calibration_improves_evaluation(recordings, fitted):
+    """A real regression, not a timing test: the fitted calibration (with the gyro bias
+    re-measured at rest, the CLI default) beats datasheet + rest biases on the mean
+    geodesic error over sets 1-6, both in-sample and leave-one-out."""
+    # Whole sets with the numba kernel; the first 15 s of each with the numpy fallback.
+    seconds = None if kernel_available() else 15.0
+    base_total, base_tilt = _score(
+        recordings, lambda n, imu: Calibration.from_rest(imu.counts, imu.ts), seconds)
+    fac_total, fac_tilt = _score(
+        recordings, lambda n, imu: factory_then_rest(fitted.calibration, imu.counts, imu.ts),
+        seconds)
+    loo = {n: fit_calibration([recordings[m] for m in VICON_SETS if m != n])
+           for n in VICON_SETS}
+    loo_total, loo_tilt = _score(
+        recordings, lambda n, imu: factory_then_rest(loo[n], imu.counts, imu.ts), seconds)
+    assert fac_total < base_total - 0.25, (fac_total, base_total)
+    assert loo_total < base_total - 0.25, (loo_total, base_total)
+    assert fac_tilt <= base_tilt + 0.05 and loo_tilt <= base_tilt + 0.05

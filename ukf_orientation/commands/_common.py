@@ -1,0 +1,178 @@
+"""Helpers shared by the subcommands: set lists, filter parameters, calibration choice,
+running the filter on one recording."""
+from __future__ import annotations
+
+import argparse
+import math
+from dataclasses import fields
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from ..core.errors import UkfOrientationError
+
+if TYPE_CHECKING:  # pragma: no cover
+    import numpy as np
+
+    from ..core.calibration import Calibration
+    from ..core.datasets import DataSet, ImuRecording
+    from ..core.ukf_params import FilterParams
+
+
+class CommandError(UkfOrientationError):
+    """A command-line request that cannot be carried out (unknown set, bad option mix)."""
+
+
+# ---- argument types ------------------------------------------------------------------
+def set_list(text: str) -> list[int]:
+    """argparse type of ``--sets``: ``"1,2,5"`` → ``[1, 2, 5]`` (duplicates dropped)."""
+    out: list[int] = []
+    for part in text.split(","):
+        part = part.strip()
+        if not part:
+            continue
+        try:
+            n = int(part)
+        except ValueError:
+            raise argparse.ArgumentTypeError(
+                f"expected comma-separated set numbers such as 1,2,3, got {text!r}") from None
+        if n < 0:
+            raise argparse.ArgumentTypeError(f"set numbers are >= 0, got {n}")
+        if n not in out:
+            out.append(n)
+    if not out:
+        raise argparse.ArgumentTypeError(f"expected at least one set number, got {text!r}")
+    return out
+
+
+REST_BIAS_MODES = ("gyro", "all", "none")
+
+
+def add_filter_args(p: argparse.ArgumentParser) -> None:
+    """``--calibration``, ``--rest-bias`` / ``--no-rest-bias`` and ``--params``."""
+    p.add_argument(
+        "--calibration", metavar="FILE", type=Path,
+        help="calibration YAML (from `ukf-orientation calibrate` or written by hand). "
+             "Default: datasheet scales with both biases measured over the recording's "
+             "initial rest period (accelerometer assuming the body is level there).")
+    p.add_argument(
+        "--rest-bias", choices=REST_BIAS_MODES, nargs="?", const="gyro", default="gyro",
+        help="with --calibration: re-measure biases over the recording's initial rest "
+             "period. 'gyro' (the default; also plain --rest-bias) replaces only the gyro "
+             "bias, which drifts a little between recordings, and keeps the file's scales "
+             "and accelerometer bias; 'all' also replaces the accelerometer bias assuming "
+             "the body is level at rest (Calibration.from_rest); 'none' uses the file as is.")
+    p.add_argument("--no-rest-bias", dest="rest_bias", action="store_const", const="none",
+                   help="same as --rest-bias none")
+    p.add_argument(
+        "--params", metavar="FILE", type=Path,
+        help="YAML mapping of filter parameters (FilterParams field names) overriding the "
+             "defaults, e.g. 'accel_noise: 0.08'")
+
+
+# ---- filter parameters ---------------------------------------------------------------
+def load_params(path: Path | None) -> "FilterParams":
+    """:class:`FilterParams` with the overrides of a YAML mapping (defaults without one).
+
+    Raises :class:`FilterParamError` (naming the file) for a missing or unreadable file,
+    a non-mapping, unknown keys and out-of-range or non-numeric values.
+    """
+    import yaml
+
+    from ..core.ukf_params import PARAMETER_SPECS, FilterParamError, FilterParams
+
+    if path is None:
+        return FilterParams()
+    path = Path(path)
+    if not path.is_file():
+        raise FilterParamError(f"{path}: no such filter parameter file")
+    try:
+        data = yaml.safe_load(path.read_text())
+    except (yaml.YAMLError, UnicodeDecodeError) as exc:
+        raise FilterParamError(
+            f"{path}: not valid YAML ({str(exc).splitlines()[0]})") from None
+    if data is None:
+        return FilterParams()
+    if not isinstance(data, dict):
+        raise FilterParamError(
+            f"{path}: expected a mapping of filter parameters (name: value), "
+            f"got {type(data).__name__}")
+    known = [f.name for f in fields(FilterParams)]
+    unknown = sorted(str(k) for k in data if k not in known)
+    if unknown:
+        raise FilterParamError(
+            f"{path}: unknown filter parameter(s) {', '.join(unknown)} "
+            f"(known: {', '.join(known)})")
+    for name in ("mean_iterations",):
+        v = data.get(name)
+        if isinstance(v, float) and math.isfinite(v) and v != int(v):
+            lo, hi = PARAMETER_SPECS[name][1:3]
+            raise FilterParamError(
+                f"{path}: filter parameter '{name}' must be an integer in [{lo:g}, {hi:g}], "
+                f"got {v!r}")
+    try:
+        return FilterParams(**data)
+    except FilterParamError as exc:
+        raise FilterParamError(f"{path}: {exc}") from None
+
+
+# ---- calibration ---------------------------------------------------------------------
+def load_calibration(path: Path | None) -> "Calibration | None":
+    from ..core.calibration import Calibration
+
+    return None if path is None else Calibration.load(path)
+
+
+def calibration_for(imu: "ImuRecording", cal: "Calibration | None",
+                    rest_bias: str = "gyro") -> "Calibration":
+    """The calibration used for one recording.
+
+    Without a file: datasheet + both rest biases (:meth:`Calibration.from_rest`). With
+    one: ``rest_bias`` decides (see ``--rest-bias``).
+    """
+    from ..core.calibration import Calibration
+    from ..core.calibration_fit import factory_then_rest
+
+    if cal is None:
+        return Calibration.from_rest(imu.counts, imu.ts)
+    if rest_bias == "none":
+        return cal
+    return factory_then_rest(cal, imu.counts, imu.ts, accel=(rest_bias == "all"))
+
+
+def run_filter(imu: "ImuRecording", cal: "Calibration",
+               params: "FilterParams") -> "np.ndarray":
+    """``(N, 4)`` body→world quaternions (w, x, y, z), one per IMU sample."""
+    from ..core.ukf import estimate
+
+    accel, gyro, frozen = cal.apply(imu.counts)
+    return estimate(imu.ts, accel, gyro, ~frozen, params)
+
+
+# ---- output files --------------------------------------------------------------------
+def check_output(path: Path | None, what: str = "output file") -> None:
+    """Fail early (before minutes of work) when ``path`` cannot be created."""
+    if path is None:
+        return
+    path = Path(path)
+    if path.is_dir():
+        raise CommandError(f"{path}: is a directory, expected a path for the {what}")
+    parent = path.parent if str(path.parent) else Path(".")
+    if not parent.is_dir():
+        raise CommandError(f"{path}: cannot write the {what}: folder {parent} does not exist")
+
+
+# ---- data sets -----------------------------------------------------------------------
+def vicon_sets(root: Path, wanted: list[int] | None) -> "list[DataSet]":
+    """The sets with Vicon under ``root``, restricted to ``wanted`` (in that order)."""
+    from ..core.datasets import find_sets
+
+    have = find_sets(root, with_vicon=True)
+    if wanted is None:
+        return have
+    by_number = {s.number: s for s in have}
+    missing = [n for n in wanted if n not in by_number]
+    if missing:
+        raise CommandError(
+            f"{root}: no set(s) {', '.join(map(str, missing))} with Vicon ground truth "
+            f"(sets with Vicon: {', '.join(str(s.number) for s in have)})")
+    return [by_number[n] for n in wanted]

@@ -189,3 +189,9 @@ def test_real_data_datasheet_accuracy_beats_peers(data_root):
     assert len(totals) == 6
     assert np.mean(totals) < PEER_TOTAL - 0.5, totals
     assert np.mean(tilts) < PEER_TILT - 0.15, tilts
+
+
+def test_mean_iterations_must_be_whole():
+    with pytest.raises(FilterParamError, match="whole number"):
+        FilterParams(mean_iterations=2.5)
+    assert FilterParams(mean_iterations=3.0).mean_iterations == 3

@@ -161,9 +161,15 @@ def to_euler(q: ArrayLike) -> Array:
     """
     q = _asq(q)
     w, x, y, z = np.moveaxis(q, -1, 0)
+    sp = 2 * (w * y - z * x)
     roll = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
-    pitch = np.arcsin(np.clip(2 * (w * y - z * x), -1.0, 1.0))
+    pitch = np.arcsin(np.clip(sp, -1.0, 1.0))
     yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    # At pitch ±90° only yaw ∓ roll is defined: report roll 0 and put it all in yaw.
+    lock = np.abs(sp) > 1.0 - 1e-12
+    if np.any(lock):
+        roll = np.where(lock, 0.0, roll)
+        yaw = np.where(lock, np.angle(np.exp(2j * np.arctan2(z, w))), yaw)
     return np.stack([roll, pitch, yaw], -1)
 
 

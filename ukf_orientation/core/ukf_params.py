@@ -32,7 +32,7 @@ PARAMETER_SPECS: dict[str, tuple[float, float, float, str, str]] = {
     "accel_noise": (0.15, 1e-5, 10.0, "1 (unit vector)",
                     "accelerometer direction noise standard deviation at rest"),
     "accel_norm_tolerance": (0.08, 1e-4, 10.0, "1 (fraction of g)",
-                             "departure of |a| from g that doubles the accelerometer variance"),
+                             "departure of the accelerometer norm from g that doubles its variance"),
     "accel_rate_tolerance": (5.0, 1e-3, 1e3, "rad/s",
                              "rotation rate that doubles the accelerometer variance"),
     "rate_decay_time": (0.05, 1e-3, 1e3, "s",
@@ -84,7 +84,19 @@ class FilterParams:
                 raise FilterParamError(
                     f"filter parameter '{f.name}' must be a number in [{lo:g}, {hi:g}] {unit}, "
                     f"got {v!r}")
+        if float(self.mean_iterations) != int(self.mean_iterations):
+            raise FilterParamError(
+                f"filter parameter 'mean_iterations' must be a whole number, got "
+                f"{self.mean_iterations!r}")
         object.__setattr__(self, "mean_iterations", int(self.mean_iterations))
 
     def as_dict(self) -> dict[str, float]:
         return {f.name: getattr(self, f.name) for f in fields(self)}
+
+
+def markdown_table() -> str:
+    """The README's filter-parameter table (a test keeps the README equal to it)."""
+    rows = ["| parameter | default | range | unit | meaning |", "|---|---|---|---|---|"]
+    for name, (default, lo, hi, unit, text) in PARAMETER_SPECS.items():
+        rows.append(f"| `{name}` | {default:g} | [{lo:g}, {hi:g}] | {unit} | {text} |")
+    return "\n".join(rows)

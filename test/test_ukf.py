@@ -195,3 +195,14 @@ def test_mean_iterations_must_be_whole():
     with pytest.raises(FilterParamError, match="whole number"):
         FilterParams(mean_iterations=2.5)
     assert FilterParams(mean_iterations=3.0).mean_iterations == 3
+
+
+def test_params_for_takes_scale_uncertainty_from_calibration(tmp_path):
+    from ukf_orientation.core.ukf import params_for
+
+    base = FilterParams()
+    assert params_for(base, Calibration.datasheet()) is base
+    cal = Calibration(gyro_scale_std=0.004, source="factory (test)")
+    assert params_for(base, cal).initial_scale_std == 0.004
+    cal.save(tmp_path / "c.yaml")
+    assert Calibration.load(tmp_path / "c.yaml").gyro_scale_std == 0.004

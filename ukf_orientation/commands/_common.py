@@ -142,10 +142,10 @@ def calibration_for(imu: "ImuRecording", cal: "Calibration | None",
 def run_filter(imu: "ImuRecording", cal: "Calibration",
                params: "FilterParams") -> "np.ndarray":
     """``(N, 4)`` body→world quaternions (w, x, y, z), one per IMU sample."""
-    from ..core.ukf import estimate
+    from ..core.ukf import estimate, params_for
 
     accel, gyro, frozen = cal.apply(imu.counts)
-    return estimate(imu.ts, accel, gyro, ~frozen, params)
+    return estimate(imu.ts, accel, gyro, ~frozen, params_for(params, cal))
 
 
 # ---- output files --------------------------------------------------------------------

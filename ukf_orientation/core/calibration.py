@@ -71,6 +71,10 @@ class Calibration:
     """Per-axis bias (counts) and signed scale (SI per count) of both sensors, body x, y, z.
 
     ``source`` says where it came from (``datasheet``, ``factory``, a file name).
+    ``gyro_scale_std`` is how well the gyro scales are known (relative, 1σ); when set, the
+    filter starts its gyro-scale-error state with that uncertainty instead of
+    ``FilterParams.initial_scale_std`` (see :func:`ukf_orientation.core.ukf.params_for`).
+    ``None`` (the datasheet) leaves the filter's default.
     """
 
     accel_bias: tuple[float, float, float] = _TYPICAL_ACCEL_BIAS
@@ -79,6 +83,7 @@ class Calibration:
     gyro_scale: tuple[float, float, float] = (_GYRO_COUNT, _GYRO_COUNT, _GYRO_COUNT)
     gyro_freeze: tuple[float, float, float] = (382.6, 383.7, 382.0)
     gyro_freeze_tolerance: float = 1.5
+    gyro_scale_std: float | None = None
     source: str = "datasheet"
 
     def __post_init__(self) -> None:
@@ -91,6 +96,11 @@ class Calibration:
         if not (isinstance(tol, (int, float)) and not isinstance(tol, bool)
                 and math.isfinite(tol) and tol >= 0):
             raise CalibrationError(f"'gyro_freeze_tolerance' must be a number >= 0, got {tol!r}")
+        sd = self.gyro_scale_std
+        if sd is not None and not (isinstance(sd, (int, float)) and not isinstance(sd, bool)
+                                   and math.isfinite(sd) and 1e-8 <= sd <= 1.0):
+            raise CalibrationError(
+                f"'gyro_scale_std' must be a number in [1e-8, 1] or absent, got {sd!r}")
         if not isinstance(self.source, str):
             raise CalibrationError(f"'source' must be a string, got {self.source!r}")
 

@@ -71,6 +71,10 @@ __all__ = [
     "set_label", "dejitter_stamps",
 ]
 
+#: Relative 1σ uncertainty stated for fitted gyro scales. Leave-one-out fits on the six
+#: ESE650 sets move the scales by a few tenths of a percent; 0.5 % leaves margin.
+FACTORY_GYRO_SCALE_STD = 0.005
+
 _AXES = ("x", "y", "z")
 
 
@@ -446,7 +450,8 @@ def fit_calibration_report(sets: list[tuple[ImuRecording, ViconRecording]],
         a_cal = replace(a_cal, accel_scale=tuple(a_scale), accel_bias=tuple(a_bias))
 
     labels = [p.label for p in prepared]
-    cal = replace(a_cal, source=f"factory (sets {', '.join(labels)})")
+    cal = replace(a_cal, gyro_scale_std=FACTORY_GYRO_SCALE_STD,
+                  source=f"factory (sets {', '.join(labels)})")
     set_fits = tuple(
         SetFit(label=p.label, time_offset=p.offset, offset_correlation=p.corr,
                gyro_bias=tuple(float(v) for v in g_bias_sets[i]),

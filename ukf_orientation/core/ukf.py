@@ -13,7 +13,7 @@ angular velocity in rad/s, both in the body frame (x forward, y left, z up).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from enum import Enum
 
 import numpy as np
@@ -23,7 +23,8 @@ from . import quaternion as quat
 from . import ukf_reference
 from .ukf_params import N_STATE, FilterParams
 
-__all__ = ["OrientationUKF", "StepResult", "estimate", "initial_attitude", "kernel_available"]
+__all__ = ["OrientationUKF", "StepResult", "estimate", "initial_attitude", "kernel_available",
+           "params_for"]
 
 
 class StepResult(Enum):
@@ -35,6 +36,14 @@ class StepResult(Enum):
     REJECTED_DT = "rejected_dt"          # dt <= 0 (a repeated or older stamp)
     GAP = "gap"                          # dt > max_dt: integrated as max_dt, P inflated
     RESET = "reset"                      # the health guard re-initialised the filter
+
+
+def params_for(params: FilterParams, calibration) -> FilterParams:
+    """``params`` adjusted to what a calibration knows: a calibration that states its gyro
+    scale uncertainty (``gyro_scale_std``, e.g. a motion-capture fit) sets the initial
+    uncertainty of the filter's gyro-scale-error state."""
+    sd = getattr(calibration, "gyro_scale_std", None)
+    return params if sd is None else replace(params, initial_scale_std=float(sd))
 
 
 def kernel_available() -> bool:

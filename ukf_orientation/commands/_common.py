@@ -55,9 +55,9 @@ def add_filter_args(p: argparse.ArgumentParser) -> None:
              "Default: datasheet scales with both biases measured over the recording's "
              "initial rest period (accelerometer assuming the body is level there).")
     p.add_argument(
-        "--rest-bias", choices=REST_BIAS_MODES, nargs="?", const="gyro", default="gyro",
+        "--rest-bias", choices=REST_BIAS_MODES, default="gyro",
         help="with --calibration: re-measure biases over the recording's initial rest "
-             "period. 'gyro' (the default; also plain --rest-bias) replaces only the gyro "
+             "period. 'gyro' (the default) replaces only the gyro "
              "bias, which drifts a little between recordings, and keeps the file's scales "
              "and accelerometer bias; 'all' also replaces the accelerometer bias assuming "
              "the body is level at rest (Calibration.from_rest); 'none' uses the file as is.")

@@ -20,6 +20,8 @@ package_name = 'ukf_orientation'
 # of the form 'name = module:function'.
 CONSOLE_SCRIPTS = [
     'ukf-orientation = ukf_orientation.cli:main',
+    'player = ukf_orientation.nodes.player_node:main',
+    'ukf = ukf_orientation.nodes.ukf_node:main',
 ]
 
 setup(

@@ -1,0 +1,84 @@
+"""Helpers shared by the nodes: declaring parameters with descriptors, the console-script
+``main`` pattern (init → node → spin → clean up, quiet on Ctrl-C / external shutdown, one
+logged error line and exit code 1 for bad parameters or files)."""
+from __future__ import annotations
+
+import sys
+from typing import Callable
+
+import rclpy
+import rclpy.logging
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.exceptions import ParameterException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+
+from ..core.errors import UkfOrientationError
+
+__all__ = ["declare", "run_node", "NodeError", "parameter_error_text"]
+
+
+class NodeError(UkfOrientationError):
+    """A node cannot start with the parameters it was given."""
+
+
+def declare(node: Node, name: str, default, description: str, *, lo=None, hi=None,
+            read_only: bool = False, constraints: str = ""):
+    """Declare one parameter with a description (and a range for numbers); returns its
+    value."""
+    d = ParameterDescriptor(description=description, read_only=read_only,
+                            additional_constraints=constraints)
+    if lo is not None:
+        if isinstance(default, bool):
+            raise TypeError(name)
+        if isinstance(default, int):
+            d.integer_range = [IntegerRange(from_value=int(lo), to_value=int(hi), step=1)]
+        else:
+            d.floating_point_range = [FloatingPointRange(from_value=float(lo),
+                                                         to_value=float(hi), step=0.0)]
+    return node.declare_parameter(name, default, d).value
+
+
+def parameter_error_text(exc: BaseException) -> str:
+    """One line for a parameter exception (rclpy's messages can span lines)."""
+    text = " ".join(str(exc).split())
+    return text or type(exc).__name__
+
+
+def run_node(factory: Callable[[], Node], args=None, *, name: str) -> int:
+    """The body of a node's ``main``: returns the process exit code.
+
+    The node may define ``finished`` (an ``rclpy.task.Future``: spin until it completes)
+    and ``exit_code`` (int); ``summary()`` is logged at the end when present."""
+    logger = rclpy.logging.get_logger(name)
+    try:
+        rclpy.init(args=args)
+    except Exception as exc:  # bad --ros-args: rclpy raises RCLError
+        print(f"[{name}] error: {parameter_error_text(exc)}", file=sys.stderr)
+        return 2
+    node = None
+    code = 0
+    try:
+        try:
+            node = factory()
+        except (UkfOrientationError, ParameterException) as exc:
+            logger.error(parameter_error_text(exc))
+            return 1
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        finished = getattr(node, "finished", None)
+        if finished is not None:
+            executor.spin_until_future_complete(finished)
+        else:
+            executor.spin()
+        code = int(getattr(node, "exit_code", 0))
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            summary = getattr(node, "summary", None)
+            if summary is not None:
+                node.get_logger().info(summary())
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code

@@ -1,0 +1,197 @@
+"""The ``ukf`` node: orientation from ``sensor_msgs/Imu`` with the core's quaternion UKF.
+
+Subscribes ``imu/data_raw``; for every accepted input publishes ``orientation``
+(``geometry_msgs/QuaternionStamped``, body→world in ``world_frame``) and ``imu/data`` (the
+input with ``orientation`` and its 3×3 covariance filled in), both stamped with the input's
+stamp. dt comes from the stamps only, never from a clock. A gyro whose
+``angular_velocity_covariance[0]`` is -1 is treated as missing (see
+:mod:`ukf_orientation.conversions.imu`). Topics, QoS and parameters: ``docs/nodes.md``.
+"""
+from __future__ import annotations
+
+from dataclasses import asdict
+
+import rclpy.node
+from geometry_msgs.msg import QuaternionStamped
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import Imu
+
+from ..conversions.imu import NO_DATA, quaternion_to_msg
+from ..conversions.stamp import stamp_to_seconds
+from ..core.ukf import OrientationUKF, StepResult
+from ..core.ukf_params import PARAMETER_SPECS, FilterParamError, FilterParams
+from ._common import declare, run_node
+
+__all__ = ["UkfNode", "main", "NODE_PARAMETERS"]
+
+#: The node's own parameters (besides every FilterParams field):
+#: name → (default, description, (lo, hi) or None, read_only).
+NODE_PARAMETERS = {
+    "world_frame": ("odom", "frame_id of the published orientation: the fixed world frame, z "
+                    "up (REP 103); heading is relative (no magnetometer), hence 'odom' "
+                    "(REP 105) by default", None, False),
+    "reliable": (True, "subscribe imu/data_raw with RELIABLE QoS (false: BEST_EFFORT); "
+                 "reliable keeps a rate-0 replay lossless", None, True),
+    "qos_depth": (1000, "history depth of the subscription and both publishers", (1, 100000),
+                  True),
+    "reset_on_time_jump": (1.0, "reset the filter when a stamp goes back by more than this "
+                           "many seconds (a bag that loops); smaller steps back are rejected",
+                           (0.0, 1.0e9), False),
+    "warn_period": (5.0, "minimum seconds between two warnings of the same kind (throttle)",
+                    (0.0, 3600.0), False),
+}
+
+_REJECTED = (StepResult.REJECTED_NONFINITE, StepResult.REJECTED_DT)
+
+
+class UkfNode(rclpy.node.Node):
+    """Thin wrapper of :class:`~ukf_orientation.core.ukf.OrientationUKF`."""
+
+    def __init__(self, **kwargs):
+        super().__init__("ukf", **kwargs)
+        values = {}
+        for name, (default, lo, hi, unit, text) in PARAMETER_SPECS.items():
+            default = int(default) if name == "mean_iterations" else float(default)
+            values[name] = declare(self, name, default, f"{text} [{unit}]", lo=lo, hi=hi)
+        self._filter_params = FilterParams(**values)
+        node_values = {}
+        for name, (default, text, rng, read_only) in NODE_PARAMETERS.items():
+            lo, hi = rng if rng else (None, None)
+            node_values[name] = declare(self, name, default, text, lo=lo, hi=hi,
+                                        read_only=read_only)
+        self._world_frame = str(node_values["world_frame"])
+        self._reset_jump = float(node_values["reset_on_time_jump"])
+        self._warn_period = float(node_values["warn_period"])
+
+        self.ukf = OrientationUKF(self._filter_params)
+        self.received = 0
+        self.published = 0
+        self.time_jump_resets = 0
+
+        depth = int(node_values["qos_depth"])
+        sub_qos = QoSProfile(
+            history=HistoryPolicy.KEEP_LAST, depth=depth,
+            reliability=(ReliabilityPolicy.RELIABLE if node_values["reliable"]
+                         else ReliabilityPolicy.BEST_EFFORT))
+        pub_qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
+                             reliability=ReliabilityPolicy.RELIABLE)
+        self._orientation = QuaternionStamped()
+        self._pub_orientation = self.create_publisher(QuaternionStamped, "orientation", pub_qos)
+        self._pub_imu = self.create_publisher(Imu, "imu/data", pub_qos)
+        self._sub = self.create_subscription(Imu, "imu/data_raw", self._on_imu, sub_qos)
+        self.add_on_set_parameters_callback(self._validate_parameters)
+        self.add_post_set_parameters_callback(self._apply_parameters)
+        self.get_logger().info(
+            f"ukf: {self._sub.topic_name} -> {self._pub_orientation.topic_name} "
+            f"(frame '{self._world_frame}'), {self._pub_imu.topic_name}; "
+            f"{'kernel' if self.ukf.use_kernel else 'numpy reference'} backend")
+
+    # ---- input --------------------------------------------------------------------------
+    def _on_imu(self, msg: Imu) -> None:
+        self.received += 1
+        t = stamp_to_seconds(msg.header.stamp)
+        a = msg.linear_acceleration
+        g = msg.angular_velocity
+        gyro_valid = msg.angular_velocity_covariance[0] != NO_DATA
+        ukf = self.ukf
+        last = ukf.stamp
+        if last is not None and t < last - self._reset_jump:
+            self.time_jump_resets += 1
+            self.get_logger().warning(
+                f"time jumped back by {last - t:.3f} s (> reset_on_time_jump "
+                f"{self._reset_jump:g} s): filter reset")
+            ukf.reset()
+        result = ukf.update(t, (a.x, a.y, a.z), (g.x, g.y, g.z), gyro_valid)
+        if result in _REJECTED:
+            self._warn_rejected(result, t, last)
+            return
+        if result is StepResult.GAP:
+            self.get_logger().warning(
+                f"gap of {t - last:.3f} s in imu/data_raw (> max_dt "
+                f"{ukf.params.max_dt:g} s): covariance inflated ({ukf.counters.gaps} gaps)",
+                throttle_duration_sec=self._warn_period)
+        elif result is StepResult.RESET:
+            self.get_logger().warning(
+                "filter covariance became unhealthy: re-initialised from this sample",
+                throttle_duration_sec=self._warn_period)
+        q = ukf.q
+        out = self._orientation
+        out.header.stamp = msg.header.stamp
+        out.header.frame_id = self._world_frame
+        quaternion_to_msg(q, out.quaternion)
+        self._pub_orientation.publish(out)
+        o = msg.orientation
+        o.w, o.x, o.y, o.z = out.quaternion.w, out.quaternion.x, out.quaternion.y, out.quaternion.z
+        msg.orientation_covariance = ukf.orientation_covariance().reshape(9)
+        self._pub_imu.publish(msg)
+        self.published += 1
+
+    def _warn_rejected(self, result: StepResult, t: float, last: float | None) -> None:
+        c = self.ukf.counters
+        if result is StepResult.REJECTED_NONFINITE:
+            self.get_logger().warning(
+                f"rejected a non-finite sample at stamp {t:.6f} "
+                f"({c.rejected_nonfinite} so far)", throttle_duration_sec=self._warn_period)
+        else:
+            self.get_logger().warning(
+                f"rejected a sample whose stamp {t:.6f} does not advance past {last:.6f} "
+                f"({c.rejected_dt} so far)", throttle_duration_sec=self._warn_period)
+
+    # ---- parameters at run time ---------------------------------------------------------
+    def _validate_parameters(self, params) -> SetParametersResult:
+        changes = {p.name: p.value for p in params if p.name in PARAMETER_SPECS}
+        if changes:
+            try:
+                FilterParams(**{**self._filter_params.as_dict(), **changes})
+            except (FilterParamError, TypeError) as exc:
+                return SetParametersResult(successful=False, reason=str(exc))
+        return SetParametersResult(successful=True)
+
+    def _apply_parameters(self, params) -> None:
+        changes = {p.name: p.value for p in params if p.name in PARAMETER_SPECS}
+        for p in params:
+            if p.name == "world_frame":
+                self._world_frame = str(p.value)
+            elif p.name == "reset_on_time_jump":
+                self._reset_jump = float(p.value)
+            elif p.name == "warn_period":
+                self._warn_period = float(p.value)
+        if not changes:
+            return
+        self._filter_params = FilterParams(**{**self._filter_params.as_dict(), **changes})
+        self.ukf = retune(self.ukf, self._filter_params)
+        self.get_logger().info(
+            "filter parameters changed (state kept): "
+            + ", ".join(f"{k}={v}" for k, v in sorted(changes.items())))
+
+    # ---- reporting ----------------------------------------------------------------------
+    def counters(self) -> dict[str, int]:
+        d = asdict(self.ukf.counters)
+        d.update(received=self.received, published=self.published,
+                 time_jump_resets=self.time_jump_resets)
+        return d
+
+    def summary(self) -> str:
+        return "ukf summary: " + ", ".join(f"{k} {v}" for k, v in self.counters().items())
+
+
+def retune(old: OrientationUKF, params: FilterParams) -> OrientationUKF:
+    """A filter with new ``params`` that continues from ``old``'s state (orientation, rate,
+    bias, scale, covariance, last stamp and counters). The initial-uncertainty parameters
+    take effect at the next reset."""
+    new = OrientationUKF(params, use_kernel=old.use_kernel)
+    new.q[:] = old.q
+    new.x[:] = old.x
+    new.P[:] = old.P
+    new._meta[:] = old._meta  # [initialised, last stamp]: same package, same layout
+    new.counters = old.counters
+    return new
+
+
+def main(args=None) -> int:
+    return run_node(UkfNode, args, name="ukf")
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -22,6 +22,7 @@ CONSOLE_SCRIPTS = [
     'ukf-orientation = ukf_orientation.cli:main',
     'player = ukf_orientation.nodes.player_node:main',
     'ukf = ukf_orientation.nodes.ukf_node:main',
+    'stitcher = ukf_orientation.nodes.stitcher_node:main',
 ]
 
 setup(

@@ -259,29 +259,42 @@ class PlayerNode(rclpy.node.Node):
             self._timer = self.create_timer(_PERIOD, self._tick_paced, clock=self._steady)
 
     def _tick_fast(self) -> None:
+        """rate 0: one IMU sample per executor turn, with the other events before it."""
         if self._i >= self.total:
             self._end_of_data()
             return
-        self._publish(self._i)
-        self._i += 1
+        j = self._i
+        kind = self._kind
+        while j < self.total and kind[j] != _IMU:
+            j += 1
+        self._publish_range(self._i, min(j + 1, self.total))
 
     def _tick_paced(self) -> None:
         elapsed_ns = (time.monotonic() - self._start_wall) * self.rate * NS_PER_S
         due = self._start_ns + elapsed_ns
         ns = self._ns
-        while self._i < self.total and ns[self._i] <= due:
-            self._publish(self._i)
-            self._i += 1
+        j = self._i
+        while j < self.total and ns[j] <= due:
+            j += 1
+        if j > self._i:
+            self._publish_range(self._i, j)
         if self._i >= self.total:
             self._end_of_data()
 
-    def _publish(self, i: int) -> None:
-        ns = self._ns[i]
+    def _publish_range(self, i: int, j: int) -> None:
+        """Publish events ``i .. j-1``, preceded by one /clock at the newest stamp."""
+        ns = self._ns[j - 1]
         if self._pub_clock is not None and ns > self._last_clock:
             nanoseconds_to_stamp(ns, self._clock_msg.clock)
             self._pub_clock.publish(self._clock_msg)
             self._last_clock = ns
             self.counts[TOPICS["clock"]] += 1
+        for k in range(i, j):
+            self._publish(k)
+        self._i = j
+
+    def _publish(self, i: int) -> None:
+        ns = self._ns[i]
         kind = self._kind[i]
         j = self._index[i]
         if kind == _IMU:

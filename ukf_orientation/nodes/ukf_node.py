@@ -17,7 +17,7 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Imu
 
-from ..conversions.imu import NO_DATA, quaternion_to_msg
+from ..conversions.imu import NO_DATA, quaternion_to_msg, set_orientation
 from ..conversions.stamp import stamp_to_seconds
 from ..core.ukf import OrientationUKF, StepResult
 from ..core.ukf_params import PARAMETER_SPECS, FilterParamError, FilterParams
@@ -115,16 +115,18 @@ class UkfNode(rclpy.node.Node):
             self.get_logger().warning(
                 "filter covariance became unhealthy: re-initialised from this sample",
                 throttle_duration_sec=self._warn_period)
+        # Outputs are built only for topics someone listens to (publishing to nobody still
+        # costs a message conversion); `published` counts the samples output either way.
         q = ukf.q
-        out = self._orientation
-        out.header.stamp = msg.header.stamp
-        out.header.frame_id = self._world_frame
-        quaternion_to_msg(q, out.quaternion)
-        self._pub_orientation.publish(out)
-        o = msg.orientation
-        o.w, o.x, o.y, o.z = out.quaternion.w, out.quaternion.x, out.quaternion.y, out.quaternion.z
-        msg.orientation_covariance = ukf.orientation_covariance().reshape(9)
-        self._pub_imu.publish(msg)
+        if self._pub_orientation.get_subscription_count():
+            out = self._orientation
+            out.header.stamp = msg.header.stamp
+            out.header.frame_id = self._world_frame
+            quaternion_to_msg(q, out.quaternion)
+            self._pub_orientation.publish(out)
+        if self._pub_imu.get_subscription_count():
+            set_orientation(msg, q, ukf.orientation_covariance())
+            self._pub_imu.publish(msg)
         self.published += 1
 
     def _warn_rejected(self, result: StepResult, t: float, last: float | None) -> None:

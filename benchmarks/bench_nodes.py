@@ -1,0 +1,211 @@
+"""Node benchmarks (prints figures; nothing here asserts on timing).
+
+1. Throughput: set 1 replayed through player → ukf at rate 0 in ONE process (one
+   SingleThreadedExecutor), against a bare rclpy relay of the same Imu messages in the
+   same run (source timer publishes the prebuilt messages one per executor turn → relay
+   node republishes → sink), both ending in a sink that counts the last topic.
+2. Latency of the ukf node at 100 Hz: (a) inside the node, subscription callback entry →
+   both outputs published; (b) end to end, source publish → sink receives ``orientation``
+   (includes two DDS hops and the executor).
+
+Usage: ``.venv/bin/python benchmarks/bench_nodes.py [DATA_ROOT] [--set N] [--repeat R]``.
+DDS discovery stays on this machine (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST).
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import time
+from pathlib import Path
+
+os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+os.environ["ROS_STATIC_PEERS"] = ""
+os.environ.setdefault("ROS_DOMAIN_ID", "64")
+
+import numpy as np  # noqa: E402
+import rclpy  # noqa: E402
+import rclpy.context  # noqa: E402
+from geometry_msgs.msg import QuaternionStamped  # noqa: E402
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
+from sensor_msgs.msg import Imu  # noqa: E402
+
+from ukf_orientation.conversions.imu import diagonal_covariance, imu_message  # noqa: E402
+from ukf_orientation.conversions.stamp import seconds_to_nanoseconds  # noqa: E402
+from ukf_orientation.core.calibration import Calibration  # noqa: E402
+from ukf_orientation.core.datasets import get_set  # noqa: E402
+from ukf_orientation.nodes.player_node import PlayerNode  # noqa: E402
+from ukf_orientation.nodes.ukf_node import UkfNode  # noqa: E402
+
+QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+
+
+def _messages(data_root: Path, number: int) -> list[Imu]:
+    imu = get_set(data_root, number).imu()
+    cal = Calibration.from_rest(imu.counts, imu.ts)
+    a, g, frozen = cal.apply(imu.counts)
+    ac, gc = diagonal_covariance([0.01] * 3), diagonal_covariance([2.5e-5] * 3)
+    return [imu_message(seconds_to_nanoseconds(t), "imu_link", a[i], g[i], accel_cov=ac,
+                        gyro_cov=gc, gyro_valid=not frozen[i]) for i, t in enumerate(imu.ts)]
+
+
+def _spin_until(ex, cond, timeout):
+    end = time.monotonic() + timeout
+    while not cond() and time.monotonic() < end:
+        ex.spin_once(timeout_sec=0.05)
+
+
+def bench_relay(msgs: list[Imu]) -> float:
+    """msgs/s of source → relay → sink (the relay republishes each Imu unchanged)."""
+    ctx = rclpy.context.Context()
+    rclpy.init(context=ctx)
+    try:
+        src = rclpy.create_node("bench_source", context=ctx)
+        relay = rclpy.create_node("bench_relay", context=ctx)
+        sink = rclpy.create_node("bench_sink", context=ctx)
+        pub = src.create_publisher(Imu, "bench/in", QOS)
+        out = relay.create_publisher(Imu, "bench/out", QOS)
+        relay.create_subscription(Imu, "bench/in", out.publish, QOS)
+        got = [0]
+        sink.create_subscription(Imu, "bench/out", lambda m: got.__setitem__(0, got[0] + 1),
+                                 QOS)
+        ex = SingleThreadedExecutor(context=ctx)
+        for n in (src, relay, sink):
+            ex.add_node(n)
+        _spin_until(ex, lambda: pub.get_subscription_count() and out.get_subscription_count(),
+                    10)
+        i = [0]
+
+        def tick():
+            if i[0] < len(msgs):
+                pub.publish(msgs[i[0]])
+                i[0] += 1
+
+        t0 = time.perf_counter()
+        src.create_timer(0.0, tick)
+        _spin_until(ex, lambda: got[0] >= len(msgs), 120)
+        dt = time.perf_counter() - t0
+        assert got[0] == len(msgs), (got[0], len(msgs))
+        return len(msgs) / dt
+    finally:
+        rclpy.try_shutdown(context=ctx)
+
+
+def bench_pipeline(data_root: Path, number: int, **extra) -> tuple[float, int, float]:
+    """(IMU msgs/s, IMU messages, all player messages/s) of player → ukf → sink."""
+    ctx = rclpy.context.Context()
+    rclpy.init(context=ctx)
+    try:
+        overrides = [Parameter("data_root", value=str(data_root)),
+                     Parameter("set", value=number), Parameter("rate", value=0.0)]
+        overrides += [Parameter(k, value=v) for k, v in extra.items()]
+        player = PlayerNode(context=ctx, parameter_overrides=overrides)
+        ukf = UkfNode(context=ctx)
+        sink = rclpy.create_node("bench_sink", context=ctx)
+        got = [0]
+        sink.create_subscription(QuaternionStamped, "orientation",
+                                 lambda m: got.__setitem__(0, got[0] + 1), QOS)
+        ex = SingleThreadedExecutor(context=ctx)
+        for n in (player, ukf, sink):
+            ex.add_node(n)
+        _spin_until(ex, lambda: ukf._pub_orientation.get_subscription_count() > 0, 10)
+        t0 = None
+        n_imu = player.imu_ts.size
+
+        def started():
+            return player._i > 0
+        _spin_until(ex, started, 20)
+        t0 = time.perf_counter()
+        _spin_until(ex, lambda: got[0] >= n_imu, 120)
+        dt = time.perf_counter() - t0
+        assert got[0] == n_imu, (got[0], n_imu)
+        return n_imu / dt, n_imu, sum(player.counts.values()) / dt
+    finally:
+        rclpy.try_shutdown(context=ctx)
+
+
+def bench_latency(msgs: list[Imu], seconds: float = 10.0) -> tuple[np.ndarray, np.ndarray]:
+    """ukf node at 100 Hz: (in-node µs, end-to-end µs) arrays."""
+    ctx = rclpy.context.Context()
+    rclpy.init(context=ctx)
+    try:
+        src = rclpy.create_node("bench_source", context=ctx)
+        ukf = UkfNode(context=ctx)
+        sink = rclpy.create_node("bench_sink", context=ctx)
+        pub = src.create_publisher(Imu, "imu/data_raw", QOS)
+        inner, e2e, sent = [], [], {}
+        callback = ukf._sub.callback
+
+        def timed(msg):
+            t = time.perf_counter_ns()
+            callback(msg)
+            inner.append(time.perf_counter_ns() - t)
+        ukf._sub.callback = timed
+
+        def received(m):
+            t = time.perf_counter_ns()
+            key = (m.header.stamp.sec, m.header.stamp.nanosec)
+            if key in sent:
+                e2e.append(t - sent.pop(key))
+        sink.create_subscription(QuaternionStamped, "orientation", received, QOS)
+        ex = SingleThreadedExecutor(context=ctx)
+        for n in (src, ukf, sink):
+            ex.add_node(n)
+        _spin_until(ex, lambda: pub.get_subscription_count() > 0
+                    and ukf._pub_orientation.get_subscription_count() > 0, 10)
+        n = min(len(msgs), int(seconds * 100))
+        i = [0]
+
+        def tick():
+            if i[0] < n:
+                m = msgs[i[0]]
+                sent[(m.header.stamp.sec, m.header.stamp.nanosec)] = time.perf_counter_ns()
+                pub.publish(m)
+                i[0] += 1
+        src.create_timer(0.01, tick)
+        _spin_until(ex, lambda: len(e2e) >= n, seconds + 10)
+        skip = 10  # first samples: numba warm-up and DDS start
+        return np.array(inner[skip:]) / 1e3, np.array(e2e[skip:]) / 1e3
+    finally:
+        rclpy.try_shutdown(context=ctx)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("data_root", nargs="?", type=Path,
+                    default=Path(__file__).resolve().parents[2] / "shared" / "data" / "ese650")
+    ap.add_argument("--set", type=int, default=1)
+    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--latency-seconds", type=float, default=20.0)
+    a = ap.parse_args()
+    msgs = _messages(a.data_root, a.set)
+    # Warm up (numba JIT, type support imports).
+    bench_pipeline(a.data_root, a.set, max_samples=300)
+    print(f"set {a.set}: {len(msgs)} Imu messages, rate 0, one process, "
+          f"SingleThreadedExecutor; best of {a.repeat}")
+    relay, imu_only, full, full_all = [], [], [], []
+    for _ in range(a.repeat):
+        relay.append(bench_relay(msgs))
+        imu_only.append(bench_pipeline(a.data_root, a.set, ground_truth=False,
+                                       publish_clock=False)[0])
+        r, _, r_all = bench_pipeline(a.data_root, a.set)
+        full.append(r)
+        full_all.append(r_all)
+    b = max(relay)
+    print(f"  bare relay source→relay→sink:               {b:7.0f} Imu msgs/s")
+    print(f"  player→ukf→sink (imu only, no /clock, gt):  {max(imu_only):7.0f} Imu msgs/s "
+          f"= {max(imu_only) / b:.2f}× relay")
+    print(f"  player→ukf→sink (defaults: + /clock + gt):  {max(full):7.0f} Imu msgs/s "
+          f"= {max(full) / b:.2f}× relay  ({max(full_all):.0f} player msgs/s in all)")
+    inner, e2e = bench_latency(msgs, a.latency_seconds)
+    print(f"ukf node latency at 100 Hz over {inner.size} samples:")
+    print(f"  in node (callback entry → outputs published): p50 {np.percentile(inner, 50):6.1f}"
+          f" µs  p99 {np.percentile(inner, 99):6.1f} µs  max {inner.max():6.1f} µs")
+    print(f"  end to end (source publish → orientation received): p50 "
+          f"{np.percentile(e2e, 50):6.1f} µs  p99 {np.percentile(e2e, 99):6.1f} µs  max "
+          f"{e2e.max():6.1f} µs")
+
+
+if __name__ == "__main__":
+    main()

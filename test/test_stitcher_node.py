@@ -233,6 +233,11 @@ def test_every_nth_frame_and_bgr_input(ros_context, ns, tmp_path):
         spin_until(ex, future.done, what="the save service")
         assert not future.result().success and "output_path" in future.result().message
         assert c["panoramas_published"] == 0  # publish_rate 0: never
+        # Pairing parameters change at run time; the geometry is read-only.
+        assert stitcher.set_parameters([Parameter("max_wait", value=2.5)])[0].successful
+        assert stitcher.max_wait == 2.5
+        assert not stitcher.set_parameters([Parameter("canvas_width", value=720)])[0].successful
+        assert not stitcher.set_parameters([Parameter("max_pending", value=0)])[0].successful
     finally:
         ex.shutdown()
         feeder.node.destroy_node()

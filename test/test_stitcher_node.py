@@ -319,6 +319,7 @@ def test_console_script_writes_the_png_and_exits_quietly_on_ctrl_c(ros_context, 
     assert proc.returncode == 0, stderr
     assert "Traceback" not in stderr + stdout
     assert "stitched 1 of 1 frames" in stderr + stdout
+    assert f"wrote {out.resolve()}" in stderr + stdout
     png = cv2.imread(str(out))
     assert png is not None and png.shape == (H, W, 3)
     np.testing.assert_array_equal(png[..., ::-1], image_to_rgb(feeder.panoramas[-1]))

@@ -374,18 +374,23 @@ class StitcherNode(Node):
                 + (f"; not stitched: {dropped}" if dropped else ""))
 
     def destroy_node(self) -> None:
-        """Write the PNG (if a frame was stitched and ``output_path`` is set), then destroy."""
+        """Write the PNG (if a frame was stitched and ``output_path`` is set), then destroy.
+
+        The outcome is logged after the node is gone: after Ctrl-C the context is already
+        shut down and a live node's logger would fail to publish to ``/rosout``."""
+        note = None
         if not self._destroyed:
             self._destroyed = True
             self.counters["frames_pending_at_exit"] += len(self._pending)
             self._pending.clear()
             if self.output_path and self.counters["frames_stitched"]:
                 try:
-                    path = self.save()
-                    self.get_logger().info(f"wrote {path}")
+                    note = (self.get_logger().info, f"wrote {self.save()}")
                 except (NodeError, OSError) as exc:
-                    self.get_logger().error(f"could not write the panorama: {exc}")
+                    note = (self.get_logger().error, f"could not write the panorama: {exc}")
         super().destroy_node()
+        if note is not None:
+            note[0](note[1])
 
 
 def main(args=None) -> int:

@@ -118,7 +118,10 @@ def ns():
 
 def test_stitcher_pairs_frames_with_orientations_and_publishes_the_panorama(
         ros_context, ns, tmp_path):
-    stitcher = make_stitcher(ros_context, ns, tmp_path, max_wait=1.0, max_pending=3)
+    # use_sim_time with no /clock: pairing uses stamps only, and the panorama is still
+    # published (its timer is steady wall-clock time; a sim-time timer would never fire).
+    stitcher = make_stitcher(ros_context, ns, tmp_path, max_wait=1.0, max_pending=3,
+                             use_sim_time=True)
     feeder = Feeder(ros_context, ns)
     ex = SingleThreadedExecutor(context=ros_context)
     ex.add_node(stitcher)

@@ -6,8 +6,8 @@ Topics (relative names, so namespaces and remapping apply):
   and ``orientation`` (``geometry_msgs/QuaternionStamped``, body→world, message order
   ``x, y, z, w``);
 * publishes ``panorama`` (``sensor_msgs/Image`` rgb8, reliable + transient local, depth 1:
-  a late subscriber still gets the latest panorama) every ``1 / publish_rate`` seconds when
-  it changed;
+  a late subscriber still gets the latest panorama) every ``1 / publish_rate`` seconds of
+  wall-clock (steady) time when it changed;
 * service ``~/save`` (``std_srvs/Trigger``): writes the panorama PNG to ``output_path``;
   the response message names the file. The same file is written when the node is
   destroyed (at shutdown) if at least one frame was stitched.
@@ -30,6 +30,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 from geometry_msgs.msg import QuaternionStamped
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Image
@@ -127,7 +128,10 @@ class StitcherNode(Node):
         self.create_service(Trigger, "~/save", self._on_save)
         self._timer = None
         if p["publish_rate"] > 0.0:
-            self._timer = self.create_timer(1.0 / p["publish_rate"], self.publish_panorama)
+            # Wall-clock (steady) pacing: a display output must not flood the topic when a
+            # replay with use_sim_time runs many times faster than real time.
+            self._timer = self.create_timer(1.0 / p["publish_rate"], self.publish_panorama,
+                                            clock=Clock(clock_type=ClockType.STEADY_TIME))
         c = self.camera
         self.get_logger().info(
             f"stitching {c.width}x{c.height} frames (fx={c.fx:.1f} fy={c.fy:.1f} "
@@ -181,8 +185,9 @@ class StitcherNode(Node):
                                        "frame (1 = all).", lo=1, hi=10000),
             "output_path": declare(n, "output_path", "panorama.png", "PNG written by ~/save "
                                    "and at shutdown; empty = none."),
-            "publish_rate": declare(n, "publish_rate", 1.0, "Rate (Hz, node clock) of "
-                                    "publishing the panorama when it changed; 0 = never.",
+            "publish_rate": declare(n, "publish_rate", 1.0, "Rate (Hz of wall-clock time, "
+                                    "even with use_sim_time) of publishing the panorama "
+                                    "when it changed; 0 = never.",
                                     lo=0.0, hi=100.0, read_only=True),
             "max_wait": declare(n, "max_wait", 0.5, "How long (s of stamp time) a frame "
                                 "waits for the orientation estimate after its stamp.",

@@ -12,10 +12,11 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from ..core.errors import UkfOrientationError
 
-__all__ = ["declare", "run_node", "NodeError", "parameter_error_text"]
+__all__ = ["declare", "run_node", "NodeError", "parameter_error_text", "qos_profile"]
 
 
 class NodeError(UkfOrientationError):
@@ -37,6 +38,20 @@ def declare(node: Node, name: str, default, description: str, *, lo=None, hi=Non
             d.floating_point_range = [FloatingPointRange(from_value=float(lo),
                                                          to_value=float(hi), step=0.0)]
     return node.declare_parameter(name, default, d).value
+
+
+def qos_profile(depth: int, reliable: bool = True) -> QoSProfile:
+    """VOLATILE QoS, RELIABLE (or BEST_EFFORT); ``depth`` 0 means KEEP_ALL.
+
+    KEEP_ALL + RELIABLE is what makes a rate-0 replay lossless even across processes: the
+    reader queues what its callback has not taken yet (memory grows only while a consumer
+    lags) instead of overwriting the oldest sample as KEEP_LAST does."""
+    if depth <= 0:
+        history = dict(history=HistoryPolicy.KEEP_ALL)
+    else:
+        history = dict(history=HistoryPolicy.KEEP_LAST, depth=int(depth))
+    return QoSProfile(**history, reliability=(ReliabilityPolicy.RELIABLE if reliable
+                                             else ReliabilityPolicy.BEST_EFFORT))
 
 
 def parameter_error_text(exc: BaseException) -> str:
@@ -77,8 +92,9 @@ def run_node(factory: Callable[[], Node], args=None, *, name: str) -> int:
     finally:
         if node is not None:
             summary = getattr(node, "summary", None)
-            if summary is not None:
-                node.get_logger().info(summary())
+            text = summary() if summary is not None else None
             node.destroy_node()
+            if text:  # after destroy_node: the context may be gone, so not via /rosout
+                logger.info(text)
         rclpy.try_shutdown()
     return code

@@ -16,13 +16,13 @@ Publishes, merged in time order and stamped with the recording's own ``ts``:
 Pacing uses the steady wall clock (never ROS time, so ``use_sim_time`` on the player itself
 changes nothing). ``rate`` 0 publishes one message per executor turn after its subscribers
 are matched: in one process with one executor that alternates with the subscribers'
-callbacks, so nothing queues up; across processes the subscribers' reliable history
-(``qos_depth``) absorbs the difference. Parameters: ``docs/nodes.md``.
+callbacks, so nothing queues up; across processes the subscribers' RELIABLE KEEP_ALL
+queues absorb the difference (``qos_depth`` 0, the default of these nodes).
+Parameters: ``docs/nodes.md``.
 """
 from __future__ import annotations
 
 import array
-import math
 import time
 from pathlib import Path
 
@@ -31,7 +31,6 @@ import rclpy.node
 from geometry_msgs.msg import QuaternionStamped
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
-from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.task import Future
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import Image, Imu
@@ -40,7 +39,7 @@ from ..conversions.imu import NO_DATA, diagonal_covariance, quaternion_to_msg
 from ..conversions.stamp import NS_PER_S, nanoseconds_to_stamp, seconds_to_nanoseconds
 from ..core.calibration import Calibration
 from ..core.datasets import get_set, load_camera, load_imu, load_vicon
-from ._common import NodeError, declare, run_node
+from ._common import NodeError, declare, qos_profile, run_node
 
 __all__ = ["PlayerNode", "main", "PLAYER_PARAMETERS", "TOPICS"]
 
@@ -83,9 +82,10 @@ PLAYER_PARAMETERS = {
     "linear_acceleration_covariance": ([_ACCEL_VAR] * 3, "diagonal of the accelerometer "
                                        "covariance, (m/s²)², body x, y, z", None),
     "publish_clock": (True, "publish /clock from the recording time", None),
-    "qos_depth": (1000, "history depth of imu/data_raw, ground_truth/orientation and /clock "
-                  "(all RELIABLE)", (1, 100000)),
-    "image_qos_depth": (5, "history depth of camera/image_raw (RELIABLE)", (1, 1000)),
+    "qos_depth": (0, "history depth of imu/data_raw, ground_truth/orientation and /clock "
+                  "(all RELIABLE); 0: KEEP_ALL", (0, 100000)),
+    "image_qos_depth": (0, "history depth of camera/image_raw (RELIABLE); 0: KEEP_ALL",
+                        (0, 1000)),
     "wait_for_subscribers": (-1, "wait until imu/data_raw has this many matched subscribers "
                              "before starting; -1: 1 when rate is 0, else 0", (-1, 1000)),
     "wait_timeout": (10.0, "give up waiting for subscribers after this many seconds and "
@@ -113,16 +113,13 @@ class PlayerNode(rclpy.node.Node):
         self.exit_code = 0
         self._load(p)
 
-        reliable = ReliabilityPolicy.RELIABLE
-        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=int(p["qos_depth"]),
-                         reliability=reliable)
+        qos = qos_profile(int(p["qos_depth"]))
         self._pub_imu = self.create_publisher(Imu, TOPICS["imu"], qos)
         self._pub_cam = self._pub_gt = self._pub_clock = None
         if self._cam is not None:
             self._pub_cam = self.create_publisher(
                 Image, TOPICS["camera"],
-                QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=int(p["image_qos_depth"]),
-                           reliability=reliable))
+                qos_profile(int(p["image_qos_depth"])))
         if self._gt is not None:
             self._pub_gt = self.create_publisher(QuaternionStamped, TOPICS["ground_truth"], qos)
         if p["publish_clock"]:

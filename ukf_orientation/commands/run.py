@@ -1,0 +1,271 @@
+"""``ukf-orientation run``: the whole pipeline on one recorded set.
+
+``ukf-orientation run DATA_ROOT --set N [--rate R] --out DIR [--processes]`` starts the
+``player``, ``ukf`` (and, when the set has camera frames and the stitcher is installed,
+``stitcher``) nodes and records the ``orientation`` topic into ``DIR/orientation.csv``
+(columns ``stamp,qx,qy,qz,qw``, as ``estimate`` writes them); the stitcher writes
+``DIR/panorama.png``. It exits when the player has replayed the set and every estimate is
+recorded.
+
+By default everything runs in this process on one ``SingleThreadedExecutor`` (at rate 0
+the player then alternates with the filter and nothing queues up). ``--processes`` starts
+the console scripts as separate processes that talk over DDS (discovery limited to this
+machine); only the recorder stays in this process.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+__all__ = ["add_parser", "run"]
+
+
+def add_parser(subparsers) -> argparse.ArgumentParser:
+    p = subparsers.add_parser(
+        "run", help="replay a set through the ROS 2 nodes and record the orientation",
+        description=__doc__.split("\n\n")[1], formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("data_root", type=Path, help="data root (imu/, vicon/, cam/ folders)")
+    p.add_argument("--set", type=int, default=1, metavar="N", help="set number (default 1)")
+    p.add_argument("--rate", type=float, default=0.0, metavar="R",
+                   help="replay speed: 1 real time, 0 as fast as the nodes take it (default)")
+    p.add_argument("--out", type=Path, required=True, metavar="DIR",
+                   help="output folder for orientation.csv (and panorama.png)")
+    p.add_argument("--processes", action="store_true",
+                   help="run the nodes as separate processes over DDS instead of one executor")
+    p.add_argument("--max-samples", type=int, default=0, metavar="K",
+                   help="replay only the first K IMU samples (default: all)")
+    p.add_argument("--params-file", type=Path, default=None, metavar="YAML",
+                   help="ROS 2 parameters file for the nodes (e.g. config/ukf.yaml)")
+    p.add_argument("--timeout", type=float, default=3600.0, metavar="S",
+                   help="give up after S seconds (default 3600)")
+    p.set_defaults(func=run)
+    return p
+
+
+def _error(text: str) -> int:
+    print(f"ukf-orientation run: error: {text}", file=sys.stderr)
+    return 1
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..core.datasets import get_set
+    from ..core.errors import UkfOrientationError
+
+    if args.rate < 0:
+        return _error(f"--rate must be >= 0, got {args.rate:g}")
+    if args.max_samples < 0:
+        return _error(f"--max-samples must be >= 0, got {args.max_samples}")
+    if args.params_file is not None and not args.params_file.is_file():
+        return _error(f"{args.params_file}: no such parameters file")
+    try:
+        dataset = get_set(args.data_root, args.set)
+    except UkfOrientationError as exc:
+        return _error(str(exc))
+    try:
+        args.out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        return _error(f"{args.out}: cannot create the output folder ({exc.strerror})")
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"   # hard rule, also for children
+    with_camera = dataset.has_camera and _stitcher_class() is not None
+    if args.processes:
+        return _run_processes(args, dataset.root.resolve(), with_camera)
+    return _run_in_process(args, dataset.root.resolve(), with_camera)
+
+
+def _stitcher_class():
+    try:
+        from ..nodes.stitcher_node import StitcherNode
+    except ImportError:
+        return None
+    return StitcherNode
+
+
+def _player_parameters(args, root: Path) -> dict:
+    return {"data_root": str(root), "set": int(args.set), "rate": float(args.rate),
+            "max_samples": int(args.max_samples), "wait_for_subscribers": 1}
+
+
+def _spin_until(executor, condition, timeout: float, step: float = 0.05) -> bool:
+    end = time.monotonic() + timeout
+    while not condition():
+        if time.monotonic() > end:
+            return False
+        executor.spin_once(timeout_sec=step)
+    return True
+
+
+def _report(out: Path, recorder, with_camera: bool) -> None:
+    print(f"wrote {recorder.count} orientations to {recorder.path}")
+    png = out / "panorama.png"
+    if with_camera:
+        print(f"panorama: {png}" if png.is_file() else "no panorama written")
+
+
+# ---- one process, one executor -----------------------------------------------------------
+def _run_in_process(args, root: Path, with_camera: bool) -> int:
+    import rclpy
+    import rclpy.context
+    from rclpy.exceptions import ParameterException
+    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    from rclpy.parameter import Parameter
+
+    from ..core.errors import UkfOrientationError
+    from ..nodes.player_node import PlayerNode
+    from ..nodes.recorder_node import OrientationRecorder
+    from ..nodes.ukf_node import UkfNode
+
+    ros_args = ["--ros-args", "--params-file", str(args.params_file)] if args.params_file else []
+    ctx = rclpy.context.Context()
+    rclpy.init(args=["ukf-orientation", *ros_args], context=ctx)
+    nodes = []
+    executor = SingleThreadedExecutor(context=ctx)
+    deadline = time.monotonic() + args.timeout
+    try:
+        recorder = OrientationRecorder(args.out / "orientation.csv", context=ctx)
+        ukf = UkfNode(context=ctx)
+        nodes += [recorder, ukf]
+        if with_camera:
+            stitcher = _stitcher_class()(context=ctx, parameter_overrides=[
+                Parameter("output_path", value=str(args.out / "panorama.png"))])
+            nodes.append(stitcher)
+        for n in nodes:
+            executor.add_node(n)
+        if not _spin_until(executor, lambda: recorder.sub.get_publisher_count() > 0, 10.0):
+            return _error("the recorder did not match the ukf node's publisher")
+        player = PlayerNode(context=ctx, parameter_overrides=[
+            Parameter(k, value=v) for k, v in _player_parameters(args, root).items()])
+        nodes.append(player)
+        executor.add_node(player)
+        executor.spin_until_future_complete(player.finished, max(0.0, deadline - time.monotonic()))
+        if not player.finished.done():
+            return _error(f"timed out after {args.timeout:g} s")
+        n_imu = player.counts["imu/data_raw"]
+        ok = _spin_until(executor, lambda: ukf.received >= n_imu and recorder.count >= ukf.published,
+                         max(1.0, min(30.0, deadline - time.monotonic())))
+        for _ in range(10):      # let the last frames reach the stitcher
+            executor.spin_once(timeout_sec=0.01)
+        for n in nodes:
+            n.get_logger().info(n.summary())
+        if not ok:
+            return _error(f"only {recorder.count} of {n_imu} orientations arrived")
+        recorder.close()
+        _report(args.out, recorder, with_camera)
+        return 0
+    except (UkfOrientationError, ParameterException) as exc:
+        return _error(" ".join(str(exc).split()))
+    except (KeyboardInterrupt, ExternalShutdownException):
+        return 130
+    finally:
+        for n in reversed(nodes):
+            n.destroy_node()        # the stitcher writes its PNG here
+        executor.shutdown()
+        rclpy.try_shutdown(context=ctx)
+
+
+# ---- separate processes over DDS -------------------------------------------------------
+_MODULES = {"player": "player_node", "ukf": "ukf_node", "stitcher": "stitcher_node"}
+
+
+def _command(name: str) -> list[str]:
+    """The console script next to this interpreter (a venv's bin/), else ``python -m``."""
+    script = Path(sys.executable).parent / name
+    if script.is_file() and os.access(script, os.X_OK):
+        return [str(script)]
+    return [sys.executable, "-m", f"ukf_orientation.nodes.{_MODULES[name]}"]
+
+
+def _ros_args(params: dict, params_file: Path | None) -> list[str]:
+    out = ["--ros-args"]
+    if params_file is not None:
+        out += ["--params-file", str(params_file)]
+    for k, v in params.items():
+        if isinstance(v, str):
+            v = "'" + v.replace("'", "''") + "'"     # a YAML string, whatever it looks like
+        elif isinstance(v, bool):
+            v = "true" if v else "false"
+        out += ["-p", f"{k}:={v!r}" if isinstance(v, float) else f"{k}:={v}"]
+    return out
+
+
+def _stop(proc: subprocess.Popen, timeout: float = 10.0) -> int:
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(timeout)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+    return proc.returncode
+
+
+def _run_processes(args, root: Path, with_camera: bool) -> int:
+    import rclpy
+    import rclpy.context
+    from rclpy.executors import SingleThreadedExecutor
+
+    from ..nodes.recorder_node import OrientationRecorder
+
+    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", PYTHONUNBUFFERED="1")
+    ctx = rclpy.context.Context()
+    rclpy.init(args=["ukf-orientation"], context=ctx)
+    executor = SingleThreadedExecutor(context=ctx)
+    recorder = OrientationRecorder(args.out / "orientation.csv", context=ctx)
+    executor.add_node(recorder)
+    procs: dict[str, subprocess.Popen] = {}
+    deadline = time.monotonic() + args.timeout
+    try:
+        procs["ukf"] = subprocess.Popen(_command("ukf") + _ros_args({}, args.params_file),
+                                        env=env)
+        if with_camera:
+            procs["stitcher"] = subprocess.Popen(_command("stitcher") + _ros_args(
+                {"output_path": str((args.out / "panorama.png").resolve())}, args.params_file),
+                env=env)
+
+        def ready() -> bool:
+            return (recorder.sub.get_publisher_count() > 0
+                    and recorder.count_subscribers("/imu/data_raw") > 0
+                    and (not with_camera or recorder.count_subscribers("/camera/image_raw") > 0))
+        if not _spin_until(executor, lambda: ready() or any(p.poll() is not None
+                                                            for p in procs.values()), 60.0):
+            return _error("the ukf/stitcher processes did not come up within 60 s")
+        for name, p in procs.items():
+            if p.poll() is not None:
+                return _error(f"the {name} process exited early (code {p.returncode})")
+        procs["player"] = player = subprocess.Popen(
+            _command("player") + _ros_args(_player_parameters(args, root), args.params_file),
+            env=env)
+        if not _spin_until(executor, lambda: player.poll() is not None,
+                           max(0.0, deadline - time.monotonic())):
+            return _error(f"timed out after {args.timeout:g} s")
+        if player.returncode != 0:
+            return _error(f"the player exited with code {player.returncode}")
+        # The player waited for its messages to be acknowledged; the filter drains its
+        # queue: done once no estimate has arrived for a second.
+        last = [recorder.count, time.monotonic()]
+
+        def quiet() -> bool:
+            if recorder.count != last[0]:
+                last[:] = [recorder.count, time.monotonic()]
+            return time.monotonic() - last[1] > 1.0
+        _spin_until(executor, quiet, 60.0)
+        recorder.get_logger().info(recorder.summary())
+        recorder.close()
+        codes = {name: _stop(p) for name, p in procs.items() if name != "player"}
+        bad = {k: c for k, c in codes.items() if c not in (0, -signal.SIGINT)}
+        if bad:
+            return _error(f"node process(es) failed: {bad}")
+        _report(args.out, recorder, with_camera)
+        return 0
+    except KeyboardInterrupt:
+        return 130
+    finally:
+        for p in procs.values():
+            _stop(p)
+        recorder.destroy_node()
+        executor.shutdown()
+        rclpy.try_shutdown(context=ctx)

@@ -56,8 +56,10 @@ def qos_profile(depth: int, reliable: bool = True) -> QoSProfile:
 
 def parameter_error_text(exc: BaseException) -> str:
     """One line for a parameter exception (rclpy's messages can span lines)."""
-    text = " ".join(str(exc).split())
-    return text or type(exc).__name__
+    text = " ".join(str(exc).split()) or type(exc).__name__
+    if "of type 'INTEGER', expecting type 'DOUBLE'" in text:
+        text += " (write a decimal point, e.g. 1.0)"
+    return text
 
 
 def run_node(factory: Callable[[], Node], args=None, *, name: str) -> int:

@@ -149,6 +149,8 @@ class PlayerNode(rclpy.node.Node):
 
     # ---- loading ------------------------------------------------------------------------
     def _load(self, p: dict) -> None:
+        self._gyro_cov = self._covariance(p, "angular_velocity_covariance")
+        self._accel_cov = self._covariance(p, "linear_acceleration_covariance")
         if p["imu_file"]:
             imu_path = Path(p["imu_file"])
             cam_path = Path(p["cam_file"]) if p["cam_file"] else None
@@ -172,8 +174,6 @@ class PlayerNode(rclpy.node.Node):
         self.calibration = cal
         accel, gyro, frozen = cal.apply(imu.counts)
         self.source = str(imu_path)
-        self._gyro_cov = self._covariance(p, "angular_velocity_covariance")
-        self._accel_cov = self._covariance(p, "linear_acceleration_covariance")
 
         t0 = imu.ts[0] + float(p["start"])
         keep = imu.ts >= t0

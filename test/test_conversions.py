@@ -1,0 +1,106 @@
+"""Message ↔ numpy conversions: stamps (exact), quaternions (x, y, z, w order), Imu."""
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from ukf_orientation.conversions.imu import (
+    NO_DATA, diagonal_covariance, imu_message, parse_imu, quaternion_from_msg,
+    quaternion_stamped, quaternion_to_msg, set_orientation)
+from ukf_orientation.conversions.stamp import (
+    NS_PER_S, clock_message, nanoseconds_to_stamp, seconds_to_nanoseconds, seconds_to_stamp,
+    stamp_to_nanoseconds, stamp_to_seconds)
+from ukf_orientation.core import quaternion as quat
+
+
+@given(st.integers(min_value=0, max_value=(2 ** 31 - 1) * NS_PER_S + NS_PER_S - 1))
+def test_nanoseconds_round_trip_is_exact(ns):
+    s = nanoseconds_to_stamp(ns)
+    assert 0 <= s.nanosec < NS_PER_S
+    assert stamp_to_nanoseconds(s) == ns
+
+
+@settings(max_examples=500)
+@given(st.floats(min_value=2.0 ** 25, max_value=2.0 ** 31 - 1, allow_nan=False))
+def test_unix_time_seconds_round_trip_bit_for_bit(t):
+    assert stamp_to_seconds(seconds_to_stamp(t)) == t
+
+
+@given(st.floats(min_value=0.0, max_value=1e6, allow_nan=False))
+def test_small_seconds_round_trip_within_half_a_nanosecond(t):
+    assert abs(stamp_to_seconds(seconds_to_stamp(t)) - t) <= 0.5e-9 + 1e-16 * t
+
+
+def test_real_recording_stamps_round_trip_exactly(data_root):
+    from ukf_orientation.core.datasets import get_set
+
+    ts = get_set(data_root, 1).imu().ts
+    back = np.array([stamp_to_seconds(seconds_to_stamp(t)) for t in ts])
+    np.testing.assert_array_equal(back, ts)
+    # Differences (the filter's dt) are therefore identical too.
+    np.testing.assert_array_equal(np.diff(back), np.diff(ts))
+
+
+def test_stamp_edge_cases():
+    s = seconds_to_stamp(1.9999999999)          # rounds up into the next second
+    assert (s.sec, s.nanosec) == (2, 0)
+    assert seconds_to_nanoseconds(0.5) == NS_PER_S // 2
+    for bad in (float("nan"), float("inf")):
+        with pytest.raises(ValueError):
+            seconds_to_stamp(bad)
+    with pytest.raises(ValueError):
+        seconds_to_stamp(-1.0)
+    with pytest.raises(ValueError):
+        nanoseconds_to_stamp(2 ** 31 * NS_PER_S)
+    c = clock_message(1_296_636_783_735_697_000)
+    assert (c.clock.sec, c.clock.nanosec) == (1_296_636_783, 735_697_000)
+
+
+def test_quaternion_message_order_is_xyzw():
+    q = quat.normalize(np.array([0.9, 0.1, -0.2, 0.3]))     # (w, x, y, z)
+    m = quaternion_to_msg(q)
+    assert (m.x, m.y, m.z, m.w) == tuple(q[[1, 2, 3, 0]])
+    np.testing.assert_array_equal(quaternion_from_msg(m), q)
+    np.testing.assert_array_equal(quat.to_xyzw(q), [m.x, m.y, m.z, m.w])
+    qs = quaternion_stamped(1_500_000_001, "odom", q)
+    assert qs.header.frame_id == "odom"
+    assert (qs.header.stamp.sec, qs.header.stamp.nanosec) == (1, 500_000_001)
+
+
+def test_imu_round_trip_and_covariances():
+    ns = seconds_to_nanoseconds(1296636783.735697)
+    acc, gyr = [0.1, -0.2, 9.81], [0.01, 0.02, -0.03]
+    m = imu_message(ns, "imu_link", acc, gyr, accel_cov=diagonal_covariance([1, 2, 3]),
+                    gyro_cov=diagonal_covariance([4, 5, 6]))
+    assert m.header.frame_id == "imu_link"
+    assert m.orientation_covariance[0] == NO_DATA
+    np.testing.assert_array_equal(m.linear_acceleration_covariance.reshape(3, 3),
+                                  np.diag([1.0, 2, 3]))
+    np.testing.assert_array_equal(m.angular_velocity_covariance.reshape(3, 3),
+                                  np.diag([4.0, 5, 6]))
+    s = parse_imu(m)
+    assert s.stamp == 1296636783.735697
+    assert s.accel == tuple(acc) and s.gyro == tuple(gyr) and s.gyro_valid
+
+
+def test_frozen_gyro_is_marked_but_keeps_its_values():
+    m = imu_message(0, "imu_link", [0, 0, 9.8], [0.15, 0.15, 0.2],
+                    accel_cov=diagonal_covariance([1, 1, 1]),
+                    gyro_cov=diagonal_covariance([1, 1, 1]), gyro_valid=False)
+    assert m.angular_velocity_covariance[0] == -1.0
+    s = parse_imu(m)
+    assert not s.gyro_valid
+    assert s.gyro == (0.15, 0.15, 0.2)
+
+
+def test_set_orientation_is_row_major():
+    m = imu_message(0, "imu_link", [0, 0, 9.8], [0, 0, 0],
+                    accel_cov=np.zeros(9), gyro_cov=np.zeros(9))
+    C = np.arange(9.0).reshape(3, 3)
+    q = quat.from_euler([0.1, 0.2, 0.3])
+    set_orientation(m, q, C)
+    assert m.orientation_covariance[1] == C[0, 1] and m.orientation_covariance[3] == C[1, 0]
+    np.testing.assert_array_equal(quaternion_from_msg(m.orientation), q)
+    assert math.isclose(m.orientation.w, q[0])

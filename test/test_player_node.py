@@ -1,0 +1,161 @@
+"""The player node: exact replay of a real slice, camera frames, pacing, loop, errors."""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+from geometry_msgs.msg import QuaternionStamped
+from rclpy.parameter import Parameter
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import Image, Imu
+
+from ros_helpers import ros, spin_until, stamp_s  # noqa: F401 (fixture)
+from ukf_orientation.conversions.imu import quaternion_from_msg
+from ukf_orientation.core.calibration import Calibration
+from ukf_orientation.core.datasets import get_set
+from ukf_orientation.nodes._common import qos_profile
+from ukf_orientation.nodes.player_node import PlayerNode
+from ukf_orientation.nodes.player_node import main as player_main
+
+
+class Sink:
+    """Records every topic the player publishes (in the test's namespace)."""
+
+    def __init__(self, ros):
+        self.node = ros.node("test_sink")
+        self.msgs = {"imu": [], "gt": [], "clock": [], "cam": []}
+        self.subs = []
+        for kind, typ, topic in (("imu", Imu, "imu/data_raw"),
+                                 ("gt", QuaternionStamped, "ground_truth/orientation"),
+                                 ("clock", Clock, "/clock"), ("cam", Image, "camera/image_raw")):
+            self.subs.append(self.node.create_subscription(typ, topic, self.msgs[kind].append,
+                                                           qos_profile(0)))
+
+    def has(self, counts: dict) -> bool:
+        return all(len(self.msgs[k]) >= counts[t] for k, t in (
+            ("imu", "imu/data_raw"), ("gt", "ground_truth/orientation"),
+            ("clock", "/clock"), ("cam", "camera/image_raw")))
+
+
+def play(ros, timeout=30.0, **params):
+    sink = Sink(ros)
+    player = ros.add(PlayerNode, parameter_overrides=[
+        Parameter(k, value=v) for k, v in params.items()])
+    t0 = time.monotonic()
+    ros.executor.spin_until_future_complete(player.finished, timeout_sec=timeout)
+    wall = time.monotonic() - t0
+    assert player.finished.done()
+    assert ros.spin_until(lambda: sink.has(player.counts), 5.0)
+    return player, sink, wall
+
+
+@pytest.fixture(scope="module")
+def set1(data_root):
+    s = get_set(data_root, 1)
+    imu = s.imu()
+    cal = Calibration.from_rest(imu.counts, imu.ts)
+    return s, imu, cal.apply(imu.counts), s.vicon()
+
+
+def test_replays_a_real_slice_exactly(ros, data_root, set1):
+    s, imu, (accel, gyro, frozen), vicon = set1
+    player, sink, _ = play(ros, data_root=str(data_root), set=1, rate=0.0,
+                           start=8.4, max_samples=300,
+                           angular_velocity_covariance=[1e-4, 2e-4, 3e-4])
+    idx = np.flatnonzero(imu.ts >= imu.ts[0] + 8.4)[:300]
+    assert frozen[idx].sum() > 50                     # the slice holds frozen-gyro samples
+    msgs = sink.msgs["imu"]
+    assert len(msgs) == 300 == player.counts["imu/data_raw"]
+    np.testing.assert_array_equal([stamp_s(m.header.stamp) for m in msgs], imu.ts[idx])
+    got_a = np.array([[m.linear_acceleration.x, m.linear_acceleration.y,
+                       m.linear_acceleration.z] for m in msgs])
+    got_g = np.array([[m.angular_velocity.x, m.angular_velocity.y, m.angular_velocity.z]
+                      for m in msgs])
+    np.testing.assert_array_equal(got_a, accel[idx])
+    np.testing.assert_array_equal(got_g, gyro[idx])     # frozen samples too: as recorded
+    for m, fz in zip(msgs, frozen[idx]):
+        assert m.header.frame_id == "imu_link"
+        assert m.orientation_covariance[0] == -1.0
+        cov = m.angular_velocity_covariance
+        if fz:
+            assert cov[0] == -1.0
+        else:
+            np.testing.assert_array_equal(cov.reshape(3, 3), np.diag([1e-4, 2e-4, 3e-4]))
+    # Ground truth: every Vicon sample inside the slice, unchanged, in the Vicon frame.
+    sel = (vicon.ts >= imu.ts[idx[0]]) & (vicon.ts <= imu.ts[idx[-1]])
+    gt = sink.msgs["gt"]
+    assert len(gt) == sel.sum() == player.counts["ground_truth/orientation"]
+    np.testing.assert_array_equal([stamp_s(m.header.stamp) for m in gt], vicon.ts[sel])
+    np.testing.assert_array_equal([quaternion_from_msg(m.quaternion) for m in gt],
+                                  vicon.quats[sel])
+    assert gt[0].header.frame_id == "vicon"
+    # /clock: recording time, never going back, ending at the last stamp.
+    clock = [stamp_s(m.clock) for m in sink.msgs["clock"]]
+    assert np.all(np.diff(clock) > 0)
+    assert clock[-1] == imu.ts[idx[-1]]
+    assert "imu/data_raw 300" in player.summary()
+
+
+def test_camera_frames_are_published_lazily_as_rgb8(ros, data_root, set1, tmp_path):
+    import scipy.io
+
+    s, imu, _, _ = set1
+    rng = np.random.default_rng(0)
+    frames = rng.integers(0, 256, (4, 6, 3, 5), dtype=np.uint8)      # H×W×3×K
+    cam_ts = imu.ts[[10, 30, 50, 70, 400]]                              # the last one is past
+    scipy.io.savemat(tmp_path / "cam1.mat", {"cam": frames, "ts": cam_ts[None, :]})
+    player, sink, _ = play(ros, imu_file=str(s.imu_path),
+                           cam_file=str(tmp_path / "cam1.mat"), rate=0.0, max_samples=100)
+    cams = sink.msgs["cam"]
+    assert len(cams) == 4 == player.counts["camera/image_raw"]
+    for k, m in enumerate(cams):
+        assert (m.height, m.width, m.encoding, m.step) == (4, 6, "rgb8", 18)
+        assert m.header.frame_id == "camera_optical_frame"
+        assert stamp_s(m.header.stamp) == cam_ts[k]
+        np.testing.assert_array_equal(
+            np.frombuffer(bytes(m.data), np.uint8).reshape(4, 6, 3), frames[..., k])
+    assert sink.msgs["gt"] == []                           # no vicon_file given
+
+
+def test_rate_paces_against_the_wall_clock(ros, data_root):
+    _, _, wall1 = play(ros, data_root=str(data_root), set=1, rate=1.0, duration=0.6,
+                       ground_truth=False)
+    _, _, wall5 = play(ros, data_root=str(data_root), set=1, rate=5.0, duration=1.0,
+                       ground_truth=False)
+    assert 0.55 <= wall1 < 5.0, wall1
+    assert 0.18 <= wall5 < 3.0, wall5
+
+
+def test_loop_starts_again_with_the_same_stamps(ros, data_root):
+    sink = Sink(ros)
+    player = ros.add(PlayerNode, parameter_overrides=[
+        Parameter("data_root", value=str(data_root)), Parameter("rate", value=0.0),
+        Parameter("max_samples", value=20), Parameter("loop", value=True)])
+    assert ros.spin_until(lambda: len(sink.msgs["imu"]) >= 50, 10.0)
+    ts = [stamp_s(m.header.stamp) for m in sink.msgs["imu"][:50]]
+    assert ts[20:40] == ts[:20] and ts[40:50] == ts[:10]
+    assert player.loops >= 2 and not player.finished.done()
+
+
+def test_wait_for_subscribers_times_out_and_starts(ros, data_root):
+    player, sink, wall = play(ros, data_root=str(data_root), rate=0.0,
+                              max_samples=10, wait_for_subscribers=3, wait_timeout=0.3)
+    assert wall >= 0.3
+    assert len(sink.msgs["imu"]) == 10
+
+
+@pytest.mark.parametrize("params, expect", [
+    ([], "data_root"),
+    (["-p", "data_root:=/nonexistent/ese650"], "/nonexistent/ese650"),
+    (["-p", "imu_file:=/nonexistent/imuRaw1.mat"], "no such file"),
+    (["-p", "rate:=-1.0"], "rate"),
+    (["-p", "imu_file:=/nonexistent.mat", "-p",
+      "linear_acceleration_covariance:=[1.0, -2.0, 3.0]"], "variances"),
+])
+def test_bad_parameters_exit_1_with_one_error_line(capfd, params, expect):
+    assert player_main(["player", "--ros-args", *params]) == 1
+    out = capfd.readouterr()
+    text = out.out + out.err
+    assert expect in text and "Traceback" not in text
+    assert len([line for line in text.splitlines() if "ERROR" in line]) == 1

@@ -1,0 +1,127 @@
+"""The pipeline end to end: nodes = core on real data, use_sim_time, ``run`` in one process
+and as separate processes (console scripts over DDS on a private domain)."""
+from __future__ import annotations
+
+import os
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from geometry_msgs.msg import QuaternionStamped
+from rclpy.parameter import Parameter
+
+from ros_helpers import ros, run_parser, stamp_s  # noqa: F401 (fixture)
+from ukf_orientation.conversions.imu import quaternion_from_msg
+from ukf_orientation.core.calibration import Calibration
+from ukf_orientation.core.datasets import get_set
+from ukf_orientation.core.ukf import estimate
+from ukf_orientation.nodes._common import qos_profile
+from ukf_orientation.nodes.player_node import PlayerNode
+from ukf_orientation.nodes.ukf_node import UkfNode
+
+PRIVATE_DOMAIN = "62"
+
+
+@pytest.fixture(scope="module")
+def core_estimate(data_root):
+    """What the core's ``estimate`` gives on set 1 with the player's calibration and mask."""
+    imu = get_set(data_root, 1).imu()
+    cal = Calibration.from_rest(imu.counts, imu.ts)
+    a, g, frozen = cal.apply(imu.counts)
+    return imu.ts, estimate(imu.ts, a, g, ~frozen)
+
+
+def test_node_stream_equals_core_estimate_and_loses_nothing(ros, data_root, core_estimate):
+    ts, q_ref = core_estimate
+    got: list[QuaternionStamped] = []
+    sink = ros.node("test_sink")
+    sub = sink.create_subscription(QuaternionStamped, "orientation", got.append, qos_profile(0))
+    ukf = ros.add(UkfNode)
+    assert ros.spin_until(lambda: sub.get_publisher_count() > 0)
+    player = ros.add(PlayerNode, parameter_overrides=[
+        Parameter("data_root", value=str(data_root)), Parameter("set", value=1),
+        Parameter("rate", value=0.0)])
+    ros.executor.spin_until_future_complete(player.finished, timeout_sec=60)
+    assert player.finished.done()
+    assert ros.spin_until(lambda: len(got) >= len(ts), 10.0)
+    assert len(got) == len(ts) == player.counts["imu/data_raw"] == ukf.received
+    np.testing.assert_array_equal([stamp_s(m.header.stamp) for m in got], ts)
+    q = np.array([quaternion_from_msg(m.quaternion) for m in got])
+    assert np.abs(q - q_ref).max() < 1e-9
+    assert ukf.counters()["gyro_missing"] > 0          # the frozen mask reached the filter
+
+
+def test_use_sim_time_follows_the_players_clock(ros, data_root, core_estimate):
+    ts, _ = core_estimate
+    ukf = ros.add(UkfNode, parameter_overrides=[Parameter("use_sim_time", value=True)])
+    # The player itself also runs on sim time here: its pacing uses the steady clock.
+    player = ros.add(PlayerNode, parameter_overrides=[
+        Parameter("data_root", value=str(data_root)), Parameter("rate", value=0.0),
+        Parameter("max_samples", value=200), Parameter("use_sim_time", value=True),
+        Parameter("ground_truth", value=False)])
+    assert ukf.get_clock().now().nanoseconds == 0          # no /clock yet
+    ros.executor.spin_until_future_complete(player.finished, timeout_sec=30)
+    assert player.finished.done()
+    last_ns = int(round(ts[199] * 1e9))
+    assert ros.spin_until(lambda: abs(ukf.get_clock().now().nanoseconds - last_ns) < 1000, 5.0)
+    assert ukf.get_clock().ros_time_is_active
+    assert ukf.received == 200
+
+
+def _read_csv(path: Path) -> np.ndarray:
+    lines = path.read_text().splitlines()
+    assert lines[0] == "stamp,qx,qy,qz,qw"
+    return np.array([[float(v) for v in line.split(",")] for line in lines[1:]])
+
+
+def _check_csv(path: Path, core_estimate, n: int) -> None:
+    ts, q_ref = core_estimate
+    rows = _read_csv(path)
+    assert rows.shape == (n, 5)
+    np.testing.assert_allclose(rows[:, 0], ts[:n], rtol=0, atol=5e-7)       # %.6f
+    q_xyzw = q_ref[:n][:, [1, 2, 3, 0]]
+    assert np.abs(rows[:, 1:] - q_xyzw).max() <= 5.01e-10                  # %.9f rounding
+    assert path.read_text().splitlines()[1].split(",")[0] == f"{ts[0]:.6f}"
+
+
+def test_run_command_in_one_process(data_root, core_estimate, tmp_path, monkeypatch, capsys):
+    monkeypatch.setenv("ROS_DOMAIN_ID", PRIVATE_DOMAIN)
+    args = run_parser().parse_args(["run", str(data_root), "--set", "1", "--out",
+                                    str(tmp_path / "out"), "--max-samples", "1500"])
+    assert args.func(args) == 0
+    _check_csv(tmp_path / "out" / "orientation.csv", core_estimate, 1500)
+    assert "wrote 1500 orientations" in capsys.readouterr().out
+
+
+def test_run_command_errors_are_one_line(data_root, tmp_path, capsys):
+    parser = run_parser()
+    for argv, expect in ((["run", str(tmp_path / "nowhere"), "--out", str(tmp_path)],
+                          "no such data directory"),
+                         (["run", str(data_root), "--set", "99", "--out", str(tmp_path)],
+                          "sets available"),
+                         (["run", str(data_root), "--rate", "-2", "--out", str(tmp_path)],
+                          "--rate")):
+        args = parser.parse_args(argv)
+        assert args.func(args) == 1
+        err = capsys.readouterr().err
+        assert expect in err and len(err.strip().splitlines()) == 1, err
+
+
+def test_run_processes_console_scripts_over_dds(data_root, core_estimate, tmp_path,
+                                               monkeypatch, capfd):
+    """player and ukf as separate processes (the venv's console scripts), recorder here."""
+    bin_dir = Path(sys.executable).parent
+    for name in ("player", "ukf"):
+        if not os.access(bin_dir / name, os.X_OK):
+            pytest.skip(f"console script {bin_dir / name} not installed (make .venv)")
+    monkeypatch.setenv("ROS_DOMAIN_ID", PRIVATE_DOMAIN)
+    args = run_parser().parse_args(["run", str(data_root), "--set", "1", "--out",
+                                    str(tmp_path / "out"), "--max-samples", "1500",
+                                    "--processes", "--timeout", "60"])
+    assert args.func(args) == 0
+    _check_csv(tmp_path / "out" / "orientation.csv", core_estimate, 1500)
+    out = capfd.readouterr()
+    text = out.out + out.err
+    assert "player summary: imu/data_raw 1500" in text          # logged by the player process
+    assert "Traceback" not in text

@@ -64,9 +64,9 @@ def test_use_sim_time_follows_the_players_clock(ros, data_root, core_estimate):
     ros.executor.spin_until_future_complete(player.finished, timeout_sec=30)
     assert player.finished.done()
     last_ns = int(round(ts[199] * 1e9))
+    assert ros.spin_until(lambda: ukf.received == 200, 5.0)
     assert ros.spin_until(lambda: abs(ukf.get_clock().now().nanoseconds - last_ns) < 1000, 5.0)
     assert ukf.get_clock().ros_time_is_active
-    assert ukf.received == 200
 
 
 def _read_csv(path: Path) -> np.ndarray:

@@ -25,10 +25,12 @@ os.environ.setdefault("ROS_DOMAIN_ID", "64")
 import numpy as np  # noqa: E402
 import rclpy  # noqa: E402
 import rclpy.context  # noqa: E402
+import rclpy.node  # noqa: E402
 from geometry_msgs.msg import QuaternionStamped  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
+from rosgraph_msgs.msg import Clock  # noqa: E402
 from sensor_msgs.msg import Imu  # noqa: E402
 
 from ukf_orientation.conversions.imu import diagonal_covariance, imu_message  # noqa: E402
@@ -54,6 +56,18 @@ def _spin_until(ex, cond, timeout):
     end = time.monotonic() + timeout
     while not cond() and time.monotonic() < end:
         ex.spin_once(timeout_sec=0.05)
+
+
+def _close(ctx, scope: dict) -> None:
+    """Destroy the nodes and the executor of one measurement (so that no stale reader of
+    this run stays matched in the next), then shut the context down."""
+    for v in list(scope.values()):
+        if isinstance(v, rclpy.node.Node):
+            v.destroy_node()
+    ex = scope.get("ex")
+    if ex is not None:
+        ex.shutdown()
+    rclpy.try_shutdown(context=ctx)
 
 
 def bench_relay(msgs: list[Imu]) -> float:
@@ -89,11 +103,14 @@ def bench_relay(msgs: list[Imu]) -> float:
         assert got[0] == len(msgs), (got[0], len(msgs))
         return len(msgs) / dt
     finally:
-        rclpy.try_shutdown(context=ctx)
+        _close(ctx, locals())
 
 
-def bench_pipeline(data_root: Path, number: int, **extra) -> tuple[float, int, float]:
-    """(IMU msgs/s, IMU messages, all player messages/s) of player → ukf → sink."""
+def bench_pipeline(data_root: Path, number: int, listen_all: bool = False,
+                   **extra) -> tuple[float, int, float]:
+    """(IMU msgs/s, IMU messages, all player messages/s) of player → ukf → sink; with
+    ``listen_all`` the sink also subscribes /clock and ground_truth/orientation (the
+    player skips topics nobody listens to)."""
     ctx = rclpy.context.Context()
     rclpy.init(context=ctx)
     try:
@@ -106,6 +123,10 @@ def bench_pipeline(data_root: Path, number: int, **extra) -> tuple[float, int, f
         got = [0]
         sink.create_subscription(QuaternionStamped, "orientation",
                                  lambda m: got.__setitem__(0, got[0] + 1), QOS)
+        if listen_all:
+            sink.create_subscription(Clock, "/clock", lambda m: None, QOS)
+            sink.create_subscription(QuaternionStamped, "ground_truth/orientation",
+                                     lambda m: None, QOS)
         ex = SingleThreadedExecutor(context=ctx)
         for n in (player, ukf, sink):
             ex.add_node(n)
@@ -122,7 +143,7 @@ def bench_pipeline(data_root: Path, number: int, **extra) -> tuple[float, int, f
         assert got[0] == n_imu, (got[0], n_imu)
         return n_imu / dt, n_imu, sum(player.counts.values()) / dt
     finally:
-        rclpy.try_shutdown(context=ctx)
+        _close(ctx, locals())
 
 
 def bench_latency(msgs: list[Imu], seconds: float = 10.0) -> tuple[np.ndarray, np.ndarray]:
@@ -168,7 +189,7 @@ def bench_latency(msgs: list[Imu], seconds: float = 10.0) -> tuple[np.ndarray, n
         skip = 10  # first samples: numba warm-up and DDS start
         return np.array(inner[skip:]) / 1e3, np.array(e2e[skip:]) / 1e3
     finally:
-        rclpy.try_shutdown(context=ctx)
+        _close(ctx, locals())
 
 
 def main() -> None:
@@ -184,19 +205,18 @@ def main() -> None:
     bench_pipeline(a.data_root, a.set, max_samples=300)
     print(f"set {a.set}: {len(msgs)} Imu messages, rate 0, one process, "
           f"SingleThreadedExecutor; best of {a.repeat}")
-    relay, imu_only, full, full_all = [], [], [], []
+    relay, plain, full, full_all = [], [], [], []
     for _ in range(a.repeat):
         relay.append(bench_relay(msgs))
-        imu_only.append(bench_pipeline(a.data_root, a.set, ground_truth=False,
-                                       publish_clock=False)[0])
-        r, _, r_all = bench_pipeline(a.data_root, a.set)
+        plain.append(bench_pipeline(a.data_root, a.set)[0])
+        r, _, r_all = bench_pipeline(a.data_root, a.set, listen_all=True)
         full.append(r)
         full_all.append(r_all)
     b = max(relay)
-    print(f"  bare relay source→relay→sink:               {b:7.0f} Imu msgs/s")
-    print(f"  player→ukf→sink (imu only, no /clock, gt):  {max(imu_only):7.0f} Imu msgs/s "
-          f"= {max(imu_only) / b:.2f}× relay")
-    print(f"  player→ukf→sink (defaults: + /clock + gt):  {max(full):7.0f} Imu msgs/s "
+    print(f"  bare relay source→relay→sink:                 {b:7.0f} Imu msgs/s")
+    print(f"  player→ukf→sink (defaults):                   {max(plain):7.0f} Imu msgs/s "
+          f"= {max(plain) / b:.2f}× relay")
+    print(f"  player→ukf→sink, /clock + ground truth heard: {max(full):7.0f} Imu msgs/s "
           f"= {max(full) / b:.2f}× relay  ({max(full_all):.0f} player msgs/s in all)")
     inner, e2e = bench_latency(msgs, a.latency_seconds)
     print(f"ukf node latency at 100 Hz over {inner.size} samples:")

@@ -10,7 +10,7 @@ from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Image, Imu
 
-from ros_helpers import ros, spin_until, stamp_s  # noqa: F401 (fixture)
+from ros_helpers import ros, stamp_s  # noqa: F401 (ros: a fixture)
 from ukf_orientation.conversions.imu import quaternion_from_msg
 from ukf_orientation.core.calibration import Calibration
 from ukf_orientation.core.datasets import get_set
@@ -159,3 +159,13 @@ def test_bad_parameters_exit_1_with_one_error_line(capfd, params, expect):
     text = out.out + out.err
     assert expect in text and "Traceback" not in text
     assert len([line for line in text.splitlines() if "ERROR" in line]) == 1
+
+
+def test_docs_list_every_parameter_of_both_nodes(repo_root):
+    from ukf_orientation.core.ukf_params import PARAMETER_SPECS
+    from ukf_orientation.nodes.player_node import PLAYER_PARAMETERS
+    from ukf_orientation.nodes.ukf_node import NODE_PARAMETERS
+
+    text = (repo_root / "docs" / "nodes.md").read_text()
+    for name in [*PLAYER_PARAMETERS, *PARAMETER_SPECS, *NODE_PARAMETERS]:
+        assert f"| `{name}` |" in text, name

@@ -14,11 +14,11 @@ import pytest
 import rclpy
 import rclpy.context
 from geometry_msgs.msg import QuaternionStamped
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import Imu
 
-from ros_helpers import RosTest, ros, spin_until, stamp_s, unique_namespace  # noqa: F401 (fixture)
+from ros_helpers import (  # noqa: F401 (ros: a fixture)
+    RosTest, ros, spin_until, stamp_s, unique_namespace)
 from ukf_orientation.conversions.imu import diagonal_covariance, imu_message, quaternion_from_msg
 from ukf_orientation.conversions.stamp import seconds_to_nanoseconds
 from ukf_orientation.core import quaternion as quat

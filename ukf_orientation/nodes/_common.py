@@ -16,7 +16,8 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from ..core.errors import UkfOrientationError
 
-__all__ = ["declare", "run_node", "NodeError", "parameter_error_text", "qos_profile"]
+__all__ = ["declare", "run_node", "NodeError", "parameter_error_text", "qos_profile",
+           "PUBLISHER_DEPTH"]
 
 
 class NodeError(UkfOrientationError):
@@ -40,12 +41,18 @@ def declare(node: Node, name: str, default, description: str, *, lo=None, hi=Non
     return node.declare_parameter(name, default, d).value
 
 
+#: KEEP_LAST depth of every publisher of these nodes.
+PUBLISHER_DEPTH = 10000
+
+
 def qos_profile(depth: int, reliable: bool = True) -> QoSProfile:
     """VOLATILE QoS, RELIABLE (or BEST_EFFORT); ``depth`` 0 means KEEP_ALL.
 
-    KEEP_ALL + RELIABLE is what makes a rate-0 replay lossless even across processes: the
-    reader queues what its callback has not taken yet (memory grows only while a consumer
-    lags) instead of overwriting the oldest sample as KEEP_LAST does."""
+    Subscriptions use KEEP_ALL by default: a reader whose callback lags queues what it has
+    not taken yet instead of overwriting the oldest sample (KEEP_LAST). Publishers use
+    KEEP_LAST (:data:`PUBLISHER_DEPTH`, deep: what a KEEP_ALL reader refuses while its
+    queue is full is sent again from there) so that a reader that stops acknowledging can
+    never block them, as a KEEP_ALL writer would."""
     if depth <= 0:
         history = dict(history=HistoryPolicy.KEEP_ALL)
     else:

@@ -13,11 +13,17 @@ Publishes, merged in time order and stamped with the recording's own ``ts``:
 * ``/clock`` (``rosgraph_msgs/Clock``) with the recording time, before each newer stamp, so
   that other nodes can run with ``use_sim_time``.
 
+``imu/data_raw`` is always published; the other three only while they have a matched
+subscriber (a frame nobody wants is not even copied). The summary counts what was sent.
+
 Pacing uses the steady wall clock (never ROS time, so ``use_sim_time`` on the player itself
 changes nothing). ``rate`` 0 publishes one message per executor turn after its subscribers
 are matched: in one process with one executor that alternates with the subscribers'
-callbacks, so nothing queues up; across processes the subscribers' RELIABLE KEEP_ALL
-queues absorb the difference (``qos_depth`` 0, the default of these nodes).
+callbacks, so nothing queues up. Across processes a faster player runs ahead: the
+subscriber's RELIABLE KEEP_ALL queue (the ukf node's default) takes up to 5000 unread
+samples (Fast DDS's default resource limit), and what it refuses beyond that stays in the
+player's KEEP_LAST history (``qos_depth``, 10000) and is sent again, so nothing is lost
+unless a consumer falls behind by more than both together.
 Parameters: ``docs/nodes.md``.
 """
 from __future__ import annotations
@@ -82,10 +88,13 @@ PLAYER_PARAMETERS = {
     "linear_acceleration_covariance": ([_ACCEL_VAR] * 3, "diagonal of the accelerometer "
                                        "covariance, (m/s²)², body x, y, z", None),
     "publish_clock": (True, "publish /clock from the recording time", None),
-    "qos_depth": (0, "history depth of imu/data_raw, ground_truth/orientation and /clock "
-                  "(all RELIABLE); 0: KEEP_ALL", (0, 100000)),
-    "image_qos_depth": (0, "history depth of camera/image_raw (RELIABLE); 0: KEEP_ALL",
-                        (0, 1000)),
+    "qos_depth": (10000, "KEEP_LAST depth of imu/data_raw, ground_truth/orientation and "
+                  "/clock (all RELIABLE): how far a subscriber may fall behind at rate 0, beyond "
+                  "its own queue, without losing a message", (1, 1000000)),
+    "drain_timeout": (60.0, "at the end, wait up to this many seconds for every reliable "
+                      "subscriber to acknowledge the last messages before finishing",
+                      (0.0, 3600.0)),
+    "image_qos_depth": (100, "KEEP_LAST depth of camera/image_raw (RELIABLE)", (1, 1000)),
     "wait_for_subscribers": (-1, "wait until imu/data_raw has this many matched subscribers "
                              "before starting; -1: 1 when rate is 0, else 0", (-1, 1000)),
     "wait_timeout": (10.0, "give up waiting for subscribers after this many seconds and "
@@ -281,7 +290,8 @@ class PlayerNode(rclpy.node.Node):
     def _publish_range(self, i: int, j: int) -> None:
         """Publish events ``i .. j-1``, preceded by one /clock at the newest stamp."""
         ns = self._ns[j - 1]
-        if self._pub_clock is not None and ns > self._last_clock:
+        clock = self._pub_clock
+        if clock is not None and ns > self._last_clock and clock.get_subscription_count():
             nanoseconds_to_stamp(ns, self._clock_msg.clock)
             self._pub_clock.publish(self._clock_msg)
             self._last_clock = ns
@@ -314,12 +324,16 @@ class PlayerNode(rclpy.node.Node):
             self._pub_imu.publish(m)
             self.counts[TOPICS["imu"]] += 1
         elif kind == _VICON:
+            if not self._pub_gt.get_subscription_count():
+                return                  # nobody listens: skip the conversion (not counted)
             m = self._gt_msg
             nanoseconds_to_stamp(ns, m.header.stamp)
             quaternion_to_msg(self._gt[1][j], m.quaternion)
             self._pub_gt.publish(m)
             self.counts[TOPICS["ground_truth"]] += 1
         else:
+            if not self._pub_cam.get_subscription_count():
+                return                  # do not even copy the frame
             _, frames, sel = self._cam
             self._pub_cam.publish(self._image(ns, frames[sel[j]]))
             self.counts[TOPICS["camera"]] += 1
@@ -348,12 +362,32 @@ class PlayerNode(rclpy.node.Node):
             self.get_logger().info(f"end of recording: looping (loop {self.loops})")
             return
         self._timer.cancel()
-        for pub in (self._pub_imu, self._pub_gt, self._pub_cam, self._pub_clock):
-            if pub is not None:
-                pub.wait_for_all_acked(Duration(seconds=2.0))
+        self.destroy_timer(self._timer)
         self.wall_time = time.monotonic() - self._t_play
+        # Finish once every reliable subscriber has acknowledged everything (a consumer in
+        # another process may still be working through its queue), polling so that the
+        # executor keeps serving other nodes meanwhile.
+        self._drain_start = time.monotonic()
+        self._timer = self.create_timer(0.02, self._drain_tick, clock=self._steady)
+
+    def _drain_tick(self) -> None:
+        done = self._wait_for_acks(Duration(nanoseconds=1_000_000))
+        if not done and time.monotonic() - self._drain_start < self.params["drain_timeout"]:
+            return
+        if not done:
+            self.get_logger().warning(
+                f"not every subscriber acknowledged the last messages within "
+                f"{self.params['drain_timeout']:g} s")
+        self._timer.cancel()
         if not self.finished.done():
             self.finished.set_result(True)
+
+    def _wait_for_acks(self, timeout: Duration) -> bool:
+        ok = True
+        for pub in (self._pub_imu, self._pub_gt, self._pub_cam, self._pub_clock):
+            if pub is not None:
+                ok = pub.wait_for_all_acked(timeout) and ok
+        return ok
 
     def summary(self) -> str:
         n = sum(self.counts.values())

@@ -20,7 +20,7 @@ from ..conversions.imu import NO_DATA, quaternion_to_msg, set_orientation
 from ..conversions.stamp import stamp_to_seconds
 from ..core.ukf import OrientationUKF, StepResult
 from ..core.ukf_params import PARAMETER_SPECS, FilterParamError, FilterParams
-from ._common import declare, qos_profile, run_node
+from ._common import PUBLISHER_DEPTH, declare, qos_profile, run_node
 
 __all__ = ["UkfNode", "main", "NODE_PARAMETERS"]
 
@@ -32,9 +32,9 @@ NODE_PARAMETERS = {
                     "(REP 105) by default", None, False),
     "reliable": (True, "subscribe imu/data_raw with RELIABLE QoS (false: BEST_EFFORT); "
                  "reliable keeps a rate-0 replay lossless", None, True),
-    "qos_depth": (0, "history depth of the subscription and both publishers; 0: KEEP_ALL (a "
-                  "lagging filter queues instead of dropping: lossless at rate 0, also across "
-                  "processes)", (0, 100000), True),
+    "qos_depth": (0, "history depth of the imu/data_raw subscription; 0: KEEP_ALL (a lagging "
+                  "filter queues instead of dropping: lossless at rate 0, also across "
+                  "processes); the publishers keep the last 10000", (0, 100000), True),
     "reset_on_time_jump": (1.0, "reset the filter when a stamp goes back by more than this "
                            "many seconds (a bag that loops); smaller steps back are rejected",
                            (0.0, 1.0e9), False),
@@ -71,7 +71,7 @@ class UkfNode(rclpy.node.Node):
 
         depth = int(node_values["qos_depth"])
         sub_qos = qos_profile(depth, reliable=bool(node_values["reliable"]))
-        pub_qos = qos_profile(depth)
+        pub_qos = qos_profile(PUBLISHER_DEPTH)
         self._orientation = QuaternionStamped()
         self._pub_orientation = self.create_publisher(QuaternionStamped, "orientation", pub_qos)
         self._pub_imu = self.create_publisher(Imu, "imu/data", pub_qos)

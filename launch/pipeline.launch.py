@@ -1,0 +1,66 @@
+"""player → ukf (→ stitcher) in a ROS 2 workspace, mirroring ``ukf-orientation run``.
+
+    ros2 launch ukf_orientation pipeline.launch.py data_root:=/path/to/ese650 set:=1 \
+        rate:=1.0 out:=/tmp/ukf_run
+
+Starts the three console scripts as separate processes (like ``run --processes``); the
+ukf node reads ``config/ukf.yaml``; the stitcher (``stitcher:=false`` to leave it out) writes
+``<out>/panorama.png`` when it shuts down. Everything stops when the player has replayed the
+set. Unlike ``run``, nothing records ``orientation`` to CSV here: record the topic with
+``ros2 bag record /orientation`` or use ``ukf-orientation run``. Numbers must be written as
+YAML numbers of the right type (``rate:=1.0``, not ``rate:=1``).
+"""
+import os
+
+from ament_index_python.packages import get_package_share_directory
+from launch import LaunchDescription
+from launch.actions import DeclareLaunchArgument, EmitEvent, RegisterEventHandler
+from launch.conditions import IfCondition
+from launch.event_handlers import OnProcessExit
+from launch.events import Shutdown
+from launch.substitutions import LaunchConfiguration, PathJoinSubstitution
+from launch_ros.actions import Node
+
+
+def generate_launch_description():
+    share = get_package_share_directory('ukf_orientation')
+    data_root = LaunchConfiguration('data_root')
+    set_number = LaunchConfiguration('set')
+    rate = LaunchConfiguration('rate')
+    out = LaunchConfiguration('out')
+    use_sim_time = LaunchConfiguration('use_sim_time')
+
+    player = Node(
+        package='ukf_orientation', executable='player', name='player', output='screen',
+        parameters=[{
+            'data_root': data_root,
+            'set': set_number,
+            'rate': rate,
+            'wait_for_subscribers': 1,
+        }])
+    ukf = Node(
+        package='ukf_orientation', executable='ukf', name='ukf', output='screen',
+        parameters=[os.path.join(share, 'config', 'ukf.yaml'),
+                    {'use_sim_time': use_sim_time}])
+    stitcher = Node(
+        package='ukf_orientation', executable='stitcher', name='stitcher', output='screen',
+        condition=IfCondition(LaunchConfiguration('stitcher')),
+        parameters=[{'output_path': PathJoinSubstitution([out, 'panorama.png']),
+                     'use_sim_time': use_sim_time}])
+
+    return LaunchDescription([
+        DeclareLaunchArgument('data_root', description='ESE 650 data root (imu/, vicon/, cam/)'),
+        DeclareLaunchArgument('set', default_value='1', description='set number'),
+        DeclareLaunchArgument('rate', default_value='1.0',
+                              description='replay speed (1.0 real time, 0.0 as fast as possible)'),
+        DeclareLaunchArgument('out', default_value='.', description='folder for panorama.png'),
+        DeclareLaunchArgument('stitcher', default_value='true', description='start the stitcher'),
+        DeclareLaunchArgument('use_sim_time', default_value='false',
+                              description="ukf and stitcher follow the player's /clock"),
+        # The consumers first, so they are matched when the player starts (it also waits).
+        ukf,
+        stitcher,
+        player,
+        RegisterEventHandler(OnProcessExit(
+            target_action=player, on_exit=[EmitEvent(event=Shutdown(reason='player finished'))])),
+    ])

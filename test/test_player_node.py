@@ -169,3 +169,18 @@ def test_docs_list_every_parameter_of_both_nodes(repo_root):
     text = (repo_root / "docs" / "nodes.md").read_text()
     for name in [*PLAYER_PARAMETERS, *PARAMETER_SPECS, *NODE_PARAMETERS]:
         assert f"| `{name}` |" in text, name
+
+
+def test_calibration_file_is_used(ros, data_root, set1, tmp_path):
+    from dataclasses import replace
+
+    s, imu, _, _ = set1
+    cal = replace(Calibration.datasheet(), gyro_bias=(370.0, 371.0, 372.0), source="test")
+    cal.save(tmp_path / "cal.yaml")
+    player, sink, _ = play(ros, data_root=str(data_root), rate=0.0, max_samples=50,
+                           calibration_file=str(tmp_path / "cal.yaml"))
+    accel, gyro, _ = Calibration.load(tmp_path / "cal.yaml").apply(imu.counts[:50])
+    got = np.array([[m.angular_velocity.x, m.angular_velocity.y, m.angular_velocity.z]
+                    for m in sink.msgs["imu"]])
+    np.testing.assert_array_equal(got, gyro)
+    assert player.calibration.gyro_bias == (370.0, 371.0, 372.0)

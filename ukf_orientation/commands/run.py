@@ -154,6 +154,8 @@ def _run_in_process(args, root: Path, with_camera: bool) -> int:
         if not ok:
             return _error(f"only {recorder.count} of {n_imu} orientations arrived")
         recorder.close()
+        while nodes:                # the stitcher writes its PNG when destroyed
+            nodes.pop().destroy_node()
         _report(args.out, recorder, with_camera)
         return 0
     except (UkfOrientationError, ParameterException) as exc:
@@ -222,9 +224,13 @@ def _run_processes(args, root: Path, with_camera: bool) -> int:
         procs["ukf"] = subprocess.Popen(_command("ukf") + _ros_args({}, args.params_file),
                                         env=env)
         if with_camera:
-            procs["stitcher"] = subprocess.Popen(_command("stitcher") + _ros_args(
-                {"output_path": str((args.out / "panorama.png").resolve())}, args.params_file),
-                env=env)
+            stitcher = {"output_path": str((args.out / "panorama.png").resolve())}
+            if args.rate == 0:
+                # Across processes the player runs ahead of the filter: frames arrive long
+                # before their orientation, so let them wait longer (bounded) than live.
+                stitcher.update(max_wait=30.0, max_pending=1000)
+            procs["stitcher"] = subprocess.Popen(
+                _command("stitcher") + _ros_args(stitcher, args.params_file), env=env)
 
         def ready() -> bool:
             return (recorder.sub.get_publisher_count() > 0

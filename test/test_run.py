@@ -20,7 +20,9 @@ from ukf_orientation.nodes._common import qos_profile
 from ukf_orientation.nodes.player_node import PlayerNode
 from ukf_orientation.nodes.ukf_node import UkfNode
 
-PRIVATE_DOMAIN = "62"
+#: A private DDS domain for the run tests (the run command's nodes live in the root
+#: namespace), varied by process so that two test runs on this machine cannot meet.
+PRIVATE_DOMAIN = str(150 + os.getpid() % 80)
 
 
 @pytest.fixture(scope="module")
@@ -85,10 +87,12 @@ def _check_csv(path: Path, core_estimate, n: int) -> None:
     assert path.read_text().splitlines()[1].split(",")[0] == f"{ts[0]:.6f}"
 
 
-def test_run_command_in_one_process(data_root, core_estimate, tmp_path, monkeypatch, capsys):
+def test_run_command_in_one_process(data_root, core_estimate, tmp_path, monkeypatch, capsys,
+                                   repo_root):
     monkeypatch.setenv("ROS_DOMAIN_ID", PRIVATE_DOMAIN)
     args = run_parser().parse_args(["run", str(data_root), "--set", "1", "--out",
-                                    str(tmp_path / "out"), "--max-samples", "1500"])
+                                    str(tmp_path / "out"), "--max-samples", "1500",
+                                    "--params-file", str(repo_root / "config" / "ukf.yaml")])
     assert args.func(args) == 0
     _check_csv(tmp_path / "out" / "orientation.csv", core_estimate, 1500)
     assert "wrote 1500 orientations" in capsys.readouterr().out

@@ -145,8 +145,9 @@ def _run_in_process(args, root: Path, with_camera: bool) -> int:
         if not player.finished.done():
             return _error(f"timed out after {args.timeout:g} s")
         n_imu = player.counts["imu/data_raw"]
-        ok = _spin_until(executor, lambda: ukf.received >= n_imu and recorder.count >= ukf.published,
-                         max(1.0, min(30.0, deadline - time.monotonic())))
+        ok = _spin_until(
+            executor, lambda: ukf.received >= n_imu and recorder.count >= ukf.published,
+            max(1.0, min(30.0, deadline - time.monotonic())))
         for _ in range(10):      # let the last frames reach the stitcher
             executor.spin_once(timeout_sec=0.01)
         for n in nodes:

@@ -116,6 +116,9 @@ def test_camera_frames_are_published_lazily_as_rgb8(ros, data_root, set1, tmp_pa
         np.testing.assert_array_equal(
             np.frombuffer(bytes(m.data), np.uint8).reshape(4, 6, 3), frames[..., k])
     assert sink.msgs["gt"] == []                           # no vicon_file given
+    # One schedule, merged in time order across the streams (IMU first at equal stamps).
+    assert np.all(np.diff(player._ns) >= 0)
+    assert sorted(set(player._kind)) == [0, 2] and player.total == 104
 
 
 def test_rate_paces_against_the_wall_clock(ros, data_root):

@@ -119,6 +119,17 @@ def test_time_robustness_nan_repeat_gap_and_jump_back(ros):
     assert len(h.orientation) == c["published"] == 13
 
 
+def test_a_short_loop_resets_after_consecutive_rejections(ros):
+    node = ros.add(UkfNode, parameter_overrides=[Parameter("reset_after_rejected", value=5)])
+    h = Harness(ros, node)
+    loop = [imu(T0 + 0.01 * i) for i in range(8)]       # 0.08 s: far below 1 s
+    h.feed(loop + loop, expect_out=8 + 3)
+    c = node.counters()
+    assert c["rejected_dt"] == 5 and c["time_jump_resets"] == 1
+    assert [stamp_s(o.header.stamp) for o in h.orientation[-3:]] == [
+        T0 + 0.05, T0 + 0.06, T0 + 0.07]
+
+
 def test_ros_args_params_file_and_remapping(ros_context, repo_root):
     rclpy.try_shutdown(context=ros_context)
     # A node-scoped "-p ukf:..." and the file's "ukf:" key address the node /ukf, so this

@@ -38,6 +38,9 @@ NODE_PARAMETERS = {
     "reset_on_time_jump": (1.0, "reset the filter when a stamp goes back by more than this "
                            "many seconds (a bag that loops); smaller steps back are rejected",
                            (0.0, 1.0e9), False),
+    "reset_after_rejected": (100, "reset the filter after this many consecutive samples "
+                             "whose stamps do not advance (e.g. a bag shorter than "
+                             "reset_on_time_jump that loops); 0: never", (0, 1000000), False),
     "warn_period": (5.0, "minimum seconds between two warnings of the same kind (throttle)",
                     (0.0, 3600.0), False),
 }
@@ -62,6 +65,8 @@ class UkfNode(rclpy.node.Node):
                                         read_only=read_only)
         self._world_frame = str(node_values["world_frame"])
         self._reset_jump = float(node_values["reset_on_time_jump"])
+        self._reset_after = int(node_values["reset_after_rejected"])
+        self._rejected_in_a_row = 0
         self._warn_period = float(node_values["warn_period"])
 
         self.ukf = OrientationUKF(self._filter_params)
@@ -93,15 +98,19 @@ class UkfNode(rclpy.node.Node):
         ukf = self.ukf
         last = ukf.stamp
         if last is not None and t < last - self._reset_jump:
-            self.time_jump_resets += 1
-            self.get_logger().warning(
-                f"time jumped back by {last - t:.3f} s (> reset_on_time_jump "
-                f"{self._reset_jump:g} s): filter reset")
-            ukf.reset()
+            self._time_jump_reset(f"time jumped back by {last - t:.3f} s (> reset_on_time_jump "
+                                  f"{self._reset_jump:g} s)")
+        elif (self._reset_after and self._rejected_in_a_row >= self._reset_after
+              and t <= last):
+            self._time_jump_reset(f"{self._rejected_in_a_row} samples in a row did not advance "
+                                  f"past {last:.6f} (reset_after_rejected)")
         result = ukf.update(t, (a.x, a.y, a.z), (g.x, g.y, g.z), gyro_valid)
         if result in _REJECTED:
+            if result is StepResult.REJECTED_DT:
+                self._rejected_in_a_row += 1
             self._warn_rejected(result, t, last)
             return
+        self._rejected_in_a_row = 0
         if result is StepResult.GAP:
             self.get_logger().warning(
                 f"gap of {t - last:.3f} s in imu/data_raw (> max_dt "
@@ -124,6 +133,12 @@ class UkfNode(rclpy.node.Node):
             set_orientation(msg, q, ukf.orientation_covariance())
             self._pub_imu.publish(msg)
         self.published += 1
+
+    def _time_jump_reset(self, why: str) -> None:
+        self.time_jump_resets += 1
+        self._rejected_in_a_row = 0
+        self.get_logger().warning(f"{why}: filter reset")
+        self.ukf.reset()
 
     def _warn_rejected(self, result: StepResult, t: float, last: float | None) -> None:
         c = self.ukf.counters
@@ -153,6 +168,8 @@ class UkfNode(rclpy.node.Node):
                 self._world_frame = str(p.value)
             elif p.name == "reset_on_time_jump":
                 self._reset_jump = float(p.value)
+            elif p.name == "reset_after_rejected":
+                self._reset_after = int(p.value)
             elif p.name == "warn_period":
                 self._warn_period = float(p.value)
         if not changes:

@@ -129,3 +129,35 @@ def test_run_processes_console_scripts_over_dds(data_root, core_estimate, tmp_pa
     text = out.out + out.err
     assert "player summary: imu/data_raw 1500" in text          # logged by the player process
     assert "Traceback" not in text
+
+
+def _camera_set(data_root: Path, root: Path, frames: int = 20) -> Path:
+    """A data root with set 1's IMU and Vicon (symlinked) and synthetic 320×240 frames."""
+    import scipy.io
+
+    for sub, name in (("imu", "imuRaw1.mat"), ("vicon", "viconRot1.mat")):
+        (root / sub).mkdir(parents=True)
+        (root / sub / name).symlink_to(data_root / sub / name)
+    (root / "cam").mkdir()
+    ts = get_set(data_root, 1).imu().ts
+    rng = np.random.default_rng(0)
+    cam = rng.integers(0, 256, (240, 320, 3, frames), dtype=np.uint8)
+    scipy.io.savemat(root / "cam" / "cam1.mat",
+                     {"cam": cam, "ts": ts[200 + 50 * np.arange(frames)][None, :]})
+    return root
+
+
+def test_run_processes_with_camera_writes_the_panorama(data_root, core_estimate, tmp_path,
+                                                       monkeypatch, capfd):
+    pytest.importorskip("ukf_orientation.nodes.stitcher_node")
+    root = _camera_set(data_root, tmp_path / "data")
+    monkeypatch.setenv("ROS_DOMAIN_ID", PRIVATE_DOMAIN)
+    args = run_parser().parse_args(["run", str(root), "--set", "1", "--out",
+                                    str(tmp_path / "out"), "--max-samples", "1500",
+                                    "--processes", "--timeout", "60"])
+    assert args.func(args) == 0
+    _check_csv(tmp_path / "out" / "orientation.csv", core_estimate, 1500)
+    png = tmp_path / "out" / "panorama.png"
+    assert png.is_file() and png.stat().st_size > 0
+    text = "".join(capfd.readouterr())
+    assert "camera/image_raw 20" in text and "Traceback" not in text

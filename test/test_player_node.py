@@ -10,7 +10,7 @@ from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Image, Imu
 
-from ros_helpers import ros, spin_until, stamp_s  # noqa: F401 (fixture)
+from ros_helpers import ros, stamp_s  # noqa: F401 (ros: a fixture)
 from ukf_orientation.conversions.imu import quaternion_from_msg
 from ukf_orientation.core.calibration import Calibration
 from ukf_orientation.core.datasets import get_set
@@ -116,6 +116,9 @@ def test_camera_frames_are_published_lazily_as_rgb8(ros, data_root, set1, tmp_pa
         np.testing.assert_array_equal(
             np.frombuffer(bytes(m.data), np.uint8).reshape(4, 6, 3), frames[..., k])
     assert sink.msgs["gt"] == []                           # no vicon_file given
+    # One schedule, merged in time order across the streams (IMU first at equal stamps).
+    assert np.all(np.diff(player._ns) >= 0)
+    assert sorted(set(player._kind)) == [0, 2] and player.total == 104
 
 
 def test_rate_paces_against_the_wall_clock(ros, data_root):
@@ -159,3 +162,28 @@ def test_bad_parameters_exit_1_with_one_error_line(capfd, params, expect):
     text = out.out + out.err
     assert expect in text and "Traceback" not in text
     assert len([line for line in text.splitlines() if "ERROR" in line]) == 1
+
+
+def test_docs_list_every_parameter_of_both_nodes(repo_root):
+    from ukf_orientation.core.ukf_params import PARAMETER_SPECS
+    from ukf_orientation.nodes.player_node import PLAYER_PARAMETERS
+    from ukf_orientation.nodes.ukf_node import NODE_PARAMETERS
+
+    text = (repo_root / "docs" / "nodes.md").read_text()
+    for name in [*PLAYER_PARAMETERS, *PARAMETER_SPECS, *NODE_PARAMETERS]:
+        assert f"| `{name}` |" in text, name
+
+
+def test_calibration_file_is_used(ros, data_root, set1, tmp_path):
+    from dataclasses import replace
+
+    s, imu, _, _ = set1
+    cal = replace(Calibration.datasheet(), gyro_bias=(370.0, 371.0, 372.0), source="test")
+    cal.save(tmp_path / "cal.yaml")
+    player, sink, _ = play(ros, data_root=str(data_root), rate=0.0, max_samples=50,
+                           calibration_file=str(tmp_path / "cal.yaml"))
+    accel, gyro, _ = Calibration.load(tmp_path / "cal.yaml").apply(imu.counts[:50])
+    got = np.array([[m.angular_velocity.x, m.angular_velocity.y, m.angular_velocity.z]
+                    for m in sink.msgs["imu"]])
+    np.testing.assert_array_equal(got, gyro)
+    assert player.calibration.gyro_bias == (370.0, 371.0, 372.0)

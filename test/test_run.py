@@ -20,7 +20,9 @@ from ukf_orientation.nodes._common import qos_profile
 from ukf_orientation.nodes.player_node import PlayerNode
 from ukf_orientation.nodes.ukf_node import UkfNode
 
-PRIVATE_DOMAIN = "62"
+#: A private DDS domain for the run tests (the run command's nodes live in the root
+#: namespace), varied by process so that two test runs on this machine cannot meet.
+PRIVATE_DOMAIN = str(150 + os.getpid() % 80)
 
 
 @pytest.fixture(scope="module")
@@ -85,10 +87,12 @@ def _check_csv(path: Path, core_estimate, n: int) -> None:
     assert path.read_text().splitlines()[1].split(",")[0] == f"{ts[0]:.6f}"
 
 
-def test_run_command_in_one_process(data_root, core_estimate, tmp_path, monkeypatch, capsys):
+def test_run_command_in_one_process(data_root, core_estimate, tmp_path, monkeypatch, capsys,
+                                   repo_root):
     monkeypatch.setenv("ROS_DOMAIN_ID", PRIVATE_DOMAIN)
     args = run_parser().parse_args(["run", str(data_root), "--set", "1", "--out",
-                                    str(tmp_path / "out"), "--max-samples", "1500"])
+                                    str(tmp_path / "out"), "--max-samples", "1500",
+                                    "--params-file", str(repo_root / "config" / "ukf.yaml")])
     assert args.func(args) == 0
     _check_csv(tmp_path / "out" / "orientation.csv", core_estimate, 1500)
     assert "wrote 1500 orientations" in capsys.readouterr().out
@@ -125,3 +129,35 @@ def test_run_processes_console_scripts_over_dds(data_root, core_estimate, tmp_pa
     text = out.out + out.err
     assert "player summary: imu/data_raw 1500" in text          # logged by the player process
     assert "Traceback" not in text
+
+
+def _camera_set(data_root: Path, root: Path, frames: int = 20) -> Path:
+    """A data root with set 1's IMU and Vicon (symlinked) and synthetic 320×240 frames."""
+    import scipy.io
+
+    for sub, name in (("imu", "imuRaw1.mat"), ("vicon", "viconRot1.mat")):
+        (root / sub).mkdir(parents=True)
+        (root / sub / name).symlink_to(data_root / sub / name)
+    (root / "cam").mkdir()
+    ts = get_set(data_root, 1).imu().ts
+    rng = np.random.default_rng(0)
+    cam = rng.integers(0, 256, (240, 320, 3, frames), dtype=np.uint8)
+    scipy.io.savemat(root / "cam" / "cam1.mat",
+                     {"cam": cam, "ts": ts[200 + 50 * np.arange(frames)][None, :]})
+    return root
+
+
+def test_run_processes_with_camera_writes_the_panorama(data_root, core_estimate, tmp_path,
+                                                       monkeypatch, capfd):
+    pytest.importorskip("ukf_orientation.nodes.stitcher_node")
+    root = _camera_set(data_root, tmp_path / "data")
+    monkeypatch.setenv("ROS_DOMAIN_ID", PRIVATE_DOMAIN)
+    args = run_parser().parse_args(["run", str(root), "--set", "1", "--out",
+                                    str(tmp_path / "out"), "--max-samples", "1500",
+                                    "--processes", "--timeout", "60"])
+    assert args.func(args) == 0
+    _check_csv(tmp_path / "out" / "orientation.csv", core_estimate, 1500)
+    png = tmp_path / "out" / "panorama.png"
+    assert png.is_file() and png.stat().st_size > 0
+    text = "".join(capfd.readouterr())
+    assert "camera/image_raw 20" in text and "Traceback" not in text

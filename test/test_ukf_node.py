@@ -14,11 +14,11 @@ import pytest
 import rclpy
 import rclpy.context
 from geometry_msgs.msg import QuaternionStamped
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import Imu
 
-from ros_helpers import RosTest, ros, spin_until, stamp_s, unique_namespace  # noqa: F401 (fixture)
+from ros_helpers import (  # noqa: F401 (ros: a fixture)
+    RosTest, ros, spin_until, stamp_s, unique_namespace)
 from ukf_orientation.conversions.imu import diagonal_covariance, imu_message, quaternion_from_msg
 from ukf_orientation.conversions.stamp import seconds_to_nanoseconds
 from ukf_orientation.core import quaternion as quat
@@ -117,6 +117,17 @@ def test_time_robustness_nan_repeat_gap_and_jump_back(ros):
     assert c["time_jump_resets"] == 1 and c["rejected_dt"] == 2
     assert [stamp_s(o.header.stamp) for o in h.orientation[-2:]] == [T0, T0 + 0.01]
     assert len(h.orientation) == c["published"] == 13
+
+
+def test_a_short_loop_resets_after_consecutive_rejections(ros):
+    node = ros.add(UkfNode, parameter_overrides=[Parameter("reset_after_rejected", value=5)])
+    h = Harness(ros, node)
+    loop = [imu(T0 + 0.01 * i) for i in range(8)]       # 0.08 s: far below 1 s
+    h.feed(loop + loop, expect_out=8 + 3)
+    c = node.counters()
+    assert c["rejected_dt"] == 5 and c["time_jump_resets"] == 1
+    assert [stamp_s(o.header.stamp) for o in h.orientation[-3:]] == [
+        T0 + 0.05, T0 + 0.06, T0 + 0.07]
 
 
 def test_ros_args_params_file_and_remapping(ros_context, repo_root):

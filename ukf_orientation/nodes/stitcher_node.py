@@ -116,7 +116,9 @@ class StitcherNode(Node):
             history=HistoryPolicy.KEEP_LAST, depth=10,
             reliability=(ReliabilityPolicy.RELIABLE if p["camera_qos"] == "reliable"
                          else ReliabilityPolicy.BEST_EFFORT))
-        orientation_qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=200,
+        # KEEP_ALL: estimates are small and every one is needed to pair frames; a bounded
+        # queue dropped most of them while a frame was being stitched (run --processes).
+        orientation_qos = QoSProfile(history=HistoryPolicy.KEEP_ALL,
                                      reliability=ReliabilityPolicy.RELIABLE)
         panorama_qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                                   reliability=ReliabilityPolicy.RELIABLE,

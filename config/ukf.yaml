@@ -7,7 +7,7 @@ ukf:
     attitude_noise: 0.0001  # rad/√s, [0, 1]
     rate_noise: 3.0  # rad/s/√s, [0.001, 1000]
     bias_noise: 1.0e-05  # rad/s/√s, [0, 1]
-    scale_noise: 0.003  # 1/√s, [0, 1]
+    scale_noise: 0.001  # 1/√s, [0, 1]
     gyro_noise: 0.005  # rad/s, [1e-05, 10]
     accel_noise: 0.15  # 1 (unit vector), [1e-05, 10]
     accel_norm_tolerance: 0.08  # 1 (fraction of g), [0.0001, 10]

@@ -27,7 +27,7 @@ PARAMETER_SPECS: dict[str, tuple[float, float, float, str, str]] = {
     "rate_noise": (3.0, 1e-3, 1e3, "rad/s/√s",
                    "process noise of the angular velocity (angular-acceleration density)"),
     "bias_noise": (1.0e-5, 0.0, 1.0, "rad/s/√s", "random-walk density of the gyro bias"),
-    "scale_noise": (3.0e-3, 0.0, 1.0, "1/√s", "random-walk density of the gyro scale error"),
+    "scale_noise": (1.0e-3, 0.0, 1.0, "1/√s", "random-walk density of the gyro scale error"),
     "gyro_noise": (0.005, 1e-5, 10.0, "rad/s", "gyro white-noise standard deviation per sample"),
     "accel_noise": (0.15, 1e-5, 10.0, "1 (unit vector)",
                     "accelerometer direction noise standard deviation at rest"),

@@ -41,8 +41,25 @@ $(STAMP): requirements.txt setup.py setup.cfg package.xml Makefile
 test: .venv
 	$(VENV)/bin/python -m pytest -q test
 
-demo: .venv
-	$(VENV)/bin/ukf-orientation evaluate $(DATA_ROOT)
+# The embedded default data: a simulated set (IMU + Vicon + camera, 60 s, with one
+# frozen-gyro fault), made once by `ukf-orientation simulate` (deterministic: seed 1).
+DEMO_DATA := out/demo-data
+DEMO_OUT := out/demo
+DEMO_SIM_ARGS := --set 1 --seed 1 --duration 60 --fault
+
+$(DEMO_DATA)/cam/cam1.mat: | $(STAMP)
+	$(VENV)/bin/ukf-orientation simulate $(DEMO_DATA) $(DEMO_SIM_ARGS)
+
+demo: .venv $(DEMO_DATA)/cam/cam1.mat
+	$(VENV)/bin/ukf-orientation run $(DEMO_DATA) --set 1 --out $(DEMO_OUT)
+	@echo "== accuracy on the simulated set (Vicon = the simulated truth)"
+	$(VENV)/bin/ukf-orientation evaluate $(DEMO_DATA)
+	@if [ -d "$(DATA_ROOT)/imu" ]; then \
+		echo "== accuracy on the recorded sets in $(DATA_ROOT)"; \
+		$(VENV)/bin/ukf-orientation evaluate $(DATA_ROOT); \
+	else echo "(no recorded data at $(DATA_ROOT): set DATA_ROOT=... to score the real sets)"; fi
+	@echo "outputs: $(DEMO_OUT)/orientation.csv (stamp,qx,qy,qz,qw) and $(DEMO_OUT)/panorama.png;"
+	@echo "         the world the camera saw: $(DEMO_DATA)/texture.png"
 
 bench: .venv
 	$(VENV)/bin/python benchmarks/bench_filter.py

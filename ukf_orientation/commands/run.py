@@ -154,6 +154,8 @@ def _run_in_process(args, root: Path, with_camera: bool) -> int:
         if not ok:
             return _error(f"only {recorder.count} of {n_imu} orientations arrived")
         recorder.close()
+        if with_camera and stitcher.counters["frames_stitched"]:
+            stitcher.save()         # now, so the report below can point at the file
         _report(args.out, recorder, with_camera)
         return 0
     except (UkfOrientationError, ParameterException) as exc:

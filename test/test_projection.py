@@ -45,6 +45,29 @@ def expected_coverage(qs, camera_rotation=None):
     return m
 
 
+def support(qs, camera_rotation=None):
+    """Canvas pixels whose centre maps into a frame's bilinear support: less than one
+    camera pixel outside its outer pixel centres."""
+    u, v = np.meshgrid(np.arange(W), np.arange(H))
+    d = pixel_to_direction(u, v, W, H)
+    m = np.zeros((H, W), bool)
+    for q in qs:
+        o = d @ optical_to_world(q, camera_rotation)    # world → optical, per pixel
+        x, y, _ = CAM.project(o)
+        m |= (o[..., 2] > 0) & (x > -1) & (x < CAM.width) & (y > -1) & (y < CAM.height)
+    return m
+
+
+def assert_covers(covered, qs, camera_rotation=None):
+    """The panorama paints every canvas pixel whose centre maps inside the image (no
+    holes), and nothing outside the frames' bilinear support (the weight fades to zero
+    within one camera pixel outside the outer pixel centres)."""
+    expected = expected_coverage(qs, camera_rotation)
+    assert not (expected & ~covered).any(), f"{int((expected & ~covered).sum())} holes"
+    stray = covered & ~support(qs, camera_rotation)
+    assert not stray.any(), f"{int(stray.sum())} pixels painted outside the frames"
+
+
 # ----------------------------------------------------------------- conventions
 
 def test_pixel_direction_convention_at_exact_pixels():
@@ -116,7 +139,7 @@ def test_stitching_rendered_views_reproduces_the_texture(camera_rotation):
     for q in SWEEP:
         pano.add(render_view(tex, CAM, q, camera_rotation), q)
     covered = pano.weight > 0
-    np.testing.assert_array_equal(covered, expected_coverage(SWEEP, camera_rotation))
+    assert_covers(covered, SWEEP, camera_rotation)
     assert covered.mean() > 0.5
     assert not pano.image[~covered].any()            # uncovered pixels stay black
     assert psnr(pano.image, tex, covered) > 30.0
@@ -157,15 +180,19 @@ def test_seam_and_poles_leave_no_holes(q, where):
     pano.add(render_view(tex, CAM, q), q)
     covered = pano.weight > 0
     # Every canvas pixel the camera sees is painted: the footprint boxes miss nothing.
-    np.testing.assert_array_equal(covered, expected_coverage([q]))
+    assert_covers(covered, [q])
+    boxes = footprint(CAM, q, W, H)
+    cols = sorted((c.start, c.stop) for _, c in boxes)
     if where == "seam":
         assert covered[:, 0].any() and covered[:, -1].any()
-        assert len(footprint(CAM, q, W, H)) == 2
+        assert cols[0][0] == 0 and cols[-1][1] == W   # boxes at both borders
     if where in ("zenith", "nadir"):
         row = 0 if where == "zenith" else H - 1
         assert covered[row].all(), f"the {where} row has holes"
-        (rows, cols), = footprint(CAM, q, W, H)
-        assert cols == slice(0, W)
+        # The boxes tile the full width, each reaching the pole row.
+        assert cols[0][0] == 0 and cols[-1][1] == W
+        assert all(a[1] == b[0] for a, b in zip(cols, cols[1:]))
+        assert all((r.start == 0) if where == "zenith" else (r.stop == H) for r, _ in boxes)
     assert psnr(pano.image, tex, covered) > 30.0
 
 

@@ -48,7 +48,7 @@ from .errors import UkfOrientationError
 __all__ = [
     "ProjectionError", "PinholeCamera", "OPTICAL_TO_CAMERA", "pixel_to_direction",
     "direction_to_pixel", "optical_to_world", "canvas_to_camera", "footprint", "render_view",
-    "feather_weight", "Panorama", "OrientationBuffer", "LookupStatus",
+    "Panorama", "OrientationBuffer", "LookupStatus",
 ]
 
 #: Rotation matrix from the camera optical frame (z forward, x right, y down) to the
@@ -156,6 +156,23 @@ def _rotation_matrix(camera_rotation: ArrayLike | None) -> NDArray[np.float64]:
     return quat.to_matrix(quat.normalize(q))
 
 
+def _quaternion_matrix(q: ArrayLike) -> NDArray[np.float64]:
+    """Rotation matrix of a finite non-zero ``(w, x, y, z)`` (normalised here); scalar
+    arithmetic, a few microseconds (``quaternion.to_matrix`` is vectorised, not fast for one)."""
+    qa = np.asarray(q, dtype=np.float64)
+    if qa.shape != (4,):
+        raise ProjectionError(f"orientation must be a finite (w, x, y, z) quaternion, got {q!r}")
+    w, x, y, z = qa.tolist()
+    n2 = w * w + x * x + y * y + z * z
+    if not (math.isfinite(n2) and n2 > 1e-18):
+        raise ProjectionError(f"orientation must be a finite (w, x, y, z) quaternion, got {q!r}")
+    s = 2.0 / n2
+    return np.array([
+        [1.0 - s * (y * y + z * z), s * (x * y - w * z), s * (x * z + w * y)],
+        [s * (x * y + w * z), 1.0 - s * (x * x + z * z), s * (y * z - w * x)],
+        [s * (x * z - w * y), s * (y * z + w * x), 1.0 - s * (x * x + y * y)]])
+
+
 def optical_to_world(q: ArrayLike, camera_rotation: ArrayLike | None = None) -> NDArray[np.float64]:
     """``R_world_optical = R(q) @ R_body_camera @ OPTICAL_TO_CAMERA`` for body→world ``q``."""
     qa = np.asarray(q, dtype=np.float64)
@@ -255,72 +272,137 @@ def canvas_to_camera(camera: PinholeCamera, q: ArrayLike, width: int, height: in
 
 def footprint(camera: PinholeCamera, q: ArrayLike, width: int, height: int,
               camera_rotation: ArrayLike | None = None, samples_per_edge: int = 32,
-              margin: int = 2) -> list[tuple[slice, slice]]:
-    """Canvas boxes ``[(rows, cols), ...]`` (at most two) that contain every canvas pixel
-    the camera sees at body→world ``q``.
+              margin: int = 2, strip: int = 32, box_cost: int = 10000,
+              ) -> list[tuple[slice, slice]]:
+    """Canvas boxes ``[(rows, cols), ...]``, disjoint, that together contain every canvas
+    pixel the camera can paint at body→world ``q``.
 
-    The outline of the image (its four edges, sampled) is projected to the canvas; its
-    bounding box in latitude and longitude holds the whole footprint because neither
-    coordinate has an extremum inside a region that does not contain a pole. A footprint
-    that crosses the ±180° seam is split into a box at each border; when a pole is in view
-    the box spans the full width, from that pole to the outline's farthest latitude.
+    The outline of the frame's bilinear support (the rectangle one pixel outside the
+    outer pixel centres, its four edges sampled) is projected onto the canvas. The
+    footprint is spherically convex (the gnomonic image of a rectangle) and less than a
+    hemisphere, so each meridian meets it in one arc whose ends lie on the outline, or at
+    a pole that is inside it. The canvas columns are cut into strips ``strip`` pixels wide;
+    each strip's rows run between the lowest and highest latitude of the outline segments
+    that overlap it in longitude (from the pole when a pole is in view), plus ``margin``
+    pixels. Neighbouring strips are merged into one box while it holds at most
+    ``box_cost`` pixels (about the fixed cost of a box) more than its strips would. Boxes
+    never cross the ±180° seam: a footprint across it gives boxes at both borders; with a
+    pole in view the boxes span the full width.
     """
     _check_canvas(width, height)
-    r_wo = optical_to_world(q, camera_rotation)
-    n = max(int(samples_per_edge), 4)
-    w, h = camera.width, camera.height
-    t = np.linspace(0.0, 1.0, n, endpoint=False)
-    xs = np.concatenate([-0.5 + t * w, np.full(n, w - 0.5), w - 0.5 - t * w, np.full(n, -0.5)])
-    ys = np.concatenate([np.full(n, -0.5), -0.5 + t * h, np.full(n, h - 0.5), h - 0.5 - t * h])
-    rays = np.stack([(xs - camera.cx) / camera.fx, (ys - camera.cy) / camera.fy, np.ones_like(xs)], -1)
-    d = rays @ r_wo.T
-    d /= np.linalg.norm(d, axis=-1, keepdims=True)
-    u, v = direction_to_pixel(d, width, height)
-    # Poles in view? (their optical-frame direction projects inside the image)
-    _, _, pole_in = camera.project(np.stack([r_wo.T @ [0, 0, 1.0], r_wo.T @ [0, 0, -1.0]]))
-    # Longitude arc: unwrap the outline's longitudes (closed loop, dense enough that
-    # neighbouring samples are far less than 180° apart).
+    return _footprint(camera, optical_to_world(q, camera_rotation), int(width), int(height),
+                      samples_per_edge, margin, strip, box_cost)
+
+
+_OUTLINE_CACHE: dict[tuple[PinholeCamera, int], NDArray[np.float64]] = {}
+
+
+def _outline_rays(camera: PinholeCamera, n: int) -> NDArray[np.float64]:
+    """Unit optical-frame rays ``(4n, 3)`` around the frame's bilinear support (the
+    rectangle ``[-1, W] × [-1, H]``), in order around the loop."""
+    key = (camera, n)
+    rays = _OUTLINE_CACHE.get(key)
+    if rays is None:
+        if len(_OUTLINE_CACHE) > 16:
+            _OUTLINE_CACHE.clear()
+        t = np.linspace(0.0, 1.0, n, endpoint=False)
+        x0, x1, y0, y1 = -1.0, float(camera.width), -1.0, float(camera.height)
+        xs = np.concatenate([x0 + t * (x1 - x0), np.full(n, x1), x1 - t * (x1 - x0), np.full(n, x0)])
+        ys = np.concatenate([np.full(n, y0), y0 + t * (y1 - y0), np.full(n, y1), y1 - t * (y1 - y0)])
+        rays = np.stack([(xs - camera.cx) / camera.fx, (ys - camera.cy) / camera.fy,
+                         np.ones_like(xs)], -1)
+        rays /= np.linalg.norm(rays, axis=-1, keepdims=True)
+        rays = _OUTLINE_CACHE[key] = rays
+    return rays
+
+
+def _inside_support(camera: PinholeCamera, d_optical: NDArray) -> bool:
+    """Whether an optical-frame direction hits the frame's bilinear support."""
+    if d_optical[2] <= 1e-9:
+        return False
+    x = camera.fx * d_optical[0] / d_optical[2] + camera.cx
+    y = camera.fy * d_optical[1] / d_optical[2] + camera.cy
+    return bool(-1.0 <= x <= camera.width and -1.0 <= y <= camera.height)
+
+
+def _footprint(camera: PinholeCamera, r_wo: NDArray, width: int, height: int,
+               samples_per_edge: int = 32, margin: int = 2, strip: int = 32,
+               box_cost: int = 10000) -> list[tuple[slice, slice]]:
+    """:func:`footprint` for the rotation ``R_world_optical``."""
+    d = _outline_rays(camera, max(int(samples_per_edge), 4)) @ r_wo.T
+    # Poles in view? World ±z in the optical frame is ±(row 2 of R_world_optical).
+    pz = r_wo[2]
+    north = _inside_support(camera, pz)
+    south = _inside_support(camera, -pz)
+    # Longitude along the closed outline, unwrapped (neighbouring samples are far less
+    # than 180° apart); a loop around a pole winds by ±2π.
     raw = np.arctan2(d[:, 1], d[:, 0])
-    closed = np.unwrap(np.r_[raw, raw[0]])
-    lam = closed[:-1]
-    # A loop around a pole winds by ±2π; the pole inside is on the optical axis' side.
-    encircles = abs(closed[-1] - closed[0]) > np.pi
-    axis_up = r_wo[2, 2] > 0
-    north = bool(pole_in[0]) or (encircles and axis_up)
-    south = bool(pole_in[1]) or (encircles and not axis_up)
-    v_lo = math.floor(v.min()) - margin
-    v_hi = math.ceil(v.max()) + margin
+    step = np.diff(raw, append=raw[:1])
+    step = (step + np.pi) % (2.0 * np.pi) - np.pi
+    lam = np.empty(raw.size + 1)
+    lam[0] = raw[0]
+    np.cumsum(step, out=lam[1:])
+    lam[1:] += raw[0]
+    if abs(lam[-1] - lam[0]) > np.pi and not (north or south):
+        # Encircles a pole that projects just outside the support (rounding): the one
+        # on the optical axis' side.
+        north, south = (True, False) if pz[2] > 0 else (False, True)
+    phi = np.arcsin(np.clip(d[:, 2], -1.0, 1.0))
+    v = (np.pi / 2.0 - np.append(phi, phi[0])) * (height / np.pi) - 0.5
+    u = (np.pi - lam) * (width / (2.0 * np.pi)) - 0.5
+    # Segment i joins samples i and i + 1: its column and row ranges (continuous u).
+    u0, u1 = np.minimum(u[:-1], u[1:]), np.maximum(u[:-1], u[1:])
+    seg_c0 = np.floor(u0).astype(np.int64) - margin
+    seg_c1 = np.ceil(u1).astype(np.int64) + margin
+    seg_r0 = np.floor(np.minimum(v[:-1], v[1:])).astype(np.int64) - margin
+    seg_r1 = np.ceil(np.maximum(v[:-1], v[1:])).astype(np.int64) + margin
+    # Wrap each segment's columns onto [0, W): one interval, or two across the seam.
+    full = seg_c1 - seg_c0 + 1 >= width
+    a0 = np.where(full, 0, seg_c0 % width)
+    a1 = np.where(full, width - 1, a0 + (seg_c1 - seg_c0))
+    over = a1 >= width
+    if over.any():
+        c0 = np.concatenate([a0, np.zeros(int(over.sum()), np.int64)])
+        c1 = np.concatenate([np.minimum(a1, width - 1), a1[over] - width])
+        r0 = np.concatenate([seg_r0, seg_r0[over]])
+        r1 = np.concatenate([seg_r1, seg_r1[over]])
+    else:
+        c0, c1, r0, r1 = a0, a1, seg_r0, seg_r1
+    # Per strip: the rows of the segments that overlap it.
+    s = max(int(strip), 1)
+    s0 = np.arange(0, width, s)
+    s1 = np.minimum(s0 + s, width) - 1
+    hit = (c0[None, :] <= s1[:, None]) & (c1[None, :] >= s0[:, None])
+    lo = np.where(hit, r0[None, :], height).min(axis=1)
+    hi = np.where(hit, r1[None, :], -1).max(axis=1)
+    used = hit.any(axis=1)
     if north:
-        v_lo = 0
+        lo[:] = 0
+        used[:] = True
     if south:
-        v_hi = height - 1
-    rows = slice(max(v_lo, 0), min(v_hi, height - 1) + 1)
-    if north or south:
-        return [(rows, slice(0, width))]
-    # Columns: u decreases with λ; λ range → u range on the unwrapped (continuous) axis.
-    u_cont = (np.pi - lam) * width / (2.0 * np.pi) - 0.5
-    c_lo = math.floor(u_cont.min()) - margin
-    c_hi = math.ceil(u_cont.max()) + margin
-    if c_hi - c_lo + 1 >= width:
-        return [(rows, slice(0, width))]
-    c_lo_w = c_lo % width
-    c_hi_w = c_lo_w + (c_hi - c_lo)
-    if c_hi_w < width:
-        return [(rows, slice(c_lo_w, c_hi_w + 1))]
-    return [(rows, slice(c_lo_w, width)), (rows, slice(0, c_hi_w - width + 1))]
-
-
-def feather_weight(map_x: NDArray, map_y: NDArray, valid: NDArray, camera: PinholeCamera,
-                   floor: float = 1e-3) -> NDArray[np.float32]:
-    """Centre-weighted blending weight: a tent ``(1 − |x̂|)(1 − |ŷ|)`` over the image
-    (``x̂, ŷ`` in [−1, 1] edge to edge), at least ``floor`` inside, zero outside."""
-    hx = np.float32(2.0 / camera.width)
-    hy = np.float32(2.0 / camera.height)
-    wx = np.float32(1.0) - np.abs((map_x + np.float32(0.5)) * hx - np.float32(1.0))
-    wy = np.float32(1.0) - np.abs((map_y + np.float32(0.5)) * hy - np.float32(1.0))
-    wgt = np.maximum(wx * wy, np.float32(floor))
-    wgt[~valid] = 0.0
-    return wgt
+        hi[:] = height - 1
+        used[:] = True
+    lo = np.clip(lo, 0, height - 1).tolist()
+    hi = np.clip(hi, 0, height - 1).tolist()
+    s0l, s1l = s0.tolist(), s1.tolist()
+    # Greedy merge, left to right: a box grows while it holds at most `box_cost` pixels
+    # more than its strips' own boxes would.
+    boxes: list[tuple[slice, slice]] = []
+    cur = None  # [col0, col1, row0, row1, pixels of its strips' own boxes]
+    for j in np.flatnonzero(used).tolist():
+        a, b, r_lo, r_hi = s0l[j], s1l[j], lo[j], hi[j]
+        own = (b - a + 1) * (r_hi - r_lo + 1)
+        if cur is not None and cur[1] + 1 == a:
+            m_lo, m_hi = min(cur[2], r_lo), max(cur[3], r_hi)
+            if (b - cur[0] + 1) * (m_hi - m_lo + 1) <= cur[4] + own + box_cost:
+                cur = [cur[0], b, m_lo, m_hi, cur[4] + own]
+                continue
+        if cur is not None:
+            boxes.append((slice(cur[2], cur[3] + 1), slice(cur[0], cur[1] + 1)))
+        cur = [a, b, r_lo, r_hi, own]
+    if cur is not None:
+        boxes.append((slice(cur[2], cur[3] + 1), slice(cur[0], cur[1] + 1)))
+    return boxes
 
 
 # --------------------------------------------------------------------------- rendering
@@ -352,29 +434,103 @@ def render_view(texture: NDArray, camera: PinholeCamera, q: ArrayLike,
 
 # --------------------------------------------------------------------------- panorama
 
+def _kernel_module():
+    """:mod:`.panorama_kernel` (numba), or ``None`` when numba is not installed."""
+    try:
+        from . import panorama_kernel
+    except ImportError:
+        return None
+    return panorama_kernel
+
+
 class Panorama:
     """An equirectangular panorama composed incrementally from camera frames.
 
-    Each :meth:`add` inverse-maps only the canvas pixels inside the frame's footprint
-    (:func:`footprint`) with :func:`cv2.remap` and blends them into running sums (a
-    feathered weighted mean), so :attr:`image` is always the normalised panorama. Memory
-    is three ``H × W`` float32 planes plus the weight and the uint8 image, independent of
-    the number of frames.
+    Each :meth:`add` touches only the canvas pixels inside the frame's footprint boxes
+    (:func:`footprint`: per 32-column strip, the rows between the outline's extreme
+    latitudes), so it costs the same however many frames were stitched before:
+
+    1. the frame goes into the colour channels of an RGBA source image whose alpha is the
+       feather weight, a tent ``255 (1 − |x̂|)(1 − |ŷ|)`` over the image (at least 2),
+       tabulated once; the source has a one-pixel ring of replicated colour with alpha 0,
+       so that bilinear sampling just outside the image keeps the edge colour while the
+       weight fades to zero;
+    2. for each box the camera coordinates of every canvas pixel come from per-row
+       ``(cos φ, sin φ)`` and per-column ``(cos λ, sin λ)`` tables: the world direction is
+       an outer product, so the depth and the projected numerators are
+       ``cos φ[r] a[c] + sin φ[r] k`` with ``a`` and ``k`` folding the rotation and the
+       intrinsics, then two divisions (float32); pixels behind the camera are sent off
+       the image;
+    3. one :func:`cv2.remap` (bilinear, zero border) samples the RGBA source: colour and
+       weight at once;
+    4. ``colour × weight`` and ``weight`` are added to running float32 sums in place and
+       the display image is renormalised (sum / weight, rounded to uint8) inside the box
+       only, so :attr:`image` is always the blended panorama.
+
+    Steps 1, 2 and 4 run as fused numba loops (:mod:`.panorama_kernel`) when numba is
+    installed (``use_kernel=None``, the default), else as whole-array OpenCV calls
+    (``use_kernel=False``); both give the same panorama (to one grey level of rounding).
+
+    A canvas pixel is covered (weight > 0) when its centre maps into the frame's
+    bilinear support: inside the image or less than about 3/4 of a camera pixel outside
+    its outer pixel centres; that outer band takes the edge pixels' colour with a small
+    weight. So every pixel :func:`canvas_to_camera` calls valid is painted (no holes).
+    Weights are in units of 1/255 of a frame centre's weight.
+
+    Memory: the RGB sum ``H × W × 3`` and the weight ``H × W`` (float32), the uint8
+    image, and scratch buffers no larger than the largest box seen (at most the canvas),
+    independent of the number of frames.
     """
 
+    #: Denominator floor of the normalisation (uncovered pixels: 0 / floor = black).
+    _TINY = 1e-30
+    #: Depth below which a canvas direction counts as behind the camera.
+    _Z_MIN = 1e-6
+    #: Camera coordinate of canvas pixels behind the camera (off any image).
+    _OUTSIDE = -1.0e4
+
     def __init__(self, camera: PinholeCamera, width: int = 1920, height: int = 960,
-                 camera_rotation: ArrayLike | None = None, feather: bool = True) -> None:
+                 camera_rotation: ArrayLike | None = None, feather: bool = True,
+                 use_kernel: bool | None = None) -> None:
         _check_canvas(width, height)
         self.camera = camera
         self.width, self.height = int(width), int(height)
         self.camera_rotation = (np.array([1.0, 0.0, 0.0, 0.0]) if camera_rotation is None
                                 else quat.normalize(np.asarray(camera_rotation, dtype=np.float64)))
-        _rotation_matrix(self.camera_rotation)
+        self._r_body_optical = _rotation_matrix(self.camera_rotation) @ OPTICAL_TO_CAMERA
         self.feather = bool(feather)
-        self._sum = np.zeros((self.height, self.width, 3), np.float32)
-        self._weight = np.zeros((self.height, self.width), np.float32)
-        self._image = np.zeros((self.height, self.width, 3), np.uint8)
+        kernel = _kernel_module() if use_kernel in (None, True) else None
+        if use_kernel and kernel is None:
+            raise ProjectionError("use_kernel=True needs numba, which is not installed")
+        self._kernel = kernel
+        # np.full, not np.zeros: every page is touched now, so that no frame pays for
+        # first-touch page faults and the cost of add() does not depend on the history.
+        self._sum = np.full((self.height, self.width, 3), 0.0, np.float32)
+        self._weight = np.full((self.height, self.width), 0.0, np.float32)
+        self._image = np.full((self.height, self.width, 3), 0, np.uint8)
+        trig = _trig(self.width, self.height)
+        self._cos_phi, self._sin_phi = trig.cos_phi, trig.sin_phi
+        self._basis = np.ascontiguousarray(np.stack([trig.cos_phi, trig.sin_phi], 1))
+        self._cos_lam = trig.cos_lam.astype(np.float64)
+        self._sin_lam = trig.sin_lam.astype(np.float64)
+        # The source image: the frame in RGB, the feather weight in alpha, padded by a
+        # one-pixel ring of replicated colour with alpha 0 (so that bilinear sampling
+        # just outside the image keeps the edge colour while the weight fades to 0).
+        if self.feather:
+            xs = (np.arange(camera.width) + 0.5) * (2.0 / camera.width) - 1.0
+            ys = (np.arange(camera.height) + 0.5) * (2.0 / camera.height) - 1.0
+            wgt = np.outer(1.0 - np.abs(ys), 1.0 - np.abs(xs))
+        else:
+            wgt = np.ones((camera.height, camera.width))
+        alpha = np.zeros((camera.height + 2, camera.width + 2), np.uint8)
+        alpha[1:-1, 1:-1] = np.clip(np.rint(255.0 * wgt), 2, 255)
+        self._alpha = alpha
+        self._src = np.zeros((camera.height + 2, camera.width + 2, 4), np.uint8)
+        self._src[..., 3] = alpha
+        self._scratch: dict[str, NDArray] = {}
         self.frames_added = 0
+
+    # ------------------------------------------------------------------ state
 
     def reset(self) -> None:
         """Forget every frame."""
@@ -382,6 +538,11 @@ class Panorama:
         self._weight.fill(0.0)
         self._image.fill(0)
         self.frames_added = 0
+
+    @property
+    def uses_kernel(self) -> bool:
+        """Whether the numba loops are used (else OpenCV calls)."""
+        return self._kernel is not None
 
     @property
     def image(self) -> NDArray[np.uint8]:
@@ -401,7 +562,19 @@ class Panorama:
     @property
     def coverage(self) -> float:
         """Fraction of canvas pixels seen by at least one frame."""
-        return float(np.count_nonzero(self._weight)) / self._weight.size
+        return float(cv2.countNonZero(self._weight)) / self._weight.size
+
+    # ------------------------------------------------------------------ stitching
+
+    def _buffer(self, name: str, shape: tuple[int, ...], dtype=np.float32) -> NDArray:
+        """A scratch array of ``shape`` (reused; grows to the largest box seen)."""
+        n = 1
+        for k in shape:
+            n *= k
+        buf = self._scratch.get(name)
+        if buf is None or buf.size < n:
+            buf = self._scratch[name] = np.empty(n, dtype)
+        return buf[:n].reshape(shape)
 
     def add(self, frame: NDArray, q: ArrayLike) -> int:
         """Blend an RGB frame ``(h, w, 3)`` uint8 taken at body→world orientation ``q``.
@@ -416,30 +589,92 @@ class Panorama:
                 f"({cam.height}, {cam.width}, 3), got shape {f.shape}")
         if f.dtype != np.uint8:
             raise ProjectionError(f"frame must be uint8, got {f.dtype}")
+        r_wo = _quaternion_matrix(q) @ self._r_body_optical
+        boxes = _footprint(cam, r_wo, self.width, self.height)
+        src = self._src
+        if self._kernel is not None:
+            self._kernel.fill_source(f, src)
+        else:
+            padded = cv2.copyMakeBorder(f, 1, 1, 1, 1, cv2.BORDER_REPLICATE)
+            cv2.mixChannels([padded, self._alpha], [src], [0, 0, 1, 1, 2, 2, 3, 3])
+        m = r_wo.T  # world → optical
         covered = 0
-        for rows, cols in footprint(cam, q, self.width, self.height, self.camera_rotation):
-            map_x, map_y, valid = canvas_to_camera(cam, q, self.width, self.height, rows, cols,
-                                                   self.camera_rotation)
-            if not valid.any():
-                continue
-            sample = cv2.remap(f, map_x, map_y, cv2.INTER_LINEAR,
-                               borderMode=cv2.BORDER_REPLICATE)
-            if self.feather:
-                wgt = feather_weight(map_x, map_y, valid, cam)
-            else:
-                wgt = valid.astype(np.float32)
-            s = self._sum[rows, cols]
-            wsum = self._weight[rows, cols]
-            s += sample.astype(np.float32) * wgt[..., None]
-            wsum += wgt
-            seen = wsum > 0
-            out = np.zeros_like(s)
-            np.divide(s, wsum[..., None], out=out, where=seen[..., None])
-            np.add(out, 0.5, out=out)
-            self._image[rows, cols] = np.clip(out, 0, 255).astype(np.uint8)
-            covered += int(np.count_nonzero(valid))
+        for rows, cols in boxes:
+            covered += self._add_box(src, m, rows, cols)
         self.frames_added += 1
         return covered
+
+    def _add_box(self, src: NDArray, m: NDArray, rows: slice, cols: slice) -> int:
+        cam = self.camera
+        h, w = rows.stop - rows.start, cols.stop - cols.start
+        if h <= 0 or w <= 0:
+            return 0
+        cl, sl = self._cos_lam[cols], self._sin_lam[cols]
+        # Optical direction of canvas pixel (r, c): o = m @ (cp cl, cp sl, sp), so the
+        # depth and the projected numerators are cp[r] * a[c] + sp[r] * k.
+        az = m[2, 0] * cl + m[2, 1] * sl
+        # (+1: the source image is padded by one pixel.)
+        cx, cy = cam.cx + 1.0, cam.cy + 1.0
+        ax = cam.fx * (m[0, 0] * cl + m[0, 1] * sl) + cx * az
+        ay = cam.fy * (m[1, 0] * cl + m[1, 1] * sl) + cy * az
+        kz = float(m[2, 2])
+        kx = float(cam.fx * m[0, 2] + cx * kz)
+        ky = float(cam.fy * m[1, 2] + cy * kz)
+        map_x = self._buffer("x", (h, w))
+        map_y = self._buffer("y", (h, w))
+        kern = self._kernel
+        if kern is not None:
+            kern.camera_maps(self._cos_phi[rows], self._sin_phi[rows], az.astype(np.float32),
+                             ax.astype(np.float32), ay.astype(np.float32), kz, kx, ky,
+                             self._Z_MIN, map_x, map_y)
+        else:
+            self._maps_cv(rows, az, ax, ay, kz, kx, ky, map_x, map_y)
+        sample = cv2.remap(src, map_x, map_y, cv2.INTER_LINEAR,
+                           dst=self._buffer("s4", (h, w, 4), np.uint8),
+                           borderMode=cv2.BORDER_CONSTANT, borderValue=(0, 0, 0, 0))
+        if kern is not None:
+            return int(kern.blend(sample, self._sum, self._weight, self._image,
+                                  rows.start, cols.start))
+        return self._blend_cv(sample, self._sum[rows, cols], self._weight[rows, cols],
+                              self._image[rows, cols])
+
+    def _maps_cv(self, rows, az, ax, ay, kz, kx, ky, map_x, map_y) -> None:
+        """Step 2 with whole-array calls: three rank-2 products and two divisions."""
+        basis = self._basis[rows]
+        h, w = map_x.shape
+        coef = np.empty((3, 2, w), np.float32)
+        coef[0, 0], coef[0, 1] = az, kz
+        coef[1, 0], coef[1, 1] = ax, kx
+        coef[2, 0], coef[2, 1] = ay, ky
+        z = np.matmul(basis, coef[0], out=self._buffer("z", (h, w)))
+        np.matmul(basis, coef[1], out=map_x)
+        np.matmul(basis, coef[2], out=map_y)
+        # Depth lower bound per row (cos φ >= 0): any pixel behind the camera?
+        behind = float((basis[:, 0] * az.min() + basis[:, 1] * kz).min()) <= self._Z_MIN
+        if behind:
+            mask = np.less_equal(z, np.float32(self._Z_MIN))
+            np.copyto(z, np.float32(1.0), where=mask)
+        cv2.divide(map_x, z, dst=map_x)
+        cv2.divide(map_y, z, dst=map_y)
+        if behind:
+            np.copyto(map_x, np.float32(self._OUTSIDE), where=mask)
+            np.copyto(map_y, np.float32(self._OUTSIDE), where=mask)
+
+    def _blend_cv(self, sample, acc, wsum, image) -> int:
+        """Step 4 with whole-array calls."""
+        h, w = wsum.shape
+        alpha = cv2.extractChannel(sample, 3, dst=self._buffer("a", (h, w), np.uint8))
+        covered = cv2.countNonZero(alpha)
+        if not covered:
+            return 0
+        rgb = cv2.cvtColor(sample, cv2.COLOR_RGBA2RGB, dst=self._buffer("c3", (h, w, 3), np.uint8))
+        alpha3 = cv2.cvtColor(alpha, cv2.COLOR_GRAY2RGB, dst=self._buffer("a3", (h, w, 3), np.uint8))
+        cv2.accumulateProduct(rgb, alpha3, acc)
+        cv2.accumulate(alpha, wsum)
+        den = cv2.max(wsum, self._TINY, dst=self._buffer("w", (h, w)))
+        den3 = cv2.cvtColor(den, cv2.COLOR_GRAY2RGB, dst=self._buffer("w3", (h, w, 3)))
+        cv2.divide(acc, den3, dst=image, dtype=cv2.CV_8U)
+        return int(covered)
 
 
 # --------------------------------------------------------------------------- orientation lookup

@@ -61,3 +61,28 @@ def ros_context():
         yield ctx
     finally:
         rclpy.try_shutdown(context=ctx)
+
+
+#: What the ``sim_root`` fixture simulates (tests may rely on these numbers).
+SIM_SET = 1
+SIM_SEED = 7
+SIM_DURATION = 12.0
+SIM_TEXTURE_SIZE = (1024, 512)
+
+
+@pytest.fixture(scope='session')
+def sim_root(tmp_path_factory) -> Path:
+    """A short simulated data set, written once per session: set ``SIM_SET`` (12 s: 3 s
+    rest, then a yaw sweep) with IMU, Vicon and a 15 fps camera in the ESE650 layout, its
+    1024×512 procedural texture as ``texture.png`` and the truth under ``truth/``
+    (``ukf_orientation.core.simulate``). No rclpy.
+    """
+    from ukf_orientation.core.simulate import SimulationConfig, simulate, write_set
+    from ukf_orientation.core.texture import procedural_texture
+
+    root = tmp_path_factory.mktemp('sim_root')
+    texture = procedural_texture(*SIM_TEXTURE_SIZE, seed=0)
+    sim = simulate(SimulationConfig(duration=SIM_DURATION, seed=SIM_SEED, rest=3.0),
+                   texture=texture)
+    write_set(root, SIM_SET, sim)
+    return root

@@ -136,6 +136,20 @@ def run(args: argparse.Namespace) -> int:
         number = (sim_core.set_number_of(args.from_vicon) if args.from_vicon else None) or 1
     seed = number if args.seed is None else args.seed
 
+    # Everything that can be wrong with the request fails here, before the texture and
+    # the rendering take their seconds.
+    config = trajectory = None
+    if not args.camera_only:
+        if args.from_vicon is not None:
+            trajectory = sim_core.from_vicon(args.from_vicon, seed=seed)
+        duration = args.duration if args.duration is not None else (
+            trajectory.duration if trajectory is not None else 60.0)
+        config = sim_core.SimulationConfig(
+            duration=duration, seed=seed, rest=args.rest,
+            fault=args.fault or args.fault_at is not None, fault_start=args.fault_at,
+            fault_length=args.fault_length, camera=not args.no_camera, fps=args.fps)
+        sim_core.check_config(config, trajectory)
+
     texture = None
     existing = args.out_root / "texture.png"
     reuse = (args.texture is None and args.texture_size is None and args.texture_seed is None
@@ -157,24 +171,13 @@ def run(args: argparse.Namespace) -> int:
             tseed = args.texture_seed or 0
             texture = procedural_texture(w, h, tseed)
             say(f"texture: procedural world {w}x{h}, seed {tseed}")
-        # Fail before minutes of work if this root already holds another world.
         if existing.is_file():
-            sim_core.write_texture(args.out_root, texture)
+            sim_core.write_texture(args.out_root, texture)   # raises if another world is there
 
     if args.camera_only:
         paths = sim_core.write_camera_only(args.out_root, number, args.from_vicon, texture,
                                            fps=args.fps, seed=seed, progress=say)
     else:
-        trajectory = None
-        if args.from_vicon is not None:
-            trajectory = sim_core.from_vicon(args.from_vicon, seed=seed)
-        duration = args.duration if args.duration is not None else (
-            trajectory.duration if trajectory is not None else 60.0)
-        fault = args.fault or args.fault_at is not None
-        config = sim_core.SimulationConfig(
-            duration=duration, seed=seed, rest=args.rest, fault=fault,
-            fault_start=args.fault_at, fault_length=args.fault_length,
-            camera=not args.no_camera, fps=args.fps)
         sim = sim_core.simulate(config, trajectory=trajectory, texture=texture, progress=say)
         paths = sim_core.write_set(args.out_root, number, sim, progress=say)
         if sim.fault is not None:

@@ -59,7 +59,8 @@ __all__ = [
     "SimulationError", "Trajectory", "builtin_trajectory", "from_vicon", "ImuModel",
     "SimulationConfig", "SimulatedSet", "FrameRenderer", "imu_stamps", "simulate",
     "camera_stamps", "render_camera", "camera_for_recording", "write_set", "write_camera",
-    "write_texture", "write_camera_only", "set_number_of", "FREEZE_COUNTS", "DEFAULT_T0",
+    "write_texture", "write_camera_only", "check_config", "set_number_of", "FREEZE_COUNTS",
+    "DEFAULT_T0",
 ]
 
 #: Where the three gyro channels (wx, wy, wz) stick during the frozen-gyro fault.
@@ -545,6 +546,9 @@ class SimulatedSet:
     accel_bias: NDArray[np.float64] = field(repr=False, default=None)
     #: Absolute (start, end) of the frozen-gyro fault, or None.
     fault: tuple[float, float] | None = None
+    #: True orientation at each camera stamp (K, 4) (exact; the stamps themselves are
+    #: absolute seconds, which cannot give back the simulation time to the last ns).
+    cam_orientation: NDArray[np.float64] | None = field(repr=False, default=None)
 
     @property
     def calibration(self) -> Calibration:
@@ -578,6 +582,30 @@ class SimulatedSet:
         }
 
 
+def _place_fault(traj: Trajectory, length: float, rng: np.random.Generator,
+                 max_turn_deg: float = 15.0) -> float:
+    """A start for a gyro freeze of ``length`` s in the middle of the motion, where the
+    body moves (mean rate 0.25–1 rad/s) but turns by at most ``max_turn_deg`` over the
+    freeze, as in the real recordings (a freeze over a fast 360° sweep would only show
+    that heading is lost without a gyro)."""
+    lo = traj.rest + 0.15 * (traj.duration - traj.rest)
+    hi = min(traj.rest + 0.85 * (traj.duration - traj.rest), traj.duration - length - 0.5)
+    if hi <= lo:
+        return max(traj.rest + 0.5, traj.duration - length - 0.5)
+    starts = rng.uniform(lo, hi, 256)
+    best, best_turn = float(starts[0]), math.inf
+    for t in starts:
+        tt = np.linspace(t, t + length, 25)
+        rate = float(np.linalg.norm(traj.body_rate(tt), axis=1).mean())
+        turn = float(np.degrees(quat.angle_between(*traj.orientation(np.array([t, t + length])))))
+        moving = 0.25 < rate < 1.0
+        if moving and turn <= max_turn_deg:
+            return float(t)
+        if moving and turn < best_turn:
+            best, best_turn = float(t), turn
+    return best
+
+
 def _fault_interval(cfg: SimulationConfig, traj: Trajectory,
                     rng: np.random.Generator) -> tuple[float, float] | None:
     if not cfg.fault and cfg.fault_start is None:
@@ -587,15 +615,30 @@ def _fault_interval(cfg: SimulationConfig, traj: Trajectory,
     if cfg.fault_start is not None:
         start = float(cfg.fault_start)
     else:
-        moving = duration - traj.rest
-        start = traj.rest + 0.35 * moving + float(rng.uniform(0.0, 0.1)) * moving
-        start = min(start, duration - length - 0.5)
+        start = _place_fault(traj, length, rng)
     if start < traj.rest or start + length > duration:
         raise SimulationError(
             f"the frozen-gyro fault ({length:.1f} s from {start:.1f} s) must lie within the "
             f"motion, {traj.rest:.1f}–{duration:.1f} s after the start; lengthen the set or "
             f"move the fault")
     return start, start + length
+
+
+def check_config(config: SimulationConfig, trajectory: Trajectory | None = None) -> None:
+    """Raise :class:`SimulationError` now for a request :func:`simulate` would refuse
+    (duration not longer than the rest, a fault outside the motion)."""
+    if trajectory is None:
+        if config.duration < config.rest + 1.0:
+            raise SimulationError(f"duration ({config.duration:g} s) must exceed the rest "
+                                  f"({config.rest:g} s) by >= 1 s")
+        trajectory = Trajectory(lambda t: quat.identity(np.shape(t)), config.duration,
+                                rest=config.rest)
+    elif config.duration < trajectory.duration:
+        trajectory = Trajectory(trajectory._orientation, config.duration,
+                                rest=min(trajectory.rest, config.duration))
+    if config.fault_start is not None or config.fault:
+        cfg = config if config.fault_length is not None else replace(config, fault_length=3.0)
+        _fault_interval(cfg, trajectory, np.random.default_rng(0))
 
 
 def simulate(config: SimulationConfig | None = None, *, trajectory: Trajectory | None = None,
@@ -611,10 +654,8 @@ def simulate(config: SimulationConfig | None = None, *, trajectory: Trajectory |
     cfg = config or SimulationConfig()
     rngs = _rngs(cfg.seed)
     say = progress or (lambda _msg: None)
+    check_config(cfg, trajectory)
     if trajectory is None:
-        if cfg.duration < cfg.rest + 1.0:
-            raise SimulationError(
-                f"duration ({cfg.duration:g} s) must exceed the rest ({cfg.rest:g} s) by >= 1 s")
         trajectory = builtin_trajectory(cfg.duration, rest=cfg.rest,
                                         rest_tilt_deg=cfg.rest_tilt_deg, sway=cfg.sway,
                                         rng=rngs["trajectory"])
@@ -674,7 +715,7 @@ def simulate(config: SimulationConfig | None = None, *, trajectory: Trajectory |
     vicon_ts = t0 + vt
 
     # ---- camera
-    cam_ts = cam = None
+    cam_ts = cam = cam_q = None
     if cfg.camera and texture is not None:
         from .projection import PinholeCamera
 
@@ -683,13 +724,14 @@ def simulate(config: SimulationConfig | None = None, *, trajectory: Trajectory |
         ct = camera_stamps(0.0, trajectory.duration, cfg.fps, rngs["camera"])
         say(f"camera: rendering {ct.size} frames {camera.width}x{camera.height} at "
             f"{cfg.fps:g} fps")
-        cam = render_camera(renderer, trajectory.orientation(ct), progress)
+        cam_q = trajectory.orientation(ct)
+        cam = render_camera(renderer, cam_q, progress)
         cam_ts = t0 + ct
     return SimulatedSet(imu_ts=ts, vals=vals, vicon_ts=vicon_ts, vicon_rots=vicon_rots,
                         cam_ts=cam_ts, cam=cam, texture=texture, model=model, config=cfg,
                         trajectory=trajectory, orientation=q_true, rate=omega,
                         specific_force=force, gyro_bias=gyro_bias, accel_bias=accel_bias,
-                        fault=fault)
+                        fault=fault, cam_orientation=cam_q)
 
 
 def camera_for_recording(vicon_path: str | Path, texture: NDArray[np.uint8], *,

@@ -362,3 +362,18 @@ def test_cli_camera_only_for_a_real_set(capsys, tmp_path, data_root):
         code, _, err = run_main(capsys, "simulate", tmp_path / "x", "--camera-only",
                                 "--from-vicon", vicon, *argv)
         assert code == 2 and len(err.splitlines()) == 1, err
+
+
+def test_cli_following_a_real_track(capsys, tmp_path, data_root):
+    root = tmp_path / "follow"
+    code, out, err = run_main(capsys, "simulate", root, "--from-vicon",
+                              data_root / "vicon" / "viconRot6.mat", "--duration", 12,
+                              "--no-camera", "--fault-at", 8, "--fault-length", 1.5)
+    assert code == 0, err
+    assert "following viconRot6.mat" in out
+    imu = datasets.load_imu(root / "imu" / "imuRaw6.mat")          # set number from the name
+    real = datasets.load_vicon(data_root / "vicon" / "viconRot6.mat")
+    assert imu.ts[0] == real.ts[0] and imu.ts[-1] - imu.ts[0] == pytest.approx(12, abs=0.02)
+    frozen = Calibration.datasheet().gyro_frozen(imu.counts)
+    assert frozen.sum() == pytest.approx(150, abs=5)
+    assert not (root / "cam").exists() and not (root / "texture.png").exists()

@@ -13,7 +13,7 @@ VENV := .venv
 STAMP := $(VENV)/.install.stamp
 DATA_ROOT ?= ../shared/data/ese650
 
-.PHONY: all .venv test demo bench clean
+.PHONY: all .venv test demo bench clean ese650-cam
 
 all: test
 
@@ -49,6 +49,20 @@ DEMO_SIM_ARGS := --set 1 --seed 1 --duration 60 --fault
 
 $(DEMO_DATA)/cam/cam1.mat: | $(STAMP)
 	$(VENV)/bin/ukf-orientation simulate $(DEMO_DATA) $(DEMO_SIM_ARGS)
+
+# The recorded IMU + Vicon sets with a camera stream rendered from their Vicon tracks
+# (camera files plus copies of the sets' IMU and Vicon files, under out/, never in git).
+ESE650_CAM := out/ese650-cam
+
+ese650-cam: .venv
+	@test -d "$(DATA_ROOT)/vicon" || { echo "no $(DATA_ROOT)/vicon: set DATA_ROOT=..."; exit 2; }
+	@for f in $(DATA_ROOT)/vicon/viconRot*.mat; do \
+		n=$$(basename $$f .mat | sed 's/viconRot//'); \
+		test -f $(ESE650_CAM)/cam/cam$$n.mat && continue; \
+		$(VENV)/bin/ukf-orientation simulate $(ESE650_CAM) --camera-only --from-vicon $$f -q \
+			|| exit 1; \
+	done
+	@echo "camera streams for the recorded sets: $(ESE650_CAM) (run/stitch it with --set N)"
 
 demo: .venv $(DEMO_DATA)/cam/cam1.mat
 	$(VENV)/bin/ukf-orientation run $(DEMO_DATA) --set 1 --out $(DEMO_OUT)

@@ -127,13 +127,9 @@ class Trajectory:
     def body_rate(self, t, h: float = 1e-4) -> NDArray[np.float64]:
         """``(N, 3)`` angular velocity in the body frame (rad/s), by central difference."""
         t = np.asarray(t, dtype=np.float64)
-        qa = self._orientation_unclamped(t - h)
-        qb = self._orientation_unclamped(t + h)
+        qa = self.orientation(t - h)          # clamped: within h of the ends the rate is
+        qb = self.orientation(t + h)          # the one-sided difference, halved
         return quat.to_rotvec(quat.multiply(quat.conjugate(qa), qb)) / (2.0 * h)
-
-    def _orientation_unclamped(self, t: NDArray) -> NDArray:
-        # Inside the track the function is smooth; at the clamped ends the rate is 0.
-        return quat.normalize(self._orientation(np.clip(t, 0.0, self.duration)))
 
     def specific_force(self, t, lever_arm=(0.0, 0.0, 0.0), gravity: float = GRAVITY,
                        h: float = 2e-3) -> NDArray[np.float64]:
@@ -574,6 +570,8 @@ class SimulatedSet:
             "vicon_frames": int(self.vicon_ts.size),
             "camera_frames": 0 if self.cam_ts is None else int(self.cam_ts.size),
             "fault": None if self.fault is None else list(self.fault),
+            "fault_from_start_s": None if self.fault is None else
+            [float(self.fault[0] - self.imu_ts[0]), float(self.fault[1] - self.imu_ts[0])],
             "max_rate_rad_s": float(np.linalg.norm(self.rate, axis=1).max()),
             "camera": {"width": self.config.image_width, "height": self.config.image_height,
                        "fov_deg": self.config.fov_deg, "looks_along": "body +x",

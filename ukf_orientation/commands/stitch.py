@@ -1,0 +1,211 @@
+"""``ukf-orientation stitch DATA_ROOT --set N -o pano.png``: an offline panorama of one set.
+
+Stitches the set's camera frames (``cam/camN.mat``) into an equirectangular panorama
+(:class:`~ukf_orientation.core.projection.Panorama`) with the orientation at each frame
+stamp interpolated by slerp from
+
+* ``--orientation est.csv``: an estimate file, header ``stamp,qx,qy,qz,qw`` (body→world,
+  ROS order x, y, z, w), as ``ukf-orientation estimate`` and ``run`` write it;
+* ``--vicon``: the set's Vicon ground truth (``vicon/viconRotN.mat``);
+* neither: the filter, run here on the set's IMU recording as ``estimate`` runs it
+  (``--calibration``, ``--rest-bias``, ``--params`` as there).
+
+Frames stamped outside the orientations' time span are skipped and counted. Writes the
+panorama PNG and, next to it, ``<name>_mask.png``: 255 where the canvas is covered
+(blending weight > 0), 0 elsewhere, which ``pano-eval`` picks up.
+"""
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+from ._common import (
+    CommandError, add_filter_args, calibration_for, check_output, load_calibration, load_params,
+    run_filter,
+)
+
+CSV_HEADER = "stamp,qx,qy,qz,qw"
+
+__all__ = ["add_parser", "run", "read_orientation_csv", "mask_path", "canvas_size"]
+
+
+def canvas_size(text: str) -> tuple[int, int]:
+    """argparse type of ``--canvas``: ``"1920x960"`` → ``(1920, 960)``."""
+    parts = text.lower().split("x")
+    try:
+        w, h = (int(p) for p in parts)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected WIDTHxHEIGHT such as 1920x960, got {text!r}") from None
+    if not (8 <= w <= 16384 and 4 <= h <= 8192):
+        raise argparse.ArgumentTypeError(
+            f"canvas must be 8..16384 x 4..8192 pixels, got {w}x{h}")
+    return w, h
+
+
+def positive_int(text: str) -> int:
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 1, got {text!r}") from None
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 1, got {n}")
+    return n
+
+
+def add_parser(subparsers) -> argparse.ArgumentParser:
+    p = subparsers.add_parser(
+        "stitch", help="stitch a set's camera frames into a panorama",
+        description="Stitch cam/camN.mat into an equirectangular panorama, with the "
+                    "orientation at each frame stamp (slerp) from an estimate CSV, from "
+                    "Vicon, or (neither) from the filter run on the set's IMU.")
+    p.add_argument("data_root", metavar="DATA_ROOT", type=Path,
+                   help="folder with cam/camN.mat (and imu/, vicon/)")
+    p.add_argument("--set", type=int, required=True, metavar="N", help="set number")
+    src = p.add_mutually_exclusive_group()
+    src.add_argument("--orientation", metavar="est.csv", type=Path,
+                     help="orientations as CSV (stamp,qx,qy,qz,qw; body->world, ROS order)")
+    src.add_argument("--vicon", action="store_true",
+                     help="use the set's Vicon ground truth")
+    p.add_argument("--every", type=positive_int, default=1, metavar="K",
+                   help="stitch every Kth camera frame (default 1: all)")
+    p.add_argument("--canvas", type=canvas_size, default=(1920, 960), metavar="WxH",
+                   help="panorama size (default 1920x960; 2:1 gives square pixels)")
+    p.add_argument("--fov", type=float, default=60.0, metavar="DEG",
+                   help="horizontal field of view of the pinhole camera (default 60, as "
+                        "the simulator and the stitcher node)")
+    p.add_argument("--no-feather", dest="feather", action="store_false",
+                   help="plain mean of the frames instead of the centre-weighted blend")
+    add_filter_args(p)
+    p.add_argument("-o", "--output", metavar="pano.png", type=Path, required=True,
+                   help="panorama PNG to write (the mask goes next to it as *_mask.png)")
+    return p
+
+
+def mask_path(pano: Path) -> Path:
+    """``dir/name.png`` → ``dir/name_mask.png``."""
+    pano = Path(pano)
+    return pano.with_name(pano.stem + "_mask" + (pano.suffix or ".png"))
+
+
+def read_orientation_csv(path: Path):
+    """``(ts, q_wxyz)`` from a ``stamp,qx,qy,qz,qw`` file; :class:`CommandError` naming
+    the file and the problem otherwise."""
+    import numpy as np
+
+    from ..core import quaternion as quat
+
+    path = Path(path)
+    if not path.is_file():
+        raise CommandError(f"{path}: no such orientation file")
+    try:
+        with open(path, encoding="utf-8") as fh:
+            header = fh.readline().strip()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise CommandError(f"{path}: cannot read the orientation file ({exc})") from None
+    if header.replace(" ", "") != CSV_HEADER:
+        raise CommandError(
+            f"{path}: expected the header '{CSV_HEADER}' (as `ukf-orientation estimate` "
+            f"writes), got {header[:60]!r}")
+    try:
+        rows = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+    except ValueError as exc:
+        raise CommandError(f"{path}: not a numeric CSV ({str(exc).splitlines()[0]})") from None
+    if rows.size == 0 or rows.shape[1] != 5:
+        raise CommandError(f"{path}: expected rows of 5 numbers (stamp,qx,qy,qz,qw), got "
+                           f"{rows.shape[0]} rows of {rows.shape[1] if rows.ndim == 2 else 0}")
+    if rows.shape[0] < 2:
+        raise CommandError(f"{path}: need at least 2 orientations to interpolate, got {rows.shape[0]}")
+    if not np.isfinite(rows).all():
+        i = int(np.argmax(~np.isfinite(rows).all(axis=1)))
+        raise CommandError(f"{path}: non-finite value in data row {i + 1}")
+    ts = rows[:, 0]
+    d = np.diff(ts)
+    if (d <= 0).any():
+        i = int(np.argmax(d <= 0))
+        raise CommandError(f"{path}: stamps must increase strictly; data row {i + 2} "
+                           f"({ts[i + 1]:.6f}) follows {ts[i]:.6f}")
+    norm = np.linalg.norm(rows[:, 1:], axis=1)
+    if (norm < 1e-6).any():
+        i = int(np.argmax(norm < 1e-6))
+        raise CommandError(f"{path}: zero quaternion in data row {i + 1}")
+    return ts, quat.normalize(quat.from_xyzw(rows[:, 1:]))
+
+
+def _orientations(args, dataset):
+    """``(ts, q_wxyz, description)`` of the orientation source."""
+    if args.orientation is not None:
+        ts, q = read_orientation_csv(args.orientation)
+        return ts, q, f"{args.orientation}"
+    if args.vicon:
+        if not dataset.has_vicon:
+            raise CommandError(f"{dataset.vicon_path}: no such file (set {dataset.number} "
+                               f"has no Vicon ground truth)")
+        vic = dataset.vicon()
+        return vic.ts, vic.quats, f"Vicon ({dataset.vicon_path.name})"
+    if not dataset.imu_path.is_file():
+        raise CommandError(f"{dataset.imu_path}: no such file (needed to run the filter; "
+                           f"or give --orientation or --vicon)")
+    params = load_params(args.params)
+    cal_file = load_calibration(args.calibration)
+    imu = dataset.imu()
+    cal = calibration_for(imu, cal_file, args.rest_bias)
+    q = run_filter(imu, cal, params)
+    return imu.ts, q, f"the filter on {dataset.imu_path.name} (calibration: {cal.source})"
+
+
+def run(args: argparse.Namespace) -> int:
+    import cv2
+    import numpy as np
+
+    from ..core.datasets import DataSet
+    from ..core.evaluation import interpolate
+    from ..core.projection import Panorama, PinholeCamera, ProjectionError
+
+    check_output(args.output, "panorama PNG")
+    if args.output.suffix.lower() != ".png":
+        raise CommandError(f"{args.output}: the panorama is written as PNG; name it *.png")
+    if not args.data_root.is_dir():
+        raise CommandError(f"{args.data_root}: no such data directory")
+    dataset = DataSet(args.data_root, args.set)
+    if not dataset.has_camera:
+        raise CommandError(f"{dataset.cam_path}: no such file (set {args.set} has no camera "
+                           f"recording; `ukf-orientation simulate --camera-only` renders one)")
+    cam = dataset.camera()
+    ts, q, source = _orientations(args, dataset)
+    n = len(cam)
+    picked = np.arange(0, n, args.every)
+    stamps = cam.ts[picked]
+    inside = (stamps >= ts[0]) & (stamps <= ts[-1])
+    if not inside.any():
+        raise CommandError(
+            f"{args.orientation if args.orientation is not None else source}: the orientations "
+            f"({ts[0]:.3f}–{ts[-1]:.3f} s) cover none of the {n} camera frames "
+            f"({cam.ts[0]:.3f}–{cam.ts[-1]:.3f} s)")
+    use = picked[inside]
+    q_frames = interpolate(ts, q, cam.ts[use])
+    height, width = cam.frames.shape[1:3]
+    try:
+        camera = PinholeCamera.from_fov(width, height, args.fov)
+        pano = Panorama(camera, *args.canvas, feather=args.feather)
+    except ProjectionError as exc:
+        raise CommandError(str(exc)) from None
+    t0 = time.perf_counter()
+    for i, qi in zip(use, q_frames):
+        pano.add(np.ascontiguousarray(cam.frames[i]), qi)
+    elapsed = time.perf_counter() - t0
+    bgr = cv2.cvtColor(np.ascontiguousarray(pano.image), cv2.COLOR_RGB2BGR)
+    mask = np.where(pano.weight > 0, 255, 0).astype(np.uint8)
+    mpath = mask_path(args.output)
+    for path, img in ((args.output, bgr), (mpath, mask)):
+        if not cv2.imwrite(str(path), img):
+            raise CommandError(f"{path}: OpenCV could not write the PNG")
+    skipped_every = n - picked.size
+    outside = int((~inside).sum())
+    print(f"{args.output}: {width}x{height} frames -> {pano.width}x{pano.height} panorama, "
+          f"{use.size} of {n} frames stitched"
+          + (f" (--every {args.every}: {skipped_every} left out)" if args.every > 1 else "")
+          + (f", {outside} outside the orientations' time span skipped" if outside else "")
+          + f"; orientations from {source}; {100.0 * pano.coverage:.1f}% covered; "
+          f"{1e3 * elapsed / use.size:.2f} ms per frame; mask {mpath}")
+    return 0

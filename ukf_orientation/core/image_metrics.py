@@ -1,0 +1,228 @@
+"""Comparing a panorama with the texture it was stitched from: PSNR, SSIM, coverage and
+the best global yaw shift. Pure numpy + OpenCV (no scikit-image).
+
+* **Covered area**: the boolean mask of canvas pixels a panorama painted (weight > 0,
+  which ``ukf-orientation stitch`` writes as ``PANO_mask.png``), or, without a mask, the
+  pixels that are not pure black ``(0, 0, 0)`` (:func:`mask_from_black`; a covered
+  pixel can be black too, so this undercounts on dark textures).
+* **PSNR** over the covered pixels, all three channels: ``10 log10(255² / MSE)``.
+* **SSIM** after Wang, Bovik, Sheikh and Simoncelli (2004) on the **grey** (BT.601 luma)
+  images: Gaussian window σ = 1.5 (:func:`cv2.GaussianBlur`, 11×11 taps), ``K1 = 0.01``,
+  ``K2 = 0.03``, ``L = 255``. The local means, variances and covariance are computed
+  over covered pixels only (normalised convolution: every blurred moment is divided by
+  the blurred mask), so the black uncovered area does not drag the border down; the
+  SSIM map is averaged over the covered pixels. The canvas wraps around in longitude
+  (columns are padded circularly before blurring).
+* **Yaw shift**: heading is unobservable from gravity, so a stitch from estimated
+  orientations can be turned about the vertical as a whole. That is a circular shift of
+  the columns; :func:`best_yaw_shift` finds the integer shift maximising the masked
+  cross-correlation of the zero-mean grey images (one FFT per row), with a parabolic
+  sub-pixel estimate of the peak.
+
+Shift convention: ``shift`` columns means ``np.roll(panorama, shift, axis=1)`` matches
+the texture best; ``shift_deg = shift · 360 / W`` wrapped to (−180°, 180°]. A panorama
+stitched with every orientation yawed left (counter-clockwise about world z) by Δ
+(``q' = yaw(Δ) ⊗ q``) has its content Δ·W/360 columns towards smaller ``u`` and gives
+``shift_deg = +Δ``.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from .errors import UkfOrientationError
+
+__all__ = [
+    "ImageMetricsError", "PanoramaComparison", "to_grey", "mask_from_black", "psnr", "ssim",
+    "best_yaw_shift", "compare_panorama", "resize_texture", "SSIM_SIGMA",
+]
+
+#: Gaussian window of SSIM (pixels), as in Wang et al. 2004.
+SSIM_SIGMA = 1.5
+_K1, _K2, _L = 0.01, 0.03, 255.0
+
+
+class ImageMetricsError(UkfOrientationError):
+    """Images that cannot be compared (shapes, types, empty covered area)."""
+
+
+def _check_pair(a: NDArray, b: NDArray) -> None:
+    if a.shape != b.shape:
+        raise ImageMetricsError(f"images differ in shape: {a.shape} vs {b.shape}")
+    if a.ndim not in (2, 3) or (a.ndim == 3 and a.shape[2] != 3):
+        raise ImageMetricsError(f"expected (H, W) grey or (H, W, 3) RGB images, got {a.shape}")
+
+
+def _mask(mask: NDArray | None, shape: tuple[int, ...]) -> NDArray[np.bool_]:
+    if mask is None:
+        return np.ones(shape[:2], bool)
+    m = np.asarray(mask).astype(bool)
+    if m.shape != tuple(shape[:2]):
+        raise ImageMetricsError(f"mask shape {m.shape} does not match the image {shape[:2]}")
+    if not m.any():
+        raise ImageMetricsError("the covered area is empty: nothing to compare")
+    return m
+
+
+def to_grey(img: NDArray) -> NDArray[np.float32]:
+    """BT.601 luma of an RGB image as float32 (a grey image is returned as float32)."""
+    a = np.asarray(img)
+    if a.ndim == 2:
+        return a.astype(np.float32)
+    if a.ndim != 3 or a.shape[2] != 3:
+        raise ImageMetricsError(f"expected an (H, W, 3) RGB image, got shape {a.shape}")
+    f = a.astype(np.float32)
+    return 0.299 * f[..., 0] + 0.587 * f[..., 1] + 0.114 * f[..., 2]
+
+
+def mask_from_black(pano: NDArray) -> NDArray[np.bool_]:
+    """Covered = not pure black (every channel 0)."""
+    a = np.asarray(pano)
+    return a.any(axis=-1) if a.ndim == 3 else a != 0
+
+
+def psnr(a: NDArray, b: NDArray, mask: NDArray | None = None) -> float:
+    """PSNR (dB, peak 255) over the masked pixels, all channels; ``inf`` if identical."""
+    a, b = np.asarray(a), np.asarray(b)
+    _check_pair(a, b)
+    m = _mask(mask, a.shape)
+    err = a[m].astype(np.float64) - b[m].astype(np.float64)
+    mse = float(np.mean(err * err))
+    return math.inf if mse == 0.0 else 10.0 * math.log10(_L * _L / mse)
+
+
+def _blur_wrapped(x: NDArray, sigma: float, pad: int) -> NDArray:
+    """Gaussian blur that wraps around in longitude (columns) and reflects at the poles."""
+    padded = np.concatenate([x[:, -pad:], x, x[:, :pad]], axis=1)
+    out = cv2.GaussianBlur(padded, (0, 0), sigma, borderType=cv2.BORDER_REFLECT)
+    return out[:, pad:-pad]
+
+
+def ssim(a: NDArray, b: NDArray, mask: NDArray | None = None, sigma: float = SSIM_SIGMA,
+         wrap: bool = True) -> float:
+    """Mean SSIM (Wang et al. 2004) of the grey images over the masked pixels; see the
+    module docstring for the masked local statistics."""
+    a, b = np.asarray(a), np.asarray(b)
+    _check_pair(a, b)
+    m = _mask(mask, a.shape)
+    # float64: the variances are differences of blurred moments (E[x²] − μ²).
+    x, y = to_grey(a).astype(np.float64), to_grey(b).astype(np.float64)
+    w = m.astype(np.float64)
+    pad = int(math.ceil(4 * sigma)) + 1
+    if wrap and x.shape[1] > 2 * pad:
+        blur = lambda z: _blur_wrapped(z, sigma, pad)  # noqa: E731
+    else:
+        blur = lambda z: cv2.GaussianBlur(z, (0, 0), sigma, borderType=cv2.BORDER_REFLECT)  # noqa: E731
+    xw, yw = x * w, y * w
+    norm = blur(w)
+    ok = norm > 1e-6
+    inv = np.where(ok, 1.0 / np.where(ok, norm, 1.0), 0.0)
+    mx, my = blur(xw) * inv, blur(yw) * inv
+    sxx = blur(xw * x) * inv - mx * mx
+    syy = blur(yw * y) * inv - my * my
+    sxy = blur(xw * y) * inv - mx * my
+    c1, c2 = (_K1 * _L) ** 2, (_K2 * _L) ** 2
+    num = (2.0 * mx * my + c1) * (2.0 * sxy + c2)
+    den = (mx * mx + my * my + c1) * (np.maximum(sxx, 0) + np.maximum(syy, 0) + c2)
+    smap = num / den
+    return float(np.mean(smap[m], dtype=np.float64))
+
+
+def best_yaw_shift(pano: NDArray, texture: NDArray,
+                   mask: NDArray | None = None) -> tuple[int, float]:
+    """``(shift, subpixel_shift)`` in columns such that ``np.roll(pano, shift, axis=1)``
+    best matches ``texture`` over the (rolled) covered area: the peak of the circular
+    cross-correlation of the zero-mean grey images, the panorama's uncovered pixels set to
+    zero. ``subpixel_shift`` refines the peak with a parabola through its neighbours."""
+    pano, texture = np.asarray(pano), np.asarray(texture)
+    _check_pair(pano, texture)
+    m = _mask(mask, pano.shape)
+    p = to_grey(pano).astype(np.float64)
+    t = to_grey(texture).astype(np.float64)
+    p = np.where(m, p - p[m].mean(), 0.0)
+    # The texture's mean over the area each shift would compare is nearly its global
+    # mean for a panorama-sized mask; subtract it so bright regions do not dominate.
+    t = t - t.mean()
+    width = p.shape[1]
+    # c[s] = sum_r sum_u p[r, u] t[r, u + s]  (roll p by s → compare p[u - s] with t[u])
+    spec = np.conj(np.fft.rfft(p, axis=1)) * np.fft.rfft(t, axis=1)
+    corr = np.fft.irfft(spec.sum(axis=0), n=width)
+    k = int(np.argmax(corr))
+    c_l, c_0, c_r = corr[(k - 1) % width], corr[k], corr[(k + 1) % width]
+    den = c_l - 2.0 * c_0 + c_r
+    frac = 0.5 * (c_l - c_r) / den if den < 0 else 0.0
+    shift = k if k <= width // 2 else k - width
+    return shift, shift + float(np.clip(frac, -0.5, 0.5))
+
+
+@dataclass(frozen=True)
+class PanoramaComparison:
+    """What :func:`compare_panorama` measures. PSNR in dB, SSIM in [−1, 1], coverage the
+    covered fraction of the canvas, shifts in columns and degrees (see the module)."""
+
+    width: int
+    height: int
+    coverage: float
+    psnr: float
+    ssim: float
+    psnr_aligned: float
+    ssim_aligned: float
+    shift_columns: int
+    shift_subpixel_columns: float
+    shift_deg: float
+    shift_subpixel_deg: float
+    mask_source: str
+
+    def as_dict(self) -> dict:
+        d = asdict(self)
+        for k, v in d.items():  # JSON has no inf: an identical image is "inf"
+            if isinstance(v, float) and not math.isfinite(v):
+                d[k] = None
+        return d
+
+
+def _wrap_deg(d: float) -> float:
+    d = (d + 180.0) % 360.0 - 180.0
+    return 180.0 if d == -180.0 else d
+
+
+def resize_texture(texture: NDArray, width: int, height: int) -> NDArray:
+    """The texture at the panorama's size (:data:`cv2.INTER_AREA`; unchanged if equal)."""
+    t = np.asarray(texture)
+    if t.shape[:2] == (height, width):
+        return t
+    return cv2.resize(t, (width, height), interpolation=cv2.INTER_AREA)
+
+
+def compare_panorama(pano: NDArray, texture: NDArray, mask: NDArray | None = None,
+                     mask_source: str = "given") -> PanoramaComparison:
+    """PSNR, SSIM and coverage of ``pano`` against ``texture`` over the covered area,
+    without and with the best yaw shift. The texture is resized to the panorama
+    (:data:`cv2.INTER_AREA`) first. Without ``mask``, pure-black pixels are uncovered."""
+    pano = np.asarray(pano)
+    if pano.ndim != 3 or pano.shape[2] != 3:
+        raise ImageMetricsError(f"panorama must be (H, W, 3) RGB, got shape {pano.shape}")
+    h, w = pano.shape[:2]
+    tex = np.asarray(texture)
+    if tex.ndim != 3 or tex.shape[2] != 3:
+        raise ImageMetricsError(f"texture must be (H, W, 3) RGB, got shape {tex.shape}")
+    tex = resize_texture(tex, w, h)
+    if mask is None:
+        m = mask_from_black(pano)
+        mask_source = "non-black pixels"
+    else:
+        m = np.asarray(mask).astype(bool)
+    m = _mask(m, pano.shape)
+    shift, sub = best_yaw_shift(pano, tex, m)
+    rolled, rolled_m = np.roll(pano, shift, axis=1), np.roll(m, shift, axis=1)
+    return PanoramaComparison(
+        width=w, height=h, coverage=float(m.mean()),
+        psnr=psnr(pano, tex, m), ssim=ssim(pano, tex, m),
+        psnr_aligned=psnr(rolled, tex, rolled_m), ssim_aligned=ssim(rolled, tex, rolled_m),
+        shift_columns=int(shift), shift_subpixel_columns=float(sub),
+        shift_deg=_wrap_deg(shift * 360.0 / w), shift_subpixel_deg=_wrap_deg(sub * 360.0 / w),
+        mask_source=mask_source)

@@ -2,7 +2,6 @@
 inverse of the foundation's calibration, the files load with the foundation's loaders,
 stamps, fault, camera and determinism. No rclpy."""
 from dataclasses import replace
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -16,7 +15,7 @@ from ukf_orientation.core.calibration import Calibration
 from ukf_orientation.core.evaluation import evaluate, interpolate
 from ukf_orientation.core.projection import PinholeCamera, render_view
 from ukf_orientation.core.simulate import (
-    DEFAULT_T0, FREEZE_COUNTS, ImuModel, SimulationConfig, SimulationError, from_vicon,
+    DEFAULT_T0, FREEZE_COUNTS, SimulationConfig, SimulationError, from_vicon,
     simulate,
 )
 from ukf_orientation.core.texture import load_texture, procedural_texture

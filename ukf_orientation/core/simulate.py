@@ -392,16 +392,16 @@ class ImuModel:
 
 def imu_stamps(duration: float, rng: np.random.Generator, t0: float = 0.0) -> NDArray[np.float64]:
     """IMU stamps over ``[t0, t0 + duration]`` like the real recordings: steps alternate
-    (mostly) between ~9.55 ms and ~10.60 ms with ~0.1 ms jitter (median ~9.6 ms, mean
-    ~10 ms), one step in ~1000 off by up to ±35 %."""
+    (mostly) between ~9.55 ms and ~10.60 ms (57 % short) with 0.04–0.16 ms jitter (median
+    ~9.6 ms, mean ~10.0 ms), one step in ~1000 off by up to ±35 %."""
     n = int(duration / 0.0095) + 16
     long = np.empty(n, bool)
     u = rng.uniform(size=n)
     state = bool(rng.uniform() < 0.5)
-    for i in range(n):                        # P(short→long) 0.8, P(long→short) 0.95
-        state = (u[i] < 0.8) if not state else (u[i] >= 0.95)
+    for i in range(n):                        # P(short→long) 0.72, P(long→short) 0.95
+        state = (u[i] < 0.72) if not state else (u[i] >= 0.95)
         long[i] = state
-    dt = np.where(long, 0.010603 + rng.normal(0, 1.6e-4, n), 0.009551 + rng.normal(0, 7e-5, n))
+    dt = np.where(long, 0.010603 + rng.normal(0, 1.6e-4, n), 0.009551 + rng.normal(0, 4e-5, n))
     odd = rng.uniform(size=n) < 1e-3
     dt[odd] *= rng.uniform(0.65, 1.35, int(odd.sum()))
     dt = np.maximum(dt, 0.005)

@@ -151,6 +151,19 @@ def test_seam_and_poles_leave_no_holes_on_the_full_canvas(q):
             assert covered[row].all(), "a pole in view leaves holes in its row"
 
 
+@pytest.mark.parametrize("fov", [10.0, 120.0, 170.0])
+def test_no_holes_with_narrow_and_wide_angle_cameras(fov):
+    cam = PinholeCamera.from_fov(320, 240, fov)
+    frame = np.full((240, 320, 3), 90, np.uint8)
+    rng = np.random.default_rng(int(fov))
+    for q in [quat.normalize(rng.normal(size=4)) for _ in range(6)] + [ypr(180, 85), ypr(0, -89)]:
+        pano = Panorama(cam, W, H)
+        pano.add(frame, q)
+        valid = canvas_to_camera(cam, q, W, H)[2]
+        assert valid.any()
+        assert not (valid & ~(pano.weight > 0)).any()
+
+
 def test_numba_and_opencv_paths_agree(texture):
     rng = np.random.default_rng(3)
     qs = [quat.normalize(rng.normal(size=4)) for _ in range(25)]

@@ -271,7 +271,7 @@ def canvas_to_camera(camera: PinholeCamera, q: ArrayLike, width: int, height: in
 
 
 def footprint(camera: PinholeCamera, q: ArrayLike, width: int, height: int,
-              camera_rotation: ArrayLike | None = None, samples_per_edge: int = 32,
+              camera_rotation: ArrayLike | None = None, samples_per_edge: int | None = None,
               margin: int = 2, strip: int = 32, box_cost: int = 10000,
               ) -> list[tuple[slice, slice]]:
     """Canvas boxes ``[(rows, cols), ...]``, disjoint, that together contain every canvas
@@ -299,20 +299,53 @@ _OUTLINE_CACHE: dict[tuple[PinholeCamera, int], NDArray[np.float64]] = {}
 
 def _outline_rays(camera: PinholeCamera, n: int) -> NDArray[np.float64]:
     """Unit optical-frame rays ``(4n, 3)`` around the frame's bilinear support (the
-    rectangle ``[-1, W] × [-1, H]``), in order around the loop."""
+    rectangle ``[-1, W] × [-1, H]``), in order around the loop, ``n`` per edge at equal
+    steps of angle (equal steps in pixels would crowd the samples at the corners of a
+    wide-angle camera)."""
     key = (camera, n)
     rays = _OUTLINE_CACHE.get(key)
     if rays is None:
         if len(_OUTLINE_CACHE) > 16:
             _OUTLINE_CACHE.clear()
         t = np.linspace(0.0, 1.0, n, endpoint=False)
+
+        def along(lo: float, hi: float, f: float, c: float) -> NDArray[np.float64]:
+            a0, a1 = math.atan((lo - c) / f), math.atan((hi - c) / f)
+            return c + f * np.tan(a0 + t * (a1 - a0))
+
         x0, x1, y0, y1 = -1.0, float(camera.width), -1.0, float(camera.height)
-        xs = np.concatenate([x0 + t * (x1 - x0), np.full(n, x1), x1 - t * (x1 - x0), np.full(n, x0)])
-        ys = np.concatenate([np.full(n, y0), y0 + t * (y1 - y0), np.full(n, y1), y1 - t * (y1 - y0)])
+        xf = along(x0, x1, camera.fx, camera.cx)
+        yf = along(y0, y1, camera.fy, camera.cy)
+        xb = along(x1, x0, camera.fx, camera.cx)
+        yb = along(y1, y0, camera.fy, camera.cy)
+        xs = np.concatenate([xf, np.full(n, x1), xb, np.full(n, x0)])
+        ys = np.concatenate([np.full(n, y0), yf, np.full(n, y1), yb])
         rays = np.stack([(xs - camera.cx) / camera.fx, (ys - camera.cy) / camera.fy,
                          np.ones_like(xs)], -1)
         rays /= np.linalg.norm(rays, axis=-1, keepdims=True)
         rays = _OUTLINE_CACHE[key] = rays
+    return rays
+
+
+_DENSE_CACHE: dict[PinholeCamera, NDArray[np.float64]] = {}
+
+
+def _dense_outline(camera: PinholeCamera, max_step_deg: float = 2.0) -> NDArray[np.float64]:
+    """:func:`_outline_rays` with the fewest samples per edge (32, 64, ...) that keep every
+    step at most ``max_step_deg`` (32 for a 60° camera): between two samples an outline
+    edge, a great-circle arc, bulges by less than 0.01° beyond the chord."""
+    rays = _DENSE_CACHE.get(camera)
+    if rays is None:
+        if len(_DENSE_CACHE) > 16:
+            _DENSE_CACHE.clear()
+        n = 32
+        while True:
+            rays = _outline_rays(camera, n)
+            cos_step = np.einsum("ij,ij->i", rays, np.roll(rays, -1, axis=0)).min()
+            if math.degrees(math.acos(min(1.0, float(cos_step)))) <= max_step_deg or n >= 4096:
+                break
+            n *= 2
+        _DENSE_CACHE[camera] = rays
     return rays
 
 
@@ -326,10 +359,14 @@ def _inside_support(camera: PinholeCamera, d_optical: NDArray) -> bool:
 
 
 def _footprint(camera: PinholeCamera, r_wo: NDArray, width: int, height: int,
-               samples_per_edge: int = 32, margin: int = 2, strip: int = 32,
+               samples_per_edge: int | None = None, margin: int = 2, strip: int = 32,
                box_cost: int = 10000) -> list[tuple[slice, slice]]:
     """:func:`footprint` for the rotation ``R_world_optical``."""
-    d = _outline_rays(camera, max(int(samples_per_edge), 4)) @ r_wo.T
+    if samples_per_edge is None:
+        rays = _dense_outline(camera)
+    else:
+        rays = _outline_rays(camera, max(int(samples_per_edge), 4))
+    d = rays @ r_wo.T
     # Poles in view? World ±z in the optical frame is ±(row 2 of R_world_optical).
     pz = r_wo[2]
     north = _inside_support(camera, pz)

@@ -164,6 +164,19 @@ def test_no_holes_with_narrow_and_wide_angle_cameras(fov):
         assert not (valid & ~(pano.weight > 0)).any()
 
 
+def test_footprint_numba_and_numpy_give_the_same_boxes():
+    from ukf_orientation.core.projection import _footprint
+
+    rng = np.random.default_rng(6)
+    qs = [quat.normalize(rng.normal(size=4)) for _ in range(150)] + HOLE_CASES
+    for cam in (FULL_CAM, PinholeCamera.from_fov(320, 240, 150.0)):
+        for width, height in ((FULL_W, FULL_H), (W, H), (361, 181)):
+            for q in qs:
+                r = optical_to_world(q)
+                assert (_footprint(cam, r, width, height, use_kernel=True)
+                        == _footprint(cam, r, width, height, use_kernel=False))
+
+
 def test_numba_and_opencv_paths_agree(texture):
     rng = np.random.default_rng(3)
     qs = [quat.normalize(rng.normal(size=4)) for _ in range(25)]

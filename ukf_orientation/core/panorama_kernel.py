@@ -1,10 +1,10 @@
 """The per-pixel loops of :class:`~.projection.Panorama`, compiled with numba.
 
-Fused loops replace chains of whole-array OpenCV calls, each of which makes one pass
-over the box's memory (the blend is memory-bound: a 1920×960 canvas does not fit in the
-caches): the frame padded into the RGBA source, the camera coordinates of a box of canvas
-pixels, and the blend of a remapped box into the running sums with the display image
-renormalised. The sampling itself stays :func:`cv2.remap`.
+Fused loops replace chains of whole-array OpenCV calls (each a pass over the box's
+memory) or of small numpy calls (each a few microseconds of overhead): the frame padded
+into the RGBA source, the camera coordinates of a box of canvas pixels, the blend of a
+remapped box into the running sums with the display image renormalised, and the footprint
+boxes. The sampling itself stays :func:`cv2.remap`.
 
 Importing this module raises ImportError when numba is missing; :mod:`.projection` then
 uses the same steps as OpenCV calls (``Panorama(..., use_kernel=False)``);
@@ -12,10 +12,12 @@ uses the same steps as OpenCV calls (``Panorama(..., use_kernel=False)``);
 """
 from __future__ import annotations
 
+import math
+
 import numba
 import numpy as np
 
-__all__ = ["fill_source", "camera_maps", "blend", "OUTSIDE"]
+__all__ = ["fill_source", "camera_maps", "blend", "footprint_boxes", "OUTSIDE"]
 
 # error_model="numpy": no zero-division checks, which would keep the loops from vectorising.
 _jit = numba.njit(cache=True, fastmath=False, nogil=True, error_model="numpy")
@@ -104,3 +106,105 @@ def blend(sample, acc, wsum, image, r0, c0):  # pragma: no cover - compiled
                 im[c, 2] = np.uint8(min(v2 * inv + np.float32(0.5), np.float32(255.0)))
                 n += 1
     return n
+
+
+@_jit
+def footprint_boxes(d, width, height, margin, strip, box_cost, north, south, axis_up,
+                    out):  # pragma: no cover - compiled
+    """The footprint boxes of :func:`.projection.footprint` from the outline rays ``d``
+    (``N × 3``, world frame, in loop order), the same steps as its numpy version: unwrap
+    the longitude along the closed loop (a loop winding by ±2π around a pole the pole
+    tests missed takes the pole on the optical axis' side, ``axis_up``), per
+    ``strip``-column strip the row range of the outline segments over it (full height
+    from a pole in view), then the greedy merge. Writes ``(row0, row1, col0, col1)``
+    (ends exclusive) into ``out`` and returns how many."""
+    n = d.shape[0]
+    pi = np.pi
+    two_pi = 2.0 * np.pi
+    lam = np.empty(n + 1)
+    prev = math.atan2(d[0, 1], d[0, 0])
+    lam[0] = prev
+    acc = prev
+    for i in range(1, n + 1):
+        k = i % n
+        raw = math.atan2(d[k, 1], d[k, 0])
+        step = (raw - prev + pi) % two_pi - pi
+        acc += step
+        lam[i] = acc
+        prev = raw
+    if abs(lam[n] - lam[0]) > pi and not (north or south):
+        if axis_up:
+            north = True
+        else:
+            south = True
+    n_strips = (width + strip - 1) // strip
+    lo = np.full(n_strips, height, np.int64)
+    hi = np.full(n_strips, -1, np.int64)
+    used = np.zeros(n_strips, np.bool_)
+    su = width / two_pi
+    sv = height / pi
+    for i in range(n):
+        j = (i + 1) % n
+        ua = (pi - lam[i]) * su - 0.5
+        ub = (pi - lam[i + 1]) * su - 0.5
+        va = (0.5 * pi - math.asin(min(1.0, max(-1.0, d[i, 2])))) * sv - 0.5
+        vb = (0.5 * pi - math.asin(min(1.0, max(-1.0, d[j, 2])))) * sv - 0.5
+        c0 = int(math.floor(min(ua, ub))) - margin
+        c1 = int(math.ceil(max(ua, ub))) + margin
+        r0 = int(math.floor(min(va, vb))) - margin
+        r1 = int(math.ceil(max(va, vb))) + margin
+        if c1 - c0 + 1 >= width:
+            s_a, s_b, s_c, s_d = 0, n_strips - 1, 1, 0   # all strips, no second range
+        else:
+            a0 = c0 % width
+            a1 = a0 + (c1 - c0)
+            if a1 < width:
+                s_a, s_b, s_c, s_d = a0 // strip, a1 // strip, 1, 0
+            else:
+                s_a, s_b, s_c, s_d = a0 // strip, n_strips - 1, 0, (a1 - width) // strip
+        for s in range(s_a, s_b + 1):
+            lo[s] = min(lo[s], r0)
+            hi[s] = max(hi[s], r1)
+            used[s] = True
+        for s in range(s_c, s_d + 1):
+            lo[s] = min(lo[s], r0)
+            hi[s] = max(hi[s], r1)
+            used[s] = True
+    count = 0
+    have = False
+    b_c0 = b_c1 = b_r0 = b_r1 = b_own = 0
+    for s in range(n_strips):
+        if north:
+            lo[s] = 0
+            used[s] = True
+        if south:
+            hi[s] = height - 1
+            used[s] = True
+        if not used[s]:
+            continue
+        r_lo = min(max(lo[s], 0), height - 1)
+        r_hi = min(max(hi[s], 0), height - 1)
+        a = s * strip
+        b = min(a + strip, width) - 1
+        own = (b - a + 1) * (r_hi - r_lo + 1)
+        if have and b_c1 + 1 == a:
+            m_lo = min(b_r0, r_lo)
+            m_hi = max(b_r1, r_hi)
+            if (b - b_c0 + 1) * (m_hi - m_lo + 1) <= b_own + own + box_cost:
+                b_c1, b_r0, b_r1, b_own = b, m_lo, m_hi, b_own + own
+                continue
+        if have:
+            out[count, 0] = b_r0
+            out[count, 1] = b_r1 + 1
+            out[count, 2] = b_c0
+            out[count, 3] = b_c1 + 1
+            count += 1
+        have = True
+        b_c0, b_c1, b_r0, b_r1, b_own = a, b, r_lo, r_hi, own
+    if have:
+        out[count, 0] = b_r0
+        out[count, 1] = b_r1 + 1
+        out[count, 2] = b_c0
+        out[count, 3] = b_c1 + 1
+        count += 1
+    return count

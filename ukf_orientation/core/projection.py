@@ -327,6 +327,20 @@ def _outline_rays(camera: PinholeCamera, n: int) -> NDArray[np.float64]:
     return rays
 
 
+_KERNEL: list = []
+
+
+def _kernel_module():
+    """:mod:`.panorama_kernel` (numba), or ``None`` when numba is not installed."""
+    if not _KERNEL:
+        try:
+            from . import panorama_kernel
+        except ImportError:
+            panorama_kernel = None
+        _KERNEL.append(panorama_kernel)
+    return _KERNEL[0]
+
+
 _DENSE_CACHE: dict[PinholeCamera, NDArray[np.float64]] = {}
 
 
@@ -360,8 +374,10 @@ def _inside_support(camera: PinholeCamera, d_optical: NDArray) -> bool:
 
 def _footprint(camera: PinholeCamera, r_wo: NDArray, width: int, height: int,
                samples_per_edge: int | None = None, margin: int = 2, strip: int = 32,
-               box_cost: int = 10000) -> list[tuple[slice, slice]]:
-    """:func:`footprint` for the rotation ``R_world_optical``."""
+               box_cost: int = 10000, use_kernel: bool | None = None,
+               ) -> list[tuple[slice, slice]]:
+    """:func:`footprint` for the rotation ``R_world_optical`` (numba loop when available
+    and ``use_kernel`` is not False, else numpy; the same boxes)."""
     if samples_per_edge is None:
         rays = _dense_outline(camera)
     else:
@@ -371,6 +387,14 @@ def _footprint(camera: PinholeCamera, r_wo: NDArray, width: int, height: int,
     pz = r_wo[2]
     north = _inside_support(camera, pz)
     south = _inside_support(camera, -pz)
+    kernel = _kernel_module() if use_kernel is not False else None
+    if kernel is not None:
+        s = max(int(strip), 1)
+        out = np.empty(((width + s - 1) // s, 4), np.int64)
+        k = kernel.footprint_boxes(d, width, height, int(margin), s, int(box_cost), north,
+                                   south, bool(pz[2] > 0), out)
+        return [(slice(int(r0), int(r1)), slice(int(c0), int(c1)))
+                for r0, r1, c0, c1 in out[:k].tolist()]
     # Longitude along the closed outline, unwrapped (neighbouring samples are far less
     # than 180° apart); a loop around a pole winds by ±2π.
     raw = np.arctan2(d[:, 1], d[:, 0])
@@ -471,13 +495,6 @@ def render_view(texture: NDArray, camera: PinholeCamera, q: ArrayLike,
 
 # --------------------------------------------------------------------------- panorama
 
-def _kernel_module():
-    """:mod:`.panorama_kernel` (numba), or ``None`` when numba is not installed."""
-    try:
-        from . import panorama_kernel
-    except ImportError:
-        return None
-    return panorama_kernel
 
 
 class Panorama:
@@ -627,10 +644,11 @@ class Panorama:
         if f.dtype != np.uint8:
             raise ProjectionError(f"frame must be uint8, got {f.dtype}")
         r_wo = _quaternion_matrix(q) @ self._r_body_optical
-        boxes = _footprint(cam, r_wo, self.width, self.height)
+        boxes = _footprint(cam, r_wo, self.width, self.height,
+                           use_kernel=self._kernel is not None)
         src = self._src
         if self._kernel is not None:
-            self._kernel.fill_source(f, src)
+            self._kernel.fill_source(np.ascontiguousarray(f), src)
         else:
             padded = cv2.copyMakeBorder(f, 1, 1, 1, 1, cv2.BORDER_REPLICATE)
             cv2.mixChannels([padded, self._alpha], [src], [0, 0, 1, 1, 2, 2, 3, 3])

@@ -521,9 +521,10 @@ class Panorama:
        the display image is renormalised (sum / weight, rounded to uint8) inside the box
        only, so :attr:`image` is always the blended panorama.
 
-    Steps 1, 2 and 4 run as fused numba loops (:mod:`.panorama_kernel`) when numba is
-    installed (``use_kernel=None``, the default), else as whole-array OpenCV calls
-    (``use_kernel=False``); both give the same panorama (to one grey level of rounding).
+    The footprint and steps 1, 2 and 4 run as fused numba loops (:mod:`.panorama_kernel`)
+    when numba is installed (``use_kernel=None``, the default), else as numpy and
+    whole-array OpenCV calls (``use_kernel=False``); both give the same boxes and the same
+    panorama (to one grey level of rounding).
 
     A canvas pixel is covered (weight > 0) when its centre maps into the frame's
     bilinear support: inside the image or less than about 3/4 of a camera pixel outside

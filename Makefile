@@ -13,7 +13,7 @@ VENV := .venv
 STAMP := $(VENV)/.install.stamp
 DATA_ROOT ?= ../shared/data/ese650
 
-.PHONY: all .venv test demo bench clean
+.PHONY: all .venv test demo bench clean ese650-cam
 
 all: test
 
@@ -41,8 +41,39 @@ $(STAMP): requirements.txt setup.py setup.cfg package.xml Makefile
 test: .venv
 	$(VENV)/bin/python -m pytest -q test
 
-demo: .venv
-	$(VENV)/bin/ukf-orientation evaluate $(DATA_ROOT)
+# The embedded default data: a simulated set (IMU + Vicon + camera, 60 s, with one
+# frozen-gyro fault), made once by `ukf-orientation simulate` (deterministic: seed 1).
+DEMO_DATA := out/demo-data
+DEMO_OUT := out/demo
+DEMO_SIM_ARGS := --set 1 --seed 1 --duration 60 --fault
+
+$(DEMO_DATA)/cam/cam1.mat: | $(STAMP)
+	$(VENV)/bin/ukf-orientation simulate $(DEMO_DATA) $(DEMO_SIM_ARGS)
+
+# The recorded IMU + Vicon sets with a camera stream rendered from their Vicon tracks
+# (camera files plus copies of the sets' IMU and Vicon files, under out/, never in git).
+ESE650_CAM := out/ese650-cam
+
+ese650-cam: .venv
+	@test -d "$(DATA_ROOT)/vicon" || { echo "no $(DATA_ROOT)/vicon: set DATA_ROOT=..."; exit 2; }
+	@for f in $(DATA_ROOT)/vicon/viconRot*.mat; do \
+		n=$$(basename $$f .mat | sed 's/viconRot//'); \
+		test -f $(ESE650_CAM)/cam/cam$$n.mat && continue; \
+		$(VENV)/bin/ukf-orientation simulate $(ESE650_CAM) --camera-only --from-vicon $$f -q \
+			|| exit 1; \
+	done
+	@echo "camera streams for the recorded sets: $(ESE650_CAM) (run/stitch it with --set N)"
+
+demo: .venv $(DEMO_DATA)/cam/cam1.mat
+	$(VENV)/bin/ukf-orientation run $(DEMO_DATA) --set 1 --out $(DEMO_OUT)
+	@echo "== accuracy on the simulated set (Vicon = the simulated truth)"
+	$(VENV)/bin/ukf-orientation evaluate $(DEMO_DATA)
+	@if [ -d "$(DATA_ROOT)/imu" ]; then \
+		echo "== accuracy on the recorded sets in $(DATA_ROOT)"; \
+		$(VENV)/bin/ukf-orientation evaluate $(DATA_ROOT); \
+	else echo "(no recorded data at $(DATA_ROOT): set DATA_ROOT=... to score the real sets)"; fi
+	@echo "outputs: $(DEMO_OUT)/orientation.csv (stamp,qx,qy,qz,qw) and $(DEMO_OUT)/panorama.png;"
+	@echo "         the world the camera saw: $(DEMO_DATA)/texture.png"
 
 bench: .venv
 	$(VENV)/bin/python benchmarks/bench_filter.py

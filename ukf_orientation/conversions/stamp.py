@@ -11,31 +11,17 @@ gives these guarantees:
 """
 from __future__ import annotations
 
-import math
-
 from builtin_interfaces.msg import Time
 from rosgraph_msgs.msg import Clock
+
+from ..core.timestamps import NS_PER_S, seconds_to_nanoseconds
 
 __all__ = [
     "NS_PER_S", "seconds_to_nanoseconds", "seconds_to_stamp", "nanoseconds_to_stamp",
     "stamp_to_nanoseconds", "stamp_to_seconds", "clock_message", "set_stamp",
 ]
 
-NS_PER_S = 1_000_000_000
 _SEC_MAX = 2 ** 31 - 1
-
-
-def seconds_to_nanoseconds(t: float) -> int:
-    """Float seconds → integer nanoseconds, rounded to the nearest nanosecond.
-
-    The whole seconds are split off first (``t - floor(t)`` is exact in floating point),
-    so no precision is lost at large ``t``."""
-    t = float(t)
-    if not math.isfinite(t):
-        raise ValueError(f"a stamp must be finite, got {t!r}")
-    sec = math.floor(t)
-    ns = int(round((t - sec) * NS_PER_S))
-    return int(sec) * NS_PER_S + ns
 
 
 def nanoseconds_to_stamp(ns: int, msg: Time | None = None) -> Time:

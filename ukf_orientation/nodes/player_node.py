@@ -24,39 +24,50 @@ subscriber's RELIABLE KEEP_ALL queue (the ukf node's default) takes up to 5000 u
 samples (Fast DDS's default resource limit), and what it refuses beyond that stays in the
 player's KEEP_LAST history (``qos_depth``, 10000) and is sent again, so nothing is lost
 unless a consumer falls behind by more than both together.
+With ``bag`` set (instead of ``data_root`` / ``imu_file``) it replays a rosbag2 bag (mcap
+or sqlite3, e.g. from ``ukf-orientation convert`` or the ``recorder`` node) with the same
+``rate``, ``loop`` and ``/clock`` behaviour: every topic of the bag is published with the
+type its metadata names, as the stored serialized bytes (never decoded), read one message
+at a time; topic names are made relative to the player's namespace (the leading ``/``
+dropped, except ``/clock``); ``/clock`` follows the bag's log time (unless the bag holds a
+``/clock`` topic, which is then replayed like any other). At rate 0 one message of the
+bag's main topic (``imu/data_raw`` if it has one, else its busiest topic) is published per
+executor turn, with the messages before it.
 Parameters: ``docs/nodes.md``.
 """
 from __future__ import annotations
 
-import array
+import importlib
 import time
-from pathlib import Path
 
 import numpy as np
 import rclpy.node
 from geometry_msgs.msg import QuaternionStamped
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
+from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
 from rclpy.task import Future
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import Image, Imu
 
-from ..conversions.imu import NO_DATA, diagonal_covariance, quaternion_to_msg
-from ..conversions.stamp import NS_PER_S, nanoseconds_to_stamp, seconds_to_nanoseconds
-from ..core.calibration import Calibration
-from ..core.datasets import get_set, load_camera, load_imu, load_vicon
+from ..conversions.imu import diagonal_covariance
+from ..conversions.replay import ACCEL_VAR as _ACCEL_VAR
+from ..conversions.replay import GYRO_VAR as _GYRO_VAR
+from ..conversions.replay import TOPICS, ReplayMessages
+from ..conversions.stamp import NS_PER_S, nanoseconds_to_stamp
+from ..core.replay import CAMERA as _CAM
+from ..core.replay import IMU as _IMU
+from ..core.replay import VICON as _VICON
+from ..core.replay import load_replay
 from ._common import NodeError, declare, qos_profile, run_node
 
-__all__ = ["PlayerNode", "main", "PLAYER_PARAMETERS", "TOPICS"]
-
-TOPICS = {"imu": "imu/data_raw", "camera": "camera/image_raw",
-          "ground_truth": "ground_truth/orientation", "clock": "/clock"}
-
-_GYRO_VAR = 0.005 ** 2        # the filter's default gyro_noise, (rad/s)²
-_ACCEL_VAR = 0.1 ** 2         # about one ADC count, (m/s²)²
+__all__ = ["PlayerNode", "main", "PLAYER_PARAMETERS", "TOPICS", "message_class"]
 
 #: name → (default, description, (lo, hi) or None). All read-only once the node runs.
 PLAYER_PARAMETERS = {
+    "bag": ("", "rosbag2 bag (folder) to replay instead of .mat files (exclusive with "
+            "data_root / imu_file; only rate, loop, publish_clock, qos_depth, "
+            "image_qos_depth, drain_timeout and the waiting parameters apply)", None),
     "data_root": ("", "data root holding imu/imuRawN.mat, vicon/viconRotN.mat, cam/camN.mat "
                   "(used with 'set' when imu_file is empty)", None),
     "set": (1, "number N of the data set under data_root", (0, 1000000)),
@@ -101,16 +112,28 @@ PLAYER_PARAMETERS = {
                      "start anyway (with a warning)", (0.0, 3600.0)),
 }
 
-_IMU, _VICON, _CAM = 0, 1, 2
 _PERIOD = 0.002               # timer period (s) when rate > 0
+_IMAGE_TYPE = "sensor_msgs/msg/Image"
 
 
-def _ns_array(ts: np.ndarray) -> np.ndarray:
-    return np.array([seconds_to_nanoseconds(t) for t in ts], dtype=np.int64)
+def message_class(msgtype: str):
+    """The installed Python class of a ROS 2 type name (``pkg/msg/Name``), or NodeError."""
+    parts = str(msgtype).split("/")
+    if len(parts) == 2:
+        parts = [parts[0], "msg", parts[1]]
+    if len(parts) != 3 or not all(p.isidentifier() for p in parts):
+        raise NodeError(f"not a ROS 2 message type name: {msgtype!r}")
+    try:
+        cls = getattr(importlib.import_module(f"{parts[0]}.{parts[1]}"), parts[2])
+    except (ImportError, AttributeError):
+        raise NodeError(f"message type {msgtype} is not installed here (cannot import "
+                        f"{parts[0]}.{parts[1]}.{parts[2]})") from None
+    return cls
 
 
 class PlayerNode(rclpy.node.Node):
-    """Replays one recording; ``finished`` completes when it is done (never with loop)."""
+    """Replays one recording or bag; ``finished`` completes when it is done (never with
+    loop)."""
 
     def __init__(self, **kwargs):
         super().__init__("player", **kwargs)
@@ -120,34 +143,22 @@ class PlayerNode(rclpy.node.Node):
         self.params = p
         self.finished = Future()
         self.exit_code = 0
-        self._load(p)
-
-        qos = qos_profile(int(p["qos_depth"]))
-        self._pub_imu = self.create_publisher(Imu, TOPICS["imu"], qos)
-        self._pub_cam = self._pub_gt = self._pub_clock = None
-        if self._cam is not None:
-            self._pub_cam = self.create_publisher(
-                Image, TOPICS["camera"],
-                qos_profile(int(p["image_qos_depth"])))
-        if self._gt is not None:
-            self._pub_gt = self.create_publisher(QuaternionStamped, TOPICS["ground_truth"], qos)
-        if p["publish_clock"]:
-            self._pub_clock = self.create_publisher(ClockMsg, TOPICS["clock"], qos)
-
         self.rate = float(p["rate"])
         self.loops = 0
-        self.counts = {TOPICS[k]: 0 for k in ("imu", "camera", "ground_truth", "clock")}
         self._i = 0
         self._last_clock = -1
-        self._imu_msg = Imu()
-        self._imu_msg.header.frame_id = str(p["imu_frame"])
-        self._imu_msg.orientation_covariance[0] = NO_DATA
-        self._imu_msg.linear_acceleration_covariance = self._accel_cov.copy()
-        self._gyro_valid_state = None
-        self._gt_msg = QuaternionStamped()
-        self._gt_msg.header.frame_id = str(p["ground_truth_frame"])
         self._clock_msg = ClockMsg()
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._pub_clock = None
+        self._bag = None
+        if p["bag"]:
+            self._setup_bag(p)
+        else:
+            self._setup_mat(p)
+        if p["publish_clock"] and self._pub_clock is None:
+            self._pub_clock = self.create_publisher(ClockMsg, TOPICS["clock"],
+                                                    qos_profile(int(p["qos_depth"])))
+            self.counts.setdefault(TOPICS["clock"], 0)
 
         wait = int(p["wait_for_subscribers"])
         self._wait_for = (1 if self.rate == 0 else 0) if wait < 0 else wait
@@ -156,72 +167,37 @@ class PlayerNode(rclpy.node.Node):
         self._timer = self.create_timer(0.01, self._wait_tick, clock=self._steady)
         self.get_logger().info(self._describe())
 
-    # ---- loading ------------------------------------------------------------------------
-    def _load(self, p: dict) -> None:
-        self._gyro_cov = self._covariance(p, "angular_velocity_covariance")
-        self._accel_cov = self._covariance(p, "linear_acceleration_covariance")
-        if p["imu_file"]:
-            imu_path = Path(p["imu_file"])
-            cam_path = Path(p["cam_file"]) if p["cam_file"] else None
-            vicon_path = Path(p["vicon_file"]) if p["vicon_file"] else None
-        elif p["data_root"]:
-            s = get_set(p["data_root"], int(p["set"]))
-            imu_path = s.imu_path
-            cam_path = s.cam_path if s.has_camera else None
-            vicon_path = s.vicon_path if s.has_vicon else None
-        else:
-            raise NodeError("player: set 'data_root' (and 'set'), or 'imu_file'")
-        if not p["camera"]:
-            cam_path = None
-        if not p["ground_truth"]:
-            vicon_path = None
-        imu = load_imu(imu_path)
-        if p["calibration_file"]:
-            cal = Calibration.load(p["calibration_file"])
-        else:
-            cal = Calibration.from_rest(imu.counts, imu.ts)
-        self.calibration = cal
-        accel, gyro, frozen = cal.apply(imu.counts)
-        self.source = str(imu_path)
-
-        t0 = imu.ts[0] + float(p["start"])
-        keep = imu.ts >= t0
-        if p["duration"] > 0:
-            keep &= imu.ts <= t0 + float(p["duration"])
-        idx = np.flatnonzero(keep)
-        if p["max_samples"] > 0:
-            idx = idx[: int(p["max_samples"])]
-        if idx.size == 0:
-            raise NodeError(f"player: no IMU samples left in {imu_path} after start="
-                            f"{p['start']:g} s, duration={p['duration']:g} s")
-        t_lo, t_hi = imu.ts[idx[0]], imu.ts[idx[-1]]
-        self.imu_ts = imu.ts[idx]
-        self.accel = np.ascontiguousarray(accel[idx])
-        self.gyro = np.ascontiguousarray(gyro[idx])
-        self.gyro_valid = ~frozen[idx]
-        streams = [(self.imu_ts, _IMU)]
-
-        self._gt = None
-        if vicon_path is not None:
-            vic = load_vicon(vicon_path)
-            sel = (vic.ts >= t_lo) & (vic.ts <= t_hi)
-            self._gt = (vic.ts[sel], vic.quats[sel])
-            streams.append((self._gt[0], _VICON))
-        self._cam = None
-        if cam_path is not None:
-            cam = load_camera(cam_path)
-            sel = np.flatnonzero((cam.ts >= t_lo) & (cam.ts <= t_hi))
-            self._cam = (cam.ts[sel], cam.frames, sel)   # frames stay one (K,H,W,3) view
-            streams.append((self._cam[0], _CAM))
-
-        ns = np.concatenate([_ns_array(t) for t, _ in streams])
-        kind = np.concatenate([np.full(t.size, k, dtype=np.int8) for t, k in streams])
-        index = np.concatenate([np.arange(t.size) for t, _ in streams])
-        order = np.lexsort((kind, ns))
-        self._ns = ns[order].tolist()
-        self._kind = kind[order].tolist()
-        self._index = index[order].tolist()
-        self.total = len(self._ns)
+    # ---- .mat recordings ----------------------------------------------------------------
+    def _setup_mat(self, p: dict) -> None:
+        gyro_cov = self._covariance(p, "angular_velocity_covariance")
+        accel_cov = self._covariance(p, "linear_acceleration_covariance")
+        r = self.replay = load_replay(
+            data_root=p["data_root"], set=int(p["set"]), imu_file=p["imu_file"],
+            cam_file=p["cam_file"], vicon_file=p["vicon_file"], camera=bool(p["camera"]),
+            ground_truth=bool(p["ground_truth"]), calibration_file=p["calibration_file"],
+            start=float(p["start"]), duration=float(p["duration"]),
+            max_samples=int(p["max_samples"]), who="player")
+        self.calibration = r.calibration
+        self.source = r.source
+        self.imu_ts, self.gyro_valid = r.imu_ts, r.gyro_valid
+        self._gt, self._cam = r.gt, r.cam
+        self._ns, self._kind, self._index = r.ns, r.kind, r.index
+        self.total = r.total
+        self._messages = ReplayMessages(
+            r, imu_frame=p["imu_frame"], camera_frame=p["camera_frame"],
+            ground_truth_frame=p["ground_truth_frame"], gyro_cov=gyro_cov,
+            accel_cov=accel_cov)
+        qos = qos_profile(int(p["qos_depth"]))
+        self._pub_imu = self.create_publisher(Imu, TOPICS["imu"], qos)
+        self._pub_cam = self._pub_gt = None
+        if self._cam is not None:
+            self._pub_cam = self.create_publisher(
+                Image, TOPICS["camera"], qos_profile(int(p["image_qos_depth"])))
+        if self._gt is not None:
+            self._pub_gt = self.create_publisher(QuaternionStamped, TOPICS["ground_truth"],
+                                                 qos)
+        self.counts = {TOPICS[k]: 0 for k in ("imu", "camera", "ground_truth", "clock")}
+        self._main_pub = self._pub_imu
 
     @staticmethod
     def _covariance(p: dict, name: str) -> np.ndarray:
@@ -235,34 +211,102 @@ class PlayerNode(rclpy.node.Node):
                             f"{list(v) if not isinstance(v, str) else v!r}")
         return diagonal_covariance(d)
 
+    # ---- bags ---------------------------------------------------------------------------
+    def _setup_bag(self, p: dict) -> None:
+        from ..bags import open_bag
+
+        others = [k for k in ("data_root", "imu_file") if p[k]]
+        if others:
+            raise NodeError(f"player: 'bag' and {' and '.join(repr(k) for k in others)} "
+                            f"are mutually exclusive: give one source")
+        self._bag = bag = open_bag(p["bag"])
+        self.source = str(bag.path)
+        self.calibration = None
+        self.total = bag.message_count
+        self._pubs = {}
+        self.counts = {}
+        try:
+            for t in bag.topics:
+                cls = message_class(t.msgtype)
+                name = t.name if t.name == TOPICS["clock"] else t.name.lstrip("/")
+                depth = int(p["image_qos_depth"] if t.msgtype == _IMAGE_TYPE
+                            else p["qos_depth"])
+                qos = qos_profile(depth)
+                if t.qos:      # keep what the recording's publisher offered where it matters
+                    q = t.qos[0]
+                    if q.reliability.name == "BEST_EFFORT":
+                        qos.reliability = ReliabilityPolicy.BEST_EFFORT
+                    if q.durability.name == "TRANSIENT_LOCAL":
+                        qos.durability = DurabilityPolicy.TRANSIENT_LOCAL
+                self._pubs[t.name] = self.create_publisher(cls, name, qos)
+                self.counts[name] = 0
+        except NodeError as exc:
+            bag.close()
+            raise NodeError(f"player: {bag.path}: {exc}") from None
+        if TOPICS["clock"] in self._pubs:
+            self._pub_clock = None          # the bag's own /clock is replayed as it is
+            self._bag_clock = False
+        else:
+            self._bag_clock = True
+        busiest = max(bag.topics, key=lambda t: t.count)
+        self._main = next((t.name for t in bag.topics
+                           if t.name.lstrip("/") == TOPICS["imu"]), busiest.name)
+        self._main_pub = self._pubs[self._main]
+        self._names = {t.name: (t.name if t.name == TOPICS["clock"] else t.name.lstrip("/"))
+                       for t in bag.topics}
+        self._bag_iter = None
+        self._peek = None
+
+    def _bag_next(self):
+        """The next ``(topic, ns, bytes)`` of the bag (looking one ahead), or None."""
+        if self._peek is None:
+            if self._bag_iter is None:
+                self._bag_iter = self._bag.messages()
+            self._peek = next(self._bag_iter, None)
+        return self._peek
+
+    def _bag_take(self):
+        m = self._bag_next()
+        self._peek = None
+        return m
+
     def _describe(self) -> str:
+        pace = "as fast as subscribers take it" if self.rate == 0 else f"rate {self.rate:g}"
+        loop = ", loop" if self.params["loop"] else ""
+        if self._bag is not None:
+            topics = ", ".join(f"{t.name} {t.count}" for t in self._bag.topics)
+            return (f"player: bag {self.source} ({self._bag.storage}): {self.total} messages "
+                    f"({topics}); {pace}{loop}")
         n_gt = 0 if self._gt is None else self._gt[0].size
         n_cam = 0 if self._cam is None else self._cam[0].size
-        pace = "as fast as subscribers take it" if self.rate == 0 else f"rate {self.rate:g}"
         return (f"player: {self.source}: {self.imu_ts.size} IMU samples "
                 f"({int((~self.gyro_valid).sum())} frozen-gyro), {n_gt} Vicon, {n_cam} camera "
-                f"frames; {pace}{', loop' if self.params['loop'] else ''}; calibration: "
-                f"{self.calibration.source}")
+                f"frames; {pace}{loop}; calibration: {self.calibration.source}")
 
     # ---- playback -----------------------------------------------------------------------
     def _wait_tick(self) -> None:
-        have = self._pub_imu.get_subscription_count()
+        have = self._main_pub.get_subscription_count()
         waited = time.monotonic() - self._t_created
         if have < self._wait_for:
             if waited < self._wait_timeout:
                 return
             self.get_logger().warning(
-                f"only {have} of {self._wait_for} subscriber(s) on {self._pub_imu.topic_name} "
+                f"only {have} of {self._wait_for} subscriber(s) on {self._main_pub.topic_name} "
                 f"after {self._wait_timeout:g} s: starting anyway")
         self._timer.cancel()
         self.destroy_timer(self._timer)
         self._start_wall = time.monotonic()
-        self._start_ns = self._ns[0]
         self._t_play = time.monotonic()
-        if self.rate == 0:
-            self._timer = self.create_timer(0.0, self._tick_fast, clock=self._steady)
+        if self._bag is not None:
+            self._start_ns = self._bag_next()[1]
+            fast, paced = self._tick_fast_bag, self._tick_paced_bag
         else:
-            self._timer = self.create_timer(_PERIOD, self._tick_paced, clock=self._steady)
+            self._start_ns = self._ns[0]
+            fast, paced = self._tick_fast, self._tick_paced
+        if self.rate == 0:
+            self._timer = self.create_timer(0.0, fast, clock=self._steady)
+        else:
+            self._timer = self.create_timer(_PERIOD, paced, clock=self._steady)
 
     def _tick_fast(self) -> None:
         """rate 0: one IMU sample per executor turn, with the other events before it."""
@@ -276,8 +320,7 @@ class PlayerNode(rclpy.node.Node):
         self._publish_range(self._i, min(j + 1, self.total))
 
     def _tick_paced(self) -> None:
-        elapsed_ns = (time.monotonic() - self._start_wall) * self.rate * NS_PER_S
-        due = self._start_ns + elapsed_ns
+        due = self._due()
         ns = self._ns
         j = self._i
         while j < self.total and ns[j] <= due:
@@ -287,71 +330,71 @@ class PlayerNode(rclpy.node.Node):
         if self._i >= self.total:
             self._end_of_data()
 
-    def _publish_range(self, i: int, j: int) -> None:
-        """Publish events ``i .. j-1``, preceded by one /clock at the newest stamp."""
-        ns = self._ns[j - 1]
+    def _due(self) -> float:
+        elapsed_ns = (time.monotonic() - self._start_wall) * self.rate * NS_PER_S
+        return self._start_ns + elapsed_ns
+
+    def _publish_clock(self, ns: int) -> None:
+        """One /clock at ``ns`` if it is newer than the last one and someone listens."""
         clock = self._pub_clock
         if clock is not None and ns > self._last_clock and clock.get_subscription_count():
             nanoseconds_to_stamp(ns, self._clock_msg.clock)
-            self._pub_clock.publish(self._clock_msg)
+            clock.publish(self._clock_msg)
             self._last_clock = ns
             self.counts[TOPICS["clock"]] += 1
+
+    def _publish_range(self, i: int, j: int) -> None:
+        """Publish events ``i .. j-1``, preceded by one /clock at the newest stamp."""
+        self._publish_clock(self._ns[j - 1])
         for k in range(i, j):
             self._publish(k)
         self._i = j
 
     def _publish(self, i: int) -> None:
-        ns = self._ns[i]
         kind = self._kind[i]
-        j = self._index[i]
         if kind == _IMU:
-            m = self._imu_msg
-            nanoseconds_to_stamp(ns, m.header.stamp)
-            a = m.linear_acceleration
-            acc = self.accel[j]
-            a.x, a.y, a.z = float(acc[0]), float(acc[1]), float(acc[2])
-            g = m.angular_velocity
-            gyr = self.gyro[j]
-            g.x, g.y, g.z = float(gyr[0]), float(gyr[1]), float(gyr[2])
-            valid = bool(self.gyro_valid[j])
-            if valid is not self._gyro_valid_state:
-                cov = self._gyro_cov.copy()
-                if not valid:
-                    cov[:] = 0.0
-                    cov[0] = NO_DATA
-                m.angular_velocity_covariance = cov
-                self._gyro_valid_state = valid
-            self._pub_imu.publish(m)
-            self.counts[TOPICS["imu"]] += 1
+            pub, topic = self._pub_imu, TOPICS["imu"]
         elif kind == _VICON:
-            if not self._pub_gt.get_subscription_count():
-                return                  # nobody listens: skip the conversion (not counted)
-            m = self._gt_msg
-            nanoseconds_to_stamp(ns, m.header.stamp)
-            quaternion_to_msg(self._gt[1][j], m.quaternion)
-            self._pub_gt.publish(m)
-            self.counts[TOPICS["ground_truth"]] += 1
+            pub, topic = self._pub_gt, TOPICS["ground_truth"]
         else:
-            if not self._pub_cam.get_subscription_count():
-                return                  # do not even copy the frame
-            _, frames, sel = self._cam
-            self._pub_cam.publish(self._image(ns, frames[sel[j]]))
-            self.counts[TOPICS["camera"]] += 1
+            pub, topic = self._pub_cam, TOPICS["camera"]
+        if kind != _IMU and not pub.get_subscription_count():
+            return      # nobody listens: skip the conversion, do not even copy a frame
+        pub.publish(self._messages.event(i)[1])
+        self.counts[topic] += 1
 
-    def _image(self, ns: int, frame: np.ndarray) -> Image:
-        """One rgb8 ``Image`` from an (H, W, 3) uint8 view (copied once, into the message)."""
-        h, w, _ = frame.shape
-        m = Image()
-        nanoseconds_to_stamp(ns, m.header.stamp)
-        m.header.frame_id = str(self.params["camera_frame"])
-        m.height, m.width = int(h), int(w)
-        m.encoding = "rgb8"
-        m.is_bigendian = 0
-        m.step = 3 * int(w)
-        buf = array.array("B")
-        buf.frombytes(np.ascontiguousarray(frame).tobytes())
-        m.data = buf
-        return m
+    def _tick_fast_bag(self) -> None:
+        """rate 0: up to and including the next message of the main topic, per turn."""
+        batch = []
+        while True:
+            m = self._bag_take()
+            if m is None:
+                break
+            batch.append(m)
+            if m[0] == self._main:
+                break
+        if batch:
+            self._publish_bag(batch)
+        if self._bag_next() is None:
+            self._end_of_data()
+
+    def _tick_paced_bag(self) -> None:
+        due = self._due()
+        batch = []
+        while (m := self._bag_next()) is not None and m[1] <= due:
+            batch.append(self._bag_take())
+        if batch:
+            self._publish_bag(batch)
+        if self._bag_next() is None:
+            self._end_of_data()
+
+    def _publish_bag(self, batch) -> None:
+        if self._bag_clock:
+            self._publish_clock(max(ns for _, ns, _ in batch))
+        for topic, _, data in batch:
+            self._pubs[topic].publish(bytes(data))     # the stored CDR bytes, as they are
+            self.counts[self._names[topic]] += 1
+            self._i += 1
 
     def _end_of_data(self) -> None:
         if self.params["loop"]:
@@ -359,6 +402,9 @@ class PlayerNode(rclpy.node.Node):
             self._i = 0
             self._last_clock = -1
             self._start_wall = time.monotonic()
+            if self._bag is not None:
+                self._bag_iter = self._peek = None
+                self._start_ns = self._bag_next()[1]
             self.get_logger().info(f"end of recording: looping (loop {self.loops})")
             return
         self._timer.cancel()
@@ -382,11 +428,17 @@ class PlayerNode(rclpy.node.Node):
         if not self.finished.done():
             self.finished.set_result(True)
 
+    def _all_publishers(self) -> list:
+        if self._bag is not None:
+            pubs = list(self._pubs.values())
+        else:
+            pubs = [self._pub_imu, self._pub_gt, self._pub_cam]
+        return [p for p in [*pubs, self._pub_clock] if p is not None]
+
     def _wait_for_acks(self, timeout: Duration) -> bool:
         ok = True
-        for pub in (self._pub_imu, self._pub_gt, self._pub_cam, self._pub_clock):
-            if pub is not None:
-                ok = pub.wait_for_all_acked(timeout) and ok
+        for pub in self._all_publishers():
+            ok = pub.wait_for_all_acked(timeout) and ok
         return ok
 
     def summary(self) -> str:
@@ -395,6 +447,11 @@ class PlayerNode(rclpy.node.Node):
         tail = f" in {wall:.2f} s ({n / wall:.0f} msgs/s)" if wall else ""
         return ("player summary: " + ", ".join(f"{k} {v}" for k, v in self.counts.items())
                 + f", loops {self.loops}" + tail)
+
+    def destroy_node(self) -> None:
+        if self._bag is not None:
+            self._bag.close()
+        super().destroy_node()
 
 
 def main(args=None) -> int:

@@ -1,0 +1,217 @@
+"""rosbag2 bags (mcap or sqlite3, metadata version 9 as ROS 2 Jazzy writes them) on top of
+``rosbags``, without rclpy: messages cross this layer as serialized CDR bytes.
+
+* :func:`open_bag` → :class:`BagReader`: checks a bag before anything is replayed and turns
+  every way a bag can be broken (not a bag, no ``metadata.yaml``, a truncated or corrupt
+  storage file, no messages) into one :class:`BagError` line;
+* :class:`BagWriter`: a new bag, one topic per :meth:`~BagWriter.add_topic` with its
+  offered QoS (:func:`offered_qos`) and the message definition from the Jazzy typestore.
+
+Log times are integer nanoseconds.
+"""
+from __future__ import annotations
+
+import functools
+from pathlib import Path
+from typing import Iterator, NamedTuple, Sequence
+
+from ..core.errors import UkfOrientationError
+
+__all__ = ["BagError", "STORAGES", "BagReader", "BagWriter", "BagTopic", "open_bag",
+           "offered_qos", "jazzy_typestore", "INFINITE"]
+
+#: Storage plugins, the default first.
+STORAGES = ("mcap", "sqlite3")
+#: RMW_DURATION_INFINITE as rosbag2 (Jazzy, metadata v9) writes an unset duration.
+INFINITE = (9223372036, 854775807)
+
+
+class BagError(UkfOrientationError):
+    """A bag cannot be read or written."""
+
+
+@functools.lru_cache(maxsize=1)
+def jazzy_typestore():
+    """rosbags' typestore of the ROS 2 Jazzy message definitions."""
+    from rosbags.typesys import Stores, get_typestore
+
+    return get_typestore(Stores.ROS2_JAZZY)
+
+
+def offered_qos(*, history: str = "keep_last", depth: int = 10, reliability: str = "reliable",
+                durability: str = "volatile", liveliness: str = "automatic",
+                deadline=INFINITE, lifespan=INFINITE, lease=INFINITE,
+                avoid_ros_namespace_conventions: bool = False):
+    """A rosbags ``Qos`` (what a publisher offers), policies by their rosbag2 v9 names."""
+    from rosbags.interfaces import (Qos, QosDurability, QosHistory, QosLiveliness,
+                                    QosReliability, QosTime)
+
+    return Qos(history=QosHistory[history.upper()], depth=int(depth),
+               reliability=QosReliability[reliability.upper()],
+               durability=QosDurability[durability.upper()],
+               deadline=QosTime(*map(int, deadline)), lifespan=QosTime(*map(int, lifespan)),
+               liveliness=QosLiveliness[liveliness.upper()],
+               liveliness_lease_duration=QosTime(*map(int, lease)),
+               avoid_ros_namespace_conventions=bool(avoid_ros_namespace_conventions))
+
+
+def _one_line(exc: BaseException) -> str:
+    text = " ".join(str(exc).split())
+    return text or type(exc).__name__
+
+
+class BagTopic(NamedTuple):
+    """One topic of a bag: name, ROS 2 type name, message count, offered QoS (rosbags
+    ``Qos`` list)."""
+
+    name: str
+    msgtype: str
+    count: int
+    qos: list
+
+
+class BagReader:
+    """An opened, checked bag (use :func:`open_bag`). Iterate :meth:`messages` (any number
+    of times); :meth:`close` at the end (or use it as a context manager)."""
+
+    def __init__(self, path: Path, reader):
+        self.path = path
+        self._reader = reader
+        self.storage = _storage_of(reader)
+        by_topic: dict[str, BagTopic] = {}
+        for c in reader.connections:
+            t = by_topic.get(c.topic)
+            qos = list(getattr(c.ext, "offered_qos_profiles", []) or [])
+            if t is None:
+                by_topic[c.topic] = BagTopic(c.topic, c.msgtype, c.msgcount, qos)
+            elif t.msgtype != c.msgtype:
+                raise BagError(f"{path}: topic {c.topic} has two types, {t.msgtype} and "
+                               f"{c.msgtype}")
+            else:
+                by_topic[c.topic] = t._replace(count=t.count + c.msgcount, qos=t.qos + qos)
+        self.topics: list[BagTopic] = list(by_topic.values())
+        self.message_count = int(reader.message_count)
+        self.start_time = int(reader.start_time) if self.message_count else 0
+        self.end_time = int(reader.end_time) if self.message_count else 0
+
+    def messages(self, topics: Sequence[str] | None = None) -> Iterator[tuple[str, int, bytes]]:
+        """``(topic, log time ns, serialized bytes)`` in log-time order (of ``topics``
+        only, if given). A storage file that breaks while being read raises
+        :class:`BagError`."""
+        conns = [c for c in self._reader.connections
+                 if topics is None or c.topic in topics]
+        try:
+            for conn, ns, data in self._reader.messages(connections=conns):
+                yield conn.topic, ns, data
+        except BagError:
+            raise
+        except Exception as exc:  # noqa: BLE001 - any reader failure is the bag's fault
+            raise BagError(f"{self.path}: the bag is damaged ({_one_line(exc)})") from None
+
+    def close(self) -> None:
+        try:
+            self._reader.close()
+        except Exception:  # noqa: BLE001
+            pass
+
+    def __enter__(self) -> "BagReader":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def _storage_of(reader) -> str:
+    files = getattr(reader.storage, "files", None) or []
+    name = str(files[0]["path"]) if files and isinstance(files[0], dict) else ""
+    if name.endswith(".db3"):
+        return "sqlite3"
+    if name.endswith(".mcap"):
+        return "mcap"
+    return ""
+
+
+def open_bag(path: str | Path, *, require_messages: bool = True) -> BagReader:
+    """Open and check the rosbag2 bag (directory) at ``path``; :class:`BagError` with one
+    line for anything that is not a readable bag."""
+    from rosbags.rosbag2 import Reader
+
+    path = Path(path)
+    if not path.exists():
+        raise BagError(f"{path}: no such bag")
+    if not path.is_dir():
+        raise BagError(f"{path}: not a bag (a rosbag2 bag is a folder with metadata.yaml "
+                       f"and its .mcap or .db3 files)")
+    if not (path / "metadata.yaml").is_file():
+        raise BagError(f"{path}: not a bag: no metadata.yaml in it")
+    try:
+        reader = Reader(path)
+        reader.open()
+    except Exception as exc:  # noqa: BLE001 - rosbags raises many kinds here
+        raise BagError(f"{path}: cannot read the bag ({_one_line(exc)})") from None
+    try:
+        bag = BagReader(path, reader)
+        if require_messages and bag.message_count == 0:
+            raise BagError(f"{path}: the bag has no messages")
+    except BaseException:
+        try:
+            reader.close()
+        except Exception:  # noqa: BLE001
+            pass
+        raise
+    return bag
+
+
+class BagWriter:
+    """A new rosbag2 bag (version 9) at ``path`` with ``storage`` ``mcap`` or ``sqlite3``.
+
+    ``add_topic`` returns a handle for ``write(handle, ns, data)``; ``close`` writes
+    ``metadata.yaml`` (a bag without it is not a bag: always close, also on errors)."""
+
+    def __init__(self, path: str | Path, storage: str = "mcap"):
+        from rosbags.rosbag2 import StoragePlugin, Writer, WriterError
+
+        self.path = Path(path)
+        if storage not in STORAGES:
+            raise BagError(f"unknown storage {storage!r} (use {' or '.join(STORAGES)})")
+        if self.path.exists():
+            raise BagError(f"{self.path}: exists already (a bag is never overwritten)")
+        parent = self.path.parent if str(self.path.parent) else Path(".")
+        if not parent.is_dir():
+            raise BagError(f"{self.path}: cannot create the bag: folder {parent} does not "
+                           f"exist")
+        plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
+        try:
+            self._writer = Writer(self.path, version=9, storage_plugin=plugin)
+            self._writer.open()
+        except (WriterError, OSError) as exc:
+            raise BagError(f"{self.path}: cannot create the bag ({_one_line(exc)})") from None
+        self.storage = storage
+        self.counts: dict[str, int] = {}
+        self.closed = False
+
+    def add_topic(self, topic: str, msgtype: str, qos: Sequence = ()):
+        """Register ``topic`` of ROS 2 type ``msgtype`` (e.g. ``sensor_msgs/msg/Imu``)."""
+        ts = jazzy_typestore()
+        if msgtype not in ts.fielddefs:
+            raise BagError(f"{self.path}: message type {msgtype} (topic {topic}) is not in "
+                           f"the ROS 2 Jazzy typestore")
+        conn = self._writer.add_connection(topic, msgtype, typestore=ts,
+                                           offered_qos_profiles=list(qos))
+        self.counts[topic] = 0
+        return conn
+
+    def write(self, conn, ns: int, data: bytes | memoryview) -> None:
+        self._writer.write(conn, int(ns), data)
+        self.counts[conn.topic] += 1
+
+    def close(self) -> None:
+        if not self.closed:
+            self.closed = True
+            self._writer.close()
+
+    def __enter__(self) -> "BagWriter":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()

@@ -23,6 +23,7 @@ CONSOLE_SCRIPTS = [
     'player = ukf_orientation.nodes.player_node:main',
     'ukf = ukf_orientation.nodes.ukf_node:main',
     'stitcher = ukf_orientation.nodes.stitcher_node:main',
+    'recorder = ukf_orientation.nodes.recorder_node:main',
 ]
 
 setup(

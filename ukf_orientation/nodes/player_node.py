@@ -107,7 +107,9 @@ PLAYER_PARAMETERS = {
                       (0.0, 3600.0)),
     "image_qos_depth": (100, "KEEP_LAST depth of camera/image_raw (RELIABLE)", (1, 1000)),
     "wait_for_subscribers": (-1, "wait until imu/data_raw has this many matched subscribers "
-                             "before starting; -1: 1 when rate is 0, else 0", (-1, 1000)),
+                             "before starting (a bag: every topic of it but /clock when > 0; "
+                             "its main topic with the default); -1: 1 when rate is 0, else 0",
+                             (-1, 1000)),
     "wait_timeout": (10.0, "give up waiting for subscribers after this many seconds and "
                      "start anyway (with a warning)", (0.0, 3600.0)),
 }
@@ -284,14 +286,23 @@ class PlayerNode(rclpy.node.Node):
                 f"frames; {pace}{loop}; calibration: {self.calibration.source}")
 
     # ---- playback -----------------------------------------------------------------------
+    def _waiting_on(self) -> list:
+        """The publishers that must have ``wait_for`` subscribers before playing: the main
+        one; in a bag, with an explicit ``wait_for_subscribers`` > 0, every topic's but
+        /clock's."""
+        if self._bag is not None and int(self.params["wait_for_subscribers"]) > 0:
+            return [p for t, p in self._pubs.items() if t != TOPICS["clock"]]
+        return [self._main_pub]
+
     def _wait_tick(self) -> None:
-        have = self._main_pub.get_subscription_count()
+        have = min(p.get_subscription_count() for p in self._waiting_on())
         waited = time.monotonic() - self._t_created
         if have < self._wait_for:
             if waited < self._wait_timeout:
                 return
             self.get_logger().warning(
-                f"only {have} of {self._wait_for} subscriber(s) on {self._main_pub.topic_name} "
+                f"only {have} of {self._wait_for} subscriber(s) on "
+                f"{', '.join(p.topic_name for p in self._waiting_on())} "
                 f"after {self._wait_timeout:g} s: starting anyway")
         self._timer.cancel()
         self.destroy_timer(self._timer)

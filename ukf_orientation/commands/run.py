@@ -11,6 +11,10 @@ By default everything runs in this process on one ``SingleThreadedExecutor`` (at
 the player then alternates with the filter and nothing queues up). ``--processes`` starts
 the console scripts as separate processes that talk over DDS (discovery limited to this
 machine); only the recorder stays in this process.
+
+``--record BAG`` also records the pipeline's outputs (``orientation``, ``imu/data``, and
+with ``--record-panorama`` the stitcher's ``panorama``) into a rosbag2 bag with the
+``recorder`` node (in this process).
 """
 from __future__ import annotations
 
@@ -43,6 +47,12 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="ROS 2 parameters file for the nodes (e.g. config/ukf.yaml)")
     p.add_argument("--timeout", type=float, default=3600.0, metavar="S",
                    help="give up after S seconds (default 3600)")
+    p.add_argument("--record", type=Path, default=None, metavar="BAG",
+                   help="also record orientation and imu/data into this new rosbag2 bag")
+    p.add_argument("--record-panorama", action="store_true",
+                   help="with --record: record the stitcher's panorama topic too")
+    p.add_argument("--record-storage", choices=("mcap", "sqlite3"), default="mcap",
+                   help="storage of the --record bag (default mcap)")
     p.set_defaults(func=run)
     return p
 
@@ -62,6 +72,10 @@ def run(args: argparse.Namespace) -> int:
         return _error(f"--max-samples must be >= 0, got {args.max_samples}")
     if args.params_file is not None and not args.params_file.is_file():
         return _error(f"{args.params_file}: no such parameters file")
+    if args.record_panorama and args.record is None:
+        return _error("--record-panorama needs --record BAG")
+    if args.record is not None and args.record.exists():
+        return _error(f"{args.record}: exists already (a bag is never overwritten)")
     try:
         dataset = get_set(args.data_root, args.set)
     except UkfOrientationError as exc:
@@ -99,8 +113,35 @@ def _spin_until(executor, condition, timeout: float, step: float = 0.05) -> bool
     return True
 
 
-def _report(out: Path, recorder, with_camera: bool) -> None:
+_RECORD_TYPES = {"orientation": "geometry_msgs/msg/QuaternionStamped",
+                 "imu/data": "sensor_msgs/msg/Imu", "panorama": "sensor_msgs/msg/Image"}
+
+
+def _bag_recorder(args, ctx):
+    """The ``recorder`` node for ``--record`` (None without it)."""
+    if args.record is None:
+        return None
+    from rclpy.parameter import Parameter
+
+    from ..nodes.recorder_node import BagRecorder
+
+    topics = ["orientation", "imu/data"] + (["panorama"] if args.record_panorama else [])
+    return BagRecorder(context=ctx, parameter_overrides=[
+        Parameter("topics", value=topics),
+        Parameter("types", value=[_RECORD_TYPES[t] for t in topics]),
+        Parameter("output", value=str(args.record)),
+        Parameter("storage", value=args.record_storage)])
+
+
+def _bag_done(bag, n: int) -> bool:
+    return bag is None or (bag.counts["/orientation"] >= n and bag.counts["/imu/data"] >= n)
+
+
+def _report(out: Path, recorder, with_camera: bool, bag=None) -> None:
     print(f"wrote {recorder.count} orientations to {recorder.path}")
+    if bag is not None:
+        print(f"recorded {bag.received} messages into {bag.path} ("
+              + ", ".join(f"{t} {n}" for t, n in bag.counts.items()) + ")")
     png = out / "panorama.png"
     if with_camera:
         print(f"panorama: {png}" if png.is_file() else "no panorama written")
@@ -129,13 +170,17 @@ def _run_in_process(args, root: Path, with_camera: bool) -> int:
         recorder = OrientationRecorder(args.out / "orientation.csv", context=ctx)
         ukf = UkfNode(context=ctx)
         nodes += [recorder, ukf]
+        bag = _bag_recorder(args, ctx)
+        if bag is not None:
+            nodes.append(bag)
         if with_camera:
             stitcher = _stitcher_class()(context=ctx, parameter_overrides=[
                 Parameter("output_path", value=str(args.out / "panorama.png"))])
             nodes.append(stitcher)
         for n in nodes:
             executor.add_node(n)
-        if not _spin_until(executor, lambda: recorder.sub.get_publisher_count() > 0, 10.0):
+        if not _spin_until(executor, lambda: recorder.sub.get_publisher_count() > 0
+                           and (bag is None or bag.matched()), 10.0):
             return _error("the recorder did not match the ukf node's publisher")
         player = PlayerNode(context=ctx, parameter_overrides=[
             Parameter(k, value=v) for k, v in _player_parameters(args, root).items()])
@@ -146,7 +191,8 @@ def _run_in_process(args, root: Path, with_camera: bool) -> int:
             return _error(f"timed out after {args.timeout:g} s")
         n_imu = player.counts["imu/data_raw"]
         ok = _spin_until(
-            executor, lambda: ukf.received >= n_imu and recorder.count >= ukf.published,
+            executor, lambda: ukf.received >= n_imu and recorder.count >= ukf.published
+            and _bag_done(bag, ukf.published),
             max(1.0, min(30.0, deadline - time.monotonic())))
         for _ in range(10):      # let the last frames reach the stitcher
             executor.spin_once(timeout_sec=0.01)
@@ -157,7 +203,9 @@ def _run_in_process(args, root: Path, with_camera: bool) -> int:
         recorder.close()
         while nodes:                # the stitcher writes its PNG when destroyed
             nodes.pop().destroy_node()
-        _report(args.out, recorder, with_camera)
+        if bag is not None:
+            bag.close()
+        _report(args.out, recorder, with_camera, bag)
         return 0
     except (UkfOrientationError, ParameterException) as exc:
         return _error(" ".join(str(exc).split()))
@@ -219,6 +267,14 @@ def _run_processes(args, root: Path, with_camera: bool) -> int:
     executor = SingleThreadedExecutor(context=ctx)
     recorder = OrientationRecorder(args.out / "orientation.csv", context=ctx)
     executor.add_node(recorder)
+    try:
+        bag = _bag_recorder(args, ctx)
+    except Exception:
+        recorder.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+        raise
+    if bag is not None:
+        executor.add_node(bag)
     procs: dict[str, subprocess.Popen] = {}
     deadline = time.monotonic() + args.timeout
     try:
@@ -234,7 +290,7 @@ def _run_processes(args, root: Path, with_camera: bool) -> int:
                 _command("stitcher") + _ros_args(stitcher, args.params_file), env=env)
 
         def ready() -> bool:
-            return (recorder.sub.get_publisher_count() > 0
+            return (recorder.sub.get_publisher_count() > 0 and (bag is None or bag.matched())
                     and recorder.count_subscribers("/imu/data_raw") > 0
                     and (not with_camera or recorder.count_subscribers("/camera/image_raw") > 0))
         if not _spin_until(executor, lambda: ready() or any(p.poll() is not None
@@ -253,20 +309,27 @@ def _run_processes(args, root: Path, with_camera: bool) -> int:
             return _error(f"the player exited with code {player.returncode}")
         # The player waited for its messages to be acknowledged; the filter drains its
         # queue: done once no estimate has arrived for a second.
-        last = [recorder.count, time.monotonic()]
+        last = [-1, time.monotonic()]
+
+        def seen() -> int:
+            return recorder.count + (0 if bag is None else bag.received)
 
         def quiet() -> bool:
-            if recorder.count != last[0]:
-                last[:] = [recorder.count, time.monotonic()]
+            if seen() != last[0]:
+                last[:] = [seen(), time.monotonic()]
             return time.monotonic() - last[1] > 1.0
         _spin_until(executor, quiet, 60.0)
         recorder.get_logger().info(recorder.summary())
         recorder.close()
         codes = {name: _stop(p) for name, p in procs.items() if name != "player"}
+        if bag is not None:
+            for _ in range(20):         # the panorama the stitcher publishes when stopped
+                executor.spin_once(timeout_sec=0.01)
+            bag.close()
         bad = {k: c for k, c in codes.items() if c not in (0, -signal.SIGINT)}
         if bad:
             return _error(f"node process(es) failed: {bad}")
-        _report(args.out, recorder, with_camera)
+        _report(args.out, recorder, with_camera, bag)
         return 0
     except KeyboardInterrupt:
         return 130
@@ -274,5 +337,7 @@ def _run_processes(args, root: Path, with_camera: bool) -> int:
         for p in procs.values():
             _stop(p)
         recorder.destroy_node()
+        if bag is not None:
+            bag.destroy_node()
         executor.shutdown()
         rclpy.try_shutdown(context=ctx)

@@ -50,6 +50,7 @@ from rclpy.task import Future
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import Image, Imu
 
+from ..bags import BagError
 from ..conversions.imu import diagonal_covariance
 from ..conversions.replay import ACCEL_VAR as _ACCEL_VAR
 from ..conversions.replay import GYRO_VAR as _GYRO_VAR
@@ -261,10 +262,16 @@ class PlayerNode(rclpy.node.Node):
 
     def _bag_next(self):
         """The next ``(topic, ns, bytes)`` of the bag (looking one ahead), or None."""
-        if self._peek is None:
+        if self._peek is None and not self.finished.done():
             if self._bag_iter is None:
                 self._bag_iter = self._bag.messages()
-            self._peek = next(self._bag_iter, None)
+            try:
+                self._peek = next(self._bag_iter, None)
+            except BagError as exc:       # damaged in the middle: one error line, exit 1
+                self.get_logger().error(f"player: {exc}")
+                self.exit_code = 1
+                self._timer.cancel()
+                self.finished.set_result(False)
         return self._peek
 
     def _bag_take(self):
@@ -309,7 +316,10 @@ class PlayerNode(rclpy.node.Node):
         self._start_wall = time.monotonic()
         self._t_play = time.monotonic()
         if self._bag is not None:
-            self._start_ns = self._bag_next()[1]
+            first = self._bag_next()
+            if first is None:
+                return
+            self._start_ns = first[1]
             fast, paced = self._tick_fast_bag, self._tick_paced_bag
         else:
             self._start_ns = self._ns[0]
@@ -386,7 +396,7 @@ class PlayerNode(rclpy.node.Node):
                 break
         if batch:
             self._publish_bag(batch)
-        if self._bag_next() is None:
+        if self._bag_next() is None and not self.finished.done():
             self._end_of_data()
 
     def _tick_paced_bag(self) -> None:
@@ -396,7 +406,7 @@ class PlayerNode(rclpy.node.Node):
             batch.append(self._bag_take())
         if batch:
             self._publish_bag(batch)
-        if self._bag_next() is None:
+        if self._bag_next() is None and not self.finished.done():
             self._end_of_data()
 
     def _publish_bag(self, batch) -> None:
@@ -415,7 +425,10 @@ class PlayerNode(rclpy.node.Node):
             self._start_wall = time.monotonic()
             if self._bag is not None:
                 self._bag_iter = self._peek = None
-                self._start_ns = self._bag_next()[1]
+                first = self._bag_next()
+                if first is None:
+                    return
+                self._start_ns = first[1]
             self.get_logger().info(f"end of recording: looping (loop {self.loops})")
             return
         self._timer.cancel()

@@ -33,7 +33,7 @@ class Sink:
                                                            qos_profile(0)))
 
     def has(self, counts: dict) -> bool:
-        return all(len(self.msgs[k]) >= counts[t] for k, t in (
+        return all(len(self.msgs[k]) >= counts.get(t, 0) for k, t in (
             ("imu", "imu/data_raw"), ("gt", "ground_truth/orientation"),
             ("clock", "/clock"), ("cam", "camera/image_raw")))
 

@@ -10,6 +10,6 @@ fast, and report user errors by raising a
 from ._common import CommandError
 
 #: Subcommand modules, in the order ``--help`` lists them.
-COMMANDS: tuple[str, ...] = ("estimate", "evaluate", "calibrate", "run", "convert")
+COMMANDS: tuple[str, ...] = ("estimate", "evaluate", "calibrate", "run", "convert", "bag_info")
 
 __all__ = ["COMMANDS", "CommandError"]

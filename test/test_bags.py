@@ -1,0 +1,424 @@
+"""Bags: convert (values, metadata, QoS; decoded by the independent mcap + mcap_ros2
+readers), the player replaying bags (ours and bags written by rosbags' own Writer as
+``ros2 bag record`` would), round trips through the ukf and the recorder, the recorder as a
+process stopped by SIGTERM / SIGINT, and bad bags."""
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from geometry_msgs.msg import QuaternionStamped
+from rclpy.parameter import Parameter
+
+from ros_helpers import ros, stamp_s  # noqa: F401 (fixture)
+from ukf_orientation.bags import BagError, BagWriter, jazzy_typestore, offered_qos, open_bag
+from ukf_orientation.cli import main as cli_main
+from ukf_orientation.conversions.imu import quaternion_from_msg
+from ukf_orientation.core.replay import load_replay
+from ukf_orientation.nodes._common import qos_profile
+from ukf_orientation.nodes.player_node import PlayerNode
+from ukf_orientation.nodes.player_node import main as player_main
+from ukf_orientation.nodes.recorder_node import BagRecorder
+from ukf_orientation.nodes.ukf_node import UkfNode
+
+from test_player_node import Sink
+
+PRIVATE_DOMAIN = str(100 + os.getpid() % 40)
+START, N = 8.4, 400          # a slice of set 1 with frozen-gyro samples
+
+
+def _camera_root(data_root: Path, root: Path, frames: int = 6) -> Path:
+    """Set 1 (IMU + Vicon linked) plus a synthetic camN.mat in the loaders' layout."""
+    import scipy.io
+
+    from ukf_orientation.core.datasets import get_set
+
+    for sub, name in (("imu", "imuRaw1.mat"), ("vicon", "viconRot1.mat")):
+        (root / sub).mkdir(parents=True)
+        (root / sub / name).symlink_to(data_root / sub / name)
+    (root / "cam").mkdir()
+    ts = get_set(data_root, 1).imu().ts
+    i0 = int(np.searchsorted(ts, ts[0] + START))
+    cam = np.random.default_rng(0).integers(0, 256, (12, 16, 3, frames), dtype=np.uint8)
+    scipy.io.savemat(root / "cam" / "cam1.mat",
+                     {"cam": cam, "ts": ts[i0 + 3 + 37 * np.arange(frames)][None, :]})
+    return root
+
+
+@pytest.fixture(scope="module")
+def camroot(data_root, tmp_path_factory):
+    return _camera_root(data_root, tmp_path_factory.mktemp("cam") / "data")
+
+
+@pytest.fixture(scope="module")
+def slice_bag(camroot, tmp_path_factory):
+    """``convert`` of the slice (with camera) as mcap, and the Replay it came from."""
+    out = tmp_path_factory.mktemp("bags") / "slice"
+    assert cli_main(["convert", str(camroot), "--set", "1", "-o", str(out), "--start",
+                     str(START), "--max-samples", str(N)]) == 0
+    return out, load_replay(data_root=camroot, set=1, start=START, max_samples=N)
+
+
+# ---- convert ------------------------------------------------------------------------------
+def test_convert_metadata_topics_qos(slice_bag):
+    bag, replay = slice_bag
+    meta = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    assert meta["version"] == 9 and meta["storage_identifier"] == "mcap"
+    topics = {t["topic_metadata"]["name"]: t for t in meta["topics_with_message_count"]}
+    counts = replay.counts()
+    assert {k: (v["topic_metadata"]["type"], v["message_count"]) for k, v in topics.items()} == {
+        "/imu/data_raw": ("sensor_msgs/msg/Imu", counts[0]),
+        "/ground_truth/orientation": ("geometry_msgs/msg/QuaternionStamped", counts[1]),
+        "/camera/image_raw": ("sensor_msgs/msg/Image", counts[2])}
+    assert counts[2] == 6 and counts[0] == N
+    for name, depth in (("/imu/data_raw", 10000), ("/camera/image_raw", 100)):
+        q = topics[name]["topic_metadata"]["offered_qos_profiles"]
+        q = yaml.safe_load(q) if isinstance(q, str) else q
+        assert q[0]["history"] == "keep_last" and q[0]["depth"] == depth
+        assert q[0]["reliability"] == "reliable" and q[0]["durability"] == "volatile"
+        assert q[0]["deadline"] == {"sec": 9223372036, "nsec": 854775807}
+        assert topics[name]["topic_metadata"]["type_description_hash"].startswith("RIHS01_")
+    assert meta["starting_time"]["nanoseconds_since_epoch"] == replay.ns[0]
+
+
+def test_convert_decodes_with_mcap_ros2_to_the_players_values(slice_bag):
+    """An independent reader (mcap + mcap_ros2, not rosbags, not rclpy) gets the values."""
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    bag, r = slice_bag
+    (path,) = bag.glob("*.mcap")
+    got = {"/imu/data_raw": [], "/ground_truth/orientation": [], "/camera/image_raw": []}
+    with open(path, "rb") as f:
+        for _, channel, message, msg in make_reader(
+                f, decoder_factories=[DecoderFactory()]).iter_decoded_messages():
+            got[channel.topic].append((message.log_time, msg))
+    imu = got["/imu/data_raw"]
+    assert [t for t, _ in imu] == [r.ns[i] for i in range(r.total) if r.kind[i] == 0]
+    ts = [m.header.stamp.sec + m.header.stamp.nanosec / 1e9 for _, m in imu]
+    np.testing.assert_array_equal(ts, r.imu_ts)
+    np.testing.assert_array_equal([[m.linear_acceleration.x, m.linear_acceleration.y,
+                                    m.linear_acceleration.z] for _, m in imu], r.accel)
+    np.testing.assert_array_equal([[m.angular_velocity.x, m.angular_velocity.y,
+                                    m.angular_velocity.z] for _, m in imu], r.gyro)
+    frozen = np.array([m.angular_velocity_covariance[0] == -1.0 for _, m in imu])
+    np.testing.assert_array_equal(frozen, ~r.gyro_valid)
+    assert frozen.sum() > 50
+    for _, m in imu:
+        assert m.header.frame_id == "imu_link" and m.orientation_covariance[0] == -1.0
+        if m.angular_velocity_covariance[0] != -1.0:
+            np.testing.assert_array_equal(m.angular_velocity_covariance,
+                                          np.diag([0.005 ** 2] * 3).ravel())
+        np.testing.assert_array_equal(m.linear_acceleration_covariance,
+                                      np.diag([0.1 ** 2] * 3).ravel())
+    gt = got["/ground_truth/orientation"]
+    np.testing.assert_array_equal([[m.quaternion.w, m.quaternion.x, m.quaternion.y,
+                                    m.quaternion.z] for _, m in gt], r.gt[1])
+    assert gt[0][1].header.frame_id == "vicon"
+    cams = got["/camera/image_raw"]
+    assert len(cams) == 6
+    for j, (t, m) in enumerate(cams):
+        assert (m.encoding, m.height, m.width, m.step) == ("rgb8", 12, 16, 48)
+        assert m.header.frame_id == "camera_optical_frame"
+        np.testing.assert_array_equal(np.frombuffer(bytes(m.data), np.uint8).reshape(12, 16, 3),
+                                      r.frame(j))
+
+
+def test_convert_sqlite3_reads_back_the_same_bytes(slice_bag, tmp_path, camroot):
+    bag, _ = slice_bag
+    out = tmp_path / "sq"
+    assert cli_main(["convert", str(camroot), "--set", "1", "-o", str(out), "--storage",
+                     "sqlite3", "--start", str(START), "--max-samples", str(N)]) == 0
+    assert list(out.glob("*.db3"))
+    with open_bag(bag) as a, open_bag(out) as b:
+        assert b.storage == "sqlite3"
+        # Same values (compared re-serialised by rosbags: rclpy leaves CDR padding bytes
+        # uninitialised, so the raw bytes of two conversions may differ there).
+        types = {t.name: t.msgtype for t in a.topics}
+        ts = jazzy_typestore()
+
+        def norm(bag):
+            return sorted((t, n, ts.serialize_cdr(ts.deserialize_cdr(bytes(d), types[t]),
+                                                  types[t])) for t, n, d in bag.messages())
+        assert norm(a) == norm(b)
+
+
+def test_convert_errors_are_one_line(data_root, tmp_path, capsys, slice_bag):
+    for argv, expect in (
+            ([str(data_root), "--set", "99", "-o", str(tmp_path / "x")], "sets available"),
+            ([str(data_root), "-o", str(slice_bag[0])], "exists already"),
+            ([str(data_root), "-o", str(tmp_path / "no" / "x")], "does not exist"),
+            ([str(data_root), "-o", str(tmp_path / "y"), "--calibration",
+              str(tmp_path / "c.yaml")], "no such calibration file")):
+        assert cli_main(["convert", *argv]) == 2
+        err = capsys.readouterr().err
+        assert expect in err and len(err.strip().splitlines()) == 1, err
+        assert "Traceback" not in err
+
+
+# ---- the player replaying bags -------------------------------------------------------------
+def _play(ros, timeout=30.0, sink=None, **params):
+    sink = sink or Sink(ros)
+    params.setdefault("wait_for_subscribers", 1)
+    player = ros.add(PlayerNode, parameter_overrides=[
+        Parameter(k, value=v) for k, v in params.items()])
+    ros.executor.spin_until_future_complete(player.finished, timeout_sec=timeout)
+    assert player.finished.done()
+    assert ros.spin_until(lambda: sink.has(player.counts), 5.0)
+    return player, sink
+
+
+def test_player_replays_a_bag_like_the_mat_files(ros, slice_bag):
+    bag, r = slice_bag
+    player, sink = _play(ros, bag=str(bag), rate=0.0)
+    assert player.counts["imu/data_raw"] == N and player.counts["camera/image_raw"] == 6
+    imu = sink.msgs["imu"]
+    np.testing.assert_array_equal([stamp_s(m.header.stamp) for m in imu], r.imu_ts)
+    np.testing.assert_array_equal([[m.angular_velocity.x, m.angular_velocity.y,
+                                    m.angular_velocity.z] for m in imu], r.gyro)
+    np.testing.assert_array_equal([m.angular_velocity_covariance[0] == -1 for m in imu],
+                                  ~r.gyro_valid)
+    np.testing.assert_array_equal([quaternion_from_msg(m.quaternion) for m in sink.msgs["gt"]],
+                                  r.gt[1])
+    clock = [stamp_s(m.clock) for m in sink.msgs["clock"]]
+    assert np.all(np.diff(clock) > 0) and clock[-1] == r.imu_ts[-1]   # log time = stamps
+    assert "imu/data_raw 400" in player.summary()
+
+
+def test_player_bag_rate_and_loop(ros, slice_bag):
+    bag, r = slice_bag
+    t0 = time.monotonic()
+    _play(ros, bag=str(bag), rate=2.0, wait_for_subscribers=0)
+    wall = time.monotonic() - t0
+    span = (r.ns[-1] - r.ns[0]) / 1e9 / 2.0
+    assert span * 0.9 <= wall < span + 5.0, (wall, span)
+    sink = Sink(ros)
+    player = ros.add(PlayerNode, parameter_overrides=[
+        Parameter("bag", value=str(bag)), Parameter("rate", value=0.0),
+        Parameter("loop", value=True)])
+    assert ros.spin_until(lambda: len(sink.msgs["imu"]) >= N + 20, 20.0)
+    ts = [stamp_s(m.header.stamp) for m in sink.msgs["imu"]]
+    assert ts[N:N + 20] == ts[:20] and player.loops >= 1
+
+
+def _ros2_bag_record_like(tmp_path: Path, storage: str, r) -> Path:
+    """A bag as ``ros2 bag record`` writes it: rosbags' Writer, Jazzy typestore messages
+    serialised with rosbags' own CDR serialiser (no rclpy), absolute topic names."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+
+    ts = jazzy_typestore()
+    Imu = ts.types["sensor_msgs/msg/Imu"]
+    Header = ts.types["std_msgs/msg/Header"]
+    Time = ts.types["builtin_interfaces/msg/Time"]
+    Vector3 = ts.types["geometry_msgs/msg/Vector3"]
+    Quaternion = ts.types["geometry_msgs/msg/Quaternion"]
+    path = tmp_path / f"ros2bag_{storage}"
+    plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
+    cov = np.diag([0.005 ** 2] * 3).ravel()
+    with Writer(path, version=9, storage_plugin=plugin) as w:
+        conn = w.add_connection("/imu/data_raw", "sensor_msgs/msg/Imu", typestore=ts,
+                                offered_qos_profiles=[offered_qos(depth=10)])
+        for j in range(r.imu_ts.size):
+            ns = int(round(r.imu_ts[j] * 1e9))
+            gcov = cov if r.gyro_valid[j] else np.array([-1.0] + [0.0] * 8)
+            msg = Imu(header=Header(stamp=Time(sec=ns // 10**9, nanosec=ns % 10**9),
+                                    frame_id="imu_link"),
+                      orientation=Quaternion(x=0.0, y=0.0, z=0.0, w=1.0),
+                      orientation_covariance=np.array([-1.0] + [0.0] * 8),
+                      angular_velocity=Vector3(*map(float, r.gyro[j])),
+                      angular_velocity_covariance=gcov,
+                      linear_acceleration=Vector3(*map(float, r.accel[j])),
+                      linear_acceleration_covariance=np.diag([0.1 ** 2] * 3).ravel())
+            w.write(conn, ns + 1000, ts.serialize_cdr(msg, "sensor_msgs/msg/Imu"))
+    return path
+
+
+@pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
+def test_a_bag_written_by_rosbags_replays_through_the_player(ros, tmp_path, data_root, storage):
+    r = load_replay(data_root=data_root, set=1, start=START, max_samples=200)
+    bag = _ros2_bag_record_like(tmp_path, storage, r)
+    player, sink = _play(ros, bag=str(bag), rate=0.0)
+    imu = sink.msgs["imu"]
+    assert len(imu) == 200 == player.counts["imu/data_raw"]
+    np.testing.assert_array_equal([[m.linear_acceleration.x, m.linear_acceleration.y,
+                                    m.linear_acceleration.z] for m in imu], r.accel)
+    np.testing.assert_array_equal([m.angular_velocity_covariance[0] == -1 for m in imu],
+                                  ~r.gyro_valid)
+    assert stamp_s(sink.msgs["clock"][-1].clock) == pytest.approx(r.imu_ts[-1] + 1e-6,
+                                                                  abs=1e-9)
+
+
+# ---- round trips --------------------------------------------------------------------------
+def _ukf_stream(ros, **player_params):
+    got: list[QuaternionStamped] = []
+    sink = ros.node("test_sink")
+    sub = sink.create_subscription(QuaternionStamped, "orientation", got.append, qos_profile(0))
+    ukf = ros.add(UkfNode)
+    assert ros.spin_until(lambda: sub.get_publisher_count() > 0)
+    player = ros.add(PlayerNode, parameter_overrides=[
+        Parameter(k, value=v) for k, v in dict(rate=0.0, **player_params).items()])
+    ros.executor.spin_until_future_complete(player.finished, timeout_sec=60)
+    n = player.counts["imu/data_raw"]
+    assert ros.spin_until(lambda: len(got) >= n, 10.0)
+    for node in (player, ukf):
+        ros.executor.remove_node(node)
+    return (np.array([stamp_s(m.header.stamp) for m in got]),
+            np.array([quaternion_from_msg(m.quaternion) for m in got]))
+
+
+def test_mat_to_bag_to_ukf_equals_mat_to_ukf(ros, data_root, tmp_path):
+    out = tmp_path / "rt"
+    assert cli_main(["convert", str(data_root), "--set", "1", "-o", str(out),
+                     "--max-samples", "1500"]) == 0
+    t_mat, q_mat = _ukf_stream(ros, data_root=str(data_root), set=1, max_samples=1500)
+    t_bag, q_bag = _ukf_stream(ros, bag=str(out))
+    assert len(t_mat) == len(t_bag) == 1500
+    np.testing.assert_array_equal(t_mat, t_bag)
+    assert np.abs(q_mat - q_bag).max() <= 1e-12
+
+
+@pytest.mark.parametrize("rate", [0.0, 1.0])
+def test_messages_in_equal_messages_recorded(ros, slice_bag, tmp_path, rate):
+    bag, _ = slice_bag
+    rec = ros.add(BagRecorder, parameter_overrides=[
+        Parameter("topics", value=["imu/data_raw", "ground_truth/orientation",
+                                   "camera/image_raw", "/clock"]),
+        Parameter("types", value=["sensor_msgs/msg/Imu", "geometry_msgs/msg/QuaternionStamped",
+                                  "sensor_msgs/msg/Image", "rosgraph_msgs/msg/Clock"]),
+        Parameter("output", value=str(tmp_path / "rec"))])
+    kw = {} if rate == 0 else dict(duration=0.0)
+    player = ros.add(PlayerNode, parameter_overrides=[
+        Parameter("bag", value=str(bag)), Parameter("rate", value=rate),
+        Parameter("wait_for_subscribers", value=1), *[Parameter(k, value=v)
+                                                      for k, v in kw.items()]])
+    ros.executor.spin_until_future_complete(player.finished, timeout_sec=30)
+    assert player.finished.done()
+    with open_bag(bag) as b:
+        sent = {t.name: t.count for t in b.topics}
+    ns = rec.get_namespace()
+    assert ros.spin_until(lambda: all(rec.counts[f"{ns}{t}"] >= n for t, n in sent.items()), 5)
+    rec.close()
+    with open_bag(tmp_path / "rec") as b:
+        got = {t.name: t.count for t in b.topics}
+        data = {t: [bytes(d) for _, _, d in b.messages([t])] for t in got}
+    assert {k[len(ns):]: v for k, v in got.items() if not k.endswith("/clock")} == sent
+    assert got["/clock"] == player.counts["/clock"] > 0
+    with open_bag(bag) as b:          # the very bytes that were stored
+        assert [bytes(d) for _, _, d in b.messages(["/imu/data_raw"])] == data[f"{ns}/imu/data_raw"]
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+def test_recorder_process_stopped_by_a_signal_leaves_a_complete_bag(slice_bag, tmp_path, sig):
+    bin_dir = Path(sys.executable).parent
+    if not os.access(bin_dir / "recorder", os.X_OK):
+        pytest.skip("console script recorder not installed (make .venv)")
+    bag, r = slice_bag
+    env = dict(os.environ, ROS_DOMAIN_ID=PRIVATE_DOMAIN, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    out = tmp_path / "rec"
+    rec = subprocess.Popen([str(bin_dir / "recorder"), "--ros-args", "-p",
+                            "topics:=[imu/data_raw, ground_truth/orientation]", "-p",
+                            f"output:={out}"], env=env, stdout=subprocess.PIPE,
+                           stderr=subprocess.STDOUT, text=True)
+    try:
+        player = subprocess.run([str(bin_dir / "player"), "--ros-args", "-p", f"bag:={bag}",
+                                 "-p", "rate:=0.0", "-p", "wait_for_subscribers:=1",
+                                 "-p", "wait_timeout:=30.0"],
+                                env=env, capture_output=True, text=True, timeout=60)
+        assert player.returncode == 0, player.stderr
+        time.sleep(0.3)
+        rec.send_signal(sig)
+        text, _ = rec.communicate(timeout=20)
+    finally:
+        if rec.poll() is None:
+            rec.kill()
+    assert rec.returncode == 0, text
+    assert "Traceback" not in text
+    with open_bag(out) as b:
+        got = {t.name: t.count for t in b.topics}
+    assert got == {"/imu/data_raw": N, "/ground_truth/orientation": r.counts()[1]}
+
+
+# ---- bad bags -------------------------------------------------------------------------------
+def _bad_bags(tmp_path: Path, good: Path) -> dict[str, tuple[Path, str]]:
+    import shutil
+
+    out = {}
+    p = tmp_path / "nometa"
+    shutil.copytree(good, p)
+    (p / "metadata.yaml").unlink()
+    out["missing metadata"] = (p, "no metadata.yaml")
+    p = tmp_path / "truncated"
+    shutil.copytree(good, p)
+    (f,) = p.glob("*.mcap")
+    f.write_bytes(f.read_bytes()[: f.stat().st_size // 2])
+    out["truncated"] = (p, "truncated")
+    p = tmp_path / "unknown_type"
+    with BagWriter(p) as w:
+        c = w.add_topic("/markers", "visualization_msgs/msg/Marker")
+        w.write(c, 1, b"\x00\x01\x00\x00" + bytes(400))
+    out["unknown type"] = (p, "visualization_msgs/msg/Marker is not installed")
+    p = tmp_path / "empty"
+    with BagWriter(p) as w:
+        w.add_topic("/imu/data_raw", "sensor_msgs/msg/Imu")
+    out["empty"] = (p, "no messages")
+    p = tmp_path / "afile.mcap"
+    p.write_bytes(b"not a bag")
+    out["a file"] = (p, "not a bag")
+    p = tmp_path / "adir"
+    p.mkdir()
+    out["an empty folder"] = (p, "no metadata.yaml")
+    out["nowhere"] = (tmp_path / "nowhere", "no such bag")
+    return out
+
+
+def test_bad_bags_give_one_error_line(slice_bag, tmp_path, capfd):
+    bad = _bad_bags(tmp_path, slice_bag[0])
+    for what, (path, expect) in bad.items():
+        try:
+            with open_bag(path) as b:
+                for _ in b.messages():
+                    pass
+        except BagError as exc:
+            text = str(exc)
+        else:
+            text = ""
+        if what == "truncated":
+            assert text and "\n" not in text, text
+        elif what != "unknown type":
+            assert expect in text and "\n" not in text, (what, text)
+        # The player: one logged error line, exit 1, no traceback.
+        code = player_main(["player", "--ros-args", "-p", f"bag:={path}", "-p", "rate:=0.0",
+                            "-p", "wait_for_subscribers:=0"])
+        out = capfd.readouterr()
+        text = out.out + out.err
+        assert code == 1, (what, text)
+        assert "Traceback" not in text, (what, text)
+        errors = [line for line in text.splitlines() if "ERROR" in line]
+        assert len(errors) == 1, (what, text)
+        if what != "truncated":
+            assert expect in errors[0], (what, errors[0])
+        # The command line: one line, exit 2.
+        assert cli_main(["bag-info", str(path)]) == 2 or what == "unknown type"
+        err = capfd.readouterr().err
+        if what != "unknown type":
+            assert len(err.strip().splitlines()) == 1 and "Traceback" not in err, (what, err)
+
+
+def test_player_refuses_bag_with_data_root(data_root, slice_bag, capfd):
+    assert player_main(["player", "--ros-args", "-p", f"bag:={slice_bag[0]}", "-p",
+                        f"data_root:={data_root}"]) == 1
+    text = "".join(capfd.readouterr())
+    assert "mutually exclusive" in text and "Traceback" not in text
+
+
+def test_bag_info_command(slice_bag, capsys):
+    assert cli_main(["bag-info", str(slice_bag[0])]) == 0
+    out = capsys.readouterr().out
+    assert "/imu/data_raw" in out and "sensor_msgs/msg/Imu" in out and "400" in out

@@ -13,7 +13,7 @@ VENV := .venv
 STAMP := $(VENV)/.install.stamp
 DATA_ROOT ?= ../shared/data/ese650
 
-.PHONY: all .venv test demo bench clean
+.PHONY: all .venv test demo bench sample-bag clean
 
 all: test
 
@@ -46,6 +46,10 @@ demo: .venv
 
 bench: .venv
 	$(VENV)/bin/python benchmarks/bench_filter.py
+
+# The sample bag bags/set1 (IMU + Vicon of set 1), remade with the package's own converter.
+sample-bag: .venv
+	bags/make_sample.sh $(DATA_ROOT) 1
 
 clean:
 	rm -rf $(VENV) build install log .pytest_cache *.egg-info

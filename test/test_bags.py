@@ -139,15 +139,8 @@ def test_convert_sqlite3_reads_back_the_same_bytes(slice_bag, tmp_path, camroot)
     assert list(out.glob("*.db3"))
     with open_bag(bag) as a, open_bag(out) as b:
         assert b.storage == "sqlite3"
-        # Same values (compared re-serialised by rosbags: rclpy leaves CDR padding bytes
-        # uninitialised, so the raw bytes of two conversions may differ there).
-        types = {t.name: t.msgtype for t in a.topics}
-        ts = jazzy_typestore()
-
-        def norm(bag):
-            return sorted((t, n, ts.serialize_cdr(ts.deserialize_cdr(bytes(d), types[t]),
-                                                  types[t])) for t, n, d in bag.messages())
-        assert norm(a) == norm(b)
+        assert (sorted((t, n, bytes(d)) for t, n, d in a.messages())
+                == sorted((t, n, bytes(d)) for t, n, d in b.messages()))   # padding zeroed
 
 
 def test_convert_errors_are_one_line(data_root, tmp_path, capsys, slice_bag):
@@ -293,11 +286,9 @@ def test_messages_in_equal_messages_recorded(ros, slice_bag, tmp_path, rate):
         Parameter("types", value=["sensor_msgs/msg/Imu", "geometry_msgs/msg/QuaternionStamped",
                                   "sensor_msgs/msg/Image", "rosgraph_msgs/msg/Clock"]),
         Parameter("output", value=str(tmp_path / "rec"))])
-    kw = {} if rate == 0 else dict(duration=0.0)
     player = ros.add(PlayerNode, parameter_overrides=[
         Parameter("bag", value=str(bag)), Parameter("rate", value=rate),
-        Parameter("wait_for_subscribers", value=1), *[Parameter(k, value=v)
-                                                      for k, v in kw.items()]])
+        Parameter("wait_for_subscribers", value=1)])
     ros.executor.spin_until_future_complete(player.finished, timeout_sec=30)
     assert player.finished.done()
     with open_bag(bag) as b:
@@ -314,12 +305,21 @@ def test_messages_in_equal_messages_recorded(ros, slice_bag, tmp_path, rate):
         assert [bytes(d) for _, _, d in b.messages(["/imu/data_raw"])] == data[f"{ns}/imu/data_raw"]
 
 
+@pytest.fixture(scope="module")
+def imu_vicon_bag(data_root, tmp_path_factory):
+    out = tmp_path_factory.mktemp("bags") / "imu_vicon"
+    assert cli_main(["convert", str(data_root), "--set", "1", "-o", str(out), "--start",
+                     str(START), "--max-samples", str(N)]) == 0
+    return out, load_replay(data_root=data_root, set=1, start=START, max_samples=N)
+
+
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
-def test_recorder_process_stopped_by_a_signal_leaves_a_complete_bag(slice_bag, tmp_path, sig):
+def test_recorder_process_stopped_by_a_signal_leaves_a_complete_bag(imu_vicon_bag, tmp_path,
+                                                                    sig):
     bin_dir = Path(sys.executable).parent
     if not os.access(bin_dir / "recorder", os.X_OK):
         pytest.skip("console script recorder not installed (make .venv)")
-    bag, r = slice_bag
+    bag, r = imu_vicon_bag
     env = dict(os.environ, ROS_DOMAIN_ID=PRIVATE_DOMAIN, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     out = tmp_path / "rec"
     rec = subprocess.Popen([str(bin_dir / "recorder"), "--ros-args", "-p",
@@ -422,3 +422,35 @@ def test_bag_info_command(slice_bag, capsys):
     assert cli_main(["bag-info", str(slice_bag[0])]) == 0
     out = capsys.readouterr().out
     assert "/imu/data_raw" in out and "sensor_msgs/msg/Imu" in out and "400" in out
+
+
+def test_run_record_writes_the_pipeline_outputs(data_root, tmp_path, monkeypatch, capsys):
+    from ros_helpers import run_parser
+
+    monkeypatch.setenv("ROS_DOMAIN_ID", PRIVATE_DOMAIN)
+    args = run_parser().parse_args(["run", str(data_root), "--set", "1", "--out",
+                                    str(tmp_path / "out"), "--max-samples", "300",
+                                    "--record", str(tmp_path / "rec")])
+    assert args.func(args) == 0
+    assert "recorded 600 messages" in capsys.readouterr().out
+    with open_bag(tmp_path / "rec") as b:
+        assert {t.name: (t.msgtype, t.count) for t in b.topics} == {
+            "/orientation": ("geometry_msgs/msg/QuaternionStamped", 300),
+            "/imu/data": ("sensor_msgs/msg/Imu", 300)}
+    rows = (tmp_path / "out" / "orientation.csv").read_text().splitlines()
+    assert len(rows) == 301
+    args = run_parser().parse_args(["run", str(data_root), "--out", str(tmp_path / "o2"),
+                                    "--record", str(tmp_path / "rec")])
+    assert args.func(args) == 1
+    assert "exists already" in capsys.readouterr().err
+
+
+def test_the_sample_bag_is_what_convert_makes_today(repo_root, data_root, tmp_path):
+    """bags/set1 is reproducible from the data (else: `make sample-bag`)."""
+    sample = repo_root / "bags" / "set1"
+    with open_bag(sample) as b:
+        assert {t.name: t.count for t in b.topics} == {"/imu/data_raw": 5645,
+                                                       "/ground_truth/orientation": 5545}
+    assert cli_main(["convert", str(data_root), "--set", "1", "-o", str(tmp_path / "set1")]) == 0
+    assert ((tmp_path / "set1" / "set1.mcap").read_bytes()
+            == (sample / "set1.mcap").read_bytes()), "run `make sample-bag`"

@@ -7,7 +7,8 @@ calibrated like the player, frozen-gyro samples with angular_velocity_covariance
 ``camera/image_raw`` (``sensor_msgs/msg/Image`` rgb8, one frame at a time) and
 ``ground_truth/orientation`` (``geometry_msgs/msg/QuaternionStamped``), with the player's
 stamps, frames and covariances. The log time of each message is its stamp; each topic
-carries the QoS the player offers; rosbag2 metadata version 9 (ROS 2 Jazzy).
+carries the QoS the player offers; rosbag2 metadata version 9 (ROS 2 Jazzy). CDR padding
+bytes are zero, so converting twice gives the same bytes.
 """
 from __future__ import annotations
 
@@ -60,7 +61,7 @@ def convert(replay, output: Path, storage: str = "mcap", *, progress=None,
     returns the message count per topic. A bag left unfinished by an error is removed."""
     from rclpy.serialization import serialize_message
 
-    from ..bags import BagWriter
+    from ..bags import BagWriter, canonical_cdr
     from ..conversions.replay import KIND_TOPIC, TOPICS, TYPES, ReplayMessages
     from ..nodes.player_node import PLAYER_PARAMETERS
 
@@ -77,9 +78,11 @@ def convert(replay, output: Path, storage: str = "mcap", *, progress=None,
                 "/" + TOPICS[key], TYPES[key],
                 [player_qos(image_depth if key == "camera" else depth)])
         ns_list = replay.ns
+        types = {kind: TYPES[KIND_TOPIC[kind]] for kind in present}
         for i in range(replay.total):
             kind, msg = msgs.event(i)
-            writer.write(conns[kind], ns_list[i], serialize_message(msg))
+            data = canonical_cdr(serialize_message(msg), types[kind])
+            writer.write(conns[kind], ns_list[i], data)
             if progress is not None:
                 progress.update()
         writer.close()

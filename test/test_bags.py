@@ -454,3 +454,42 @@ def test_the_sample_bag_is_what_convert_makes_today(repo_root, data_root, tmp_pa
     assert cli_main(["convert", str(data_root), "--set", "1", "-o", str(tmp_path / "set1")]) == 0
     assert ((tmp_path / "set1" / "set1.mcap").read_bytes()
             == (sample / "set1.mcap").read_bytes()), "run `make sample-bag`"
+
+
+def test_recorder_stopped_mid_stream_writes_everything_it_received(repo_root, tmp_path):
+    """SIGTERM while messages flow: the bag is finalised and holds exactly what the
+    recorder says it received (which is a contiguous first part of the stream)."""
+    import re
+
+    bin_dir = Path(sys.executable).parent
+    if not os.access(bin_dir / "recorder", os.X_OK):
+        pytest.skip("console script recorder not installed (make .venv)")
+    bag = repo_root / "bags" / "set1"      # 56 s at rate 1: stopped in the middle
+    env = dict(os.environ, ROS_DOMAIN_ID=PRIVATE_DOMAIN, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    out = tmp_path / "rec"
+    rec = subprocess.Popen([str(bin_dir / "recorder"), "--ros-args", "-p",
+                            "topics:=[imu/data_raw, ground_truth/orientation]", "-p",
+                            "types:=[sensor_msgs/msg/Imu, geometry_msgs/msg/QuaternionStamped]",
+                            "-p", f"output:={out}", "-p", "storage:=sqlite3"], env=env,
+                           stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    player = subprocess.Popen([str(bin_dir / "player"), "--ros-args", "-p", f"bag:={bag}",
+                               "-p", "rate:=1.0", "-p", "wait_for_subscribers:=1"],
+                              env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        time.sleep(2.5)
+        rec.send_signal(signal.SIGTERM)
+        text, _ = rec.communicate(timeout=20)
+    finally:
+        for p in (rec, player):
+            if p.poll() is None:
+                p.kill()
+                p.wait()
+    assert rec.returncode == 0 and "Traceback" not in text, text
+    said = int(re.search(r"recorder: (\d+) messages written", text).group(1))
+    with open_bag(out) as b:
+        assert sum(t.count for t in b.topics) == said
+        data = [bytes(d) for _, _, d in b.messages(["/imu/data_raw"])]
+    assert 0 < len(data) < 5645
+    with open_bag(bag) as b:
+        sent = [bytes(d) for _, _, d in b.messages(["/imu/data_raw"])]
+    assert data == sent[:len(data)]

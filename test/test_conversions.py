@@ -104,3 +104,42 @@ def test_set_orientation_is_row_major():
     assert m.orientation_covariance[1] == C[0, 1] and m.orientation_covariance[3] == C[1, 0]
     np.testing.assert_array_equal(quaternion_from_msg(m.orientation), q)
     assert math.isclose(m.orientation.w, q[0])
+
+
+# ---- direct CDR encoding (conversions/cdr.py) ------------------------------------------------
+@pytest.mark.parametrize("frame_id", ["", "a", "imu_link", "camera_optical_frame", "xyz1234"])
+def test_cdr_encoding_matches_rosbags_and_rclpy(frame_id):
+    from rclpy.serialization import deserialize_message
+    from sensor_msgs.msg import Image as RosImage
+    from sensor_msgs.msg import Imu
+
+    from ukf_orientation.bags import jazzy_typestore
+    from ukf_orientation.conversions import cdr
+
+    ts = jazzy_typestore()
+    T = ts.types
+    ns = 1_296_636_783_735_697_031
+    hdr = T["std_msgs/msg/Header"](stamp=T["builtin_interfaces/msg/Time"](
+        sec=ns // 10**9, nanosec=ns % 10**9), frame_id=frame_id)
+    vals = np.arange(37, dtype=np.float64) * 0.37 - 3.0
+    V, Q = T["geometry_msgs/msg/Vector3"], T["geometry_msgs/msg/Quaternion"]
+    ref = T["sensor_msgs/msg/Imu"](
+        header=hdr, orientation=Q(*vals[0:4]), orientation_covariance=vals[4:13],
+        angular_velocity=V(*vals[13:16]), angular_velocity_covariance=vals[16:25],
+        linear_acceleration=V(*vals[25:28]), linear_acceleration_covariance=vals[28:37])
+    got = cdr.imu(cdr.header(ns, frame_id, 8), vals)
+    assert got == ts.serialize_cdr(ref, "sensor_msgs/msg/Imu")
+    m = deserialize_message(got, Imu)
+    assert m.header.frame_id == frame_id and m.header.stamp.nanosec == ns % 10**9
+    assert m.linear_acceleration_covariance[8] == vals[36]
+    ref = T["geometry_msgs/msg/QuaternionStamped"](header=hdr, quaternion=Q(1.0, 2.0, 3.0, 4.0))
+    assert (cdr.quaternion_stamped(cdr.header(ns, frame_id, 8), 1.0, 2.0, 3.0, 4.0)
+            == ts.serialize_cdr(ref, "geometry_msgs/msg/QuaternionStamped"))
+    frame = np.random.default_rng(1).integers(0, 256, (3, 5, 3), dtype=np.uint8)
+    for enc in ("rgb8", "bgr8", "rgba"):
+        ref = T["sensor_msgs/msg/Image"](header=hdr, height=3, width=5, encoding=enc,
+                                         is_bigendian=0, step=15, data=frame.reshape(-1))
+        got = cdr.image(ns, frame_id, frame, enc)
+        assert got == ts.serialize_cdr(ref, "sensor_msgs/msg/Image"), enc
+        m = deserialize_message(got, RosImage)
+        assert bytes(m.data) == frame.tobytes() and m.encoding == enc and m.step == 15

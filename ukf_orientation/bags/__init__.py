@@ -18,7 +18,7 @@ from typing import Iterator, NamedTuple, Sequence
 from ..core.errors import UkfOrientationError
 
 __all__ = ["BagError", "STORAGES", "BagReader", "BagWriter", "BagTopic", "open_bag",
-           "offered_qos", "jazzy_typestore", "INFINITE", "canonical_cdr"]
+           "offered_qos", "jazzy_typestore", "INFINITE"]
 
 #: Storage plugins, the default first.
 STORAGES = ("mcap", "sqlite3")
@@ -36,17 +36,6 @@ def jazzy_typestore():
     from rosbags.typesys import Stores, get_typestore
 
     return get_typestore(Stores.ROS2_JAZZY)
-
-
-def canonical_cdr(data: bytes, msgtype: str) -> bytes:
-    """The same message with every CDR alignment-padding byte zero.
-
-    rclpy's ``serialize_message`` leaves padding bytes uninitialised (whatever was in that
-    memory), so two serialisations of one message can differ there; decoding and encoding
-    again with rosbags' serialiser (which writes zeros) makes a converted bag byte for byte
-    reproducible, at ~10 µs a small message."""
-    ts = jazzy_typestore()
-    return ts.serialize_cdr(ts.deserialize_cdr(data, msgtype), msgtype)
 
 
 def offered_qos(*, history: str = "keep_last", depth: int = 10, reliability: str = "reliable",

@@ -7,8 +7,9 @@ calibrated like the player, frozen-gyro samples with angular_velocity_covariance
 ``camera/image_raw`` (``sensor_msgs/msg/Image`` rgb8, one frame at a time) and
 ``ground_truth/orientation`` (``geometry_msgs/msg/QuaternionStamped``), with the player's
 stamps, frames and covariances. The log time of each message is its stamp; each topic
-carries the QoS the player offers; rosbag2 metadata version 9 (ROS 2 Jazzy). CDR padding
-bytes are zero, so converting twice gives the same bytes.
+carries the QoS the player offers; rosbag2 metadata version 9 (ROS 2 Jazzy). The messages
+are the bytes the player publishes (CDR padding zero, so converting twice gives the same
+bag).
 """
 from __future__ import annotations
 
@@ -59,9 +60,7 @@ def convert(replay, output: Path, storage: str = "mcap", *, progress=None,
             messages=None) -> dict[str, int]:
     """Write ``replay`` (a :class:`~ukf_orientation.core.replay.Replay`) to a new bag;
     returns the message count per topic. A bag left unfinished by an error is removed."""
-    from rclpy.serialization import serialize_message
-
-    from ..bags import BagWriter, canonical_cdr
+    from ..bags import BagWriter
     from ..conversions.replay import KIND_TOPIC, TOPICS, TYPES, ReplayMessages
     from ..nodes.player_node import PLAYER_PARAMETERS
 
@@ -78,10 +77,8 @@ def convert(replay, output: Path, storage: str = "mcap", *, progress=None,
                 "/" + TOPICS[key], TYPES[key],
                 [player_qos(image_depth if key == "camera" else depth)])
         ns_list = replay.ns
-        types = {kind: TYPES[KIND_TOPIC[kind]] for kind in present}
         for i in range(replay.total):
-            kind, msg = msgs.event(i)
-            data = canonical_cdr(serialize_message(msg), types[kind])
+            kind, data = msgs.event(i)
             writer.write(conns[kind], ns_list[i], data)
             if progress is not None:
                 progress.update()

@@ -56,7 +56,6 @@ from ..conversions.replay import ACCEL_VAR as _ACCEL_VAR
 from ..conversions.replay import GYRO_VAR as _GYRO_VAR
 from ..conversions.replay import TOPICS, ReplayMessages
 from ..conversions.stamp import NS_PER_S, nanoseconds_to_stamp
-from ..core.replay import CAMERA as _CAM
 from ..core.replay import IMU as _IMU
 from ..core.replay import VICON as _VICON
 from ..core.replay import load_replay

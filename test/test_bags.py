@@ -493,3 +493,28 @@ def test_recorder_stopped_mid_stream_writes_everything_it_received(repo_root, tm
     with open_bag(bag) as b:
         sent = [bytes(d) for _, _, d in b.messages(["/imu/data_raw"])]
     assert data == sent[:len(data)]
+
+
+@pytest.mark.parametrize("params, expect", [
+    ([], "set 'topics'"),
+    (["-p", "topics:=[a, b]", "-p", "types:=[std_msgs/msg/String]"], "'types' has 1"),
+    (["-p", "topics:=[a]", "-p", "types:=[std_msgs/msg/Nope]"], "not installed"),
+    (["-p", "topics:=[a]", "-p", "storage:=zip"], "mcap or sqlite3"),
+    (["-p", "topics:=[a]", "-p", "output:=/nonexistent/dir/bag"], "does not exist"),
+])
+def test_recorder_bad_parameters_exit_1_with_one_error_line(capfd, params, expect):
+    from ukf_orientation.nodes.recorder_node import main as recorder_main
+
+    assert recorder_main(["recorder", "--ros-args", *params]) == 1
+    out = capfd.readouterr()
+    text = out.out + out.err
+    assert expect in text and "Traceback" not in text, text
+    assert len([line for line in text.splitlines() if "ERROR" in line]) == 1
+
+
+def test_docs_list_the_recorder_parameters(repo_root):
+    from ukf_orientation.nodes.recorder_node import RECORDER_PARAMETERS
+
+    text = (repo_root / "docs" / "bags.md").read_text()
+    for name in RECORDER_PARAMETERS:
+        assert f"| `{name}` |" in text, name

@@ -98,6 +98,12 @@ RECORDER_PARAMETERS = {
 }
 
 
+def _recordable(msgtype: str) -> bool:
+    from ..bags import jazzy_typestore
+
+    return msgtype in jazzy_typestore().fielddefs
+
+
 def _rosbags_qos(profile):
     """rclpy ``QoSProfile`` (as the graph reports a publisher's) → rosbags ``Qos``."""
     from ..bags import offered_qos
@@ -146,6 +152,9 @@ class BagRecorder(rclpy.node.Node):
         for topic, typ in zip(self._topics, types):
             if typ:
                 classes[topic] = (typ, message_class(typ))
+                if not _recordable(typ):
+                    raise NodeError(f"recorder: cannot record {topic}: {typ} is not in the "
+                                    f"ROS 2 Jazzy typestore (no message definition to store)")
         output = p["output"] or time.strftime("rosbag2_%Y_%m_%d-%H_%M_%S")
         try:
             self.writer = BagWriter(output, p["storage"])
@@ -183,6 +192,8 @@ class BagRecorder(rclpy.node.Node):
             typ = graph[topic][0]
             try:
                 cls = message_class(typ)
+                if not _recordable(typ):
+                    raise NodeError(f"{typ} is not in the ROS 2 Jazzy typestore")
             except NodeError as exc:
                 self.get_logger().error(f"recorder: cannot record {topic}: {exc}")
                 self.subs[topic] = None

@@ -196,6 +196,10 @@ def _run_in_process(args, root: Path, with_camera: bool) -> int:
             max(1.0, min(30.0, deadline - time.monotonic())))
         for _ in range(10):      # let the last frames reach the stitcher
             executor.spin_once(timeout_sec=0.01)
+        if bag is not None and args.record_panorama and with_camera:
+            n_pan = bag.counts["/panorama"]
+            if stitcher.publish_panorama():      # the final one, whatever publish_rate says
+                _spin_until(executor, lambda: bag.counts["/panorama"] > n_pan, 5.0)
         for n in nodes:
             n.get_logger().info(n.summary())
         if not ok:
@@ -319,6 +323,11 @@ def _run_processes(args, root: Path, with_camera: bool) -> int:
                 last[:] = [seen(), time.monotonic()]
             return time.monotonic() - last[1] > 1.0
         _spin_until(executor, quiet, 60.0)
+        if bag is not None and args.record_panorama and with_camera:
+            # The stitcher process publishes a changed panorama once a second (its
+            # publish_rate): wait for the one after the last frame.
+            end = time.monotonic() + 1.5
+            _spin_until(executor, lambda: time.monotonic() > end, 3.0)
         recorder.get_logger().info(recorder.summary())
         recorder.close()
         codes = {name: _stop(p) for name, p in procs.items() if name != "player"}

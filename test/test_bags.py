@@ -439,6 +439,19 @@ def test_run_record_writes_the_pipeline_outputs(data_root, tmp_path, monkeypatch
             "/imu/data": ("sensor_msgs/msg/Imu", 300)}
     rows = (tmp_path / "out" / "orientation.csv").read_text().splitlines()
     assert len(rows) == 301
+    # The recorder's mcap decodes with the independent reader to what the CSV holds.
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    (path,) = (tmp_path / "rec").glob("*.mcap")
+    with open(path, "rb") as f:
+        q = [(m.header.stamp.sec + m.header.stamp.nanosec / 1e9, m.quaternion.x,
+              m.quaternion.y, m.quaternion.z, m.quaternion.w)
+             for _, ch, _, m in make_reader(f, decoder_factories=[DecoderFactory()])
+             .iter_decoded_messages() if ch.topic == "/orientation"]
+    csv = np.array([[float(v) for v in r.split(",")] for r in rows[1:]])
+    assert len(q) == 300
+    np.testing.assert_allclose(np.array(q), csv, rtol=0, atol=6e-7)
     args = run_parser().parse_args(["run", str(data_root), "--out", str(tmp_path / "o2"),
                                     "--record", str(tmp_path / "rec")])
     assert args.func(args) == 1

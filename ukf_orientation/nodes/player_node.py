@@ -24,6 +24,11 @@ subscriber's RELIABLE KEEP_ALL queue (the ukf node's default) takes up to 5000 u
 samples (Fast DDS's default resource limit), and what it refuses beyond that stays in the
 player's KEEP_LAST history (``qos_depth``, 10000) and is sent again, so nothing is lost
 unless a consumer falls behind by more than both together.
+
+The messages are built once, as serialized bytes, by
+:class:`~ukf_orientation.conversions.replay.ReplayMessages` (the same code
+``ukf-orientation convert`` stores in a bag) and published as such.
+
 With ``bag`` set (instead of ``data_root`` / ``imu_file``) it replays a rosbag2 bag (mcap
 or sqlite3, e.g. from ``ukf-orientation convert`` or the ``recorder`` node) with the same
 ``rate``, ``loop`` and ``/clock`` behaviour: every topic of the bag is published with the
@@ -32,8 +37,8 @@ at a time; topic names are made relative to the player's namespace (the leading 
 dropped, except ``/clock``); ``/clock`` follows the bag's log time (unless the bag holds a
 ``/clock`` topic, which is then replayed like any other). At rate 0 one message of the
 bag's main topic (``imu/data_raw`` if it has one, else its busiest topic) is published per
-executor turn, with the messages before it.
-Parameters: ``docs/nodes.md``.
+executor turn, with the messages before it. A bad bag ends the node with one error line
+(exit 1). Parameters: ``docs/nodes.md``; bags: ``docs/bags.md``.
 """
 from __future__ import annotations
 

@@ -437,6 +437,12 @@ def test_run_record_writes_the_pipeline_outputs(data_root, tmp_path, monkeypatch
         assert {t.name: (t.msgtype, t.count) for t in b.topics} == {
             "/orientation": ("geometry_msgs/msg/QuaternionStamped", 300),
             "/imu/data": ("sensor_msgs/msg/Imu", 300)}
+    meta = yaml.safe_load((tmp_path / "rec" / "metadata.yaml").read_text())
+    for t in meta["rosbag2_bagfile_information"]["topics_with_message_count"]:
+        q = t["topic_metadata"]["offered_qos_profiles"]      # what the graph reports, as
+        q = yaml.safe_load(q) if isinstance(q, str) else q   # ros2 bag record stores it
+        assert q[0]["reliability"] == "reliable" and q[0]["durability"] == "volatile"
+        assert q[0]["deadline"] == {"sec": 9223372036, "nsec": 854775807}
     rows = (tmp_path / "out" / "orientation.csv").read_text().splitlines()
     assert len(rows) == 301
     # The recorder's mcap decodes with the independent reader to what the CSV holds.

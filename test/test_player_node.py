@@ -187,3 +187,24 @@ def test_calibration_file_is_used(ros, data_root, set1, tmp_path):
                     for m in sink.msgs["imu"]])
     np.testing.assert_array_equal(got, gyro)
     assert player.calibration.gyro_bias == (370.0, 371.0, 372.0)
+
+
+def test_wait_topics_waits_for_the_camera_subscriber_too(ros, data_root, set1, tmp_path):
+    import scipy.io
+
+    s, imu, _, _ = set1
+    frames = np.zeros((4, 6, 3, 3), dtype=np.uint8)
+    scipy.io.savemat(tmp_path / "cam1.mat", {"cam": frames, "ts": imu.ts[[1, 2, 3]][None, :]})
+    sink = ros.node("imu_only")
+    got = []
+    sink.create_subscription(Imu, "imu/data_raw", got.append, qos_profile(0))
+    player = ros.add(PlayerNode, parameter_overrides=[
+        Parameter("imu_file", value=str(s.imu_path)),
+        Parameter("cam_file", value=str(tmp_path / "cam1.mat")),
+        Parameter("rate", value=0.0), Parameter("max_samples", value=10),
+        Parameter("wait_topics", value=["camera/image_raw"]),
+        Parameter("wait_timeout", value=0.5)])
+    t0 = time.monotonic()
+    ros.executor.spin_until_future_complete(player.finished, timeout_sec=10)
+    assert time.monotonic() - t0 >= 0.5            # nobody on the camera: waited it out
+    assert ros.spin_until(lambda: len(got) == 10, 5.0)

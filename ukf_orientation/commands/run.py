@@ -99,9 +99,12 @@ def _stitcher_class():
     return StitcherNode
 
 
-def _player_parameters(args, root: Path) -> dict:
-    return {"data_root": str(root), "set": int(args.set), "rate": float(args.rate),
-            "max_samples": int(args.max_samples), "wait_for_subscribers": 1}
+def _player_parameters(args, root: Path, with_camera: bool = False) -> dict:
+    p = {"data_root": str(root), "set": int(args.set), "rate": float(args.rate),
+         "max_samples": int(args.max_samples), "wait_for_subscribers": 1}
+    if with_camera:      # the stitcher must hear the first frames too
+        p["wait_topics"] = ["camera/image_raw"]
+    return p
 
 
 def _spin_until(executor, condition, timeout: float, step: float = 0.05) -> bool:
@@ -183,7 +186,7 @@ def _run_in_process(args, root: Path, with_camera: bool) -> int:
                            and (bag is None or bag.matched()), 10.0):
             return _error("the recorder did not match the ukf node's publisher")
         player = PlayerNode(context=ctx, parameter_overrides=[
-            Parameter(k, value=v) for k, v in _player_parameters(args, root).items()])
+            Parameter(k, value=v) for k, v in _player_parameters(args, root, with_camera).items()])
         nodes.append(player)
         executor.add_node(player)
         executor.spin_until_future_complete(player.finished, max(0.0, deadline - time.monotonic()))
@@ -304,7 +307,7 @@ def _run_processes(args, root: Path, with_camera: bool) -> int:
             if p.poll() is not None:
                 return _error(f"the {name} process exited early (code {p.returncode})")
         procs["player"] = player = subprocess.Popen(
-            _command("player") + _ros_args(_player_parameters(args, root), args.params_file),
+            _command("player") + _ros_args(_player_parameters(args, root, with_camera), args.params_file),
             env=env)
         if not _spin_until(executor, lambda: player.poll() is not None,
                            max(0.0, deadline - time.monotonic())):

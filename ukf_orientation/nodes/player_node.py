@@ -115,6 +115,9 @@ PLAYER_PARAMETERS = {
                              "before starting (a bag: every topic of it but /clock when > 0; "
                              "its main topic with the default); -1: 1 when rate is 0, else 0",
                              (-1, 1000)),
+    "wait_topics": ([""], "more topics (names as published, e.g. camera/image_raw) that must "
+                    "each have wait_for_subscribers subscribers before starting, so that "
+                    "their first messages are not missed", None),
     "wait_timeout": (10.0, "give up waiting for subscribers after this many seconds and "
                      "start anyway (with a warning)", (0.0, 3600.0)),
 }
@@ -170,6 +173,7 @@ class PlayerNode(rclpy.node.Node):
         wait = int(p["wait_for_subscribers"])
         self._wait_for = (1 if self.rate == 0 else 0) if wait < 0 else wait
         self._wait_timeout = float(p["wait_timeout"])
+        self._extra_wait = [t.strip("/") for t in p["wait_topics"] if t.strip("/")]
         self._t_created = time.monotonic()
         self._timer = self.create_timer(0.01, self._wait_tick, clock=self._steady)
         self.get_logger().info(self._describe())
@@ -302,8 +306,13 @@ class PlayerNode(rclpy.node.Node):
         one; in a bag, with an explicit ``wait_for_subscribers`` > 0, every topic's but
         /clock's."""
         if self._bag is not None and int(self.params["wait_for_subscribers"]) > 0:
-            return [p for t, p in self._pubs.items() if t != TOPICS["clock"]]
-        return [self._main_pub]
+            pubs = [p for t, p in self._pubs.items() if t != TOPICS["clock"]]
+        else:
+            pubs = [self._main_pub]
+        for p in self._all_publishers():
+            if any(p.topic_name.endswith("/" + t) for t in self._extra_wait) and p not in pubs:
+                pubs.append(p)
+        return pubs
 
     def _wait_tick(self) -> None:
         have = min(p.get_subscription_count() for p in self._waiting_on())

@@ -537,3 +537,33 @@ def test_docs_list_the_recorder_parameters(repo_root):
     text = (repo_root / "docs" / "bags.md").read_text()
     for name in RECORDER_PARAMETERS:
         assert f"| `{name}` |" in text, name
+
+
+def test_run_record_panorama_in_one_process(data_root, tmp_path, monkeypatch, capsys):
+    pytest.importorskip("ukf_orientation.nodes.stitcher_node")
+    import scipy.io
+
+    from ros_helpers import run_parser
+    from ukf_orientation.core.datasets import get_set
+
+    root = tmp_path / "data"
+    for sub, name in (("imu", "imuRaw1.mat"), ("vicon", "viconRot1.mat")):
+        (root / sub).mkdir(parents=True)
+        (root / sub / name).symlink_to(data_root / sub / name)
+    (root / "cam").mkdir()
+    ts = get_set(data_root, 1).imu().ts
+    cam = np.random.default_rng(0).integers(0, 256, (240, 320, 3, 5), dtype=np.uint8)
+    scipy.io.savemat(root / "cam" / "cam1.mat",
+                     {"cam": cam, "ts": ts[100 + 40 * np.arange(5)][None, :]})
+    monkeypatch.setenv("ROS_DOMAIN_ID", PRIVATE_DOMAIN)
+    args = run_parser().parse_args(["run", str(root), "--set", "1", "--out",
+                                    str(tmp_path / "out"), "--max-samples", "400",
+                                    "--record", str(tmp_path / "rec"), "--record-panorama"])
+    assert args.func(args) == 0
+    with open_bag(tmp_path / "rec") as b:
+        counts = {t.name: t.count for t in b.topics}
+        assert counts["/orientation"] == counts["/imu/data"] == 400
+        assert counts["/panorama"] >= 1
+        *_, (_, _, last) = b.messages(["/panorama"])
+    img = jazzy_typestore().deserialize_cdr(bytes(last), "sensor_msgs/msg/Image")
+    assert img.encoding == "rgb8" and img.width == 2 * img.height

@@ -78,9 +78,9 @@ demo: .venv $(DEMO_DATA)/cam/cam1.mat
 bench: .venv
 	$(VENV)/bin/python benchmarks/bench_filter.py
 
-# The sample bag bags/set1 (IMU + Vicon of set 1), remade with the package's own converter.
+# The sample bag bags/sample: a 10 s simulated set (IMU, Vicon, 10 camera frames), converted.
 sample-bag: .venv
-	bags/make_sample.sh $(DATA_ROOT) 1
+	bags/make_sample.sh
 
 clean:
 	rm -rf $(VENV) build install log .pytest_cache *.egg-info

@@ -464,15 +464,22 @@ def test_run_record_writes_the_pipeline_outputs(data_root, tmp_path, monkeypatch
     assert "exists already" in capsys.readouterr().err
 
 
-def test_the_sample_bag_is_what_convert_makes_today(repo_root, data_root, tmp_path):
-    """bags/set1 is reproducible from the data (else: `make sample-bag`)."""
-    sample = repo_root / "bags" / "set1"
+def test_the_sample_bag_is_what_convert_makes_today(repo_root, tmp_path):
+    """bags/sample is reproducible from the embedded default data: the simulated set that
+    bags/make_sample.sh makes (else: `make sample-bag`)."""
+    sample = repo_root / "bags" / "sample"
     with open_bag(sample) as b:
-        assert {t.name: t.count for t in b.topics} == {"/imu/data_raw": 5645,
-                                                       "/ground_truth/orientation": 5545}
-    assert cli_main(["convert", str(data_root), "--set", "1", "-o", str(tmp_path / "set1")]) == 0
-    assert ((tmp_path / "set1" / "set1.mcap").read_bytes()
-            == (sample / "set1.mcap").read_bytes()), "run `make sample-bag`"
+        assert {t.name: t.count for t in b.topics} == {"/imu/data_raw": 1000,
+                                                       "/ground_truth/orientation": 999,
+                                                       "/camera/image_raw": 10}
+    script = (repo_root / "bags" / "make_sample.sh").read_text()
+    assert "--seed 1 --duration 10 --fps 1 --texture-size 1024x512" in script
+    data = tmp_path / "data"
+    assert cli_main(["simulate", str(data), "--set", "1", "--seed", "1", "--duration", "10",
+                     "--fps", "1", "--texture-size", "1024x512", "-q"]) == 0
+    assert cli_main(["convert", str(data), "--set", "1", "-o", str(tmp_path / "sample")]) == 0
+    assert ((tmp_path / "sample" / "sample.mcap").read_bytes()
+            == (sample / "sample.mcap").read_bytes()), "run `make sample-bag`"
 
 
 def test_recorder_stopped_mid_stream_writes_everything_it_received(repo_root, tmp_path):
@@ -483,12 +490,13 @@ def test_recorder_stopped_mid_stream_writes_everything_it_received(repo_root, tm
     bin_dir = Path(sys.executable).parent
     if not os.access(bin_dir / "recorder", os.X_OK):
         pytest.skip("console script recorder not installed (make .venv)")
-    bag = repo_root / "bags" / "set1"      # 56 s at rate 1: stopped in the middle
+    bag = repo_root / "bags" / "sample"    # 10 s at rate 1: stopped in the middle
     env = dict(os.environ, ROS_DOMAIN_ID=PRIVATE_DOMAIN, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     out = tmp_path / "rec"
     rec = subprocess.Popen([str(bin_dir / "recorder"), "--ros-args", "-p",
-                            "topics:=[imu/data_raw, ground_truth/orientation]", "-p",
-                            "types:=[sensor_msgs/msg/Imu, geometry_msgs/msg/QuaternionStamped]",
+                            "topics:=[imu/data_raw, ground_truth/orientation, camera/image_raw]",
+                            "-p", "types:=[sensor_msgs/msg/Imu, "
+                            "geometry_msgs/msg/QuaternionStamped, sensor_msgs/msg/Image]",
                             "-p", f"output:={out}", "-p", "storage:=sqlite3"], env=env,
                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     player = subprocess.Popen([str(bin_dir / "player"), "--ros-args", "-p", f"bag:={bag}",
@@ -508,7 +516,7 @@ def test_recorder_stopped_mid_stream_writes_everything_it_received(repo_root, tm
     with open_bag(out) as b:
         assert sum(t.count for t in b.topics) == said
         data = [bytes(d) for _, _, d in b.messages(["/imu/data_raw"])]
-    assert 0 < len(data) < 5645
+    assert 0 < len(data) < 1000
     with open_bag(bag) as b:
         sent = [bytes(d) for _, _, d in b.messages(["/imu/data_raw"])]
     assert data == sent[:len(data)]

@@ -458,9 +458,8 @@ def test_run_record_writes_the_pipeline_outputs(data_root, tmp_path, monkeypatch
     csv = np.array([[float(v) for v in r.split(",")] for r in rows[1:]])
     assert len(q) == 300
     np.testing.assert_allclose(np.array(q), csv, rtol=0, atol=6e-7)
-    args = run_parser().parse_args(["run", str(data_root), "--out", str(tmp_path / "o2"),
-                                    "--record", str(tmp_path / "rec")])
-    assert args.func(args) == 1
+    assert cli_main(["run", str(data_root), "--out", str(tmp_path / "o2"),
+                     "--record", str(tmp_path / "rec")]) == 2
     assert "exists already" in capsys.readouterr().err
 
 

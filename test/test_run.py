@@ -12,6 +12,8 @@ from geometry_msgs.msg import QuaternionStamped
 from rclpy.parameter import Parameter
 
 from ros_helpers import ros, run_parser, stamp_s  # noqa: F401 (fixture)
+
+from ukf_orientation.cli import main as cli_main
 from ukf_orientation.conversions.imu import quaternion_from_msg
 from ukf_orientation.core.calibration import Calibration
 from ukf_orientation.core.datasets import get_set
@@ -99,17 +101,16 @@ def test_run_command_in_one_process(data_root, core_estimate, tmp_path, monkeypa
 
 
 def test_run_command_errors_are_one_line(data_root, tmp_path, capsys):
-    parser = run_parser()
     for argv, expect in ((["run", str(tmp_path / "nowhere"), "--out", str(tmp_path)],
                           "no such data directory"),
                          (["run", str(data_root), "--set", "99", "--out", str(tmp_path)],
                           "sets available"),
                          (["run", str(data_root), "--rate", "-2", "--out", str(tmp_path)],
                           "--rate")):
-        args = parser.parse_args(argv)
-        assert args.func(args) == 1
+        assert cli_main(argv) == 2
         err = capsys.readouterr().err
         assert expect in err and len(err.strip().splitlines()) == 1, err
+        assert err.startswith("ukf-orientation: error:"), err
 
 
 def test_run_processes_console_scripts_over_dds(data_root, core_estimate, tmp_path,

@@ -64,26 +64,26 @@ def _error(text: str) -> int:
 
 def run(args: argparse.Namespace) -> int:
     from ..core.datasets import get_set
-    from ..core.errors import UkfOrientationError
+    from ._common import CommandError
 
+    # A user's mistake raises CommandError (one line, exit 2, like every subcommand);
+    # a failure while running returns 1 through _error.
     if args.rate < 0:
-        return _error(f"--rate must be >= 0, got {args.rate:g}")
+        raise CommandError(f"--rate must be >= 0, got {args.rate:g}")
     if args.max_samples < 0:
-        return _error(f"--max-samples must be >= 0, got {args.max_samples}")
+        raise CommandError(f"--max-samples must be >= 0, got {args.max_samples}")
     if args.params_file is not None and not args.params_file.is_file():
-        return _error(f"{args.params_file}: no such parameters file")
+        raise CommandError(f"{args.params_file}: no such parameters file")
     if args.record_panorama and args.record is None:
-        return _error("--record-panorama needs --record BAG")
+        raise CommandError("--record-panorama needs --record BAG")
     if args.record is not None and args.record.exists():
-        return _error(f"{args.record}: exists already (a bag is never overwritten)")
-    try:
-        dataset = get_set(args.data_root, args.set)
-    except UkfOrientationError as exc:
-        return _error(str(exc))
+        raise CommandError(f"{args.record}: exists already (a bag is never overwritten)")
+    dataset = get_set(args.data_root, args.set)
     try:
         args.out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
-        return _error(f"{args.out}: cannot create the output folder ({exc.strerror})")
+        raise CommandError(
+            f"{args.out}: cannot create the output folder ({exc.strerror})") from None
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"   # hard rule, also for children
     with_camera = dataset.has_camera and _stitcher_class() is not None
     if args.processes:
@@ -159,6 +159,7 @@ def _run_in_process(args, root: Path, with_camera: bool) -> int:
     from rclpy.parameter import Parameter
 
     from ..core.errors import UkfOrientationError
+    from ._common import CommandError
     from ..nodes.player_node import PlayerNode
     from ..nodes.recorder_node import OrientationRecorder
     from ..nodes.ukf_node import UkfNode
@@ -214,8 +215,8 @@ def _run_in_process(args, root: Path, with_camera: bool) -> int:
             bag.close()
         _report(args.out, recorder, with_camera, bag)
         return 0
-    except (UkfOrientationError, ParameterException) as exc:
-        return _error(" ".join(str(exc).split()))
+    except (UkfOrientationError, ParameterException) as exc:   # a bad file or parameter
+        raise CommandError(" ".join(str(exc).split())) from None
     except (KeyboardInterrupt, ExternalShutdownException):
         return 130
     finally:

@@ -19,7 +19,7 @@ the estimate after it arrives; it is dropped once a frame ``max_wait`` seconds n
 time, never the wall clock) has arrived. Frames older than the oldest buffered estimate
 are dropped as too old. Every drop is counted (:attr:`StitcherNode.counters`) and warned
 about, throttled. All geometry lives in :mod:`ukf_orientation.core.projection`; see
-``docs/stitcher.md`` for the frames and the pixel convention.
+the README (section "The stitcher node") for the frames and the pixel convention.
 """
 from __future__ import annotations
 

@@ -5,7 +5,7 @@ Subscribes ``imu/data_raw``; for every accepted input publishes ``orientation``
 input with ``orientation`` and its 3×3 covariance filled in), both stamped with the input's
 stamp. dt comes from the stamps only, never from a clock. A gyro whose
 ``angular_velocity_covariance[0]`` is -1 is treated as missing (see
-:mod:`ukf_orientation.conversions.imu`). Topics, QoS and parameters: ``docs/nodes.md``.
+:mod:`ukf_orientation.conversions.imu`). Topics, QoS and parameters: the README (section "ROS 2 nodes").
 """
 from __future__ import annotations
 

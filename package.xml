@@ -18,6 +18,9 @@
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-opencv</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
+  <exec_depend>python3-numba</exec_depend>
+  <!-- rosbags (bag I/O) has no rosdep key we rely on: `pip install rosbags`
+       (requirements.txt pins it for a pip install). -->
 
   <test_depend>python3-pytest</test_depend>
 

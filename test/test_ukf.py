@@ -206,3 +206,15 @@ def test_params_for_takes_scale_uncertainty_from_calibration(tmp_path):
     assert params_for(base, cal).initial_scale_std == 0.004
     cal.save(tmp_path / "c.yaml")
     assert Calibration.load(tmp_path / "c.yaml").gyro_scale_std == 0.004
+
+
+def test_with_params_keeps_the_state():
+    f = OrientationUKF()
+    a = quat.rotate_inverse(quat.from_euler([0.2, 0.1, 0.0]), [0.0, 0.0, GRAVITY])
+    for i in range(50):
+        f.update(i * 0.01, a, np.array([0.0, 0.0, 0.3]))
+    g = f.with_params(FilterParams(accel_noise=0.3))
+    assert g.params.accel_noise == 0.3 and g.stamp == f.stamp
+    np.testing.assert_array_equal(g.q, f.q)
+    np.testing.assert_array_equal(g.P, f.P)
+    assert g.update(0.5, a, np.zeros(3)) is StepResult.UPDATED   # continues, no re-init

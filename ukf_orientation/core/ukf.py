@@ -158,6 +158,18 @@ class OrientationUKF:
         ])
         return R @ self.P[:3, :3] @ R.T
 
+    def with_params(self, params: FilterParams) -> "OrientationUKF":
+        """A filter with new ``params`` that continues from this one's state (orientation,
+        rate, bias, scale, covariance, last stamp and counters). The initial-uncertainty
+        parameters take effect at the next reset."""
+        new = OrientationUKF(params, use_kernel=self.use_kernel)
+        new.q[:] = self.q
+        new.x[:] = self.x
+        new.P[:] = self.P
+        new._meta[:] = self._meta
+        new.counters = self.counters
+        return new
+
     # ---- stream -----------------------------------------------------------------------
     def update(self, stamp: float, accel, gyro, gyro_valid: bool = True) -> StepResult:
         """Feed one sample taken at ``stamp`` seconds (accel m/s², gyro rad/s, body frame);

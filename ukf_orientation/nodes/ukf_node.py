@@ -175,7 +175,7 @@ class UkfNode(rclpy.node.Node):
         if not changes:
             return
         self._filter_params = FilterParams(**{**self._filter_params.as_dict(), **changes})
-        self.ukf = retune(self.ukf, self._filter_params)
+        self.ukf = self.ukf.with_params(self._filter_params)
         self.get_logger().info(
             "filter parameters changed (state kept): "
             + ", ".join(f"{k}={v}" for k, v in sorted(changes.items())))
@@ -189,19 +189,6 @@ class UkfNode(rclpy.node.Node):
 
     def summary(self) -> str:
         return "ukf summary: " + ", ".join(f"{k} {v}" for k, v in self.counters().items())
-
-
-def retune(old: OrientationUKF, params: FilterParams) -> OrientationUKF:
-    """A filter with new ``params`` that continues from ``old``'s state (orientation, rate,
-    bias, scale, covariance, last stamp and counters). The initial-uncertainty parameters
-    take effect at the next reset."""
-    new = OrientationUKF(params, use_kernel=old.use_kernel)
-    new.q[:] = old.q
-    new.x[:] = old.x
-    new.P[:] = old.P
-    new._meta[:] = old._meta  # [initialised, last stamp]: same package, same layout
-    new.counters = old.counters
-    return new
 
 
 def main(args=None) -> int:

@@ -23,8 +23,8 @@ from . import quaternion as quat
 from . import ukf_reference
 from .ukf_params import N_STATE, FilterParams
 
-__all__ = ["OrientationUKF", "StepResult", "estimate", "initial_attitude", "kernel_available",
-           "params_for"]
+__all__ = ["OrientationUKF", "StepResult", "estimate", "healthy", "initial_attitude",
+           "kernel_available", "params_for"]
 
 
 class StepResult(Enum):
@@ -237,12 +237,30 @@ class OrientationUKF:
         return result
 
     def _healthy(self) -> bool:
-        if not (np.isfinite(self.q).all() and np.isfinite(self.P).all() and np.isfinite(self.x).all()):
-            return False
-        if abs(float(self.q @ self.q) - 1.0) > 1e-6:
-            return False
-        d = np.diagonal(self.P)
-        return bool((d > 0.0).all() and d.max() < 1e6)
+        """Unit ``q``, finite ``x``; ``P`` finite, symmetric (1e-9 relative), positive
+        definite and not absurdly large (the same test as ``ukf_kernel._healthy``)."""
+        return healthy(self.q, self.x, self.P)
+
+
+def healthy(q: NDArray[np.float64], x: NDArray[np.float64], P: NDArray[np.float64]) -> bool:
+    """True when a filter state is usable: ``q`` unit (to 1e-6), ``x`` finite, ``P``
+    finite, symmetric (to 1e-9 relative), positive definite (Cholesky succeeds) with every
+    variance in (0, 1e6). The health guard of :class:`OrientationUKF` re-initialises the
+    filter (a :attr:`StepResult.RESET`) after any step that leaves the state otherwise."""
+    if not (np.isfinite(q).all() and np.isfinite(P).all() and np.isfinite(x).all()):
+        return False
+    if abs(float(q @ q) - 1.0) > 1e-6:
+        return False
+    d = np.diagonal(P)
+    if not bool((d > 0.0).all() and d.max() < 1e6):
+        return False
+    if not bool((np.abs(P - P.T) <= 1e-9 * (np.abs(P) + np.abs(P.T))).all()):
+        return False
+    try:
+        np.linalg.cholesky(P)
+    except np.linalg.LinAlgError:
+        return False
+    return True
 
 
 def estimate(ts: NDArray[np.float64], accel: NDArray[np.float64], gyro: NDArray[np.float64],

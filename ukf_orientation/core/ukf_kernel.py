@@ -349,19 +349,25 @@ def initialize(q, x, P, P0, a, g, gyro_valid):
 
 @_jit
 def _healthy(q, x, P):
+    """The state is usable: unit ``q``, finite ``x``, ``P`` finite, symmetric (to 1e-9
+    relative), positive definite (its Cholesky factor exists) and not absurdly large."""
     nq = q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]
     if not (abs(nq - 1.0) <= 1e-6):
         return False
     for k in range(x.shape[0]):
         if not math.isfinite(x[k]):
             return False
-    for r in range(P.shape[0]):
+    n = P.shape[0]
+    for r in range(n):
         if not (P[r, r] > 0.0 and P[r, r] < 1e6):
             return False
-        for c in range(P.shape[1]):
+        for c in range(n):
             if not math.isfinite(P[r, c]):
                 return False
-    return True
+            if not (abs(P[r, c] - P[c, r]) <= 1e-9 * (abs(P[r, c]) + abs(P[c, r]))):
+                return False
+    L = np.empty((n, n))
+    return _cholesky(P, L, n)
 
 
 @_jit

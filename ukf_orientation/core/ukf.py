@@ -213,6 +213,11 @@ class OrientationUKF:
         dt = stamp - self._meta[1]
         if not dt > 0.0:
             return StepResult.REJECTED_DT
+        if not healthy(self.q, self.x, self.P, definite=False):
+            # Damaged from outside (every step's own result is checked below).
+            self._initialize(a, g, gyro_valid)
+            self._meta[1] = stamp
+            return StepResult.RESET
         result = StepResult.UPDATED
         p = self.params
         if dt > p.max_dt:
@@ -242,11 +247,15 @@ class OrientationUKF:
         return healthy(self.q, self.x, self.P)
 
 
-def healthy(q: NDArray[np.float64], x: NDArray[np.float64], P: NDArray[np.float64]) -> bool:
+def healthy(q: NDArray[np.float64], x: NDArray[np.float64], P: NDArray[np.float64], *,
+            definite: bool = True) -> bool:
     """True when a filter state is usable: ``q`` unit (to 1e-6), ``x`` finite, ``P``
-    finite, symmetric (to 1e-9 relative), positive definite (Cholesky succeeds) with every
-    variance in (0, 1e6). The health guard of :class:`OrientationUKF` re-initialises the
-    filter (a :attr:`StepResult.RESET`) after any step that leaves the state otherwise."""
+    finite, symmetric (to 1e-9 relative) with every variance in (0, 1e6) and (with
+    ``definite``) positive definite (Cholesky succeeds). The health guard of
+    :class:`OrientationUKF` re-initialises the filter from the current sample (a
+    :attr:`StepResult.RESET`, counted) after any step that leaves the state otherwise, and
+    before a step whose input state fails the cheap part (the state was changed from
+    outside)."""
     if not (np.isfinite(q).all() and np.isfinite(P).all() and np.isfinite(x).all()):
         return False
     if abs(float(q @ q) - 1.0) > 1e-6:
@@ -256,6 +265,8 @@ def healthy(q: NDArray[np.float64], x: NDArray[np.float64], P: NDArray[np.float6
         return False
     if not bool((np.abs(P - P.T) <= 1e-9 * (np.abs(P) + np.abs(P.T))).all()):
         return False
+    if not definite:
+        return True
     try:
         np.linalg.cholesky(P)
     except np.linalg.LinAlgError:

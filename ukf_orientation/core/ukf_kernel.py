@@ -348,9 +348,10 @@ def initialize(q, x, P, P0, a, g, gyro_valid):
 
 
 @_jit
-def _healthy(q, x, P):
+def _healthy(q, x, P, definite):
     """The state is usable: unit ``q``, finite ``x``, ``P`` finite, symmetric (to 1e-9
-    relative), positive definite (its Cholesky factor exists) and not absurdly large."""
+    relative), not absurdly large and (with ``definite``) positive definite (its Cholesky
+    factor exists)."""
     nq = q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]
     if not (abs(nq - 1.0) <= 1e-6):
         return False
@@ -366,6 +367,8 @@ def _healthy(q, x, P):
                 return False
             if not (abs(P[r, c] - P[c, r]) <= 1e-9 * (abs(P[r, c]) + abs(P[c, r]))):
                 return False
+    if not definite:
+        return True
     L = np.empty((n, n))
     return _cholesky(P, L, n)
 
@@ -390,6 +393,12 @@ def update(q, x, P, meta, stamp, a, g, gyro_valid, prm, P0, gap_q):
     dt = stamp - meta[1]
     if not (dt > 0.0):
         return REJECTED_DT
+    if not _healthy(q, x, P, False):
+        # The state was damaged from outside the filter (every step's own result is
+        # checked below): start again from this sample.
+        initialize(q, x, P, P0, a, g, gyro_valid)
+        meta[1] = stamp
+        return RESET
     code = UPDATED
     max_dt = prm[13]
     if dt > max_dt:
@@ -401,7 +410,7 @@ def update(q, x, P, meta, stamp, a, g, gyro_valid, prm, P0, gap_q):
         dt = max_dt
         code = GAP
     meta[1] = stamp
-    if not step(q, x, P, dt, a, g, gyro_valid, prm) or not _healthy(q, x, P):
+    if not step(q, x, P, dt, a, g, gyro_valid, prm) or not _healthy(q, x, P, True):
         initialize(q, x, P, P0, a, g, gyro_valid)
         return RESET
     return code

@@ -165,6 +165,8 @@ def soak_core(minutes: float = 60.0, check_every: int = 1000, seed: int = 1,
         filter_s += time.perf_counter() - t
         while marks_s and ts[-1] >= marks_s[0][1]:
             report["rss_mb"][str(marks_s.pop(0)[0])] = rss_bytes() / 2 ** 20
+    for m, _ in marks_s:          # the last stamp falls just short of the final minute
+        report["rss_mb"][str(m)] = rss_bytes() / 2 ** 20
     _check(f, report)
     report.update(samples=k, counters=vars(f.counters).copy(),
                   us_per_update=1e6 * filter_s / max(k - 1, 1),
@@ -242,6 +244,8 @@ def soak_nodes(minutes: float = 60.0, check_every: int = 1000, seed: int = 1,
         while ukf.received < player.counts["imu/data_raw"] and time.perf_counter() < end:
             ex.spin_once(timeout_sec=0.05)
         wall = time.perf_counter() - t_wall
+        for m, _ in marks_s:
+            report["rss_mb"][str(m)] = rss_bytes() / 2 ** 20
         _check(ukf.ukf, report)
         report.update(samples=n, published_by_player=player.counts["imu/data_raw"],
                       counters=ukf.counters(), wall_s=wall,

@@ -140,12 +140,29 @@ def calibration_for(imu: "ImuRecording", cal: "Calibration | None",
 
 
 def run_filter(imu: "ImuRecording", cal: "Calibration",
-               params: "FilterParams") -> "np.ndarray":
-    """``(N, 4)`` body→world quaternions (w, x, y, z), one per IMU sample."""
+               params: "FilterParams", *, return_counters: bool = False):
+    """``(N, 4)`` body→world quaternions (w, x, y, z), one per IMU sample (with
+    ``return_counters``: and the filter's counters)."""
     from ..core.ukf import estimate, params_for
 
     accel, gyro, frozen = cal.apply(imu.counts)
-    return estimate(imu.ts, accel, gyro, ~frozen, params_for(params, cal))
+    return estimate(imu.ts, accel, gyro, ~frozen, params_for(params, cal),
+                    return_counters=return_counters)
+
+
+def filter_notes(counters, params: "FilterParams") -> str:
+    """What the filter had to do besides plain updates, as a clause for a summary line
+    (empty when nothing): gaps longer than ``max_dt``, rejected samples, resets."""
+    parts = []
+    if counters.gaps:
+        parts.append(f"{counters.gaps} gap(s) longer than max_dt {params.max_dt:g} s "
+                     f"(integrated as max_dt, covariance inflated)")
+    if counters.rejected_dt or counters.rejected_nonfinite:
+        parts.append(f"{counters.rejected_dt + counters.rejected_nonfinite} sample(s) "
+                     f"rejected")
+    if counters.resets:
+        parts.append(f"{counters.resets} health reset(s)")
+    return ("; filter: " + ", ".join(parts)) if parts else ""
 
 
 # ---- output files --------------------------------------------------------------------

@@ -10,7 +10,8 @@ import argparse
 from pathlib import Path
 
 from ._common import (
-    add_filter_args, calibration_for, check_output, load_calibration, load_params, run_filter,
+    add_filter_args, calibration_for, check_output, filter_notes, load_calibration, load_params,
+    run_filter,
 )
 
 CSV_HEADER = "stamp,qx,qy,qz,qw"
@@ -48,8 +49,8 @@ def run(args: argparse.Namespace) -> int:
     cal_file = load_calibration(args.calibration)
     imu = load_imu(args.imu)
     cal = calibration_for(imu, cal_file, args.rest_bias)
-    q = run_filter(imu, cal, params)
+    q, counters = run_filter(imu, cal, params, return_counters=True)
     write_csv(args.output, imu.ts, q)
     print(f"{args.output}: {len(imu)} orientations ({imu.ts[-1] - imu.ts[0]:.1f} s) "
-          f"from {args.imu.name}; calibration: {cal.source}")
+          f"from {args.imu.name}; calibration: {cal.source}{filter_notes(counters, params)}")
     return 0

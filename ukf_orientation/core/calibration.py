@@ -54,11 +54,22 @@ class CalibrationError(UkfOrientationError):
     """A calibration file or value is missing, malformed or unusable."""
 
 
+def _is_number(v: object) -> bool:
+    return (isinstance(v, (int, float, np.integer, np.floating))
+            and not isinstance(v, (bool, np.bool_)))
+
+
 def _vec3(name: str, value: object) -> tuple[float, float, float]:
-    try:
-        arr = np.asarray(value, dtype=np.float64).reshape(-1)
-    except (TypeError, ValueError):
-        raise CalibrationError(f"'{name}' must be a list of 3 numbers, got {value!r}") from None
+    # Only real numbers: numpy would silently turn "511" or true into 511.0 or 1.0.
+    if isinstance(value, np.ndarray):
+        items = value.reshape(-1).tolist() if value.dtype.kind in "iuf" else None
+    elif isinstance(value, (list, tuple)):
+        items = list(value)
+    else:
+        items = None
+    if items is None or not all(_is_number(v) for v in items):
+        raise CalibrationError(f"'{name}' must be a list of 3 numbers, got {value!r}")
+    arr = np.asarray(items, dtype=np.float64)
     if arr.size != 3:
         raise CalibrationError(f"'{name}' must be a list of 3 numbers, got {value!r}")
     if not np.isfinite(arr).all():

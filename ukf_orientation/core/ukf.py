@@ -23,7 +23,7 @@ from . import quaternion as quat
 from . import ukf_reference
 from .ukf_params import N_STATE, FilterParams
 
-__all__ = ["OrientationUKF", "StepResult", "estimate", "healthy", "initial_attitude",
+__all__ = ["OrientationUKF", "StepResult", "FilterCounters", "estimate", "healthy", "initial_attitude",
            "kernel_available", "params_for"]
 
 
@@ -276,9 +276,11 @@ def healthy(q: NDArray[np.float64], x: NDArray[np.float64], P: NDArray[np.float6
 
 def estimate(ts: NDArray[np.float64], accel: NDArray[np.float64], gyro: NDArray[np.float64],
              gyro_valid: NDArray[np.bool_] | None = None, params: FilterParams | None = None,
-             *, use_kernel: bool | None = None) -> NDArray[np.float64]:
+             *, use_kernel: bool | None = None, return_counters: bool = False):
     """Run the streaming filter over a whole recording; ``(N, 4)`` orientations, one per
-    sample (body→world, scalar-first). Rejected samples repeat the previous estimate."""
+    sample (body→world, scalar-first). Rejected samples repeat the previous estimate.
+    With ``return_counters``: ``(orientations, FilterCounters)`` (gaps, rejections,
+    resets)."""
     f = OrientationUKF(params, use_kernel=use_kernel)
     n = len(ts)
     if gyro_valid is None:
@@ -287,4 +289,4 @@ def estimate(ts: NDArray[np.float64], accel: NDArray[np.float64], gyro: NDArray[
     for i in range(n):
         f.update(float(ts[i]), accel[i], gyro[i], bool(gyro_valid[i]))
         out[i] = f.q
-    return out
+    return (out, f.counters) if return_counters else out

@@ -13,7 +13,7 @@ VENV := .venv
 STAMP := $(VENV)/.install.stamp
 DATA_ROOT ?= ../shared/data/ese650
 
-.PHONY: all .venv test demo bench clean ese650-cam
+.PHONY: all .venv test demo bench sample-bag clean ese650-cam
 
 all: test
 
@@ -77,6 +77,10 @@ demo: .venv $(DEMO_DATA)/cam/cam1.mat
 
 bench: .venv
 	$(VENV)/bin/python benchmarks/bench_filter.py
+
+# The sample bag bags/sample: a 10 s simulated set (IMU, Vicon, 10 camera frames), converted.
+sample-bag: .venv
+	bags/make_sample.sh
 
 clean:
 	rm -rf $(VENV) build install log .pytest_cache *.egg-info

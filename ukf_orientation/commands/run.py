@@ -68,8 +68,10 @@ def run(args: argparse.Namespace) -> int:
 
     # A user's mistake raises CommandError (one line, exit 2, like every subcommand);
     # a failure while running returns 1 through _error.
-    if args.rate < 0:
-        raise CommandError(f"--rate must be >= 0, got {args.rate:g}")
+    if not (0.0 <= args.rate <= 1000.0):     # also NaN
+        raise CommandError(f"--rate must be in [0, 1000], got {args.rate:g}")
+    if not (args.timeout > 0.0):
+        raise CommandError(f"--timeout must be > 0 s, got {args.timeout:g}")
     if args.max_samples < 0:
         raise CommandError(f"--max-samples must be >= 0, got {args.max_samples}")
     if args.params_file is not None and not args.params_file.is_file():

@@ -162,6 +162,8 @@ def run(args: argparse.Namespace) -> int:
     from ..core.evaluation import interpolate
     from ..core.projection import Panorama, PinholeCamera, ProjectionError
 
+    if not (1.0 <= args.fov <= 170.0):      # also NaN; before any file is read
+        raise CommandError(f"--fov must be in [1, 170] degrees, got {args.fov:g}")
     check_output(args.output, "panorama PNG")
     if args.output.suffix.lower() != ".png":
         raise CommandError(f"{args.output}: the panorama is written as PNG; name it *.png")

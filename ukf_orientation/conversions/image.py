@@ -46,7 +46,9 @@ def image_to_rgb(msg: Image) -> NDArray[np.uint8]:
             f"image step {step} is shorter than a row of {w} {enc} pixels ({row} bytes)")
     buf = np.frombuffer(msg.data, dtype=np.uint8)
     need = step * (h - 1) + row
-    if buf.size < need:
+    if buf.size < need or buf.size > step * h:
+        # Too long is as wrong as too short: the message's width, height, step or
+        # encoding do not describe its data (e.g. 4-channel pixels labelled rgb8).
         raise ImageConversionError(
             f"image data has {buf.size} bytes; {w}x{h} {enc} with step {step} needs "
             f"{step * h}")

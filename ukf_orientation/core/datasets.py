@@ -124,8 +124,7 @@ def _loadmat(path: Path, keys: tuple[str, ...]) -> dict[str, np.ndarray]:
 
 
 def _numeric(path: Path, name: str, a: np.ndarray) -> np.ndarray:
-    # Booleans (MATLAB logical) are not counts, rotations or stamps.
-    if not isinstance(a, np.ndarray) or a.dtype.kind not in "iuf":
+    if not isinstance(a, np.ndarray) or a.dtype.kind not in "biuf":
         kind = a.dtype if isinstance(a, np.ndarray) else type(a).__name__
         raise DatasetError(f"{path}: '{name}' must be a numeric array, got {kind}")
     if a.size == 0:

@@ -98,6 +98,10 @@ RECORDER_PARAMETERS = {
 }
 
 
+#: Ranges of the numeric parameters (refused at startup when outside).
+_RANGES = {"drain_time": (0.0, 60.0)}
+
+
 def _recordable(msgtype: str) -> bool:
     from ..bags import jazzy_typestore
 
@@ -130,7 +134,9 @@ class BagRecorder(rclpy.node.Node):
 
     def __init__(self, **kwargs):
         super().__init__("recorder", **kwargs)
-        p = {name: declare(self, name, default, text, read_only=True)
+        p = {name: declare(self, name, default, text, read_only=True,
+                           lo=_RANGES.get(name, (None, None))[0],
+                           hi=_RANGES.get(name, (None, None))[1])
              for name, (default, text) in RECORDER_PARAMETERS.items()}
         self.params = p
         topics = [t for t in p["topics"] if t]

@@ -1,0 +1,272 @@
+"""Faults with real nodes and real DDS (``docs/reliability.md``).
+
+* the ukf node (a process) killed and restarted mid-stream picks the stream up again: its
+  outputs resume, and the new filter starts from the first sample it receives;
+* the stitcher started before the others (so its first frames come before any
+  orientation) waits and then stitches;
+* a source that loops (the player with ``loop``, from ``.mat`` files and from a bag) resets
+  the filter at every jump back instead of integrating a negative dt: each pass gives the
+  same estimates as the first;
+* the player SIGKILLed mid-run leaves the recorder's bag (another process, stopped
+  afterwards with SIGINT) readable by rosbags, holding exactly what the recorder received.
+
+Cross-process tests use a private ``ROS_DOMAIN_ID`` and ``ROS_AUTOMATIC_DISCOVERY_RANGE=
+LOCALHOST``.
+"""
+from __future__ import annotations
+
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from geometry_msgs.msg import QuaternionStamped
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import Imu
+
+from ros_helpers import ros, stamp_s  # noqa: F401 (a fixture)
+from ukf_orientation.core.calibration import Calibration
+from ukf_orientation.core.datasets import get_set
+from ukf_orientation.core.ukf import OrientationUKF
+from ukf_orientation.nodes._common import qos_profile
+from ukf_orientation.nodes.player_node import PlayerNode
+from ukf_orientation.nodes.stitcher_node import StitcherNode
+from ukf_orientation.nodes.ukf_node import UkfNode
+
+BIN = Path(sys.executable).parent
+PRIVATE_DOMAIN = str(140 + os.getpid() % 40)
+
+
+def _env():
+    return dict(os.environ, ROS_DOMAIN_ID=PRIVATE_DOMAIN, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+                ROS_STATIC_PEERS="")
+
+
+def _need(*scripts):
+    for s in scripts:
+        if not os.access(BIN / s, os.X_OK):
+            pytest.skip(f"console script {s} not installed (make .venv)")
+
+
+def _quats(msgs):
+    return np.array([[m.quaternion.w, m.quaternion.x, m.quaternion.y, m.quaternion.z]
+                     for m in msgs])
+
+
+@pytest.fixture(scope="module")
+def sim_stream(sim_root):
+    """The simulated set's IMU, calibrated as the player does it."""
+    imu = get_set(sim_root, 1).imu()
+    cal = Calibration.from_rest(imu.counts, imu.ts)
+    accel, gyro, frozen = cal.apply(imu.counts)
+    return imu.ts, accel, gyro, ~frozen
+
+
+# ---- the ukf node restarted mid-stream ------------------------------------------------------
+def test_ukf_process_restarted_mid_stream_picks_the_stream_up(sim_stream):
+    _need("ukf")
+    import rclpy
+    import rclpy.context
+    from rclpy.executors import SingleThreadedExecutor
+
+    from ukf_orientation.conversions.imu import diagonal_covariance, imu_message
+    from ukf_orientation.conversions.stamp import seconds_to_nanoseconds
+    from ros_helpers import spin_until
+
+    ts, accel, gyro, valid = sim_stream
+    cov = diagonal_covariance([1e-4] * 3)
+    ns = f"/restart_{os.getpid()}"
+    env = _env()
+    old_domain = os.environ["ROS_DOMAIN_ID"]
+    os.environ["ROS_DOMAIN_ID"] = PRIVATE_DOMAIN
+    ctx = rclpy.context.Context()
+    rclpy.init(context=ctx)
+    os.environ["ROS_DOMAIN_ID"] = old_domain
+    node = rclpy.create_node("feeder", namespace=ns, context=ctx)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    pub = node.create_publisher(Imu, "imu/data_raw", qos_profile(10000))
+    out: list[QuaternionStamped] = []
+    sub = node.create_subscription(QuaternionStamped, "orientation", out.append, qos_profile(0))
+
+    def start_ukf():
+        return subprocess.Popen([str(BIN / "ukf"), "--ros-args", "-r", f"__ns:={ns}"], env=env,
+                                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+
+    def feed(i0, i1):
+        for i in range(i0, i1):
+            pub.publish(imu_message(seconds_to_nanoseconds(ts[i]), "imu_link", accel[i], gyro[i],
+                                    accel_cov=cov, gyro_cov=cov, gyro_valid=bool(valid[i])))
+            if i % 50 == 0:
+                ex.spin_once(timeout_sec=0.0)
+
+    def endpoints():
+        return {"sub": {bytes(i.endpoint_gid) for i in
+                        node.get_subscriptions_info_by_topic(f"{ns}/imu/data_raw")},
+                "pub": {bytes(i.endpoint_gid) for i in
+                        node.get_publishers_info_by_topic(f"{ns}/orientation")}}
+
+    procs = []
+    errs = []
+    try:
+        procs.append(start_ukf())
+        assert spin_until(ex, lambda: pub.get_subscription_count() == 1
+                          and sub.get_publisher_count() == 1, 30.0), "first ukf did not come up"
+        feed(0, 400)
+        assert spin_until(ex, lambda: len(out) == 400, 20.0), len(out)
+        # Killed without a word: DDS keeps the dead endpoints matched until their lease
+        # runs out, so the new process is recognised by its new endpoint ids.
+        old = endpoints()
+        procs[0].send_signal(signal.SIGKILL)
+        procs[0].wait(10)
+        feed(400, 500)                                   # nobody alive listens: lost
+        procs.append(start_ukf())
+        assert spin_until(ex, lambda: all(endpoints()[k] - old[k] for k in old), 30.0), \
+            "second ukf did not come up"
+        feed(500, 900)
+        assert spin_until(ex, lambda: len(out) == 800, 20.0), len(out)
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.send_signal(signal.SIGINT)
+        for p in procs:
+            try:
+                errs.append(p.communicate(timeout=10)[1])
+            except subprocess.TimeoutExpired:
+                p.kill()
+        ex.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+    assert not any("Traceback" in e for e in errs), errs
+    stamps = np.array([stamp_s(m.header.stamp) for m in out])
+    np.testing.assert_array_equal(stamps, np.r_[ts[:400], ts[500:900]])
+    # The new process's filter started from sample 500: it equals a fresh filter fed 500..899.
+    ref = OrientationUKF()
+    q_ref = []
+    for i in range(500, 900):
+        ref.update(ts[i], accel[i], gyro[i], bool(valid[i]))
+        q_ref.append(ref.q.copy())
+    np.testing.assert_allclose(_quats(out[400:]), np.array(q_ref), atol=1e-12)
+    q = _quats(out)
+    assert np.isfinite(q).all()
+
+
+# ---- the stitcher started first ---------------------------------------------------------------
+def test_stitcher_started_before_the_others_waits_then_works(ros, sim_root, tmp_path):
+    stitcher = ros.add(StitcherNode, parameter_overrides=[
+        Parameter("output_path", value=str(tmp_path / "pano.png")),
+        Parameter("canvas_width", value=480), Parameter("canvas_height", value=240),
+        Parameter("publish_rate", value=0.0)])
+    end = time.monotonic() + 1.0
+    while time.monotonic() < end:                  # alone for a second: nothing happens
+        ros.executor.spin_once(timeout_sec=0.05)
+    assert stitcher.counters["frames_received"] == 0
+    ukf = ros.add(UkfNode)
+    assert ros.spin_until(lambda: ukf._pub_orientation.get_subscription_count() == 1, 10.0)
+    player = ros.add(PlayerNode, parameter_overrides=[
+        Parameter("data_root", value=str(sim_root)), Parameter("rate", value=0.0),
+        Parameter("ground_truth", value=False),
+        Parameter("wait_topics", value=["camera/image_raw"])])
+    c = stitcher.counters
+    assert ros.spin_until(lambda: player.finished.done(), 60.0)
+    sent = player.counts["camera/image_raw"]
+    assert ros.spin_until(lambda: c["frames_received"] == sent and not stitcher._pending, 20.0)
+    assert sent > 150
+    # Every frame whose stamp lies within the estimates is stitched (a frame before the
+    # first IMU sample can only be "too old").
+    assert c["frames_stitched"] >= sent - 2 and c["frames_timed_out"] == 0
+    assert c["frames_overflow"] == 0 and c["frames_bad_size"] == 0
+    assert stitcher.panorama.coverage > 0.2
+    assert ukf.counters()["published"] == player.counts["imu/data_raw"]
+
+
+# ---- a source that loops ----------------------------------------------------------------------
+LOOP_N = 150
+
+
+@pytest.fixture(scope="module")
+def sim_bag(sim_root, tmp_path_factory):
+    from ukf_orientation.cli import main as cli_main
+
+    out = tmp_path_factory.mktemp("loopbag") / "bag"
+    assert cli_main(["convert", str(sim_root), "--set", "1", "-o", str(out), "--no-camera",
+                     "--no-ground-truth", "--max-samples", str(LOOP_N)])== 0
+    return out
+
+
+@pytest.mark.parametrize("source", ["mat", "bag"])
+def test_a_looping_source_resets_the_filter_each_pass(ros, sim_root, sim_bag, source):
+    ukf = ros.add(UkfNode)
+    sink = ros.node("sink")
+    out: list[QuaternionStamped] = []
+    sink.create_subscription(QuaternionStamped, "orientation", out.append, qos_profile(0))
+    src = ([Parameter("bag", value=str(sim_bag))] if source == "bag" else
+           [Parameter("data_root", value=str(sim_root)),
+            Parameter("max_samples", value=LOOP_N)])
+    player = ros.add(PlayerNode, parameter_overrides=src + [
+        Parameter("rate", value=0.0), Parameter("loop", value=True)])
+    assert ros.spin_until(lambda: len(out) >= 3 * LOOP_N + 10, 30.0), len(out)
+    c = ukf.counters()
+    passes = len(out) // LOOP_N
+    assert player.loops >= 3
+    # One reset at the start of every pass after the first, before its first sample.
+    assert c["time_jump_resets"] == (c["received"] - 1) // LOOP_N >= 3
+    assert c["rejected_dt"] == 0 and c["gaps"] == 0 and c["resets"] == 0
+    stamps = np.array([stamp_s(m.header.stamp) for m in out[:passes * LOOP_N]])
+    q = _quats(out[:passes * LOOP_N])
+    first_s, first_q = stamps[:LOOP_N], q[:LOOP_N]
+    assert np.all(np.diff(first_s) > 0)
+    for k in range(1, passes):            # every pass: same stamps, same estimates
+        np.testing.assert_array_equal(stamps[k * LOOP_N:(k + 1) * LOOP_N], first_s)
+        np.testing.assert_allclose(q[k * LOOP_N:(k + 1) * LOOP_N], first_q, atol=1e-12)
+
+
+# ---- the player killed mid-run; the recorder's bag ---------------------------------------------
+def test_player_killed_mid_run_leaves_a_readable_bag(repo_root, tmp_path):
+    _need("recorder", "player")
+    from rosbags.rosbag2 import Reader
+
+    bag = repo_root / "bags" / "sample"            # 10 s at rate 1: killed after ~2.5 s
+    out = tmp_path / "rec"
+    env = _env()
+    # Every topic of the bag, so that the player (wait_for_subscribers 1: all of them)
+    # starts once the recorder is matched and the bag holds the stream from its start.
+    rec = subprocess.Popen([str(BIN / "recorder"), "--ros-args", "-p",
+                            "topics:=[imu/data_raw, ground_truth/orientation, camera/image_raw]",
+                            "-p", "types:=[sensor_msgs/msg/Imu, "
+                            "geometry_msgs/msg/QuaternionStamped, sensor_msgs/msg/Image]",
+                            "-p", f"output:={out}"], env=env,
+                           stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    player = subprocess.Popen([str(BIN / "player"), "--ros-args", "-p", f"bag:={bag}",
+                               "-p", "rate:=1.0", "-p", "wait_for_subscribers:=1",
+                               "-p", "wait_timeout:=30.0"],
+                              env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        time.sleep(4.0)
+        player.send_signal(signal.SIGKILL)
+        player.wait(10)
+        time.sleep(0.5)
+        rec.send_signal(signal.SIGINT)
+        text, _ = rec.communicate(timeout=20)
+    finally:
+        for p in (rec, player):
+            if p.poll() is None:
+                p.kill()
+                p.wait()
+    assert player.returncode == -signal.SIGKILL
+    assert rec.returncode == 0 and "Traceback" not in text, text
+    said = int(re.search(r"recorder: (\d+) messages written", text).group(1))
+    with Reader(out) as r:
+        counts = {c.topic: c.msgcount for c in r.connections}
+        n_read = sum(1 for _ in r.messages())
+        imu = [bytes(d) for c, _, d in r.messages() if c.topic == "/imu/data_raw"]
+    assert sum(counts.values()) == n_read == said
+    assert 0 < len(imu) < 1000, text                  # stopped in the middle
+    with Reader(bag) as r:
+        sent = [bytes(d) for c, _, d in r.messages() if c.topic == "/imu/data_raw"]
+    assert imu == sent[:len(imu)]                     # a contiguous first part, intact

@@ -420,3 +420,27 @@ def test_stitcher_handler_counts_skips_and_throttles(ros_context, capfd, tmp_pat
     text = capfd.readouterr()
     warnings = [ln for ln in (text.out + text.err).splitlines() if "skipped" in ln]
     assert len(warnings) == 1 and "WARN" in warnings[0], warnings
+
+
+# ---- a camera of another size through `run` and `stitch` ---------------------------------------
+def test_camera_of_another_size_through_run_and_stitch(sim_root, tmp_path, monkeypatch, capsys):
+    import cv2
+
+    root = tmp_path / "data"
+    for sub, name in (("imu", "imuRaw1.mat"), ("vicon", "viconRot1.mat")):
+        (root / sub).mkdir(parents=True)
+        (root / sub / name).symlink_to(sim_root / sub / name)
+    cam = ds.load_camera(sim_root / "cam" / "cam1.mat")
+    small = np.stack([cv2.resize(np.ascontiguousarray(f), (160, 120),
+                                 interpolation=cv2.INTER_AREA) for f in cam.frames], axis=-1)
+    (root / "cam").mkdir()
+    scipy.io.savemat(root / "cam" / "cam1.mat", {"cam": small, "ts": cam.ts[None, :]})
+    monkeypatch.setenv("ROS_DOMAIN_ID", str(180 + __import__("os").getpid() % 40))
+    code, out, err = run_cli(capsys, "run", root, "--set", "1", "--out", tmp_path / "out",
+                             "--max-samples", "600")
+    assert code == 0, err
+    # The stitcher was told the file's frame size: frames are stitched, not skipped.
+    assert "panorama:" in out and (tmp_path / "out" / "panorama.png").is_file(), out
+    code, out, err = run_cli(capsys, "stitch", root, "--set", "1", "--vicon", "-o",
+                             tmp_path / "p.png", "--canvas", "480x240")
+    assert code == 0 and (tmp_path / "p.png").is_file(), err

@@ -87,10 +87,31 @@ def run(args: argparse.Namespace) -> int:
         raise CommandError(
             f"{args.out}: cannot create the output folder ({exc.strerror})") from None
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"   # hard rule, also for children
-    with_camera = dataset.has_camera and _stitcher_class() is not None
+    # (width, height) of the set's frames, or None: the stitcher expects that size (its
+    # default, 320x240, would count and skip every frame of another size).
+    with_camera = (_camera_size(dataset.cam_path)
+                   if dataset.has_camera and _stitcher_class() is not None else None)
     if args.processes:
         return _run_processes(args, dataset.root.resolve(), with_camera)
     return _run_in_process(args, dataset.root.resolve(), with_camera)
+
+
+def _camera_size(path: Path) -> tuple[int, int]:
+    """``(width, height)`` of the frames in ``camN.mat`` (``cam`` H×W×3×K), read from the
+    file's directory without loading the frames; a malformed file is the loader's error."""
+    import scipy.io
+
+    from ..core.datasets import load_camera
+
+    try:
+        shapes = {name: shape for name, shape, _ in scipy.io.whosmat(str(path))}
+    except Exception:  # noqa: BLE001 - let the loader say what is wrong
+        shapes = {}
+    shape = shapes.get("cam")
+    if shape is None or len(shape) not in (3, 4):
+        frames = load_camera(path).frames          # raises DatasetError with the reason
+        return int(frames.shape[2]), int(frames.shape[1])
+    return int(shape[1]), int(shape[0])
 
 
 def _stitcher_class():
@@ -101,7 +122,7 @@ def _stitcher_class():
     return StitcherNode
 
 
-def _player_parameters(args, root: Path, with_camera: bool = False) -> dict:
+def _player_parameters(args, root: Path, with_camera: tuple[int, int] | None = None) -> dict:
     p = {"data_root": str(root), "set": int(args.set), "rate": float(args.rate),
          "max_samples": int(args.max_samples), "wait_for_subscribers": 1}
     if with_camera:      # the stitcher must hear the first frames too
@@ -142,7 +163,7 @@ def _bag_done(bag, n: int) -> bool:
     return bag is None or (bag.counts["/orientation"] >= n and bag.counts["/imu/data"] >= n)
 
 
-def _report(out: Path, recorder, with_camera: bool, bag=None) -> None:
+def _report(out: Path, recorder, with_camera: tuple[int, int] | None, bag=None) -> None:
     print(f"wrote {recorder.count} orientations to {recorder.path}")
     if bag is not None:
         print(f"recorded {bag.received} messages into {bag.path} ("
@@ -153,7 +174,7 @@ def _report(out: Path, recorder, with_camera: bool, bag=None) -> None:
 
 
 # ---- one process, one executor -----------------------------------------------------------
-def _run_in_process(args, root: Path, with_camera: bool) -> int:
+def _run_in_process(args, root: Path, with_camera: tuple[int, int] | None) -> int:
     import rclpy
     import rclpy.context
     from rclpy.exceptions import ParameterException
@@ -181,7 +202,9 @@ def _run_in_process(args, root: Path, with_camera: bool) -> int:
             nodes.append(bag)
         if with_camera:
             stitcher = _stitcher_class()(context=ctx, parameter_overrides=[
-                Parameter("output_path", value=str(args.out / "panorama.png"))])
+                Parameter("output_path", value=str(args.out / "panorama.png")),
+                Parameter("image_width", value=with_camera[0]),
+                Parameter("image_height", value=with_camera[1])])
             nodes.append(stitcher)
         for n in nodes:
             executor.add_node(n)
@@ -264,7 +287,7 @@ def _stop(proc: subprocess.Popen, timeout: float = 10.0) -> int:
     return proc.returncode
 
 
-def _run_processes(args, root: Path, with_camera: bool) -> int:
+def _run_processes(args, root: Path, with_camera: tuple[int, int] | None) -> int:
     import rclpy
     import rclpy.context
     from rclpy.executors import SingleThreadedExecutor
@@ -291,7 +314,8 @@ def _run_processes(args, root: Path, with_camera: bool) -> int:
         procs["ukf"] = subprocess.Popen(_command("ukf") + _ros_args({}, args.params_file),
                                         env=env)
         if with_camera:
-            stitcher = {"output_path": str((args.out / "panorama.png").resolve())}
+            stitcher = {"output_path": str((args.out / "panorama.png").resolve()),
+                        "image_width": with_camera[0], "image_height": with_camera[1]}
             if args.rate == 0:
                 # Across processes the player runs ahead of the filter: frames arrive long
                 # before their orientation, so let them wait longer (bounded) than live.

@@ -287,7 +287,7 @@ def test_cli_numbers_out_of_range(capsys, tmp_path, sim_root, argv, fragment):
     assert_cli_error(code, err, fragment)
 
 
-# ==== node parameters out of range (--ros-args -p) ==========================================
+# ==== node parameters out of range, and bad files given to a node (--ros-args -p) ============
 def _node_main(name):
     if name == "ukf":
         from ukf_orientation.nodes.ukf_node import main
@@ -314,6 +314,9 @@ def _node_main(name):
     ("player", ["imu_file:={imu}", "start:=100000.0"], "no IMU samples left"),
     ("player", ["imu_file:={imu}", "angular_velocity_covariance:=[1.0, nan, 1.0]"],
      "angular_velocity_covariance"),
+    ("player", ["imu_file:={notmat}"], "notmat.mat: not a readable MATLAB"),
+    ("player", ["imu_file:={imu}", "calibration_file:={badcal}"], "badcal.yaml"),
+    ("player", ["imu_file:={imu}", "vicon_file:={notmat}"], "notmat.mat"),
     ("stitcher", ["canvas_width:=2"], "canvas_width"),
     ("stitcher", ["fov_deg:=500.0"], "fov_deg"),
     ("stitcher", ["camera_qos:=sometimes"], "camera_qos"),
@@ -324,9 +327,13 @@ def _node_main(name):
 ])
 def test_node_parameters_out_of_range(capfd, sim_root, tmp_path, node, params, fragment):
     imu = sim_root / "imu" / "imuRaw1.mat"
+    notmat = tmp_path / "notmat.mat"
+    notmat.write_text("stamp,ax\n0,1\n" * 40)
+    badcal = tmp_path / "badcal.yaml"
+    badcal.write_text(CAL.replace("[511, 501, 503]", "[a, b, c]"))
     args = [node, "--ros-args"]
     for p in params:
-        args += ["-p", p.format(imu=imu, tmp=tmp_path)]
+        args += ["-p", p.format(imu=imu, tmp=tmp_path, notmat=notmat, badcal=badcal)]
     code = _node_main(node)(args)
     out = capfd.readouterr()
     text = out.out + out.err

@@ -43,7 +43,7 @@ from ukf_orientation.core.datasets import ADC_MAX  # noqa: E402
 from ukf_orientation.core.simulate import (  # noqa: E402
     DEFAULT_T0, ImuModel, _rngs, builtin_trajectory, imu_stamps,
 )
-from ukf_orientation.core.ukf import OrientationUKF, StepResult, healthy  # noqa: E402
+from ukf_orientation.core.ukf import OrientationUKF, healthy  # noqa: E402
 
 MARKS_MIN = (5, 15, 30, 60)
 CHUNK_S = 10.0

@@ -23,8 +23,8 @@ from . import quaternion as quat
 from . import ukf_reference
 from .ukf_params import N_STATE, FilterParams
 
-__all__ = ["OrientationUKF", "StepResult", "estimate", "initial_attitude", "kernel_available",
-           "params_for"]
+__all__ = ["OrientationUKF", "StepResult", "FilterCounters", "estimate", "healthy", "initial_attitude",
+           "kernel_available", "params_for"]
 
 
 class StepResult(Enum):
@@ -225,6 +225,11 @@ class OrientationUKF:
         dt = stamp - self._meta[1]
         if not dt > 0.0:
             return StepResult.REJECTED_DT
+        if not healthy(self.q, self.x, self.P, definite=False):
+            # Damaged from outside (every step's own result is checked below).
+            self._initialize(a, g, gyro_valid)
+            self._meta[1] = stamp
+            return StepResult.RESET
         result = StepResult.UPDATED
         p = self.params
         if dt > p.max_dt:
@@ -249,19 +254,45 @@ class OrientationUKF:
         return result
 
     def _healthy(self) -> bool:
-        if not (np.isfinite(self.q).all() and np.isfinite(self.P).all() and np.isfinite(self.x).all()):
-            return False
-        if abs(float(self.q @ self.q) - 1.0) > 1e-6:
-            return False
-        d = np.diagonal(self.P)
-        return bool((d > 0.0).all() and d.max() < 1e6)
+        """Unit ``q``, finite ``x``; ``P`` finite, symmetric (1e-9 relative), positive
+        definite and not absurdly large (the same test as ``ukf_kernel._healthy``)."""
+        return healthy(self.q, self.x, self.P)
+
+
+def healthy(q: NDArray[np.float64], x: NDArray[np.float64], P: NDArray[np.float64], *,
+            definite: bool = True) -> bool:
+    """True when a filter state is usable: ``q`` unit (to 1e-6), ``x`` finite, ``P``
+    finite, symmetric (to 1e-9 relative) with every variance in (0, 1e6) and (with
+    ``definite``) positive definite (Cholesky succeeds). The health guard of
+    :class:`OrientationUKF` re-initialises the filter from the current sample (a
+    :attr:`StepResult.RESET`, counted) after any step that leaves the state otherwise, and
+    before a step whose input state fails the cheap part (the state was changed from
+    outside)."""
+    if not (np.isfinite(q).all() and np.isfinite(P).all() and np.isfinite(x).all()):
+        return False
+    if abs(float(q @ q) - 1.0) > 1e-6:
+        return False
+    d = np.diagonal(P)
+    if not bool((d > 0.0).all() and d.max() < 1e6):
+        return False
+    if not bool((np.abs(P - P.T) <= 1e-9 * (np.abs(P) + np.abs(P.T))).all()):
+        return False
+    if not definite:
+        return True
+    try:
+        np.linalg.cholesky(P)
+    except np.linalg.LinAlgError:
+        return False
+    return True
 
 
 def estimate(ts: NDArray[np.float64], accel: NDArray[np.float64], gyro: NDArray[np.float64],
              gyro_valid: NDArray[np.bool_] | None = None, params: FilterParams | None = None,
-             *, use_kernel: bool | None = None) -> NDArray[np.float64]:
+             *, use_kernel: bool | None = None, return_counters: bool = False):
     """Run the streaming filter over a whole recording; ``(N, 4)`` orientations, one per
-    sample (body→world, scalar-first). Rejected samples repeat the previous estimate."""
+    sample (body→world, scalar-first). Rejected samples repeat the previous estimate.
+    With ``return_counters``: ``(orientations, FilterCounters)`` (gaps, rejections,
+    resets)."""
     f = OrientationUKF(params, use_kernel=use_kernel)
     n = len(ts)
     if gyro_valid is None:
@@ -270,4 +301,4 @@ def estimate(ts: NDArray[np.float64], accel: NDArray[np.float64], gyro: NDArray[
     for i in range(n):
         f.update(float(ts[i]), accel[i], gyro[i], bool(gyro_valid[i]))
         out[i] = f.q
-    return out
+    return (out, f.counters) if return_counters else out

@@ -348,20 +348,29 @@ def initialize(q, x, P, P0, a, g, gyro_valid):
 
 
 @_jit
-def _healthy(q, x, P):
+def _healthy(q, x, P, definite):
+    """The state is usable: unit ``q``, finite ``x``, ``P`` finite, symmetric (to 1e-9
+    relative), not absurdly large and (with ``definite``) positive definite (its Cholesky
+    factor exists)."""
     nq = q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]
     if not (abs(nq - 1.0) <= 1e-6):
         return False
     for k in range(x.shape[0]):
         if not math.isfinite(x[k]):
             return False
-    for r in range(P.shape[0]):
+    n = P.shape[0]
+    for r in range(n):
         if not (P[r, r] > 0.0 and P[r, r] < 1e6):
             return False
-        for c in range(P.shape[1]):
+        for c in range(n):
             if not math.isfinite(P[r, c]):
                 return False
-    return True
+            if not (abs(P[r, c] - P[c, r]) <= 1e-9 * (abs(P[r, c]) + abs(P[c, r]))):
+                return False
+    if not definite:
+        return True
+    L = np.empty((n, n))
+    return _cholesky(P, L, n)
 
 
 @_jit
@@ -384,6 +393,12 @@ def update(q, x, P, meta, stamp, a, g, gyro_valid, prm, P0, gap_q):
     dt = stamp - meta[1]
     if not (dt > 0.0):
         return REJECTED_DT
+    if not _healthy(q, x, P, False):
+        # The state was damaged from outside the filter (every step's own result is
+        # checked below): start again from this sample.
+        initialize(q, x, P, P0, a, g, gyro_valid)
+        meta[1] = stamp
+        return RESET
     code = UPDATED
     max_dt = prm[13]
     if dt > max_dt:
@@ -395,7 +410,7 @@ def update(q, x, P, meta, stamp, a, g, gyro_valid, prm, P0, gap_q):
         dt = max_dt
         code = GAP
     meta[1] = stamp
-    if not step(q, x, P, dt, a, g, gyro_valid, prm) or not _healthy(q, x, P):
+    if not step(q, x, P, dt, a, g, gyro_valid, prm) or not _healthy(q, x, P, True):
         initialize(q, x, P, P0, a, g, gyro_valid)
         return RESET
     return code

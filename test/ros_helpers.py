@@ -4,15 +4,7 @@ from __future__ import annotations
 import argparse
 import time
 
-
-def spin_until(executor, condition, timeout: float = 10.0, step: float = 0.02) -> bool:
-    """Spin ``executor`` until ``condition()`` is true; False on timeout."""
-    end = time.monotonic() + timeout
-    while not condition():
-        if time.monotonic() > end:
-            return False
-        executor.spin_once(timeout_sec=step)
-    return True
+from ukf_orientation.nodes._common import spin_until  # noqa: F401 (re-exported)
 
 
 def spin_for(executor, seconds: float) -> None:

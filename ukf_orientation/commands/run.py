@@ -130,15 +130,6 @@ def _player_parameters(args, root: Path, with_camera: tuple[int, int] | None = N
     return p
 
 
-def _spin_until(executor, condition, timeout: float, step: float = 0.05) -> bool:
-    end = time.monotonic() + timeout
-    while not condition():
-        if time.monotonic() > end:
-            return False
-        executor.spin_once(timeout_sec=step)
-    return True
-
-
 _RECORD_TYPES = {"orientation": "geometry_msgs/msg/QuaternionStamped",
                  "imu/data": "sensor_msgs/msg/Imu", "panorama": "sensor_msgs/msg/Image"}
 
@@ -182,10 +173,11 @@ def _run_in_process(args, root: Path, with_camera: tuple[int, int] | None) -> in
     from rclpy.parameter import Parameter
 
     from ..core.errors import UkfOrientationError
-    from ._common import CommandError
+    from ..nodes._common import spin_until as _spin_until
     from ..nodes.player_node import PlayerNode
     from ..nodes.recorder_node import OrientationRecorder
     from ..nodes.ukf_node import UkfNode
+    from ._common import CommandError
 
     ros_args = ["--ros-args", "--params-file", str(args.params_file)] if args.params_file else []
     ctx = rclpy.context.Context()
@@ -292,6 +284,7 @@ def _run_processes(args, root: Path, with_camera: tuple[int, int] | None) -> int
     import rclpy.context
     from rclpy.executors import SingleThreadedExecutor
 
+    from ..nodes._common import spin_until as _spin_until
     from ..nodes.recorder_node import OrientationRecorder
 
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", PYTHONUNBUFFERED="1")

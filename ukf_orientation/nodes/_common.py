@@ -4,6 +4,7 @@ logged error line and exit code 1 for bad parameters or files)."""
 from __future__ import annotations
 
 import sys
+import time
 from typing import Callable
 
 import rclpy
@@ -107,3 +108,15 @@ def run_node(factory: Callable[[], Node], args=None, *, name: str) -> int:
                 logger.info(text)
         rclpy.try_shutdown()
     return code
+
+
+def spin_until(executor, condition: Callable[[], bool], timeout: float = 10.0,
+               step: float = 0.02) -> bool:
+    """Spin ``executor`` until ``condition()`` is true; False after ``timeout`` seconds
+    (wall clock)."""
+    end = time.monotonic() + timeout
+    while not condition():
+        if time.monotonic() > end:
+            return False
+        executor.spin_once(timeout_sec=step)
+    return True

@@ -1,0 +1,237 @@
+"""Motion classes for judging an orientation filter: smooth body→world orientations and
+rig positions as functions of time (:class:`~.simulate.Trajectory`).
+
+Pure core (numpy only). Every motion starts with ``rest`` seconds of stillness at a random
+attitude (roll and pitch within ±``tilt_deg``, any heading), then fades in its own
+movement over 1.5 s. The classes (:data:`MOTIONS`):
+
+==================  ===================================================================
+``slow``            smooth rotation about all axes, 0.02–0.3 Hz, up to ~150 °/s
+``fast``            fast shaking rotation, 0.6–2.5 Hz, up to ~800 °/s
+``translation``     moderate rotation while the rig moves ±0.25 m (up to ~6 m/s²)
+``tapping``         slow rotation; every 0.4–1.5 s a tap: a 10–25 ms jolt of 10–40 m/s²
+                    with a small angular kick
+``vibration``       slow rotation with a 12–35 Hz vibration of 2–8 m/s² and ~0.3°
+``rests``           moderate motion interrupted by rests of 2–6 s at new attitudes
+==================  ===================================================================
+
+Everything is deterministic for a given ``seed``. Angles in radians inside, degrees in
+the arguments named ``*_deg``; positions in metres in the world frame (z up).
+"""
+from __future__ import annotations
+
+import math
+from typing import Callable
+
+import numpy as np
+from numpy.typing import NDArray
+
+from . import quaternion as quat
+from .errors import UkfOrientationError
+from .simulate import Trajectory
+
+__all__ = ["MotionError", "MOTIONS", "motion", "min_jerk"]
+
+
+class MotionError(UkfOrientationError):
+    """An unknown motion class or a bad duration."""
+
+
+def min_jerk(x: NDArray) -> NDArray:
+    """0 → 1 over ``x`` in [0, 1] with zero velocity and acceleration at both ends."""
+    x = np.clip(x, 0.0, 1.0)
+    return x * x * x * (10.0 + x * (-15.0 + 6.0 * x))
+
+
+class _Sines:
+    """``Σ a sin(2π f t + φ)`` over ``n`` random components, total amplitude ``amp``."""
+
+    def __init__(self, rng: np.random.Generator, amp: float, freq: tuple[float, float],
+                 n: int = 3) -> None:
+        self.f = rng.uniform(*freq, size=n)
+        self.a = amp * rng.uniform(0.5, 1.0, size=n) / math.sqrt(n)
+        self.ph = rng.uniform(0.0, 2.0 * np.pi, size=n)
+
+    def __call__(self, t: NDArray) -> NDArray:
+        arg = 2.0 * np.pi * self.f * t[..., None] + self.ph
+        return np.sum(self.a * np.sin(arg), axis=-1)
+
+
+class _Bumps:
+    """A sum of raised-cosine bumps ``d·(1 − cos(2π (t − t0)/T))/2`` on ``[t0, t0 + T]``
+    (``d`` a vector): a displacement that returns to zero, for taps."""
+
+    def __init__(self, starts: NDArray, widths: NDArray, vectors: NDArray) -> None:
+        self.t0 = np.asarray(starts, dtype=np.float64)
+        self.w = np.asarray(widths, dtype=np.float64)
+        self.d = np.asarray(vectors, dtype=np.float64)
+
+    def __call__(self, t: NDArray) -> NDArray:
+        out = np.zeros(t.shape + (self.d.shape[-1],))
+        if self.t0.size == 0:
+            return out
+        idx = np.searchsorted(self.t0, t, side="right") - 1
+        ok = idx >= 0
+        i = np.where(ok, idx, 0)
+        u = (t - self.t0[i]) / self.w[i]
+        inside = ok & (u >= 0.0) & (u <= 1.0)
+        shape = np.where(inside, 0.5 * (1.0 - np.cos(2.0 * np.pi * np.clip(u, 0, 1))), 0.0)
+        return shape[..., None] * self.d[i]
+
+
+def _taps(rng: np.random.Generator, t_start: float, duration: float, *, period=(0.4, 1.5),
+          width=(0.010, 0.025), accel=(10.0, 40.0)) -> tuple[_Bumps, _Bumps]:
+    """Tap displacements (m) and the small angular kicks (rad, roll/pitch/yaw) with them."""
+    starts, widths, disp, kick = [], [], [], []
+    t = t_start + rng.uniform(*period)
+    while t < duration - 0.1:
+        w = rng.uniform(*width)
+        a = rng.uniform(*accel)
+        d = rng.normal(size=3)
+        d /= np.linalg.norm(d)
+        # peak acceleration of the raised cosine: d (2π/w)² / 2
+        disp.append(d * a / (0.5 * (2.0 * np.pi / w) ** 2))
+        kick.append(rng.normal(0.0, math.radians(0.5), 3))
+        starts.append(t)
+        widths.append(w * 1.5)
+        t += w * 1.5 + rng.uniform(*period)
+    starts = np.asarray(starts)
+    widths_a = np.asarray(widths)
+    return (_Bumps(starts, widths_a / 1.5, np.asarray(disp).reshape(-1, 3)),
+            _Bumps(starts, widths_a, np.asarray(kick).reshape(-1, 3)))
+
+
+def _rest_schedule(rng: np.random.Generator, t_start: float, duration: float):
+    """Envelope that is 0 during rests of 2–6 s and 1 while moving (min-jerk edges), and
+    the attitude offsets (roll, pitch, yaw) the rig is left at after each move."""
+    edges = []       # (t, value): value = 1 moving, 0 resting
+    t = t_start
+    while t < duration:
+        move = rng.uniform(3.0, 8.0)
+        rest = rng.uniform(2.0, 6.0)
+        edges.append((t, t + move))
+        t += move + rest
+    starts = np.array([e[0] for e in edges])
+    ends = np.array([e[1] for e in edges])
+
+    def envelope(tt: NDArray) -> NDArray:
+        env = np.zeros_like(tt)
+        for s, e in zip(starts, ends):
+            rise = min_jerk((tt - s) / 0.8)
+            fall = 1.0 - min_jerk((tt - (e - 0.8)) / 0.8)
+            env = np.maximum(env, np.where((tt >= s) & (tt <= e), rise * fall, 0.0))
+        return env
+
+    # new attitude after each move: a min-jerk step in roll/pitch/yaw during the move
+    steps = rng.uniform(-1.0, 1.0, (len(edges), 3)) * np.radians([35.0, 35.0, 120.0])
+
+    def offsets(tt: NDArray) -> NDArray:
+        out = np.zeros(tt.shape + (3,))
+        for (s, e), d in zip(edges, steps):
+            out += min_jerk((tt - s) / (e - s))[..., None] * d
+        return out
+    return envelope, offsets
+
+
+def _rpy_trajectory(rpy: Callable[[NDArray], NDArray], duration: float, rest: float,
+                    position: Callable[[NDArray], NDArray] | None, description: str) -> Trajectory:
+    def orientation(t: NDArray) -> NDArray:
+        return quat.from_euler(rpy(np.asarray(t, dtype=np.float64)))
+    return Trajectory(orientation, duration, position=position, rest=rest,
+                      description=description)
+
+
+#: Motion class name → one-line description.
+MOTIONS: dict[str, str] = {
+    "slow": "smooth rotation about all axes, up to ~150 °/s",
+    "fast": "fast shaking rotation, up to ~800 °/s",
+    "translation": "moderate rotation while the rig moves ±0.25 m",
+    "tapping": "slow rotation with taps of 10–40 m/s² every 0.4–1.5 s",
+    "vibration": "slow rotation with a 12–35 Hz vibration of 2–8 m/s²",
+    "rests": "moderate motion interrupted by rests of 2–6 s",
+}
+
+
+def motion(name: str, duration: float = 60.0, seed: int = 0, *, rest: float = 3.0,
+           tilt_deg: float = 25.0) -> Trajectory:
+    """The motion class ``name`` (see :data:`MOTIONS`) for ``duration`` seconds."""
+    if name not in MOTIONS:
+        raise MotionError(f"unknown motion {name!r}; choose from {', '.join(MOTIONS)}")
+    if not (isinstance(duration, (int, float)) and math.isfinite(duration)
+            and rest + 2.0 <= duration <= 3600.0):
+        raise MotionError(f"duration must be in [rest + 2, 3600] s, got {duration!r}")
+    rng = np.random.default_rng(np.random.SeedSequence([int(seed), list(MOTIONS).index(name)]))
+    tilt = math.radians(tilt_deg)
+    base = np.array([rng.uniform(-tilt, tilt), rng.uniform(-tilt, tilt),
+                     rng.uniform(-np.pi, np.pi)])
+
+    def fade(t: NDArray) -> NDArray:
+        return min_jerk((t - rest) / 1.5)
+
+    def rotation(amp_deg, freq, n=3):
+        return [_Sines(rng, math.radians(a), freq, n) for a in amp_deg]
+
+    position = None
+    if name == "slow":
+        r = rotation((50.0, 40.0), (0.03, 0.3)) + rotation((150.0,), (0.02, 0.12))
+
+        def rpy(t):
+            e = fade(t)[..., None]
+            return base + e * np.stack([f(t) for f in r], -1)
+    elif name == "fast":
+        r = rotation((35.0, 30.0, 50.0), (0.6, 2.5), n=4)
+        slow = rotation((20.0, 20.0, 90.0), (0.05, 0.2))
+
+        def rpy(t):
+            e = fade(t)[..., None]
+            return base + e * np.stack([f(t) + g(t) for f, g in zip(r, slow)], -1)
+    elif name == "translation":
+        r = rotation((30.0, 25.0, 90.0), (0.05, 0.4))
+        p = [_Sines(rng, 0.25, (0.2, 0.8)) for _ in range(3)]
+
+        def rpy(t):
+            e = fade(t)[..., None]
+            return base + e * np.stack([f(t) for f in r], -1)
+
+        def position(t):
+            return fade(t)[..., None] * np.stack([f(t) for f in p], -1)
+    elif name == "tapping":
+        r = rotation((20.0, 20.0, 60.0), (0.03, 0.3))
+        disp, kick = _taps(rng, rest + 1.5, duration)
+
+        def rpy(t):
+            e = fade(t)[..., None]
+            return base + e * np.stack([f(t) for f in r], -1) + kick(t)
+
+        def position(t):
+            return disp(t)
+    elif name == "vibration":
+        r = rotation((25.0, 25.0, 80.0), (0.03, 0.3))
+        fv = rng.uniform(12.0, 35.0)
+        av = rng.uniform(2.0, 8.0)
+        dv = rng.normal(size=3)
+        dv *= av / np.linalg.norm(dv) / (2.0 * np.pi * fv) ** 2
+        kv = rng.normal(0.0, math.radians(0.3), 3)
+        ph = rng.uniform(0.0, 2.0 * np.pi)
+
+        def rpy(t):
+            e = fade(t)[..., None]
+            s = np.sin(2.0 * np.pi * fv * t + ph)[..., None]
+            return base + e * (np.stack([f(t) for f in r], -1) + s * kv)
+
+        def position(t):
+            s = np.sin(2.0 * np.pi * fv * t + ph)[..., None]
+            return fade(t)[..., None] * s * dv
+    else:  # rests
+        r = rotation((25.0, 25.0, 60.0), (0.1, 0.6))
+        p = [_Sines(rng, 0.1, (0.3, 1.0)) for _ in range(3)]
+        envelope, offsets = _rest_schedule(rng, rest, duration)
+
+        def rpy(t):
+            e = envelope(t)[..., None]
+            return base + offsets(t) + e * np.stack([f(t) for f in r], -1)
+
+        def position(t):
+            return envelope(t)[..., None] * np.stack([f(t) for f in p], -1)
+    return _rpy_trajectory(rpy, float(duration), rest, position,
+                           f"{name}: {MOTIONS[name]}, {duration:g} s (rest {rest:g} s)")

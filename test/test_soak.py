@@ -104,9 +104,12 @@ def test_guard_resets_a_damaged_filter(use_kernel, kind):
         res = f.update(100.30, a, (0.1, 0.0, 0.0))
     assert res is StepResult.RESET
     assert f.counters.resets == 1
-    # Re-initialised from that sample: its gravity direction, zero yaw, the initial P.
+    # Re-initialised from that sample: its gravity direction, zero yaw, the initial P
+    # (that of a new filter started from the same sample).
     np.testing.assert_allclose(f.q, initial_attitude(a), atol=1e-12)
-    np.testing.assert_array_equal(f.P, f._P0)
+    fresh = OrientationUKF(use_kernel=use_kernel)
+    fresh.update(100.30, a, (0.1, 0.0, 0.0))
+    np.testing.assert_allclose(f.P, fresh.P, rtol=0, atol=1e-15)
     assert f.stamp == 100.30 and healthy(f.q, f.x, f.P)
     assert f.update(100.31, a, (0.0, 0.0, 0.0)) is StepResult.UPDATED
     assert healthy(f.q, f.x, f.P)

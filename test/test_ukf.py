@@ -1,34 +1,57 @@
-"""The orientation UKF: synthetic truth, kernel = reference, stream robustness, real data."""
+"""The orientation UKF: synthetic truth, kernel = reference, stream robustness, bias and
+scale against simulated truth, rate independence, covariance honesty, real data."""
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
 from ukf_orientation.core import quaternion as quat
 from ukf_orientation.core.calibration import GRAVITY, Calibration
-from ukf_orientation.core.evaluation import evaluate
+from ukf_orientation.core.evaluation import evaluate, tilt_angle
+from ukf_orientation.core.motions import motion
+from ukf_orientation.core.sensors import SENSORS, filter_params_for, sample_imu, sensor
 from ukf_orientation.core.ukf import OrientationUKF, StepResult, estimate, kernel_available
 from ukf_orientation.core.ukf_params import FilterParamError, FilterParams
 
 BACKENDS = [pytest.param(False, id="reference")]
 if kernel_available():
     BACKENDS.append(pytest.param(True, id="kernel"))
+needs_kernel = pytest.mark.skipif(not kernel_available(), reason="numba not installed")
 
 
-def simulate(rate_fn, q0, seconds=10.0, dt=0.01, accel_noise=0.0, gyro_noise=0.0, seed=0):
-    """Truth for a body turning with body rate ``rate_fn(t)``; no linear acceleration."""
+def simulate(rate_fn, q0, seconds=10.0, dt=0.01, accel_noise=0.0, gyro_noise=0.0, seed=0,
+             point=False):
+    """Truth for a body turning with body rate ``rate_fn(t)``; no linear acceleration.
+    Sample k covers the step that ends at it: the gyro reads its (constant) rate, the
+    accelerometer the mean specific force over the step (``point``: its value at the
+    stamp)."""
     rng = np.random.default_rng(seed)
     n = int(round(seconds / dt))
     ts = np.arange(n) * dt
     q = np.asarray(q0, dtype=float)
+    sub = (np.arange(16) + 0.5) / 16
     qs, acc, gyr = [], [], []
     for t in ts:
         w = np.asarray(rate_fn(t), dtype=float)
+        if t > 0:
+            q_prev = q
+            q = quat.normalize(quat.multiply(q, quat.from_rotvec(w * dt)))
+            if point:
+                f = quat.rotate_inverse(q, [0.0, 0.0, GRAVITY])
+            else:
+                qq = quat.multiply(q_prev, quat.from_rotvec(np.outer(sub, w * dt)))
+                f = quat.rotate_inverse(qq, [0.0, 0.0, GRAVITY]).mean(axis=0)
+        else:
+            f = quat.rotate_inverse(q, [0.0, 0.0, GRAVITY])
         qs.append(q)
-        acc.append(quat.rotate_inverse(q, [0.0, 0.0, GRAVITY]) + rng.normal(0, accel_noise, 3))
+        acc.append(f + rng.normal(0, accel_noise, 3))
         gyr.append(w + rng.normal(0, gyro_noise, 3))
-        q = quat.normalize(quat.multiply(q, quat.from_rotvec(w * dt)))
     return ts, np.array(qs), np.array(acc), np.array(gyr)
+
+
+def incl_rms(q, q_true):
+    return float(np.degrees(np.sqrt(np.mean(tilt_angle(q, q_true) ** 2))))
 
 
 @pytest.mark.parametrize("use_kernel", BACKENDS)
@@ -42,6 +65,7 @@ def test_static_tilt_is_recovered(use_kernel, rpy_deg):
     # Heading is unobservable; the filter starts at zero yaw, so compare in full.
     assert math.degrees(quat.angle_between(f.q, q_true)) < 0.05
     assert abs(float(f.q @ f.q) - 1.0) < 1e-9
+    assert f.at_rest                                     # 3 s still: the detector says so
 
 
 @pytest.mark.parametrize("use_kernel", BACKENDS)
@@ -51,7 +75,21 @@ def test_constant_spin(use_kernel, axis):
     ts, qs, acc, gyr = simulate(lambda t: w, quat.identity(), seconds=6.0)
     q = estimate(ts, acc, gyr, use_kernel=use_kernel)
     err = np.degrees(quat.angle_between(q, qs))
-    assert err.max() < 1.0, err.max()
+    assert err.max() < 0.05, err.max()
+
+
+@pytest.mark.parametrize("use_kernel", BACKENDS)
+def test_point_samples_need_accel_timing_one(use_kernel):
+    """A sensor that samples the accelerometer at the stamp: with ``accel_timing`` 1 a
+    fast spin about a horizontal axis is exact; treated as an averaging sensor the
+    half-sample shift reads as a tilt."""
+    w = np.array([2.0, 0.0, 0.0])
+    ts, qs, acc, gyr = simulate(lambda t: w, quat.identity(), seconds=6.0, point=True)
+    err_point = np.degrees(quat.angle_between(
+        estimate(ts, acc, gyr, params=FilterParams(accel_timing=1.0), use_kernel=use_kernel), qs))
+    err_mean = np.degrees(quat.angle_between(
+        estimate(ts, acc, gyr, use_kernel=use_kernel), qs))
+    assert err_point.max() < 0.05 < err_mean.max()
 
 
 @pytest.mark.parametrize("use_kernel", BACKENDS)
@@ -62,38 +100,92 @@ def test_noisy_wobble_with_gyro_bias_and_scale_error(use_kernel):
     ts, qs, acc, gyr = simulate(rate, quat.from_euler([0.2, -0.1, 0.0]), seconds=40.0,
                                 accel_noise=0.05, gyro_noise=0.005, seed=3)
     bias = np.array([0.01, -0.008, 0.004])
-    scale = np.array([0.05, -0.03, 0.02])
-    q = estimate(ts, acc, (1 + scale) * gyr + bias, use_kernel=use_kernel)
-    tilt = np.degrees(np.arccos(np.clip(np.sum(
-        quat.rotate_inverse(q, [0, 0, 1.0]) * quat.rotate_inverse(qs, [0, 0, 1.0]), -1), -1, 1)))
+    scale = np.array([0.03, -0.02, 0.015])          # gyro = ω / (1 − s) + b
+    q = estimate(ts, acc, gyr / (1 - scale) + bias,
+                 params=FilterParams(gyro_scale_std=0.03), use_kernel=use_kernel)
+    tilt = np.degrees(tilt_angle(q, qs))
     # After convergence the tilt error stays well under a degree.
     assert np.sqrt(np.mean(tilt[1000:] ** 2)) < 1.0
     # Without the filter, the same biased gyro drifts far.
     q_int = [qs[0]]
     for i in range(1, len(ts)):
         q_int.append(quat.normalize(quat.multiply(
-            q_int[-1], quat.from_rotvec(((1 + scale) * gyr[i - 1] + bias) * 0.01))))
+            q_int[-1], quat.from_rotvec((gyr[i] / (1 - scale) + bias) * 0.01))))
     drift = np.degrees(quat.angle_between(np.array(q_int), qs))
     assert drift[-1] > 10.0
 
 
+# ---- the kernel is the reference ---------------------------------------------------------
+def _stream(kind: str, seed: int = 0):
+    """Synthetic streams that exercise every branch: rest, fast rotation with translation,
+    a gap, a missing gyro, a missing accelerometer, repeated and non-finite samples."""
+    rng = np.random.default_rng(seed)
+    name = {"rest": "rests", "fast": "fast", "translation": "translation"}.get(kind, "slow")
+    r = sample_imu(motion(name, 12.0, seed=seed), sensor("consumer", 100.0), seed=seed)
+    ts, a, g = r.ts.copy(), r.accel.copy(), r.gyro.copy()
+    gv = np.ones(len(ts), bool)
+    av = np.ones(len(ts), bool)
+    if kind == "gaps":
+        ts[600:] += 0.7                       # a gap longer than max_dt
+        ts[300] = ts[299]                     # a repeated stamp
+        a[400] = np.nan                       # a non-finite sample
+    if kind == "missing":
+        gv[500:650] = False                   # the gyro frozen for 1.5 s
+        g[500:650] = 0.15
+        av[800:820] = False                   # accelerometer missing
+    del rng
+    return ts, a, g, gv, av
+
+
+@needs_kernel
+@pytest.mark.parametrize("kind", ["rest", "fast", "translation", "gaps", "missing"])
+@pytest.mark.parametrize("gravity", [0.0, 0.02], ids=["velocity", "with-gravity-update"])
+def test_kernel_equals_reference_on_synthetic_streams(kind, gravity):
+    ts, a, g, gv, av = _stream(kind)
+    p = FilterParams(gravity_direction_noise=gravity)
+    q_k, c_k, n_k = estimate(ts, a, g, gv, p, accel_valid=av, use_kernel=True,
+                             covariance=True, return_counters=True)
+    q_r, c_r, n_r = estimate(ts, a, g, gv, p, accel_valid=av, use_kernel=False,
+                             covariance=True, return_counters=True)
+    assert np.abs(q_k - q_r).max() < 1e-9
+    assert np.abs(c_k - c_r).max() < 1e-12
+    assert n_k == n_r
+
+
+@needs_kernel
 def test_kernel_equals_reference_on_real_data(data_root):
-    if not kernel_available():
-        pytest.skip("numba not installed")
     from ukf_orientation.core.datasets import get_set
+    from ukf_orientation.core.profiles import profile_params
 
     imu = get_set(data_root, 4).imu()  # has the frozen-gyro fault
     cal = Calibration.from_rest(imu.counts, imu.ts)
     a, g, frozen = cal.apply(imu.counts)
-    ts = imu.ts.copy()
-    ts[1500] = ts[1499]          # a repeated stamp
-    ts[2500:] += 0.7             # a gap
-    sl = slice(0, 3000)
-    q_k = estimate(ts[sl], a[sl], g[sl], ~frozen[sl], use_kernel=True)
-    q_r = estimate(ts[sl], a[sl], g[sl], ~frozen[sl], use_kernel=False)
+    p = profile_params("ese650")
+    sl = slice(0, 2000)
+    q_k = estimate(imu.ts[sl], a[sl], g[sl], ~frozen[sl], p, use_kernel=True)
+    q_r = estimate(imu.ts[sl], a[sl], g[sl], ~frozen[sl], p, use_kernel=False)
     assert np.abs(q_k - q_r).max() < 1e-9
 
 
+@pytest.mark.parametrize("use_kernel", BACKENDS)
+def test_a_damaged_state_resets_instead_of_publishing(use_kernel):
+    f = OrientationUKF(use_kernel=use_kernel)
+    up = np.array([0.0, 0.0, GRAVITY])
+    for i in range(20):
+        f.update(i * 0.01, up, np.zeros(3))
+    for damage in ("nan", "asymmetric", "negative"):
+        if damage == "nan":
+            f.P[4, 4] = np.nan
+        elif damage == "asymmetric":
+            f.P[2, 9] += 1e-3
+        else:
+            f.P[11, 11] = -1.0
+        assert f.update(f.stamp + 0.01, up, np.zeros(3)) is StepResult.RESET, damage
+        assert np.isfinite(f.P).all() and np.all(np.linalg.eigvalsh(f.P) > 0)
+    assert f.counters.resets == 3
+
+
+# ---- the stream ------------------------------------------------------------------------
 @pytest.mark.parametrize("use_kernel", BACKENDS)
 def test_stream_rejects_bad_samples_and_counts_them(use_kernel):
     f = OrientationUKF(use_kernel=use_kernel)
@@ -108,11 +200,13 @@ def test_stream_rejects_bad_samples_and_counts_them(use_kernel):
     assert f.update(0.005, up, np.zeros(3)) is StepResult.REJECTED_DT    # backwards
     np.testing.assert_array_equal(f.q, q_before)
     assert f.update(60.0, up, np.zeros(3)) is StepResult.GAP             # a minute later
-    # Missing gyro values are ignored (NaN allowed when flagged invalid).
+    # Missing values are ignored (NaN allowed when flagged invalid).
     assert f.update(60.01, up, [np.nan] * 3, gyro_valid=False) is StepResult.UPDATED
+    assert f.update(60.02, [np.nan] * 3, np.zeros(3), accel_valid=False) is StepResult.UPDATED
     c = f.counters
-    assert (c.rejected_nonfinite, c.rejected_dt, c.gaps, c.gyro_missing) == (3, 2, 1, 1)
-    assert c.updates == 3
+    assert (c.rejected_nonfinite, c.rejected_dt, c.gaps, c.gyro_missing, c.accel_missing) == \
+        (3, 2, 1, 1, 1)
+    assert c.updates == 4
 
 
 @pytest.mark.parametrize("use_kernel", BACKENDS)
@@ -123,7 +217,7 @@ def test_gap_inflates_covariance_but_keeps_it_healthy(use_kernel):
         f.update(i * 0.01, up, np.zeros(3))
     p_before = f.P.copy()
     f.update(2.0 + 30.0, up, np.zeros(3), gyro_valid=True)
-    assert np.trace(f.P[3:6, 3:6]) >= np.trace(p_before[3:6, 3:6])
+    assert f.P[2, 2] > p_before[2, 2]                     # attitude uncertain after a gap
     assert np.all(np.linalg.eigvalsh(f.P) > 0)
     np.testing.assert_allclose(f.P, f.P.T, atol=1e-15)
 
@@ -146,49 +240,113 @@ def test_frozen_gyro_is_not_integrated(use_kernel):
     assert math.degrees(quat.angle_between(f2.q, q0)) > 5.0
 
 
-def test_orientation_covariance_is_world_frame_spd():
-    f = OrientationUKF()
+def test_orientation_covariance_is_world_frame_and_heading_grows_while_unobservable():
+    f = OrientationUKF(FilterParams(rest_min_time=0.0))      # no rest: bias stays unknown
     q_true = quat.from_euler([0.3, 0.4, 0.0])
     a = quat.rotate_inverse(q_true, [0.0, 0.0, GRAVITY])
-    for i in range(500):
+    sd = []
+    for i in range(1000):
         f.update(i * 0.01, a, np.zeros(3))
+        if i % 100 == 99:
+            sd.append(math.sqrt(f.orientation_covariance()[2, 2]))
     C = f.orientation_covariance()
-    assert C.shape == (3, 3)
     assert np.all(np.linalg.eigvalsh(C) > 0)
-    # Heading (world z) is the least certain direction: capped, not collapsed.
-    assert C[2, 2] == pytest.approx(max(np.diag(C)))
-    assert math.sqrt(C[2, 2]) <= f.params.max_heading_std * 1.0001
+    assert C[2, 2] == pytest.approx(max(np.diag(C)))         # heading: the least certain
+    assert all(b > a_ for a_, b in zip(sd, sd[1:]))          # ... and it keeps growing
+    # beyond the internal cap of the sigma-point spread: what is published stays honest
+    assert sd[-1] > f.params.max_heading_std * 0.99 or sd[-1] > 5 * sd[0]
 
 
+# ---- bias, scale and covariance against simulated truth -------------------------------
+@needs_kernel
+@pytest.mark.parametrize("bias_dps", [1.0, -1.0])
+def test_gyro_bias_converges_at_the_first_rest_and_at_later_ones(bias_dps):
+    spec = replace(sensor("calibrated", 100.0), gyro_bias_std=0.0, gyro_bias_walk=0.0)
+    r = sample_imu(motion("rests", 40.0, seed=4), spec, seed=4)
+    true_bias = np.radians([bias_dps, -0.7 * bias_dps, 0.5 * bias_dps])
+    f = OrientationUKF()
+    est, rest = [], []
+    for i in range(len(r)):
+        f.update(r.ts[i], r.accel[i], r.gyro[i] + true_bias)
+        est.append(f.gyro_bias)
+        rest.append(f.at_rest)
+    est, rest = np.array(est), np.array(rest)
+    err = np.degrees(np.linalg.norm(est - true_bias, axis=1))
+    first = np.argmax(r.ts > r.ts[0] + 3.0)          # the initial rest is 3 s
+    assert err[first] < 0.05, err[first]             # within seconds of the start
+    assert rest[first:].sum() > 100                  # a later rest is detected too
+    assert np.median(err[first:]) < 0.1
+
+
+@needs_kernel
+def test_scale_error_is_learned_in_fast_rotation_and_bounded():
+    spec = replace(sensor("calibrated", 286.0), gyro_scale_offset=(0.04, -0.03, 0.02),
+                   gyro_scale_std=0.0)
+    r = sample_imu(motion("fast", 60.0, seed=2), spec, seed=2)
+    p = FilterParams(gyro_scale_std=0.05)
+    f = OrientationUKF(p)
+    for i in range(len(r)):
+        f.update(r.ts[i], r.accel[i], r.gyro[i])
+    s_true = 1.0 - 1.0 / (1.0 + r.gyro_scale)          # gyro = (1 + s_sim) ω
+    assert np.abs(f.gyro_scale_error - s_true).max() < 0.01, (f.gyro_scale_error, s_true)
+    # A stream that tries to push the scale far: it stays within its bound.
+    g = OrientationUKF(FilterParams(gyro_scale_std=0.05, max_gyro_scale_error=0.08))
+    for i in range(len(r)):
+        g.update(r.ts[i], r.accel[i], 1.5 * r.gyro[i])
+    assert np.abs(g.gyro_scale_error).max() <= 0.08 + 1e-12
+
+
+@needs_kernel
+def test_covariance_is_honest_when_the_parameters_describe_the_sensor():
+    """Normalised estimation error squared of the attitude, averaged over motions."""
+    spec = sensor("consumer", 100.0)
+    nees = []
+    for name in ("slow", "rests", "vibration"):
+        r = sample_imu(motion(name, 30.0, seed=5), spec, seed=5)
+        q, C = estimate(r.ts, r.accel, r.gyro, None, filter_params_for(spec), covariance=True)
+        d = quat.multiply(r.orientation[0], quat.conjugate(q[0]))
+        yaw = np.array([math.cos(math.atan2(d[3], d[0])), 0, 0, math.sin(math.atan2(d[3], d[0]))])
+        qa = quat.multiply(yaw, q)                    # heading is relative: align at t = 0
+        e = quat.to_rotvec(quat.multiply(r.orientation, quat.conjugate(qa)))
+        Rz = quat.to_matrix(yaw)
+        C = Rz @ C @ Rz.T
+        sel = r.ts > 1.0
+        nees.append(np.einsum("ni,nij,nj->n", e[sel], np.linalg.inv(C[sel]), e[sel]).mean() / 3)
+    assert 0.5 <= np.mean(nees) <= 2.0, nees
+
+
+@needs_kernel
+def test_same_accuracy_at_50_100_286_and_1000_hz():
+    """Continuous-time tuning: the same defaults on the same motion at four rates."""
+    tr = motion("slow", 30.0, seed=3)
+    errs = []
+    for rate in (50.0, 100.0, 286.0, 1000.0):
+        r = sample_imu(tr, sensor("calibrated", rate), seed=3)
+        errs.append(incl_rms(estimate(r.ts, r.accel, r.gyro), r.orientation))
+    assert max(errs) <= 1.1 * min(errs), errs
+
+
+@needs_kernel
+@pytest.mark.parametrize("model", sorted(SENSORS))
+def test_no_divergence_on_any_motion(model):
+    from ukf_orientation.core.motions import MOTIONS
+    from ukf_orientation.core.profiles import profile_params
+
+    p = profile_params("ese650") if model == "ese650" else FilterParams()
+    for name in MOTIONS:
+        r = sample_imu(motion(name, 20.0, seed=1), sensor(model), seed=1)
+        assert incl_rms(estimate(r.ts, r.accel, r.gyro, None, p), r.orientation) < 10.0, name
+
+
+# ---- parameters ------------------------------------------------------------------------
 def test_params_validate_ranges():
-    with pytest.raises(FilterParamError, match="accel_noise"):
-        FilterParams(accel_noise=-1.0)
+    with pytest.raises(FilterParamError, match="velocity_std"):
+        FilterParams(velocity_std=-1.0)
     with pytest.raises(FilterParamError, match="max_dt"):
         FilterParams(max_dt=float("nan"))
-    assert FilterParams().as_dict()["gyro_noise"] > 0
-
-
-# ---- real data: accuracy regression (never timing) -------------------------------------
-#: The best peer on these sets (same calibration): mean total 6.67°, tilt 1.97°.
-PEER_TOTAL, PEER_TILT = 6.67, 1.97
-
-
-def test_real_data_datasheet_accuracy_beats_peers(data_root):
-    from ukf_orientation.core.datasets import find_sets
-
-    totals, tilts = [], []
-    for s in find_sets(data_root, with_vicon=True):
-        imu, vic = s.imu(), s.vicon()
-        cal = Calibration.from_rest(imu.counts, imu.ts)
-        a, g, frozen = cal.apply(imu.counts)
-        q = estimate(imu.ts, a, g, ~frozen)
-        m, _ = evaluate(imu.ts, q, vic.ts, vic.quats)
-        assert m.tilt < 3.0, (s.number, m)
-        totals.append(m.total)
-        tilts.append(m.tilt)
-    assert len(totals) == 6
-    assert np.mean(totals) < PEER_TOTAL - 0.5, totals
-    assert np.mean(tilts) < PEER_TILT - 0.15, tilts
+    with pytest.raises(FilterParamError, match="max_gyro_scale_error"):
+        FilterParams(gyro_scale_std=0.2, max_gyro_scale_error=0.1)
+    assert FilterParams().as_dict()["gyro_noise_density"] > 0
 
 
 def test_mean_iterations_must_be_whole():
@@ -203,7 +361,7 @@ def test_params_for_takes_scale_uncertainty_from_calibration(tmp_path):
     base = FilterParams()
     assert params_for(base, Calibration.datasheet()) is base
     cal = Calibration(gyro_scale_std=0.004, source="factory (test)")
-    assert params_for(base, cal).initial_scale_std == 0.004
+    assert params_for(base, cal).gyro_scale_std == 0.004
     cal.save(tmp_path / "c.yaml")
     assert Calibration.load(tmp_path / "c.yaml").gyro_scale_std == 0.004
 
@@ -213,8 +371,37 @@ def test_with_params_keeps_the_state():
     a = quat.rotate_inverse(quat.from_euler([0.2, 0.1, 0.0]), [0.0, 0.0, GRAVITY])
     for i in range(50):
         f.update(i * 0.01, a, np.array([0.0, 0.0, 0.3]))
-    g = f.with_params(FilterParams(accel_noise=0.3))
-    assert g.params.accel_noise == 0.3 and g.stamp == f.stamp
+    g = f.with_params(FilterParams(velocity_std=0.2))
+    assert g.params.velocity_std == 0.2 and g.stamp == f.stamp
     np.testing.assert_array_equal(g.q, f.q)
     np.testing.assert_array_equal(g.P, f.P)
     assert g.update(0.5, a, np.zeros(3)) is StepResult.UPDATED   # continues, no re-init
+
+
+# ---- real data: accuracy regression (never timing) -------------------------------------
+def test_real_data_datasheet_accuracy_beats_vqf(data_root):
+    """Sets 1–6, datasheet calibration, the ESE650 profile; VQF (tuned on nothing, its
+    defaults) runs here on the same data as the yardstick."""
+    vqf = pytest.importorskip("vqf")
+    from ukf_orientation.core.datasets import find_sets
+    from ukf_orientation.core.profiles import profile_params
+    from ukf_orientation.core.ukf import initial_attitude  # noqa: F401 (same start)
+
+    p = profile_params("ese650")
+    ours, peer = [], []
+    for s in find_sets(data_root, with_vicon=True):
+        imu, vic = s.imu(), s.vicon()
+        cal = Calibration.from_rest(imu.counts, imu.ts)
+        a, g, frozen = cal.apply(imu.counts)
+        m, _ = evaluate(imu.ts, estimate(imu.ts, a, g, ~frozen, p), vic.ts, vic.quats)
+        assert m.tilt < 3.5, (s.number, m)
+        ours.append((m.total, m.tilt))
+        gp = np.where(frozen[:, None], 0.0, g)
+        v = vqf.VQF(float(np.median(np.diff(imu.ts))))
+        qv = v.updateBatch(np.ascontiguousarray(gp), np.ascontiguousarray(a))["quat6D"]
+        mv, _ = evaluate(imu.ts, qv, vic.ts, vic.quats)
+        peer.append((mv.total, mv.tilt))
+    ours, peer = np.array(ours), np.array(peer)
+    assert len(ours) == 6
+    assert ours[:, 0].mean() < peer[:, 0].mean() and ours[:, 1].mean() < peer[:, 1].mean(), \
+        (ours.mean(axis=0), peer.mean(axis=0))

@@ -138,16 +138,16 @@ def test_ros_args_params_file_and_remapping(ros_context, repo_root):
     ctx = rclpy.context.Context()
     rclpy.init(context=ctx, args=[
         "test", "--ros-args", "--params-file", str(repo_root / "config" / "ukf.yaml"),
-        "-p", "ukf:gyro_noise:=0.02", "-p", "ukf:world_frame:=map",
+        "-p", "ukf:gyro_noise_density:=0.02", "-p", "ukf:world_frame:=map",
         "-r", f"imu/data_raw:={ns}/sensors/imu", "-r", f"orientation:={ns}/est/orientation",
         "-r", f"imu/data:={ns}/est/imu/data"])
     ros = RosTest(ctx)
     ros.ns = ns
     try:
         node = ros.add(UkfNode, namespace="")
-        assert node.get_parameter("gyro_noise").value == 0.02             # -p wins over file
-        assert node.ukf.params.gyro_noise == 0.02
-        assert node.get_parameter("accel_noise").value == PARAMETER_SPECS["accel_noise"][0]
+        assert node.get_parameter("gyro_noise_density").value == 0.02             # -p wins over file
+        assert node.ukf.params.gyro_noise_density == 0.02
+        assert node.get_parameter("velocity_std").value == PARAMETER_SPECS["velocity_std"][0]
         assert node._sub.topic_name == ns + "/sensors/imu"
         assert node._pub_orientation.topic_name == ns + "/est/orientation"
         h = Harness(ros, node, in_topic="sensors/imu", out_prefix="est/")
@@ -181,27 +181,37 @@ def test_run_time_changes_are_validated_and_keep_the_state(ros):
     h = Harness(ros, node)
     h.feed([imu(T0 + 0.01 * i) for i in range(20)], expect_out=20)
     q, P = node.ukf.q.copy(), node.ukf.P.copy()
-    r = node.set_parameters([Parameter("accel_noise", value=0.3),
+    r = node.set_parameters([Parameter("velocity_std", value=0.2),
                              Parameter("world_frame", value="map")])
     assert all(x.successful for x in r)
-    assert node.ukf.params.accel_noise == 0.3
+    assert node.ukf.params.velocity_std == 0.2
     np.testing.assert_array_equal(node.ukf.q, q)
     np.testing.assert_array_equal(node.ukf.P, P)
     assert node.ukf.stamp == T0 + 0.19
-    for bad in (Parameter("accel_noise", value=-1.0),          # out of its range
+    for bad in (Parameter("velocity_std", value=-1.0),          # out of its range
                 Parameter("mean_iterations", value=2.5),       # wrong type
                 Parameter("qos_depth", value=10)):             # read-only
         (res,) = node.set_parameters([bad])
         assert not res.successful, bad.name
-    assert node.ukf.params.accel_noise == 0.3
+    assert node.ukf.params.velocity_std == 0.2
     h.feed([imu(T0 + 0.2)], expect_out=21)
     assert h.orientation[-1].header.frame_id == "map"
     assert node.counters()["updates"] == 20                   # counters carried over
 
 
 def test_console_script_rejects_bad_parameters_in_one_line(capfd):
-    code = ukf_main(["ukf", "--ros-args", "-p", "gyro_noise:=-1.0"])
+    code = ukf_main(["ukf", "--ros-args", "-p", "gyro_noise_density:=-1.0"])
     assert code == 1
     err = capfd.readouterr()
     text = err.out + err.err
-    assert "gyro_noise" in text and "Traceback" not in text
+    assert "gyro_noise_density" in text and "Traceback" not in text
+
+
+def test_unknown_parameters_are_named_in_a_warning(ros, capfd):
+    """rclpy ignores a parameter nobody declared; the node says so (an old config file with
+    renamed filter parameters would otherwise silently keep the defaults)."""
+    node = ros.add(UkfNode, cli_args=["--ros-args", "-p", "accel_noise:=0.1",
+                                      "-p", "velocity_std:=0.2"])
+    assert node.ukf.params.velocity_std == 0.2
+    text = "".join(capfd.readouterr())
+    assert "ignoring parameter(s) this node does not have: accel_noise" in text

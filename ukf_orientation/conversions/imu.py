@@ -13,7 +13,9 @@ Conventions
   - ``angular_velocity_covariance[0] = -1`` marks a sample whose gyro reading carries no
     information (the known frozen-gyro fault of the ESE 650 IMU). The values are still the
     recorded ones; consumers must treat the gyro as missing (:func:`parse_imu` returns
-    ``gyro_valid=False``).
+    ``gyro_valid=False``);
+  - ``linear_acceleration_covariance[0] = -1`` likewise marks a missing accelerometer
+    sample (``accel_valid=False``).
 
 Stamps are set from integer nanoseconds (see :mod:`.stamp`).
 """
@@ -44,6 +46,7 @@ class ImuSample(NamedTuple):
     accel: tuple[float, float, float]
     gyro: tuple[float, float, float]
     gyro_valid: bool
+    accel_valid: bool = True
 
 
 def quaternion_to_msg(q_wxyz, msg: Quaternion | None = None) -> Quaternion:
@@ -122,7 +125,8 @@ def parse_imu(msg: Imu) -> ImuSample:
     a = msg.linear_acceleration
     g = msg.angular_velocity
     return ImuSample(stamp_to_seconds(msg.header.stamp), (a.x, a.y, a.z), (g.x, g.y, g.z),
-                     bool(msg.angular_velocity_covariance[0] != NO_DATA))
+                     bool(msg.angular_velocity_covariance[0] != NO_DATA),
+                     bool(msg.linear_acceleration_covariance[0] != NO_DATA))
 
 
 def set_orientation(msg: Imu, q_wxyz, covariance: np.ndarray) -> Imu:

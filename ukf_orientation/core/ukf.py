@@ -5,7 +5,8 @@
 installed) and adds what a stream needs: initialisation from the first accelerometer
 sample, rejection of non-finite samples and of steps with ``dt <= 0``, integration of long
 gaps as ``max_dt`` with the covariance inflated for the whole gap, and a health guard that
-resets the filter if its covariance ever stops being finite and positive definite.
+resets the filter if its state ever stops being usable. :func:`estimate` runs a whole
+recording, with the kernel in one compiled loop.
 
 Orientation: body→world, scalar-first ``(w, x, y, z)``. Inputs: specific force in m/s² and
 angular velocity in rad/s, both in the body frame (x forward, y left, z up).
@@ -20,11 +21,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from . import quaternion as quat
-from . import ukf_reference
+from . import ukf_reference as ref
 from .ukf_params import N_STATE, FilterParams
 
-__all__ = ["OrientationUKF", "StepResult", "FilterCounters", "estimate", "healthy", "initial_attitude",
-           "kernel_available", "params_for"]
+__all__ = ["OrientationUKF", "StepResult", "FilterCounters", "estimate", "healthy",
+           "initial_attitude", "kernel_available", "params_for"]
 
 
 class StepResult(Enum):
@@ -38,12 +39,20 @@ class StepResult(Enum):
     RESET = "reset"                      # the health guard re-initialised the filter
 
 
+#: Result codes shared with the kernel (index = code).
+CODES = (StepResult.UPDATED, StepResult.INITIALIZED, StepResult.REJECTED_NONFINITE,
+         StepResult.REJECTED_DT, StepResult.GAP, StepResult.RESET)
+
+
 def params_for(params: FilterParams, calibration) -> FilterParams:
     """``params`` adjusted to what a calibration knows: a calibration that states its gyro
-    scale uncertainty (``gyro_scale_std``, e.g. a motion-capture fit) sets the initial
-    uncertainty of the filter's gyro-scale-error state."""
+    scale uncertainty (``gyro_scale_std``, e.g. a motion-capture fit) sets the prior of the
+    filter's gyro-scale-error state."""
     sd = getattr(calibration, "gyro_scale_std", None)
-    return params if sd is None else replace(params, initial_scale_std=float(sd))
+    if sd is None:
+        return params
+    return replace(params, gyro_scale_std=float(sd),
+                   max_gyro_scale_error=max(params.max_gyro_scale_error, float(sd)))
 
 
 def kernel_available() -> bool:
@@ -75,6 +84,15 @@ class FilterCounters:
     gaps: int = 0
     resets: int = 0
     gyro_missing: int = 0
+    accel_missing: int = 0
+
+
+def gap_noise(p: FilterParams) -> np.ndarray:
+    """Variance added per second of a gap beyond ``max_dt`` (per error-state axis): the
+    process noise with the gyro missing, and the velocity prior's diffusion."""
+    q = ref.process_noise_per_second(p, gyro_valid=False)
+    q[9:12] = 2.0 * p.velocity_std ** 2 / p.velocity_time
+    return q
 
 
 class OrientationUKF:
@@ -84,32 +102,21 @@ class OrientationUKF:
     readable numpy reference; both give the same numbers.
     """
 
-    _CODES = (StepResult.UPDATED, StepResult.INITIALIZED, StepResult.REJECTED_NONFINITE,
-              StepResult.REJECTED_DT, StepResult.GAP, StepResult.RESET)
-
     def __init__(self, params: FilterParams | None = None, *, use_kernel: bool | None = None):
         self.params = params or FilterParams()
         if use_kernel is None:
             use_kernel = kernel_available()
         self.use_kernel = bool(use_kernel)
-        p = self.params
-        self._P0 = np.diag(np.concatenate([
-            np.full(3, p.initial_attitude_std ** 2),
-            np.full(3, p.initial_rate_std ** 2),
-            np.full(3, p.initial_bias_std ** 2),
-            np.full(3, p.initial_scale_std ** 2),
-        ]))
-        # Variance added per second of a gap beyond max_dt (the process noise densities).
-        self._gap_q = ukf_reference.process_noise(p, 1.0)
+        self._gap_q = gap_noise(self.params)
         if self.use_kernel:
             from . import ukf_kernel
             self._kernel_update = ukf_kernel.update
-            self._pvec = ukf_kernel.pack_params(p)
+            self._pvec = ukf_kernel.pack_params(self.params)
         self.counters = FilterCounters()
         self.q = quat.identity()
         self.x = np.zeros(N_STATE - 3)
-        self.P = self._P0.copy()
-        self._meta = np.zeros(2)          # [initialised, last stamp]
+        self.P = np.eye(N_STATE)
+        self.mem = np.zeros(ref.MEM_SIZE)
         self._buf_a = np.zeros(3)
         self._buf_g = np.zeros(3)
 
@@ -118,32 +125,47 @@ class OrientationUKF:
         """Forget everything; the next sample initialises the filter."""
         self.q[:] = quat.identity()
         self.x[:] = 0.0
-        self.P[:] = self._P0
-        self._meta[:] = 0.0
+        self.P[:] = np.eye(N_STATE)
+        self.mem[:] = 0.0
 
     @property
     def initialized(self) -> bool:
-        return bool(self._meta[0])
+        return bool(self.mem[ref.MEM_INIT])
 
     @property
     def stamp(self) -> float | None:
         """Stamp (s) of the last sample used, or None before the first."""
-        return float(self._meta[1]) if self._meta[0] else None
+        return float(self.mem[ref.MEM_STAMP]) if self.initialized else None
+
+    @property
+    def at_rest(self) -> bool:
+        """True while the rest detector holds the body still (zero-rate updates on)."""
+        return bool(self.mem[ref.MEM_REST])
 
     @property
     def rate(self) -> NDArray[np.float64]:
-        """Estimated body angular velocity, rad/s."""
-        return self.x[0:3].copy()
+        """Estimated body angular velocity of the last sample, rad/s."""
+        return self.mem[ref.MEM_RATE:ref.MEM_RATE + 3].copy()
 
     @property
     def gyro_bias(self) -> NDArray[np.float64]:
         """Estimated gyro bias, rad/s, body axes (on top of the calibration's)."""
-        return self.x[3:6].copy()
+        return self.x[0:3].copy()
 
     @property
     def gyro_scale_error(self) -> NDArray[np.float64]:
-        """Estimated gyro scale error (gyro = (1 + s)·ω + b), body axes."""
+        """Estimated gyro scale error ``s`` (ω = (1 − s)∘(gyro − b)), body axes."""
+        return self.x[3:6].copy()
+
+    @property
+    def velocity(self) -> NDArray[np.float64]:
+        """Estimated velocity in the world frame (m/s) — a by-product, near zero by design."""
         return self.x[6:9].copy()
+
+    @property
+    def accel_bias(self) -> NDArray[np.float64]:
+        """Estimated accelerometer bias, m/s², body axes."""
+        return self.x[9:12].copy()
 
     def orientation_covariance(self) -> NDArray[np.float64]:
         """3×3 covariance (rad²) of the orientation error as a rotation vector about the
@@ -156,46 +178,57 @@ class OrientationUKF:
             [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
             [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
         ])
-        return R @ self.P[:3, :3] @ R.T
+        C = R @ self.P[:3, :3] @ R.T
+        C[2, 2] += self.mem[ref.MEM_HEADING_EXTRA]
+        return C
 
     def with_params(self, params: FilterParams) -> "OrientationUKF":
         """A filter with new ``params`` that continues from this one's state (orientation,
-        rate, bias, scale, covariance, last stamp and counters). The initial-uncertainty
+        biases, scale, covariance, rest detector, last stamp and counters). The prior
         parameters take effect at the next reset."""
         new = OrientationUKF(params, use_kernel=self.use_kernel)
         new.q[:] = self.q
         new.x[:] = self.x
         new.P[:] = self.P
-        new._meta[:] = self._meta
+        new.mem[:] = self.mem
         new.counters = self.counters
         return new
 
     # ---- stream -----------------------------------------------------------------------
-    def update(self, stamp: float, accel, gyro, gyro_valid: bool = True) -> StepResult:
+    def update(self, stamp: float, accel, gyro, gyro_valid: bool = True,
+               accel_valid: bool = True) -> StepResult:
         """Feed one sample taken at ``stamp`` seconds (accel m/s², gyro rad/s, body frame);
-        returns what was done with it. ``gyro_valid=False`` marks the gyro as missing
-        (e.g. frozen); its values are then ignored."""
+        returns what was done with it. ``gyro_valid=False`` / ``accel_valid=False`` mark a
+        sensor as missing (e.g. the ESE650's frozen gyro); its values are then ignored."""
         if self.use_kernel:
             a = self._buf_a
             g = self._buf_g
-            a[0], a[1], a[2] = accel[0], accel[1], accel[2]
+            if accel_valid:
+                a[0], a[1], a[2] = accel[0], accel[1], accel[2]
+            else:
+                a[:] = 0.0
             if gyro_valid:
                 g[0], g[1], g[2] = gyro[0], gyro[1], gyro[2]
-            code = self._kernel_update(self.q, self.x, self.P, self._meta, float(stamp), a, g,
-                                       bool(gyro_valid), self._pvec, self._P0, self._gap_q)
-            result = self._CODES[code]
+            else:
+                g[:] = 0.0
+            code = self._kernel_update(self.q, self.x, self.P, self.mem, float(stamp), a, g,
+                                       bool(gyro_valid), bool(accel_valid), self._pvec,
+                                       self._gap_q)
+            result = CODES[code]
         else:
-            result = self._update_reference(float(stamp), np.asarray(accel, dtype=np.float64),
-                                            np.asarray(gyro, dtype=np.float64), bool(gyro_valid))
-        self._count(result, gyro_valid)
+            result = self._update_reference(
+                float(stamp), np.asarray(accel, dtype=np.float64) if accel_valid else np.zeros(3),
+                np.asarray(gyro, dtype=np.float64) if gyro_valid else np.zeros(3),
+                bool(gyro_valid), bool(accel_valid))
+        self._count(result, gyro_valid, accel_valid)
         return result
 
-    def _count(self, result: StepResult, gyro_valid: bool) -> None:
+    def _count(self, result: StepResult, gyro_valid: bool, accel_valid: bool) -> None:
         c = self.counters
         if result is StepResult.UPDATED or result is StepResult.GAP:
             c.updates += 1
-            if not gyro_valid:
-                c.gyro_missing += 1
+            c.gyro_missing += not gyro_valid
+            c.accel_missing += not accel_valid
             if result is StepResult.GAP:
                 c.gaps += 1
         elif result is StepResult.REJECTED_DT:
@@ -205,58 +238,47 @@ class OrientationUKF:
         elif result is StepResult.RESET:
             c.resets += 1
 
-    def _initialize(self, a, g, gyro_valid: bool) -> None:
-        self.q[:] = initial_attitude(a)
-        self.x[:] = 0.0
-        if gyro_valid:
-            self.x[0:3] = g
-        self.P[:] = self._P0
-
-    def _update_reference(self, stamp: float, a, g, gyro_valid: bool) -> StepResult:
+    def _update_reference(self, stamp: float, a, g, gyro_valid: bool,
+                          accel_valid: bool) -> StepResult:
         """The same logic as ``ukf_kernel.update``, in numpy."""
-        if not (math.isfinite(stamp) and np.isfinite(a).all()):
+        if not (math.isfinite(stamp) and np.isfinite(a).all() and np.isfinite(g).all()):
             return StepResult.REJECTED_NONFINITE
-        if gyro_valid and not np.isfinite(g).all():
-            return StepResult.REJECTED_NONFINITE
-        if not self._meta[0]:
-            self._initialize(a, g, gyro_valid)
-            self._meta[:] = (1.0, stamp)
+        p = self.params
+        if accel_valid and not float(a @ a) > 0.0:
+            accel_valid = False
+        if not self.mem[ref.MEM_INIT]:
+            ref.initialize(self.q, self.x, self.P, self.mem, a, g, gyro_valid, accel_valid, p)
+            self.mem[ref.MEM_STAMP] = stamp
             return StepResult.INITIALIZED
-        dt = stamp - self._meta[1]
+        dt = stamp - self.mem[ref.MEM_STAMP]
         if not dt > 0.0:
             return StepResult.REJECTED_DT
         if not healthy(self.q, self.x, self.P, definite=False):
             # Damaged from outside (every step's own result is checked below).
-            self._initialize(a, g, gyro_valid)
-            self._meta[1] = stamp
-            return StepResult.RESET
+            return self._reinitialize(stamp, a, g, gyro_valid, accel_valid)
         result = StepResult.UPDATED
-        p = self.params
         if dt > p.max_dt:
             # Integrate the gap as max_dt but let the covariance grow as for the whole gap.
             self.P[np.diag_indices(N_STATE)] += self._gap_q * (dt - p.max_dt)
-            self.P[3:6, 3:6] += np.eye(3) * p.initial_rate_std ** 2
             dt = p.max_dt
             result = StepResult.GAP
-        self._meta[1] = stamp
-        if not gyro_valid:
-            g = np.zeros(3)
+        self.mem[ref.MEM_STAMP] = stamp
+        state = (self.q.copy(), self.x.copy(), self.P.copy(), self.mem.copy())
         try:
-            q, x, P = ukf_reference.step(self.q, self.x, self.P, dt, a, g, gyro_valid, p)
-            ok = True
+            ref.step(self.q, self.x, self.P, self.mem, dt, a, g, gyro_valid, accel_valid, p)
+            ok = healthy(self.q, self.x, self.P)
         except np.linalg.LinAlgError:
             ok = False
-        if ok:
-            self.q[:], self.x[:], self.P[:] = q, x, P
-        if not ok or not self._healthy():
-            self._initialize(a, g, gyro_valid)
-            return StepResult.RESET
+        if not ok:
+            self.q[:], self.x[:], self.P[:], self.mem[:] = state
+            return self._reinitialize(stamp, a, g, gyro_valid, accel_valid)
         return result
 
-    def _healthy(self) -> bool:
-        """Unit ``q``, finite ``x``; ``P`` finite, symmetric (1e-9 relative), positive
-        definite and not absurdly large (the same test as ``ukf_kernel._healthy``)."""
-        return healthy(self.q, self.x, self.P)
+    def _reinitialize(self, stamp, a, g, gyro_valid, accel_valid) -> StepResult:
+        ref.initialize(self.q, self.x, self.P, self.mem, a, g, gyro_valid, accel_valid,
+                       self.params)
+        self.mem[ref.MEM_STAMP] = stamp
+        return StepResult.RESET
 
 
 def healthy(q: NDArray[np.float64], x: NDArray[np.float64], P: NDArray[np.float64], *,
@@ -288,17 +310,56 @@ def healthy(q: NDArray[np.float64], x: NDArray[np.float64], P: NDArray[np.float6
 
 def estimate(ts: NDArray[np.float64], accel: NDArray[np.float64], gyro: NDArray[np.float64],
              gyro_valid: NDArray[np.bool_] | None = None, params: FilterParams | None = None,
-             *, use_kernel: bool | None = None, return_counters: bool = False):
+             *, accel_valid: NDArray[np.bool_] | None = None, use_kernel: bool | None = None,
+             return_counters: bool = False, covariance: bool = False):
     """Run the streaming filter over a whole recording; ``(N, 4)`` orientations, one per
     sample (body→world, scalar-first). Rejected samples repeat the previous estimate.
-    With ``return_counters``: ``(orientations, FilterCounters)`` (gaps, rejections,
-    resets)."""
-    f = OrientationUKF(params, use_kernel=use_kernel)
+
+    With the kernel the whole loop runs compiled (no Python call per sample). With
+    ``covariance`` also the ``(N, 3, 3)`` published orientation covariances (world axes);
+    with ``return_counters`` also the :class:`FilterCounters`: the return value is then a
+    tuple ``(orientations[, covariances][, counters])``."""
     n = len(ts)
-    if gyro_valid is None:
-        gyro_valid = np.ones(n, dtype=bool)
+    ts = np.ascontiguousarray(ts, dtype=np.float64)
+    accel = np.ascontiguousarray(accel, dtype=np.float64).reshape(n, 3)
+    gyro = np.ascontiguousarray(gyro, dtype=np.float64).reshape(n, 3)
+    gv = (np.ones(n, dtype=np.bool_) if gyro_valid is None
+          else np.ascontiguousarray(gyro_valid, dtype=np.bool_))
+    av = (np.ones(n, dtype=np.bool_) if accel_valid is None
+          else np.ascontiguousarray(accel_valid, dtype=np.bool_))
+    f = OrientationUKF(params, use_kernel=use_kernel)
     out = np.empty((n, 4))
-    for i in range(n):
-        f.update(float(ts[i]), accel[i], gyro[i], bool(gyro_valid[i]))
-        out[i] = f.q
-    return (out, f.counters) if return_counters else out
+    cov = np.empty((n, 3, 3)) if covariance else np.empty((0, 3, 3))
+    if f.use_kernel:
+        from . import ukf_kernel
+        codes = np.empty(n, dtype=np.int8)
+        ukf_kernel.run(f.q, f.x, f.P, f.mem, ts, accel, gyro, gv, av, f._pvec, f._gap_q,
+                       out, codes, cov, covariance)
+        for i, k in zip(*np.unique(codes, return_counts=True)):
+            result = CODES[int(i)]
+            c = f.counters
+            if result in (StepResult.UPDATED, StepResult.GAP):
+                c.updates += int(k)
+            if result is StepResult.GAP:
+                c.gaps += int(k)
+            elif result is StepResult.REJECTED_DT:
+                c.rejected_dt += int(k)
+            elif result is StepResult.REJECTED_NONFINITE:
+                c.rejected_nonfinite += int(k)
+            elif result is StepResult.RESET:
+                c.resets += int(k)
+        used = (codes == 0) | (codes == 4)
+        f.counters.gyro_missing = int((used & ~gv).sum())
+        f.counters.accel_missing = int((used & ~av).sum())
+    else:
+        for i in range(n):
+            f.update(float(ts[i]), accel[i], gyro[i], bool(gv[i]), bool(av[i]))
+            out[i] = f.q
+            if covariance:
+                cov[i] = f.orientation_covariance()
+    result = (out,)
+    if covariance:
+        result += (cov,)
+    if return_counters:
+        result += (f.counters,)
+    return result[0] if len(result) == 1 else result

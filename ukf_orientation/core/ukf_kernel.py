@@ -1,8 +1,17 @@
-"""The UKF step of :mod:`ukf_reference`, compiled with numba.
+"""The UKF of :mod:`ukf_reference`, compiled with numba.
 
-Same arithmetic, written as scalar loops so numba turns it into one machine-code function
-without temporary arrays (a numpy call on a 4-vector costs about a microsecond; a whole
-step here costs a few). ``test_ukf_kernel`` holds it equal to the reference to 1e-9.
+Same arithmetic, written as scalar loops so numba turns it into machine code without
+temporary arrays (a numpy call on a 4-vector costs about a microsecond; a whole step here
+costs a few). The tests hold it equal to the reference to 1e-9 on synthetic streams.
+
+Two algebraic shortcuts, both exact: with symmetric sigma points ``±√n·L`` (``P = L Lᵀ``),
+the statistical linearisation ``cov(y, u) P⁻¹`` of the reference equals ``D L⁻¹ / (2√n)``
+and its residual ``cov(y) − cov(y, u) P⁻¹ cov(u, y)`` equals ``Σ H Hᵀ / (4n)``, where
+``D`` and ``H`` are the differences and sums of the outputs of each ± pair. So the kernel
+needs one triangular solve where the reference solves with ``P``.
+
+The parameters arrive packed in one float64 vector whose layout is :data:`PARAM_LAYOUT`
+(:func:`pack_params`); the kernel reads them through the named index constants below.
 
 Importing this module raises ImportError when numba is missing; :mod:`ukf` then falls
 back to the reference implementation.
@@ -14,29 +23,92 @@ import math
 import numba
 import numpy as np
 
+from . import ukf_reference as ref
 from .ukf_params import N_STATE, FilterParams
 
-__all__ = ["pack_params", "step", "PARAM_ORDER"]
+__all__ = ["PARAM_LAYOUT", "pack_params", "step", "update", "run"]
 
-#: Order of the parameters in the packed float64 vector the kernel receives.
-PARAM_ORDER = (
-    "gravity", "attitude_noise", "rate_noise", "bias_noise", "scale_noise", "gyro_noise",
-    "accel_noise", "accel_norm_tolerance", "accel_rate_tolerance", "rate_decay_time",
-    "missing_gyro_rate_std", "max_heading_std", "mean_iterations", "max_dt",
+#: Order of the parameters in the packed vector; the last entries are derived from them.
+PARAM_LAYOUT = (
+    "gravity", "gyro_noise_density", "accel_noise_density", "gyro_bias_walk",
+    "gyro_scale_walk", "accel_bias_walk", "velocity_std", "velocity_time",
+    "velocity_decay_time", "lever_arm", "accel_timing",
+    "gravity_direction_noise", "accel_norm_tolerance", "accel_rate_tolerance",
+    "initial_tilt_std", "initial_gyro_bias_std", "gyro_scale_std", "max_gyro_scale_error",
+    "initial_accel_bias_std", "max_accel_bias", "max_heading_std", "missing_gyro_noise",
+    "missing_gyro_decay_time", "rest_min_time", "rest_gyro_threshold",
+    "rest_accel_threshold", "rest_detect_time", "rest_average_time", "rest_rate_noise",
+    "rest_velocity_std", "max_dt", "mean_iterations",
+    # derived
+    "velocity_density", "rest_velocity_density", "rest_gyro_density",
 )
-_N = N_STATE
-_M = 2 * N_STATE
+_DERIVED = PARAM_LAYOUT[PARAM_LAYOUT.index("velocity_density"):]
+
+# Named indices into the packed vector (compile-time constants for numba).
+P_GRAVITY = PARAM_LAYOUT.index("gravity")
+P_GYRO_ND = PARAM_LAYOUT.index("gyro_noise_density")
+P_ACCEL_ND = PARAM_LAYOUT.index("accel_noise_density")
+P_BIAS_WALK = PARAM_LAYOUT.index("gyro_bias_walk")
+P_SCALE_WALK = PARAM_LAYOUT.index("gyro_scale_walk")
+P_ABIAS_WALK = PARAM_LAYOUT.index("accel_bias_walk")
+P_VEL_STD = PARAM_LAYOUT.index("velocity_std")
+P_VEL_TIME = PARAM_LAYOUT.index("velocity_time")
+P_LEVER = PARAM_LAYOUT.index("lever_arm")
+P_VEL_DECAY = PARAM_LAYOUT.index("velocity_decay_time")
+P_ACC_TIMING = PARAM_LAYOUT.index("accel_timing")
+P_DIR_ND = PARAM_LAYOUT.index("gravity_direction_noise")
+P_NORM_TOL = PARAM_LAYOUT.index("accel_norm_tolerance")
+P_RATE_TOL = PARAM_LAYOUT.index("accel_rate_tolerance")
+P_TILT0 = PARAM_LAYOUT.index("initial_tilt_std")
+P_BIAS0 = PARAM_LAYOUT.index("initial_gyro_bias_std")
+P_SCALE0 = PARAM_LAYOUT.index("gyro_scale_std")
+P_SCALE_MAX = PARAM_LAYOUT.index("max_gyro_scale_error")
+P_ABIAS0 = PARAM_LAYOUT.index("initial_accel_bias_std")
+P_ABIAS_MAX = PARAM_LAYOUT.index("max_accel_bias")
+P_HEAD_MAX = PARAM_LAYOUT.index("max_heading_std")
+P_MISS_ND = PARAM_LAYOUT.index("missing_gyro_noise")
+P_MISS_DECAY = PARAM_LAYOUT.index("missing_gyro_decay_time")
+P_REST_T = PARAM_LAYOUT.index("rest_min_time")
+P_REST_G = PARAM_LAYOUT.index("rest_gyro_threshold")
+P_REST_A = PARAM_LAYOUT.index("rest_accel_threshold")
+P_REST_FAST = PARAM_LAYOUT.index("rest_detect_time")
+P_REST_SLOW = PARAM_LAYOUT.index("rest_average_time")
+P_MAX_DT = PARAM_LAYOUT.index("max_dt")
+P_ITERS = PARAM_LAYOUT.index("mean_iterations")
+P_VEL_DENS = PARAM_LAYOUT.index("velocity_density")
+P_REST_VEL_DENS = PARAM_LAYOUT.index("rest_velocity_density")
+P_REST_GYRO_DENS = PARAM_LAYOUT.index("rest_gyro_density")
 
 
 def pack_params(p: FilterParams) -> np.ndarray:
-    """The float64 parameter vector of :data:`PARAM_ORDER`, then the rate variance a gap
-    adds once (``initial_rate_std²``)."""
-    return np.array([float(getattr(p, k)) for k in PARAM_ORDER] + [p.initial_rate_std ** 2])
+    """The float64 vector of :data:`PARAM_LAYOUT` for ``p``."""
+    derived = {
+        "velocity_density": 2.0 * p.velocity_std ** 2 * p.velocity_time,
+        "rest_velocity_density": 2.0 * p.rest_velocity_std ** 2 * p.velocity_time,
+        "rest_gyro_density": (p.gyro_noise_density ** 2
+                              + 2.0 * p.rest_rate_noise ** 2 * p.rest_average_time),
+    }
+    return np.array([float(derived[k]) if k in _DERIVED else float(getattr(p, k))
+                     for k in PARAM_LAYOUT])
 
 
-_jit = numba.njit(cache=True, fastmath=False, nogil=True)
+_jit = numba.njit(cache=True, fastmath={"contract", "reassoc", "arcp"}, nogil=True)
+
+_N = N_STATE
+_NU = 9            # sub-state of the prediction's transform: δθ, δb, δs
+_NG = 6            # sub-state of the gravity-direction transform: δθ, δc
+_IV = 9            # error index of the velocity
+_IC = 12           # error index of the accelerometer bias
+
+MEM_INIT, MEM_STAMP, MEM_REST_TIME, MEM_REST = ref.MEM_INIT, ref.MEM_STAMP, ref.MEM_REST_TIME, ref.MEM_REST
+MEM_CONING, MEM_HEADING_EXTRA = ref.MEM_CONING, ref.MEM_HEADING_EXTRA
+MEM_RATE_FAST, MEM_ACCEL_FAST = ref.MEM_RATE_FAST, ref.MEM_ACCEL_FAST
+MEM_GYRO_SLOW, MEM_ACCEL_SLOW = ref.MEM_GYRO_SLOW, ref.MEM_ACCEL_SLOW
+MEM_RATE, MEM_INCREMENT = ref.MEM_RATE, ref.MEM_INCREMENT
+UNKNOWN_TILT_STD = ref.UNKNOWN_TILT_STD
 
 
+# ---------------------------------------------------------------- quaternion helpers
 @_jit
 def _qmul(a0, a1, a2, a3, b0, b1, b2, b3):
     return (a0 * b0 - a1 * b1 - a2 * b2 - a3 * b3,
@@ -47,23 +119,37 @@ def _qmul(a0, a1, a2, a3, b0, b1, b2, b3):
 
 @_jit
 def _qexp(r0, r1, r2):
-    th = math.sqrt(r0 * r0 + r1 * r1 + r2 * r2)
-    if th < 1e-8:
-        k = 0.5 - th * th / 48.0
-    else:
-        k = math.sin(0.5 * th) / th
-    return math.cos(0.5 * th), k * r0, k * r1, k * r2
+    """exp of a rotation vector. Below 0.2 rad the Taylor series of cos(θ/2) and
+    sin(θ/2)/θ, exact to double precision there, replaces the trigonometric calls (most
+    calls of a step are such small rotations)."""
+    t2 = r0 * r0 + r1 * r1 + r2 * r2
+    if t2 < 0.04:
+        h = 0.25 * t2                                        # (θ/2)²
+        c = 1.0 - h * (0.5 - h * (1.0 / 24.0 - h * (1.0 / 720.0 - h * (1.0 / 40320.0
+                                                                       - h / 3628800.0))))
+        k = 0.5 * (1.0 - h * (1.0 / 6.0 - h * (1.0 / 120.0 - h * (1.0 / 5040.0
+                                                                   - h * (1.0 / 362880.0
+                                                                          - h / 39916800.0)))))
+        return c, k * r0, k * r1, k * r2
+    th = math.sqrt(t2)
+    return math.cos(0.5 * th), math.sin(0.5 * th) / th * r0, math.sin(0.5 * th) / th * r1, \
+        math.sin(0.5 * th) / th * r2
 
 
 @_jit
 def _qlog(w, x, y, z):
+    """Rotation vector of a unit quaternion (the short way). For small rotations the
+    series of atan(t)/t (t = |v|/w < 0.03, exact to double precision) replaces atan2."""
     if w < 0.0:
         w, x, y, z = -w, -x, -y, -z
-    s = math.sqrt(x * x + y * y + z * z)
-    if s < 1e-12:
-        k = 2.0 / w
-    else:
-        k = 2.0 * math.atan2(s, min(w, 1.0)) / s
+    s2 = x * x + y * y + z * z
+    if s2 < 9e-4 * w * w:
+        t2 = s2 / (w * w)
+        k = 2.0 / w * (1.0 - t2 * (1.0 / 3.0 - t2 * (1.0 / 5.0 - t2 * (1.0 / 7.0 - t2 * (
+            1.0 / 9.0 - t2 * (1.0 / 11.0 - t2 / 13.0))))))
+        return k * x, k * y, k * z
+    s = math.sqrt(s2)
+    k = 2.0 * math.atan2(s, min(w, 1.0)) / s
     return k * x, k * y, k * z
 
 
@@ -74,7 +160,35 @@ def _up_in_body(w, x, y, z):
 
 
 @_jit
+def _rotate(w, x, y, z, v0, v1, v2):
+    """R(q) · v."""
+    return ((1.0 - 2.0 * (y * y + z * z)) * v0 + 2.0 * (x * y - w * z) * v1
+            + 2.0 * (x * z + w * y) * v2,
+            2.0 * (x * y + w * z) * v0 + (1.0 - 2.0 * (x * x + z * z)) * v1
+            + 2.0 * (y * z - w * x) * v2,
+            2.0 * (x * z - w * y) * v0 + 2.0 * (y * z + w * x) * v1
+            + (1.0 - 2.0 * (x * x + y * y)) * v2)
+
+
+@_jit
+def _rotmat(q, R):
+    w, x, y, z = q[0], q[1], q[2], q[3]
+    R[0, 0] = 1.0 - 2.0 * (y * y + z * z)
+    R[0, 1] = 2.0 * (x * y - w * z)
+    R[0, 2] = 2.0 * (x * z + w * y)
+    R[1, 0] = 2.0 * (x * y + w * z)
+    R[1, 1] = 1.0 - 2.0 * (x * x + z * z)
+    R[1, 2] = 2.0 * (y * z - w * x)
+    R[2, 0] = 2.0 * (x * z - w * y)
+    R[2, 1] = 2.0 * (y * z + w * x)
+    R[2, 2] = 1.0 - 2.0 * (x * x + y * y)
+
+
+# ---------------------------------------------------------------- linear algebra
+@_jit
 def _cholesky(A, L, n):
+    """Lower Cholesky factor of the leading n×n block of A into L (zeros above the
+    diagonal: its columns are the sigma-point offsets); False if not positive definite."""
     for j in range(n):
         s = A[j, j]
         for k in range(j):
@@ -83,219 +197,271 @@ def _cholesky(A, L, n):
             return False
         d = math.sqrt(s)
         L[j, j] = d
+        inv = 1.0 / d
         for i in range(j + 1, n):
             t = A[i, j]
             for k in range(j):
                 t -= L[i, k] * L[j, k]
-            L[i, j] = t / d
+            L[i, j] = t * inv
         for i in range(j):
             L[i, j] = 0.0
     return True
 
 
 @_jit
-def step(q, x, P, dt, a, g, gyro_valid, prm):
-    """One predict + update in place on ``q`` (4,), ``x`` (9,), ``P`` (12, 12).
+def _positive_definite(A, L, n):
+    """True when the n×n block of A has a Cholesky factor (L: scratch, lower part)."""
+    for j in range(n):
+        s = A[j, j]
+        for k in range(j):
+            s -= L[j, k] * L[j, k]
+        if not (s > 0.0):
+            return False
+        inv = 1.0 / math.sqrt(s)
+        L[j, j] = s * inv
+        for i in range(j + 1, n):
+            t = A[i, j]
+            for k in range(j):
+                t -= L[i, k] * L[j, k]
+            L[i, j] = t * inv
+    return True
 
-    Returns False (state untouched or unusable) when a Cholesky factor fails.
-    """
-    n = _N
-    m = _M
-    att_n, rate_n, bias_n, scale_n = prm[1], prm[2], prm[3], prm[4]
-    gyro_n, acc_n, norm_tol, rate_tol = prm[5], prm[6], prm[7], prm[8]
-    decay_t, miss_std, max_head, iters = prm[9], prm[10], prm[11], int(prm[12])
-    grav = prm[0]
 
-    # 1. process noise and sigma points (ω noise is added after the propagation)
-    if gyro_valid:
-        q_rate = rate_n * rate_n * dt
-        decay = 1.0
-    else:
-        q_rate = miss_std * miss_std * (1.0 - math.exp(-2.0 * dt / decay_t))
-        decay = math.exp(-dt / decay_t)
-    A = np.empty((n, n))
-    for i in range(n):
-        for j in range(n):
-            A[i, j] = n * P[i, j]
-    for i in range(3):
-        A[i, i] += n * att_n * att_n * dt
-        A[6 + i, 6 + i] += n * bias_n * bias_n * dt
-        A[9 + i, 9 + i] += n * scale_n * scale_n * dt
-    L = np.empty((n, n))
-    if not _cholesky(A, L, n):
+@_jit
+def _inv3(S, Si):
+    """Inverse of a symmetric 3×3 matrix; False if singular or not positive."""
+    a, b, c = S[0, 0], S[0, 1], S[0, 2]
+    d, e, f = S[1, 1], S[1, 2], S[2, 2]
+    A = d * f - e * e
+    B = c * e - b * f
+    C = b * e - c * d
+    det = a * A + b * B + c * C
+    if not (det > 0.0) or not (a > 0.0):
         return False
+    Si[0, 0] = A / det
+    Si[0, 1] = Si[1, 0] = B / det
+    Si[0, 2] = Si[2, 0] = C / det
+    Si[1, 1] = (a * f - c * c) / det
+    Si[1, 2] = Si[2, 1] = (b * c - a * e) / det
+    Si[2, 2] = (a * d - b * b) / det
+    return True
 
-    qs = np.empty((m, 4))
-    xs = np.empty((m, n - 3))
-    for j in range(m):
-        sign = 1.0 if j < n else -1.0
-        c = j if j < n else j - n
-        w0, w1, w2, w3 = _qexp(sign * L[0, c], sign * L[1, c], sign * L[2, c])
-        a0, a1, a2, a3 = _qmul(q[0], q[1], q[2], q[3], w0, w1, w2, w3)
-        for k in range(n - 3):
-            xs[j, k] = x[k] + sign * L[3 + k, c]
-        for k in range(3):
-            xs[j, k] *= decay
-        d0, d1, d2, d3 = _qexp(xs[j, 0] * dt, xs[j, 1] * dt, xs[j, 2] * dt)
-        b0, b1, b2, b3 = _qmul(a0, a1, a2, a3, d0, d1, d2, d3)
-        qs[j, 0], qs[j, 1], qs[j, 2], qs[j, 3] = b0, b1, b2, b3
 
-    # 2. intrinsic mean of the quaternions, mean of the rest
-    d0, d1, d2, d3 = _qexp(x[0] * dt, x[1] * dt, x[2] * dt)
-    m0, m1, m2, m3 = _qmul(q[0], q[1], q[2], q[3], d0, d1, d2, d3)
-    E = np.empty((m, 3))
-    for it in range(iters):
-        s0 = s1 = s2 = 0.0
-        for j in range(m):
-            r0, r1, r2, r3 = _qmul(m0, -m1, -m2, -m3, qs[j, 0], qs[j, 1], qs[j, 2], qs[j, 3])
-            v0, v1, v2 = _qlog(r0, r1, r2, r3)
-            s0 += v0
-            s1 += v1
-            s2 += v2
-        s0 /= m
-        s1 /= m
-        s2 /= m
-        d0, d1, d2, d3 = _qexp(s0, s1, s2)
-        m0, m1, m2, m3 = _qmul(m0, m1, m2, m3, d0, d1, d2, d3)
-        nn = math.sqrt(m0 * m0 + m1 * m1 + m2 * m2 + m3 * m3)
-        m0, m1, m2, m3 = m0 / nn, m1 / nn, m2 / nn, m3 / nn
-        if s0 * s0 + s1 * s1 + s2 * s2 < 1e-18:
-            break
-    xm = np.zeros(n - 3)
-    for j in range(m):
-        r0, r1, r2, r3 = _qmul(m0, -m1, -m2, -m3, qs[j, 0], qs[j, 1], qs[j, 2], qs[j, 3])
-        E[j, 0], E[j, 1], E[j, 2] = _qlog(r0, r1, r2, r3)
-        for k in range(n - 3):
-            xm[k] += xs[j, k]
-    for k in range(n - 3):
-        xm[k] /= m
-    Wp = np.empty((m, n))
-    for j in range(m):
-        Wp[j, 0], Wp[j, 1], Wp[j, 2] = E[j, 0], E[j, 1], E[j, 2]
-        for k in range(n - 3):
-            Wp[j, 3 + k] = xs[j, k] - xm[k]
-    Pp = np.zeros((n, n))
-    for j in range(m):
-        for r in range(n):
-            wr = Wp[j, r]
-            for c in range(r, n):
-                Pp[r, c] += wr * Wp[j, c]
+@_jit
+def _symmetrize(P, n):
     for r in range(n):
-        for c in range(r, n):
-            Pp[r, c] /= m
-            Pp[c, r] = Pp[r, c]
-    for i in range(3):
-        Pp[3 + i, 3 + i] += q_rate
-
-    # 3. measurement: gravity direction (if |a| > 0) and gyro (if valid)
-    an = math.sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2])
-    use_acc = an > 1e-6
-    nz = (3 if use_acc else 0) + (3 if gyro_valid else 0)
-    if nz == 0:
-        q[0], q[1], q[2], q[3] = m0, m1, m2, m3
-        for k in range(n - 3):
-            x[k] = xm[k]
-        for r in range(n):
-            for c in range(n):
-                P[r, c] = Pp[r, c]
-        _cap_heading(q, P, max_head)
-        return True
-    Z = np.empty((m, nz))
-    z = np.empty(nz)
-    R = np.empty(nz)
-    off = 0
-    if use_acc:
-        wn = math.sqrt(xm[0] * xm[0] + xm[1] * xm[1] + xm[2] * xm[2])
-        dev = (an / grav - 1.0) / norm_tol
-        rr = wn / rate_tol
-        var = acc_n * acc_n * (1.0 + dev * dev + rr * rr)
-        for j in range(m):
-            Z[j, 0], Z[j, 1], Z[j, 2] = _up_in_body(qs[j, 0], qs[j, 1], qs[j, 2], qs[j, 3])
-        for k in range(3):
-            z[k] = a[k] / an
-            R[k] = var
-        off = 3
-    if gyro_valid:
-        for j in range(m):
-            for k in range(3):
-                Z[j, off + k] = (1.0 + xs[j, 6 + k]) * xs[j, k] + xs[j, 3 + k]
-        for k in range(3):
-            z[off + k] = g[k]
-            R[off + k] = gyro_n * gyro_n
-    zm = np.zeros(nz)
-    for j in range(m):
-        for k in range(nz):
-            zm[k] += Z[j, k]
-    for k in range(nz):
-        zm[k] /= m
-    for j in range(m):
-        for k in range(nz):
-            Z[j, k] -= zm[k]
-    Pzz = np.zeros((nz, nz))
-    Pxz = np.zeros((n, nz))
-    for j in range(m):
-        for r in range(nz):
-            zr = Z[j, r]
-            for c in range(r, nz):
-                Pzz[r, c] += zr * Z[j, c]
-            for c in range(n):
-                Pxz[c, r] += Wp[j, c] * zr
-    for r in range(nz):
-        for c in range(r, nz):
-            Pzz[r, c] /= m
-            Pzz[c, r] = Pzz[r, c]
-        Pzz[r, r] += R[r]
-        for c in range(n):
-            Pxz[c, r] /= m
-    # K = Pxz Pzz⁻¹ via the Cholesky factor of Pzz
-    Lz = np.empty((nz, nz))
-    if not _cholesky(Pzz, Lz, nz):
-        return False
-    K = np.empty((n, nz))
-    for r in range(n):
-        # solve Lz y = Pxz[r]; then Lzᵀ k = y
-        y = np.empty(nz)
-        for i in range(nz):
-            t = Pxz[r, i]
-            for k in range(i):
-                t -= Lz[i, k] * y[k]
-            y[i] = t / Lz[i, i]
-        for i in range(nz - 1, -1, -1):
-            t = y[i]
-            for k in range(i + 1, nz):
-                t -= Lz[k, i] * K[r, k]
-            K[r, i] = t / Lz[i, i]
-    innov = np.empty(nz)
-    for k in range(nz):
-        innov[k] = z[k] - zm[k]
-    dx = np.zeros(n)
-    for r in range(n):
-        t = 0.0
-        for k in range(nz):
-            t += K[r, k] * innov[k]
-        dx[r] = t
-    d0, d1, d2, d3 = _qexp(dx[0], dx[1], dx[2])
-    b0, b1, b2, b3 = _qmul(m0, m1, m2, m3, d0, d1, d2, d3)
-    nn = math.sqrt(b0 * b0 + b1 * b1 + b2 * b2 + b3 * b3)
-    q[0], q[1], q[2], q[3] = b0 / nn, b1 / nn, b2 / nn, b3 / nn
-    for k in range(n - 3):
-        x[k] = xm[k] + dx[3 + k]
-    # P = Pp - K Pzz Kᵀ = Pp - K Pxzᵀ, symmetrised
-    for r in range(n):
-        for c in range(r, n):
-            t = 0.0
-            for k in range(nz):
-                t += K[r, k] * Pxz[c, k] + K[c, k] * Pxz[r, k]
-            v = Pp[r, c] - 0.5 * t
+        for c in range(r + 1, n):
+            v = 0.5 * (P[r, c] + P[c, r])
             P[r, c] = v
             P[c, r] = v
-    _cap_heading(q, P, max_head)
+
+
+# ---------------------------------------------------------------- start, rest
+@_jit
+def initialize(q, x, P, mem, a, g, gyro_valid, accel_valid, prm):
+    """Start from one sample: tilt from ``a`` (zero heading), zero biases (see reference)."""
+    tilt = prm[P_TILT0]
+    if accel_valid and (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]) > 0.0:
+        roll = math.atan2(a[1], a[2])
+        pitch = math.atan2(-a[0], math.sqrt(a[1] * a[1] + a[2] * a[2]))
+        cr, sr = math.cos(0.5 * roll), math.sin(0.5 * roll)
+        cp, sp = math.cos(0.5 * pitch), math.sin(0.5 * pitch)
+        q[0], q[1], q[2], q[3] = cr * cp, sr * cp, cr * sp, -sr * sp
+    else:
+        q[0], q[1], q[2], q[3] = 1.0, 0.0, 0.0, 0.0
+        tilt = UNKNOWN_TILT_STD
+    for k in range(x.shape[0]):
+        x[k] = 0.0
+    for r in range(_N):
+        for c in range(_N):
+            P[r, c] = 0.0
+    u0, u1, u2 = _up_in_body(q[0], q[1], q[2], q[3])
+    u = (u0, u1, u2)
+    t2 = tilt * tilt
+    for r in range(3):
+        for c in range(3):
+            P[r, c] = t2 * ((1.0 if r == c else 0.0) - u[r] * u[c]) + 1e-12 * u[r] * u[c]
+    b2 = prm[P_BIAS0] ** 2
+    s2 = prm[P_SCALE0] ** 2
+    v2 = prm[P_VEL_STD] ** 2
+    c2 = prm[P_ABIAS0] ** 2
+    for i in range(3):
+        P[3 + i, 3 + i] = b2
+        P[6 + i, 6 + i] = s2
+        P[9 + i, 9 + i] = v2
+        P[12 + i, 12 + i] = c2
+    for k in range(mem.shape[0]):
+        mem[k] = 0.0
+    mem[MEM_INIT] = 1.0
+    for i in range(3):
+        mem[MEM_ACCEL_FAST + i] = a[i]
+        mem[MEM_ACCEL_SLOW + i] = a[i]
+        if gyro_valid:
+            mem[MEM_GYRO_SLOW + i] = g[i]
+            mem[MEM_RATE + i] = g[i]
+
+
+@_jit
+def _detect_rest(mem, x, P, dt, a, g, prm):
+    """The rest detector of the reference (both sensors valid); True at rest."""
+    if prm[P_REST_T] <= 0.0:
+        mem[MEM_REST_TIME] = 0.0
+        return False
+    tf = prm[P_REST_FAST]
+    k_fast = 1.0 - math.exp(-dt / tf)
+    k_slow = 1.0 - math.exp(-dt / prm[P_REST_SLOW])
+    rr = 0.0
+    da = 0.0
+    for i in range(3):
+        v = mem[MEM_RATE_FAST + i] + k_fast * ((g[i] - x[i]) - mem[MEM_RATE_FAST + i])
+        mem[MEM_RATE_FAST + i] = v
+        rr += v * v
+        w = mem[MEM_ACCEL_FAST + i] + k_fast * (a[i] - mem[MEM_ACCEL_FAST + i])
+        mem[MEM_ACCEL_FAST + i] = w
+        d = w - mem[MEM_ACCEL_SLOW + i]
+        da += d * d
+    bias_var = P[3, 3] + P[4, 4] + P[5, 5]
+    lim_rate = (prm[P_REST_G] ** 2 + 9.0 * prm[P_GYRO_ND] ** 2 / (2.0 * tf) + 9.0 * bias_var)
+    lim_acc = prm[P_REST_A] ** 2 + 9.0 * prm[P_ACCEL_ND] ** 2 / (2.0 * tf)
+    if rr < lim_rate and da < lim_acc:
+        for i in range(3):
+            mem[MEM_GYRO_SLOW + i] += k_slow * (g[i] - mem[MEM_GYRO_SLOW + i])
+            mem[MEM_ACCEL_SLOW + i] += k_slow * (a[i] - mem[MEM_ACCEL_SLOW + i])
+        mem[MEM_REST_TIME] += dt
+    else:
+        for i in range(3):
+            mem[MEM_GYRO_SLOW + i] = g[i]
+            mem[MEM_ACCEL_SLOW + i] = mem[MEM_ACCEL_FAST + i]
+        mem[MEM_REST_TIME] = 0.0
+    return mem[MEM_REST_TIME] >= prm[P_REST_T]
+
+
+# ---------------------------------------------------------------- updates
+@_jit
+def _linear_update(dx, P, i0, n0, n1, n2, r):
+    """Kalman update with ``z = state[i0:i0+3] + N(0, r I)``; ``(n0, n1, n2)`` is the
+    innovation before ``dx`` (see reference). False if the innovation covariance is
+    singular."""
+    S = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            S[i, j] = P[i0 + i, i0 + j]
+        S[i, i] += r
+    Si = np.empty((3, 3))
+    if not _inv3(S, Si):
+        return False
+    K = np.empty((_N, 3))
+    for rr in range(_N):
+        p0, p1, p2 = P[rr, i0], P[rr, i0 + 1], P[rr, i0 + 2]
+        for j in range(3):
+            K[rr, j] = p0 * Si[0, j] + p1 * Si[1, j] + p2 * Si[2, j]
+    v0 = n0 - dx[i0]
+    v1 = n1 - dx[i0 + 1]
+    v2 = n2 - dx[i0 + 2]
+    for rr in range(_N):
+        dx[rr] += K[rr, 0] * v0 + K[rr, 1] * v1 + K[rr, 2] * v2
+    H = np.empty((3, _N))
+    for j in range(3):
+        for c in range(_N):
+            H[j, c] = P[i0 + j, c]
+    for rr in range(_N):
+        k0, k1, k2 = K[rr, 0], K[rr, 1], K[rr, 2]
+        for c in range(rr, _N):
+            v = P[rr, c] - (k0 * H[0, c] + k1 * H[1, c] + k2 * H[2, c])
+            P[rr, c] = v
+            P[c, rr] = v
+    return True
+
+
+@_jit
+def _gravity_update(qm, xm, dx, P, dt, a, w0, w1, w2, prm):
+    """The unscented gravity-direction update of the reference (in place)."""
+    sub = (0, 1, 2, _IC, _IC + 1, _IC + 2)
+    ns = _NG
+    Pss = np.empty((ns, ns))
+    for i in range(ns):
+        for j in range(ns):
+            Pss[i, j] = P[sub[i], sub[j]]
+    L = np.empty((ns, ns))
+    if not _cholesky(Pss, L, ns):
+        return False
+    sq = math.sqrt(ns)
+    m = 2 * ns
+    Z = np.empty((m, 3))
+    for j in range(m):
+        c = j if j < ns else j - ns
+        sgn = sq if j < ns else -sq
+        d0, d1, d2, d3 = _qexp(dx[0] + sgn * L[0, c], dx[1] + sgn * L[1, c],
+                               dx[2] + sgn * L[2, c])
+        b0, b1, b2, b3 = _qmul(qm[0], qm[1], qm[2], qm[3], d0, d1, d2, d3)
+        Z[j, 0], Z[j, 1], Z[j, 2] = _up_in_body(b0, b1, b2, b3)
+    zm0 = zm1 = zm2 = 0.0
+    for j in range(m):
+        zm0 += Z[j, 0]
+        zm1 += Z[j, 1]
+        zm2 += Z[j, 2]
+    zm0 /= m
+    zm1 /= m
+    zm2 /= m
+    f0 = a[0] - (xm[9] + dx[_IC])
+    f1 = a[1] - (xm[10] + dx[_IC + 1])
+    f2 = a[2] - (xm[11] + dx[_IC + 2])
+    fn = math.sqrt(f0 * f0 + f1 * f1 + f2 * f2)
+    if not (fn > 0.0):
+        return True
+    dev = (fn / prm[P_GRAVITY] - 1.0) / prm[P_NORM_TOL]
+    rt = math.sqrt(w0 * w0 + w1 * w1 + w2 * w2) / prm[P_RATE_TOL]
+    r = prm[P_DIR_ND] ** 2 / dt * (1.0 + dev * dev + rt * rt)
+    Pzz = np.zeros((3, 3))
+    for j in range(m):
+        e0, e1, e2 = Z[j, 0] - zm0, Z[j, 1] - zm1, Z[j, 2] - zm2
+        Pzz[0, 0] += e0 * e0
+        Pzz[0, 1] += e0 * e1
+        Pzz[0, 2] += e0 * e2
+        Pzz[1, 1] += e1 * e1
+        Pzz[1, 2] += e1 * e2
+        Pzz[2, 2] += e2 * e2
+    for i in range(3):
+        for j in range(i, 3):
+            Pzz[i, j] /= m
+            Pzz[j, i] = Pzz[i, j]
+        Pzz[i, i] += r
+    # Pss⁻¹ Psz = L⁻ᵀ Dᵀ / (2√n): solve Lᵀ X = Dᵀ/(2√n), D the ± differences (3 × ns)
+    X = np.empty((ns, 3))
+    for k in range(3):
+        for i in range(ns - 1, -1, -1):
+            t = (Z[i, k] - Z[i + ns, k]) / (2.0 * sq)
+            for j in range(i + 1, ns):
+                t -= L[j, i] * X[j, k]
+            X[i, k] = t / L[i, i]
+    Pxz = np.empty((_N, 3))
+    for rr in range(_N):
+        for k in range(3):
+            t = 0.0
+            for j in range(ns):
+                t += P[rr, sub[j]] * X[j, k]
+            Pxz[rr, k] = t
+    Si = np.empty((3, 3))
+    if not _inv3(Pzz, Si):
+        return False
+    n0, n1, n2 = f0 / fn - zm0, f1 / fn - zm1, f2 / fn - zm2
+    K = np.empty((_N, 3))
+    for rr in range(_N):
+        for j in range(3):
+            K[rr, j] = Pxz[rr, 0] * Si[0, j] + Pxz[rr, 1] * Si[1, j] + Pxz[rr, 2] * Si[2, j]
+        dx[rr] += K[rr, 0] * n0 + K[rr, 1] * n1 + K[rr, 2] * n2
+    # P -= K Pzz Kᵀ = K Pxzᵀ
+    for rr in range(_N):
+        for c in range(_N):
+            P[rr, c] -= K[rr, 0] * Pxz[c, 0] + K[rr, 1] * Pxz[c, 1] + K[rr, 2] * Pxz[c, 2]
+    _symmetrize(P, _N)
     return True
 
 
 @_jit
 def _cap_heading(q, P, max_std):
-    """In place: limit the attitude variance about the world vertical (see reference)."""
+    """In place: limit the attitude variance about the world vertical (see reference);
+    returns the variance removed."""
     u0, u1, u2 = _up_in_body(q[0], q[1], q[2], q[3])
     u = (u0, u1, u2)
     var = 0.0
@@ -303,10 +469,9 @@ def _cap_heading(q, P, max_std):
         for c in range(3):
             var += u[r] * P[r, c] * u[c]
     if var <= max_std * max_std:
-        return
+        return 0.0
     f = max_std / math.sqrt(var) - 1.0
     n = P.shape[0]
-    # P ← T P Tᵀ with T = I + f u uᵀ on the attitude block.
     for c in range(n):          # rows: T P
         s = u[0] * P[0, c] + u[1] * P[1, c] + u[2] * P[2, c]
         for r in range(3):
@@ -315,9 +480,280 @@ def _cap_heading(q, P, max_std):
         s = P[r, 0] * u[0] + P[r, 1] * u[1] + P[r, 2] * u[2]
         for c in range(3):
             P[r, c] += f * s * u[c]
+    return var - max_std * max_std
 
 
-# Result codes of :func:`update` (mirrored by ukf.StepResult).
+# ---------------------------------------------------------------- the step
+@_jit
+def step(q, x, P, mem, dt, a, g, gyro_valid, accel_valid, prm):
+    """One predict + update in place (see :func:`ukf_reference.step`). Returns False when
+    a covariance is not positive definite (the state is then unusable)."""
+    n = _N
+    nu = _NU
+    if gyro_valid and accel_valid:
+        rest = _detect_rest(mem, x, P, dt, a, g, prm)
+    else:
+        rest = False
+        mem[MEM_REST_TIME] = 0.0
+    mem[MEM_REST] = 1.0 if rest else 0.0
+    b0, b1, b2 = x[0], x[1], x[2]
+    s0, s1, s2 = x[3], x[4], x[5]
+
+    # nominal rate and coning
+    if gyro_valid:
+        w0 = (1.0 - s0) * (g[0] - b0)
+        w1 = (1.0 - s1) * (g[1] - b1)
+        w2 = (1.0 - s2) * (g[2] - b2)
+        mem[MEM_RATE], mem[MEM_RATE + 1], mem[MEM_RATE + 2] = w0, w1, w2
+    else:
+        dec = math.exp(-dt / prm[P_MISS_DECAY])
+        w0 = mem[MEM_RATE] * dec
+        w1 = mem[MEM_RATE + 1] * dec
+        w2 = mem[MEM_RATE + 2] * dec
+        mem[MEM_RATE], mem[MEM_RATE + 1], mem[MEM_RATE + 2] = w0, w1, w2
+    c0 = c1 = c2 = 0.0
+    if gyro_valid and mem[MEM_CONING] > 0.0:
+        i0, i1, i2 = mem[MEM_INCREMENT], mem[MEM_INCREMENT + 1], mem[MEM_INCREMENT + 2]
+        r0, r1, r2 = w0 * dt, w1 * dt, w2 * dt
+        c0 = (i1 * r2 - i2 * r1) / 12.0
+        c1 = (i2 * r0 - i0 * r2) / 12.0
+        c2 = (i0 * r1 - i1 * r0) / 12.0
+    if gyro_valid:
+        mem[MEM_INCREMENT], mem[MEM_INCREMENT + 1], mem[MEM_INCREMENT + 2] = w0 * dt, w1 * dt, w2 * dt
+        mem[MEM_CONING] = 1.0
+    else:
+        mem[MEM_CONING] = 0.0
+
+    # ---- prediction: transform on u = [δθ, δb, δs]
+    L = np.empty((nu, nu))
+    if not _cholesky(P, L, nu):
+        return False
+    sq = math.sqrt(nu)
+    m = 2 * nu
+    qs = np.empty((m, 4))
+    dv = np.zeros((m, 3))
+    f0 = a[0] - x[9]
+    f1 = a[1] - x[10]
+    f2 = a[2] - x[11]
+    grav = prm[P_GRAVITY]
+    tau = prm[P_ACC_TIMING]
+    half = tau == 0.5
+    rest_t = 1.0 - tau
+    scul = (dt * dt / 24.0) * max(0.0, 1.0 - 2.0 * abs(tau - 0.5))
+    for j in range(m):
+        c = j if j < nu else j - nu
+        sgn = sq if j < nu else -sq
+        if c < 3:
+            d0, d1, d2, d3 = _qexp(sgn * L[0, c], sgn * L[1, c], sgn * L[2, c])
+            a0, a1, a2, a3 = _qmul(q[0], q[1], q[2], q[3], d0, d1, d2, d3)
+        else:                       # L is lower triangular: no attitude offset here
+            a0, a1, a2, a3 = q[0], q[1], q[2], q[3]
+        if gyro_valid:
+            wi0 = (1.0 - s0 - sgn * L[6, c]) * (g[0] - b0 - sgn * L[3, c])
+            wi1 = (1.0 - s1 - sgn * L[7, c]) * (g[1] - b1 - sgn * L[4, c])
+            wi2 = (1.0 - s2 - sgn * L[8, c]) * (g[2] - b2 - sgn * L[5, c])
+        else:
+            wi0, wi1, wi2 = w0, w1, w2
+        r0, r1, r2 = wi0 * dt + c0, wi1 * dt + c1, wi2 * dt + c2
+        d0, d1, d2, d3 = _qexp(tau * r0, tau * r1, tau * r2)
+        h0, h1, h2, h3 = _qmul(a0, a1, a2, a3, d0, d1, d2, d3)          # at accel_timing
+        if not half:
+            d0, d1, d2, d3 = _qexp(rest_t * r0, rest_t * r1, rest_t * r2)
+        qs[j, 0], qs[j, 1], qs[j, 2], qs[j, 3] = _qmul(h0, h1, h2, h3, d0, d1, d2, d3)
+        if accel_valid:
+            # sculling: f − k · ω × (ω × f)
+            k0 = wi1 * f2 - wi2 * f1
+            k1 = wi2 * f0 - wi0 * f2
+            k2 = wi0 * f1 - wi1 * f0
+            t = scul
+            g0 = f0 - t * (wi1 * k2 - wi2 * k1)
+            g1 = f1 - t * (wi2 * k0 - wi0 * k2)
+            g2 = f2 - t * (wi0 * k1 - wi1 * k0)
+            v0, v1, v2 = _rotate(h0, h1, h2, h3, g0, g1, g2)
+            dv[j, 0] = dt * v0
+            dv[j, 1] = dt * v1
+            dv[j, 2] = dt * v2 - dt * grav
+    # quaternion mean (Kraft), from the nominal propagation
+    d0, d1, d2, d3 = _qexp(w0 * dt + c0, w1 * dt + c1, w2 * dt + c2)
+    m0, m1, m2, m3 = _qmul(q[0], q[1], q[2], q[3], d0, d1, d2, d3)
+    for it in range(int(prm[P_ITERS])):
+        e0 = e1 = e2 = 0.0
+        for j in range(m):
+            r0_, r1_, r2_, r3_ = _qmul(m0, -m1, -m2, -m3, qs[j, 0], qs[j, 1], qs[j, 2], qs[j, 3])
+            v0, v1, v2 = _qlog(r0_, r1_, r2_, r3_)
+            e0 += v0
+            e1 += v1
+            e2 += v2
+        e0 /= m
+        e1 /= m
+        e2 /= m
+        d0, d1, d2, d3 = _qexp(e0, e1, e2)
+        m0, m1, m2, m3 = _qmul(m0, m1, m2, m3, d0, d1, d2, d3)
+        nn = math.sqrt(m0 * m0 + m1 * m1 + m2 * m2 + m3 * m3)
+        m0, m1, m2, m3 = m0 / nn, m1 / nn, m2 / nn, m3 / nn
+        if e0 * e0 + e1 * e1 + e2 * e2 < 1e-18:
+            break
+    # outputs y = [θ', Δv] per sigma point, minus their mean
+    Y = np.empty((m, 6))
+    dvm0 = dvm1 = dvm2 = 0.0
+    for j in range(m):
+        dvm0 += dv[j, 0]
+        dvm1 += dv[j, 1]
+        dvm2 += dv[j, 2]
+    dvm0 /= m
+    dvm1 /= m
+    dvm2 /= m
+    for j in range(m):
+        r0_, r1_, r2_, r3_ = _qmul(m0, -m1, -m2, -m3, qs[j, 0], qs[j, 1], qs[j, 2], qs[j, 3])
+        Y[j, 0], Y[j, 1], Y[j, 2] = _qlog(r0_, r1_, r2_, r3_)
+        Y[j, 3] = dv[j, 0] - dvm0
+        Y[j, 4] = dv[j, 1] - dvm1
+        Y[j, 5] = dv[j, 2] - dvm2
+    # statistical linearisation A = D L⁻¹ / (2√n) (solve A L = D / (2√n)), residual H Hᵀ/(4n)
+    A = np.empty((6, nu))
+    for r in range(6):
+        for k in range(nu - 1, -1, -1):
+            t = (Y[k, r] - Y[k + nu, r]) / (2.0 * sq)
+            for j in range(k + 1, nu):
+                t -= A[r, j] * L[j, k]
+            A[r, k] = t / L[k, k]
+    Res = np.zeros((6, 6))
+    for k in range(nu):
+        for r in range(6):
+            hr = Y[k, r] + Y[k + nu, r]
+            for c in range(r, 6):
+                Res[r, c] += hr * (Y[k, c] + Y[k + nu, c])
+    for r in range(6):
+        for c in range(r, 6):
+            Res[r, c] /= 4.0 * nu
+            Res[c, r] = Res[r, c]
+    # M: θ rows = A[0:3] on u; v rows = I + A[3:6] on u − dt R_mid on c; other rows I
+    Rm = np.empty((3, 3))
+    if accel_valid:
+        d0, d1, d2, d3 = _qexp(tau * (w0 * dt + c0), tau * (w1 * dt + c1), tau * (w2 * dt + c2))
+        h = np.empty(4)
+        h[0], h[1], h[2], h[3] = _qmul(q[0], q[1], q[2], q[3], d0, d1, d2, d3)
+        _rotmat(h, Rm)
+        for i in range(3):
+            for k in range(3):
+                Rm[i, k] *= -dt
+    else:
+        for i in range(3):
+            for k in range(3):
+                Rm[i, k] = 0.0
+    leak = math.exp(-dt / prm[P_VEL_DECAY])
+    # M differs from I only in the rows of θ (0:3) and v (_IV:_IV+3): the new P keeps its
+    # other block, and only those six rows (and columns, by symmetry) change.
+    SP = (0, 1, 2, _IV, _IV + 1, _IV + 2)
+    T = np.empty((6, n))                      # the six rows of M P
+    for si in range(6):
+        r = SP[si]
+        if si < 3:
+            for c in range(n):
+                t = 0.0
+                for k in range(nu):
+                    t += A[si, k] * P[k, c]
+                T[si, c] = t
+        else:
+            i = si - 3
+            for c in range(n):
+                t = leak * P[r, c]
+                for k in range(nu):
+                    t += A[3 + i, k] * P[k, c]
+                for k in range(3):
+                    t += Rm[i, k] * P[_IC + k, c]
+                T[si, c] = t
+    B = np.empty((6, 6))                      # (M P Mᵀ) on the six rows and columns
+    for si in range(6):
+        for sj in range(si, 6):
+            if sj < 3:
+                t = 0.0
+                for k in range(nu):
+                    t += T[si, k] * A[sj, k]
+            else:
+                j = sj - 3
+                t = leak * T[si, SP[sj]]
+                for k in range(nu):
+                    t += T[si, k] * A[3 + j, k]
+                for k in range(3):
+                    t += T[si, _IC + k] * Rm[j, k]
+            B[si, sj] = t
+            B[sj, si] = t
+    for si in range(6):                       # rows/columns of θ and v against the others
+        r = SP[si]
+        for c in range(n):
+            if c < 3 or _IV <= c < _IV + 3:
+                continue
+            P[r, c] = T[si, c]
+            P[c, r] = T[si, c]
+    for si in range(6):
+        for sj in range(6):
+            P[SP[si], SP[sj]] = B[si, sj]
+    for r in range(6):
+        ir = r if r < 3 else _IV + r - 3
+        for c in range(6):
+            ic = c if c < 3 else _IV + c - 3
+            P[ir, ic] += Res[r, c]
+    qa = prm[P_GYRO_ND] ** 2
+    if not gyro_valid:
+        qa += prm[P_MISS_ND] ** 2
+    if accel_valid:
+        qv = prm[P_ACCEL_ND] ** 2
+    else:
+        qv = 2.0 * prm[P_VEL_STD] ** 2 / prm[P_VEL_TIME]
+    for i in range(3):
+        P[i, i] += qa * dt
+        P[3 + i, 3 + i] += prm[P_BIAS_WALK] ** 2 * dt
+        P[6 + i, 6 + i] += prm[P_SCALE_WALK] ** 2 * dt
+        P[9 + i, 9 + i] += qv * dt
+        P[12 + i, 12 + i] += prm[P_ABIAS_WALK] ** 2 * dt
+    _symmetrize(P, n)
+    xm = np.empty(12)
+    for k in range(12):
+        xm[k] = x[k]
+    xm[6] = leak * xm[6] + dvm0
+    xm[7] = leak * xm[7] + dvm1
+    xm[8] = leak * xm[8] + dvm2
+
+    # ---- updates
+    dx = np.zeros(n)
+    if accel_valid:
+        if rest:
+            dens = prm[P_REST_VEL_DENS]
+        else:
+            dens = prm[P_VEL_DENS] + 2.0 * (w0 * w0 + w1 * w1 + w2 * w2) * prm[P_LEVER] ** 2 \
+                * prm[P_VEL_TIME]
+        if not _linear_update(dx, P, _IV, -xm[6], -xm[7], -xm[8], dens / dt):
+            return False
+    if rest:
+        r = prm[P_REST_GYRO_DENS] / dt
+        if not _linear_update(dx, P, 3, mem[MEM_GYRO_SLOW] - xm[0], mem[MEM_GYRO_SLOW + 1] - xm[1],
+                              mem[MEM_GYRO_SLOW + 2] - xm[2], r):
+            return False
+    qm = np.empty(4)
+    qm[0], qm[1], qm[2], qm[3] = m0, m1, m2, m3
+    if accel_valid and prm[P_DIR_ND] > 0.0:
+        if not _gravity_update(qm, xm, dx, P, dt, a, w0, w1, w2, prm):
+            return False
+
+    # ---- inject
+    d0, d1, d2, d3 = _qexp(dx[0], dx[1], dx[2])
+    b0_, b1_, b2_, b3_ = _qmul(m0, m1, m2, m3, d0, d1, d2, d3)
+    nn = math.sqrt(b0_ * b0_ + b1_ * b1_ + b2_ * b2_ + b3_ * b3_)
+    q[0], q[1], q[2], q[3] = b0_ / nn, b1_ / nn, b2_ / nn, b3_ / nn
+    for k in range(12):
+        x[k] = xm[k] + dx[3 + k]
+    smax = prm[P_SCALE_MAX]
+    cmax = prm[P_ABIAS_MAX]
+    for i in range(3):
+        x[3 + i] = min(max(x[3 + i], -smax), smax)
+        x[9 + i] = min(max(x[9 + i], -cmax), cmax)
+    mem[MEM_HEADING_EXTRA] += _cap_heading(q, P, prm[P_HEAD_MAX])
+    return True
+
+
+# ---------------------------------------------------------------- the stream
+# Result codes of :func:`update` (mirrored by ukf.StepResult / ukf.CODES).
 UPDATED, INITIALIZED, REJECTED_NONFINITE, REJECTED_DT, GAP, RESET = 0, 1, 2, 3, 4, 5
 
 
@@ -327,31 +763,11 @@ def _finite3(v):
 
 
 @_jit
-def initialize(q, x, P, P0, a, g, gyro_valid):
-    """Start from the first sample: zero yaw, gravity direction from ``a``, ω from ``g``."""
-    an = math.sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2])
-    if an < 1e-9:
-        q[0], q[1], q[2], q[3] = 1.0, 0.0, 0.0, 0.0
-    else:
-        roll = math.atan2(a[1], a[2])
-        pitch = math.atan2(-a[0], math.sqrt(a[1] * a[1] + a[2] * a[2]))
-        cr, sr = math.cos(0.5 * roll), math.sin(0.5 * roll)
-        cp, sp = math.cos(0.5 * pitch), math.sin(0.5 * pitch)
-        q[0], q[1], q[2], q[3] = cr * cp, sr * cp, cr * sp, -sr * sp
-    for k in range(x.shape[0]):
-        x[k] = 0.0
-    if gyro_valid:
-        x[0], x[1], x[2] = g[0], g[1], g[2]
-    for r in range(P.shape[0]):
-        for c in range(P.shape[1]):
-            P[r, c] = P0[r, c]
-
-
-@_jit
 def _healthy(q, x, P, definite):
-    """The state is usable: unit ``q``, finite ``x``, ``P`` finite, symmetric (to 1e-9
-    relative), not absurdly large and (with ``definite``) positive definite (its Cholesky
-    factor exists)."""
+    """The state is usable: unit ``q``, finite ``x``, ``P`` finite, not absurdly large and
+    either (``definite`` False: the check of a state that may have been changed from
+    outside) symmetric to 1e-9 relative, or (``definite`` True: the check after a step,
+    which writes both triangles alike) positive definite."""
     nq = q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]
     if not (abs(nq - 1.0) <= 1e-6):
         return False
@@ -365,52 +781,80 @@ def _healthy(q, x, P, definite):
         for c in range(n):
             if not math.isfinite(P[r, c]):
                 return False
+    if definite:
+        L = np.empty((n, n))
+        return _positive_definite(P, L, n)
+    for r in range(n):
+        for c in range(r + 1, n):
             if not (abs(P[r, c] - P[c, r]) <= 1e-9 * (abs(P[r, c]) + abs(P[c, r]))):
                 return False
-    if not definite:
-        return True
-    L = np.empty((n, n))
-    return _cholesky(P, L, n)
+    return True
 
 
 @_jit
-def update(q, x, P, meta, stamp, a, g, gyro_valid, prm, P0, gap_q):
+def update(q, x, P, mem, stamp, a, g, gyro_valid, accel_valid, prm, gap_q, check_input=True):
     """The whole streaming update of :class:`ukf.OrientationUKF` for one sample.
 
-    ``meta`` = [initialised (0/1), last stamp]; ``gap_q`` = per-axis variance added per
-    second of a gap beyond ``max_dt`` (with ``prm[13]`` = max_dt, ``prm[14]`` = the rate
-    variance added once for a gap). Returns one of the result codes above.
-    """
-    if not (math.isfinite(stamp) and _finite3(a)):
+    ``gap_q`` = per-axis variance added per second of a gap beyond ``max_dt``. Returns one
+    of the result codes above."""
+    if not (math.isfinite(stamp) and _finite3(a) and _finite3(g)):
         return REJECTED_NONFINITE
-    if gyro_valid and not _finite3(g):
-        return REJECTED_NONFINITE
-    if meta[0] == 0.0:
-        initialize(q, x, P, P0, a, g, gyro_valid)
-        meta[0] = 1.0
-        meta[1] = stamp
+    if accel_valid and not ((a[0] * a[0] + a[1] * a[1] + a[2] * a[2]) > 0.0):
+        accel_valid = False
+    if mem[MEM_INIT] == 0.0:
+        initialize(q, x, P, mem, a, g, gyro_valid, accel_valid, prm)
+        mem[MEM_STAMP] = stamp
         return INITIALIZED
-    dt = stamp - meta[1]
+    dt = stamp - mem[MEM_STAMP]
     if not (dt > 0.0):
         return REJECTED_DT
-    if not _healthy(q, x, P, False):
-        # The state was damaged from outside the filter (every step's own result is
-        # checked below): start again from this sample.
-        initialize(q, x, P, P0, a, g, gyro_valid)
-        meta[1] = stamp
+    if check_input and not _healthy(q, x, P, False):
+        initialize(q, x, P, mem, a, g, gyro_valid, accel_valid, prm)
+        mem[MEM_STAMP] = stamp
         return RESET
     code = UPDATED
-    max_dt = prm[13]
+    max_dt = prm[P_MAX_DT]
     if dt > max_dt:
         extra = dt - max_dt
         for k in range(P.shape[0]):
             P[k, k] += gap_q[k] * extra
-        for k in range(3, 6):
-            P[k, k] += prm[14]
         dt = max_dt
         code = GAP
-    meta[1] = stamp
-    if not step(q, x, P, dt, a, g, gyro_valid, prm) or not _healthy(q, x, P, True):
-        initialize(q, x, P, P0, a, g, gyro_valid)
+    mem[MEM_STAMP] = stamp
+    if not step(q, x, P, mem, dt, a, g, gyro_valid, accel_valid, prm) or not _healthy(q, x, P, True):
+        initialize(q, x, P, mem, a, g, gyro_valid, accel_valid, prm)
+        mem[MEM_STAMP] = stamp
         return RESET
     return code
+
+
+@_jit
+def _world_covariance(q, P, extra, C):
+    R = np.empty((3, 3))
+    _rotmat(q, R)
+    for i in range(3):
+        for j in range(3):
+            t = 0.0
+            for k in range(3):
+                for m in range(3):
+                    t += R[i, k] * P[k, m] * R[j, m]
+            C[i, j] = t
+    C[2, 2] += extra
+
+
+@_jit
+def run(q, x, P, mem, ts, acc, gyr, gvalid, avalid, prm, gap_q, out, codes, cov, want_cov):
+    """:func:`update` over whole arrays in one compiled loop: ``out[i]`` the orientation
+    after sample ``i``, ``codes[i]`` its result code, ``cov[i]`` (when ``want_cov``) the
+    published world-frame orientation covariance."""
+    a = np.empty(3)
+    g = np.empty(3)
+    for i in range(ts.shape[0]):
+        for k in range(3):
+            a[k] = acc[i, k] if avalid[i] else 0.0
+            g[k] = gyr[i, k] if gvalid[i] else 0.0
+        codes[i] = update(q, x, P, mem, ts[i], a, g, gvalid[i], avalid[i], prm, gap_q, i == 0)
+        for k in range(4):
+            out[i, k] = q[k]
+        if want_cov:
+            _world_covariance(q, P, mem[MEM_HEADING_EXTRA], cov[i])

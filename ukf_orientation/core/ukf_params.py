@@ -1,18 +1,34 @@
 """Tunables of the orientation UKF, with units, ranges and descriptions.
 
 The table :data:`PARAMETER_SPECS` is the single source for the defaults, the ranges the
-ROS node declares, and the README's parameter table.
+ROS node declares, and the parameter table in the documentation.
+
+Every noise figure is a continuous-time quantity (a density or a time constant), so the
+same values mean the same filter at 50 Hz and at 1 kHz. The defaults describe a generic
+calibrated MEMS IMU in SI units (gyro bias not necessarily removed); sensor profiles
+(``config/<name>.yaml``, see :mod:`ukf_orientation.core.profiles`) override them for a
+particular board, e.g. the ESE650 rig.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, make_dataclass
 
 from .errors import UkfOrientationError
 
-__all__ = ["FilterParams", "FilterParamError", "PARAMETER_SPECS", "N_STATE"]
+__all__ = ["FilterParams", "FilterParamError", "PARAMETER_SPECS", "N_STATE", "STATE_LAYOUT",
+           "markdown_table"]
 
-#: Dimension of the error state: attitude (3), rate (3), gyro bias (3), gyro scale (3).
-N_STATE = 12
+#: Dimension of the error state: attitude (3), gyro bias (3), gyro scale error (3),
+#: velocity (3), accelerometer bias (3).
+N_STATE = 15
+#: Error-state blocks: name → (first index, unit).
+STATE_LAYOUT = {
+    "attitude": (0, "rad, rotation vector on the body side"),
+    "gyro_bias": (3, "rad/s"),
+    "gyro_scale": (6, "1 (ω = (1 − s)∘(gyro − b))"),
+    "velocity": (9, "m/s, world frame"),
+    "accel_bias": (12, "m/s², body frame"),
+}
 
 
 class FilterParamError(UkfOrientationError):
@@ -22,59 +38,110 @@ class FilterParamError(UkfOrientationError):
 # name: (default, min, max, unit, description)
 PARAMETER_SPECS: dict[str, tuple[float, float, float, str, str]] = {
     "gravity": (9.80665, 9.0, 10.5, "m/s²", "magnitude of gravity"),
-    "attitude_noise": (1.0e-4, 0.0, 1.0, "rad/√s",
-                       "process noise of the attitude (random walk density)"),
-    "rate_noise": (3.0, 1e-3, 1e3, "rad/s/√s",
-                   "process noise of the angular velocity (angular-acceleration density)"),
-    "bias_noise": (1.0e-5, 0.0, 1.0, "rad/s/√s", "random-walk density of the gyro bias"),
-    "scale_noise": (1.0e-3, 0.0, 1.0, "1/√s", "random-walk density of the gyro scale error"),
-    "gyro_noise": (0.005, 1e-5, 10.0, "rad/s", "gyro white-noise standard deviation per sample"),
-    "accel_noise": (0.15, 1e-5, 10.0, "1 (unit vector)",
-                    "accelerometer direction noise standard deviation at rest"),
-    "accel_norm_tolerance": (0.08, 1e-4, 10.0, "1 (fraction of g)",
-                             "departure of the accelerometer norm from g that doubles its variance"),
-    "accel_rate_tolerance": (5.0, 1e-3, 1e3, "rad/s",
-                             "rotation rate that doubles the accelerometer variance"),
-    "rate_decay_time": (0.05, 1e-3, 1e3, "s",
-                        "time constant with which ω decays to 0 while the gyro is missing"),
-    "missing_gyro_rate_std": (5.0, 1e-3, 100.0, "rad/s",
-                              "steady-state standard deviation of ω while the gyro is missing"),
-    "max_heading_std": (0.1, 1e-4, 3.2, "rad",
-                        "cap on the attitude standard deviation about the world vertical "
-                        "(heading is unobservable; see ukf_reference.cap_heading)"),
-    "initial_attitude_std": (0.05, 1e-6, 3.2, "rad", "initial attitude standard deviation"),
-    "initial_rate_std": (0.05, 1e-6, 100.0, "rad/s", "initial angular-velocity standard deviation"),
-    "initial_bias_std": (0.002, 1e-8, 1.0, "rad/s", "initial gyro-bias standard deviation"),
-    "initial_scale_std": (0.05, 1e-8, 1.0, "1", "initial gyro-scale-error standard deviation"),
+    # --- sensor noise (continuous time)
+    "gyro_noise_density": (0.0002, 1e-7, 1.0, "rad/s/√Hz",
+                           "gyro white-noise density (angle random walk); the per-sample "
+                           "standard deviation is this / √dt"),
+    "accel_noise_density": (0.005, 1e-6, 10.0, "m/s²/√Hz",
+                            "accelerometer white-noise density (velocity random walk)"),
+    "gyro_bias_walk": (2e-05, 0.0, 0.1, "rad/s/√s", "random-walk density of the gyro bias"),
+    "gyro_scale_walk": (1e-05, 0.0, 0.1, "1/√s",
+                        "random-walk density of the gyro scale error"),
+    "accel_bias_walk": (0.001, 0.0, 1.0, "m/s²/√s",
+                        "random-walk density of the accelerometer bias"),
+    # --- motion: the accelerometer's gravity information
+    "velocity_std": (0.3, 1e-3, 100.0, "m/s",
+                     "typical speed of the body: the integrated accelerometer (velocity in "
+                     "the world frame) is held near zero with this spread, which turns the "
+                     "accelerometer into a tilt reference that linear, centripetal and "
+                     "vibration accelerations average out of"),
+    "velocity_time": (0.5, 1e-2, 100.0, "s",
+                      "correlation time of the body's velocity (with velocity_std: the "
+                      "pseudo-measurement density 2·velocity_std²·velocity_time)"),
+    "velocity_decay_time": (2.0, 0.1, 1e6, "s",
+                            "time constant with which the velocity state forgets: a constant "
+                            "velocity (a vehicle cruising) held longer than this is not read "
+                            "as a tilt"),
+    "accel_timing": (0.5, 0.0, 1.0, "1 (fraction of dt)",
+                     "where in the sample interval an accelerometer reading belongs: 0.5 its "
+                     "middle (a sensor that averages over the interval), 1 the stamp itself "
+                     "(a point sample); the reading is rotated into the world with the "
+                     "attitude there"),
+    "lever_arm": (0.1, 0.0, 10.0, "m",
+                  "typical distance of the IMU from the body's centre of rotation: its velocity "
+                  "ω×r (rotation with a lever arm) widens the velocity spread to "
+                  "√(velocity_std² + (|ω|·lever_arm)²)"),
+    "gravity_direction_noise": (0.0, 0.0, 10.0, "rad/√Hz",
+                                "density of a direct gravity-direction update from each "
+                                "accelerometer sample (fast tilt correction for gyros with "
+                                "large errors); 0: off"),
+    "accel_norm_tolerance": (0.1, 1e-3, 10.0, "1 (fraction of g)",
+                             "departure of |accel| from g that doubles the variance of the "
+                             "direct gravity-direction update"),
+    "accel_rate_tolerance": (3.0, 1e-3, 1e3, "rad/s",
+                             "rotation rate that doubles the variance of the direct "
+                             "gravity-direction update"),
+    # --- prior uncertainty and bounds
+    "initial_tilt_std": (0.05, 1e-6, 3.2, "rad",
+                         "standard deviation of the tilt taken from the first accelerometer "
+                         "sample (heading starts at 0 with no uncertainty: it is relative)"),
+    "initial_gyro_bias_std": (0.03, 1e-8, 1.0, "rad/s",
+                              "gyro bias standard deviation before any rest or motion "
+                              "(0.03 rad/s ≈ 1.7 °/s: a bias that was never removed)"),
+    "gyro_scale_std": (0.01, 1e-8, 0.5, "1",
+                       "prior standard deviation of the gyro scale error per axis"),
+    "max_gyro_scale_error": (0.15, 1e-6, 0.5, "1",
+                             "bound on the estimated gyro scale error per axis"),
+    "initial_accel_bias_std": (0.1, 1e-8, 10.0, "m/s²",
+                               "prior standard deviation of the accelerometer bias per axis"),
+    "max_accel_bias": (1.0, 1e-6, 10.0, "m/s²",
+                       "bound on the estimated accelerometer bias per axis"),
+    "max_heading_std": (0.7, 1e-4, 1.5, "rad",
+                        "cap on the internal heading spread of the sigma points (heading is "
+                        "unobservable; the published covariance keeps growing honestly)"),
+    # --- missing gyro samples (e.g. the ESE650's frozen gyro)
+    "missing_gyro_noise": (0.3, 1e-6, 100.0, "rad/√s",
+                           "attitude random-walk density while the gyro is missing"),
+    "missing_gyro_decay_time": (0.05, 1e-3, 1e3, "s",
+                                "time constant with which the last rate decays to 0 while "
+                                "the gyro is missing"),
+    # --- rest detection (zero-rate and zero-velocity updates)
+    "rest_min_time": (1.0, 0.0, 1e3, "s", "stillness needed before the body counts as at rest; "
+                      "0: no rest detection"),
+    "rest_gyro_threshold": (0.002, 0.0, 1.0, "rad/s",
+                            "rotation rate (bias removed) below which the body may be at rest, "
+                            "on top of the gyro noise and the bias uncertainty"),
+    "rest_accel_threshold": (0.5, 0.0, 100.0, "m/s²",
+                             "change of the specific force below which the body may be at "
+                             "rest, on top of the accelerometer noise"),
+    "rest_detect_time": (0.05, 1e-3, 10.0, "s",
+                         "averaging time of the rest detector's rate and acceleration"),
+    "rest_average_time": (0.5, 1e-3, 100.0, "s",
+                          "averaging time of the gyro reading used as the bias at rest"),
+    "rest_rate_noise": (0.002, 0.0, 1.0, "rad/s",
+                        "residual rotation allowed at rest (limits how fast a rest teaches "
+                        "the bias)"),
+    "rest_velocity_std": (0.001, 1e-6, 10.0, "m/s", "velocity spread at rest (zero-velocity "
+                          "update)"),
+    # --- numerics and streams
     "max_dt": (0.1, 1e-3, 10.0, "s",
                "longest step integrated as is; a longer gap is integrated as max_dt and the "
                "covariance inflated as for the whole gap"),
     "mean_iterations": (5, 1, 50, "1", "iterations of the gradient-descent quaternion mean"),
 }
 
+_INTEGER = {"mean_iterations"}
+
+
+def _cls():
+    spec = [(name, int if name in _INTEGER else float, PARAMETER_SPECS[name][0])
+            for name in PARAMETER_SPECS]
+    return make_dataclass("_FilterParamsBase", spec, frozen=True)
+
 
 @dataclass(frozen=True)
-class FilterParams:
-    """Filter tunables; see :data:`PARAMETER_SPECS` for units and ranges."""
-
-    gravity: float = PARAMETER_SPECS["gravity"][0]
-    attitude_noise: float = PARAMETER_SPECS["attitude_noise"][0]
-    rate_noise: float = PARAMETER_SPECS["rate_noise"][0]
-    bias_noise: float = PARAMETER_SPECS["bias_noise"][0]
-    scale_noise: float = PARAMETER_SPECS["scale_noise"][0]
-    gyro_noise: float = PARAMETER_SPECS["gyro_noise"][0]
-    accel_noise: float = PARAMETER_SPECS["accel_noise"][0]
-    accel_norm_tolerance: float = PARAMETER_SPECS["accel_norm_tolerance"][0]
-    accel_rate_tolerance: float = PARAMETER_SPECS["accel_rate_tolerance"][0]
-    rate_decay_time: float = PARAMETER_SPECS["rate_decay_time"][0]
-    missing_gyro_rate_std: float = PARAMETER_SPECS["missing_gyro_rate_std"][0]
-    max_heading_std: float = PARAMETER_SPECS["max_heading_std"][0]
-    initial_attitude_std: float = PARAMETER_SPECS["initial_attitude_std"][0]
-    initial_rate_std: float = PARAMETER_SPECS["initial_rate_std"][0]
-    initial_bias_std: float = PARAMETER_SPECS["initial_bias_std"][0]
-    initial_scale_std: float = PARAMETER_SPECS["initial_scale_std"][0]
-    max_dt: float = PARAMETER_SPECS["max_dt"][0]
-    mean_iterations: int = int(PARAMETER_SPECS["mean_iterations"][0])
+class FilterParams(_cls()):
+    """Filter tunables; see :data:`PARAMETER_SPECS` for units, ranges and meanings."""
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -84,18 +151,23 @@ class FilterParams:
                 raise FilterParamError(
                     f"filter parameter '{f.name}' must be a number in [{lo:g}, {hi:g}] {unit}, "
                     f"got {v!r}")
-        if float(self.mean_iterations) != int(self.mean_iterations):
+        for name in _INTEGER:
+            v = getattr(self, name)
+            if float(v) != int(v):
+                raise FilterParamError(
+                    f"filter parameter '{name}' must be a whole number, got {v!r}")
+            object.__setattr__(self, name, int(v))
+        if self.max_gyro_scale_error < self.gyro_scale_std:
             raise FilterParamError(
-                f"filter parameter 'mean_iterations' must be a whole number, got "
-                f"{self.mean_iterations!r}")
-        object.__setattr__(self, "mean_iterations", int(self.mean_iterations))
+                f"max_gyro_scale_error ({self.max_gyro_scale_error:g}) must be at least "
+                f"gyro_scale_std ({self.gyro_scale_std:g})")
 
     def as_dict(self) -> dict[str, float]:
         return {f.name: getattr(self, f.name) for f in fields(self)}
 
 
 def markdown_table() -> str:
-    """The README's filter-parameter table (a test keeps the README equal to it)."""
+    """The documentation's filter-parameter table (a test keeps the docs equal to it)."""
     rows = ["| parameter | default | range | unit | meaning |", "|---|---|---|---|---|"]
     for name, (default, lo, hi, unit, text) in PARAMETER_SPECS.items():
         rows.append(f"| `{name}` | {default:g} | [{lo:g}, {hi:g}] | {unit} | {text} |")

@@ -1,146 +1,345 @@
 """The quaternion UKF, written for reading: numpy, vectorised over the sigma points.
 
 This is the definition of the algorithm; :mod:`ukf_orientation.core.ukf_kernel` is the same
-arithmetic compiled with numba for speed, and the tests hold the two equal.
+arithmetic compiled with numba, and the tests hold the two equal.
 
-State (error-state dimension ``n = 12``), after Kraft (2003) with three extensions:
+State
+-----
+Nominal: ``q`` (body→world unit quaternion, scalar-first ``(w, x, y, z)``) and
+``x = [b, s, v, c]`` — gyro bias ``b`` (rad/s), gyro scale error ``s`` (1), world-frame
+velocity ``v`` (m/s) and accelerometer bias ``c`` (m/s², body frame). The error state
+(dimension 15, :data:`~.ukf_params.STATE_LAYOUT`) is ``[δθ, δb, δs, δv, δc]`` with the
+attitude error a rotation vector on the body side: ``q_true = q ⊗ exp(δθ)`` (Kraft 2003).
 
-====  =====================================================================
-q     body→world unit quaternion, scalar-first ``(w, x, y, z)``
-ω     body angular velocity, rad/s
-b     gyro bias, rad/s (random walk)                        — beyond Kraft
-s     gyro scale error, dimensionless (random walk)         — beyond Kraft
-====  =====================================================================
+Sensor model (body frame: x forward, y left, z up)::
 
-Errors of q are rotation vectors on the right (body side): ``q = q̄ ⊗ exp(e)``.
+    gyro  = ω / (1 − s) + b + noise                 (ω = (1 − s)∘(gyro − b))
+    accel = Rᵀ (v̇ + g ẑ) + c + noise                 (specific force, +g up at rest)
 
-Step for one sample (dt seconds since the previous one, accelerometer ``a`` m/s², gyro
-``g`` rad/s, both body frame):
+Step for one sample (``dt`` seconds after the previous one)
+-----------------------------------------------------------
+1. **Rest detector** (:func:`detect_rest`): the bias-corrected rate and the specific force,
+   averaged over ``rest_detect_time``, must stay within their thresholds (plus the noise
+   and the bias uncertainty) for ``rest_min_time``.
+2. **Prediction** — the gyro drives the attitude (strapdown), the accelerometer drives the
+   velocity; the unscented transform runs on the sub-state that enters non-linearly,
+   ``u = [δθ, δb, δs]`` (9-D, 18 sigma points ``±√9·chol(P_uu)``, weights 1/18):
+   each sigma point turns by ``(1 − s)∘(gyro − b)·dt`` plus a two-sample coning term and
+   adds ``dt·(R (accel − c) − g ẑ)`` to the velocity, ``R`` the attitude at
+   ``accel_timing`` of the step (the middle for an averaging sensor, the specific force then
+   corrected for the rotation within the sample). The attitudes are averaged with Kraft's
+   gradient-descent quaternion mean. The rest of the state (``v``, ``c``) enters
+   linearly; its covariance with the sigma-point outputs follows exactly from Gaussian
+   conditioning (``cov(f(u), l) = cov(f(u), u) P_uu⁻¹ P_ul``), so the new covariance is
+   ``M P Mᵀ + (UT residual) + Q`` with ``M`` the statistical linearisation. ``Q`` holds
+   the densities × dt: gyro noise on the attitude, accelerometer noise on the velocity,
+   the random walks of the biases and the scale.
+3. **Updates** (each after the process noise is in, so every measurement sees it):
 
-1. ``Q`` scaled by ``dt``; sigma points ``x̄ ± columns of chol(n (P + Q))`` (the standard
-   √n spread with weights ``1/(2n)``, not Kraft's √(2n), which doubles ``P`` every step).
-2. Process model: ``q ← q ⊗ exp(ω dt)``; ω, b, s constant (ω decays toward 0 while the
-   gyro is missing, so a frozen-gyro stretch does not spin on forever).
-3. Intrinsic (gradient-descent) quaternion mean; ``P⁻`` from the sigma-point spread.
-4. Measurement ``z = [gravity direction in body frame, (1 + s)·ω + b]`` where the first
-   part is compared with ``a / |a|``. The accelerometer's noise grows with the departure of
-   ``|a|`` from ``g`` and with the rotation rate (dynamic acceleration), so it is trusted
-   less when the body accelerates. Without a valid gyro sample only the first part is used.
-5. Kalman update; the quaternion correction is applied on the right.
+   * velocity ``0 = v + n`` with density ``2·(velocity_std² + |ω|²·lever_arm²)·velocity_time``
+     (at rest ``rest_velocity_std``): the accelerometer's gravity information, from which linear,
+     centripetal and vibration accelerations average out because they integrate to a
+     small velocity — a low-pass in an inertial frame, done the Kalman way;
+   * at rest, zero rate: the averaged gyro reads the bias (``rest_average_time``);
+   * optionally (``gravity_direction_noise > 0``) the direction of ``accel − c`` against
+     ``Rᵀ ẑ``, an unscented update on ``[δθ, δc]`` with sigma points redrawn from the
+     updated mean and covariance, its variance growing with ``|accel|/g − 1`` and the
+     rotation rate.
+
+   The correction is applied on the right of ``q``; ``s`` and ``c`` are clipped to their
+   bounds; the heading spread of the sigma points is capped at ``max_heading_std`` (the
+   part removed is kept aside, :data:`MEM_HEADING_EXTRA`, so the published covariance
+   still grows while heading is unobservable).
+
+Without a gyro sample the last rate decays to 0 with ``missing_gyro_decay_time`` and the
+attitude random-walks with ``missing_gyro_noise``; without an accelerometer sample the
+velocity keeps its value and only the prior's diffusion is added.
 """
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
 from . import quaternion as quat
-from .ukf_params import FilterParams, N_STATE
+from .ukf_params import N_STATE, FilterParams
 
-GRAVITY_DIR_WORLD = np.array([0.0, 0.0, 1.0])   # accelerometer reads +z at rest (world up)
+__all__ = ["MEM_SIZE", "initialize", "detect_rest", "step", "process_noise_per_second",
+           "orientation_covariance"]
+
+GRAVITY_DIR_WORLD = np.array([0.0, 0.0, 1.0])
+
+# --- layout of the filter's memory (everything besides q, x, P that a step carries over)
+MEM_INIT = 0            # 1 once initialised
+MEM_STAMP = 1           # stamp of the last sample used (s)
+MEM_REST_TIME = 2       # how long the body has been still (s)
+MEM_REST = 3            # 1 while at rest
+MEM_CONING = 4          # 1 when MEM_INCREMENT holds the previous sample's rotation
+MEM_HEADING_EXTRA = 5   # heading variance removed by the cap (rad²)
+MEM_RATE_FAST = 6       # 3: fast average of the bias-corrected rate (rad/s)
+MEM_ACCEL_FAST = 9      # 3: fast average of the specific force (m/s²)
+MEM_GYRO_SLOW = 12      # 3: slow average of the gyro while still (rad/s)
+MEM_ACCEL_SLOW = 15     # 3: slow average of the specific force while still (m/s²)
+MEM_RATE = 18           # 3: the last nominal body rate (rad/s)
+MEM_INCREMENT = 21      # 3: the last rotation increment (rad)
+MEM_SIZE = 24
+
+_NU = 9     # the sub-state of the prediction's unscented transform: δθ, δb, δs
+_I_V = 9    # first error index of the velocity
+_I_C = 12   # first error index of the accelerometer bias
 
 
-def process_noise(p: FilterParams, dt: float, gyro_valid: bool = True) -> np.ndarray:
-    """Diagonal of ``Q`` for a step of ``dt`` seconds (variances per error-state axis).
+#: Tilt standard deviation (rad) when the filter starts without an accelerometer sample.
+UNKNOWN_TILT_STD = 1.0
 
-    Without a gyro sample ω is a first-order Gauss-Markov process that decays with
-    ``rate_decay_time`` toward 0 and whose variance settles at ``missing_gyro_rate_std²``.
-    """
-    if gyro_valid:
-        q_rate = p.rate_noise ** 2 * dt
+
+def initialize(q, x, P, mem, a, g, gyro_valid: bool, accel_valid: bool,
+               p: FilterParams) -> None:
+    """Start from one sample (in place): tilt from ``a`` (zero heading), zero biases; with
+    no accelerometer sample, level with a tilt uncertainty of :data:`UNKNOWN_TILT_STD`."""
+    tilt_std = p.initial_tilt_std
+    if accel_valid and float(a @ a) > 0.0:
+        roll = math.atan2(a[1], a[2])
+        pitch = math.atan2(-a[0], math.hypot(a[1], a[2]))
+        q[:] = quat.from_euler([roll, pitch, 0.0])
     else:
-        q_rate = p.missing_gyro_rate_std ** 2 * (1.0 - np.exp(-2.0 * dt / p.rate_decay_time))
-    return np.concatenate([
-        np.full(3, p.attitude_noise ** 2 * dt),
-        np.full(3, q_rate),
-        np.full(3, p.bias_noise ** 2 * dt),
-        np.full(3, p.scale_noise ** 2 * dt),
-    ])
-
-
-def accel_variance(p: FilterParams, a: np.ndarray, omega: np.ndarray) -> float:
-    """Variance of the unit gravity direction measured by the accelerometer."""
-    norm = float(np.linalg.norm(a))
-    dev = (norm / p.gravity - 1.0) / p.accel_norm_tolerance
-    rate = float(np.linalg.norm(omega)) / p.accel_rate_tolerance
-    return p.accel_noise ** 2 * (1.0 + dev * dev + rate * rate)
-
-
-def step(q: np.ndarray, x: np.ndarray, P: np.ndarray, dt: float, a: np.ndarray,
-         g: np.ndarray, gyro_valid: bool, p: FilterParams) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """One predict + update. ``q`` (4,), ``x`` (9,) = [ω, b, s], ``P`` (12, 12).
-
-    Returns the new ``(q, x, P)``; inputs are not modified.
-    """
-    n = N_STATE
-    # 1. sigma points
-    Qd = process_noise(p, dt, gyro_valid)
-    Q_pre = Qd.copy()
-    Q_pre[3:6] = 0.0                      # ω noise is added after the propagation (see 3.)
-    S = np.linalg.cholesky(n * (P + np.diag(Q_pre)))
-    W = np.concatenate([S.T, -S.T], axis=0)                      # (2n, n) rows = offsets
-    qs = quat.multiply(q, quat.from_rotvec(W[:, :3]))            # (2n, 4)
-    xs = x + W[:, 3:]                                            # (2n, 9)
-    # 2. process model
-    omega = xs[:, 0:3]
-    if not gyro_valid:
-        omega = omega * np.exp(-dt / p.rate_decay_time)
-        xs = np.concatenate([omega, xs[:, 3:]], axis=1)
-    qs = quat.multiply(qs, quat.from_rotvec(omega * dt))
-    # 3. means and predicted covariance
-    qm = quat.multiply(q, quat.from_rotvec(x[0:3] * dt))
-    for _ in range(p.mean_iterations):
-        e = quat.to_rotvec(quat.multiply(quat.conjugate(qm), qs))
-        em = e.mean(axis=0)
-        qm = quat.normalize(quat.multiply(qm, quat.from_rotvec(em)))
-        if em @ em < 1e-18:
-            break
-    e = quat.to_rotvec(quat.multiply(quat.conjugate(qm), qs))
-    xm = xs.mean(axis=0)
-    Wp = np.concatenate([e, xs - xm], axis=1)                    # (2n, n)
-    Pp = Wp.T @ Wp / (2 * n)
-    Pp[3:6, 3:6] += np.diag(Qd[3:6])
-    # 4. measurement
-    a_norm = float(np.linalg.norm(a))
-    use_accel = a_norm > 1e-6
-    zs_parts, z_parts, r_parts = [], [], []
-    if use_accel:
-        zs_parts.append(quat.rotate_inverse(qs, GRAVITY_DIR_WORLD))
-        z_parts.append(a / a_norm)
-        r_parts.append(np.full(3, accel_variance(p, a, xm[0:3])))
+        q[:] = quat.identity()
+        tilt_std = UNKNOWN_TILT_STD
+    x[:] = 0.0
+    P[:] = 0.0
+    u = quat.rotate_inverse(q, GRAVITY_DIR_WORLD)            # world up in body axes
+    P[0:3, 0:3] = tilt_std ** 2 * (np.eye(3) - np.outer(u, u)) + 1e-12 * np.outer(u, u)
+    P[3:6, 3:6] = np.eye(3) * p.initial_gyro_bias_std ** 2
+    P[6:9, 6:9] = np.eye(3) * p.gyro_scale_std ** 2
+    P[9:12, 9:12] = np.eye(3) * p.velocity_std ** 2
+    P[12:15, 12:15] = np.eye(3) * p.initial_accel_bias_std ** 2
+    mem[:] = 0.0
+    mem[MEM_INIT] = 1.0
+    mem[MEM_ACCEL_FAST:MEM_ACCEL_FAST + 3] = a
+    mem[MEM_ACCEL_SLOW:MEM_ACCEL_SLOW + 3] = a
     if gyro_valid:
-        zs_parts.append((1.0 + xs[:, 6:9]) * xs[:, 0:3] + xs[:, 3:6])
-        z_parts.append(g)
-        r_parts.append(np.full(3, p.gyro_noise ** 2))
-    if not zs_parts:
-        qm = quat.normalize(qm)
-        return qm, xm, cap_heading(qm, 0.5 * (Pp + Pp.T), p.max_heading_std)
-    Zs = np.concatenate(zs_parts, axis=1)
-    z = np.concatenate(z_parts)
-    zm = Zs.mean(axis=0)
-    dZ = Zs - zm
-    Pzz = dZ.T @ dZ / (2 * n) + np.diag(np.concatenate(r_parts))
-    Pxz = Wp.T @ dZ / (2 * n)
+        mem[MEM_GYRO_SLOW:MEM_GYRO_SLOW + 3] = g
+        mem[MEM_RATE:MEM_RATE + 3] = g
+
+
+def detect_rest(mem, x, P, dt: float, a, g, p: FilterParams) -> bool:
+    """Update the rest detector with one sample (both sensors valid); True at rest."""
+    if p.rest_min_time <= 0.0:
+        mem[MEM_REST_TIME] = 0.0
+        return False
+    k_fast = 1.0 - math.exp(-dt / p.rest_detect_time)
+    k_slow = 1.0 - math.exp(-dt / p.rest_average_time)
+    rate = mem[MEM_RATE_FAST:MEM_RATE_FAST + 3]
+    acc = mem[MEM_ACCEL_FAST:MEM_ACCEL_FAST + 3]
+    gyro_slow = mem[MEM_GYRO_SLOW:MEM_GYRO_SLOW + 3]
+    acc_slow = mem[MEM_ACCEL_SLOW:MEM_ACCEL_SLOW + 3]
+    rate += k_fast * ((g - x[0:3]) - rate)
+    acc += k_fast * (a - acc)
+    bias_var = float(np.trace(P[3:6, 3:6]))
+    lim_rate = (p.rest_gyro_threshold ** 2 + 9.0 * p.gyro_noise_density ** 2
+                / (2.0 * p.rest_detect_time) + 9.0 * bias_var)
+    lim_acc = (p.rest_accel_threshold ** 2 + 9.0 * p.accel_noise_density ** 2
+               / (2.0 * p.rest_detect_time))
+    da = acc - acc_slow
+    if float(rate @ rate) < lim_rate and float(da @ da) < lim_acc:
+        gyro_slow += k_slow * (g - gyro_slow)
+        acc_slow += k_slow * (a - acc_slow)
+        mem[MEM_REST_TIME] += dt
+    else:
+        gyro_slow[:] = g
+        acc_slow[:] = acc
+        mem[MEM_REST_TIME] = 0.0
+    return bool(mem[MEM_REST_TIME] >= p.rest_min_time)
+
+
+def _skew(v):
+    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+
+
+def quaternion_mean(qs, start, iterations: int):
+    """Kraft's gradient-descent mean of unit quaternions ``qs`` (N, 4) from ``start``."""
+    qm = start
+    for _ in range(iterations):
+        em = quat.to_rotvec(quat.multiply(quat.conjugate(qm), qs)).mean(axis=0)
+        qm = quat.normalize(quat.multiply(qm, quat.from_rotvec(em)))
+        if float(em @ em) < 1e-18:
+            break
+    return qm
+
+
+def process_noise_per_second(p: FilterParams, gyro_valid: bool = True) -> np.ndarray:
+    """Diagonal of the process noise added per second of prediction (variance / s)."""
+    att = p.gyro_noise_density ** 2 + (0.0 if gyro_valid else p.missing_gyro_noise ** 2)
+    return np.concatenate([np.full(3, att), np.full(3, p.gyro_bias_walk ** 2),
+                           np.full(3, p.gyro_scale_walk ** 2),
+                           np.full(3, p.accel_noise_density ** 2),
+                           np.full(3, p.accel_bias_walk ** 2)])
+
+
+def _linear_update(dx, P, i0: int, innovation, r: float) -> None:
+    """Kalman update with ``z = state[i0:i0+3] + n``, ``n ~ N(0, r I)`` (in place);
+    ``innovation`` is ``z`` minus the prediction before ``dx``."""
+    S = P[i0:i0 + 3, i0:i0 + 3] + r * np.eye(3)
+    K = np.linalg.solve(S, P[i0:i0 + 3, :]).T
+    dx += K @ (innovation - dx[i0:i0 + 3])
+    P -= K @ P[i0:i0 + 3, :]
+    P[:] = 0.5 * (P + P.T)
+
+
+def _gravity_update(qm, xm, dx, P, dt, a, rate, p: FilterParams) -> None:
+    """Unscented update with the direction of ``a − c`` against ``Rᵀ ẑ`` (in place)."""
+    sub = np.r_[0:3, _I_C:_I_C + 3]
+    Pss = P[np.ix_(sub, sub)]
+    ns = sub.size
+    L = math.sqrt(ns) * np.linalg.cholesky(Pss)
+    sig = np.concatenate([L.T, -L.T])                               # (2 ns, ns) offsets
+    qs = quat.multiply(qm, quat.from_rotvec(dx[0:3] + sig[:, 0:3]))
+    Z = quat.rotate_inverse(qs, GRAVITY_DIR_WORLD)
+    zm = Z.mean(axis=0)
+    f = a - (xm[9:12] + dx[_I_C:_I_C + 3])
+    fn = float(np.linalg.norm(f))
+    dev = (fn / p.gravity - 1.0) / p.accel_norm_tolerance
+    rr = float(np.linalg.norm(rate)) / p.accel_rate_tolerance
+    r = p.gravity_direction_noise ** 2 / dt * (1.0 + dev * dev + rr * rr)
+    dZ = Z - zm
+    Pzz = dZ.T @ dZ / (2 * ns) + r * np.eye(3)
+    Psz = sig.T @ dZ / (2 * ns)
+    Pxz = P[:, sub] @ np.linalg.solve(Pss, Psz)
     K = np.linalg.solve(Pzz, Pxz.T).T
-    dx = K @ (z - zm)
-    q_new = quat.normalize(quat.multiply(qm, quat.from_rotvec(dx[:3])))
-    x_new = xm + dx[3:]
-    P_new = Pp - K @ Pzz @ K.T
-    return q_new, x_new, cap_heading(q_new, 0.5 * (P_new + P_new.T), p.max_heading_std)
+    dx += K @ (f / fn - zm)
+    P -= K @ Pzz @ K.T
+    P[:] = 0.5 * (P + P.T)
 
 
-def cap_heading(q: np.ndarray, P: np.ndarray, max_std: float) -> np.ndarray:
-    """Limit the attitude variance about the world vertical to ``max_std²``.
+def step(q, x, P, mem, dt: float, a, g, gyro_valid: bool, accel_valid: bool,
+         p: FilterParams) -> None:
+    """One predict + update in place. ``q`` (4,), ``x`` (12,), ``P`` (15, 15), ``mem``
+    (:data:`MEM_SIZE`,). Raises ``numpy.linalg.LinAlgError`` when a covariance is not
+    positive definite."""
+    n = N_STATE
+    rest = (detect_rest(mem, x, P, dt, a, g, p) if (gyro_valid and accel_valid)
+            else False)
+    if not (gyro_valid and accel_valid):
+        mem[MEM_REST_TIME] = 0.0
+    mem[MEM_REST] = 1.0 if rest else 0.0
+    b, s, v, c = x[0:3], x[3:6], x[6:9], x[9:12]
 
-    Heading is unobservable from gravity; left alone its variance grows without bound (a
-    frozen gyro makes it tens of degrees in a second), the sigma points then spread over
-    half a turn and the accelerometer update, no longer linear over that spread, turns
-    gravity innovations into heading errors. Scaling the covariance along the vertical
-    (axis ``u`` in body coordinates) keeps every correlation consistent.
+    # nominal rate and the coning term from the previous increment
+    if gyro_valid:
+        w = (1.0 - s) * (g - b)
+        mem[MEM_RATE:MEM_RATE + 3] = w
+    else:
+        mem[MEM_RATE:MEM_RATE + 3] *= math.exp(-dt / p.missing_gyro_decay_time)
+        w = mem[MEM_RATE:MEM_RATE + 3].copy()
+    coning = np.zeros(3)
+    if gyro_valid and mem[MEM_CONING] > 0.0:
+        coning = np.cross(mem[MEM_INCREMENT:MEM_INCREMENT + 3], w * dt) / 12.0
+    if gyro_valid:
+        mem[MEM_INCREMENT:MEM_INCREMENT + 3] = w * dt
+        mem[MEM_CONING] = 1.0
+    else:
+        mem[MEM_CONING] = 0.0
+
+    # ---- prediction: unscented transform on u = [δθ, δb, δs]
+    Puu = P[0:_NU, 0:_NU]
+    L = np.linalg.cholesky(Puu)
+    S = math.sqrt(_NU) * L
+    sig = np.concatenate([S.T, -S.T])                           # (18, 9) offsets
+    qi = quat.multiply(q, quat.from_rotvec(sig[:, 0:3]))
+    if gyro_valid:
+        wi = (1.0 - s - sig[:, 6:9]) * (g - b - sig[:, 3:6])
+    else:
+        wi = np.broadcast_to(w, (2 * _NU, 3))
+    rot = wi * dt + coning
+    q_end = quat.multiply(qi, quat.from_rotvec(rot))
+    tau = p.accel_timing
+    if accel_valid:
+        q_acc = quat.multiply(qi, quat.from_rotvec(tau * rot))
+        f = a - c
+        # An averaged reading of a force constant in the world is mean(Rᵀ) F: undo the
+        # second-order part (exact for tau = 0.5, tapered to 0 for a point sample).
+        k = (dt * dt / 24.0) * max(0.0, 1.0 - 2.0 * abs(tau - 0.5))
+        f_i = f - k * np.cross(wi, np.cross(wi, f))
+        dv_i = dt * quat.rotate(q_acc, f_i)
+        dv_i[:, 2] -= dt * p.gravity
+    else:
+        dv_i = np.zeros((2 * _NU, 3))
+    qm = quaternion_mean(q_end, quat.multiply(q, quat.from_rotvec(w * dt + coning)),
+                         p.mean_iterations)
+    e_i = quat.to_rotvec(quat.multiply(quat.conjugate(qm), q_end))
+    dv_m = dv_i.mean(axis=0)
+    Y = np.concatenate([e_i, dv_i - dv_m], axis=1)             # (18, 6): θ' and Δv
+    Cyy = Y.T @ Y / (2 * _NU)
+    Cyu = Y.T @ sig / (2 * _NU)
+    A = np.linalg.solve(Puu, Cyu.T).T                           # statistical linearisation
+    leak = math.exp(-dt / p.velocity_decay_time)
+    M = np.eye(n)
+    M[_I_V:_I_V + 3, _I_V:_I_V + 3] *= leak
+    M[0:3, :] = 0.0
+    M[0:3, 0:_NU] = A[0:3]
+    M[_I_V:_I_V + 3, 0:_NU] = A[3:6]
+    if accel_valid:
+        M[_I_V:_I_V + 3, _I_C:_I_C + 3] = -dt * quat.to_matrix(
+            quat.multiply(q, quat.from_rotvec(tau * (w * dt + coning))))
+    Pn = M @ P @ M.T
+    idx = np.r_[0:3, _I_V:_I_V + 3]
+    Pn[np.ix_(idx, idx)] += Cyy - A @ Cyu.T                     # what M cannot carry
+    Qd = process_noise_per_second(p, gyro_valid) * dt
+    if not accel_valid:
+        Qd[_I_V:_I_V + 3] = 2.0 * p.velocity_std ** 2 / p.velocity_time * dt
+    Pn[np.diag_indices(n)] += Qd
+    P[:] = 0.5 * (Pn + Pn.T)
+    xm = x.copy()
+    xm[6:9] = leak * v + dv_m
+
+    # ---- updates
+    dx = np.zeros(n)
+    if accel_valid:
+        if rest:
+            var = p.rest_velocity_std ** 2
+        else:
+            var = p.velocity_std ** 2 + float(w @ w) * p.lever_arm ** 2
+        _linear_update(dx, P, _I_V, -xm[6:9], 2.0 * var * p.velocity_time / dt)
+    if rest:
+        r = (p.gyro_noise_density ** 2 + 2.0 * p.rest_rate_noise ** 2 * p.rest_average_time) / dt
+        _linear_update(dx, P, 3, mem[MEM_GYRO_SLOW:MEM_GYRO_SLOW + 3] - xm[0:3], r)
+    if accel_valid and p.gravity_direction_noise > 0.0:
+        _gravity_update(qm, xm, dx, P, dt, a, w, p)
+
+    # ---- inject
+    q[:] = quat.normalize(quat.multiply(qm, quat.from_rotvec(dx[0:3])))
+    x[:] = xm + dx[3:]
+    np.clip(x[3:6], -p.max_gyro_scale_error, p.max_gyro_scale_error, out=x[3:6])
+    np.clip(x[9:12], -p.max_accel_bias, p.max_accel_bias, out=x[9:12])
+    mem[MEM_HEADING_EXTRA] += cap_heading(q, P, p.max_heading_std)
+
+
+def cap_heading(q, P, max_std: float) -> float:
+    """Limit the attitude variance about the world vertical to ``max_std²`` (in place);
+    returns the variance removed.
+
+    Heading is unobservable from gravity; left alone its variance grows without bound,
+    the sigma points spread over half a turn and the transform loses its meaning. Scaling
+    the covariance along the vertical (axis ``u`` in body coordinates) keeps every
+    correlation consistent; the removed variance is added back to the published
+    covariance (:func:`orientation_covariance`).
     """
     u = quat.rotate_inverse(q, GRAVITY_DIR_WORLD)
-    var = float(u @ P[:3, :3] @ u)
+    var = float(u @ P[0:3, 0:3] @ u)
     if var <= max_std * max_std:
-        return P
-    f = max_std / np.sqrt(var)
+        return 0.0
+    f = max_std / math.sqrt(var)
     T = np.eye(P.shape[0])
-    T[:3, :3] += (f - 1.0) * np.outer(u, u)
-    return T @ P @ T.T
+    T[0:3, 0:3] += (f - 1.0) * np.outer(u, u)
+    P[:] = T @ P @ T.T
+    return var - max_std * max_std
+
+
+def orientation_covariance(q, P, heading_extra: float) -> np.ndarray:
+    """3×3 covariance (rad²) of the orientation error as a rotation vector about the fixed
+    world axes (``q_true ≈ exp(e) ⊗ q``), as ``sensor_msgs/Imu`` carries it: the filter's
+    attitude block rotated into the world plus the heading variance the cap removed."""
+    R = quat.to_matrix(q)
+    C = R @ P[0:3, 0:3] @ R.T
+    C[2, 2] += heading_extra
+    return C

@@ -18,7 +18,7 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from ..core.errors import UkfOrientationError
 
 __all__ = ["declare", "run_node", "NodeError", "parameter_error_text", "qos_profile",
-           "PUBLISHER_DEPTH"]
+           "PUBLISHER_DEPTH", "warn_unknown_parameters"]
 
 
 class NodeError(UkfOrientationError):
@@ -40,6 +40,19 @@ def declare(node: Node, name: str, default, description: str, *, lo=None, hi=Non
             d.floating_point_range = [FloatingPointRange(from_value=float(lo),
                                                          to_value=float(hi), step=0.0)]
     return node.declare_parameter(name, default, d).value
+
+
+def warn_unknown_parameters(node: Node) -> list[str]:
+    """Log one WARNING naming the parameters given to ``node`` (``-p``, a parameters file)
+    that it never declared — rclpy ignores them silently, so a misspelt or renamed one
+    would otherwise just not take effect. Returns their names."""
+    given = getattr(node, "_parameter_overrides", {}) or {}
+    unknown = sorted(n for n in given if n != "use_sim_time" and not node.has_parameter(n))
+    if unknown:
+        node.get_logger().warning(
+            f"ignoring parameter(s) this node does not have: {', '.join(unknown)} "
+            f"(`ros2 param list` shows its parameters)")
+    return unknown
 
 
 #: KEEP_LAST depth of every publisher of these nodes.

@@ -4,8 +4,10 @@ Subscribes ``imu/data_raw``; for every accepted input publishes ``orientation``
 (``geometry_msgs/QuaternionStamped``, body→world in ``world_frame``) and ``imu/data`` (the
 input with ``orientation`` and its 3×3 covariance filled in), both stamped with the input's
 stamp. dt comes from the stamps only, never from a clock. A gyro whose
-``angular_velocity_covariance[0]`` is -1 is treated as missing (see
-:mod:`ukf_orientation.conversions.imu`). Topics, QoS and parameters: the README (section "ROS 2 nodes").
+``angular_velocity_covariance[0]`` is -1 (an accelerometer whose
+``linear_acceleration_covariance[0]`` is -1) is treated as missing in that message (see
+:mod:`ukf_orientation.conversions.imu`). The defaults are the generic ones; a sensor
+profile is a parameters file (``--ros-args --params-file config/ese650.yaml``). Topics, QoS and parameters: the README (section "ROS 2 nodes").
 """
 from __future__ import annotations
 
@@ -20,7 +22,7 @@ from ..conversions.imu import NO_DATA, quaternion_to_msg, set_orientation
 from ..conversions.stamp import stamp_to_seconds
 from ..core.ukf import OrientationUKF, StepResult
 from ..core.ukf_params import PARAMETER_SPECS, FilterParamError, FilterParams
-from ._common import PUBLISHER_DEPTH, declare, qos_profile, run_node
+from ._common import PUBLISHER_DEPTH, declare, qos_profile, run_node, warn_unknown_parameters
 
 __all__ = ["UkfNode", "main", "NODE_PARAMETERS"]
 
@@ -81,6 +83,7 @@ class UkfNode(rclpy.node.Node):
         self._pub_orientation = self.create_publisher(QuaternionStamped, "orientation", pub_qos)
         self._pub_imu = self.create_publisher(Imu, "imu/data", pub_qos)
         self._sub = self.create_subscription(Imu, "imu/data_raw", self._on_imu, sub_qos)
+        warn_unknown_parameters(self)
         self.add_on_set_parameters_callback(self._validate_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
         self.get_logger().info(
@@ -95,6 +98,7 @@ class UkfNode(rclpy.node.Node):
         a = msg.linear_acceleration
         g = msg.angular_velocity
         gyro_valid = msg.angular_velocity_covariance[0] != NO_DATA
+        accel_valid = msg.linear_acceleration_covariance[0] != NO_DATA
         ukf = self.ukf
         last = ukf.stamp
         if last is not None and t < last - self._reset_jump:
@@ -104,7 +108,7 @@ class UkfNode(rclpy.node.Node):
               and t <= last):
             self._time_jump_reset(f"{self._rejected_in_a_row} samples in a row did not advance "
                                   f"past {last:.6f} (reset_after_rejected)")
-        result = ukf.update(t, (a.x, a.y, a.z), (g.x, g.y, g.z), gyro_valid)
+        result = ukf.update(t, (a.x, a.y, a.z), (g.x, g.y, g.z), gyro_valid, accel_valid)
         if result in _REJECTED:
             if result is StepResult.REJECTED_DT:
                 self._rejected_in_a_row += 1

@@ -4,7 +4,9 @@
         rate:=1.0 out:=/tmp/ukf_run
 
 Starts the three console scripts as separate processes (like ``run --processes``); the
-ukf node reads ``config/ukf.yaml``; the stitcher (``stitcher:=false`` to leave it out) writes
+player and the ukf node read the sensor profile ``profile_file`` (default
+``config/ese650.yaml``: the data root holds ESE650 recordings; ``config/ukf.yaml`` holds
+the generic defaults); the stitcher (``stitcher:=false`` to leave it out) writes
 ``<out>/panorama.png`` when it shuts down. Everything stops when the player has replayed the
 set. Unlike ``run``, nothing records ``orientation`` to CSV here: record the topic with
 ``ros2 bag record /orientation`` or use ``ukf-orientation run``. Numbers must be written as
@@ -30,9 +32,10 @@ def generate_launch_description():
     out = LaunchConfiguration('out')
     use_sim_time = LaunchConfiguration('use_sim_time')
 
+    profile_file = LaunchConfiguration('profile_file')
     player = Node(
         package='ukf_orientation', executable='player', name='player', output='screen',
-        parameters=[{
+        parameters=[profile_file, {
             'data_root': data_root,
             'set': set_number,
             'rate': rate,
@@ -40,8 +43,7 @@ def generate_launch_description():
         }])
     ukf = Node(
         package='ukf_orientation', executable='ukf', name='ukf', output='screen',
-        parameters=[os.path.join(share, 'config', 'ukf.yaml'),
-                    {'use_sim_time': use_sim_time}])
+        parameters=[profile_file, {'use_sim_time': use_sim_time}])
     stitcher = Node(
         package='ukf_orientation', executable='stitcher', name='stitcher', output='screen',
         condition=IfCondition(LaunchConfiguration('stitcher')),
@@ -51,6 +53,10 @@ def generate_launch_description():
     return LaunchDescription([
         DeclareLaunchArgument('data_root', description='ESE 650 data root (imu/, vicon/, cam/)'),
         DeclareLaunchArgument('set', default_value='1', description='set number'),
+        DeclareLaunchArgument('profile_file',
+                              default_value=os.path.join(share, 'config', 'ese650.yaml'),
+                              description='sensor profile (ROS 2 parameters file) for the '
+                                          'player and the ukf node'),
         DeclareLaunchArgument('rate', default_value='1.0',
                               description='replay speed (1.0 real time, 0.0 as fast as possible)'),
         DeclareLaunchArgument('out', default_value='.', description='folder for panorama.png'),

@@ -87,3 +87,13 @@ def ros(ros_context):
     r = RosTest(ros_context)
     yield r
     r.close()
+
+
+def profile_overrides(name: str = "ese650", node: str = "ukf"):
+    """The ``node`` section of sensor profile ``name`` as rclpy parameter overrides (what
+    ``--params-file config/<name>.yaml`` gives the node)."""
+    from rclpy.parameter import Parameter
+
+    from ukf_orientation.core.profiles import load_profile
+
+    return [Parameter(k, value=v) for k, v in load_profile(name, node).items()]

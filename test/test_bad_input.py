@@ -303,7 +303,7 @@ def _node_main(name):
     ("ukf", ["max_dt:=100.0"], "max_dt"),
     ("ukf", ["mean_iterations:=0"], "mean_iterations"),
     ("ukf", ["gravity:=1.0"], "gravity"),
-    ("ukf", ["accel_noise:=fast"], "accel_noise"),
+    ("ukf", ["velocity_std:=fast"], "velocity_std"),
     ("ukf", ["qos_depth:=-1"], "qos_depth"),
     ("ukf", ["reset_on_time_jump:=-1.0"], "reset_on_time_jump"),
     ("ukf", ["warn_period:=1"], "warn_period"),

@@ -21,6 +21,7 @@ from ros_helpers import ros, stamp_s  # noqa: F401 (fixture)
 from ukf_orientation.bags import BagError, BagWriter, jazzy_typestore, offered_qos, open_bag
 from ukf_orientation.cli import main as cli_main
 from ukf_orientation.conversions.imu import quaternion_from_msg
+from ukf_orientation.conversions.replay import ACCEL_VAR, GYRO_VAR
 from ukf_orientation.core.replay import load_replay
 from ukf_orientation.nodes._common import qos_profile
 from ukf_orientation.nodes.player_node import PlayerNode
@@ -115,9 +116,9 @@ def test_convert_decodes_with_mcap_ros2_to_the_players_values(slice_bag):
         assert m.header.frame_id == "imu_link" and m.orientation_covariance[0] == -1.0
         if m.angular_velocity_covariance[0] != -1.0:
             np.testing.assert_array_equal(m.angular_velocity_covariance,
-                                          np.diag([0.005 ** 2] * 3).ravel())
+                                          np.diag([GYRO_VAR] * 3).ravel())
         np.testing.assert_array_equal(m.linear_acceleration_covariance,
-                                      np.diag([0.1 ** 2] * 3).ravel())
+                                      np.diag([ACCEL_VAR] * 3).ravel())
     gt = got["/ground_truth/orientation"]
     np.testing.assert_array_equal([[m.quaternion.w, m.quaternion.x, m.quaternion.y,
                                     m.quaternion.z] for _, m in gt], r.gt[1])
@@ -214,7 +215,7 @@ def _ros2_bag_record_like(tmp_path: Path, storage: str, r) -> Path:
     Quaternion = ts.types["geometry_msgs/msg/Quaternion"]
     path = tmp_path / f"ros2bag_{storage}"
     plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
-    cov = np.diag([0.005 ** 2] * 3).ravel()
+    cov = np.diag([GYRO_VAR] * 3).ravel()
     with Writer(path, version=9, storage_plugin=plugin) as w:
         conn = w.add_connection("/imu/data_raw", "sensor_msgs/msg/Imu", typestore=ts,
                                 offered_qos_profiles=[offered_qos(depth=10)])
@@ -228,7 +229,7 @@ def _ros2_bag_record_like(tmp_path: Path, storage: str, r) -> Path:
                       angular_velocity=Vector3(*map(float, r.gyro[j])),
                       angular_velocity_covariance=gcov,
                       linear_acceleration=Vector3(*map(float, r.accel[j])),
-                      linear_acceleration_covariance=np.diag([0.1 ** 2] * 3).ravel())
+                      linear_acceleration_covariance=np.diag([ACCEL_VAR] * 3).ravel())
             w.write(conn, ns + 1000, ts.serialize_cdr(msg, "sensor_msgs/msg/Imu"))
     return path
 

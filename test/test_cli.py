@@ -87,7 +87,7 @@ def test_estimate_writes_csv(capsys, short_imu, tmp_path):
 def test_estimate_with_calibration_and_params(capsys, short_imu, factory_yaml, tmp_path):
     imu_path, _ = short_imu
     params = tmp_path / "filter.yaml"
-    params.write_text("accel_noise: 0.1\nmean_iterations: 3\n")
+    params.write_text("velocity_std: 0.2\nmean_iterations: 3\n")
     outs = {}
     for mode in ("gyro", "none"):
         out_csv = tmp_path / f"est_{mode}.csv"
@@ -223,14 +223,14 @@ def test_error_unknown_set(capsys, data_root, sets, fragment):
 
 
 @pytest.mark.parametrize("text,fragment", [
-    ("accel_noise: 100\n", "accel_noise"),
+    ("velocity_std: 1000\n", "velocity_std"),
     ("gravity: 3\n", "gravity"),
     ("max_dt: -1\n", "max_dt"),
-    ("accel_noise: fast\n", "accel_noise"),
+    ("velocity_std: fast\n", "velocity_std"),
     ("mean_iterations: 2.5\n", "mean_iterations"),
     ("unknown_knob: 1\n", "unknown_knob"),
     ("- 1\n", "mapping"),
-    ("accel_noise: [1\n", "not valid YAML"),
+    ("velocity_std: [1\n", "not valid YAML"),
 ])
 def test_error_bad_params(capsys, short_imu, tmp_path, text, fragment):
     params = tmp_path / "params.yaml"

@@ -2,18 +2,54 @@
 import ast
 from pathlib import Path
 
+import pytest
+
 from ukf_orientation.core.ukf_params import PARAMETER_SPECS, markdown_table
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def test_readme_parameter_table_matches_code():
-    text = (ROOT / "README.md").read_text()
+def test_filter_parameter_table_matches_code():
+    text = (ROOT / "docs" / "filter.md").read_text()
     a, b = "<!-- BEGIN PARAMETER TABLE -->", "<!-- END PARAMETER TABLE -->"
     table = text[text.index(a) + len(a):text.index(b)].strip()
-    assert table == markdown_table(), "regenerate the README table from markdown_table()"
+    assert table == markdown_table(), "regenerate the docs/filter.md table: markdown_table()"
     for name in PARAMETER_SPECS:
         assert f"`{name}`" in table
+
+
+def test_kernel_reads_every_filter_parameter_by_name():
+    """The packed vector's layout names FilterParams fields (and the derived values), and
+    every named index constant of the kernel points at its own name."""
+    pytest.importorskip("numba")
+    from ukf_orientation.core import ukf_kernel as k
+    from ukf_orientation.core.ukf_params import FilterParams
+
+    derived = set(k._DERIVED)
+    assert set(k.PARAM_LAYOUT) - derived == set(PARAMETER_SPECS)
+    assert len(k.PARAM_LAYOUT) == len(set(k.PARAM_LAYOUT))
+    p = FilterParams()
+    vec = k.pack_params(p)
+    for name, index in vars(k).items():
+        if name.startswith("P_") and isinstance(index, int):
+            field = k.PARAM_LAYOUT[index]
+            if field not in derived:
+                assert vec[index] == float(getattr(p, field)), (name, field)
+
+
+def test_launch_file_gives_the_profile_to_player_and_ukf():
+    """`launch` is not installed here: what can be checked without it."""
+    src = (ROOT / "launch" / "pipeline.launch.py").read_text()
+    tree = ast.parse(src)
+    assert "'ese650.yaml'" in src and "profile_file" in src
+    calls = [n for n in ast.walk(tree) if isinstance(n, ast.Call)
+             and getattr(n.func, "id", "") == "Node"]
+    execs = {}
+    for c in calls:
+        kw = {k.arg: k.value for k in c.keywords}
+        execs[ast.literal_eval(kw["executable"])] = ast.unparse(kw["parameters"])
+    assert "profile_file" in execs["player"] and "profile_file" in execs["ukf"]
+    assert (ROOT / "config" / "ese650.yaml").is_file()
 
 
 def test_readme_starts_with_the_two_commands():

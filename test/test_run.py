@@ -11,12 +11,13 @@ import pytest
 from geometry_msgs.msg import QuaternionStamped
 from rclpy.parameter import Parameter
 
-from ros_helpers import ros, run_parser, stamp_s  # noqa: F401 (fixture)
+from ros_helpers import profile_overrides, ros, run_parser, stamp_s  # noqa: F401 (fixture)
 
 from ukf_orientation.cli import main as cli_main
 from ukf_orientation.conversions.imu import quaternion_from_msg
 from ukf_orientation.core.calibration import Calibration
 from ukf_orientation.core.datasets import get_set
+from ukf_orientation.core.profiles import profile_params
 from ukf_orientation.core.ukf import estimate
 from ukf_orientation.nodes._common import qos_profile
 from ukf_orientation.nodes.player_node import PlayerNode
@@ -33,7 +34,7 @@ def core_estimate(data_root):
     imu = get_set(data_root, 1).imu()
     cal = Calibration.from_rest(imu.counts, imu.ts)
     a, g, frozen = cal.apply(imu.counts)
-    return imu.ts, estimate(imu.ts, a, g, ~frozen)
+    return imu.ts, estimate(imu.ts, a, g, ~frozen, profile_params("ese650"))
 
 
 def test_node_stream_equals_core_estimate_and_loses_nothing(ros, data_root, core_estimate):
@@ -41,7 +42,7 @@ def test_node_stream_equals_core_estimate_and_loses_nothing(ros, data_root, core
     got: list[QuaternionStamped] = []
     sink = ros.node("test_sink")
     sub = sink.create_subscription(QuaternionStamped, "orientation", got.append, qos_profile(0))
-    ukf = ros.add(UkfNode)
+    ukf = ros.add(UkfNode, parameter_overrides=profile_overrides())   # what `run` gives it
     assert ros.spin_until(lambda: sub.get_publisher_count() > 0)
     player = ros.add(PlayerNode, parameter_overrides=[
         Parameter("data_root", value=str(data_root)), Parameter("set", value=1),
@@ -93,11 +94,20 @@ def test_run_command_in_one_process(data_root, core_estimate, tmp_path, monkeypa
                                    repo_root):
     monkeypatch.setenv("ROS_DOMAIN_ID", PRIVATE_DOMAIN)
     args = run_parser().parse_args(["run", str(data_root), "--set", "1", "--out",
-                                    str(tmp_path / "out"), "--max-samples", "1500",
-                                    "--params-file", str(repo_root / "config" / "ukf.yaml")])
-    assert args.func(args) == 0
+                                    str(tmp_path / "out"), "--max-samples", "1500"])
+    assert args.func(args) == 0                      # the ESE650 profile, as `estimate`
     _check_csv(tmp_path / "out" / "orientation.csv", core_estimate, 1500)
     assert "wrote 1500 orientations" in capsys.readouterr().out
+    # A parameters file given after the profile wins: config/ukf.yaml holds every generic
+    # default, so the result is the generic filter's.
+    args = run_parser().parse_args(["run", str(data_root), "--set", "1", "--out",
+                                    str(tmp_path / "out2"), "--max-samples", "1500",
+                                    "--params-file", str(repo_root / "config" / "ukf.yaml")])
+    assert args.func(args) == 0
+    imu = get_set(data_root, 1).imu()
+    a, g, frozen = Calibration.from_rest(imu.counts, imu.ts).apply(imu.counts)
+    _check_csv(tmp_path / "out2" / "orientation.csv", (imu.ts, estimate(imu.ts, a, g, ~frozen)),
+               1500)
 
 
 def test_run_command_errors_are_one_line(data_root, tmp_path, capsys):

@@ -220,9 +220,11 @@ def test_sim_root_files_load(sim_root):
 
 
 def score(s):
-    cal = Calibration.from_rest(s.counts, s.imu_ts)          # what `evaluate` does
-    accel, gyro, frozen = cal.apply(s.counts)
-    q = estimate(s.imu_ts, accel, gyro, ~frozen)
+    from ukf_orientation.core.profiles import profile_params
+
+    cal = Calibration.from_rest(s.counts, s.imu_ts)          # what `evaluate` does,
+    accel, gyro, frozen = cal.apply(s.counts)                # with the ESE650 profile
+    q = estimate(s.imu_ts, accel, gyro, ~frozen, profile_params("ese650"))
     return evaluate(s.imu_ts, q, s.vicon_ts, quat.from_matrix(s.vicon_rots))[0]
 
 

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import math
-from dataclasses import fields
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -64,24 +63,35 @@ def add_filter_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-rest-bias", dest="rest_bias", action="store_const", const="none",
                    help="same as --rest-bias none")
     p.add_argument(
+        "--profile", metavar="NAME|FILE", default=None,
+        help="sensor profile (a ROS 2 parameters file, config/NAME.yaml) whose 'ukf' "
+             "section sets the filter parameters. Default: 'ese650' for .mat recordings, "
+             "the generic defaults for bags; 'none' for the generic defaults always.")
+    p.add_argument(
         "--params", metavar="FILE", type=Path,
         help="YAML mapping of filter parameters (FilterParams field names) overriding the "
-             "defaults, e.g. 'accel_noise: 0.08'")
+             "profile, e.g. 'velocity_std: 0.2'")
 
 
 # ---- filter parameters ---------------------------------------------------------------
-def load_params(path: Path | None) -> "FilterParams":
-    """:class:`FilterParams` with the overrides of a YAML mapping (defaults without one).
+def load_params(path: Path | None, profile: str | None = None) -> "FilterParams":
+    """:class:`FilterParams`: the generic defaults, then the ``ukf`` section of
+    ``profile`` (a name or a file; None: none), then the overrides of the YAML mapping at
+    ``path``.
 
     Raises :class:`FilterParamError` (naming the file) for a missing or unreadable file,
-    a non-mapping, unknown keys and out-of-range or non-numeric values.
+    a non-mapping, unknown keys and out-of-range or non-numeric values, and
+    :class:`~ukf_orientation.core.profiles.ProfileError` for a bad profile.
     """
     import yaml
+    from dataclasses import replace
 
-    from ..core.ukf_params import PARAMETER_SPECS, FilterParamError, FilterParams
+    from ..core.profiles import profile_params
+    from ..core.ukf_params import PARAMETER_SPECS, FilterParamError
 
+    base = profile_params(profile)
     if path is None:
-        return FilterParams()
+        return base
     path = Path(path)
     if not path.is_file():
         raise FilterParamError(f"{path}: no such filter parameter file")
@@ -91,12 +101,12 @@ def load_params(path: Path | None) -> "FilterParams":
         raise FilterParamError(
             f"{path}: not valid YAML ({str(exc).splitlines()[0]})") from None
     if data is None:
-        return FilterParams()
+        return base
     if not isinstance(data, dict):
         raise FilterParamError(
             f"{path}: expected a mapping of filter parameters (name: value), "
             f"got {type(data).__name__}")
-    known = [f.name for f in fields(FilterParams)]
+    known = list(PARAMETER_SPECS)
     unknown = sorted(str(k) for k in data if k not in known)
     if unknown:
         raise FilterParamError(
@@ -110,7 +120,7 @@ def load_params(path: Path | None) -> "FilterParams":
                 f"{path}: filter parameter '{name}' must be an integer in [{lo:g}, {hi:g}], "
                 f"got {v!r}")
     try:
-        return FilterParams(**data)
+        return replace(base, **data)
     except FilterParamError as exc:
         raise FilterParamError(f"{path}: {exc}") from None
 
@@ -139,6 +149,17 @@ def calibration_for(imu: "ImuRecording", cal: "Calibration | None",
     return factory_then_rest(cal, imu.counts, imu.ts, accel=(rest_bias == "all"))
 
 
+def profile_for(args: argparse.Namespace, mat: bool) -> str | None:
+    """The profile a command uses: ``--profile`` if given, else the ESE650 profile for
+    ``.mat`` recordings (``mat``) and none for bags."""
+    from ..core.profiles import MAT_PROFILE
+
+    chosen = getattr(args, "profile", None)
+    if chosen is not None:
+        return chosen
+    return MAT_PROFILE if mat else None
+
+
 def run_filter(imu: "ImuRecording", cal: "Calibration",
                params: "FilterParams", *, return_counters: bool = False):
     """``(N, 4)`` body→world quaternions (w, x, y, z), one per IMU sample (with
@@ -162,6 +183,8 @@ def filter_notes(counters, params: "FilterParams") -> str:
                      f"rejected")
     if counters.resets:
         parts.append(f"{counters.resets} health reset(s)")
+    if getattr(counters, "accel_missing", 0):
+        parts.append(f"accelerometer marked missing in {counters.accel_missing} sample(s)")
     return ("; filter: " + ", ".join(parts)) if parts else ""
 
 

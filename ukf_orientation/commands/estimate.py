@@ -1,8 +1,13 @@
-"""``ukf-orientation estimate IMU.mat -o est.csv``: run the filter over one recording.
+"""``ukf-orientation estimate INPUT -o est.csv``: run the filter over one recording.
 
-Writes a CSV with the header ``stamp,qx,qy,qz,qw``: one row per IMU sample, ``stamp`` the
-recording's own seconds (``%.6f``), the body→world orientation in ROS order x, y, z, w
-(``%.9f``).
+``INPUT`` is an ESE650 ``imuRawN.mat`` (raw counts, calibrated here; the ``ese650``
+profile by default) or a rosbag2 bag (mcap or sqlite3) holding ``sensor_msgs/msg/Imu``
+(SI units as REP 145 says, stamps from the message headers, the ``-1`` covariance markers
+honoured; the generic defaults unless ``--profile`` names one).
+
+Writes a CSV with the header ``stamp,qx,qy,qz,qw``: one row per IMU sample (message),
+``stamp`` the recording's own seconds (``%.6f``), the body→world orientation in ROS order
+x, y, z, w (``%.9f``).
 """
 from __future__ import annotations
 
@@ -10,8 +15,8 @@ import argparse
 from pathlib import Path
 
 from ._common import (
-    add_filter_args, calibration_for, check_output, filter_notes, load_calibration, load_params,
-    run_filter,
+    CommandError, add_filter_args, calibration_for, check_output, filter_notes,
+    load_calibration, load_params, profile_for, run_filter,
 )
 
 CSV_HEADER = "stamp,qx,qy,qz,qw"
@@ -19,10 +24,15 @@ CSV_HEADER = "stamp,qx,qy,qz,qw"
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
     p = subparsers.add_parser(
-        "estimate", help="estimate the orientation of one IMU recording",
-        description="Run the orientation UKF over an imuRawN.mat recording and write the "
-                    "orientations as CSV (stamp,qx,qy,qz,qw; body->world, ROS order).")
-    p.add_argument("imu", metavar="IMU.mat", type=Path, help="raw IMU recording (imuRawN.mat)")
+        "estimate", help="estimate the orientation of one IMU recording or bag",
+        description="Run the orientation UKF over an imuRawN.mat recording or a rosbag2 bag "
+                    "of sensor_msgs/Imu and write the orientations as CSV "
+                    "(stamp,qx,qy,qz,qw; body->world, ROS order).")
+    p.add_argument("input", metavar="IMU.mat|BAG", type=Path,
+                   help="raw IMU recording (imuRawN.mat) or a rosbag2 bag (folder)")
+    p.add_argument("--topic", metavar="TOPIC",
+                   help="with a bag: the sensor_msgs/msg/Imu topic (default: the bag's only "
+                        "or first Imu topic)")
     add_filter_args(p)
     p.add_argument("-o", "--output", metavar="est.csv", type=Path, required=True,
                    help="CSV file to write")
@@ -41,16 +51,50 @@ def write_csv(path: Path, ts, q_wxyz) -> None:
                    header=CSV_HEADER, comments="")
 
 
+def is_bag(path: Path) -> bool:
+    """A rosbag2 bag is a folder (with metadata.yaml); a recording is a file."""
+    return Path(path).is_dir()
+
+
+def estimate_bag(bag: Path, args: argparse.Namespace):
+    """``(stream, orientations, counters, params)`` for a bag input. The filter sees the
+    header stamps relative to the first one, from integer nanoseconds (float seconds at the
+    ROS epoch have only 0.24 µs steps)."""
+    from ..bags.streams import read_imu
+    from ..core.ukf import estimate
+
+    if args.calibration is not None:
+        raise CommandError("--calibration applies to raw .mat recordings; a bag's "
+                           "sensor_msgs/Imu is already in SI units")
+    params = load_params(args.params, profile_for(args, mat=False))
+    stream = read_imu(bag, args.topic)
+    q, counters = estimate(stream.relative_ts, stream.accel, stream.gyro, stream.gyro_valid,
+                           params, accel_valid=stream.accel_valid, return_counters=True)
+    return stream, q, counters, params
+
+
 def run(args: argparse.Namespace) -> int:
     from ..core.datasets import load_imu
 
     check_output(args.output, "CSV file")
-    params = load_params(args.params)
+    if is_bag(args.input):
+        stream, q, counters, params = estimate_bag(args.input, args)
+        write_csv(args.output, stream.ts, q)
+        print(f"{args.output}: {len(stream)} orientations "
+              f"({(stream.ns[-1] - stream.ns[0]) / 1e9:.1f} s) from {args.input.name} "
+              f"{stream.topic}{filter_notes(counters, params)}")
+        return 0
+    if args.input.suffix in (".mcap", ".db3"):
+        raise CommandError(f"{args.input}: is a bag's storage file; give the bag's folder "
+                           f"(the one with metadata.yaml)")
+    if args.topic is not None:
+        raise CommandError("--topic applies to bags; an imuRawN.mat has one IMU stream")
+    params = load_params(args.params, profile_for(args, mat=True))
     cal_file = load_calibration(args.calibration)
-    imu = load_imu(args.imu)
+    imu = load_imu(args.input)
     cal = calibration_for(imu, cal_file, args.rest_bias)
     q, counters = run_filter(imu, cal, params, return_counters=True)
     write_csv(args.output, imu.ts, q)
     print(f"{args.output}: {len(imu)} orientations ({imu.ts[-1] - imu.ts[0]:.1f} s) "
-          f"from {args.imu.name}; calibration: {cal.source}{filter_notes(counters, params)}")
+          f"from {args.input.name}; calibration: {cal.source}{filter_notes(counters, params)}")
     return 0

@@ -1,8 +1,14 @@
-"""``ukf-orientation evaluate DATA_ROOT``: score the filter against Vicon on every set.
+"""``ukf-orientation evaluate DATA_ROOT|BAG``: score the filter against ground truth.
 
 Prints one row per set and a ``mean`` row: RMS errors in degrees (roll, pitch, yaw, the
-geodesic ``total`` and ``tilt``, see :mod:`ukf_orientation.core.evaluation`) and the
-number of Vicon samples compared (the ``mean`` row gives their sum).
+geodesic ``total`` and ``tilt`` — the inclination error, the angle between the true and
+the estimated vertical; see :mod:`ukf_orientation.core.evaluation`) and the number of
+ground-truth samples compared (the ``mean`` row gives their sum).
+
+With a rosbag2 ``BAG``: the filter runs over its ``sensor_msgs/msg/Imu`` topic
+(``--topic``; the generic defaults unless ``--profile``) — or ``--estimate est.csv`` (from
+``estimate``) is scored instead — against a ``geometry_msgs/msg/QuaternionStamped`` or
+``PoseStamped`` topic (``--truth-topic``; default the bag's only/first one), one row.
 
 Calibration, per set:
 
@@ -38,8 +44,17 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                     "errors in degrees (heading aligned over the first second).",
         epilog="A factory --calibration scores the sets it was fitted on in-sample (rows "
                "marked *); --leave-one-out fits one on the other sets for each set instead.")
-    p.add_argument("data_root", metavar="DATA_ROOT", type=Path,
-                   help="folder with imu/imuRawN.mat and vicon/viconRotN.mat")
+    p.add_argument("data_root", metavar="DATA_ROOT|BAG", type=Path,
+                   help="folder with imu/imuRawN.mat and vicon/viconRotN.mat, or a rosbag2 "
+                        "bag with an Imu and a ground-truth orientation topic")
+    p.add_argument("--topic", metavar="TOPIC",
+                   help="with a bag: the sensor_msgs/msg/Imu topic (default: the only/first)")
+    p.add_argument("--truth-topic", metavar="TOPIC",
+                   help="with a bag: the ground-truth QuaternionStamped or PoseStamped topic "
+                        "(default: the only/first)")
+    p.add_argument("--estimate", metavar="est.csv", type=Path,
+                   help="with a bag: score this estimate (stamp,qx,qy,qz,qw) instead of "
+                        "running the filter")
     p.add_argument("--sets", type=set_list, metavar="N,N,...",
                    help="only these sets (default: every set with Vicon)")
     add_filter_args(p)
@@ -92,14 +107,77 @@ def write_plot(path: Path, title: str, series: dict) -> None:
     fig.savefig(path, dpi=100)
 
 
+def read_estimate_csv(path: Path):
+    """``(stamps s, (N, 4) w, x, y, z)`` of a ``stamp,qx,qy,qz,qw`` CSV (``estimate``)."""
+    import numpy as np
+
+    from ..core import quaternion as quat
+
+    if not path.is_file():
+        raise CommandError(f"{path}: no such estimate file")
+    try:
+        with open(path) as fh:
+            head = fh.readline().strip()
+            data = np.loadtxt(fh, delimiter=",", ndmin=2)
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise CommandError(f"{path}: not a stamp,qx,qy,qz,qw CSV ({str(exc).splitlines()[0]})"
+                           ) from None
+    if head.replace(" ", "") != "stamp,qx,qy,qz,qw" or data.shape[1] != 5 or len(data) < 2:
+        raise CommandError(f"{path}: expected the header stamp,qx,qy,qz,qw and at least two "
+                           f"rows of 5 numbers")
+    if not np.isfinite(data).all() or not (np.diff(data[:, 0]) >= 0).all():
+        raise CommandError(f"{path}: non-finite values or stamps that go backwards")
+    return data[:, 0], quat.normalize(quat.from_xyzw(data[:, 1:]))
+
+
+def run_bag(args: argparse.Namespace) -> int:
+    """One row: the filter (or ``--estimate``) over the bag against its ground truth."""
+    from ..bags.streams import read_orientations
+    from ..core.evaluation import evaluate
+    from .estimate import estimate_bag
+
+    if args.leave_one_out or args.sets is not None or args.plots is not None:
+        raise CommandError("--sets, --leave-one-out and --plots apply to a data root, not "
+                           "to a bag")
+    check_output(args.json, "JSON file")
+    truth_topic, t_ns, t_q = read_orientations(args.data_root, args.truth_topic)
+    if args.estimate is not None:
+        ts, q = read_estimate_csv(args.estimate)
+        source, params = str(args.estimate), None
+    else:
+        stream, q, _, params = estimate_bag(args.data_root, args)
+        ts, source = stream.ts, f"{stream.topic} (filter)"
+    try:
+        metrics, _ = evaluate(ts, q, t_ns / 1e9, t_q)
+    except ValueError as exc:
+        raise CommandError(f"{args.data_root}: {exc}") from None
+    m = metrics.as_dict()
+    print(f"estimate: {source}; ground truth: {truth_topic}")
+    print(format_table([(args.data_root.name[-6:] or "bag", m)]))
+    if args.json is not None:
+        doc = {"bag": str(args.data_root), "estimate": source, "truth_topic": truth_topic,
+               "metrics": m, "params": params.as_dict() if params else None}
+        with open(args.json, "w") as fh:
+            json.dump(doc, fh, indent=2)
+            fh.write("\n")
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
     from ..core.calibration_fit import factory_sets, fit_calibration
     from ..core.evaluation import evaluate
+    from ..core.profiles import MAT_PROFILE
 
+    if (args.data_root / "metadata.yaml").is_file():
+        return run_bag(args)
+    if args.topic is not None or args.truth_topic is not None or args.estimate is not None:
+        raise CommandError("--topic, --truth-topic and --estimate apply to a bag; "
+                           f"{args.data_root} is not one (no metadata.yaml)")
     if args.leave_one_out and args.calibration is not None:
         raise CommandError("--leave-one-out fits its own calibrations; drop --calibration")
     check_output(args.json, "JSON file")
-    params = load_params(args.params)
+    profile = args.profile if args.profile is not None else MAT_PROFILE
+    params = load_params(args.params, profile)
     cal_file = load_calibration(args.calibration)
     sets = vicon_sets(args.data_root, args.sets)
     if args.plots is not None:
@@ -159,7 +237,7 @@ def run(args: argparse.Namespace) -> int:
     if cal_file is not None or args.leave_one_out:
         description += {"gyro": " + rest gyro bias", "all": " + rest biases",
                         "none": ""}[args.rest_bias]
-    print(f"calibration: {description}")
+    print(f"calibration: {description}; filter profile: {profile}")
     print(format_table(rows))
     if in_sample:
         print("* in-sample: the calibration was fitted on this set")
@@ -173,6 +251,7 @@ def run(args: argparse.Namespace) -> int:
             "in_sample": in_sample,
             "rest_bias": args.rest_bias if (cal_file is not None or args.leave_one_out)
             else "all (datasheet)",
+            "profile": profile,
             "params": params.as_dict(),
         }
         with open(args.json, "w") as fh:

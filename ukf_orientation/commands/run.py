@@ -43,6 +43,10 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="run the nodes as separate processes over DDS instead of one executor")
     p.add_argument("--max-samples", type=int, default=0, metavar="K",
                    help="replay only the first K IMU samples (default: all)")
+    p.add_argument("--profile", default=None, metavar="NAME|FILE",
+                   help="sensor profile (a ROS 2 parameters file) given to the nodes before "
+                        "--params-file; default 'ese650' (the data root holds ESE650 .mat "
+                        "recordings); 'none' for the generic defaults")
     p.add_argument("--params-file", type=Path, default=None, metavar="YAML",
                    help="ROS 2 parameters file for the nodes (e.g. config/ukf.yaml)")
     p.add_argument("--timeout", type=float, default=3600.0, metavar="S",
@@ -76,6 +80,7 @@ def run(args: argparse.Namespace) -> int:
         raise CommandError(f"--max-samples must be >= 0, got {args.max_samples}")
     if args.params_file is not None and not args.params_file.is_file():
         raise CommandError(f"{args.params_file}: no such parameters file")
+    args.params_files = _params_files(args)
     if args.record_panorama and args.record is None:
         raise CommandError("--record-panorama needs --record BAG")
     if args.record is not None and args.record.exists():
@@ -94,6 +99,21 @@ def run(args: argparse.Namespace) -> int:
     if args.processes:
         return _run_processes(args, dataset.root.resolve(), with_camera)
     return _run_in_process(args, dataset.root.resolve(), with_camera)
+
+
+def _params_files(args) -> list[Path]:
+    """The profile (checked: it must load as filter parameters), then ``--params-file``."""
+    from ..core.profiles import MAT_PROFILE, NO_PROFILE, find_profile, profile_params
+
+    name = args.profile if args.profile is not None else MAT_PROFILE
+    files = []
+    if name != NO_PROFILE:
+        path = find_profile(name)
+        profile_params(path)
+        files.append(path)
+    if args.params_file is not None:
+        files.append(args.params_file)
+    return files
 
 
 def _camera_size(path: Path) -> tuple[int, int]:
@@ -179,7 +199,7 @@ def _run_in_process(args, root: Path, with_camera: tuple[int, int] | None) -> in
     from ..nodes.ukf_node import UkfNode
     from ._common import CommandError
 
-    ros_args = ["--ros-args", "--params-file", str(args.params_file)] if args.params_file else []
+    ros_args = ["--ros-args"] + [a for f in args.params_files for a in ("--params-file", str(f))]
     ctx = rclpy.context.Context()
     rclpy.init(args=["ukf-orientation", *ros_args], context=ctx)
     nodes = []
@@ -255,10 +275,10 @@ def _command(name: str) -> list[str]:
     return [sys.executable, "-m", f"ukf_orientation.nodes.{_MODULES[name]}"]
 
 
-def _ros_args(params: dict, params_file: Path | None) -> list[str]:
+def _ros_args(params: dict, params_files: list[Path]) -> list[str]:
     out = ["--ros-args"]
-    if params_file is not None:
-        out += ["--params-file", str(params_file)]
+    for f in params_files:
+        out += ["--params-file", str(f)]
     for k, v in params.items():
         if isinstance(v, str):
             v = "'" + v.replace("'", "''") + "'"     # a YAML string, whatever it looks like
@@ -304,7 +324,7 @@ def _run_processes(args, root: Path, with_camera: tuple[int, int] | None) -> int
     procs: dict[str, subprocess.Popen] = {}
     deadline = time.monotonic() + args.timeout
     try:
-        procs["ukf"] = subprocess.Popen(_command("ukf") + _ros_args({}, args.params_file),
+        procs["ukf"] = subprocess.Popen(_command("ukf") + _ros_args({}, args.params_files),
                                         env=env)
         if with_camera:
             stitcher = {"output_path": str((args.out / "panorama.png").resolve()),
@@ -314,7 +334,7 @@ def _run_processes(args, root: Path, with_camera: tuple[int, int] | None) -> int
                 # before their orientation, so let them wait longer (bounded) than live.
                 stitcher.update(max_wait=30.0, max_pending=1000)
             procs["stitcher"] = subprocess.Popen(
-                _command("stitcher") + _ros_args(stitcher, args.params_file), env=env)
+                _command("stitcher") + _ros_args(stitcher, args.params_files), env=env)
 
         def ready() -> bool:
             return (recorder.sub.get_publisher_count() > 0 and (bag is None or bag.matched())
@@ -327,7 +347,7 @@ def _run_processes(args, root: Path, with_camera: tuple[int, int] | None) -> int
             if p.poll() is not None:
                 return _error(f"the {name} process exited early (code {p.returncode})")
         procs["player"] = player = subprocess.Popen(
-            _command("player") + _ros_args(_player_parameters(args, root, with_camera), args.params_file),
+            _command("player") + _ros_args(_player_parameters(args, root, with_camera), args.params_files),
             env=env)
         if not _spin_until(executor, lambda: player.poll() is not None,
                            max(0.0, deadline - time.monotonic())):

@@ -22,6 +22,7 @@ from pathlib import Path
 
 from ._common import (
     CommandError, add_filter_args, calibration_for, check_output, load_calibration, load_params,
+    profile_for,
     run_filter,
 )
 
@@ -146,7 +147,7 @@ def _orientations(args, dataset):
     if not dataset.imu_path.is_file():
         raise CommandError(f"{dataset.imu_path}: no such file (needed to run the filter; "
                            f"or give --orientation or --vicon)")
-    params = load_params(args.params)
+    params = load_params(args.params, profile_for(args, mat=True))
     cal_file = load_calibration(args.calibration)
     imu = dataset.imu()
     cal = calibration_for(imu, cal_file, args.rest_bias)

@@ -31,8 +31,11 @@ KIND_TOPIC = {IMU: "imu", VICON: "ground_truth", CAMERA: "camera"}
 #: Default frame ids.
 DEFAULT_FRAMES = {"imu": "imu_link", "camera": "camera_optical_frame",
                   "ground_truth": "vicon"}
-GYRO_VAR = 0.005 ** 2        # the filter's default gyro_noise, (rad/s)²
-ACCEL_VAR = 0.1 ** 2         # about one ADC count, (m/s²)²
+#: Per-sample variances of the ESE650 board's calibrated readings (REP 145: the measurement
+#: covariance): white noise of 0.55 (gyro) / 0.3 (accelerometer) counts plus the 10-bit
+#: quantisation (1/√12 count), at 0.0169 rad/s and 0.0959 m/s² per count.
+GYRO_VAR = 1.1e-4     # (rad/s)²: (0.62 count × 0.0169 rad/s)²
+ACCEL_VAR = 1.5e-3    # (m/s²)²: (0.41 count × 0.0959 m/s²)²
 
 
 class ReplayMessages:

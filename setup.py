@@ -54,6 +54,7 @@ setup(
             'hypothesis>=6',
             'ahrs>=0.3',
             'imufusion>=1.2',
+            'vqf>=2.0',
             'colcon-common-extensions>=0.3',
             'mcap>=1.1',
             'mcap-ros2-support>=0.5',

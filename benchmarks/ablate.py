@@ -1,56 +1,116 @@
 #!/usr/bin/env python3
-"""Ablations of the filter's extensions beyond Kraft on ESE650 sets 1–6 (datasheet
-calibration + rest biases): mean RMS total / tilt in degrees. Prints a markdown table.
+"""What each part of the filter does: every variant switches one part off (or back to how
+the previous filter did it), scored on the simulator and on the real ESE650 sets.
 
-    .venv/bin/python benchmarks/ablate.py [--data-root ../shared/data/ese650]
+* Simulator: every sensor model at its usual rate, every motion class, seeds 4 and 5
+  (not used for tuning), 40 s; mean inclination RMSE relative to VQF at its best
+  ``tauAcc`` per model (the generic models at the defaults, the ESE650-like board with the
+  ``ese650`` profile — each variant changes that base).
+* Real sets 1–6, datasheet calibration + rest biases, the ``ese650`` profile: mean RMS
+  total / tilt, degrees, initial heading removed.
+
+The first row is the filter of commit ``b74fbbd`` (the one before this design: ω in the
+state, gyro as a measurement), run from a ``git archive`` of that commit at its own
+defaults. Prints a markdown table.
+
+    .venv/bin/python benchmarks/ablate.py [--data-root ../shared/data/ese650] [--quick]
 """
 from __future__ import annotations
 
 import argparse
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
+from _tuning import SimSet
+from baseline import Baseline
+
 from ukf_orientation.core.calibration import Calibration
 from ukf_orientation.core.datasets import find_sets
 from ukf_orientation.core.evaluation import evaluate
+from ukf_orientation.core.profiles import profile_params
 from ukf_orientation.core.ukf import estimate
 from ukf_orientation.core.ukf_params import FilterParams
 
+REPO = Path(__file__).resolve().parents[1]
+BASELINE = "b74fbbd"
+MODELS = (("consumer", 100.0), ("calibrated", 286.0), ("tactical", 1000.0), ("ese650", 100.0))
+#: label, changes to the base parameters, frozen gyro flagged (real sets)
 VARIANTS = [
-    ("**defaults**", {}, True),
-    ("no gyro scale state", dict(scale_noise=0.0, initial_scale_std=1e-8), True),
-    ("no gyro bias and no scale state",
-     dict(scale_noise=0.0, initial_scale_std=1e-8, bias_noise=0.0, initial_bias_std=1e-8), True),
-    ("no heading-variance cap (`max_heading_std` = 3.2 rad)", dict(max_heading_std=3.2), True),
+    ("**this filter**", {}, True),
+    ("no velocity forgetting (`velocity_decay_time` 10⁶ s)", {"velocity_decay_time": 1e6}, True),
+    ("no lever-arm widening (`lever_arm` 0)", {"lever_arm": 0.0}, True),
+    ("no rest detection (`rest_min_time` 0)", {"rest_min_time": 0.0}, True),
+    ("no gyro-scale state", {"gyro_scale_std": 1e-8, "gyro_scale_walk": 0.0,
+                             "max_gyro_scale_error": 1e-6}, True),
+    ("no accelerometer-bias state", {"initial_accel_bias_std": 1e-8, "accel_bias_walk": 0.0,
+                                     "max_accel_bias": 1e-6}, True),
+    ("accelerometer as a point sample (`accel_timing` 1)", {"accel_timing": 1.0}, True),
+    ("accelerometer as an interval mean (`accel_timing` 0.5)", {"accel_timing": 0.5}, True),
+    ("direct gravity update on (`gravity_direction_noise` 0.05)",
+     {"gravity_direction_noise": 0.05}, True),
+    ("direct gravity update off", {"gravity_direction_noise": 0.0}, True),
+    ("no heading cap (`max_heading_std` 1.5 rad)", {"max_heading_std": 1.5}, True),
     ("frozen gyro used as if valid", {}, False),
-    ("no adaptive accelerometer trust",
-     dict(accel_norm_tolerance=10.0, accel_rate_tolerance=1000.0), True),
 ]
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--data-root", type=Path,
-                    default=Path(__file__).resolve().parents[1].parent / "shared/data/ese650")
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--data-root", type=Path, default=REPO.parent / "shared/data/ese650")
+    ap.add_argument("--quick", action="store_true", help="one seed, 20 s runs")
     args = ap.parse_args()
-    data = []
+    seeds, duration = ((4,), 20.0) if args.quick else ((4, 5), 40.0)
+    sims = {m: SimSet(m, r, seeds, duration) for m, r in MODELS}
+    real = []
     for s in find_sets(args.data_root, with_vicon=True):
         imu, vic = s.imu(), s.vicon()
         a, g, frozen = Calibration.from_rest(imu.counts, imu.ts).apply(imu.counts)
-        data.append((imu.ts, a, g, frozen, vic))
-    print("| variant | mean total / tilt | total per set |\n|---|---|---|")
-    for name, kw, handle_freeze in VARIANTS:
-        p = FilterParams(**kw)
-        r = []
-        for ts, a, g, frozen, vic in data:
-            valid = ~frozen if handle_freeze else np.ones(len(ts), bool)
-            m, _ = evaluate(ts, estimate(ts, a, g, valid, p), vic.ts, vic.quats)
-            r.append((m.total, m.tilt))
-        r = np.array(r)
-        per = ", ".join(f"{v:.1f}" for v in r[:, 0])
-        print(f"| {name} | {r[:, 0].mean():.2f} / {r[:, 1].mean():.2f} | {per} |")
+        real.append((imu.ts, a, g, frozen, vic))
+
+    def base(model):
+        return profile_params("ese650") if model == "ese650" else FilterParams()
+
+    header = ["variant"] + [f"{m} (× VQF)" for m, _ in MODELS] + ["ESE650 sets: total / tilt"]
+    rows = []
+    # the previous filter, from its own commit
+    old = Baseline(BASELINE)
+    try:
+        runs = {f"{m}_{i}": (r.ts, r.accel, r.gyro, np.ones(len(r), bool))
+                for m, s in sims.items() for i, r in enumerate(s.runs)}
+        runs.update({f"real_{i}": (ts, a, g, ~fr) for i, (ts, a, g, fr, _) in enumerate(real)})
+        q = old.estimate_many(runs)
+    finally:
+        old.close()
+    cells = [f"previous filter ({BASELINE}, its defaults)"]
+    for m, _ in MODELS:
+        from _tuning import incl
+        o = np.array([incl(q[f"{m}_{i}"], r.orientation) for i, r in enumerate(sims[m].runs)])
+        cells.append(f"{o.mean() / sims[m].vqf.mean():.2f}")
+    met = [evaluate(ts, q[f"real_{i}"], vic.ts, vic.quats)[0] for i, (ts, _, _, _, vic) in enumerate(real)]
+    cells.append(f"{np.mean([x.total for x in met]):.2f} / {np.mean([x.tilt for x in met]):.2f}")
+    rows.append(cells)
+    for label, change, flag in VARIANTS:
+        cells = [label]
+        for m, _ in MODELS:
+            s = sims[m]
+            cells.append(f"{s.ours(replace(base(m), **change)).mean() / s.vqf.mean():.2f}")
+        p = replace(profile_params("ese650"), **change)
+        met = []
+        for ts, a, g, frozen, vic in real:
+            valid = ~frozen if flag else np.ones(len(ts), bool)
+            met.append(evaluate(ts, estimate(ts, a, g, valid, p), vic.ts, vic.quats)[0])
+        cells.append(f"{np.mean([x.total for x in met]):.2f} / {np.mean([x.tilt for x in met]):.2f}")
+        rows.append(cells)
+        print("  " + " | ".join(cells), flush=True)
+    print("\n| " + " | ".join(header) + " |\n|" + "|".join(["---"] * len(header)) + "|")
+    for r in rows:
+        print("| " + " | ".join(r) + " |")
+    print(f"\n_Simulator: seeds {', '.join(map(str, seeds))}, {duration:g} s runs; VQF at its "
+          f"best tauAcc per model ({', '.join(f'{m} {s.tau:g}' for m, s in sims.items())})._")
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

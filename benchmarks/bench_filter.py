@@ -9,9 +9,11 @@ Sections (``--sections accuracy,factory,cost``; default all):
 accuracy
     Datasheet sensitivities + rest-period biases (no ground truth used). Per set and mean
     RMS error (total = geodesic, tilt = gravity direction; degrees, initial heading
-    removed) of: ours (``FilterParams`` defaults), gyro integration, ahrs Madgwick,
-    Mahony, EKF, UKF (if ``ahrs.filters`` has one) and imufusion. Each peer is tuned by a
-    small grid over its main gains *on the same sets* and reported at its best mean total.
+    removed) of: ours (the ``ese650`` profile, what every ESE650 command applies), gyro
+    integration, VQF, ahrs Madgwick, Mahony, EKF, UKF (if ``ahrs.filters`` has one) and
+    imufusion. Each peer is tuned by a small grid over its main gains *on the same sets*
+    and reported at its best mean total; the profile was tuned on these sets too (with the
+    simulated board, ``benchmarks/tune_profile.py``).
 factory
     Leave-one-out factory calibration: for set N, ``fit_calibration`` on the other five,
     then this recording's rest gyro bias on top; ours and the tuned peers re-scored.
@@ -34,7 +36,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -50,11 +52,13 @@ from ukf_orientation.core.datasets import find_sets  # noqa: E402
 from ukf_orientation.core.evaluation import evaluate  # noqa: E402
 from ukf_orientation.core.ukf import (  # noqa: E402
     OrientationUKF, estimate, initial_attitude, params_for)
+from ukf_orientation.core.profiles import profile_params  # noqa: E402
 from ukf_orientation.core.ukf_params import FilterParams  # noqa: E402
 
 SECTIONS = ("accuracy", "factory", "cost")
 OURS = "ours"
-OURS_LABEL = "**ours** (UKF, `FilterParams` defaults)"
+OURS_LABEL = "**ours** (UKF, `ese650` profile)"
+PROFILE = "ese650"
 
 
 # ---- data -------------------------------------------------------------------------------
@@ -89,8 +93,9 @@ def _run_filter(key: str, params: dict, d: SetData) -> np.ndarray:
     if key == OURS:
         # As the CLI does: a calibration that states its gyro-scale uncertainty sets the
         # filter's initial scale std (a factory fit does; the datasheet does not).
+        base = profile_params(PROFILE)
         return estimate(d.ts, d.accel, d.gyro, ~d.frozen,
-                        params_for(FilterParams(**params), d.calibration))
+                        params_for(replace(base, **params), d.calibration))
     return _PEERS[key].run(d.ts, d.accel, d.gyro_peer, d.q0, **params)
 
 
@@ -196,7 +201,7 @@ def section_accuracy(args, numbers, out, printing=True):
         params, per, _ = min(lst, key=lambda r: _mean(r[1], "total"))
         best[key] = (params, per)
 
-    rows = [(OURS_LABEL, "defaults", best[OURS][1])]
+    rows = [(OURS_LABEL, "profile", best[OURS][1])]
     for p in _PEERS.values():
         params, per = best[p.key]
         label = p.label + (" (tuned)" if p.tuned else "")
@@ -271,8 +276,10 @@ def _notes_common(args) -> str:
         "All peers start from the accel-levelled first sample (ahrs `q0=`, imufusion "
         "`set_quaternion` + `skip_startup`).",
         "The peers are tuned by a grid over their main gains on these same six sets and "
-        "shown at their best mean total — in-sample tuning, which favours the peers. Ours "
-        "runs with `FilterParams` defaults; this script does not tune it.",
+        "shown at their best mean total. Ours runs with the `ese650` profile, which was "
+        "tuned on these six sets too, together with the simulated ESE650-like board "
+        "(`benchmarks/tune_profile.py`): both sides are in-sample here; the simulator "
+        "benchmark (`bench_sim.py`) is the out-of-sample one.",
     ]
     if args.quick:
         notes.append("`--quick`: reduced grids and repeats; not for publication.")
@@ -318,8 +325,8 @@ def section_factory(args, sets, numbers, tuned, out):
     wall = time.perf_counter() - t1
     res = {(k, c): per for k, _, c, per, _ in results}
     relevel_label = "ours, accel bias re-levelled at rest"
-    rows = [(OURS_LABEL, "defaults", res[(OURS, "factory")]),
-            (relevel_label, "defaults", res[(OURS, "factory_relevel")])]
+    rows = [(OURS_LABEL, "profile", res[(OURS, "factory")]),
+            (relevel_label, "profile", res[(OURS, "factory_relevel")])]
     for p in _PEERS.values():
         label = p.label + (" (tuned)" if p.tuned else "")
         rows.append((label, peerlib.format_params(tuned.get(p.key, p.defaults)),
@@ -417,9 +424,9 @@ def section_cost(args, sets, tuned, out):
 
     first = {"cold": _first_call(True), "cached": _first_call(False)}
 
-    def ours_factory(use_kernel):
+    def ours_factory(use_kernel, params=None):
         def make():
-            f = OrientationUKF(FilterParams(), use_kernel=use_kernel)
+            f = OrientationUKF(params or FilterParams(), use_kernel=use_kernel)
 
             def step(i, f=f):
                 f.update(tsl[i], accel[i], gyro[i], valid[i])
@@ -439,8 +446,10 @@ def section_cost(args, sets, tuned, out):
             return step
         return make
 
-    rows = [("ours_kernel", "**ours**, `OrientationUKF.update` (numba kernel)",
+    rows = [("ours_kernel", "**ours**, `OrientationUKF.update` (numba kernel, defaults)",
              ours_factory(True), n),
+            ("ours_profile", "ours, `OrientationUKF.update`, `ese650` profile (gravity "
+             "update on)", ours_factory(True, profile_params(PROFILE)), n),
             ("ours_reference", "ours, reference path (`use_kernel=False`)",
              ours_factory(False), n_ref)]
     labels = {"madgwick": "ahrs Madgwick `updateIMU`", "mahony": "ahrs Mahony `updateIMU`",
@@ -453,8 +462,18 @@ def section_cost(args, sets, tuned, out):
     rows.append(("python_call", "empty Python call (loop overhead, included above)",
                  noop_factory(), n))
 
+    # `estimate` over a whole array: the kernel's compiled loop, no Python call per sample.
+    seg = slice(start - warm, start + n)
+    estimate(ts[seg][:10], accel[seg][:10], gyro[seg][:10])
+    batch = []
+    for _ in range(repeats):
+        tt = time.perf_counter_ns()
+        estimate(ts[seg], accel[seg], gyro[seg], np.asarray(valid)[seg])
+        batch.append((time.perf_counter_ns() - tt) / 1e3 / (n + warm))
     t0 = time.perf_counter()
-    results = {}
+    results = {"ours_batch": {"label": "ours, `estimate()` over the array (compiled loop)",
+                              "us_per_update": statistics.median(batch), "min_us": min(batch),
+                              "max_us": max(batch), "samples": n + warm, "repeats": repeats}}
     for key, lab, make, count in rows:
         per = []
         for _ in range(repeats):
@@ -472,7 +491,8 @@ def section_cost(args, sets, tuned, out):
     wall = time.perf_counter() - t0
     ref = results.get("madgwick", {}).get("us_per_update")
     body = []
-    for key, lab, _, count in rows:
+    for key, lab, _, count in [("ours_batch", results["ours_batch"]["label"], None,
+                                n + warm)] + rows:
         r = results[key]
         ratio = f"{r['us_per_update'] / ref:.2f}×" if ref else "—"
         body.append([lab, _us(r["us_per_update"]),

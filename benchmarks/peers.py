@@ -1,7 +1,7 @@
-"""Adapters that run standard attitude filters on calibrated ESE650 data, for the benchmark.
+"""Adapters that run standard attitude filters on calibrated SI data, for the benchmarks.
 
-Development-only: ``ahrs`` and ``imufusion`` are benchmark extras, never imported by the
-``ukf_orientation`` package itself.
+Development-only: ``vqf``, ``ahrs`` and ``imufusion`` are benchmark extras, never imported
+by the ``ukf_orientation`` package itself.
 
 Every adapter has the signature ``run(ts, accel, gyro, q0, **params) -> (N, 4)``:
 
@@ -159,6 +159,24 @@ def run_imufusion(ts, accel, gyro, q0, gain=0.5, accel_rejection=0.0):
     return out
 
 
+# ---- VQF ------------------------------------------------------------------------------------
+def run_vqf(ts, accel, gyro, q0, tauAcc=3.0, motionBiasEstEnabled=True,
+            restBiasEstEnabled=True):
+    """VQF (Laidig & Seel 2023, ``pip install vqf``), 6-D: its C++ batch update at the
+    median sample time (it takes a fixed rate; the stamps' jitter is ignored). It levels
+    itself from the first accelerometer samples, so ``q0`` is not used; its quaternion is
+    sensor→earth (z up), i.e. our body→world."""
+    from vqf import VQF
+
+    dts = np.diff(ts)
+    ts_ = float(np.median(dts)) if dts.size else 0.01
+    f = VQF(ts_, tauAcc=float(tauAcc), motionBiasEstEnabled=bool(motionBiasEstEnabled),
+            restBiasEstEnabled=bool(restBiasEstEnabled))
+    out = f.updateBatch(np.ascontiguousarray(gyro, dtype=np.float64),
+                        np.ascontiguousarray(accel, dtype=np.float64))
+    return np.asarray(out["quat6D"])
+
+
 # ---- registry -----------------------------------------------------------------------------
 @dataclass(frozen=True)
 class Peer:
@@ -228,6 +246,17 @@ def available_peers() -> list[Peer]:
                 note="process_noise_covariance = q_var·I4 (per step), "
                      f"measurement_noise_covariance = r_var·I3, P = {P0_VAR:g}·I4 "
                      "(library default 0.01·I4); q_var >= 1e-3 breaks its Cholesky"))
+    try:
+        import vqf  # noqa: F401
+    except ImportError:
+        vqf = None
+    if vqf is not None:
+        d = {"tauAcc": 3.0}
+        peers.append(Peer(
+            "vqf", "VQF", run_vqf, d,
+            _with_default(_product(tauAcc=(0.5, 1.0, 2.0, 3.0, 5.0, 8.0)), d),
+            _product(tauAcc=(1.0, 3.0)), weight=0.1,
+            note="6-D, motion and rest bias estimation on, fixed rate = median dt"))
     try:
         import imufusion  # noqa: F401
     except ImportError:

@@ -1,0 +1,126 @@
+#!/usr/bin/env python3
+"""How ``config/ese650.yaml`` was chosen: a coordinate search over the filter parameters on
+the real ESE650 sets 1–6 — datasheet calibration with rest biases, and leave-one-out
+factory calibrations — together with the simulated ESE650-like board (seeds 1–3), so that
+no setting fits the six recordings alone.
+
+Objective, lower is better: datasheet mean total + 2 × tilt, + factory mean total + 2 × tilt
+(degrees), + 5 × how far the simulated board's mean inclination RMSE rises above 0.75× VQF's
+(best ``tauAcc``), + 2 × how far its worst run rises above 1.9× VQF's.
+
+    .venv/bin/python benchmarks/tune_profile.py [--data-root ../shared/data/ese650]
+        [--rounds 3] [--write]
+
+``--write`` writes the result to config/ese650.yaml (every filter parameter, so that the
+generic defaults can change without moving the profile). About 3 minutes a round.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+from _tuning import SimSet, coordinate_search
+
+from ukf_orientation.conversions.replay import ACCEL_VAR, GYRO_VAR
+from ukf_orientation.core import calibration_fit as cf
+from ukf_orientation.core.calibration import Calibration
+from ukf_orientation.core.datasets import find_sets
+from ukf_orientation.core.evaluation import evaluate
+from ukf_orientation.core.profiles import load_profile, parameters_file_text
+from ukf_orientation.core.ukf import estimate, params_for
+from ukf_orientation.core.ukf_params import PARAMETER_SPECS, FilterParams
+
+REPO = Path(__file__).resolve().parents[1]
+GRID = {
+    "accel_timing": [0.5, 0.75, 1.0],
+    "gravity_direction_noise": [0.0, 0.03, 0.05, 0.08, 0.12],
+    "accel_norm_tolerance": [0.1, 0.2, 0.4],
+    "accel_rate_tolerance": [3.0, 10.0, 30.0],
+    "max_heading_std": [0.07, 0.1, 0.15, 0.7],
+    "missing_gyro_noise": [0.5, 1.0, 2.0],
+    "missing_gyro_decay_time": [0.02, 0.05, 0.1],
+    "gyro_noise_density": [3e-4, 5e-4, 1e-3],
+    "gyro_scale_std": [0.05, 0.08, 0.12],
+    "gyro_scale_walk": [3e-4, 1e-3, 3e-3],
+    "velocity_std": [0.2, 0.3, 0.5, 1.0],
+    "velocity_time": [0.2, 0.3, 0.6],
+    "velocity_decay_time": [1.0, 2.0, 5.0],
+    "initial_accel_bias_std": [0.02, 0.05, 0.1],
+    "accel_noise_density": [0.01, 0.02, 0.04],
+    "accel_bias_walk": [1e-5, 1e-4, 1e-3],
+    "rest_velocity_std": [0.001, 0.003, 0.01],
+    "initial_tilt_std": [0.02, 0.05, 0.1],
+    "lever_arm": [0.03, 0.06, 0.12],
+    "rest_min_time": [0.5, 1.0, 1.5],
+}
+HEADER = """Sensor profile of the ESE650 rig (10-bit IMU at ~100 Hz, datasheet sensitivities off by
+−8 / −5 / +3.5 % on the gyro axes, the gyro freezing now and then). A ROS 2 parameters file
+and nothing more: the ukf node takes it with --params-file, the launch file and
+`ukf-orientation run` pass it to the nodes, and every command that reads ESE650 .mat
+recordings (estimate, evaluate, stitch, run) applies it unless --profile says otherwise.
+Written by benchmarks/tune_profile.py (real sets 1–6 and the simulated ESE650-like board);
+it lists every filter parameter, so the generic defaults can change without moving it.
+See docs/filter.md."""
+
+
+def real_sets(root: Path):
+    sets = [(s.number, s.imu(), s.vicon()) for s in find_sets(root, with_vicon=True)]
+    ds, fac = [], []
+    for i, (n, imu, vic) in enumerate(sets):
+        a, g, fr = Calibration.from_rest(imu.counts, imu.ts).apply(imu.counts)
+        ds.append((imu.ts, a, g, ~fr, vic, None))
+        fitted = cf.fit_calibration([(im, vi) for j, (_, im, vi) in enumerate(sets) if j != i])
+        cal = cf.factory_then_rest(fitted, imu.counts, imu.ts)
+        a, g, fr = cal.apply(imu.counts)
+        fac.append((imu.ts, a, g, ~fr, vic, cal))
+    return ds, fac
+
+
+def score_real(data, p: FilterParams) -> np.ndarray:
+    out = []
+    for ts, a, g, valid, vic, cal in data:
+        pp = p if cal is None else params_for(p, cal)
+        m, _ = evaluate(ts, estimate(ts, a, g, valid, pp), vic.ts, vic.quats)
+        out.append((m.total, m.tilt))
+    return np.array(out)
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--data-root", type=Path, default=REPO.parent / "shared/data/ese650")
+    ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--write", action="store_true", help="write config/ese650.yaml")
+    args = ap.parse_args()
+    ds, fac = real_sets(args.data_root)
+    sim = SimSet("ese650", 100.0, (1, 2, 3))
+
+    def objective(kw):
+        p = FilterParams(**kw)
+        d, f = score_real(ds, p), score_real(fac, p)
+        o = sim.ours(p)
+        ratio, worst = o.mean() / sim.vqf.mean(), float((o / sim.vqf).max())
+        return (d[:, 0].mean() + 2 * d[:, 1].mean() + f[:, 0].mean() + 2 * f[:, 1].mean()
+                + 5 * max(0.0, ratio - 0.75) + 2 * max(0.0, worst - 1.9), d, f, ratio)
+
+    start = FilterParams(**{k: v for k, v in load_profile("ese650").items()
+                            if k in PARAMETER_SPECS}).as_dict()
+    best = coordinate_search(start, GRID, objective, args.rounds)
+    _, d, f, ratio = objective(best)
+    print(json.dumps(best, indent=1))
+    print(f"datasheet {d[:, 0].mean():.2f} / {d[:, 1].mean():.2f}, factory (leave-one-out) "
+          f"{f[:, 0].mean():.2f} / {f[:, 1].mean():.2f}, simulated board {ratio:.2f}× VQF")
+    if args.write:
+        comments = {k: PARAMETER_SPECS[k][3] for k in best}
+        player = {"angular_velocity_covariance": [GYRO_VAR] * 3,
+                  "linear_acceleration_covariance": [ACCEL_VAR] * 3}
+        path = REPO / "config" / "ese650.yaml"
+        path.write_text(parameters_file_text({"player": player, "ukf": best}, HEADER, comments))
+        print(f"wrote {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -22,7 +22,7 @@ import numpy as np
 import pytest
 import scipy.io
 import yaml
-from hypothesis import HealthCheck, event, given, settings
+from hypothesis import HealthCheck, event, example, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
@@ -86,6 +86,19 @@ def mat_contents(draw, kind):
     return out
 
 
+def _valid_contents(kind, n):
+    """A well-formed file of ``kind`` with ``n`` samples."""
+    from ukf_orientation.core import quaternion as quat
+
+    ts = 1.3e9 + 0.01 * np.arange(n)[None, :]
+    if kind == "imu":
+        return {"vals": np.full((6, n), 500.0), "ts": ts}
+    if kind == "vicon":
+        r = quat.to_matrix(quat.from_euler([0.1, -0.2, 0.3]))
+        return {"rots": np.repeat(r[:, :, None], n, axis=2), "ts": ts}
+    return {"cam": np.zeros((4, 3, 3, n), np.uint8), "ts": ts}
+
+
 def _check_imu(rec):
     assert rec.counts.ndim == 2 and rec.counts.shape[1] == 6 and rec.counts.dtype == np.float64
     assert len(rec) == rec.counts.shape[0] > 0
@@ -112,7 +125,15 @@ def test_loaders_raise_dataset_error_or_return_valid_data(kind):
     load, check = CHECKS[kind]
     outcomes = {"DatasetError": 0, "loaded": 0}
 
+    # A valid file is a rare draw for some kinds (right shape, good values and stamps,
+    # nothing dropped), and which draws come up depends on the process's history: three
+    # valid files always run as explicit examples, so both branches are always exercised.
+    valid = [_valid_contents(kind, n) for n in (1, 2, 5)]
+
     @SETTINGS
+    @example(contents=valid[0])
+    @example(contents=valid[1])
+    @example(contents=valid[2])
     @given(contents=mat_contents(kind))
     def run(contents):
         with tempfile.TemporaryDirectory() as d:

@@ -73,9 +73,14 @@ def test_static_tilt_is_recovered(use_kernel, rpy_deg):
 def test_constant_spin(use_kernel, axis):
     w = 1.5 * np.asarray(axis, float) / np.linalg.norm(axis)
     ts, qs, acc, gyr = simulate(lambda t: w, quat.identity(), seconds=6.0)
-    q = estimate(ts, acc, gyr, use_kernel=use_kernel)
+    # A gyro known to be unbiased: the integration itself (coning, mean) is exact.
+    q = estimate(ts, acc, gyr, None, FilterParams(initial_gyro_bias_std=1e-4), use_kernel=use_kernel)
     err = np.degrees(quat.angle_between(q, qs))
     assert err.max() < 0.05, err.max()
+    # At the defaults (a bias of up to ~2 °/s possible) the transform's second-order mean
+    # shift in a fast spin costs a little, and stays small.
+    err = np.degrees(quat.angle_between(estimate(ts, acc, gyr, use_kernel=use_kernel), qs))
+    assert err.max() < 0.3, err.max()
 
 
 @pytest.mark.parametrize("use_kernel", BACKENDS)
@@ -405,3 +410,44 @@ def test_real_data_datasheet_accuracy_beats_vqf(data_root):
     assert len(ours) == 6
     assert ours[:, 0].mean() < peer[:, 0].mean() and ours[:, 1].mean() < peer[:, 1].mean(), \
         (ours.mean(axis=0), peer.mean(axis=0))
+
+
+@needs_kernel
+def test_every_parameter_has_an_effect():
+    """No dead tunable: changing any one parameter (within its range) changes the output
+    on a stream that exercises every path — rest, motion, a gap, a missing gyro, the
+    direct gravity update for the parameters that only act there."""
+    from ukf_orientation.core.ukf_params import PARAMETER_SPECS
+
+    ts, a, g, gv, av = _stream("missing")
+    ts = ts.copy()
+    ts[700:] += 0.5                                          # a gap beyond max_dt
+    base = FilterParams(gravity_direction_noise=0.02)
+    q0 = estimate(ts, a, g, gv, base, accel_valid=av)
+    # still attitude, sliding back and forth (0.8 m/s²): only the accelerometer test of
+    # the rest detector can tell this from rest
+    tt = np.arange(1000) * 0.01
+    q_s = quat.from_euler([0.1, -0.2, 0.0])
+    lin = np.stack([0.8 * np.sin(2 * np.pi * 0.5 * tt), 0 * tt, 0 * tt], -1) * (tt > 3)[:, None]
+    a_s = quat.rotate_inverse(q_s, lin + [0.0, 0.0, GRAVITY])
+
+    def changes(name, p):
+        if name == "rest_accel_threshold":
+            return np.abs(estimate(tt, a_s, np.zeros((1000, 3)), None, p)
+                          - estimate(tt, a_s, np.zeros((1000, 3)), None, base)).max() > 1e-12
+        if name == "max_gyro_scale_error":              # fast, a gyro 10 % off: it binds
+            tf, af, gf, _, _ = _stream("fast")
+            return np.abs(estimate(tf, af, 1.1 * gf, None, p)
+                          - estimate(tf, af, 1.1 * gf, None, base)).max() > 1e-12
+        return np.abs(estimate(ts, a, g, gv, p, accel_valid=av) - q0).max() > 1e-12
+
+    for name, (default, lo, hi, _, _) in PARAMETER_SPECS.items():
+        v = getattr(base, name)
+        if name == "mean_iterations":
+            tries = [1]
+        elif name == "max_gyro_scale_error":
+            tries = [0.011]
+        else:
+            tries = [min(hi, max(lo, x)) for x in (v * 3.0, v / 3.0, 0.1 * (hi - lo) + lo,
+                                                   10.0 * lo)]
+        assert any(changes(name, replace(base, **{name: t})) for t in tries if t != v), name

@@ -154,6 +154,8 @@ def run_bag(args: argparse.Namespace) -> int:
     m = metrics.as_dict()
     print(f"estimate: {source}; ground truth: {truth_topic}")
     print(format_table([(args.data_root.name[-6:] or "bag", m)]))
+    print(f"inclination RMSE (tilt): {m['tilt']:.2f}°")
+    m["inclination"] = m["tilt"]
     if args.json is not None:
         doc = {"bag": str(args.data_root), "estimate": source, "truth_topic": truth_topic,
                "metrics": m, "params": params.as_dict() if params else None}
@@ -227,6 +229,7 @@ def run(args: argparse.Namespace) -> int:
                        f"set {s.number}: {cal.source}", series)
 
     mean = mean_metrics(list(per_set.values()))
+    mean["inclination"] = mean["tilt"]
     rows.append(("mean", mean))
     if args.leave_one_out:
         description = "leave-one-out factory calibration"
@@ -239,6 +242,7 @@ def run(args: argparse.Namespace) -> int:
                         "none": ""}[args.rest_bias]
     print(f"calibration: {description}; filter profile: {profile}")
     print(format_table(rows))
+    print(f"inclination RMSE (the tilt column), mean over the sets: {mean['tilt']:.2f}°")
     if in_sample:
         print("* in-sample: the calibration was fitted on this set")
 

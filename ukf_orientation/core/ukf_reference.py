@@ -28,8 +28,9 @@ Step for one sample (``dt`` seconds after the previous one)
    adds ``dt·(R (accel − c) − g ẑ)`` to the velocity, ``R`` the attitude at
    ``accel_timing`` of the step (the middle for an averaging sensor, the specific force then
    corrected for the rotation within the sample). The attitudes are averaged with Kraft's
-   gradient-descent quaternion mean. The rest of the state (``v``, ``c``) enters
-   linearly; its covariance with the sigma-point outputs follows exactly from Gaussian
+   gradient-descent quaternion mean. The velocity forgets with
+   ``velocity_decay_time`` (``v ← e^(−dt/τ) v + Δv``: a constant velocity is not read as
+   a tilt). The rest of the state (``v``, ``c``) enters linearly; its covariance with the sigma-point outputs follows exactly from Gaussian
    conditioning (``cov(f(u), l) = cov(f(u), u) P_uu⁻¹ P_ul``), so the new covariance is
    ``M P Mᵀ + (UT residual) + Q`` with ``M`` the statistical linearisation. ``Q`` holds
    the densities × dt: gyro noise on the attitude, accelerometer noise on the velocity,

@@ -13,6 +13,8 @@ movement over 1.5 s. The classes (:data:`MOTIONS`):
                     with a small angular kick
 ``vibration``       slow rotation with a 12–35 Hz vibration of 2–8 m/s² and ~0.3°
 ``rests``           moderate motion interrupted by rests of 2–6 s at new attitudes
+``drive``           a ground vehicle: speeds up at 0.5–2 m/s² to 1–5 m/s, cruises, turns,
+                    brakes, stops; slopes of a few degrees and a little ride vibration
 ==================  ===================================================================
 
 Everything is deterministic for a given ``seed``. Angles in radians inside, degrees in
@@ -149,7 +151,57 @@ MOTIONS: dict[str, str] = {
     "tapping": "slow rotation with taps of 10–40 m/s² every 0.4–1.5 s",
     "vibration": "slow rotation with a 12–35 Hz vibration of 2–8 m/s²",
     "rests": "moderate motion interrupted by rests of 2–6 s",
+    "drive": "a ground vehicle: accelerates to 1–5 m/s, cruises, turns, brakes, stops",
 }
+
+
+def _drive(rng: np.random.Generator, t_start: float, duration: float):
+    """Speed and yaw-rate profiles of a ground vehicle: legs of speed-up, cruise, turn,
+    brake and stop; returns (heading(t), position(t)) with position in metres."""
+    dt = 0.01
+    t = np.arange(0.0, duration + 1.0, dt)
+    speed = np.zeros_like(t)
+    yaw_rate = np.zeros_like(t)
+    k = int(t_start / dt)
+    v = 0.0
+    while k < t.size:
+        target = rng.uniform(1.0, 5.0)
+        acc = rng.uniform(0.5, 2.0)
+        legs = [("to", target, acc), ("cruise", rng.uniform(3.0, 8.0)),
+                ("turn", rng.uniform(2.0, 4.0), rng.uniform(-0.5, 0.5)),
+                ("cruise", rng.uniform(2.0, 5.0)), ("to", 0.0, rng.uniform(0.8, 2.5)),
+                ("stop", rng.uniform(1.0, 3.0))]
+        for leg in legs:
+            if leg[0] == "to":
+                n = int(abs(leg[1] - v) / leg[2] / dt) + 1
+                seg = np.linspace(v, leg[1], n)
+                v = leg[1]
+                r = np.zeros(n)
+            elif leg[0] == "turn":
+                n = int(leg[1] / dt)
+                seg, r = np.full(n, v), np.full(n, leg[2]) * min_jerk(np.linspace(0, 2, n)) \
+                    * (1 - min_jerk(np.linspace(-1, 1, n)))
+            else:
+                n = int(leg[1] / dt)
+                seg, r = np.full(n, v), np.zeros(n)
+            m = min(n, t.size - k)
+            speed[k:k + m] = seg[:m]
+            yaw_rate[k:k + m] = r[:m]
+            k += m
+            if k >= t.size:
+                break
+    # smooth the profiles a little (a real vehicle has no jerk steps)
+    ker = np.ones(31) / 31
+    speed = np.convolve(speed, ker, mode="same")
+    yaw_rate = np.convolve(yaw_rate, ker, mode="same")
+    heading = np.cumsum(yaw_rate) * dt
+    x = np.cumsum(speed * np.cos(heading)) * dt
+    y = np.cumsum(speed * np.sin(heading)) * dt
+
+    def interp(tt, arr):
+        return np.interp(tt, t, arr)
+    return (lambda tt: interp(tt, heading)), (lambda tt: np.stack(
+        [interp(tt, x), interp(tt, y), np.zeros_like(tt)], -1))
 
 
 def motion(name: str, duration: float = 60.0, seed: int = 0, *, rest: float = 3.0,
@@ -222,6 +274,20 @@ def motion(name: str, duration: float = 60.0, seed: int = 0, *, rest: float = 3.
         def position(t):
             s = np.sin(2.0 * np.pi * fv * t + ph)[..., None]
             return fade(t)[..., None] * s * dv
+    elif name == "drive":
+        heading, pos = _drive(rng, rest, duration)
+        slope = rotation((4.0, 4.0), (0.02, 0.1))
+        vib = [_Sines(rng, math.radians(0.2), (4.0, 12.0)) for _ in range(2)]
+        base = np.array([0.0, 0.0, base[2]])          # a vehicle starts level
+
+        def rpy(t):
+            e = fade(t)
+            roll = e * (slope[0](t) + vib[0](t))
+            pitch = e * (slope[1](t) + vib[1](t))
+            return base + np.stack([roll, pitch, heading(t)], -1)
+
+        def position(t):
+            return pos(t)
     else:  # rests
         r = rotation((25.0, 25.0, 60.0), (0.1, 0.6))
         p = [_Sines(rng, 0.1, (0.3, 1.0)) for _ in range(3)]

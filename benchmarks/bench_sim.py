@@ -200,15 +200,22 @@ def section_rates(args, out):
         for m in MOTIONS:
             if m == "vibration":
                 continue        # above the lower rates' Nyquist: aliasing, not the filter
-            tr = motion(m, args.duration, seed=1)
-            errs = [incl(estimate(r.ts, r.accel, r.gyro), r.orientation)
-                    for r in (sample_imu(tr, sensor(model, hz), seed=1)
-                              for hz in (50.0, 100.0, 286.0, 1000.0))]
+            errs = []
+            for hz in (50.0, 100.0, 286.0, 1000.0):
+                e = []
+                for sd in args.seeds:        # the same motions and sensors at every rate
+                    r = sample_imu(motion(m, args.duration, seed=sd), sensor(model, hz), seed=sd)
+                    e.append(incl(estimate(r.ts, r.accel, r.gyro), r.orientation))
+                errs.append(float(np.mean(e)))
             res[f"{model}:{m}"] = errs
             rows.append([model, m] + [f"{e:.3f}" for e in errs] + [f"{max(errs) / min(errs):.2f}"])
-    print("## The same defaults at 50, 100, 286 and 1000 Hz (inclination RMSE, degrees)\n")
+    print("## The same defaults at 50, 100, 286 and 1000 Hz (inclination RMSE, degrees, mean "
+          f"over seeds {', '.join(map(str, args.seeds))})\n")
     print(md(["sensor", "motion", "50 Hz", "100 Hz", "286 Hz", "1000 Hz", "max / min"], rows))
-    print("\n(Vibration is left out: at 50 Hz its 12–35 Hz shaking aliases.)\n")
+    means = np.mean(list(res.values()), axis=0)
+    print(f"\nMean over the rows: {', '.join(f'{e:.3f}' for e in means)} "
+          f"(max / min {means.max() / means.min():.2f}). Vibration is left out: at 50 Hz its "
+          "12–35 Hz shaking aliases.\n")
     out["rates"] = res
 
 

@@ -43,8 +43,10 @@ PRIVATE_DOMAIN = str(140 + os.getpid() % 40)
 
 
 def _env():
+    # PYTHONFAULTHANDLER: a crash in a child (e.g. in the middleware at teardown) prints
+    # its Python stack into the output the assertion shows.
     return dict(os.environ, ROS_DOMAIN_ID=PRIVATE_DOMAIN, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
-                ROS_STATIC_PEERS="")
+                ROS_STATIC_PEERS="", PYTHONFAULTHANDLER="1")
 
 
 def _need(*scripts):

@@ -261,7 +261,7 @@ def main(args=None) -> int:
         stop.append(signum)
 
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
-    node = None
+    node = executor = None
     try:
         try:
             node = BagRecorder()
@@ -287,6 +287,10 @@ def main(args=None) -> int:
     except ExternalShutdownException:
         return 0
     finally:
+        # Teardown in order: the executor lets go of the node's entities, then the node
+        # (and its DDS endpoints) goes, then the context.
+        if executor is not None:
+            executor.shutdown(timeout_sec=1.0)
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()

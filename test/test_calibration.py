@@ -66,6 +66,32 @@ def test_calibration_rejects_bad_values():
         Calibration(gyro_freeze_tolerance=-1.0)
     with pytest.raises(CalibrationError, match="finite"):
         Calibration(gyro_scale=(1.0, float("nan"), 1.0))
+    ok = Calibration()
+    # Out of range: a scale in the wrong units, a bias that is no 10-bit count.
+    with pytest.raises(CalibrationError, match="gyro_scale.*datasheet sensitivity"):
+        Calibration(gyro_scale=(1.0e5, ok.gyro_scale[1], ok.gyro_scale[2]))
+    with pytest.raises(CalibrationError, match="gyro_scale.*wrong units"):
+        Calibration(gyro_scale=tuple(v * 57.3 for v in ok.gyro_scale))       # deg for rad
+    with pytest.raises(CalibrationError, match="accel_scale"):
+        Calibration(accel_scale=tuple(v / 9.81 for v in ok.accel_scale))     # g for m/s²
+    with pytest.raises(CalibrationError, match="gyro_bias.*counts"):
+        Calibration(gyro_bias=(373.6, 375.4, 3696.0))
+    with pytest.raises(CalibrationError, match="accel_bias.*counts"):
+        Calibration(accel_bias=(-1.0, 501.0, 503.0))
+    # Fitted scales (0.92-1.04x the datasheet) and signs stay accepted.
+    Calibration(gyro_scale=tuple(v * f for v, f in zip(ok.gyro_scale, (0.918, -0.948, 1.035))))
+
+
+def test_yaml_numbers_without_a_dot_are_numbers(tmp_path):
+    # YAML 1.1 reads 1e-3 as a string; users (and ROS 2's parser) mean a number.
+    path = tmp_path / "exp.yaml"
+    path.write_text(GOOD + "gyro_scale_std: 5e-3\n")
+    assert Calibration.load(path).gyro_scale_std == 0.005
+    path.write_text(GOOD.replace("[0.0169, 0.0169, 0.0169]", "[169e-4, 1.69E-2, 169E-4]"))
+    assert Calibration.load(path).gyro_scale == (0.0169, 0.0169, 0.0169)
+    path.write_text(GOOD + "gyro_scale_std: '5e-3'\n")      # quoted: still a string
+    with pytest.raises(CalibrationError, match="gyro_scale_std"):
+        Calibration.load(path)
 
 
 # ---- rest period ---------------------------------------------------------------------

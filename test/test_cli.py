@@ -103,6 +103,20 @@ def test_estimate_with_calibration_and_params(capsys, short_imu, factory_yaml, t
     assert not np.array_equal(outs["gyro"], outs["none"])
 
 
+def test_estimate_params_file_reads_exponent_numbers(capsys, short_imu, tmp_path):
+    # `1e-3` (no dot) is a float to users and to ROS 2; YAML 1.1 alone would say string.
+    imu_path, _ = short_imu
+    outs = []
+    for i, text in enumerate(("gyro_noise_density: 1e-3\n", "gyro_noise_density: 0.001\n")):
+        params = tmp_path / f"p{i}.yaml"
+        params.write_text(text)
+        code, _, err = run_main(capsys, "estimate", imu_path, "--params", params,
+                                "-o", tmp_path / f"e{i}.csv")
+        assert code == 0, err
+        outs.append(read_csv(tmp_path / f"e{i}.csv")[1])
+    np.testing.assert_array_equal(outs[0], outs[1])
+
+
 def test_estimate_empty_params_file_means_defaults(capsys, short_imu, tmp_path):
     imu_path, _ = short_imu
     params = tmp_path / "empty.yaml"

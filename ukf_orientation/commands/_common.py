@@ -84,6 +84,8 @@ def load_params(path: Path | None, profile: str | None = None) -> "FilterParams"
     :class:`~ukf_orientation.core.profiles.ProfileError` for a bad profile.
     """
     import yaml
+
+    from ..core.yaml_numbers import safe_load
     from dataclasses import replace
 
     from ..core.profiles import profile_params
@@ -96,7 +98,7 @@ def load_params(path: Path | None, profile: str | None = None) -> "FilterParams"
     if not path.is_file():
         raise FilterParamError(f"{path}: no such filter parameter file")
     try:
-        data = yaml.safe_load(path.read_text())
+        data = safe_load(path.read_text())
     except (yaml.YAMLError, UnicodeDecodeError) as exc:
         raise FilterParamError(
             f"{path}: not valid YAML ({str(exc).splitlines()[0]})") from None

@@ -43,6 +43,8 @@ GYRO_MV_PER_DPS = 3.33
 ACCEL_ROWS = (0, 1, 2)
 GYRO_ROWS = (4, 5, 3)
 
+#: Accepted |scale| / datasheet sensitivity, both sensors.
+SCALE_RATIO = (0.25, 4.0)
 _ACCEL_COUNT = VREF_MV / ADC_COUNTS / ACCEL_MV_PER_G * GRAVITY          # m/s² per count
 _GYRO_COUNT = math.radians(VREF_MV / ADC_COUNTS / GYRO_MV_PER_DPS)       # rad/s per count
 #: Rest-period values used when no rest period can be found (typical of the sensor).
@@ -103,6 +105,22 @@ class Calibration:
         for name in ("accel_scale", "gyro_scale"):
             if min(abs(v) for v in getattr(self, name)) < 1e-9:
                 raise CalibrationError(f"'{name}' must be non-zero on every axis")
+        # A scale far from the sensor's sensitivity is a unit or typing mistake (deg for
+        # rad is 57x, g for m/s² 9.8x); fitted scales sit within 10 % of the datasheet.
+        for name, nominal, unit in (("accel_scale", _ACCEL_COUNT, "m/s² per count"),
+                                    ("gyro_scale", _GYRO_COUNT, "rad/s per count")):
+            ratio = [abs(v) / nominal for v in getattr(self, name)]
+            if not all(SCALE_RATIO[0] <= r <= SCALE_RATIO[1] for r in ratio):
+                worst = max(ratio, key=lambda r: max(r, 1 / r))
+                raise CalibrationError(
+                    f"'{name}' {list(getattr(self, name))} is {worst:.3g}x the datasheet "
+                    f"sensitivity ({nominal:.4g} {unit}); a calibration must be within "
+                    f"{SCALE_RATIO[0]:g}-{SCALE_RATIO[1]:g}x of it (wrong units?)")
+        for name in ("accel_bias", "gyro_bias", "gyro_freeze"):
+            if not all(0.0 <= v <= ADC_COUNTS for v in getattr(self, name)):
+                raise CalibrationError(
+                    f"'{name}' {list(getattr(self, name))} must be raw counts in "
+                    f"[0, {ADC_COUNTS:g}] (10-bit readings)")
         tol = self.gyro_freeze_tolerance
         if not (isinstance(tol, (int, float)) and not isinstance(tol, bool)
                 and math.isfinite(tol) and tol >= 0):
@@ -198,11 +216,13 @@ class Calibration:
     def load(cls, path: str | Path) -> "Calibration":
         import yaml
 
+        from .yaml_numbers import safe_load
+
         path = Path(path)
         if not path.is_file():
             raise CalibrationError(f"{path}: no such calibration file")
         try:
-            d = yaml.safe_load(path.read_text())
+            d = safe_load(path.read_text())
         except (yaml.YAMLError, UnicodeDecodeError) as exc:
             raise CalibrationError(f"{path}: not valid YAML ({str(exc).splitlines()[0]})") from None
         cal = cls.from_dict(d, where=str(path))

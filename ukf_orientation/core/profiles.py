@@ -85,8 +85,10 @@ def find_profile(name: str | os.PathLike) -> Path:
 def _read(path: Path) -> dict:
     import yaml
 
+    from .yaml_numbers import safe_load
+
     try:
-        data = yaml.safe_load(path.read_text())
+        data = safe_load(path.read_text())
     except (OSError, UnicodeDecodeError, yaml.YAMLError) as exc:
         first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         raise ProfileError(f"{path}: not a readable YAML parameters file ({first})") from None

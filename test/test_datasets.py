@@ -63,6 +63,30 @@ def test_find_sets_bad_roots(tmp_path):
         ds.find_sets(tmp_path)
 
 
+def test_find_sets_refuses_a_set_number_with_a_leading_zero(tmp_path, capsys):
+    from scipy.io import savemat
+
+    from ukf_orientation.cli import main
+
+    (tmp_path / "imu").mkdir()
+    savemat(tmp_path / "imu" / "imuRaw1.mat", good_imu())
+    savemat(tmp_path / "imu" / "imuRaw01.mat", good_imu())
+    with pytest.raises(DatasetError, match=r"imuRaw01.mat: set 1 twice.*imuRaw1.mat"):
+        ds.find_sets(tmp_path)
+    # Through the command line: one line, exit 2 (it scored set 1 twice before).
+    assert main(["evaluate", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert "set 1 twice" in err and "Traceback" not in err and err.count("\n") == 1
+    (tmp_path / "imu" / "imuRaw1.mat").unlink()
+    with pytest.raises(DatasetError, match=r"imuRaw01.mat: .*leading zeros.*rename it imuRaw1.mat"):
+        ds.find_sets(tmp_path)
+    (tmp_path / "imu" / "imuRaw01.mat").rename(tmp_path / "imu" / "imuRaw1.mat")
+    (tmp_path / "vicon").mkdir()
+    (tmp_path / "vicon" / "viconRot001.mat").write_bytes(b"")
+    with pytest.raises(DatasetError, match=r"viconRot001.mat: .*rename it viconRot1.mat"):
+        ds.find_sets(tmp_path)
+
+
 # ---- helpers for the bad-input matrix ------------------------------------------------
 N = 50
 

@@ -276,6 +276,7 @@ def find_sets(root: str | Path, *, with_vicon: bool = False) -> list[DataSet]:
     imu_dir = root / "imu"
     if not imu_dir.is_dir():
         raise DatasetError(f"{root}: no 'imu' folder (expected {imu_dir}/imuRawN.mat)")
+    _refuse_padded_numbers(root)
     sets = sorted(
         (DataSet(root, int(m.group(1))) for p in imu_dir.iterdir()
          if (m := _SET_RE.match(p.name))),
@@ -286,6 +287,31 @@ def find_sets(root: str | Path, *, with_vicon: bool = False) -> list[DataSet]:
         what = "with Vicon ground truth " if with_vicon else ""
         raise DatasetError(f"{root}: no data sets {what}found (imu/imuRawN.mat)")
     return sets
+
+
+_PADDED_RE = {"imu": re.compile(r"imuRaw(0+\d+)\.mat$"),
+              "vicon": re.compile(r"viconRot(0+\d+)\.mat$"),
+              "cam": re.compile(r"cam(0+\d+)\.mat$")}
+
+
+def _refuse_padded_numbers(root: Path) -> None:
+    """A set number written with a leading zero (``imuRaw01.mat``) is refused: the set
+    files are named ``imuRaw1.mat``, and beside an ``imuRaw1.mat`` it would be the same
+    set twice."""
+    for folder, pattern in _PADDED_RE.items():
+        d = root / folder
+        if not d.is_dir():
+            continue
+        for p in sorted(d.iterdir()):
+            m = pattern.match(p.name)
+            if not m:
+                continue
+            canonical = p.name.replace(m.group(1), str(int(m.group(1))), 1)
+            if (d / canonical).exists():
+                raise DatasetError(f"{p}: set {int(m.group(1))} twice ({p.name} and "
+                                   f"{canonical}); keep one")
+            raise DatasetError(f"{p}: set numbers have no leading zeros; rename it "
+                               f"{canonical}")
 
 
 def get_set(root: str | Path, number: int) -> DataSet:

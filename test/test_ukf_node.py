@@ -119,6 +119,27 @@ def test_time_robustness_nan_repeat_gap_and_jump_back(ros):
     assert len(h.orientation) == c["published"] == 13
 
 
+def test_invalid_stamps_are_rejected_and_time_jumps_logged_throttled(ros, capfd):
+    node = ros.add(UkfNode)
+    h = Harness(ros, node)
+    h.feed([imu(T0), imu(T0 + 0.01)], expect_out=2)
+    bad_ns, bad_sec = imu(T0 + 0.02), imu(T0 + 0.03)
+    bad_ns.header.stamp.nanosec = 1_500_000_000       # not < 1e9
+    bad_sec.header.stamp.sec = -5
+    q = node.ukf.q.copy()
+    h.feed([bad_ns, bad_sec])
+    c = node.counters()
+    assert (c["rejected_stamp"], c["published"], c["updates"]) == (2, 2, 1)
+    np.testing.assert_array_equal(node.ukf.q, q)
+    # Stamps alternating 10 s back and forth: every jump back resets, the log says so once
+    # per warn_period (5 s), not 100 times.
+    h.feed([imu(T0 + 10.0 * (k % 2) + 0.001 * k) for k in range(200)], expect_out=201)
+    assert node.counters()["time_jump_resets"] >= 99
+    err = capfd.readouterr().err
+    assert 1 <= err.count("time jumped back") <= 3, err.count("time jumped back")
+    assert err.count("invalid stamp") == 1
+
+
 def test_a_short_loop_resets_after_consecutive_rejections(ros):
     node = ros.add(UkfNode, parameter_overrides=[Parameter("reset_after_rejected", value=5)])
     h = Harness(ros, node)

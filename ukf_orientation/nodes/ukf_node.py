@@ -19,7 +19,7 @@ from rcl_interfaces.msg import SetParametersResult
 from sensor_msgs.msg import Imu
 
 from ..conversions.imu import NO_DATA, quaternion_to_msg, set_orientation
-from ..conversions.stamp import stamp_to_seconds
+from ..conversions.stamp import NS_PER_S, stamp_to_seconds
 from ..core.ukf import OrientationUKF, StepResult
 from ..core.ukf_params import PARAMETER_SPECS, FilterParamError, FilterParams
 from ._common import PUBLISHER_DEPTH, declare, qos_profile, run_node, warn_unknown_parameters
@@ -75,6 +75,7 @@ class UkfNode(rclpy.node.Node):
         self.received = 0
         self.published = 0
         self.time_jump_resets = 0
+        self.rejected_stamp = 0
 
         depth = int(node_values["qos_depth"])
         sub_qos = qos_profile(depth, reliable=bool(node_values["reliable"]))
@@ -94,7 +95,16 @@ class UkfNode(rclpy.node.Node):
     # ---- input --------------------------------------------------------------------------
     def _on_imu(self, msg: Imu) -> None:
         self.received += 1
-        t = stamp_to_seconds(msg.header.stamp)
+        stamp = msg.header.stamp
+        if stamp.sec < 0 or stamp.nanosec >= NS_PER_S:
+            # Not a time (builtin_interfaces/Time: sec >= 0 here, nanosec < 1e9).
+            self.rejected_stamp += 1
+            self.get_logger().warning(
+                f"rejected a sample with an invalid stamp (sec {stamp.sec}, nanosec "
+                f"{stamp.nanosec}: nanosec must be < 1e9, sec >= 0; "
+                f"{self.rejected_stamp} so far)", throttle_duration_sec=self._warn_period)
+            return
+        t = stamp_to_seconds(stamp)
         a = msg.linear_acceleration
         g = msg.angular_velocity
         gyro_valid = msg.angular_velocity_covariance[0] != NO_DATA
@@ -141,7 +151,8 @@ class UkfNode(rclpy.node.Node):
     def _time_jump_reset(self, why: str) -> None:
         self.time_jump_resets += 1
         self._rejected_in_a_row = 0
-        self.get_logger().warning(f"{why}: filter reset")
+        self.get_logger().warning(f"{why}: filter reset ({self.time_jump_resets} so far)",
+                                  throttle_duration_sec=self._warn_period)
         self.ukf.reset()
 
     def _warn_rejected(self, result: StepResult, t: float, last: float | None) -> None:
@@ -188,7 +199,7 @@ class UkfNode(rclpy.node.Node):
     def counters(self) -> dict[str, int]:
         d = asdict(self.ukf.counters)
         d.update(received=self.received, published=self.published,
-                 time_jump_resets=self.time_jump_resets)
+                 time_jump_resets=self.time_jump_resets, rejected_stamp=self.rejected_stamp)
         return d
 
     def summary(self) -> str:

@@ -256,5 +256,11 @@ def test_orientation_buffer_interpolates_and_reports_not_yet_and_too_old():
     assert len(buf) == 1 and buf.latest == 0.1
     with pytest.raises(ProjectionError):
         buf.add(1.0, [0, 0, 0, 0])
+    for bad in ([0, 0, 1e300, 1e300], [2.0, 0, 0, 0], [0.9, 0, 0, 0]):   # |q|² 0.81
+        with pytest.raises(ProjectionError, match="unit quaternion"):
+            buf.add(1.0, bad)
+    assert len(buf) == 1
+    buf.add(0.2, [1.004, 0, 0, 0])              # within tf2's tolerance: renormalised
+    assert np.array_equal(buf.lookup(0.2)[1], [1.0, 0, 0, 0])
     with pytest.raises(ProjectionError):
         buf.add(float("nan"), q0)

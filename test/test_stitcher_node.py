@@ -171,14 +171,16 @@ def test_stitcher_pairs_frames_with_orientations_and_publishes_the_panorama(
         send_frame(frame_msg(11.5))
         assert c["frames_timed_out"] == 3 and len(stitcher._pending) == 1
         assert c["orientations_rejected"] == 0 and c["frames_stitched"] == 21
-        # Non-finite and zero quaternions are rejected, not stored.
-        for bad in ((math.nan, 0.0, 0.0, 1.0), (0.0, 0.0, 0.0, 0.0)):
+        # Non-finite, zero, overflowing and far-from-unit quaternions are rejected, not
+        # stored ((0, 0, 1e300, 1e300) was stored as zeros).
+        for bad in ((math.nan, 0.0, 0.0, 1.0), (0.0, 0.0, 0.0, 0.0), (0.0, 0.0, 1e300, 1e300),
+                    (0.0, 0.0, 0.0, 2.0)):
             m = orientation_msg(3.5)
             m.quaternion.x, m.quaternion.y, m.quaternion.z, m.quaternion.w = bad
             n = c["orientations_received"]
             feeder.ori.publish(m)
             spin_until(ex, lambda: c["orientations_received"] == n + 1, what="an orientation")
-        assert c["orientations_rejected"] == 2 and stitcher.orientations.latest == 3.0
+        assert c["orientations_rejected"] == 4 and stitcher.orientations.latest == 3.0
 
         # The published panorama is the current one: rgb8, canvas size, world frame id.
         final = stitcher.panorama.image.copy()

@@ -745,8 +745,14 @@ class LookupStatus(enum.Enum):
     TOO_OLD = "too old"
 
 
+#: How far |q|² may be from 1 for an orientation to be accepted (tf2's tolerance).
+UNIT_TOLERANCE = 0.01
+
+
 class OrientationBuffer:
     """The latest ``capacity`` orientation estimates ``(stamp, q)``, looked up with slerp.
+    ``q``: body→world, scalar first ``(w, x, y, z)``, unit within :data:`UNIT_TOLERANCE`
+    (renormalised); anything else raises :class:`ProjectionError`.
 
     Stamps are seconds (float). Estimates normally arrive in order; an out-of-order one is
     inserted in place and a repeated stamp replaces the old estimate. A stamp more than
@@ -785,9 +791,17 @@ class OrientationBuffer:
         qa = np.asarray(q, dtype=np.float64)
         if not math.isfinite(t):
             raise ProjectionError(f"orientation stamp must be finite, got {stamp}")
-        if qa.shape != (4,) or not np.isfinite(qa).all() or not np.linalg.norm(qa) > 1e-6:
-            raise ProjectionError(f"orientation must be a finite non-zero (w, x, y, z), got {q!r}")
-        qa = quat.normalize(qa)
+        if qa.shape != (4,) or not np.isfinite(qa).all():
+            raise ProjectionError(f"orientation must be a finite (w, x, y, z), got {q!r}")
+        # As tf2 does: a quaternion whose squared norm is off 1 by more than 0.01 is not an
+        # orientation (a norm that overflows, zeros, a message left unset), not one to rescale.
+        with np.errstate(over="ignore"):
+            n2 = float(np.dot(qa, qa))
+        if not abs(n2 - 1.0) <= UNIT_TOLERANCE:
+            raise ProjectionError(
+                f"orientation must be a unit quaternion (|q|² within {UNIT_TOLERANCE:g} of 1), "
+                f"got (w, x, y, z) = {tuple(float(v) for v in qa)} with |q|² = {n2:.6g}")
+        qa = qa / math.sqrt(n2)
         reset = False
         if self._t and t < self._t[-1] - self.reset_jump:
             self.clear()

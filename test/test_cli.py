@@ -76,9 +76,9 @@ def test_estimate_writes_csv(capsys, short_imu, tmp_path):
     assert rows.shape == (SHORT, 5)
     np.testing.assert_allclose(rows[:, 0], ts, atol=1e-6)
     np.testing.assert_allclose(np.linalg.norm(rows[:, 1:], axis=1), 1.0, atol=1e-7)
-    # formats: 6 decimals for the stamp, 9 for the quaternion
+    # formats: 9 decimals for the stamp (the nanosecond) and for the quaternion
     first = out_csv.read_text().splitlines()[1].split(",")
-    assert len(first[0].split(".")[1]) == 6 and all(len(f.split(".")[1]) == 9 for f in first[1:])
+    assert all(len(f.split(".")[1]) == 9 for f in first)
     # at rest at the start: nearly level (qw ≈ 1 in x, y, z, w order)
     assert abs(rows[0, 4]) > 0.999
     assert "datasheet + rest biases" in out
@@ -101,6 +101,23 @@ def test_estimate_with_calibration_and_params(capsys, short_imu, factory_yaml, t
         np.testing.assert_allclose(np.linalg.norm(rows[:, 1:], axis=1), 1.0, atol=1e-7)
         outs[mode] = rows
     assert not np.array_equal(outs["gyro"], outs["none"])
+
+
+def test_csv_stamps_keep_nanoseconds(tmp_path):
+    from ukf_orientation.commands.estimate import write_csv
+    from ukf_orientation.core.timestamps import format_nanoseconds
+
+    t0 = 1_700_000_000 * 10 ** 9
+    ns = [t0 + k for k in range(5645)]                  # 1 ns apart: %.6f made 1 stamp
+    q = np.tile([1.0, 0.0, 0.0, 0.0], (len(ns), 1))
+    write_csv(tmp_path / "ns.csv", q_wxyz=q, ns=ns)
+    stamps = [ln.split(",")[0] for ln in (tmp_path / "ns.csv").read_text().splitlines()[1:]]
+    assert len(set(stamps)) == len(ns) and stamps[1] == "1700000000.000000001"
+    assert [int(s.replace(".", "")) for s in stamps] == ns
+    assert format_nanoseconds(-1_500_000_000) == "-1.500000000"
+    # Float seconds are rounded to the nanosecond, not to the microsecond.
+    write_csv(tmp_path / "f.csv", [12.000000004, 12.5], q[:2])
+    assert (tmp_path / "f.csv").read_text().splitlines()[1].startswith("12.000000004,")
 
 
 def test_estimate_params_file_reads_exponent_numbers(capsys, short_imu, tmp_path):

@@ -118,8 +118,10 @@ def test_estimate_bag_equals_the_core_on_the_same_data(sim_recording, tmp_path, 
     assert f"{len(r)} orientations" in text and "/sensors/imu" in text
     rows = np.loadtxt(out, delimiter=",", skiprows=1)
     assert (out.read_text().splitlines()[0] == "stamp,qx,qy,qz,qw") and len(rows) == len(r)
-    np.testing.assert_allclose(rows[:, 0], t0 / 1e9 + r.ts, rtol=0, atol=2e-6)
     ns = t0 + np.round(r.ts * 1e9).astype(np.int64)
+    # The stamps are the header stamps to the nanosecond (written as sec.nnnnnnnnn).
+    written = [line.split(",")[0] for line in out.read_text().splitlines()[1:]]
+    assert [int(s.replace(".", "")) for s in written] == ns.tolist()
     q = estimate((ns - ns[0]) / 1e9, r.accel, r.gyro)      # generic defaults for a bag
     assert np.abs(rows[:, 1:] - quat.to_xyzw(q)).max() < 2e-9
 

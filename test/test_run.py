@@ -18,6 +18,7 @@ from ukf_orientation.conversions.imu import quaternion_from_msg
 from ukf_orientation.core.calibration import Calibration
 from ukf_orientation.core.datasets import get_set
 from ukf_orientation.core.profiles import profile_params
+from ukf_orientation.core.timestamps import format_nanoseconds, seconds_to_nanoseconds
 from ukf_orientation.core.ukf import estimate
 from ukf_orientation.nodes._common import qos_profile
 from ukf_orientation.nodes.player_node import PlayerNode
@@ -84,10 +85,12 @@ def _check_csv(path: Path, core_estimate, n: int) -> None:
     ts, q_ref = core_estimate
     rows = _read_csv(path)
     assert rows.shape == (n, 5)
-    np.testing.assert_allclose(rows[:, 0], ts[:n], rtol=0, atol=5e-7)       # %.6f
+    np.testing.assert_allclose(rows[:, 0], ts[:n], rtol=0, atol=5e-7)
     q_xyzw = q_ref[:n][:, [1, 2, 3, 0]]
     assert np.abs(rows[:, 1:] - q_xyzw).max() <= 5.01e-10                  # %.9f rounding
-    assert path.read_text().splitlines()[1].split(",")[0] == f"{ts[0]:.6f}"
+    # The stamp exactly as the player sent it (the float rounded to the nanosecond).
+    assert path.read_text().splitlines()[1].split(",")[0] == format_nanoseconds(
+        seconds_to_nanoseconds(ts[0]))
 
 
 def test_run_command_in_one_process(data_root, core_estimate, tmp_path, monkeypatch, capsys,

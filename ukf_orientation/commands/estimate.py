@@ -6,7 +6,7 @@ profile by default) or a rosbag2 bag (mcap or sqlite3) holding ``sensor_msgs/msg
 honoured; the generic defaults unless ``--profile`` names one).
 
 Writes a CSV with the header ``stamp,qx,qy,qz,qw``: one row per IMU sample (message),
-``stamp`` the recording's own seconds (``%.6f``), the body→world orientation in ROS order
+``stamp`` the recording's own seconds (nine decimals: exact to the nanosecond), the body→world orientation in ROS order
 x, y, z, w (``%.9f``).
 """
 from __future__ import annotations
@@ -39,16 +39,22 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     return p
 
 
-def write_csv(path: Path, ts, q_wxyz) -> None:
-    """Write ``stamp,qx,qy,qz,qw`` rows (quaternions given scalar-first)."""
+def write_csv(path: Path, ts=None, q_wxyz=None, *, ns=None) -> None:
+    """Write ``stamp,qx,qy,qz,qw`` rows (quaternions given scalar-first). Stamps: ``ns``
+    (integer nanoseconds, exact) or ``ts`` (float seconds, rounded to the nanosecond);
+    written with nine decimals."""
     import numpy as np
 
     from ..core import quaternion as quat
+    from ..core.timestamps import format_nanoseconds, seconds_to_nanoseconds
 
-    rows = np.column_stack([np.asarray(ts, dtype=np.float64), quat.to_xyzw(q_wxyz)])
+    if ns is None:
+        ns = [seconds_to_nanoseconds(t) for t in np.asarray(ts, dtype=np.float64)]
+    xyzw = quat.to_xyzw(q_wxyz)
     with open(path, "w", newline="") as fh:
-        np.savetxt(fh, rows, fmt=["%.6f"] + ["%.9f"] * 4, delimiter=",",
-                   header=CSV_HEADER, comments="")
+        fh.write(CSV_HEADER + "\n")
+        fh.writelines(f"{format_nanoseconds(n)},{x:.9f},{y:.9f},{z:.9f},{w:.9f}\n"
+                      for n, (x, y, z, w) in zip(ns, xyzw.tolist()))
 
 
 def is_bag(path: Path) -> bool:
@@ -79,7 +85,7 @@ def run(args: argparse.Namespace) -> int:
     check_output(args.output, "CSV file")
     if is_bag(args.input):
         stream, q, counters, params = estimate_bag(args.input, args)
-        write_csv(args.output, stream.ts, q)
+        write_csv(args.output, q_wxyz=q, ns=stream.ns.tolist())
         print(f"{args.output}: {len(stream)} orientations "
               f"({(stream.ns[-1] - stream.ns[0]) / 1e9:.1f} s) from {args.input.name} "
               f"{stream.topic}{filter_notes(counters, params)}")

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 
-__all__ = ["NS_PER_S", "seconds_to_nanoseconds"]
+__all__ = ["NS_PER_S", "seconds_to_nanoseconds", "format_nanoseconds"]
 
 NS_PER_S = 1_000_000_000
 
@@ -20,3 +20,13 @@ def seconds_to_nanoseconds(t: float) -> int:
     sec = math.floor(t)
     ns = int(round((t - sec) * NS_PER_S))
     return int(sec) * NS_PER_S + ns
+
+
+def format_nanoseconds(ns: int) -> str:
+    """Integer nanoseconds → decimal seconds with all nine digits (``1700000000.000000001``),
+    exactly: what the CSV files write, so stamps 1 ns apart stay apart (``%.6f`` of a float
+    merged them)."""
+    ns = int(ns)
+    sign = "-" if ns < 0 else ""
+    sec, nsec = divmod(abs(ns), NS_PER_S)
+    return f"{sign}{sec}.{nsec:09d}"

@@ -12,7 +12,7 @@ as a publisher appears, RELIABLE / TRANSIENT_LOCAL when every publisher offers i
 the metadata. On SIGINT (Ctrl-C) or SIGTERM it stops subscribing, takes what is still
 queued, and closes the bag (``metadata.yaml`` written); nothing received is lost.
 
-``OrientationRecorder``: columns ``stamp,qx,qy,qz,qw`` (stamp in seconds ``%.6f``,
+``OrientationRecorder``: columns ``stamp,qx,qy,qz,qw`` (stamp in seconds with nine decimals, exact,
 quaternion ``%.9f``, ROS order, body→world), the same as the ``estimate`` command writes.
 """
 from __future__ import annotations
@@ -31,7 +31,8 @@ from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
-from ..conversions.stamp import stamp_to_seconds
+from ..conversions.stamp import stamp_to_nanoseconds
+from ..core.timestamps import format_nanoseconds
 from ..core.errors import UkfOrientationError
 from ._common import NodeError, declare, parameter_error_text, qos_profile, run_node
 
@@ -41,9 +42,10 @@ __all__ = ["OrientationRecorder", "BagRecorder", "CSV_HEADER", "csv_row", "main"
 CSV_HEADER = "stamp,qx,qy,qz,qw\n"
 
 
-def csv_row(t: float, x: float, y: float, z: float, w: float) -> str:
-    """One CSV line (with newline) in the ``estimate`` format."""
-    return f"{t:.6f},{x:.9f},{y:.9f},{z:.9f},{w:.9f}\n"
+def csv_row(ns: int, x: float, y: float, z: float, w: float) -> str:
+    """One CSV line (with newline) in the ``estimate`` format; ``ns``: the stamp in integer
+    nanoseconds, written exactly."""
+    return f"{format_nanoseconds(ns)},{x:.9f},{y:.9f},{z:.9f},{w:.9f}\n"
 
 
 class OrientationRecorder(rclpy.node.Node):
@@ -67,7 +69,7 @@ class OrientationRecorder(rclpy.node.Node):
 
     def _on_orientation(self, msg: QuaternionStamped) -> None:
         q = msg.quaternion
-        self._file.write(csv_row(stamp_to_seconds(msg.header.stamp), q.x, q.y, q.z, q.w))
+        self._file.write(csv_row(stamp_to_nanoseconds(msg.header.stamp), q.x, q.y, q.z, q.w))
         self.count += 1
 
     def close(self) -> None:

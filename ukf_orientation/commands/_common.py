@@ -191,8 +191,12 @@ def filter_notes(counters, params: "FilterParams") -> str:
 
 
 # ---- output files --------------------------------------------------------------------
-def check_output(path: Path | None, what: str = "output file") -> None:
-    """Fail early (before minutes of work) when ``path`` cannot be created."""
+def check_output(path: Path | None, what: str = "output file", reads=()) -> None:
+    """Fail early (before minutes of work) when ``path`` cannot be created, or when writing
+    it would destroy what the command reads: ``reads`` are its input files and folders (a
+    data root, a bag). Refused: the output being one of the input files, and any path
+    inside an input folder that is (or would pass for) a recording — in a bag anything, in
+    a data root ``imu/``, ``vicon/``, ``cam/``, ``truth/``, ``texture.png`` and ``*.mat``."""
     if path is None:
         return
     path = Path(path)
@@ -201,6 +205,42 @@ def check_output(path: Path | None, what: str = "output file") -> None:
     parent = path.parent if str(path.parent) else Path(".")
     if not parent.is_dir():
         raise CommandError(f"{path}: cannot write the {what}: folder {parent} does not exist")
+    refuse_overwriting_inputs(path, what, reads)
+
+
+#: What a data root holds that the commands read (relative to the root).
+_RECORDING_FOLDERS = ("imu", "vicon", "cam", "truth")
+
+
+def refuse_overwriting_inputs(path: Path, what: str, reads) -> None:
+    """Raise :class:`CommandError` when writing ``path`` would replace an input (see
+    :func:`check_output`)."""
+    import os
+
+    out = Path(os.path.abspath(path))
+    out_real = Path(os.path.realpath(path))
+    for r in reads:
+        if r is None:
+            continue
+        r = Path(r)
+        if r.is_file():
+            same = out_real == Path(os.path.realpath(r)) or (
+                path.exists() and os.path.samefile(path, r))
+            if same:
+                raise CommandError(f"{path}: is an input of this command; write the {what} "
+                                   f"under another name")
+        elif r.is_dir():
+            root = Path(os.path.realpath(r))
+            if out_real != root and root not in out_real.parents:
+                continue
+            rel = out_real.relative_to(root)
+            if (root / "metadata.yaml").is_file():
+                raise CommandError(f"{path}: is inside the bag {r}, an input of this "
+                                   f"command; write the {what} elsewhere")
+            if (rel.parts[:1] and rel.parts[0] in _RECORDING_FOLDERS) or rel == Path(
+                    "texture.png") or out.suffix.lower() == ".mat":
+                raise CommandError(f"{path}: would overwrite or pose as a recording in the "
+                                   f"data root {r}; write the {what} elsewhere")
 
 
 # ---- data sets -----------------------------------------------------------------------

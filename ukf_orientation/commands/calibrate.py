@@ -65,7 +65,7 @@ def format_report(fit) -> str:
 def run(args: argparse.Namespace) -> int:
     from ..core.calibration_fit import fit_calibration_report
 
-    check_output(args.output, "calibration YAML")
+    check_output(args.output, "calibration YAML", reads=[args.data_root])
     sets = vicon_sets(args.data_root, args.sets)
     fit = fit_calibration_report([(s.imu(), s.vicon()) for s in sets])
     fit.calibration.save(args.output)

@@ -102,7 +102,7 @@ def run(args: argparse.Namespace) -> int:
         raise CommandError("--start and --duration must be >= 0")
     if args.output.exists():
         raise BagError(f"{args.output}: exists already (a bag is never overwritten)")
-    check_output(args.output, "bag")
+    check_output(args.output, "bag", reads=[args.data_root, args.calibration])
     if args.calibration is not None and not args.calibration.is_file():
         raise CommandError(f"{args.calibration}: no such calibration file")
     replay = load_replay(data_root=args.data_root, set=args.set,

@@ -82,7 +82,8 @@ def estimate_bag(bag: Path, args: argparse.Namespace):
 def run(args: argparse.Namespace) -> int:
     from ..core.datasets import load_imu
 
-    check_output(args.output, "CSV file")
+    check_output(args.output, "CSV file",
+                 reads=[args.input, args.calibration, args.params])
     if is_bag(args.input):
         stream, q, counters, params = estimate_bag(args.input, args)
         write_csv(args.output, q_wxyz=q, ns=stream.ns.tolist())

@@ -139,7 +139,8 @@ def run_bag(args: argparse.Namespace) -> int:
     if args.leave_one_out or args.sets is not None or args.plots is not None:
         raise CommandError("--sets, --leave-one-out and --plots apply to a data root, not "
                            "to a bag")
-    check_output(args.json, "JSON file")
+    check_output(args.json, "JSON file",
+                 reads=[args.data_root, args.estimate, args.calibration, args.params])
     truth_topic, t_ns, t_q = read_orientations(args.data_root, args.truth_topic)
     if args.estimate is not None:
         ts, q = read_estimate_csv(args.estimate)
@@ -177,7 +178,8 @@ def run(args: argparse.Namespace) -> int:
                            f"{args.data_root} is not one (no metadata.yaml)")
     if args.leave_one_out and args.calibration is not None:
         raise CommandError("--leave-one-out fits its own calibrations; drop --calibration")
-    check_output(args.json, "JSON file")
+    check_output(args.json, "JSON file",
+                 reads=[args.data_root, args.estimate, args.calibration, args.params])
     profile = args.profile if args.profile is not None else MAT_PROFILE
     params = load_params(args.params, profile)
     cal_file = load_calibration(args.calibration)

@@ -58,7 +58,8 @@ def run(args: argparse.Namespace) -> int:
     from ..core.image_metrics import ImageMetricsError, compare_panorama
     from .stitch import mask_path
 
-    check_output(args.json, "JSON file")
+    check_output(args.json, "JSON file",
+                 reads=[args.panorama, args.texture, getattr(args, "mask", None)])
     pano = _read(args.panorama, "panorama")
     texture = _read(args.texture, "texture")
     mask = None

@@ -85,8 +85,32 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="length of the gyro freeze (default: random, 1-3 s)")
     p.add_argument("--fps", type=float, default=15.0, metavar="F",
                    help="camera frame rate (default 15)")
+    p.add_argument("--force", action="store_true",
+                   help="replace set S when OUT_ROOT already holds a *simulated* set S "
+                        "(a recorded set is never replaced)")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress output")
     return p
+
+
+def _refuse_existing_set(root: Path, number: int, force: bool, camera_only: bool) -> None:
+    """Set ``number`` already under ``root``: refused (a recorded one always; a simulated
+    one, which has ``truth/simN.json``, unless ``force``)."""
+    names = ([f"cam/cam{number}.mat"] if camera_only else
+             [f"imu/imuRaw{number}.mat", f"vicon/viconRot{number}.mat", f"cam/cam{number}.mat"])
+    present = [n for n in names if (root / n).exists()]
+    if camera_only and (root / f"imu/imuRaw{number}.mat").exists():
+        present.append(f"imu/imuRaw{number}.mat")
+    if not present:
+        return
+    simulated = (root / "truth" / f"sim{number}.json").is_file()
+    where = ", ".join(str(root / n) for n in present)
+    if not simulated:
+        raise CommandError(f"{where}: set {number} is already there and was not made by "
+                           f"the simulator (no truth/sim{number}.json); it is never "
+                           f"replaced: choose another --set or OUT_ROOT")
+    if not force:
+        raise CommandError(f"{where}: simulated set {number} is already there; --force "
+                           f"replaces it, or choose another --set or OUT_ROOT")
 
 
 def _check(args: argparse.Namespace) -> None:
@@ -135,6 +159,7 @@ def run(args: argparse.Namespace) -> int:
     if number is None:
         number = (sim_core.set_number_of(args.from_vicon) if args.from_vicon else None) or 1
     seed = number if args.seed is None else args.seed
+    _refuse_existing_set(args.out_root, number, args.force, args.camera_only)
 
     # Everything that can be wrong with the request fails here, before the texture and
     # the rendering take their seconds.

@@ -165,7 +165,8 @@ def run(args: argparse.Namespace) -> int:
 
     if not (1.0 <= args.fov <= 170.0):      # also NaN; before any file is read
         raise CommandError(f"--fov must be in [1, 170] degrees, got {args.fov:g}")
-    check_output(args.output, "panorama PNG")
+    check_output(args.output, "panorama PNG",
+                 reads=[args.data_root, args.orientation, args.calibration, args.params])
     if args.output.suffix.lower() != ".png":
         raise CommandError(f"{args.output}: the panorama is written as PNG; name it *.png")
     if not args.data_root.is_dir():

@@ -1,0 +1,100 @@
+"""No command writes over what it reads (issue: nothing lost, nothing overwritten).
+
+Each case points a command's output at one of its own inputs — the recording, the bag, the
+texture, the estimate — and checks that it stops with one line (exit 2) before writing,
+leaving the input byte for byte as it was; and that ``simulate`` never replaces a set that
+is already there unless it is a simulated one and ``--force`` says so. Everything runs on
+a private copy of the session's simulated set (``sim_root``), never on ``../shared``.
+"""
+from __future__ import annotations
+
+import hashlib
+import shutil
+from pathlib import Path
+
+import pytest
+
+from conftest import SIM_SET
+from ukf_orientation.cli import main as cli_main
+
+
+def run_cli(capsys, *argv):
+    code = cli_main([str(a) for a in argv])
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def digest(path: Path) -> str:
+    return hashlib.md5(path.read_bytes()).hexdigest()
+
+
+@pytest.fixture
+def root(sim_root, tmp_path) -> Path:
+    """A copy of the simulated root that a broken protection may destroy."""
+    dst = tmp_path / "root"
+    shutil.copytree(sim_root, dst)
+    return dst
+
+
+def assert_refused(capsys, argv, victim: Path, *fragments):
+    existed = victim.exists()
+    before = digest(victim) if existed else None
+    code, _, err = run_cli(capsys, *argv)
+    assert code == 2, err
+    assert "Traceback" not in err and len(err.strip().splitlines()) == 1, err
+    for f in fragments:
+        assert f in err, err
+    assert victim.exists() == existed
+    if existed:
+        assert digest(victim) == before
+
+
+def test_estimate_refuses_to_write_over_its_input(root, capsys):
+    imu = root / "imu" / f"imuRaw{SIM_SET}.mat"
+    assert_refused(capsys, ["estimate", imu, "-o", imu], imu, "is an input")
+    # the same file through another spelling of its path
+    other = root / "imu" / ".." / "imu" / imu.name
+    assert_refused(capsys, ["estimate", imu, "-o", other], imu, "is an input")
+
+
+def test_calibrate_evaluate_stitch_refuse_paths_inside_the_data_root(root, capsys):
+    imu2 = root / "imu" / "imuRaw2.mat"                       # would pose as set 2
+    assert_refused(capsys, ["calibrate", root, "-o", imu2], imu2, "pose as a recording")
+    vicon = root / "vicon" / f"viconRot{SIM_SET}.mat"
+    assert_refused(capsys, ["evaluate", root, "--json", vicon], vicon, "data root")
+    texture = root / "texture.png"
+    assert_refused(capsys, ["stitch", root, "--set", SIM_SET, "--vicon", "-o", texture],
+                   texture, "data root")
+    # Beside the recordings, an output is fine.
+    code, _, err = run_cli(capsys, "evaluate", root, "--json", root / "metrics.json")
+    assert code == 0, err
+
+
+def test_estimate_refuses_a_path_inside_the_bag_it_reads(root, tmp_path, capsys):
+    bag = tmp_path / "bag"
+    code, _, err = run_cli(capsys, "convert", root, "--set", SIM_SET, "-o", bag,
+                           "--no-camera", "--duration", "2")
+    assert code == 0, err
+    target = bag / "metadata.yaml"
+    assert_refused(capsys, ["estimate", bag, "-o", target], target, "inside the bag")
+    est = tmp_path / "est.csv"
+    code, _, err = run_cli(capsys, "estimate", bag, "-o", est)
+    assert code == 0, err
+    # evaluate --estimate est.csv --json est.csv would replace the estimate it scores
+    assert_refused(capsys, ["evaluate", bag, "--estimate", est, "--json", est], est,
+                   "is an input")
+
+
+def test_simulate_never_replaces_a_recorded_set_and_a_simulated_one_only_with_force(
+        root, capsys):
+    imu = root / "imu" / f"imuRaw{SIM_SET}.mat"
+    argv = ["simulate", root, "--set", SIM_SET, "--duration", "3", "--rest", "1", "--no-camera",
+            "-q"]
+    assert_refused(capsys, argv, imu, "--force")
+    code, _, err = run_cli(capsys, *argv, "--force")          # simulated: may be replaced
+    assert code == 0, err
+    # Without the simulator's truth file the set counts as recorded: never replaced.
+    (root / "truth" / f"sim{SIM_SET}.json").unlink()
+    replaced = digest(imu)
+    assert_refused(capsys, [*argv, "--force"], imu, "never replaced")
+    assert digest(imu) == replaced

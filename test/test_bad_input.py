@@ -286,6 +286,22 @@ def test_cli_numbers_out_of_range(capsys, tmp_path, sim_root, argv, fragment):
     assert_cli_error(code, err, fragment)
 
 
+@pytest.mark.parametrize("text,fragment", [
+    ("ukf:\n  ros__parameters: {a: [1, 2\n", "not a readable YAML"),      # rcl: RCLError
+    ("- 1\n- 2\n", "mapping"),
+    ("ukf:\n  max_dt: 0.05\n", "ros__parameters"),
+    ("ukf:\n  ros__parameters:\n    max_dt: 'x'\n", "max_dt"),          # was accepted
+    ("/**:\n  ros__parameters:\n    max_dt: 100.0\n", "max_dt"),
+])
+def test_run_params_file_is_checked_before_the_nodes_start(capsys, tmp_path, sim_root, text,
+                                                           fragment):
+    bad = tmp_path / "p.yaml"
+    bad.write_text(text)
+    code, _, err = run_cli(capsys, "run", sim_root, "--out", tmp_path / "r", "--params-file", bad)
+    assert_cli_error(code, err, fragment, "p.yaml")
+    assert not (tmp_path / "r" / "orientation.csv").exists()
+
+
 # ==== node parameters out of range, and bad files given to a node (--ros-args -p) ============
 def _node_main(name):
     if name == "ukf":
@@ -323,6 +339,16 @@ def _node_main(name):
     ("stitcher", ["max_pending:=0"], "max_pending"),
     ("recorder", ["topics:=[a]", "output:={tmp}/bag", "drain_time:=-1.0"], "drain_time"),
     ("recorder", ["topics:=[a]", "output:={tmp}/bag", "drain_time:=1000.0"], "drain_time"),
+    # `-p name:=[]` reached the nodes as None (a traceback); an invalid topic name as RCLError
+    ("recorder", ["topics:=[]", "output:={tmp}/bag"], "set 'topics'"),
+    ("recorder", ["topics:=[a, b]", "types:=[]", "output:={tmp}/bag", "storage:=zip"],
+     "storage"),
+    ("recorder", ["topics:=[bad topic!]", "output:={tmp}/bag"], "not a valid topic name"),
+    ("player", ["imu_file:={imu}", "angular_velocity_covariance:=[]"],
+     "angular_velocity_covariance"),
+    ("player", ["imu_file:={imu}", "wait_topics:=[]", "rate:=5000.0"], "rate"),
+    ("stitcher", ["camera_rpy:=[]"], "camera_rpy"),
+    ("stitcher", ["camera_offset:=[]"], "camera_offset"),
 ])
 def test_node_parameters_out_of_range(capfd, sim_root, tmp_path, node, params, fragment):
     imu = sim_root / "imu" / "imuRaw1.mat"

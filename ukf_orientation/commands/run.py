@@ -112,8 +112,42 @@ def _params_files(args) -> list[Path]:
         profile_params(path)
         files.append(path)
     if args.params_file is not None:
+        check_parameters_file(args.params_file)
         files.append(args.params_file)
     return files
+
+
+def check_parameters_file(path: Path) -> None:
+    """A ROS 2 parameters file that rcl would refuse with a traceback — not YAML, not
+    ``node: {ros__parameters: {...}}`` — or whose ``ukf`` section holds filter parameters
+    that are wrong (type, range) fails here with one line naming the file."""
+    from dataclasses import fields
+
+    import yaml
+
+    from ..core.ukf_params import FilterParamError, FilterParams
+    from ..core.yaml_numbers import safe_load
+    from ._common import CommandError
+
+    try:
+        data = safe_load(path.read_text())
+    except (OSError, UnicodeDecodeError, yaml.YAMLError) as exc:
+        first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise CommandError(f"{path}: not a readable YAML parameters file ({first})") from None
+    if not isinstance(data, dict) or not data:
+        raise CommandError(f"{path}: a parameters file is a mapping 'NODE: ros__parameters: "
+                           f"{{...}}'")
+    for node, section in data.items():
+        params = section.get("ros__parameters") if isinstance(section, dict) else None
+        if not isinstance(params, dict):
+            raise CommandError(f"{path}: section {node!r} must hold 'ros__parameters:' with a "
+                               f"mapping of parameters")
+        if str(node).lstrip("/") in ("ukf", "**"):
+            known = {f.name for f in fields(FilterParams)}
+            try:
+                FilterParams(**{k: v for k, v in params.items() if k in known})
+            except (FilterParamError, TypeError) as exc:
+                raise CommandError(f"{path}: {node}: {exc}") from None
 
 
 def _camera_size(path: Path) -> tuple[int, int]:
@@ -201,7 +235,12 @@ def _run_in_process(args, root: Path, with_camera: tuple[int, int] | None) -> in
 
     ros_args = ["--ros-args"] + [a for f in args.params_files for a in ("--params-file", str(f))]
     ctx = rclpy.context.Context()
-    rclpy.init(args=["ukf-orientation", *ros_args], context=ctx)
+    try:
+        rclpy.init(args=["ukf-orientation", *ros_args], context=ctx)
+    except Exception as exc:  # noqa: BLE001 - rcl refused the parameters files (RCLError)
+        from ..nodes._common import parameter_error_text
+
+        raise CommandError(parameter_error_text(exc)) from None
     nodes = []
     executor = SingleThreadedExecutor(context=ctx)
     deadline = time.monotonic() + args.timeout

@@ -39,7 +39,13 @@ def declare(node: Node, name: str, default, description: str, *, lo=None, hi=Non
         else:
             d.floating_point_range = [FloatingPointRange(from_value=float(lo),
                                                          to_value=float(hi), step=0.0)]
-    return node.declare_parameter(name, default, d).value
+    value = node.declare_parameter(name, default, d).value
+    if value is None and isinstance(default, (list, tuple)):
+        # `-p name:=[]` gives a parameter without a type (rclpy cannot tell an empty
+        # array's type) and the value None: it means an empty list here, which the node
+        # then checks like any other length.
+        return []
+    return value
 
 
 def warn_unknown_parameters(node: Node) -> list[str]:

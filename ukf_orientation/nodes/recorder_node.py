@@ -155,7 +155,13 @@ class BagRecorder(rclpy.node.Node):
         from ..bags import BagError, BagWriter
         from .player_node import message_class
 
-        self._topics = [self.resolve_topic_name(t) for t in topics]
+        self._topics = []
+        for t in topics:
+            try:
+                self._topics.append(self.resolve_topic_name(t))
+            except Exception as exc:  # noqa: BLE001 - rclpy raises RCLError
+                why = str(exc).split(", at ")[0]
+                raise NodeError(f"recorder: {t!r} is not a valid topic name ({why})") from None
         classes = {}
         for topic, typ in zip(self._topics, types):
             if typ:

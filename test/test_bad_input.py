@@ -442,7 +442,7 @@ def test_stitcher_handler_counts_skips_and_throttles(ros_context, capfd, tmp_pat
         Parameter("canvas_width", value=64), Parameter("canvas_height", value=32)])
     try:
         for _ in range(20):
-            node._on_image(msg())
+            node._on_image(msg(), {})
         c = node.counters
         assert c[counter] == 20 and c["frames_received"] == 20 and c["frames_stitched"] == 0
         assert not node._pending

@@ -356,7 +356,7 @@ def test_stitcher_handler_counts_every_random_frame(module_context, tmp_path):
     @SETTINGS
     @given(msg=image_messages())
     def run(msg):
-        node._on_image(msg)
+        node._on_image(msg, {})
         seen.append(1)
         c = node.counters
         dropped = sum(v for k, v in c.items() if k.startswith("frames_")

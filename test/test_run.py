@@ -175,3 +175,35 @@ def test_run_processes_with_camera_writes_the_panorama(data_root, core_estimate,
     assert png.is_file() and png.stat().st_size > 0
     text = "".join(capfd.readouterr())
     assert "camera/image_raw 20" in text and "Traceback" not in text
+
+
+def test_run_processes_rate0_is_lossless_on_a_long_recording(sim_root, tmp_path, monkeypatch,
+                                                             capfd):
+    """30,000 samples at rate 0 across processes: the player ran ahead of the filter, its
+    KEEP_LAST history overwrote what the ukf had not taken yet, and run said nothing (a
+    9.4 min set gave 36,651 of 56,450). Now the player waits for acknowledgements and run
+    checks that every sample came back."""
+    import scipy.io
+
+    bin_dir = Path(sys.executable).parent
+    for name in ("player", "ukf"):
+        if not os.access(bin_dir / name, os.X_OK):
+            pytest.skip(f"console script {bin_dir / name} not installed (make .venv)")
+    src = get_set(sim_root, 1).imu()
+    k = 25
+    span = src.ts[-1] - src.ts[0] + np.median(np.diff(src.ts))
+    ts = np.concatenate([src.ts + i * span for i in range(k)])
+    counts = np.tile(src.counts, (k, 1))
+    (tmp_path / "long" / "imu").mkdir(parents=True)
+    scipy.io.savemat(tmp_path / "long" / "imu" / "imuRaw1.mat",
+                     {"vals": counts.T.astype(np.uint16), "ts": ts[None, :]})
+    monkeypatch.setenv("ROS_DOMAIN_ID", PRIVATE_DOMAIN)
+    out = tmp_path / "out"
+    args = run_parser().parse_args(["run", str(tmp_path / "long"), "--set", "1", "--out",
+                                    str(out), "--processes", "--timeout", "120"])
+    assert args.func(args) == 0
+    rows = np.loadtxt(out / "orientation.csv", delimiter=",", skiprows=1)
+    assert len(rows) == len(ts) == 30000
+    assert (np.diff(rows[:, 0]) > 0).all()
+    text = "".join(capfd.readouterr())
+    assert "gap of" not in text and "Traceback" not in text

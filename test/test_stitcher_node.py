@@ -257,6 +257,58 @@ def test_every_nth_frame_and_bgr_input(ros_context, ns, tmp_path):
         stitcher.destroy_node()
 
 
+@pytest.mark.parametrize("camera_qos", ["reliable", "best_effort"])
+def test_a_burst_of_frames_is_stitched_whole_or_counted_lost(ros_context, ns, tmp_path,
+                                                            camera_qos):
+    """200 frames published at once (a replay at rate 0). Reliable: the queue keeps them
+    all (KEEP_LAST 10 kept 11 of 200 and said nothing). Best effort keeps the newest 10,
+    and the others are counted lost from the gap in the publisher's sequence numbers."""
+    stitcher = make_stitcher(ros_context, ns, tmp_path, publish_rate=0.0, output_path="",
+                             camera_qos=camera_qos, max_pending=1000)
+    feeder = Feeder(ros_context, ns)
+    qos = QoSProfile(depth=1000, reliability=(ReliabilityPolicy.RELIABLE if camera_qos ==
+                     "reliable" else ReliabilityPolicy.BEST_EFFORT))
+    pub = feeder.node.create_publisher(Image, "camera/image_raw", qos)
+    ex = SingleThreadedExecutor(context=ros_context)
+    ex.add_node(stitcher)
+    ex.add_node(feeder.node)
+    c = stitcher.counters
+    try:
+        spin_until(ex, lambda: pub.get_subscription_count() and
+                   feeder.ori.get_subscription_count() and
+                   stitcher._camera_sub.get_publisher_count() == 2, what="discovery")
+        feeder.node.destroy_publisher(feeder.img)     # one camera publisher: its own numbers
+        spin_until(ex, lambda: stitcher._camera_sub.get_publisher_count() == 1,
+                   what="one publisher")
+        for t in (0.9, 3.0):
+            feeder.ori.publish(orientation_msg(t))
+        spin_until(ex, lambda: c["orientations_received"] == 2, what="orientations")
+        small = np.zeros((240, 320, 3), np.uint8)
+        pub.publish(frame_msg(1.0, rgb=small))
+        spin_until(ex, lambda: c["frames_received"] == 1, what="the first frame")
+        for k in range(200):                # no spinning in between: a burst
+            pub.publish(frame_msg(1.0 + 0.01 * (k + 1), rgb=small))
+        quiet = [c["frames_received"], time.monotonic()]
+
+        def settled():
+            if c["frames_received"] != quiet[0]:
+                quiet[:] = [c["frames_received"], time.monotonic()]
+            return time.monotonic() - quiet[1] > 1.0
+        spin_until(ex, settled, timeout=60.0, what="the burst to settle")
+        # Every frame up to the newest received is accounted for (a frame lost after the
+        # newest one cannot be seen by anyone).
+        assert c["frames_received"] + c["frames_lost"] == stitcher._last_camera_seq
+        assert c["frames_stitched"] == c["frames_received"]
+        if camera_qos == "reliable":
+            assert c["frames_received"] == 201 and c["frames_lost"] == 0
+        else:
+            assert c["frames_lost"] > 0 and "frames_lost" in stitcher.summary()
+    finally:
+        ex.shutdown()
+        feeder.node.destroy_node()
+        stitcher.destroy_node()
+
+
 def test_bad_parameters_are_refused(ros_context, ns, tmp_path):
     with pytest.raises(NodeError, match="camera_rpy"):
         make_stitcher(ros_context, ns, tmp_path, camera_rpy=[0.0, 0.0])

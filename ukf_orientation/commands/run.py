@@ -97,7 +97,10 @@ def run(args: argparse.Namespace) -> int:
     with_camera = (_camera_size(dataset.cam_path)
                    if dataset.has_camera and _stitcher_class() is not None else None)
     if args.processes:
-        return _run_processes(args, dataset.root.resolve(), with_camera)
+        n_imu = len(dataset.imu().ts)
+        if args.max_samples:
+            n_imu = min(n_imu, args.max_samples)
+        return _run_processes(args, dataset.root.resolve(), with_camera, n_imu)
     return _run_in_process(args, dataset.root.resolve(), with_camera)
 
 
@@ -338,7 +341,9 @@ def _stop(proc: subprocess.Popen, timeout: float = 10.0) -> int:
     return proc.returncode
 
 
-def _run_processes(args, root: Path, with_camera: tuple[int, int] | None) -> int:
+def _run_processes(args, root: Path, with_camera: tuple[int, int] | None, n_imu: int) -> int:
+    """The nodes as processes; ``n_imu``: the IMU samples the player will send (every one
+    of them must come back as an orientation, or the run fails saying how many did not)."""
     import rclpy
     import rclpy.context
     from rclpy.executors import SingleThreadedExecutor
@@ -346,7 +351,10 @@ def _run_processes(args, root: Path, with_camera: tuple[int, int] | None) -> int
     from ..nodes._common import spin_until as _spin_until
     from ..nodes.recorder_node import OrientationRecorder
 
+    from ..nodes._common import use_packaged_dds_profile
+
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", PYTHONUNBUFFERED="1")
+    use_packaged_dds_profile(env)        # the player's rate-0 pacing: prompt acknowledgements
     ctx = rclpy.context.Context()
     rclpy.init(args=["ukf-orientation"], context=ctx)
     executor = SingleThreadedExecutor(context=ctx)
@@ -420,6 +428,9 @@ def _run_processes(args, root: Path, with_camera: tuple[int, int] | None) -> int
         bad = {k: c for k, c in codes.items() if c not in (0, -signal.SIGINT)}
         if bad:
             return _error(f"node process(es) failed: {bad}")
+        if recorder.count != n_imu:
+            return _error(f"recorded {recorder.count} orientations for the {n_imu} IMU samples "
+                          f"sent: {n_imu - recorder.count} lost between the processes")
         _report(args.out, recorder, with_camera, bag)
         return 0
     except KeyboardInterrupt:

@@ -89,6 +89,30 @@ def parameter_error_text(exc: BaseException) -> str:
     return text
 
 
+#: Environment variables with which Fast DDS loads an XML profiles file.
+DDS_PROFILE_VARIABLES = ("FASTDDS_DEFAULT_PROFILES_FILE", "FASTRTPS_DEFAULT_PROFILES_FILE")
+
+
+def use_packaged_dds_profile(env=None) -> str | None:
+    """Point Fast DDS at ``config/fastdds.xml`` (writer heartbeats every 20 ms instead of
+    3 s: what a rate-0 replay paced by acknowledgements needs) unless the user set a
+    profiles file already. ``env``: the environment to set it in (default ``os.environ``,
+    before ``rclpy.init``; or a child process's). Returns the file used, or None."""
+    import os
+
+    from ..core.profiles import profile_dirs
+
+    env = os.environ if env is None else env
+    if any(env.get(v) for v in DDS_PROFILE_VARIABLES):
+        return None
+    for d in profile_dirs():
+        f = d / "fastdds.xml"
+        if f.is_file():
+            env["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(f)
+            return str(f)
+    return None
+
+
 def run_node(factory: Callable[[], Node], args=None, *, name: str) -> int:
     """The body of a node's ``main``: returns the process exit code.
 

@@ -50,7 +50,7 @@ import rclpy.node
 from geometry_msgs.msg import QuaternionStamped
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
-from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, ReliabilityPolicy
 from rclpy.task import Future
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import Image, Imu
@@ -64,7 +64,7 @@ from ..conversions.stamp import NS_PER_S, nanoseconds_to_stamp
 from ..core.replay import IMU as _IMU
 from ..core.replay import VICON as _VICON
 from ..core.replay import load_replay
-from ._common import NodeError, declare, qos_profile, run_node
+from ._common import NodeError, declare, qos_profile, run_node, use_packaged_dds_profile
 
 __all__ = ["PlayerNode", "main", "PLAYER_PARAMETERS", "TOPICS", "message_class"]
 
@@ -123,6 +123,8 @@ PLAYER_PARAMETERS = {
 }
 
 _PERIOD = 0.002               # timer period (s) when rate > 0
+#: rate 0: most messages a publisher sends before it waits for their acknowledgement
+ACK_WINDOW = 5000
 _IMAGE_TYPE = "sensor_msgs/msg/Image"
 
 
@@ -175,6 +177,9 @@ class PlayerNode(rclpy.node.Node):
         self._wait_timeout = float(p["wait_timeout"])
         self._extra_wait = [t.strip("/") for t in p["wait_topics"] if t.strip("/")]
         self._t_created = time.monotonic()
+        self._unacked: dict = {}
+        #: rate 0: turns spent waiting for acknowledgements (see _acked_enough)
+        self.ack_waits = 0
         self._timer = self.create_timer(0.01, self._wait_tick, clock=self._steady)
         self.get_logger().info(self._describe())
 
@@ -342,10 +347,29 @@ class PlayerNode(rclpy.node.Node):
         else:
             self._timer = self.create_timer(_PERIOD, paced, clock=self._steady)
 
+    def _acked_enough(self) -> bool:
+        """rate 0 across processes: a publisher may run at most half its history depth
+        ahead of what its slowest reliable subscriber has acknowledged, so that it never
+        overwrites a message not yet delivered (KEEP_LAST). False: wait (the executor
+        serves the other nodes meanwhile); the tick comes again."""
+        for pub in self._all_publishers():
+            sent = self._unacked.get(pub, 0)
+            depth = pub.qos_profile.depth
+            window = ACK_WINDOW if pub.qos_profile.history == HistoryPolicy.KEEP_ALL or \
+                depth <= 0 else max(1, min(ACK_WINDOW, depth // 2))
+            if sent and sent >= window:
+                if not pub.wait_for_all_acked(Duration(nanoseconds=1_000_000)):
+                    self.ack_waits += 1
+                    return False
+                self._unacked[pub] = 0
+        return True
+
     def _tick_fast(self) -> None:
         """rate 0: one IMU sample per executor turn, with the other events before it."""
         if self._i >= self.total:
             self._end_of_data()
+            return
+        if not self._acked_enough():
             return
         j = self._i
         kind = self._kind
@@ -396,9 +420,12 @@ class PlayerNode(rclpy.node.Node):
             return      # nobody listens: skip the conversion, do not even copy a frame
         pub.publish(self._messages.event(i)[1])
         self.counts[topic] += 1
+        self._unacked[pub] = self._unacked.get(pub, 0) + 1
 
     def _tick_fast_bag(self) -> None:
         """rate 0: up to and including the next message of the main topic, per turn."""
+        if not self._acked_enough():
+            return
         batch = []
         while True:
             m = self._bag_take()
@@ -426,8 +453,10 @@ class PlayerNode(rclpy.node.Node):
         if self._bag_clock:
             self._publish_clock(max(ns for _, ns, _ in batch))
         for topic, _, data in batch:
-            self._pubs[topic].publish(bytes(data))     # the stored CDR bytes, as they are
+            pub = self._pubs[topic]
+            pub.publish(bytes(data))     # the stored CDR bytes, as they are
             self.counts[self._names[topic]] += 1
+            self._unacked[pub] = self._unacked.get(pub, 0) + 1
             self._i += 1
 
     def _end_of_data(self) -> None:
@@ -492,6 +521,7 @@ class PlayerNode(rclpy.node.Node):
 
 
 def main(args=None) -> int:
+    use_packaged_dds_profile()       # fast acknowledgements for the rate-0 pacing
     return run_node(PlayerNode, args, name="player")
 
 

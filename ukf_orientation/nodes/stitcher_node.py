@@ -53,6 +53,7 @@ RESET_JUMP = 1.0
 
 COUNTERS = (
     "frames_received",        # camera messages received
+    "frames_lost",            # sent by the camera publisher, never received (sequence gaps)
     "frames_skipped",         # not every_nth_frame
     "frames_stitched",        # added to the panorama
     "frames_too_old",         # older than the oldest buffered orientation
@@ -112,10 +113,17 @@ class StitcherNode(Node):
         self._dirty = False
         self._destroyed = False
 
-        camera_qos = QoSProfile(
-            history=HistoryPolicy.KEEP_LAST, depth=10,
-            reliability=(ReliabilityPolicy.RELIABLE if p["camera_qos"] == "reliable"
-                         else ReliabilityPolicy.BEST_EFFORT))
+        # RELIABLE: KEEP_ALL, so that a burst of frames (a replay at rate 0) waits in the
+        # queue instead of overwriting itself (KEEP_LAST 10 kept 11 of 200); BEST_EFFORT
+        # (a live camera driver) keeps the newest. Frames that never arrive either way are
+        # counted from the gaps in the publisher's sequence numbers (frames_lost).
+        reliable = p["camera_qos"] == "reliable"
+        camera_qos = (QoSProfile(history=HistoryPolicy.KEEP_ALL,
+                                 reliability=ReliabilityPolicy.RELIABLE) if reliable else
+                      QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                                 reliability=ReliabilityPolicy.BEST_EFFORT))
+        self._last_camera_seq: int | None = None
+        self._reliable = reliable
         # KEEP_ALL: estimates are small and every one is needed to pair frames; a bounded
         # queue dropped most of them while a frame was being stitched (run --processes).
         orientation_qos = QoSProfile(history=HistoryPolicy.KEEP_ALL,
@@ -126,7 +134,8 @@ class StitcherNode(Node):
         self._pub = self.create_publisher(Image, "panorama", panorama_qos)
         self.create_subscription(QuaternionStamped, "orientation", self._on_orientation,
                                  orientation_qos)
-        self.create_subscription(Image, "camera/image_raw", self._on_image, camera_qos)
+        self._camera_sub = self.create_subscription(Image, "camera/image_raw", self._on_image,
+                                                    camera_qos)
         self.create_service(Trigger, "~/save", self._on_save)
         self._timer = None
         if p["publish_rate"] > 0.0:
@@ -245,8 +254,9 @@ class StitcherNode(Node):
             self.get_logger().info("orientation stamps jumped back in time: lookup buffer reset")
         self._resolve_pending()
 
-    def _on_image(self, msg: Image) -> None:
+    def _on_image(self, msg: Image, info: dict) -> None:
         self.counters["frames_received"] += 1
+        self._count_lost_frames(info)
         if (self.counters["frames_received"] - 1) % self.every_nth:
             self.counters["frames_skipped"] += 1
             return
@@ -371,6 +381,21 @@ class StitcherNode(Node):
                             f"{100.0 * self.panorama.coverage:.1f}% covered)")
         self.get_logger().info(response.message)
         return response
+
+    def _count_lost_frames(self, info: dict | None) -> None:
+        """Frames the publisher sent that this node never got: the gaps in its publication
+        sequence numbers. Counted while exactly one publisher is matched (the numbers of
+        two publishers interleave); a number that goes back is a new publisher."""
+        seq = (info or {}).get("publication_sequence_number")
+        if not isinstance(seq, int) or self._camera_sub.get_publisher_count() != 1:
+            self._last_camera_seq = None
+            return
+        last, self._last_camera_seq = self._last_camera_seq, seq
+        if last is not None and seq > last + 1:
+            self.counters["frames_lost"] += seq - last - 1
+            self._warn(f"{seq - last - 1} camera frame(s) sent but never received "
+                       f"({self.counters['frames_lost']} so far; camera_qos "
+                       f"{'reliable: the publisher overwrote them' if self._reliable else 'best_effort'})")
 
     def summary(self) -> str:
         c = self.counters

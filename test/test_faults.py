@@ -272,3 +272,65 @@ def test_player_killed_mid_run_leaves_a_readable_bag(repo_root, tmp_path):
     with Reader(bag) as r:
         sent = [bytes(d) for c, _, d in r.messages() if c.topic == "/imu/data_raw"]
     assert imu == sent[:len(imu)]                     # a contiguous first part, intact
+
+
+# ---- the recorder itself killed; bag-reindex ---------------------------------------------------
+@pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
+def test_recorder_killed_keeps_all_but_the_last_second_and_bag_reindex_recovers_it(
+        repo_root, tmp_path, storage):
+    """SIGKILL to the recorder: sqlite3 kept 0 messages (one open transaction), mcap had no
+    metadata.yaml and no index. Now the recorder commits every second and ``bag-reindex``
+    rebuilds the bag from what its storage holds."""
+    _need("recorder", "player", "ukf-orientation")
+    from rosbags.rosbag2 import Reader
+
+    bag = repo_root / "bags" / "sample"
+    out = tmp_path / "rec"
+    env = _env()
+    rec = subprocess.Popen([str(BIN / "recorder"), "--ros-args", "-p",
+                            "topics:=[imu/data_raw, ground_truth/orientation, camera/image_raw]",
+                            "-p", "types:=[sensor_msgs/msg/Imu, "
+                            "geometry_msgs/msg/QuaternionStamped, sensor_msgs/msg/Image]",
+                            "-p", f"output:={out}", "-p", f"storage:={storage}"], env=env,
+                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    player = subprocess.Popen([str(BIN / "player"), "--ros-args", "-p", f"bag:={bag}",
+                               "-p", "rate:=1.0", "-p", "wait_for_subscribers:=1",
+                               "-p", "wait_timeout:=30.0"],
+                              env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        # Killed 4 s after the replay started (the player logs when it starts).
+        deadline = time.monotonic() + 30.0
+        lines = []
+        while time.monotonic() < deadline:
+            line = player.stdout.readline()
+            lines.append(line)
+            if "player:" in line and "bag" in line:
+                break
+        time.sleep(4.0)
+        rec.send_signal(signal.SIGKILL)
+        rec.wait(10)
+    finally:
+        for p in (rec, player):
+            if p.poll() is None:
+                p.kill()
+                p.wait()
+    assert rec.returncode == -signal.SIGKILL
+    assert not (out / "metadata.yaml").exists()
+    proc = subprocess.run([str(BIN / "ukf-orientation"), "bag-reindex", str(out)], env=env,
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    assert "rebuilt" in proc.stdout and "Traceback" not in proc.stderr
+    assert list(out.glob("*.orig"))                           # the damaged file is kept
+    with Reader(out) as r:
+        imu = [bytes(d) for c, _, d in r.messages() if c.topic == "/imu/data_raw"]
+        topics = {c.topic: c.msgtype for c in r.connections}
+    assert topics["/imu/data_raw"] == "sensor_msgs/msg/Imu"
+    with Reader(bag) as r:
+        sent = [bytes(d) for c, _, d in r.messages() if c.topic == "/imu/data_raw"]
+    # ~4 s of a 100 Hz stream were received; at most the last second may be missing.
+    assert 250 <= len(imu) <= 450, len(imu)
+    assert imu == sent[:len(imu)]
+    # Running it again on the now readable bag changes nothing.
+    again = subprocess.run([str(BIN / "ukf-orientation"), "bag-reindex", str(out)], env=env,
+                           capture_output=True, text=True, timeout=60)
+    assert again.returncode == 0 and "nothing to do" in again.stdout

@@ -205,6 +205,22 @@ class BagWriter:
         self._writer.write(conn, int(ns), data)
         self.counts[conn.topic] += 1
 
+    def flush(self) -> None:
+        """Make what was written so far survive the process being killed: sqlite3 commits
+        its transaction, mcap closes the pending chunk and flushes the file (a bag whose
+        writer died is then recovered with ``ukf-orientation bag-reindex``)."""
+        if self.closed:
+            return
+        storage = getattr(self._writer, "storage", None)
+        if storage is None:
+            return
+        if self.storage == "sqlite3":
+            storage.conn.commit()
+        else:
+            if storage.chunk.bio.tell():
+                storage.close_chunk()
+            storage.bio.flush()
+
     def close(self) -> None:
         if not self.closed:
             self.closed = True

@@ -12,6 +12,6 @@ from ._common import CommandError
 
 #: Subcommand modules, in the order ``--help`` lists them.
 COMMANDS: tuple[str, ...] = ("estimate", "evaluate", "calibrate", "run", "simulate", "stitch",
-                             "pano_eval", "convert", "bag_info")
+                             "pano_eval", "convert", "bag_info", "bag_reindex")
 
 __all__ = ["COMMANDS", "CommandError"]

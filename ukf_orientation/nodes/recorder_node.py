@@ -23,6 +23,7 @@ import time
 from pathlib import Path
 
 import rclpy
+import rclpy.clock
 import rclpy.logging
 import rclpy.node
 import rclpy.signals
@@ -99,6 +100,9 @@ RECORDER_PARAMETERS = {
                    "this many seconds (at most 10 times as long)"),
 }
 
+
+#: Seconds between commits of the bag's storage (what a SIGKILL can lose at most).
+FLUSH_PERIOD = 1.0
 
 #: Ranges of the numeric parameters (refused at startup when outside).
 _RANGES = {"drain_time": (0.0, 60.0)}
@@ -182,6 +186,10 @@ class BagRecorder(rclpy.node.Node):
         self.subs: dict[str, object] = {}
         for topic, (typ, cls) in classes.items():
             self._subscribe(topic, typ, cls, qos_profile(0))
+        # What is written survives a SIGKILL up to the last second (bag-reindex recovers it).
+        self._flush_timer = self.create_timer(
+            FLUSH_PERIOD, self.writer.flush,
+            clock=rclpy.clock.Clock(clock_type=rclpy.clock.ClockType.STEADY_TIME))
         self._timer = None
         if len(self.subs) < len(self._topics):
             self._timer = self.create_timer(0.1, self._discover)

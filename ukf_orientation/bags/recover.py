@@ -1,0 +1,204 @@
+"""Recovering a bag whose writer died (SIGKILL, power loss): the storage file holds the
+messages written so far, but there is no ``metadata.yaml`` and, for mcap, no summary and
+footer, so no reader opens it.
+
+:func:`recover` reads what the storage holds — mcap: every complete record from the start
+of the file, messages inside complete chunks (the recorder closes a chunk at least once a
+second); sqlite3: every committed row (the recorder commits at least once a second) — and
+writes it as a new, complete bag in place of the old storage file, which is kept beside it
+as ``<name>.orig``. The topics keep their types; the offered QoS of each topic is kept when
+it can be read back.
+"""
+from __future__ import annotations
+
+import os
+import shutil
+import sqlite3
+import struct
+from pathlib import Path
+from typing import Iterator, NamedTuple
+
+from . import BagError, BagWriter, jazzy_typestore
+
+__all__ = ["RecoveredTopic", "recover", "scan_mcap", "scan_sqlite3"]
+
+_MCAP_MAGIC = b"\x89MCAP0\r\n"
+_OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE, _OP_CHUNK = 0x03, 0x04, 0x05, 0x06
+
+
+class RecoveredTopic(NamedTuple):
+    name: str
+    msgtype: str
+    qos: str            # the offered QoS as rosbag2 stored it (YAML text), may be empty
+
+
+class _Cursor:
+    """Little-endian reads from bytes; IndexError / struct.error when it runs out."""
+
+    def __init__(self, data: bytes | memoryview, pos: int = 0):
+        self.data, self.pos = data, pos
+
+    def take(self, n: int) -> bytes | memoryview:
+        if self.pos + n > len(self.data):
+            raise IndexError("truncated")
+        out = self.data[self.pos:self.pos + n]
+        self.pos += n
+        return out
+
+    def u16(self) -> int:
+        return struct.unpack("<H", self.take(2))[0]
+
+    def u32(self) -> int:
+        return struct.unpack("<I", self.take(4))[0]
+
+    def u64(self) -> int:
+        return struct.unpack("<Q", self.take(8))[0]
+
+    def string(self) -> str:
+        return bytes(self.take(self.u32())).decode("utf-8")
+
+
+def _records(data: bytes | memoryview, pos: int) -> Iterator[tuple[int, memoryview]]:
+    """``(opcode, content)`` of every complete record from ``pos``; stops at a cut one."""
+    view = memoryview(data)
+    while pos + 9 <= len(view):
+        op = view[pos]
+        (length,) = struct.unpack_from("<Q", view, pos + 1)
+        start = pos + 9
+        if start + length > len(view):
+            return                      # the record the writer was writing when it died
+        yield op, view[start:start + length]
+        pos = start + length
+
+
+def scan_mcap(path: Path):
+    """``(topics by channel id, messages)`` of an mcap file, however it ends; ``messages``
+    is a list of ``(channel id, log time ns, CDR bytes)`` in file order."""
+    data = Path(path).read_bytes()
+    if not data.startswith(_MCAP_MAGIC):
+        raise BagError(f"{path}: not an mcap file (no mcap magic)")
+    schemas: dict[int, str] = {}
+    topics: dict[int, RecoveredTopic] = {}
+    messages: list[tuple[int, int, bytes]] = []
+
+    def handle(op: int, rec: memoryview) -> None:
+        c = _Cursor(rec)
+        if op == _OP_SCHEMA:
+            sid = c.u16()
+            schemas[sid] = c.string()
+        elif op == _OP_CHANNEL:
+            cid, sid = c.u16(), c.u16()
+            topic, _encoding = c.string(), c.string()
+            meta, qos = _Cursor(c.take(c.u32())), ""
+            while meta.pos < len(meta.data):
+                key, value = meta.string(), meta.string()
+                if key == "offered_qos_profiles":
+                    qos = value
+            topics[cid] = RecoveredTopic(topic, schemas.get(sid, ""), qos)
+        elif op == _OP_MESSAGE:
+            cid = c.u16()
+            c.u32()
+            log_time = c.u64()
+            c.u64()
+            messages.append((cid, log_time, bytes(rec[c.pos:])))
+        elif op == _OP_CHUNK:
+            c.u64(), c.u64(), c.u64(), c.u32()
+            compression = c.string()
+            size = c.u64()
+            body = c.take(size)
+            if compression == "zstd":
+                import zstandard
+
+                body = zstandard.ZstdDecompressor().decompress(bytes(body))
+            elif compression:
+                raise BagError(f"{path}: chunk compression {compression!r} is not supported")
+            for op2, rec2 in _records(body, 0):
+                handle(op2, rec2)
+
+    for op, rec in _records(data, len(_MCAP_MAGIC)):
+        try:
+            handle(op, rec)
+        except (IndexError, struct.error, UnicodeDecodeError):
+            break                       # a damaged record: keep what came before it
+    return topics, messages
+
+
+def scan_sqlite3(path: Path):
+    """``(topics by id, messages)`` of a rosbag2 ``.db3`` (its committed rows)."""
+    try:
+        con = sqlite3.connect(f"file:{path}?mode=ro", uri=True)
+        try:
+            rows = con.execute("SELECT id, name, type, offered_qos_profiles FROM topics").fetchall()
+            topics = {int(i): RecoveredTopic(str(n), str(t), str(q or "")) for i, n, t, q in rows}
+            messages = [(int(tid), int(ts), bytes(d)) for tid, ts, d in con.execute(
+                "SELECT topic_id, timestamp, data FROM messages ORDER BY id")]
+        finally:
+            con.close()
+    except sqlite3.Error as exc:
+        raise BagError(f"{path}: not a readable rosbag2 sqlite3 file ({exc})") from None
+    return topics, messages
+
+
+def _qos_list(text: str) -> list:
+    """rosbags ``Qos`` objects from rosbag2's stored YAML (empty when unreadable)."""
+    if not text:
+        return []
+    try:
+        import yaml
+
+        from . import offered_qos
+
+        out = []
+        for q in yaml.safe_load(text) or []:
+            def t(d):
+                return (int(d.get("sec", 0)), int(d.get("nsec", 0)))
+            out.append(offered_qos(
+                history=str(q["history"]), depth=int(q["depth"]),
+                reliability=str(q["reliability"]), durability=str(q["durability"]),
+                liveliness=str(q["liveliness"]), deadline=t(q["deadline"]),
+                lifespan=t(q["lifespan"]), lease=t(q["liveliness_lease_duration"]),
+                avoid_ros_namespace_conventions=bool(q["avoid_ros_namespace_conventions"])))
+        return out
+    except Exception:  # noqa: BLE001 - QoS is informative; the messages are what matters
+        return []
+
+
+def recover(bag: str | Path) -> tuple[Path, dict[str, int]]:
+    """Rebuild ``bag`` (a folder whose writer died) from its storage file; returns the new
+    storage file and the messages per topic. Raises :class:`BagError` when there is nothing
+    to recover from."""
+    bag = Path(bag)
+    if not bag.is_dir():
+        raise BagError(f"{bag}: no such bag folder")
+    files = sorted(p for p in bag.iterdir() if p.suffix in (".mcap", ".db3") and p.is_file())
+    if len(files) != 1:
+        raise BagError(f"{bag}: expected one .mcap or .db3 storage file, found "
+                       f"{len(files) or 'none'}")
+    src = files[0]
+    storage = "mcap" if src.suffix == ".mcap" else "sqlite3"
+    topics, messages = scan_mcap(src) if storage == "mcap" else scan_sqlite3(src)
+    known = jazzy_typestore().fielddefs
+    usable = {k: t for k, t in topics.items() if t.msgtype in known}
+    tmp = bag.parent / f".{bag.name}.reindex"
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    counts: dict[str, int] = {}
+    writer = BagWriter(tmp, storage)
+    try:
+        conns = {k: writer.add_topic(t.name, t.msgtype, _qos_list(t.qos))
+                 for k, t in usable.items()}
+        for cid, ns, data in messages:
+            conn = conns.get(cid)
+            if conn is not None:
+                writer.write(conn, ns, data)
+        counts = dict(writer.counts)
+    finally:
+        writer.close()
+    new = tmp / f"{tmp.name}{src.suffix}"
+    final = bag / f"{bag.name}{src.suffix}"
+    os.replace(src, src.with_name(src.name + ".orig"))
+    os.replace(new, final)
+    meta = (tmp / "metadata.yaml").read_text()
+    (bag / "metadata.yaml").write_text(meta.replace(new.name, final.name))
+    shutil.rmtree(tmp)
+    return final, counts

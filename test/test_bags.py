@@ -369,6 +369,15 @@ def _bad_bags(tmp_path: Path, good: Path) -> dict[str, tuple[Path, str]]:
     with BagWriter(p) as w:
         w.add_topic("/imu/data_raw", "sensor_msgs/msg/Imu")
     out["empty"] = (p, "no messages")
+    p = tmp_path / "storage_empty"        # metadata lists 400+ messages, the storage none
+    shutil.copytree(good, p)
+    (f,) = p.glob("*.mcap")
+    with BagWriter(tmp_path / "no_messages") as w:
+        with open_bag(good) as g:
+            for topic in g.topics:
+                w.add_topic(topic.name, topic.msgtype)
+    f.write_bytes(next((tmp_path / "no_messages").glob("*.mcap")).read_bytes())
+    out["storage holds less than the metadata"] = (p, "metadata.yaml lists")
     p = tmp_path / "afile.mcap"
     p.write_bytes(b"not a bag")
     out["a file"] = (p, "not a bag")
@@ -410,6 +419,24 @@ def test_bad_bags_give_one_error_line(slice_bag, tmp_path, capfd):
         err = capfd.readouterr().err
         if what != "unknown type":
             assert len(err.strip().splitlines()) == 1 and "Traceback" not in err, (what, err)
+
+
+def test_a_fifo_as_storage_file_is_refused_not_waited_on(slice_bag, tmp_path):
+    """bag-info (and the player) on a bag whose storage file is a FIFO blocked forever."""
+    import shutil
+
+    p = tmp_path / "fifo"
+    shutil.copytree(slice_bag[0], p)
+    (f,) = p.glob("*.mcap")
+    f.unlink()
+    os.mkfifo(f)
+    exe = Path(sys.executable).parent / "ukf-orientation"
+    cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "ukf_orientation.cli"]
+    proc = subprocess.run([*cmd, "bag-info", str(p)], capture_output=True, text=True,
+                          timeout=30, stdin=subprocess.DEVNULL)
+    assert proc.returncode == 2 and "not a regular file" in proc.stderr, proc.stderr
+    with pytest.raises(BagError, match="not a regular file"):
+        open_bag(p)
 
 
 def test_player_refuses_bag_with_data_root(data_root, slice_bag, capfd):

@@ -100,13 +100,25 @@ class BagReader:
         :class:`BagError`."""
         conns = [c for c in self._reader.connections
                  if topics is None or c.topic in topics]
+        seen: dict[str, int] = {}
         try:
             for conn, ns, data in self._reader.messages(connections=conns):
+                seen[conn.topic] = seen.get(conn.topic, 0) + 1
                 yield conn.topic, ns, data
         except BagError:
             raise
         except Exception as exc:  # noqa: BLE001 - any reader failure is the bag's fault
             raise BagError(f"{self.path}: the bag is damaged ({_one_line(exc)})") from None
+        # Read to the end: the storage must hold what metadata.yaml lists (a player waiting
+        # for the rest would wait forever; a summary would contradict itself).
+        differ = [f"{t.name} {seen.get(t.name, 0)} of {t.count}" for t in self.topics
+                  if (topics is None or t.name in topics) and seen.get(t.name, 0) != t.count]
+        if differ:
+            listed = sum(t.count for t in self.topics if topics is None or t.name in topics)
+            raise BagError(f"{self.path}: the storage holds {sum(seen.values())} messages where "
+                           f"metadata.yaml lists {listed} ({', '.join(differ)}): the bag is "
+                           f"damaged (ukf-orientation bag-reindex rebuilds it from what is "
+                           f"there)")
 
     def close(self) -> None:
         try:
@@ -131,6 +143,19 @@ def _storage_of(reader) -> str:
     return ""
 
 
+def _storage_paths(path: Path) -> list[Path]:
+    """The storage files ``metadata.yaml`` names (as rosbags resolves them: by file name in
+    the bag folder); empty when the metadata cannot be read (rosbags then says why)."""
+    import yaml
+
+    try:
+        meta = yaml.safe_load((path / "metadata.yaml").read_text())
+        names = meta["rosbag2_bagfile_information"]["relative_file_paths"]
+        return [path / Path(str(n)).name for n in names]
+    except Exception:  # noqa: BLE001
+        return []
+
+
 def open_bag(path: str | Path, *, require_messages: bool = True) -> BagReader:
     """Open and check the rosbag2 bag (directory) at ``path``; :class:`BagError` with one
     line for anything that is not a readable bag."""
@@ -146,6 +171,13 @@ def open_bag(path: str | Path, *, require_messages: bool = True) -> BagReader:
         raise BagError(f"{path}: not a bag: no metadata.yaml in it")
     try:
         reader = Reader(path)
+    except Exception as exc:  # noqa: BLE001 - rosbags raises many kinds here
+        raise BagError(f"{path}: cannot read the bag ({_one_line(exc)})") from None
+    for f in _storage_paths(path):
+        # A FIFO or a device would block the read forever; a missing file is rosbags' error.
+        if f.exists() and not f.is_file():
+            raise BagError(f"{f}: the bag's storage file is not a regular file")
+    try:
         reader.open()
     except Exception as exc:  # noqa: BLE001 - rosbags raises many kinds here
         raise BagError(f"{path}: cannot read the bag ({_one_line(exc)})") from None

@@ -22,7 +22,7 @@ def run(args: argparse.Namespace) -> int:
     from ..bags import open_bag
 
     with open_bag(args.bag) as bag:
-        if not args.quick:
+        if not args.quick:      # raises if the storage does not hold what metadata lists
             n = sum(1 for _ in bag.messages())
         else:
             n = bag.message_count

@@ -279,11 +279,16 @@ class PlayerNode(rclpy.node.Node):
             if self._bag_iter is None:
                 self._bag_iter = self._bag.messages()
             try:
+                # (raises at the end when the storage holds less than metadata.yaml lists)
                 self._peek = next(self._bag_iter, None)
             except BagError as exc:       # damaged in the middle: one error line, exit 1
+                self._peek = None
                 self.get_logger().error(f"player: {exc}")
                 self.exit_code = 1
-                self._timer.cancel()
+                try:
+                    self._timer.cancel()
+                except Exception:  # noqa: BLE001 - the timer may already be destroyed
+                    pass
                 self.finished.set_result(False)
         return self._peek
 

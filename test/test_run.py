@@ -207,3 +207,46 @@ def test_run_processes_rate0_is_lossless_on_a_long_recording(sim_root, tmp_path,
     assert (np.diff(rows[:, 0]) > 0).all()
     text = "".join(capfd.readouterr())
     assert "gap of" not in text and "Traceback" not in text
+
+
+def test_sigterm_to_run_processes_stops_the_node_processes(sim_root, tmp_path):
+    """SIGTERM to ``run --processes`` left the ukf and stitcher processes running forever."""
+    import signal
+    import subprocess
+    import time
+
+    exe = Path(sys.executable).parent / "ukf-orientation"
+    if not os.access(exe, os.X_OK):
+        pytest.skip("console script ukf-orientation not installed (make .venv)")
+    env = dict(os.environ, ROS_DOMAIN_ID=PRIVATE_DOMAIN, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    proc = subprocess.Popen([str(exe), "run", str(sim_root), "--set", "1", "--out",
+                             str(tmp_path / "out"), "--processes", "--rate", "0.5"], env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    children: list[int] = []
+    try:
+        end = time.monotonic() + 60.0
+        while time.monotonic() < end and len(children) < 3:   # ukf, stitcher, player
+            time.sleep(0.5)
+            out = subprocess.run(["pgrep", "-P", str(proc.pid)], capture_output=True, text=True)
+            children = [int(x) for x in out.stdout.split()]
+        assert len(children) >= 3, children
+        time.sleep(2.0)
+        proc.send_signal(signal.SIGTERM)
+        text, _ = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 128 + signal.SIGTERM, text
+    assert "Traceback" not in text, text
+    time.sleep(1.0)
+    alive = []
+    for pid in children:
+        try:
+            os.kill(pid, 0)
+            alive.append(pid)
+        except ProcessLookupError:
+            pass
+    for pid in alive:                                      # do not leave them to the next test
+        os.kill(pid, signal.SIGKILL)
+    assert not alive, f"node processes still running after run ended: {alive}"

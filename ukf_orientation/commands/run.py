@@ -330,6 +330,25 @@ def _ros_args(params: dict, params_files: list[Path]) -> list[str]:
     return out
 
 
+class _Terminated(Exception):
+    """SIGTERM arrived (see :func:`_terminate`)."""
+
+
+def _terminate(signum, frame) -> None:
+    raise _Terminated()
+
+
+def _die_with_parent() -> None:
+    """In a node process (``preexec_fn``): get SIGTERM when ``run`` dies, even by SIGKILL
+    (Linux ``prctl(PR_SET_PDEATHSIG)``; elsewhere nothing)."""
+    try:
+        import ctypes
+
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)   # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+
+
 def _stop(proc: subprocess.Popen, timeout: float = 10.0) -> int:
     if proc.poll() is None:
         proc.send_signal(signal.SIGINT)
@@ -357,6 +376,9 @@ def _run_processes(args, root: Path, with_camera: tuple[int, int] | None, n_imu:
     use_packaged_dds_profile(env)        # the player's rate-0 pacing: prompt acknowledgements
     ctx = rclpy.context.Context()
     rclpy.init(args=["ukf-orientation"], context=ctx)
+    # SIGTERM ends the run like Ctrl-C: through the finally below, which stops the node
+    # processes (Python's default would exit at once and leave them running).
+    old_term = signal.signal(signal.SIGTERM, _terminate)
     executor = SingleThreadedExecutor(context=ctx)
     recorder = OrientationRecorder(args.out / "orientation.csv", context=ctx)
     executor.add_node(recorder)
@@ -365,6 +387,7 @@ def _run_processes(args, root: Path, with_camera: tuple[int, int] | None, n_imu:
     except Exception:
         recorder.destroy_node()
         rclpy.try_shutdown(context=ctx)
+        signal.signal(signal.SIGTERM, old_term)
         raise
     if bag is not None:
         executor.add_node(bag)
@@ -372,7 +395,7 @@ def _run_processes(args, root: Path, with_camera: tuple[int, int] | None, n_imu:
     deadline = time.monotonic() + args.timeout
     try:
         procs["ukf"] = subprocess.Popen(_command("ukf") + _ros_args({}, args.params_files),
-                                        env=env)
+                                        env=env, preexec_fn=_die_with_parent)
         if with_camera:
             stitcher = {"output_path": str((args.out / "panorama.png").resolve()),
                         "image_width": with_camera[0], "image_height": with_camera[1]}
@@ -381,7 +404,8 @@ def _run_processes(args, root: Path, with_camera: tuple[int, int] | None, n_imu:
                 # before their orientation, so let them wait longer (bounded) than live.
                 stitcher.update(max_wait=30.0, max_pending=1000)
             procs["stitcher"] = subprocess.Popen(
-                _command("stitcher") + _ros_args(stitcher, args.params_files), env=env)
+                _command("stitcher") + _ros_args(stitcher, args.params_files), env=env,
+                preexec_fn=_die_with_parent)
 
         def ready() -> bool:
             return (recorder.sub.get_publisher_count() > 0 and (bag is None or bag.matched())
@@ -395,7 +419,7 @@ def _run_processes(args, root: Path, with_camera: tuple[int, int] | None, n_imu:
                 return _error(f"the {name} process exited early (code {p.returncode})")
         procs["player"] = player = subprocess.Popen(
             _command("player") + _ros_args(_player_parameters(args, root, with_camera), args.params_files),
-            env=env)
+            env=env, preexec_fn=_die_with_parent)
         if not _spin_until(executor, lambda: player.poll() is not None,
                            max(0.0, deadline - time.monotonic())):
             return _error(f"timed out after {args.timeout:g} s")
@@ -435,6 +459,8 @@ def _run_processes(args, root: Path, with_camera: tuple[int, int] | None, n_imu:
         return 0
     except KeyboardInterrupt:
         return 130
+    except _Terminated:
+        return 128 + signal.SIGTERM
     finally:
         for p in procs.values():
             _stop(p)
@@ -443,3 +469,4 @@ def _run_processes(args, root: Path, with_camera: tuple[int, int] | None, n_imu:
             bag.destroy_node()
         executor.shutdown()
         rclpy.try_shutdown(context=ctx)
+        signal.signal(signal.SIGTERM, old_term)

@@ -98,3 +98,32 @@ def test_simulate_never_replaces_a_recorded_set_and_a_simulated_one_only_with_fo
     replaced = digest(imu)
     assert_refused(capsys, [*argv, "--force"], imu, "never replaced")
     assert digest(imu) == replaced
+
+
+def test_a_full_disk_leaves_no_cut_file_and_names_the_file(root, tmp_path):
+    """A write that fails half-way (here: a file-size limit, as a full disk would) left a
+    CSV with a cut last row and an error without the file name. Now the output appears
+    whole or not at all, and the one error line names it."""
+    import os
+    import subprocess
+    import sys
+
+    imu = root / "imu" / f"imuRaw{SIM_SET}.mat"
+    out = tmp_path / "est.csv"
+    code = ("import resource, signal, sys\n"
+            "signal.signal(signal.SIGXFSZ, signal.SIG_IGN)\n"
+            "resource.setrlimit(resource.RLIMIT_FSIZE, (20000, 20000))\n"
+            "from ukf_orientation.cli import main\n"
+            f"sys.exit(main(['estimate', {str(imu)!r}, '-o', {str(out)!r}]))\n")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=120, env=dict(os.environ))
+    assert proc.returncode == 2, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and str(out) in lines[0] and "Traceback" not in proc.stderr, lines
+    assert not out.exists()
+    assert not list(tmp_path.glob(".*partial*"))
+    # Without the limit the same command writes the whole file.
+    code = code.replace("resource.setrlimit(resource.RLIMIT_FSIZE, (20000, 20000))\n", "")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=120)
+    assert proc.returncode == 0 and out.stat().st_size > 20000, proc.stderr

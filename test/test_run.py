@@ -239,6 +239,9 @@ def test_sigterm_to_run_processes_stops_the_node_processes(sim_root, tmp_path):
             proc.wait()
     assert proc.returncode == 128 + signal.SIGTERM, text
     assert "Traceback" not in text, text
+    # An interrupted run leaves no orientation.csv that looks complete.
+    assert not (tmp_path / "out" / "orientation.csv").exists()
+    assert (tmp_path / "out" / ".orientation.partial.csv").exists()
     time.sleep(1.0)
     alive = []
     for pid in children:

@@ -70,8 +70,26 @@ def _fail(message: str) -> int:
     return EXIT_USAGE
 
 
+def _sigterm(signum, frame) -> None:
+    raise KeyboardInterrupt      # SIGTERM cleans up like Ctrl-C (partial outputs removed)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line ``argv`` (default ``sys.argv[1:]``); returns the exit code."""
+    import signal
+    import threading
+
+    old = None
+    if threading.current_thread() is threading.main_thread():
+        old = signal.signal(signal.SIGTERM, _sigterm)
+    try:
+        return _main(argv)
+    finally:
+        if old is not None:
+            signal.signal(signal.SIGTERM, old)
+
+
+def _main(argv: Sequence[str] | None) -> int:
     try:
         args = build_parser().parse_args(None if argv is None else list(argv))
         return int(args._run(args) or 0)

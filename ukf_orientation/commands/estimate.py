@@ -51,7 +51,9 @@ def write_csv(path: Path, ts=None, q_wxyz=None, *, ns=None) -> None:
     if ns is None:
         ns = [seconds_to_nanoseconds(t) for t in np.asarray(ts, dtype=np.float64)]
     xyzw = quat.to_xyzw(q_wxyz)
-    with open(path, "w", newline="") as fh:
+    from ..core.atomic import atomic_open
+
+    with atomic_open(path, "w", newline="") as fh:
         fh.write(CSV_HEADER + "\n")
         fh.writelines(f"{format_nanoseconds(n)},{x:.9f},{y:.9f},{z:.9f},{w:.9f}\n"
                       for n, (x, y, z, w) in zip(ns, xyzw.tolist()))

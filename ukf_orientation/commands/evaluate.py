@@ -29,6 +29,7 @@ import json
 import sys
 from pathlib import Path
 
+from ..core.atomic import atomic_open
 from ._common import (
     CommandError, add_filter_args, calibration_for, check_output, load_calibration, load_params,
     run_filter, set_list, vicon_sets,
@@ -160,7 +161,7 @@ def run_bag(args: argparse.Namespace) -> int:
     if args.json is not None:
         doc = {"bag": str(args.data_root), "estimate": source, "truth_topic": truth_topic,
                "metrics": m, "params": params.as_dict() if params else None}
-        with open(args.json, "w") as fh:
+        with atomic_open(args.json, "w") as fh:
             json.dump(doc, fh, indent=2)
             fh.write("\n")
     return 0
@@ -260,7 +261,7 @@ def run(args: argparse.Namespace) -> int:
             "profile": profile,
             "params": params.as_dict(),
         }
-        with open(args.json, "w") as fh:
+        with atomic_open(args.json, "w") as fh:
             json.dump(doc, fh, indent=2)
             fh.write("\n")
     return 0

@@ -94,7 +94,9 @@ def run(args: argparse.Namespace) -> int:
         out.update(panorama=str(args.panorama), texture=str(args.texture),
                    texture_size=[tw, th], ssim_on="grey (BT.601 luma)",
                    ssim_sigma=1.5)
-        with open(args.json, "w") as fh:
+        from ..core.atomic import atomic_open
+
+        with atomic_open(args.json, "w") as fh:
             json.dump(out, fh, indent=2)
             fh.write("\n")
     return 0

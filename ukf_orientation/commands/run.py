@@ -286,8 +286,9 @@ def _run_in_process(args, root: Path, with_camera: tuple[int, int] | None) -> in
         for n in nodes:
             n.get_logger().info(n.summary())
         if not ok:
-            return _error(f"only {recorder.count} of {n_imu} orientations arrived")
-        recorder.close()
+            return _error(f"only {recorder.count} of {n_imu} orientations arrived (what "
+                          f"arrived is in {recorder.partial_path})")
+        recorder.finish()
         while nodes:                # the stitcher writes its PNG when destroyed
             nodes.pop().destroy_node()
         if bag is not None:
@@ -454,7 +455,9 @@ def _run_processes(args, root: Path, with_camera: tuple[int, int] | None, n_imu:
             return _error(f"node process(es) failed: {bad}")
         if recorder.count != n_imu:
             return _error(f"recorded {recorder.count} orientations for the {n_imu} IMU samples "
-                          f"sent: {n_imu - recorder.count} lost between the processes")
+                          f"sent: {n_imu - recorder.count} lost between the processes "
+                          f"(what arrived is in {recorder.partial_path})")
+        recorder.finish()
         _report(args.out, recorder, with_camera, bag)
         return 0
     except KeyboardInterrupt:

@@ -201,9 +201,12 @@ def run(args: argparse.Namespace) -> int:
     bgr = cv2.cvtColor(np.ascontiguousarray(pano.image), cv2.COLOR_RGB2BGR)
     mask = np.where(pano.weight > 0, 255, 0).astype(np.uint8)
     mpath = mask_path(args.output)
+    from ..core.atomic import atomic_path
+
     for path, img in ((args.output, bgr), (mpath, mask)):
-        if not cv2.imwrite(str(path), img):
-            raise CommandError(f"{path}: OpenCV could not write the PNG")
+        with atomic_path(path) as tmp:
+            if not cv2.imwrite(str(tmp), img):
+                raise CommandError(f"{path}: OpenCV could not write the PNG")
     skipped_every = n - picked.size
     outside = int((~inside).sum())
     print(f"{args.output}: {width}x{height} frames -> {pano.width}x{pano.height} panorama, "

@@ -210,7 +210,10 @@ class Calibration:
         text = ("# ukf_orientation IMU calibration: bias in raw counts, signed scale in SI per\n"
                 "# count (m/s² and rad/s), body axes x, y, z. See ukf_orientation.core.calibration.\n")
         text += yaml.safe_dump(self.to_dict(), sort_keys=False)
-        Path(path).write_text(text)
+        from .atomic import atomic_open
+
+        with atomic_open(path, "w") as fh:
+            fh.write(text)
 
     @classmethod
     def load(cls, path: str | Path) -> "Calibration":

@@ -17,6 +17,7 @@ quaternion ``%.9f``, ROS order, body→world), the same as the ``estimate`` comm
 """
 from __future__ import annotations
 
+import os
 import signal
 import sys
 import time
@@ -33,6 +34,7 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
 from ..conversions.stamp import stamp_to_nanoseconds
+from ..core.atomic import partial_name
 from ..core.timestamps import format_nanoseconds
 from ..core.errors import UkfOrientationError
 from ._common import NodeError, declare, parameter_error_text, qos_profile, run_node
@@ -61,7 +63,10 @@ class OrientationRecorder(rclpy.node.Node):
                         "0: KEEP_ALL", lo=0, hi=100000, read_only=True)
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._file = self.path.open("w", encoding="utf-8", newline="")
+        # Written under a partial name; finish() gives it its name once the run is
+        # complete, so an interrupted run never leaves a CSV that looks whole.
+        self.partial_path = partial_name(self.path)
+        self._file = self.partial_path.open("w", encoding="utf-8", newline="")
         self._file.write(CSV_HEADER)
         self.count = 0
         self.sub = self.create_subscription(
@@ -74,8 +79,16 @@ class OrientationRecorder(rclpy.node.Node):
         self.count += 1
 
     def close(self) -> None:
+        """Close the file, leaving it under its partial name (the run did not complete)."""
         if not self._file.closed:
             self._file.close()
+
+    def finish(self) -> Path:
+        """Close the file and give it its name: the recording is complete."""
+        self.close()
+        if self.partial_path.exists():
+            os.replace(self.partial_path, self.path)
+        return self.path
 
     def summary(self) -> str:
         return f"recorder: {self.count} orientations written to {self.path}"

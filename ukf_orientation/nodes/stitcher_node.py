@@ -363,8 +363,11 @@ class StitcherNode(Node):
             raise NodeError("output_path is empty: no file to write")
         target.parent.mkdir(parents=True, exist_ok=True)
         bgr = cv2.cvtColor(np.ascontiguousarray(self.panorama.image), cv2.COLOR_RGB2BGR)
-        if not cv2.imwrite(str(target), bgr):
-            raise NodeError(f"{target}: OpenCV could not write the PNG")
+        from ..core.atomic import atomic_path
+
+        with atomic_path(target) as tmp:      # a PNG appears whole or not at all
+            if not cv2.imwrite(str(tmp), bgr):
+                raise NodeError(f"{target}: OpenCV could not write the PNG")
         self.counters["panoramas_saved"] += 1
         return target.resolve()
 

@@ -77,7 +77,7 @@ def test_calibration_rejects_bad_values():
     with pytest.raises(CalibrationError, match="gyro_bias.*counts"):
         Calibration(gyro_bias=(373.6, 375.4, 3696.0))
     with pytest.raises(CalibrationError, match="accel_bias.*counts"):
-        Calibration(accel_bias=(-1.0, 501.0, 503.0))
+        Calibration(accel_bias=(-1000.0, 501.0, 503.0))
     # Fitted scales (0.92-1.04x the datasheet) and signs stay accepted.
     Calibration(gyro_scale=tuple(v * f for v, f in zip(ok.gyro_scale, (0.918, -0.948, 1.035))))
 

@@ -127,3 +127,66 @@ def test_a_full_disk_leaves_no_cut_file_and_names_the_file(root, tmp_path):
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                           timeout=120)
     assert proc.returncode == 0 and out.stat().st_size > 20000, proc.stderr
+
+
+def _imu_file(path: Path, vals) -> Path:
+    from scipy.io import savemat
+
+    import numpy as np
+
+    vals = np.asarray(vals, dtype=np.uint16)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    savemat(path, {"vals": vals, "ts": (1000.0 + 0.01 * np.arange(vals.shape[1]))[None, :]})
+    return path
+
+
+@pytest.mark.parametrize("label,value,fragment", [
+    ("saturated", 1023, "saturated or disconnected"),
+    ("zeros", 0, "saturated or disconnected"),
+    ("dead", 512, "dead or disconnected"),
+])
+def test_a_saturated_or_dead_sensor_is_said_not_estimated_silently(tmp_path, capsys, label,
+                                                                   value, fragment):
+    import numpy as np
+
+    imu = _imu_file(tmp_path / "imu" / "imuRaw1.mat", np.full((6, 500), value))
+    code, _, err = run_cli(capsys, "estimate", imu, "-o", tmp_path / "e.csv")
+    assert code == 0
+    assert "warning" in err and fragment in err and "imuRaw1.mat" in err, err
+    assert err.count("\n") == 6                          # one line per channel
+
+
+def test_a_gyro_flagged_frozen_everywhere_is_said(root, tmp_path, capsys):
+    """A wrong gyro_freeze_tolerance flagged every sample as frozen: 96° of error and a
+    summary that never said the gyro was ignored."""
+    import yaml
+
+    from ukf_orientation.core.calibration import Calibration
+
+    imu = root / "imu" / f"imuRaw{SIM_SET}.mat"
+    cal = tmp_path / "cal.yaml"
+    Calibration().save(cal)
+    d = yaml.safe_load(cal.read_text())
+    d["gyro_freeze_tolerance"] = 1000.0
+    cal.write_text(yaml.safe_dump(d))
+    code, out, err = run_cli(capsys, "estimate", imu, "--calibration", cal, "-o",
+                             tmp_path / "e.csv")
+    assert code == 0
+    assert "frozen-gyro signature in 100% of the samples" in err, err
+    assert "gyro treated as missing (frozen) in" in out, out
+    # A normal recording says nothing of the kind.
+    code, out, err = run_cli(capsys, "estimate", imu, "-o", tmp_path / "f.csv")
+    assert code == 0 and "warning" not in err and "treated as missing" not in out, (out, err)
+
+
+def test_the_player_says_so_too(tmp_path, capfd):
+    import numpy as np
+
+    from ukf_orientation.nodes.player_node import main as player_main
+
+    imu = _imu_file(tmp_path / "imu" / "imuRaw1.mat", np.full((6, 300), 1023))
+    code = player_main(["player", "--ros-args", "-p", f"imu_file:={imu}", "-p", "rate:=0.0",
+                        "-p", "wait_for_subscribers:=0"])
+    text = "".join(capfd.readouterr())
+    assert code == 0 and "Traceback" not in text
+    assert text.count("saturated or disconnected") == 6, text

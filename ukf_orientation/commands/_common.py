@@ -168,7 +168,13 @@ def run_filter(imu: "ImuRecording", cal: "Calibration",
     ``return_counters``: and the filter's counters)."""
     from ..core.ukf import estimate, params_for
 
+    import sys
+
+    from ..core.calibration import sensor_warnings
+
     accel, gyro, frozen = cal.apply(imu.counts)
+    for w in sensor_warnings(imu.counts, frozen):
+        print(f"ukf-orientation: warning: {imu.path.name}: {w}", file=sys.stderr)
     return estimate(imu.ts, accel, gyro, ~frozen, params_for(params, cal),
                     return_counters=return_counters)
 
@@ -185,6 +191,8 @@ def filter_notes(counters, params: "FilterParams") -> str:
                      f"rejected")
     if counters.resets:
         parts.append(f"{counters.resets} health reset(s)")
+    if getattr(counters, "gyro_missing", 0):
+        parts.append(f"gyro treated as missing (frozen) in {counters.gyro_missing} sample(s)")
     if getattr(counters, "accel_missing", 0):
         parts.append(f"accelerometer marked missing in {counters.accel_missing} sample(s)")
     return ("; filter: " + ", ".join(parts)) if parts else ""

@@ -30,7 +30,7 @@ from .errors import UkfOrientationError
 
 __all__ = [
     "CalibrationError", "Calibration", "GRAVITY", "VREF_MV", "ADC_COUNTS", "ACCEL_MV_PER_G",
-    "GYRO_MV_PER_DPS", "detect_rest", "GYRO_ROWS", "ACCEL_ROWS",
+    "GYRO_MV_PER_DPS", "detect_rest", "GYRO_ROWS", "ACCEL_ROWS", "sensor_warnings",
 ]
 
 #: Standard gravity, m/s².
@@ -116,11 +116,14 @@ class Calibration:
                     f"'{name}' {list(getattr(self, name))} is {worst:.3g}x the datasheet "
                     f"sensitivity ({nominal:.4g} {unit}); a calibration must be within "
                     f"{SCALE_RATIO[0]:g}-{SCALE_RATIO[1]:g}x of it (wrong units?)")
+        # Raw counts of a 10-bit ADC, with half a range of margin (a rest reading taken
+        # from a dead channel puts the zero-g accel bias 102 counts below 0).
+        lo, hi = -ADC_COUNTS / 2, 1.5 * ADC_COUNTS
         for name in ("accel_bias", "gyro_bias", "gyro_freeze"):
-            if not all(0.0 <= v <= ADC_COUNTS for v in getattr(self, name)):
+            if not all(lo <= v <= hi for v in getattr(self, name)):
                 raise CalibrationError(
-                    f"'{name}' {list(getattr(self, name))} must be raw counts in "
-                    f"[0, {ADC_COUNTS:g}] (10-bit readings)")
+                    f"'{name}' {list(getattr(self, name))} must be raw counts of the 10-bit "
+                    f"ADC (within [{lo:g}, {hi:g}])")
         tol = self.gyro_freeze_tolerance
         if not (isinstance(tol, (int, float)) and not isinstance(tol, bool)
                 and math.isfinite(tol) and tol >= 0):
@@ -257,3 +260,38 @@ def detect_rest(counts: NDArray[np.float64], ts: NDArray[np.float64], *,
     end = int(np.argmax(moved)) if moved.any() else smooth.shape[0]
     end = max(0, end - int(round(margin / max(dt, 1e-6))))
     return end
+
+
+#: Names of the raw ``vals`` rows (file order).
+_ROW_NAMES = ("accel x", "accel y", "accel z", "gyro z", "gyro x", "gyro y")
+
+
+def sensor_warnings(counts: NDArray[np.float64], frozen: NDArray[np.bool_] | None = None, *,
+                    rail_fraction: float = 0.5, frozen_fraction: float = 0.5) -> list[str]:
+    """What makes a recording's estimate meaningless although every sample is valid:
+    a channel at the ADC's rail (0 or 1023 counts) in more than ``rail_fraction`` of the
+    samples (saturated, or disconnected), a channel that never changes (a dead sensor gives
+    a constant estimate), and the gyro flagged frozen — treated as missing — in more than
+    ``frozen_fraction`` of the samples (a wrong ``gyro_freeze``/``gyro_freeze_tolerance``).
+    One sentence each; empty when none applies."""
+    c = np.asarray(counts, dtype=np.float64)
+    out = []
+    n = c.shape[0]
+    if n < 2:
+        return out
+    for k, name in enumerate(_ROW_NAMES):
+        col = c[:, k]
+        rail = float(np.mean((col <= 0.0) | (col >= ADC_COUNTS)))
+        if rail > rail_fraction:
+            out.append(f"{name} reads the ADC's rail (0 or {ADC_COUNTS:g} counts) in "
+                       f"{100 * rail:.0f}% of the samples: saturated or disconnected")
+        elif np.ptp(col) == 0.0:
+            out.append(f"{name} reads {col[0]:g} counts in every sample: a dead or "
+                       f"disconnected sensor")
+    if frozen is not None:
+        f = float(np.mean(frozen))
+        if f > frozen_fraction:
+            out.append(f"the gyro matches the frozen-gyro signature in {100 * f:.0f}% of the "
+                       f"samples and is ignored there (check gyro_freeze and "
+                       f"gyro_freeze_tolerance of the calibration)")
+    return out

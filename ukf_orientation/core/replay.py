@@ -10,12 +10,13 @@ messages here (no ROS types: see :mod:`ukf_orientation.conversions.imu` for that
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from .calibration import Calibration
+from .calibration import Calibration, sensor_warnings
 from .datasets import get_set, load_camera, load_imu, load_vicon
 from .errors import UkfOrientationError
 from .timestamps import seconds_to_nanoseconds
@@ -50,6 +51,8 @@ class Replay:
     ns: list[int]
     kind: list[int]
     index: list[int]
+    #: what :func:`~ukf_orientation.core.calibration.sensor_warnings` says of the recording
+    warnings: list[str] = dataclasses.field(default_factory=list)
 
     @property
     def total(self) -> int:
@@ -114,6 +117,7 @@ def load_replay(*, data_root: str | Path = "", set: int = 1, imu_file: str | Pat
     else:
         cal = Calibration.from_rest(imu.counts, imu.ts)
     accel, gyro, frozen = cal.apply(imu.counts)
+    warnings = sensor_warnings(imu.counts, frozen)
 
     t0 = imu.ts[0] + float(start)
     keep = imu.ts >= t0
@@ -150,4 +154,4 @@ def load_replay(*, data_root: str | Path = "", set: int = 1, imu_file: str | Pat
                   accel=np.ascontiguousarray(accel[idx]),
                   gyro=np.ascontiguousarray(gyro[idx]), gyro_valid=~frozen[idx],
                   gt=gt, cam=cam, ns=ns[order].tolist(), kind=kind[order].tolist(),
-                  index=index[order].tolist())
+                  index=index[order].tolist(), warnings=warnings)

@@ -182,6 +182,8 @@ class PlayerNode(rclpy.node.Node):
         self.ack_waits = 0
         self._timer = self.create_timer(0.01, self._wait_tick, clock=self._steady)
         self.get_logger().info(self._describe())
+        for w in getattr(self, "_warnings", []):
+            self.get_logger().warning(f"player: {self.source}: {w}")
 
     # ---- .mat recordings ----------------------------------------------------------------
     def _setup_mat(self, p: dict) -> None:
@@ -196,6 +198,7 @@ class PlayerNode(rclpy.node.Node):
         self.calibration = r.calibration
         self.source = r.source
         self.imu_ts, self.gyro_valid = r.imu_ts, r.gyro_valid
+        self._warnings = r.warnings
         self._gt, self._cam = r.gt, r.cam
         self._ns, self._kind, self._index = r.ns, r.kind, r.index
         self.total = r.total

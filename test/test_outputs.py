@@ -190,3 +190,27 @@ def test_the_player_says_so_too(tmp_path, capfd):
     text = "".join(capfd.readouterr())
     assert code == 0 and "Traceback" not in text
     assert text.count("saturated or disconnected") == 6, text
+
+
+@pytest.mark.parametrize("storage", ["sqlite3", "mcap"])
+def test_convert_on_a_full_disk_is_one_line_and_leaves_no_bag(root, tmp_path, storage):
+    """convert --storage sqlite3 on a full disk ended in a sqlite3.OperationalError
+    traceback."""
+    import os
+    import subprocess
+    import sys
+
+    bag = tmp_path / "bag"
+    code = ("import resource, signal, sys\n"
+            "signal.signal(signal.SIGXFSZ, signal.SIG_IGN)\n"
+            "resource.setrlimit(resource.RLIMIT_FSIZE, (300000, 300000))\n"
+            "from ukf_orientation.cli import main\n"
+            f"sys.exit(main(['convert', {str(root)!r}, '--set', '{SIM_SET}', '-o', "
+            f"{str(bag)!r}, '--storage', '{storage}', '--no-progress']))\n")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=120, env=dict(os.environ))
+    assert proc.returncode == 2, proc.stderr
+    assert "Traceback" not in proc.stderr and len(proc.stderr.strip().splitlines()) == 1, \
+        proc.stderr
+    assert str(bag) in proc.stderr
+    assert not bag.exists()

@@ -233,8 +233,17 @@ class BagWriter:
         self.counts[topic] = 0
         return conn
 
+    def _failed(self, exc: BaseException) -> BagError:
+        """A storage error (a full disk: sqlite3.OperationalError, OSError) as one line."""
+        return BagError(f"{self.path}: cannot write the bag ({_one_line(exc)})")
+
     def write(self, conn, ns: int, data: bytes | memoryview) -> None:
-        self._writer.write(conn, int(ns), data)
+        import sqlite3
+
+        try:
+            self._writer.write(conn, int(ns), data)
+        except (sqlite3.Error, OSError) as exc:
+            raise self._failed(exc) from None
         self.counts[conn.topic] += 1
 
     def flush(self) -> None:
@@ -246,17 +255,27 @@ class BagWriter:
         storage = getattr(self._writer, "storage", None)
         if storage is None:
             return
-        if self.storage == "sqlite3":
-            storage.conn.commit()
-        else:
-            if storage.chunk.bio.tell():
-                storage.close_chunk()
-            storage.bio.flush()
+        import sqlite3
+
+        try:
+            if self.storage == "sqlite3":
+                storage.conn.commit()
+            else:
+                if storage.chunk.bio.tell():
+                    storage.close_chunk()
+                storage.bio.flush()
+        except (sqlite3.Error, OSError) as exc:
+            raise self._failed(exc) from None
 
     def close(self) -> None:
+        import sqlite3
+
         if not self.closed:
             self.closed = True
-            self._writer.close()
+            try:
+                self._writer.close()
+            except (sqlite3.Error, OSError) as exc:
+                raise self._failed(exc) from None
 
     def __enter__(self) -> "BagWriter":
         return self

@@ -84,7 +84,10 @@ def convert(replay, output: Path, storage: str = "mcap", *, progress=None,
                 progress.update()
         writer.close()
     except BaseException:
-        writer.close()
+        try:
+            writer.close()
+        except Exception:  # noqa: BLE001 - the first error is the one to report
+            pass
         shutil.rmtree(output, ignore_errors=True)
         raise
     return dict(writer.counts)

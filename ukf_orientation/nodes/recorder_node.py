@@ -200,8 +200,9 @@ class BagRecorder(rclpy.node.Node):
         for topic, (typ, cls) in classes.items():
             self._subscribe(topic, typ, cls, qos_profile(0))
         # What is written survives a SIGKILL up to the last second (bag-reindex recovers it).
+        self.failed: BaseException | None = None
         self._flush_timer = self.create_timer(
-            FLUSH_PERIOD, self.writer.flush,
+            FLUSH_PERIOD, self._flush,
             clock=rclpy.clock.Clock(clock_type=rclpy.clock.ClockType.STEADY_TIME))
         self._timer = None
         if len(self.subs) < len(self._topics):
@@ -243,7 +244,7 @@ class BagRecorder(rclpy.node.Node):
             self._timer.cancel()
 
     def _on_message(self, topic: str, data: bytes) -> None:
-        if self.writer.closed:
+        if self.writer.closed or self.failed is not None:
             return
         conn = self._conns.get(topic)
         if conn is None:       # the first message: its publishers are known by now
@@ -253,9 +254,26 @@ class BagRecorder(rclpy.node.Node):
             except Exception:  # noqa: BLE001 - the offered QoS is informative only
                 qos = []
             conn = self._conns[topic] = self.writer.add_topic(topic, self._types[topic], qos)
-        self.writer.write(conn, self.get_clock().now().nanoseconds, data)
+        try:
+            self.writer.write(conn, self.get_clock().now().nanoseconds, data)
+        except UkfOrientationError as exc:      # the disk is full: stop, say so, exit 1
+            self._fail(exc)
+            return
         self.counts[topic] += 1
         self.received += 1
+
+    def _fail(self, exc: BaseException) -> None:
+        if self.failed is None:
+            self.failed = exc
+            self.get_logger().error(f"recorder: {exc}; stopped recording "
+                                    f"({self.received} messages written)")
+
+    def _flush(self) -> None:
+        if self.failed is None and not self.writer.closed:
+            try:
+                self.writer.flush()
+            except UkfOrientationError as exc:
+                self._fail(exc)
 
     def matched(self) -> bool:
         """Every topic subscribed and matched with at least one publisher."""
@@ -264,7 +282,10 @@ class BagRecorder(rclpy.node.Node):
 
     def close(self) -> None:
         if not self.writer.closed:
-            self.writer.close()
+            try:
+                self.writer.close()
+            except UkfOrientationError as exc:
+                self._fail(exc)
 
     def summary(self) -> str:
         return (f"recorder: {self.received} messages written to {self.path} ("
@@ -299,7 +320,7 @@ def main(args=None) -> int:
             return 1
         executor = SingleThreadedExecutor()
         executor.add_node(node)
-        while not stop:
+        while not stop and node.failed is None:
             executor.spin_once(timeout_sec=0.1)
         # Stopped: take whatever is still queued (a reliable publisher may still be
         # resending), until nothing has arrived for drain_time.
@@ -312,7 +333,7 @@ def main(args=None) -> int:
                 last, quiet_since = node.received, time.monotonic()
         node.close()
         logger.info(node.summary())
-        return 0
+        return 0 if node.failed is None else 1
     except ExternalShutdownException:
         return 0
     finally:

@@ -439,6 +439,28 @@ def test_a_fifo_as_storage_file_is_refused_not_waited_on(slice_bag, tmp_path):
         open_bag(p)
 
 
+def test_bag_info_notices_a_changed_byte_in_a_chunk(repo_root, tmp_path, capsys):
+    """Chunks were written with CRC 0, so a bag with bytes changed inside a message read
+    back as good. Now convert and the recorder write chunk CRCs and bag-info checks them."""
+    import shutil
+
+    good = tmp_path / "good"
+    shutil.copytree(repo_root / "bags" / "sample", good)
+    assert cli_main(["bag-info", str(good)]) == 0
+    out = capsys.readouterr().out
+    assert "storage checked (3 chunk CRCs)" in out and "without a CRC" not in out, out
+    (f,) = good.glob("*.mcap")
+    data = bytearray(f.read_bytes())
+    at = data.find(b"imu_link", len(data) // 3)           # a frame id inside a message
+    assert at > 0
+    data[at] ^= 0x20                                        # 'i' -> 'I': still decodes
+    f.write_bytes(bytes(data))
+    assert cli_main(["bag-info", str(good)]) == 2
+    err = capsys.readouterr().err
+    assert "damaged" in err and ("CRC" in err or "checksum" in err), err
+    assert "Traceback" not in err and len(err.strip().splitlines()) == 1, err
+
+
 def test_player_refuses_bag_with_data_root(data_root, slice_bag, capfd):
     assert player_main(["player", "--ros-args", "-p", f"bag:={slice_bag[0]}", "-p",
                         f"data_root:={data_root}"]) == 1

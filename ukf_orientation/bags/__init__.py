@@ -274,6 +274,11 @@ class BagWriter:
             self.closed = True
             try:
                 self._writer.close()
+                if self.storage == "mcap":        # rosbags leaves the chunk CRCs at 0
+                    from .integrity import write_chunk_crcs
+
+                    for f in self.path.glob("*.mcap"):
+                        write_chunk_crcs(f)
             except (sqlite3.Error, OSError) as exc:
                 raise self._failed(exc) from None
 

@@ -214,3 +214,32 @@ def test_convert_on_a_full_disk_is_one_line_and_leaves_no_bag(root, tmp_path, st
         proc.stderr
     assert str(bag) in proc.stderr
     assert not bag.exists()
+
+
+def test_sigterm_during_convert_leaves_no_bag(root, tmp_path):
+    """SIGTERM while convert wrote left a bag without metadata.yaml behind; now SIGTERM
+    cleans up like Ctrl-C."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    bag = tmp_path / "bag"
+    proc = subprocess.Popen([sys.executable, "-m", "ukf_orientation.cli", "convert", str(root),
+                             "--set", str(SIM_SET), "-o", str(bag), "--no-progress"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env=dict(os.environ))
+    try:
+        end = time.monotonic() + 60.0
+        while not bag.exists() and proc.poll() is None and time.monotonic() < end:
+            time.sleep(0.005)
+        assert proc.poll() is None, "convert finished before it could be interrupted"
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 130 and "Traceback" not in err, err
+    assert not bag.exists()

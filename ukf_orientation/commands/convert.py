@@ -68,8 +68,10 @@ def convert(replay, output: Path, storage: str = "mcap", *, progress=None,
     image_depth = int(PLAYER_PARAMETERS["image_qos_depth"][0])
     msgs = messages if messages is not None else ReplayMessages(replay)
     present = {k for k, n in replay.counts().items() if n > 0}
-    writer = BagWriter(output, storage)
+    existed = Path(output).exists()
+    writer = None
     try:
+        writer = BagWriter(output, storage)
         conns = {}
         for kind in sorted(present):
             key = KIND_TOPIC[kind]
@@ -85,10 +87,12 @@ def convert(replay, output: Path, storage: str = "mcap", *, progress=None,
         writer.close()
     except BaseException:
         try:
-            writer.close()
+            if writer is not None:
+                writer.close()
         except Exception:  # noqa: BLE001 - the first error is the one to report
             pass
-        shutil.rmtree(output, ignore_errors=True)
+        if not existed:          # (BagWriter refuses an existing path: never someone else's)
+            shutil.rmtree(output, ignore_errors=True)
         raise
     return dict(writer.counts)
 

@@ -175,6 +175,8 @@ def test_run_processes_with_camera_writes_the_panorama(data_root, core_estimate,
     assert png.is_file() and png.stat().st_size > 0
     text = "".join(capfd.readouterr())
     assert "camera/image_raw 20" in text and "Traceback" not in text
+    # run's own summary accounts for the frames (the stitcher runs in another process)
+    assert "(stitched 20 of 20 frames" in text, text
 
 
 def test_run_processes_rate0_is_lossless_on_a_long_recording(sim_root, tmp_path, monkeypatch,

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -211,14 +212,18 @@ def _bag_done(bag, n: int) -> bool:
     return bag is None or (bag.counts["/orientation"] >= n and bag.counts["/imu/data"] >= n)
 
 
-def _report(out: Path, recorder, with_camera: tuple[int, int] | None, bag=None) -> None:
+def _report(out: Path, recorder, with_camera: tuple[int, int] | None, bag=None,
+            frames: str | None = None) -> None:
+    """The run's summary; ``frames``: the stitcher's account of the camera frames
+    (``stitched X of Y frames ...; not stitched: {...}``), when known."""
     print(f"wrote {recorder.count} orientations to {recorder.path}")
     if bag is not None:
         print(f"recorded {bag.received} messages into {bag.path} ("
               + ", ".join(f"{t} {n}" for t, n in bag.counts.items()) + ")")
     png = out / "panorama.png"
     if with_camera:
-        print(f"panorama: {png}" if png.is_file() else "no panorama written")
+        text = f"panorama: {png}" if png.is_file() else "no panorama written"
+        print(text + (f" ({frames})" if frames else ""))
 
 
 # ---- one process, one executor -----------------------------------------------------------
@@ -293,7 +298,8 @@ def _run_in_process(args, root: Path, with_camera: tuple[int, int] | None) -> in
             nodes.pop().destroy_node()
         if bag is not None:
             bag.close()
-        _report(args.out, recorder, with_camera, bag)
+        _report(args.out, recorder, with_camera, bag,
+                stitcher.summary() if with_camera else None)
         return 0
     except (UkfOrientationError, ParameterException) as exc:   # a bad file or parameter
         raise CommandError(" ".join(str(exc).split())) from None
@@ -329,6 +335,30 @@ def _ros_args(params: dict, params_files: list[Path]) -> list[str]:
             v = "true" if v else "false"
         out += ["-p", f"{k}:={v!r}" if isinstance(v, float) else f"{k}:={v}"]
     return out
+
+
+#: The stitcher's summary line (stitcher_node.StitcherNode.summary).
+_STITCHED = re.compile(r"(stitched \d+ of \d+ frames.*)$")
+
+
+def _forward(stream, pattern: "re.Pattern") -> dict:
+    """Copy a child's stderr to ours line by line (a thread) and keep the last line
+    matching ``pattern`` (``result["line"]``: its first group)."""
+    import threading
+
+    result: dict = {}
+
+    def pump() -> None:
+        for line in stream:
+            sys.stderr.write(line)
+            m = pattern.search(line.rstrip("\n"))
+            if m:
+                result["line"] = m.group(1)
+        stream.close()
+
+    result["thread"] = threading.Thread(target=pump, daemon=True, name="stitcher-stderr")
+    result["thread"].start()
+    return result
 
 
 class _Terminated(Exception):
@@ -393,6 +423,7 @@ def _run_processes(args, root: Path, with_camera: tuple[int, int] | None, n_imu:
     if bag is not None:
         executor.add_node(bag)
     procs: dict[str, subprocess.Popen] = {}
+    stitched: dict = {}
     deadline = time.monotonic() + args.timeout
     try:
         procs["ukf"] = subprocess.Popen(_command("ukf") + _ros_args({}, args.params_files),
@@ -406,7 +437,8 @@ def _run_processes(args, root: Path, with_camera: tuple[int, int] | None, n_imu:
                 stitcher.update(max_wait=30.0, max_pending=1000)
             procs["stitcher"] = subprocess.Popen(
                 _command("stitcher") + _ros_args(stitcher, args.params_files), env=env,
-                preexec_fn=_die_with_parent)
+                preexec_fn=_die_with_parent, stderr=subprocess.PIPE, text=True)
+            stitched = _forward(procs["stitcher"].stderr, _STITCHED)
 
         def ready() -> bool:
             return (recorder.sub.get_publisher_count() > 0 and (bag is None or bag.matched())
@@ -458,7 +490,9 @@ def _run_processes(args, root: Path, with_camera: tuple[int, int] | None, n_imu:
                           f"sent: {n_imu - recorder.count} lost between the processes "
                           f"(what arrived is in {recorder.partial_path})")
         recorder.finish()
-        _report(args.out, recorder, with_camera, bag)
+        if "thread" in stitched:
+            stitched["thread"].join(5.0)       # the stitcher's last line, logged as it ended
+        _report(args.out, recorder, with_camera, bag, stitched.get("line"))
         return 0
     except KeyboardInterrupt:
         return 130

@@ -221,6 +221,8 @@ def _report(out: Path, recorder, with_camera: tuple[int, int] | None, bag=None,
         print(f"recorded {bag.received} messages into {bag.path} ("
               + ", ".join(f"{t} {n}" for t, n in bag.counts.items()) + ")")
     png = out / "panorama.png"
+    if _partial_png(out).exists():          # the run completed: the panorama gets its name
+        os.replace(_partial_png(out), png)
     if with_camera:
         text = f"panorama: {png}" if png.is_file() else "no panorama written"
         print(text + (f" ({frames})" if frames else ""))
@@ -261,7 +263,7 @@ def _run_in_process(args, root: Path, with_camera: tuple[int, int] | None) -> in
             nodes.append(bag)
         if with_camera:
             stitcher = _stitcher_class()(context=ctx, parameter_overrides=[
-                Parameter("output_path", value=str(args.out / "panorama.png")),
+                Parameter("output_path", value=str(_partial_png(args.out))),
                 Parameter("image_width", value=with_camera[0]),
                 Parameter("image_height", value=with_camera[1])])
             nodes.append(stitcher)
@@ -335,6 +337,14 @@ def _ros_args(params: dict, params_files: list[Path]) -> list[str]:
             v = "true" if v else "false"
         out += ["-p", f"{k}:={v!r}" if isinstance(v, float) else f"{k}:={v}"]
     return out
+
+
+def _partial_png(out: Path) -> Path:
+    """Where the stitcher writes during the run; renamed ``panorama.png`` when the run
+    completes, so an interrupted run leaves no panorama that looks finished."""
+    from ..core.atomic import partial_name
+
+    return partial_name(out / "panorama.png")
 
 
 #: The stitcher's summary line (stitcher_node.StitcherNode.summary).
@@ -429,7 +439,7 @@ def _run_processes(args, root: Path, with_camera: tuple[int, int] | None, n_imu:
         procs["ukf"] = subprocess.Popen(_command("ukf") + _ros_args({}, args.params_files),
                                         env=env, preexec_fn=_die_with_parent)
         if with_camera:
-            stitcher = {"output_path": str((args.out / "panorama.png").resolve()),
+            stitcher = {"output_path": str(_partial_png(args.out).resolve()),
                         "image_width": with_camera[0], "image_height": with_camera[1]}
             if args.rate == 0:
                 # Across processes the player runs ahead of the filter: frames arrive long

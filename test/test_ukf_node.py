@@ -236,3 +236,30 @@ def test_unknown_parameters_are_named_in_a_warning(ros, capfd):
     assert node.ukf.params.velocity_std == 0.2
     text = "".join(capfd.readouterr())
     assert "ignoring parameter(s) this node does not have: accel_noise" in text
+
+
+@pytest.mark.parametrize("reliability", ["best_effort", "reliable"])
+def test_an_imu_driver_with_sensor_data_qos_is_heard(ros, reliability):
+    """Most IMU drivers publish BEST_EFFORT (sensor-data QoS); against the RELIABLE default
+    they got "incompatible QoS" and nothing happened. The node now re-subscribes
+    BEST_EFFORT by itself and says so; a RELIABLE publisher keeps the RELIABLE
+    subscription."""
+    from rclpy.qos import ReliabilityPolicy, qos_profile_sensor_data
+
+    node = ros.add(UkfNode)
+    src = ros.node("imu_driver")
+    qos = qos_profile_sensor_data if reliability == "best_effort" else qos_profile(0)
+    pub = src.create_publisher(Imu, "imu/data_raw", qos)
+    out = []
+    sink = ros.node("sink")
+    sink.create_subscription(QuaternionStamped, "orientation", out.append, qos_profile(0))
+    assert spin_until(ros.executor, lambda: node._pub_orientation.get_subscription_count() > 0)
+    assert spin_until(ros.executor, lambda: pub.get_subscription_count() > 0, 10.0)
+    for i in range(50):
+        pub.publish(imu(T0 + 0.01 * i))
+        ros.executor.spin_once(timeout_sec=0.01)
+    assert spin_until(ros.executor, lambda: node.received >= 40, 10.0), node.received
+    expected = (ReliabilityPolicy.BEST_EFFORT if reliability == "best_effort"
+                else ReliabilityPolicy.RELIABLE)
+    assert node._sub.qos_profile.reliability == expected
+    assert len(out) > 0

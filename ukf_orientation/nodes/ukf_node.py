@@ -14,6 +14,8 @@ from __future__ import annotations
 from dataclasses import asdict
 
 import rclpy.node
+from rclpy.event_handler import SubscriptionEventCallbacks
+from rclpy.qos import ReliabilityPolicy
 from geometry_msgs.msg import QuaternionStamped
 from rcl_interfaces.msg import SetParametersResult
 from sensor_msgs.msg import Imu
@@ -32,8 +34,10 @@ NODE_PARAMETERS = {
     "world_frame": ("odom", "frame_id of the published orientation: the fixed world frame, z "
                     "up (REP 103); heading is relative (no magnetometer), hence 'odom' "
                     "(REP 105) by default", None, False),
-    "reliable": (True, "subscribe imu/data_raw with RELIABLE QoS (false: BEST_EFFORT); "
-                 "reliable keeps a rate-0 replay lossless", None, True),
+    "reliable": (True, "subscribe imu/data_raw with RELIABLE QoS (keeps a rate-0 replay "
+                 "lossless); a BEST_EFFORT publisher (the sensor-data QoS of most IMU "
+                 "drivers) is noticed and the node re-subscribes BEST_EFFORT by itself; "
+                 "false: BEST_EFFORT from the start", None, True),
     "qos_depth": (0, "history depth of the imu/data_raw subscription; 0: KEEP_ALL (a lagging "
                   "filter queues instead of dropping: lossless at rate 0, also across "
                   "processes); the publishers keep the last 10000", (0, 100000), True),
@@ -78,12 +82,14 @@ class UkfNode(rclpy.node.Node):
         self.rejected_stamp = 0
 
         depth = int(node_values["qos_depth"])
+        self._sub_depth = depth
         sub_qos = qos_profile(depth, reliable=bool(node_values["reliable"]))
         pub_qos = qos_profile(PUBLISHER_DEPTH)
         self._orientation = QuaternionStamped()
         self._pub_orientation = self.create_publisher(QuaternionStamped, "orientation", pub_qos)
         self._pub_imu = self.create_publisher(Imu, "imu/data", pub_qos)
-        self._sub = self.create_subscription(Imu, "imu/data_raw", self._on_imu, sub_qos)
+        self._sub = self._subscribe(sub_qos)
+        self._swap_timer = None
         warn_unknown_parameters(self)
         self.add_on_set_parameters_callback(self._validate_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
@@ -93,6 +99,36 @@ class UkfNode(rclpy.node.Node):
             f"{'kernel' if self.ukf.use_kernel else 'numpy reference'} backend")
 
     # ---- input --------------------------------------------------------------------------
+    def _subscribe(self, qos):
+        return self.create_subscription(
+            Imu, "imu/data_raw", self._on_imu, qos,
+            event_callbacks=SubscriptionEventCallbacks(incompatible_qos=self._on_incompatible))
+
+    def _on_incompatible(self, status) -> None:
+        """A publisher offers less than this subscription requests: with a RELIABLE
+        subscription that is a BEST_EFFORT publisher (an IMU driver's sensor-data QoS),
+        which would never be heard. Re-subscribe BEST_EFFORT (it hears both kinds), once,
+        outside this callback."""
+        if (self._sub.qos_profile.reliability != ReliabilityPolicy.RELIABLE
+                or self._swap_timer is not None):
+            self.get_logger().warning(
+                f"{self._sub.topic_name}: a publisher's QoS is incompatible with this "
+                f"subscription (policy {status.last_policy_kind}); its messages are not "
+                f"received", throttle_duration_sec=self._warn_period)
+            return
+        self.get_logger().warning(
+            f"{self._sub.topic_name}: a publisher offers BEST_EFFORT (sensor-data QoS) and "
+            f"this node subscribed RELIABLE: re-subscribing BEST_EFFORT so that it is heard "
+            f"(set reliable:=false to start so)")
+        self._swap_timer = self.create_timer(0.0, self._resubscribe_best_effort)
+
+    def _resubscribe_best_effort(self) -> None:
+        self._swap_timer.cancel()
+        self.destroy_timer(self._swap_timer)
+        old = self._sub
+        self._sub = self._subscribe(qos_profile(self._sub_depth, reliable=False))
+        self.destroy_subscription(old)
+
     def _on_imu(self, msg: Imu) -> None:
         self.received += 1
         stamp = msg.header.stamp

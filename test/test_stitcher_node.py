@@ -6,6 +6,7 @@ Every test runs in a private namespace so that it cannot hear another test run's
 the same ROS_DOMAIN_ID.
 """
 import math
+from pathlib import Path
 import os
 import signal
 import subprocess
@@ -303,6 +304,47 @@ def test_a_burst_of_frames_is_stitched_whole_or_counted_lost(ros_context, ns, tm
             assert c["frames_received"] == 201 and c["frames_lost"] == 0
         else:
             assert c["frames_lost"] > 0 and "frames_lost" in stitcher.summary()
+    finally:
+        ex.shutdown()
+        feeder.node.destroy_node()
+        stitcher.destroy_node()
+
+
+def test_output_path_is_checked_at_start_and_when_set(ros_context, ns, tmp_path):
+    """An output_path OpenCV cannot write (no extension, x.notanimage) ended in a cv2.error
+    traceback at shutdown and a ~/save call that never returned; a missing folder was
+    created anywhere (even at /)."""
+    for bad, why in ((tmp_path / "pano_noext", r"name it \*\.png"),
+                     (tmp_path / "x.notanimage", r"name it \*\.png"),
+                     (tmp_path / "missing" / "p.png", "does not exist"),
+                     (tmp_path / "adir.png", "is a folder")):
+        (tmp_path / "adir.png").mkdir(exist_ok=True)
+        with pytest.raises(NodeError, match=why):
+            make_stitcher(ros_context, ns, tmp_path, output_path=str(bad))
+    assert not (tmp_path / "missing").exists()
+    stitcher = make_stitcher(ros_context, ns, tmp_path, publish_rate=0.0)
+    feeder = Feeder(ros_context, ns)
+    ex = SingleThreadedExecutor(context=ros_context)
+    ex.add_node(stitcher)
+    ex.add_node(feeder.node)
+    try:
+        r = stitcher.set_parameters([Parameter("output_path", value=str(tmp_path / "x.jpgg"))])
+        assert not r[0].successful and "*.png" in r[0].reason
+        r = stitcher.set_parameters([Parameter("output_path",
+                                               value="/nonexistent_dir_ukf/x.png")])
+        assert not r[0].successful and "does not exist" in r[0].reason
+        assert not Path("/nonexistent_dir_ukf").exists()
+        good = tmp_path / "sub"
+        good.mkdir()
+        assert stitcher.set_parameters([Parameter("output_path",
+                                                  value=str(good / "p.png"))])[0].successful
+        # The folder vanishes after it was set: ~/save answers with the reason.
+        good.rmdir()
+        spin_until(ex, feeder.save.service_is_ready, what="the save service")
+        future = feeder.save.call_async(Trigger.Request())
+        spin_until(ex, future.done, what="the save answer")
+        assert not future.result().success and "does not exist" in future.result().message
+        assert not good.exists()
     finally:
         ex.shutdown()
         feeder.node.destroy_node()

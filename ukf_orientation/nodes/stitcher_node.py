@@ -33,6 +33,7 @@ from geometry_msgs.msg import QuaternionStamped
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rcl_interfaces.msg import SetParametersResult
 from sensor_msgs.msg import Image
 from std_srvs.srv import Trigger
 
@@ -70,6 +71,24 @@ COUNTERS = (
 )
 
 
+def output_path_problem(value) -> str | None:
+    """Why ``value`` cannot be the panorama's ``output_path`` (None: it can). Empty means
+    "no file"; otherwise a ``.png`` path whose folder exists (never created here, as the
+    command line's ``-o``: a typo must not make folders anywhere)."""
+    text = str(value)
+    if not text:
+        return None
+    path = Path(text).expanduser()
+    if path.suffix.lower() != ".png":
+        return f"output_path {text!r}: the panorama is written as PNG; name it *.png"
+    if path.is_dir():
+        return f"output_path {text!r} is a folder; give a file name ending in .png"
+    parent = path.parent if str(path.parent) else Path(".")
+    if not parent.is_dir():
+        return f"output_path {text!r}: folder {parent} does not exist"
+    return None
+
+
 class StitcherNode(Node):
     """One node; ``**kwargs`` go to :class:`rclpy.node.Node` (context, parameter_overrides,
     cli_args, ...)."""
@@ -102,7 +121,11 @@ class StitcherNode(Node):
         self.every_nth = p["every_nth_frame"]
         self.max_wait = p["max_wait"]
         self.max_pending = p["max_pending"]
+        problem = output_path_problem(p["output_path"])
+        if problem:
+            raise NodeError(problem)
         self.output_path = p["output_path"]
+        self.add_on_set_parameters_callback(self._validate_parameters)
         self.add_post_set_parameters_callback(self._on_parameters_set)
 
         # (stamp seconds, RGB frame, header stamp) of frames waiting for their orientation
@@ -218,6 +241,14 @@ class StitcherNode(Node):
         if v.shape != (3,) or not np.isfinite(v).all():
             raise NodeError(f"{name} must be three finite numbers, got {list(value)}")
         return v
+
+    def _validate_parameters(self, params) -> SetParametersResult:
+        for prm in params:
+            if prm.name == "output_path":
+                problem = output_path_problem(prm.value)
+                if problem:
+                    return SetParametersResult(successful=False, reason=problem)
+        return SetParametersResult(successful=True)
 
     def _on_parameters_set(self, params) -> None:
         for prm in params:
@@ -358,15 +389,23 @@ class StitcherNode(Node):
 
     def save(self, path: str | os.PathLike | None = None) -> Path:
         """Write the panorama as a PNG (``output_path`` by default); returns the path."""
-        target = Path(path if path is not None else self.output_path).expanduser()
-        if not str(path if path is not None else self.output_path):
+        text = str(path if path is not None else self.output_path)
+        if not text:
             raise NodeError("output_path is empty: no file to write")
-        target.parent.mkdir(parents=True, exist_ok=True)
+        problem = output_path_problem(text)
+        if problem:                       # e.g. its folder was removed since it was set
+            raise NodeError(problem)
+        target = Path(text).expanduser()
         bgr = cv2.cvtColor(np.ascontiguousarray(self.panorama.image), cv2.COLOR_RGB2BGR)
         from ..core.atomic import atomic_path
 
         with atomic_path(target) as tmp:      # a PNG appears whole or not at all
-            if not cv2.imwrite(str(tmp), bgr):
+            try:
+                ok = cv2.imwrite(str(tmp), bgr)
+            except cv2.error as exc:
+                raise NodeError(f"{target}: OpenCV could not write the PNG "
+                                f"({str(exc).strip().splitlines()[-1]})") from None
+            if not ok:
                 raise NodeError(f"{target}: OpenCV could not write the PNG")
         self.counters["panoramas_saved"] += 1
         return target.resolve()

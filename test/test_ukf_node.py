@@ -263,3 +263,29 @@ def test_an_imu_driver_with_sensor_data_qos_is_heard(ros, reliability):
                 else ReliabilityPolicy.RELIABLE)
     assert node._sub.qos_profile.reliability == expected
     assert len(out) > 0
+
+
+def test_empty_frame_ids_are_refused_and_unchanged_values_not_logged(ros, capfd):
+    """`ros2 param set /ukf world_frame ""` was accepted (orientations went out with an
+    empty frame_id); `ros2 param load` of the node's own dump logged "filter parameters
+    changed" 18 times."""
+    node = ros.add(UkfNode)
+    r = node.set_parameters([Parameter("world_frame", value="")])
+    assert not r[0].successful and "must not be empty" in r[0].reason
+    r = node.set_parameters([Parameter("world_frame", value="my frame")])
+    assert not r[0].successful and "no spaces" in r[0].reason
+    assert node._world_frame == "odom"
+    capfd.readouterr()
+    same = [Parameter(k, value=node.get_parameter(k).value) for k in PARAMETER_SPECS]
+    assert all(x.successful for x in node.set_parameters(same))
+    assert "filter parameters changed" not in "".join(capfd.readouterr())
+    r = node.set_parameters([Parameter("velocity_std", value=0.25)])
+    assert r[0].successful
+    assert "changed (state kept): velocity_std=0.25" in "".join(capfd.readouterr())
+    # At start: one error line, exit 1 (the node and the player).
+    assert ukf_main(["ukf", "--ros-args", "-p", "world_frame:=''"]) == 1
+    from ukf_orientation.nodes.player_node import main as player_main
+
+    assert player_main(["player", "--ros-args", "-p", "imu_frame:=' '"]) == 1
+    text = "".join(capfd.readouterr())
+    assert "world_frame" in text and "imu_frame" in text and "Traceback" not in text

@@ -89,6 +89,18 @@ def parameter_error_text(exc: BaseException) -> str:
     return text
 
 
+def frame_id_problem(name: str, value) -> str | None:
+    """Why ``value`` cannot be the frame id parameter ``name`` (None: it can): empty or
+    blank (a message with an empty frame_id cannot be placed in tf), or containing
+    whitespace."""
+    text = str(value)
+    if not text.strip():
+        return f"'{name}' must not be empty: give the frame id (e.g. odom, imu_link)"
+    if any(c.isspace() for c in text):
+        return f"'{name}' {text!r}: a frame id has no spaces"
+    return None
+
+
 #: Environment variables with which Fast DDS loads an XML profiles file.
 DDS_PROFILE_VARIABLES = ("FASTDDS_DEFAULT_PROFILES_FILE", "FASTRTPS_DEFAULT_PROFILES_FILE")
 

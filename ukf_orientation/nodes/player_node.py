@@ -64,7 +64,9 @@ from ..conversions.stamp import NS_PER_S, nanoseconds_to_stamp
 from ..core.replay import IMU as _IMU
 from ..core.replay import VICON as _VICON
 from ..core.replay import load_replay
-from ._common import NodeError, declare, qos_profile, run_node, use_packaged_dds_profile
+from ._common import (
+    NodeError, declare, frame_id_problem, qos_profile, run_node, use_packaged_dds_profile,
+)
 
 __all__ = ["PlayerNode", "main", "PLAYER_PARAMETERS", "TOPICS", "message_class"]
 
@@ -189,6 +191,10 @@ class PlayerNode(rclpy.node.Node):
     def _setup_mat(self, p: dict) -> None:
         gyro_cov = self._covariance(p, "angular_velocity_covariance")
         accel_cov = self._covariance(p, "linear_acceleration_covariance")
+        for name in ("imu_frame", "camera_frame", "ground_truth_frame"):
+            problem = frame_id_problem(name, p[name])
+            if problem:
+                raise NodeError(f"player: {problem}")
         r = self.replay = load_replay(
             data_root=p["data_root"], set=int(p["set"]), imu_file=p["imu_file"],
             cam_file=p["cam_file"], vicon_file=p["vicon_file"], camera=bool(p["camera"]),

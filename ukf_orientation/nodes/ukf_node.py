@@ -24,7 +24,10 @@ from ..conversions.imu import NO_DATA, quaternion_to_msg, set_orientation
 from ..conversions.stamp import NS_PER_S, stamp_to_seconds
 from ..core.ukf import OrientationUKF, StepResult
 from ..core.ukf_params import PARAMETER_SPECS, FilterParamError, FilterParams
-from ._common import PUBLISHER_DEPTH, declare, qos_profile, run_node, warn_unknown_parameters
+from ._common import (
+    PUBLISHER_DEPTH, NodeError, declare, frame_id_problem, qos_profile, run_node,
+    warn_unknown_parameters,
+)
 
 __all__ = ["UkfNode", "main", "NODE_PARAMETERS"]
 
@@ -69,6 +72,9 @@ class UkfNode(rclpy.node.Node):
             lo, hi = rng if rng else (None, None)
             node_values[name] = declare(self, name, default, text, lo=lo, hi=hi,
                                         read_only=read_only)
+        problem = frame_id_problem("world_frame", node_values["world_frame"])
+        if problem:
+            raise NodeError(f"ukf: {problem}")
         self._world_frame = str(node_values["world_frame"])
         self._reset_jump = float(node_values["reset_on_time_jump"])
         self._reset_after = int(node_values["reset_after_rejected"])
@@ -204,6 +210,11 @@ class UkfNode(rclpy.node.Node):
 
     # ---- parameters at run time ---------------------------------------------------------
     def _validate_parameters(self, params) -> SetParametersResult:
+        for p in params:
+            if p.name == "world_frame":
+                problem = frame_id_problem(p.name, p.value)
+                if problem:
+                    return SetParametersResult(successful=False, reason=problem)
         changes = {p.name: p.value for p in params if p.name in PARAMETER_SPECS}
         if changes:
             try:
@@ -213,7 +224,11 @@ class UkfNode(rclpy.node.Node):
         return SetParametersResult(successful=True)
 
     def _apply_parameters(self, params) -> None:
-        changes = {p.name: p.value for p in params if p.name in PARAMETER_SPECS}
+        # Only what really changes (`ros2 param load` of the node's own dump sets every
+        # parameter to the value it has).
+        current = self._filter_params.as_dict()
+        changes = {p.name: p.value for p in params
+                   if p.name in PARAMETER_SPECS and p.value != current[p.name]}
         for p in params:
             if p.name == "world_frame":
                 self._world_frame = str(p.value)

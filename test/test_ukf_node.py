@@ -289,3 +289,23 @@ def test_empty_frame_ids_are_refused_and_unchanged_values_not_logged(ros, capfd)
     assert player_main(["player", "--ros-args", "-p", "imu_frame:=' '"]) == 1
     text = "".join(capfd.readouterr())
     assert "world_frame" in text and "imu_frame" in text and "Traceback" not in text
+
+
+def test_reset_service_starts_over_from_the_next_sample(ros):
+    from std_srvs.srv import Trigger
+
+    node = ros.add(UkfNode)
+    h = Harness(ros, node)
+    tilted = np.array([0.0, GRAVITY * math.sin(0.3), GRAVITY * math.cos(0.3)])
+    h.feed([imu(T0 + 0.01 * i) for i in range(20)], expect_out=20)
+    client = h.node.create_client(Trigger, "ukf/reset")
+    assert spin_until(ros.executor, client.service_is_ready)
+    future = client.call_async(Trigger.Request())
+    assert spin_until(ros.executor, future.done)
+    assert future.result().success and "reset" in future.result().message
+    h.feed([imu(T0 + 0.2, accel=tilted)], expect_out=21)
+    # Initialised from that sample alone: its tilt (0.3 rad about x), not the level history.
+    q = quaternion_from_msg(h.orientation[-1].quaternion)
+    roll = math.atan2(2 * (q[0] * q[1] + q[2] * q[3]), 1 - 2 * (q[1] ** 2 + q[2] ** 2))
+    assert abs(abs(roll) - 0.3) < 1e-6, roll
+    assert node.counters()["manual_resets"] == 1

@@ -19,6 +19,7 @@ from rclpy.qos import ReliabilityPolicy
 from geometry_msgs.msg import QuaternionStamped
 from rcl_interfaces.msg import SetParametersResult
 from sensor_msgs.msg import Imu
+from std_srvs.srv import Trigger
 
 from ..conversions.imu import NO_DATA, quaternion_to_msg, set_orientation
 from ..conversions.stamp import NS_PER_S, stamp_to_seconds
@@ -96,6 +97,8 @@ class UkfNode(rclpy.node.Node):
         self._pub_imu = self.create_publisher(Imu, "imu/data", pub_qos)
         self._sub = self._subscribe(sub_qos)
         self._swap_timer = None
+        self.manual_resets = 0
+        self.create_service(Trigger, "~/reset", self._on_reset)
         warn_unknown_parameters(self)
         self.add_on_set_parameters_callback(self._validate_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
@@ -190,6 +193,18 @@ class UkfNode(rclpy.node.Node):
             self._pub_imu.publish(msg)
         self.published += 1
 
+    def _on_reset(self, request, response):
+        """``~/reset`` (std_srvs/Trigger): start over from the next sample (tilt from its
+        accelerometer, heading 0), as robot_localization's and imu_tools' users expect."""
+        self.manual_resets += 1
+        self._rejected_in_a_row = 0
+        self.ukf.reset()
+        response.success = True
+        response.message = (f"filter reset: re-initialised from the next imu/data_raw "
+                            f"sample ({self.manual_resets} reset(s) asked for)")
+        self.get_logger().info(response.message)
+        return response
+
     def _time_jump_reset(self, why: str) -> None:
         self.time_jump_resets += 1
         self._rejected_in_a_row = 0
@@ -250,7 +265,8 @@ class UkfNode(rclpy.node.Node):
     def counters(self) -> dict[str, int]:
         d = asdict(self.ukf.counters)
         d.update(received=self.received, published=self.published,
-                 time_jump_resets=self.time_jump_resets, rejected_stamp=self.rejected_stamp)
+                 time_jump_resets=self.time_jump_resets, rejected_stamp=self.rejected_stamp,
+                 manual_resets=self.manual_resets)
         return d
 
     def summary(self) -> str:

@@ -309,3 +309,16 @@ def test_reset_service_starts_over_from_the_next_sample(ros):
     roll = math.atan2(2 * (q[0] * q[1] + q[2] * q[3]), 1 - 2 * (q[1] ** 2 + q[2] ** 2))
     assert abs(abs(roll) - 0.3) < 1e-6, roll
     assert node.counters()["manual_resets"] == 1
+
+
+def test_units_and_frame_id_changes_are_said_once(ros, capfd):
+    node = ros.add(UkfNode)
+    h = Harness(ros, node)
+    in_g = UP / GRAVITY
+    h.feed([imu(T0 + 0.01 * i, accel=in_g) for i in range(120)], expect_out=120)
+    m = imu(T0 + 1.21)
+    m.header.frame_id = "other_imu"
+    h.feed([m, imu(T0 + 1.22)], expect_out=122)
+    text = "".join(capfd.readouterr())
+    assert text.count("is it in g?") == 1, text
+    assert text.count("frame_id changed") == 1, text      # throttled: the change back too

@@ -23,6 +23,7 @@ from std_srvs.srv import Trigger
 
 from ..conversions.imu import NO_DATA, quaternion_to_msg, set_orientation
 from ..conversions.stamp import NS_PER_S, stamp_to_seconds
+from ..core.input_checks import UnitsCheck
 from ..core.ukf import OrientationUKF, StepResult
 from ..core.ukf_params import PARAMETER_SPECS, FilterParamError, FilterParams
 from ._common import (
@@ -98,6 +99,8 @@ class UkfNode(rclpy.node.Node):
         self._sub = self._subscribe(sub_qos)
         self._swap_timer = None
         self.manual_resets = 0
+        self._units = UnitsCheck(gravity=self._filter_params.gravity)
+        self._frame_id: str | None = None
         self.create_service(Trigger, "~/reset", self._on_reset)
         warn_unknown_parameters(self)
         self.add_on_set_parameters_callback(self._validate_parameters)
@@ -154,6 +157,17 @@ class UkfNode(rclpy.node.Node):
         g = msg.angular_velocity
         gyro_valid = msg.angular_velocity_covariance[0] != NO_DATA
         accel_valid = msg.linear_acceleration_covariance[0] != NO_DATA
+        if not self._units.done:
+            for text in self._units.observe((a.x, a.y, a.z), (g.x, g.y, g.z), gyro_valid,
+                                            accel_valid):
+                self.get_logger().warning(f"{self._sub.topic_name}: {text}")
+        if msg.header.frame_id != self._frame_id:
+            if self._frame_id is not None:
+                self.get_logger().warning(
+                    f"{self._sub.topic_name}: frame_id changed from {self._frame_id!r} to "
+                    f"{msg.header.frame_id!r}: are two sources publishing on one topic?",
+                    throttle_duration_sec=self._warn_period)
+            self._frame_id = msg.header.frame_id
         ukf = self.ukf
         last = ukf.stamp
         if last is not None and t < last - self._reset_jump:

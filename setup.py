@@ -20,10 +20,10 @@ package_name = 'ukf_orientation'
 # of the form 'name = module:function'.
 CONSOLE_SCRIPTS = [
     'ukf-orientation = ukf_orientation.cli:main',
-    'player = ukf_orientation.nodes.player_node:main',
-    'ukf = ukf_orientation.nodes.ukf_node:main',
-    'stitcher = ukf_orientation.nodes.stitcher_node:main',
-    'recorder = ukf_orientation.nodes.recorder_node:main',
+    'player = ukf_orientation.nodes.entry:player',
+    'ukf = ukf_orientation.nodes.entry:ukf',
+    'stitcher = ukf_orientation.nodes.entry:stitcher',
+    'recorder = ukf_orientation.nodes.entry:recorder',
 ]
 
 setup(

@@ -334,3 +334,43 @@ def test_recorder_killed_keeps_all_but_the_last_second_and_bag_reindex_recovers_
     again = subprocess.run([str(BIN / "ukf-orientation"), "bag-reindex", str(out)], env=env,
                            capture_output=True, text=True, timeout=60)
     assert again.returncode == 0 and "nothing to do" in again.stdout
+
+
+# ---- Ctrl-C at any moment ------------------------------------------------------------------
+@pytest.mark.parametrize("node", ["ukf", "player", "stitcher"])
+def test_ctrl_c_at_random_moments_ends_every_node_quietly(repo_root, node, tmp_path):
+    """Ctrl-C at any moment: during the imports it ended in a KeyboardInterrupt traceback;
+    while rclpy is mid-call, 2 of 6 tries under ros2 launch ended with one ("publisher's
+    context is invalid", "failed to initialize wait set"). Each node is interrupted ten
+    times at random moments from its start, with traffic flowing."""
+    _need("ukf", "player", "stitcher")
+    import random
+
+    rnd = random.Random(7)
+    env = _env()
+    bag = repo_root / "bags" / "sample"
+    cmds = {
+        "ukf": [str(BIN / "ukf")],
+        "player": [str(BIN / "player"), "--ros-args", "-p", f"bag:={bag}", "-p", "rate:=0.0",
+                   "-p", "loop:=true", "-p", "wait_for_subscribers:=0"],
+        "stitcher": [str(BIN / "stitcher"), "--ros-args", "-p",
+                     f"output_path:={tmp_path / 'p.png'}"],
+    }
+    # traffic for the node under test: a looping player feeding ukf / stitcher
+    feeder = None
+    if node != "player":
+        feeder = subprocess.Popen(cmds["player"], env=env, stdout=subprocess.DEVNULL,
+                                  stderr=subprocess.DEVNULL)
+    try:
+        for _ in range(10):
+            p = subprocess.Popen(cmds[node], env=env, stdout=subprocess.PIPE,
+                                 stderr=subprocess.STDOUT, text=True)
+            time.sleep(rnd.uniform(0.05, 2.5))     # while importing, starting or running
+            p.send_signal(signal.SIGINT)
+            text, _ = p.communicate(timeout=30)
+            assert "Traceback" not in text and "RCLError" not in text, text
+            assert p.returncode in (0, -signal.SIGINT, 130), (p.returncode, text)
+    finally:
+        if feeder is not None:
+            feeder.kill()
+            feeder.wait()

@@ -144,6 +144,9 @@ def run_node(factory: Callable[[], Node], args=None, *, name: str) -> int:
         except (UkfOrientationError, ParameterException) as exc:
             logger.error(parameter_error_text(exc))
             return 1
+        # The node's own logger name (a remapped node, a namespace: "ns.ukf_left"), without
+        # /rosout: the summary is logged after the node is gone.
+        logger = rclpy.logging.get_logger(node.get_logger().name)
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         finished = getattr(node, "finished", None)
@@ -154,11 +157,21 @@ def run_node(factory: Callable[[], Node], args=None, *, name: str) -> int:
         code = int(getattr(node, "exit_code", 0))
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except Exception:  # noqa: BLE001
+        # Ctrl-C / SIGTERM shut the context down while rclpy was mid-call (a wait set, a
+        # publisher's subscription count, an acknowledgement wait): that is the shutdown
+        # asked for, not an error. Anything else is a bug and goes on.
+        if rclpy.ok():
+            raise
     finally:
         if node is not None:
             summary = getattr(node, "summary", None)
             text = summary() if summary is not None else None
-            node.destroy_node()
+            try:
+                node.destroy_node()
+            except Exception:  # noqa: BLE001 - the same shutdown race, at teardown
+                if rclpy.ok():
+                    raise
             if text:  # after destroy_node: the context may be gone, so not via /rosout
                 logger.info(text)
         rclpy.try_shutdown()

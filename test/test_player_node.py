@@ -209,3 +209,20 @@ def test_wait_topics_waits_for_the_camera_subscriber_too(ros, data_root, set1, t
     ros.executor.spin_until_future_complete(player.finished, timeout_sec=10)
     assert time.monotonic() - t0 >= 0.5            # nobody on the camera: waited it out
     assert ros.spin_until(lambda: len(got) == 10, 5.0)
+
+
+def test_at_rate_1_the_player_waits_for_a_filter_started_later(ros, data_root):
+    """Started in any order, nothing is lost at the start: at rate 1 the player started at
+    once and a ukf started after it missed the first samples (0.6-1 % across processes)."""
+    player = ros.add(PlayerNode, parameter_overrides=[
+        Parameter("data_root", value=str(data_root)), Parameter("set", value=1),
+        Parameter("rate", value=1.0), Parameter("max_samples", value=40),
+        Parameter("ground_truth", value=False)])
+    end = time.monotonic() + 1.0                  # the "filter" comes up a second later
+    while time.monotonic() < end:
+        ros.executor.spin_once(timeout_sec=0.02)
+    sink = Sink(ros)
+    ros.executor.spin_until_future_complete(player.finished, timeout_sec=30.0)
+    assert player.finished.done()
+    assert ros.spin_until(lambda: len(sink.msgs["imu"]) >= 40, 5.0), len(sink.msgs["imu"])
+    assert player.counts["imu/data_raw"] == 40

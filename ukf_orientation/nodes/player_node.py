@@ -115,8 +115,9 @@ PLAYER_PARAMETERS = {
     "image_qos_depth": (100, "KEEP_LAST depth of camera/image_raw (RELIABLE)", (1, 1000)),
     "wait_for_subscribers": (-1, "wait until imu/data_raw has this many matched subscribers "
                              "before starting (a bag: every topic of it but /clock when > 0; "
-                             "its main topic with the default); -1: 1 when rate is 0, else 0",
-                             (-1, 1000)),
+                             "its main topic with the default), at most wait_timeout; -1: 1 "
+                             "(at any rate: samples sent before a filter started in another "
+                             "process has matched are lost); 0: start at once", (-1, 1000)),
     "wait_topics": ([""], "more topics (names as published, e.g. camera/image_raw) that must "
                     "each have wait_for_subscribers subscribers before starting, so that "
                     "their first messages are not missed", None),
@@ -175,7 +176,7 @@ class PlayerNode(rclpy.node.Node):
             self.counts.setdefault(TOPICS["clock"], 0)
 
         wait = int(p["wait_for_subscribers"])
-        self._wait_for = (1 if self.rate == 0 else 0) if wait < 0 else wait
+        self._wait_for = 1 if wait < 0 else wait
         self._wait_timeout = float(p["wait_timeout"])
         self._extra_wait = [t.strip("/") for t in p["wait_topics"] if t.strip("/")]
         self._t_created = time.monotonic()

@@ -43,3 +43,4 @@ ukf:
     reset_on_time_jump: 1.0  # [0, 1e+09]
     reset_after_rejected: 100  # [0, 1e+06]
     warn_period: 5.0  # [0, 3600]
+    diagnostics_period: 1.0  # [0, 3600]

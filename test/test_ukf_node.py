@@ -8,6 +8,7 @@ console script's error path.
 from __future__ import annotations
 
 import math
+import time
 
 import numpy as np
 import pytest
@@ -322,3 +323,37 @@ def test_units_and_frame_id_changes_are_said_once(ros, capfd):
     text = "".join(capfd.readouterr())
     assert text.count("is it in g?") == 1, text
     assert text.count("frame_id changed") == 1, text      # throttled: the change back too
+
+
+def test_diagnostics_report_rate_counters_and_levels(ros):
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+
+    from ukf_orientation.core.health import ERROR, OK, WARN, filter_health
+
+    # the level policy (pure)
+    base = {"received": 100, "resets": 0, "rejected_dt": 0, "gaps": 0}
+    assert filter_health(base, base, tilt_std_deg=1.0)[0] == ERROR          # stopped
+    assert filter_health({**base, "received": 200}, base, tilt_std_deg=1.0) == (OK, "running")
+    assert filter_health({**base, "received": 200, "rejected_dt": 3}, base,
+                         tilt_std_deg=1.0)[0] == WARN
+    assert filter_health({**base, "received": 200, "resets": 1}, base,
+                         tilt_std_deg=1.0)[0] == ERROR
+    # the node: /diagnostics at diagnostics_period
+    node = ros.add(UkfNode, parameter_overrides=[Parameter("diagnostics_period", value=0.2)])
+    got = []
+    sub_node = ros.node("diag_sink")
+    sub_node.create_subscription(DiagnosticArray, "/diagnostics", got.append, 10)
+    h = Harness(ros, node)
+    for k in range(3):
+        h.feed([imu(T0 + 0.01 * (10 * k + i)) for i in range(10)])
+        end = time.monotonic() + 0.25
+        while time.monotonic() < end:
+            ros.executor.spin_once(timeout_sec=0.02)
+    assert spin_until(ros.executor, lambda: len(got) >= 2, 5.0)
+    ours = [s for m in got for s in m.status if s.name.endswith("orientation filter")]
+    assert ours and ours[-1].hardware_id == "imu_link"
+    keys = {kv.key: kv.value for kv in ours[-1].values}
+    assert int(keys["received"]) > 0 and "gyro bias x, y, z (deg/s)" in keys
+    assert "attitude 1 sigma about world x, y, z (deg)" in keys
+    assert {s.level for s in ours} <= {DiagnosticStatus.OK, DiagnosticStatus.WARN,
+                                       DiagnosticStatus.ERROR}

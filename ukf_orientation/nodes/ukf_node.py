@@ -11,18 +11,24 @@ profile is a parameters file (``--ros-args --params-file config/ese650.yaml``). 
 """
 from __future__ import annotations
 
+import time
 from dataclasses import asdict
 
+import numpy as np
 import rclpy.node
-from rclpy.event_handler import SubscriptionEventCallbacks
-from rclpy.qos import ReliabilityPolicy
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import QuaternionStamped
 from rcl_interfaces.msg import SetParametersResult
+from rclpy.clock import Clock, ClockType
+from rclpy.event_handler import SubscriptionEventCallbacks
+from rclpy.qos import ReliabilityPolicy
 from sensor_msgs.msg import Imu
 from std_srvs.srv import Trigger
 
 from ..conversions.imu import NO_DATA, quaternion_to_msg, set_orientation
 from ..conversions.stamp import NS_PER_S, stamp_to_seconds
+from ..conversions.diagnostics import diagnostic_array, diagnostic_status
+from ..core.health import filter_health
 from ..core.input_checks import UnitsCheck
 from ..core.ukf import OrientationUKF, StepResult
 from ..core.ukf_params import PARAMETER_SPECS, FilterParamError, FilterParams
@@ -54,6 +60,9 @@ NODE_PARAMETERS = {
                              "reset_on_time_jump that loops); 0: never", (0, 1000000), False),
     "warn_period": (5.0, "minimum seconds between two warnings of the same kind (throttle)",
                     (0.0, 3600.0), False),
+    "diagnostics_period": (1.0, "seconds (steady clock) between two /diagnostics reports "
+                           "(input rate, counters, gyro bias, attitude 1σ, a level with a "
+                           "sentence); 0: none", (0.0, 3600.0), True),
 }
 
 _REJECTED = (StepResult.REJECTED_NONFINITE, StepResult.REJECTED_DT)
@@ -99,6 +108,14 @@ class UkfNode(rclpy.node.Node):
         self._sub = self._subscribe(sub_qos)
         self._swap_timer = None
         self.manual_resets = 0
+        period = float(node_values["diagnostics_period"])
+        self._diag_pub = None
+        if period > 0:
+            self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+            self._diag_before = self.counters()
+            self._diag_t = time.monotonic()
+            self.create_timer(period, self._publish_diagnostics,
+                              clock=Clock(clock_type=ClockType.STEADY_TIME))
         self._units = UnitsCheck(gravity=self._filter_params.gravity)
         self._frame_id: str | None = None
         self.create_service(Trigger, "~/reset", self._on_reset)
@@ -276,6 +293,29 @@ class UkfNode(rclpy.node.Node):
             + ", ".join(f"{k}={v}" for k, v in sorted(changes.items())))
 
     # ---- reporting ----------------------------------------------------------------------
+    def _publish_diagnostics(self) -> None:
+        now, t = self.counters(), time.monotonic()
+        dt = max(t - self._diag_t, 1e-9)
+        rate = (now["received"] - self._diag_before["received"]) / dt
+        initialised = self.ukf.stamp is not None
+        std = np.degrees(np.sqrt(np.maximum(np.diag(self.ukf.orientation_covariance()), 0.0))
+                         ) if initialised else np.full(3, np.nan)
+        level, message = filter_health(now, self._diag_before,
+                                       tilt_std_deg=float(np.hypot(std[0], std[1]))
+                                       if initialised else 0.0)
+        bias = np.degrees(self.ukf.gyro_bias)
+        values = {"input rate (Hz)": f"{rate:.1f}",
+                  **{k: str(v) for k, v in now.items()},
+                  "gyro bias x, y, z (deg/s)": ", ".join(f"{b:.3f}" for b in bias),
+                  "attitude 1 sigma about world x, y, z (deg)": ", ".join(
+                      f"{s:.2f}" for s in std),
+                  "at rest": str(self.ukf.at_rest)}
+        self._diag_pub.publish(diagnostic_array(
+            self.get_clock().now().to_msg(), [diagnostic_status(
+                f"{self.get_fully_qualified_name()}: orientation filter",
+                self._frame_id or "", level, message, values)]))
+        self._diag_before, self._diag_t = now, t
+
     def counters(self) -> dict[str, int]:
         d = asdict(self.ukf.counters)
         d.update(received=self.received, published=self.published,

@@ -245,8 +245,13 @@ def test_a_bag_written_by_rosbags_replays_through_the_player(ros, tmp_path, data
                                     m.linear_acceleration.z] for m in imu], r.accel)
     np.testing.assert_array_equal([m.angular_velocity_covariance[0] == -1 for m in imu],
                                   ~r.gyro_valid)
-    assert stamp_s(sink.msgs["clock"][-1].clock) == pytest.approx(r.imu_ts[-1] + 1e-6,
-                                                                  abs=1e-9)
+    # /clock is global (not in the test's namespace): another /clock publisher in the test
+    # domain can interleave (one CI run received, last, a clock 10 s earlier in the set than
+    # any this player sends). So: the player's last /clock is the last log time, and it
+    # reached the sink.
+    last = r.imu_ts[-1] + 1e-6
+    assert player._last_clock / 1e9 == pytest.approx(last, abs=1e-9)
+    assert any(stamp_s(m.clock) == pytest.approx(last, abs=1e-9) for m in sink.msgs["clock"])
 
 
 # ---- round trips --------------------------------------------------------------------------

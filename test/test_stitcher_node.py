@@ -351,6 +351,46 @@ def test_output_path_is_checked_at_start_and_when_set(ros_context, ns, tmp_path)
         stitcher.destroy_node()
 
 
+def test_diagnostics_say_which_frames_were_dropped(ros_context, ns, tmp_path):
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+
+    from ukf_orientation.core.health import OK, WARN, stitcher_health
+
+    assert stitcher_health({"frames_received": 0}, {})[0] == OK
+    level, text = stitcher_health({"frames_received": 5, "frames_too_old": 2},
+                                  {"frames_received": 1})
+    assert level == WARN and "too_old 2" in text
+    stitcher = make_stitcher(ros_context, ns, tmp_path, publish_rate=0.0, output_path="",
+                             diagnostics_period=0.2)
+    feeder = Feeder(ros_context, ns)
+    got = []
+    feeder.node.create_subscription(DiagnosticArray, "/diagnostics", got.append, 10)
+    ex = SingleThreadedExecutor(context=ros_context)
+    ex.add_node(stitcher)
+    ex.add_node(feeder.node)
+    try:
+        spin_until(ex, lambda: feeder.img.get_subscription_count() and
+                   feeder.ori.get_subscription_count(), what="discovery")
+        for t in (2.0, 2.1):
+            feeder.ori.publish(orientation_msg(t))
+        spin_until(ex, lambda: stitcher.counters["orientations_received"] == 2,
+                   what="orientations")
+        feeder.img.publish(frame_msg(1.0, rgb=np.zeros((240, 320, 3), np.uint8)))  # too old
+        spin_until(ex, lambda: stitcher.counters["frames_too_old"] == 1, what="a frame")
+
+        def mine():
+            return [s for m in got for s in m.status if s.name.startswith(ns)]
+        spin_until(ex, lambda: any(s.level == DiagnosticStatus.WARN for s in mine()),
+                   timeout=5.0, what="a WARN report")
+        warn = [s for s in mine() if s.level == DiagnosticStatus.WARN][-1]
+        assert "too_old 1" in warn.message
+        assert {kv.key: kv.value for kv in warn.values}["frames_too_old"] == "1"
+    finally:
+        ex.shutdown()
+        feeder.node.destroy_node()
+        stitcher.destroy_node()
+
+
 def test_bad_parameters_are_refused(ros_context, ns, tmp_path):
     with pytest.raises(NodeError, match="camera_rpy"):
         make_stitcher(ros_context, ns, tmp_path, camera_rpy=[0.0, 0.0])

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from typing import Mapping
 
-__all__ = ["OK", "WARN", "ERROR", "filter_health"]
+__all__ = ["OK", "WARN", "ERROR", "filter_health", "stitcher_health"]
 
 OK, WARN, ERROR = 0, 1, 2
 
@@ -40,3 +40,21 @@ def filter_health(now: Mapping[str, int], before: Mapping[str, int], *, tilt_std
     if problems:
         return WARN, ", ".join(problems) + " since the last report"
     return OK, "running"
+
+
+#: Stitcher counters that mean a frame was not stitched.
+DROPPED = ("frames_lost", "frames_too_old", "frames_timed_out", "frames_overflow",
+           "frames_bad_size", "frames_bad_message")
+
+
+def stitcher_health(now: Mapping[str, int], before: Mapping[str, int]) -> tuple[int, str]:
+    """``(level, message)`` for the stitcher: WARN when frames were dropped since the last
+    report (which kinds, how many), else OK (stitching, or waiting for frames)."""
+    dropped = {k: int(now.get(k, 0)) - int(before.get(k, 0)) for k in DROPPED}
+    dropped = {k: v for k, v in dropped.items() if v}
+    if dropped:
+        return WARN, "frames not stitched since the last report: " + ", ".join(
+            f"{k[len('frames_'):]} {v}" for k, v in dropped.items())
+    if now.get("frames_received", 0) == 0:
+        return OK, "waiting for camera/image_raw"
+    return OK, "stitching"

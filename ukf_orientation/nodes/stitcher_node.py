@@ -29,6 +29,7 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import QuaternionStamped
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
@@ -37,9 +38,11 @@ from rcl_interfaces.msg import SetParametersResult
 from sensor_msgs.msg import Image
 from std_srvs.srv import Trigger
 
+from ..conversions.diagnostics import diagnostic_array, diagnostic_status
 from ..conversions.image import ImageConversionError, image_to_rgb, rgb_to_image
 from ..conversions.stamp import stamp_to_seconds
 from ..core import quaternion as quat
+from ..core.health import stitcher_health
 from ..core.projection import (
     LookupStatus, OrientationBuffer, Panorama, PinholeCamera, ProjectionError,
 )
@@ -160,6 +163,12 @@ class StitcherNode(Node):
         self._camera_sub = self.create_subscription(Image, "camera/image_raw", self._on_image,
                                                     camera_qos)
         self.create_service(Trigger, "~/save", self._on_save)
+        self._diag_pub = None
+        if p["diagnostics_period"] > 0.0:
+            self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+            self._diag_before = dict(self.counters)
+            self.create_timer(p["diagnostics_period"], self._publish_diagnostics,
+                              clock=Clock(clock_type=ClockType.STEADY_TIME))
         self._timer = None
         if p["publish_rate"] > 0.0:
             # Wall-clock (steady) pacing: a display output must not flood the topic when a
@@ -229,6 +238,11 @@ class StitcherNode(Node):
             "max_pending": declare(n, "max_pending", 30, "Most frames waiting for their "
                                    "orientation; the oldest is dropped beyond.", lo=1,
                                    hi=10000),
+            "diagnostics_period": declare(n, "diagnostics_period", 1.0, "Seconds (steady "
+                                          "clock) between two /diagnostics reports (the "
+                                          "counters, coverage, frames dropped since the "
+                                          "last one as WARN); 0: none.", lo=0.0, hi=3600.0,
+                                          read_only=True),
             "orientation_buffer_size": declare(n, "orientation_buffer_size", 2000,
                                                "Orientation estimates kept for lookup "
                                                "(20 s at 100 Hz).", lo=2, hi=10_000_000,
@@ -423,6 +437,17 @@ class StitcherNode(Node):
                             f"{100.0 * self.panorama.coverage:.1f}% covered)")
         self.get_logger().info(response.message)
         return response
+
+    def _publish_diagnostics(self) -> None:
+        now = dict(self.counters)
+        level, message = stitcher_health(now, self._diag_before)
+        values = {**{k: str(v) for k, v in now.items()},
+                  "coverage (%)": f"{100.0 * self.panorama.coverage:.1f}",
+                  "frames waiting": str(len(self._pending))}
+        self._diag_pub.publish(diagnostic_array(
+            self.get_clock().now().to_msg(), [diagnostic_status(
+                f"{self.get_fully_qualified_name()}: panorama", "", level, message, values)]))
+        self._diag_before = now
 
     def _count_lost_frames(self, info: dict | None) -> None:
         """Frames the publisher sent that this node never got: the gaps in its publication

@@ -133,6 +133,8 @@ def run_node(factory: Callable[[], Node], args=None, *, name: str) -> int:
     logger = rclpy.logging.get_logger(name)
     try:
         rclpy.init(args=args)
+    except KeyboardInterrupt:    # Ctrl-C before rclpy's own handlers were installed
+        return 130
     except Exception as exc:  # bad --ros-args: rclpy raises RCLError
         print(f"[{name}] error: {parameter_error_text(exc)}", file=sys.stderr)
         return 2

@@ -4,11 +4,14 @@ Importing rclpy, the messages, numpy and numba takes about a second. A Ctrl-C (o
 SIGTERM) in that second used to end the process with a ``KeyboardInterrupt`` traceback
 from somewhere inside an import. Here the import runs under a handler that ends the
 process quietly (exit 130 for SIGINT, 143 for SIGTERM); then the default handlers are
-back and the node's ``main`` (``rclpy.init``'s handlers, ``run_node``) takes over.
+back and the node's ``main`` (``rclpy.init``'s handlers, ``run_node``) takes over; a
+``KeyboardInterrupt`` that still gets out of it (a Ctrl-C inside ``rclpy.init``, before
+its handlers are in place) ends the process quietly too.
 """
 from __future__ import annotations
 
 import importlib
+import os
 import signal
 import sys
 
@@ -16,7 +19,9 @@ __all__ = ["player", "ukf", "stitcher", "recorder"]
 
 
 def _quiet(signum, frame):
-    raise SystemExit(128 + signum)
+    # Nothing has been done yet (no node, no file): leave at once. Raising here instead
+    # would surface inside a C extension's initialisation as an ImportError traceback.
+    os._exit(128 + signum)
 
 
 def _main(module: str) -> int:
@@ -26,7 +31,10 @@ def _main(module: str) -> int:
     finally:
         for s, h in old.items():
             signal.signal(s, h)
-    return main()
+    try:
+        return main()
+    except KeyboardInterrupt:      # one that got past main's own handling: still quiet
+        return 130
 
 
 def player() -> int:

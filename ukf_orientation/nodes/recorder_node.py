@@ -302,6 +302,8 @@ def main(args=None) -> int:
     logger = rclpy.logging.get_logger("recorder")
     try:
         rclpy.init(args=args, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
+    except KeyboardInterrupt:    # Ctrl-C before this main's own handlers were installed
+        return 130
     except Exception as exc:  # noqa: BLE001 - bad --ros-args
         print(f"[recorder] error: {parameter_error_text(exc)}", file=sys.stderr)
         return 2

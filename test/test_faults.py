@@ -229,6 +229,16 @@ def test_a_looping_source_resets_the_filter_each_pass(ros, sim_root, sim_bag, so
 
 
 # ---- the player killed mid-run; the recorder's bag ---------------------------------------------
+def _recorder(out, env, *extra, **popen):
+    """The recorder process on every topic of bags/sample, writing the bag ``out``."""
+    return subprocess.Popen([str(BIN / "recorder"), "--ros-args", "-p",
+                             "topics:=[imu/data_raw, ground_truth/orientation, camera/image_raw]",
+                             "-p", "types:=[sensor_msgs/msg/Imu, "
+                             "geometry_msgs/msg/QuaternionStamped, sensor_msgs/msg/Image]",
+                             "-p", f"output:={out}", *extra], env=env, **popen)
+
+
+
 def test_player_killed_mid_run_leaves_a_readable_bag(repo_root, tmp_path):
     _need("recorder", "player")
     from rosbags.rosbag2 import Reader
@@ -238,12 +248,7 @@ def test_player_killed_mid_run_leaves_a_readable_bag(repo_root, tmp_path):
     env = _env()
     # Every topic of the bag, so that the player (wait_for_subscribers 1: all of them)
     # starts once the recorder is matched and the bag holds the stream from its start.
-    rec = subprocess.Popen([str(BIN / "recorder"), "--ros-args", "-p",
-                            "topics:=[imu/data_raw, ground_truth/orientation, camera/image_raw]",
-                            "-p", "types:=[sensor_msgs/msg/Imu, "
-                            "geometry_msgs/msg/QuaternionStamped, sensor_msgs/msg/Image]",
-                            "-p", f"output:={out}"], env=env,
-                           stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    rec = _recorder(out, env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     player = subprocess.Popen([str(BIN / "player"), "--ros-args", "-p", f"bag:={bag}",
                                "-p", "rate:=1.0", "-p", "wait_for_subscribers:=1",
                                "-p", "wait_timeout:=30.0"],
@@ -287,12 +292,8 @@ def test_recorder_killed_keeps_all_but_the_last_second_and_bag_reindex_recovers_
     bag = repo_root / "bags" / "sample"
     out = tmp_path / "rec"
     env = _env()
-    rec = subprocess.Popen([str(BIN / "recorder"), "--ros-args", "-p",
-                            "topics:=[imu/data_raw, ground_truth/orientation, camera/image_raw]",
-                            "-p", "types:=[sensor_msgs/msg/Imu, "
-                            "geometry_msgs/msg/QuaternionStamped, sensor_msgs/msg/Image]",
-                            "-p", f"output:={out}", "-p", f"storage:={storage}"], env=env,
-                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    rec = _recorder(out, env, "-p", f"storage:={storage}", stdout=subprocess.DEVNULL,
+                    stderr=subprocess.DEVNULL)
     player = subprocess.Popen([str(BIN / "player"), "--ros-args", "-p", f"bag:={bag}",
                                "-p", "rate:=1.0", "-p", "wait_for_subscribers:=1",
                                "-p", "wait_timeout:=30.0"],

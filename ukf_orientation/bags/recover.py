@@ -16,13 +16,13 @@ import shutil
 import sqlite3
 import struct
 from pathlib import Path
-from typing import Iterator, NamedTuple
+from typing import NamedTuple
 
 from . import BagError, BagWriter, jazzy_typestore
+from .integrity import MAGIC, chunk_records, read_chunk, records
 
 __all__ = ["RecoveredTopic", "recover", "scan_mcap", "scan_sqlite3"]
 
-_MCAP_MAGIC = b"\x89MCAP0\r\n"
 _OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE, _OP_CHUNK = 0x03, 0x04, 0x05, 0x06
 
 
@@ -58,24 +58,11 @@ class _Cursor:
         return bytes(self.take(self.u32())).decode("utf-8")
 
 
-def _records(data: bytes | memoryview, pos: int) -> Iterator[tuple[int, memoryview]]:
-    """``(opcode, content)`` of every complete record from ``pos``; stops at a cut one."""
-    view = memoryview(data)
-    while pos + 9 <= len(view):
-        op = view[pos]
-        (length,) = struct.unpack_from("<Q", view, pos + 1)
-        start = pos + 9
-        if start + length > len(view):
-            return                      # the record the writer was writing when it died
-        yield op, view[start:start + length]
-        pos = start + length
-
-
 def scan_mcap(path: Path):
     """``(topics by channel id, messages)`` of an mcap file, however it ends; ``messages``
     is a list of ``(channel id, log time ns, CDR bytes)`` in file order."""
     data = Path(path).read_bytes()
-    if not data.startswith(_MCAP_MAGIC):
+    if not data.startswith(MAGIC):
         raise BagError(f"{path}: not an mcap file (no mcap magic)")
     schemas: dict[int, str] = {}
     topics: dict[int, RecoveredTopic] = {}
@@ -102,24 +89,18 @@ def scan_mcap(path: Path):
             c.u64()
             messages.append((cid, log_time, bytes(rec[c.pos:])))
         elif op == _OP_CHUNK:
-            c.u64(), c.u64(), c.u64(), c.u32()
-            compression = c.string()
-            size = c.u64()
-            body = c.take(size)
-            if compression == "zstd":
-                import zstandard
+            body = chunk_records(rec, read_chunk(rec, 0))
+            for op2, s, e in records(body, 0):
+                handle(op2, memoryview(body)[s:e])
 
-                body = zstandard.ZstdDecompressor().decompress(bytes(body))
-            elif compression:
-                raise BagError(f"{path}: chunk compression {compression!r} is not supported")
-            for op2, rec2 in _records(body, 0):
-                handle(op2, rec2)
-
-    for op, rec in _records(data, len(_MCAP_MAGIC)):
+    view = memoryview(data)
+    for op, s, e in records(data):
         try:
-            handle(op, rec)
+            handle(op, view[s:e])
         except (IndexError, struct.error, UnicodeDecodeError):
             break                       # a damaged record: keep what came before it
+        except BagError as exc:         # e.g. a chunk compression that is not supported
+            raise BagError(f"{path}: {exc}") from None
     return topics, messages
 
 

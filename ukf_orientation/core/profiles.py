@@ -150,7 +150,8 @@ def parameters_file_text(sections: dict[str, dict], header: str = "",
                          comments: dict[str, str] | None = None) -> str:
     """A ROS 2 parameters file: ``{node: {name: value}}`` → YAML text with an optional
     ``header`` (comment lines) and a trailing comment per parameter name (``comments``).
-    Floats keep a decimal point (ROS would read ``1e-05`` as a string)."""
+    Floats keep a decimal point (``1.0e-05``), which every YAML reader takes as a float
+    (PyYAML's YAML 1.1 reads a bare ``1e-05`` as a string)."""
     comments = comments or {}
     lines = [f"# {ln}" if ln else "#" for ln in header.splitlines()]
     for node, params in sections.items():

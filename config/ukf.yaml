@@ -40,6 +40,7 @@ ukf:
     world_frame: 'odom'
     reliable: true
     qos_depth: 0  # [0, 100000]
+    calibration_file: ''
     reset_on_time_jump: 1.0  # [0, 1e+09]
     reset_after_rejected: 100  # [0, 1e+06]
     warn_period: 5.0  # [0, 3600]

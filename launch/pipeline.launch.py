@@ -8,7 +8,8 @@ player and the ukf node read the sensor profile ``profile_file`` (default
 ``config/ese650.yaml``: the data root holds ESE650 recordings; ``config/ukf.yaml`` holds
 the generic defaults); the stitcher (``stitcher:=false`` to leave it out) writes
 ``<out>/panorama.png`` when it shuts down. Everything stops when the player has replayed the
-set. Unlike ``run``, nothing records ``orientation`` to CSV here: record the topic with
+set: the player follows the ukf's ``orientation`` (its ``follow_topic``) and exits only
+once the filter has processed the last sample, also at ``rate:=0.0``. Unlike ``run``, nothing records ``orientation`` to CSV here: record the topic with
 ``ros2 bag record /orientation`` or use ``ukf-orientation run``. Numbers must be written as
 YAML numbers of the right type (``rate:=1.0``, not ``rate:=1``).
 """
@@ -17,7 +18,7 @@ import os
 from ament_index_python.packages import get_package_share_directory
 from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument, EmitEvent, RegisterEventHandler
-from launch.conditions import IfCondition
+from launch.conditions import IfCondition, UnlessCondition
 from launch.event_handlers import OnProcessExit
 from launch.events import Shutdown
 from launch.substitutions import LaunchConfiguration, PathJoinSubstitution
@@ -33,17 +34,29 @@ def generate_launch_description():
     use_sim_time = LaunchConfiguration('use_sim_time')
 
     profile_file = LaunchConfiguration('profile_file')
-    player = Node(
-        package='ukf_orientation', executable='player', name='player', output='screen',
-        parameters=[profile_file, {
-            'data_root': data_root,
-            'set': set_number,
-            'rate': rate,
-            'wait_for_subscribers': 1,
-        }])
+    calibration_file = LaunchConfiguration('calibration_file')
+    def player(with_stitcher: bool):
+        # With the stitcher: wait for its camera subscription too, so that it gets the
+        # first frames. The player follows the ukf's `orientation` (its follow_topic) and
+        # exits only once the filter has processed the last sample, at any rate.
+        return Node(
+            package='ukf_orientation', executable='player', name='player', output='screen',
+            condition=(IfCondition if with_stitcher else UnlessCondition)(
+                LaunchConfiguration('stitcher')),
+            parameters=[profile_file, {
+                'data_root': data_root,
+                'set': set_number,
+                'rate': rate,
+                'wait_for_subscribers': 1,
+                'wait_topics': ['camera/image_raw'] if with_stitcher else [''],
+                'calibration_file': calibration_file,
+                'rest_bias': LaunchConfiguration('rest_bias'),
+            }])
+    players = [player(True), player(False)]
     ukf = Node(
         package='ukf_orientation', executable='ukf', name='ukf', output='screen',
-        parameters=[profile_file, {'use_sim_time': use_sim_time}])
+        parameters=[profile_file, {'use_sim_time': use_sim_time,
+                                   'calibration_file': calibration_file}])
     stitcher = Node(
         package='ukf_orientation', executable='stitcher', name='stitcher', output='screen',
         condition=IfCondition(LaunchConfiguration('stitcher')),
@@ -57,6 +70,13 @@ def generate_launch_description():
                               default_value=os.path.join(share, 'config', 'ese650.yaml'),
                               description='sensor profile (ROS 2 parameters file) for the '
                                           'player and the ukf node'),
+        DeclareLaunchArgument('calibration_file', default_value='',
+                              description='calibration YAML for the player and the ukf node '
+                                          '(as estimate --calibration); empty: datasheet + '
+                                          'rest biases'),
+        DeclareLaunchArgument('rest_bias', default_value='gyro',
+                              description='with calibration_file: biases re-measured at rest '
+                                          '(gyro, all, none), as --rest-bias'),
         DeclareLaunchArgument('rate', default_value='1.0',
                               description='replay speed (1.0 real time, 0.0 as fast as possible)'),
         DeclareLaunchArgument('out', default_value='.', description='folder for panorama.png'),
@@ -66,7 +86,8 @@ def generate_launch_description():
         # The consumers first, so they are matched when the player starts (it also waits).
         ukf,
         stitcher,
-        player,
-        RegisterEventHandler(OnProcessExit(
-            target_action=player, on_exit=[EmitEvent(event=Shutdown(reason='player finished'))])),
+        *players,
+        *[RegisterEventHandler(OnProcessExit(
+            target_action=p, on_exit=[EmitEvent(event=Shutdown(reason='player finished'))]))
+          for p in players],
     ])

@@ -445,7 +445,7 @@ def test_stitcher_handler_counts_skips_and_throttles(ros_context, capfd, tmp_pat
             node._on_image(msg(), {})
         c = node.counters
         assert c[counter] == 20 and c["frames_received"] == 20 and c["frames_stitched"] == 0
-        assert not node._pending
+        assert not node.pairing.pending
     finally:
         node.destroy_node()
     assert not (tmp_path / "p.png").exists()

@@ -309,3 +309,14 @@ def test_factory_calibration_improves_evaluation(recordings, fitted):
     assert fac_total < base_total - 0.25, (fac_total, base_total)
     assert loo_total < base_total - 0.25, (loo_total, base_total)
     assert fac_tilt <= base_tilt + 0.05 and loo_tilt <= base_tilt + 0.05
+
+
+def test_rest_bias_modes_are_one_list():
+    """The command line writes the modes out (it does not import numpy to parse); the core
+    policy is the one that applies them."""
+    from ukf_orientation.commands._common import REST_BIAS_MODES as cli_modes
+    from ukf_orientation.core.calibration_fit import REST_BIAS_MODES, calibration_for
+
+    assert cli_modes == REST_BIAS_MODES
+    with pytest.raises(CalibrationError, match="rest_bias must be one of"):
+        calibration_for(None, np.zeros((6, 10)), np.arange(10) * 0.01, "sometimes")

@@ -49,6 +49,9 @@ def test_launch_file_gives_the_profile_to_player_and_ukf():
         kw = {k.arg: k.value for k in c.keywords}
         execs[ast.literal_eval(kw["executable"])] = ast.unparse(kw["parameters"])
     assert "profile_file" in execs["player"] and "profile_file" in execs["ukf"]
+    # the same calibration for both, as `run --calibration` and `estimate --calibration`
+    assert "calibration_file" in execs["player"] and "calibration_file" in execs["ukf"]
+    assert "rest_bias" in execs["player"]
     assert (ROOT / "config" / "ese650.yaml").is_file()
 
 

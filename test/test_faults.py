@@ -177,11 +177,11 @@ def test_stitcher_started_before_the_others_waits_then_works(ros, sim_root, tmp_
     c = stitcher.counters
     assert ros.spin_until(lambda: player.finished.done(), 60.0)
     sent = player.counts["camera/image_raw"]
-    assert ros.spin_until(lambda: c["frames_received"] == sent and not stitcher._pending, 20.0)
+    assert ros.spin_until(lambda: c["frames_received"] == sent and not stitcher.pairing.pending, 20.0)
     assert sent > 150
     # Every frame whose stamp lies within the estimates is stitched (a frame before the
     # first IMU sample can only be "too old").
-    assert c["frames_stitched"] >= sent - 2 and c["frames_timed_out"] == 0
+    assert c["frames_stitched"] >= sent - 2
     assert c["frames_overflow"] == 0 and c["frames_bad_size"] == 0
     assert stitcher.panorama.coverage > 0.2
     assert ukf.counters()["published"] == player.counts["imu/data_raw"]
@@ -375,3 +375,66 @@ def test_ctrl_c_at_random_moments_ends_every_node_quietly(repo_root, node, tmp_p
         if feeder is not None:
             feeder.kill()
             feeder.wait()
+
+
+# ---- the pipeline as processes, started in any order ---------------------------------------
+_ORDERS = [(("ukf", "stitcher", "player"), 0.0),     # the launch file's order, rate 0
+           (("player", "stitcher", "ukf"), 0.0),
+           (("stitcher", "player", "ukf"), 1.0)]
+
+
+@pytest.mark.parametrize("order,rate", _ORDERS,
+                         ids=[f"{'-'.join(o)}-rate{r:g}" for o, r in _ORDERS])
+def test_pipeline_processes_in_any_order_lose_nothing(sim_root, tmp_path, order, rate):
+    """As `ros2 launch` runs the pipeline: three processes, and everything is stopped with
+    SIGINT as soon as the player exits. At rate 0 the player sent 1,502 samples in under a
+    second and exited, the launch then stopped the ukf after 1 sample and the stitcher had
+    stitched 0 of ~200 frames (a stamp-time max_wait); started in another order the
+    stitcher dropped the first 2-5 frames (their orientations were published before it had
+    matched the ukf). Now the player follows the ukf's orientation and the stitcher's
+    frames wait for theirs, which the ukf keeps for late subscribers."""
+    _need("ukf", "player", "stitcher")
+    env = _env()
+    png = tmp_path / "pano.png"
+    cmds = {
+        "ukf": [str(BIN / "ukf")],
+        "stitcher": [str(BIN / "stitcher"), "--ros-args", "-p", f"output_path:={png}",
+                     "-p", "publish_rate:=0.0"],
+        "player": [str(BIN / "player"), "--ros-args", "-p", f"data_root:={sim_root}",
+                   "-p", f"rate:={rate!r}", "-p", "ground_truth:=false",
+                   "-p", "max_samples:=600", "-p", "wait_topics:=['camera/image_raw']"],
+    }
+    procs = {}
+    try:
+        for name in order:
+            procs[name] = subprocess.Popen(cmds[name], env=env, stdout=subprocess.PIPE,
+                                           stderr=subprocess.STDOUT, text=True)
+            time.sleep(0.7)
+        player_out, _ = procs["player"].communicate(timeout=90)
+        assert procs["player"].returncode == 0, player_out
+        out = {"player": player_out}
+        for name in ("ukf", "stitcher"):          # launch's Shutdown: SIGINT at once
+            procs[name].send_signal(signal.SIGINT)
+        for name in ("ukf", "stitcher"):
+            out[name], _ = procs[name].communicate(timeout=30)
+    finally:
+        for p in procs.values():
+            if p.poll() is None:
+                p.kill()
+                p.wait()
+    text = "\n".join(out.values())
+    assert "Traceback" not in text, text
+    sent = re.search(r"player summary: imu/data_raw (\d+), camera/image_raw (\d+)",
+                     out["player"])
+    assert sent, out["player"]
+    n_imu, n_cam = int(sent.group(1)), int(sent.group(2))
+    assert n_imu == 600 and n_cam > 50, out["player"]
+    ukf = re.search(r"received (\d+), published (\d+)", out["ukf"])
+    assert ukf and int(ukf.group(1)) == n_imu and int(ukf.group(2)) == n_imu, out["ukf"]
+    m = re.search(r"stitched (\d+) of (\d+) frames", out["stitcher"])
+    assert m and int(m.group(2)) == n_cam, out["stitcher"]
+    # every frame within the estimates (a frame stamped before the first IMU sample can
+    # only be "too old")
+    assert int(m.group(1)) >= n_cam - 1, out["stitcher"]
+    assert "overflow" not in out["stitcher"] and "pending_at_exit" not in out["stitcher"]
+    assert png.is_file()

@@ -183,11 +183,25 @@ def test_calibration_file_is_used(ros, data_root, set1, tmp_path):
     cal.save(tmp_path / "cal.yaml")
     player, sink, _ = play(ros, data_root=str(data_root), rate=0.0, max_samples=50,
                            calibration_file=str(tmp_path / "cal.yaml"))
-    accel, gyro, _ = Calibration.load(tmp_path / "cal.yaml").apply(imu.counts[:50])
+    # By default (rest_bias 'gyro', as the command line) the gyro bias is re-measured
+    # over the initial rest period; the scales and the accelerometer bias are the file's.
+    from ukf_orientation.core.calibration_fit import factory_then_rest
+
+    expected = factory_then_rest(Calibration.load(tmp_path / "cal.yaml"), imu.counts, imu.ts)
+    assert player.calibration == expected
+    assert player.calibration.gyro_bias != (370.0, 371.0, 372.0)
+    accel, gyro, _ = expected.apply(imu.counts[:50])
     got = np.array([[m.angular_velocity.x, m.angular_velocity.y, m.angular_velocity.z]
                     for m in sink.msgs["imu"]])
     np.testing.assert_array_equal(got, gyro)
+    # rest_bias 'none': the file as it is
+    player, sink, _ = play(ros, data_root=str(data_root), rate=0.0, max_samples=50,
+                           calibration_file=str(tmp_path / "cal.yaml"), rest_bias="none")
     assert player.calibration.gyro_bias == (370.0, 371.0, 372.0)
+    _, gyro, _ = Calibration.load(tmp_path / "cal.yaml").apply(imu.counts[:50])
+    got = np.array([[m.angular_velocity.x, m.angular_velocity.y, m.angular_velocity.z]
+                    for m in sink.msgs["imu"]])
+    np.testing.assert_array_equal(got, gyro)
 
 
 def test_wait_topics_waits_for_the_camera_subscriber_too(ros, data_root, set1, tmp_path):
@@ -226,3 +240,51 @@ def test_at_rate_1_the_player_waits_for_a_filter_started_later(ros, data_root):
     assert player.finished.done()
     assert ros.spin_until(lambda: len(sink.msgs["imu"]) >= 40, 5.0), len(sink.msgs["imu"])
     assert player.counts["imu/data_raw"] == 40
+
+
+def test_rate0_follows_the_consumers_output_and_ends_after_it(ros, sim_root):
+    """follow_topic: at rate 0 the player never runs more than follow_lead (stamp time)
+    ahead of the newest estimate heard on `orientation`, and finishes only once that
+    estimate has reached its last sample (a launch that ends with the player then ends
+    after the filter). A consumer here answers every IMU sample, but only after it was
+    let go, so the player must park and wait."""
+
+    consumer = ros.node("consumer")
+    held: list = []
+    leads: list = []
+    pub = consumer.create_publisher(QuaternionStamped, "orientation", qos_profile(100))
+    consumer.create_subscription(Imu, "imu/data_raw", lambda m: held.append(m.header.stamp),
+                                 qos_profile(0))
+    player = ros.add(PlayerNode, parameter_overrides=[
+        Parameter("data_root", value=str(sim_root)), Parameter("rate", value=0.0),
+        Parameter("camera", value=False), Parameter("ground_truth", value=False),
+        Parameter("max_samples", value=400), Parameter("follow_lead", value=0.2)])
+    assert ros.spin_until(lambda: pub.get_subscription_count() == 1, 10.0)
+    answered = None
+    end = time.monotonic() + 60.0
+    while not player.finished.done() and time.monotonic() < end:
+        ros.executor.spin_once(timeout_sec=0.01)
+        if player._sent_ns is not None and answered is not None:
+            leads.append(player._sent_ns - answered)
+        draining = getattr(player, "_drain_start", None) is not None
+        if len(held) >= 30 or (held and (player._parked or draining)):   # in batches
+            for st in held:
+                msg = QuaternionStamped()
+                msg.header.stamp = st
+                msg.quaternion.w = 1.0
+                pub.publish(msg)
+                answered = st.sec * 10**9 + st.nanosec
+            held.clear()
+    assert player.finished.done() and player.counts["imu/data_raw"] == 400
+    assert player.follow_waits > 0                   # it did wait for the consumer
+    # never more than follow_lead (0.2 s) + one batch of 30 samples ahead (100 Hz)
+    assert max(leads) <= 0.2e9 + 0.31e9, max(leads) / 1e9
+    assert player._heard_ns == player._sent_ns       # it ended after the last answer
+    assert not player._follow_off                     # and never gave up following
+
+
+def test_rate0_without_a_consumer_output_is_not_held_up(ros, sim_root):
+    """No publisher on follow_topic (a recorder only): the replay runs as before."""
+    player, sink, _ = play(ros, data_root=str(sim_root), rate=0.0, camera=False,
+                           ground_truth=False, max_samples=300)
+    assert player.counts["imu/data_raw"] == 300 and player.follow_waits == 0

@@ -362,7 +362,7 @@ def test_stitcher_handler_counts_every_random_frame(module_context, tmp_path):
         dropped = sum(v for k, v in c.items() if k.startswith("frames_")
                       and k not in ("frames_received", "frames_pending_at_exit"))
         assert c["frames_received"] == len(seen)
-        assert dropped + len(node._pending) == len(seen)
+        assert dropped + node.pairing.pending == len(seen)
 
     try:
         run()

@@ -256,3 +256,54 @@ def test_sigterm_to_run_processes_stops_the_node_processes(sim_root, tmp_path):
     for pid in alive:                                      # do not leave them to the next test
         os.kill(pid, signal.SIGKILL)
     assert not alive, f"node processes still running after run ended: {alive}"
+
+
+# ---- the calibrated pipeline -------------------------------------------------------------
+def _factory_calibration(path: Path) -> Path:
+    """A calibration as `calibrate` writes one: scales 1 % off the datasheet, biases a few
+    counts off, a stated gyro_scale_std (0.2 %) far below the ESE650 profile's."""
+    from dataclasses import replace
+
+    base = Calibration.datasheet()
+    cal = replace(base, gyro_scale=tuple(1.01 * s for s in base.gyro_scale),
+                  accel_scale=tuple(0.99 * s for s in base.accel_scale),
+                  gyro_bias=tuple(b + 3.0 for b in base.gyro_bias),
+                  accel_bias=tuple(b - 2.0 for b in base.accel_bias),
+                  gyro_scale_std=0.002, source="test factory calibration")
+    cal.save(path)
+    return path
+
+
+@pytest.mark.parametrize("processes", [False, True], ids=["one-process", "processes"])
+def test_calibrated_run_equals_estimate_byte_for_byte(sim_root, tmp_path, monkeypatch,
+                                                     processes):
+    """A factory calibration through player → ukf gave 5.13 / 1.52 where `estimate` gave
+    4.37 / 1.50: the node never applied gyro_scale_std, the player used the file's gyro
+    bias as it was, `run` had no --calibration. Now `run --calibration` (one process and
+    across processes) writes exactly the bytes `estimate --calibration` writes."""
+    if processes and not os.access(Path(sys.executable).parent / "ukf", os.X_OK):
+        pytest.skip("console scripts not installed (make .venv)")
+    cal = _factory_calibration(tmp_path / "factory.yaml")
+    imu_mat = get_set(sim_root, 1).imu_path
+    ref = tmp_path / "estimate.csv"
+    assert cli_main(["estimate", str(imu_mat), "--calibration", str(cal), "-o", str(ref)]) == 0
+    # The two policies the nodes must share matter here: the file as is, or the file's
+    # gyro_scale_std left out, gives other numbers.
+    as_is = tmp_path / "as_is.csv"
+    assert cli_main(["estimate", str(imu_mat), "--calibration", str(cal), "--rest-bias",
+                     "none", "-o", str(as_is)]) == 0
+    assert as_is.read_bytes() != ref.read_bytes()
+    monkeypatch.setenv("ROS_DOMAIN_ID", PRIVATE_DOMAIN)
+    out = tmp_path / "run"
+    args = run_parser().parse_args(["run", str(sim_root), "--set", "1", "--out", str(out),
+                                    "--calibration", str(cal), "--timeout", "120"]
+                                   + (["--processes"] if processes else []))
+    assert args.func(args) == 0
+    assert (out / "orientation.csv").read_bytes() == ref.read_bytes()
+
+
+def test_ukf_node_takes_gyro_scale_std_from_the_calibration_file(ros, tmp_path):
+    cal = _factory_calibration(tmp_path / "factory.yaml")
+    node = ros.add(UkfNode, parameter_overrides=[Parameter("calibration_file", value=str(cal))])
+    assert node.get_parameter("gyro_scale_std").value == pytest.approx(0.002)
+    assert node.ukf.params.gyro_scale_std == pytest.approx(0.002)

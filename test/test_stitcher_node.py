@@ -91,12 +91,13 @@ class Feeder:
     """The test's own node: publishers for the stitcher's inputs, a panorama subscriber and a
     ``~/save`` client, in the namespace ``ns``."""
 
-    def __init__(self, context, ns):
+    def __init__(self, context, ns, orientation_durability=DurabilityPolicy.VOLATILE):
         self.node = rclpy.create_node("feeder", namespace=ns, context=context)
         rel = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         self.img = self.node.create_publisher(Image, "camera/image_raw", rel)
-        self.ori = self.node.create_publisher(QuaternionStamped, "orientation",
-                                              QoSProfile(depth=300))
+        self.ori = self.node.create_publisher(
+            QuaternionStamped, "orientation",
+            QoSProfile(depth=300, durability=orientation_durability))
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
         self.panoramas = []
@@ -121,9 +122,9 @@ def test_stitcher_pairs_frames_with_orientations_and_publishes_the_panorama(
         ros_context, ns, tmp_path):
     # use_sim_time with no /clock: pairing uses stamps only, and the panorama is still
     # published (its timer is steady wall-clock time; a sim-time timer would never fire).
-    stitcher = make_stitcher(ros_context, ns, tmp_path, max_wait=1.0, max_pending=3,
-                             use_sim_time=True)
-    feeder = Feeder(ros_context, ns)
+    stitcher = make_stitcher(ros_context, ns, tmp_path, max_pending=3, use_sim_time=True)
+    # the ukf node's orientation QoS (TRANSIENT_LOCAL), which the stitcher asks for
+    feeder = Feeder(ros_context, ns, DurabilityPolicy.TRANSIENT_LOCAL)
     ex = SingleThreadedExecutor(context=ros_context)
     ex.add_node(stitcher)
     ex.add_node(feeder.node)
@@ -141,7 +142,7 @@ def test_stitcher_pairs_frames_with_orientations_and_publishes_the_panorama(
         # Frames before any orientation wait (stamps between the 100 Hz estimates).
         for t in (1.005, 1.105, 1.205):
             send_frame(frame_msg(t))
-        assert c["frames_stitched"] == 0 and len(stitcher._pending) == 3
+        assert c["frames_stitched"] == 0 and stitcher.pairing.pending == 3
         # A wrong size and unreadable messages are counted and skipped.
         send_frame(frame_msg(1.21, rgb=np.zeros((120, 160, 3), np.uint8)))
         send_frame(frame_msg(1.22, encoding="32FC1"))
@@ -156,7 +157,7 @@ def test_stitcher_pairs_frames_with_orientations_and_publishes_the_panorama(
                 feeder.ori.publish(orientation_msg(t))
             spin_until(ex, lambda: c["orientations_received"] == min(i + 25, len(stamps)),
                        what="orientations")
-        assert c["frames_stitched"] == 3 and not stitcher._pending
+        assert c["frames_stitched"] == 3 and not stitcher.pairing.pending
         for k in range(3, 20):
             send_frame(frame_msg(1.005 + 0.1 * k))
         assert c["frames_stitched"] == 20
@@ -164,13 +165,14 @@ def test_stitcher_pairs_frames_with_orientations_and_publishes_the_panorama(
         send_frame(frame_msg(0.5))
         send_frame(frame_msg(1.555))
         assert c["frames_too_old"] == 1 and c["frames_stitched"] == 21
-        # Frames past the last orientation: the queue is bounded (max_pending = 3), and a
-        # frame waits at most max_wait = 1 s of stamp time.
+        # Frames past the last orientation wait however far the camera runs ahead (at
+        # rate 0 a stamp-time limit dropped every frame); only memory bounds the queue
+        # (max_pending = 3, the oldest dropped).
         for t in (10.0, 10.1, 10.2, 10.3):
             send_frame(frame_msg(t))
-        assert c["frames_overflow"] == 1 and len(stitcher._pending) == 3
-        send_frame(frame_msg(11.5))
-        assert c["frames_timed_out"] == 3 and len(stitcher._pending) == 1
+        assert c["frames_overflow"] == 1 and stitcher.pairing.pending == 3
+        send_frame(frame_msg(40.0))
+        assert c["frames_overflow"] == 2 and stitcher.pairing.pending == 3
         assert c["orientations_rejected"] == 0 and c["frames_stitched"] == 21
         # Non-finite, zero, overflowing and far-from-unit quaternions are rejected, not
         # stored ((0, 0, 1e300, 1e300) was stored as zeros).
@@ -210,7 +212,7 @@ def test_stitcher_pairs_frames_with_orientations_and_publishes_the_panorama(
         # At shutdown (destroy_node) the PNG is written again.
         path.unlink()
         stitcher.destroy_node()
-        assert c["frames_pending_at_exit"] == 1
+        assert c["frames_pending_at_exit"] == 3
         np.testing.assert_array_equal(cv2.imread(str(path))[..., ::-1], final)
     finally:
         ex.shutdown()
@@ -248,8 +250,11 @@ def test_every_nth_frame_and_bgr_input(ros_context, ns, tmp_path):
         assert not future.result().success and "output_path" in future.result().message
         assert c["panoramas_published"] == 0  # publish_rate 0: never
         # Pairing parameters change at run time; the geometry is read-only.
-        assert stitcher.set_parameters([Parameter("max_wait", value=2.5)])[0].successful
-        assert stitcher.max_wait == 2.5
+        assert stitcher.set_parameters([Parameter("max_pending", value=5)])[0].successful
+        assert stitcher.pairing.max_pending == 5
+        # The feeder's orientation publisher is VOLATILE: the stitcher, which asked for
+        # TRANSIENT_LOCAL, re-subscribed VOLATILE by itself (it heard the estimates).
+        assert stitcher._orientation_sub.fell_back
         assert not stitcher.set_parameters([Parameter("canvas_width", value=720)])[0].successful
         assert not stitcher.set_parameters([Parameter("max_pending", value=0)])[0].successful
     finally:

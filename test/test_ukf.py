@@ -451,3 +451,19 @@ def test_every_parameter_has_an_effect():
             tries = [min(hi, max(lo, x)) for x in (v * 3.0, v / 3.0, 0.1 * (hi - lo) + lo,
                                                    10.0 * lo)]
         assert any(changes(name, replace(base, **{name: t})) for t in tries if t != v), name
+
+
+def test_warm_up_leaves_the_filter_untouched():
+    """The node calls warm_up() before it subscribes (the kernel's first call took seconds
+    while other processes started, and a launch stopped the node after 1 sample)."""
+    from ukf_orientation.core.ukf import OrientationUKF
+
+    a = OrientationUKF()
+    a.warm_up()
+    b = OrientationUKF()
+    for f in (a, b):
+        for k in range(50):
+            f.update(0.01 * k, (0.1, 0.2, 9.8), (0.01, -0.02, 0.3))
+    np.testing.assert_array_equal(a.q, b.q)
+    np.testing.assert_array_equal(a.P, b.P)
+    assert a.counters == b.counters

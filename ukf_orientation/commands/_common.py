@@ -43,6 +43,8 @@ def set_list(text: str) -> list[int]:
     return out
 
 
+#: = core.calibration_fit.REST_BIAS_MODES (written out: parsing the command line does not
+#: import numpy; test_calibration holds the two equal)
 REST_BIAS_MODES = ("gyro", "all", "none")
 
 
@@ -136,19 +138,12 @@ def load_calibration(path: Path | None) -> "Calibration | None":
 
 def calibration_for(imu: "ImuRecording", cal: "Calibration | None",
                     rest_bias: str = "gyro") -> "Calibration":
-    """The calibration used for one recording.
+    """The calibration used for one recording: the core's policy
+    (:func:`~ukf_orientation.core.calibration_fit.calibration_for`), which the player node
+    applies too (its ``rest_bias`` parameter)."""
+    from ..core.calibration_fit import calibration_for as policy
 
-    Without a file: datasheet + both rest biases (:meth:`Calibration.from_rest`). With
-    one: ``rest_bias`` decides (see ``--rest-bias``).
-    """
-    from ..core.calibration import Calibration
-    from ..core.calibration_fit import factory_then_rest
-
-    if cal is None:
-        return Calibration.from_rest(imu.counts, imu.ts)
-    if rest_bias == "none":
-        return cal
-    return factory_then_rest(cal, imu.counts, imu.ts, accel=(rest_bias == "all"))
+    return policy(cal, imu.counts, imu.ts, rest_bias)
 
 
 def profile_for(args: argparse.Namespace, mat: bool) -> str | None:

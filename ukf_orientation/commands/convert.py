@@ -18,6 +18,8 @@ import shutil
 import time
 from pathlib import Path
 
+from ._common import REST_BIAS_MODES
+
 __all__ = ["add_parser", "run", "convert", "player_qos"]
 
 
@@ -32,8 +34,11 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--storage", choices=("mcap", "sqlite3"), default="mcap",
                    help="storage plugin (default mcap, as ROS 2 Jazzy)")
     p.add_argument("--calibration", type=Path, default=None, metavar="FILE",
-                   help="calibration YAML used as is, like the player's calibration_file "
-                        "(default: datasheet scales with biases from the initial rest period)")
+                   help="calibration YAML, like the player's calibration_file (default: "
+                        "datasheet scales with biases from the initial rest period)")
+    p.add_argument("--rest-bias", choices=REST_BIAS_MODES, default="gyro",
+                   help="with --calibration: biases re-measured over the initial rest period, "
+                        "as in estimate (default gyro; 'none': the file as is)")
     p.add_argument("--start", type=float, default=0.0, metavar="S",
                    help="seconds of the recording to skip (default 0)")
     p.add_argument("--duration", type=float, default=0.0, metavar="S",
@@ -114,6 +119,7 @@ def run(args: argparse.Namespace) -> int:
         raise CommandError(f"{args.calibration}: no such calibration file")
     replay = load_replay(data_root=args.data_root, set=args.set,
                          calibration_file=args.calibration or "",
+                         rest_bias=args.rest_bias,
                          camera=not args.no_camera, ground_truth=not args.no_ground_truth,
                          start=args.start, duration=args.duration,
                          max_samples=args.max_samples, who="convert")

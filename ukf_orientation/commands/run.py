@@ -27,6 +27,8 @@ import sys
 import time
 from pathlib import Path
 
+from ._common import REST_BIAS_MODES
+
 __all__ = ["add_parser", "run"]
 
 
@@ -48,6 +50,13 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="sensor profile (a ROS 2 parameters file) given to the nodes before "
                         "--params-file; default 'ese650' (the data root holds ESE650 .mat "
                         "recordings); 'none' for the generic defaults")
+    p.add_argument("--calibration", type=Path, default=None, metavar="FILE",
+                   help="calibration YAML for the player (calibration_file) and the ukf node "
+                        "(its gyro_scale_std), as in estimate; default: datasheet scales "
+                        "with biases from the initial rest period")
+    p.add_argument("--rest-bias", choices=REST_BIAS_MODES, default="gyro",
+                   help="with --calibration: biases re-measured over the initial rest period "
+                        "(the player's rest_bias), as in estimate (default gyro)")
     p.add_argument("--params-file", type=Path, default=None, metavar="YAML",
                    help="ROS 2 parameters file for the nodes (e.g. config/ukf.yaml)")
     p.add_argument("--timeout", type=float, default=3600.0, metavar="S",
@@ -81,6 +90,13 @@ def run(args: argparse.Namespace) -> int:
         raise CommandError(f"--max-samples must be >= 0, got {args.max_samples}")
     if args.params_file is not None and not args.params_file.is_file():
         raise CommandError(f"{args.params_file}: no such parameters file")
+    if args.calibration is not None:
+        from ..core.calibration import Calibration
+
+        if not args.calibration.is_file():
+            raise CommandError(f"{args.calibration}: no such calibration file")
+        Calibration.load(args.calibration)      # a bad file: one line, before any node
+        args.calibration = args.calibration.resolve()
     args.params_files = _params_files(args)
     if args.record_panorama and args.record is None:
         raise CommandError("--record-panorama needs --record BAG")
@@ -180,9 +196,16 @@ def _stitcher_class():
     return StitcherNode
 
 
+def _ukf_parameters(args) -> dict:
+    cal = getattr(args, "calibration", None)
+    return {"calibration_file": str(cal)} if cal is not None else {}
+
+
 def _player_parameters(args, root: Path, with_camera: tuple[int, int] | None = None) -> dict:
     p = {"data_root": str(root), "set": int(args.set), "rate": float(args.rate),
          "max_samples": int(args.max_samples), "wait_for_subscribers": 1}
+    if getattr(args, "calibration", None) is not None:
+        p.update(calibration_file=str(args.calibration), rest_bias=args.rest_bias)
     if with_camera:      # the stitcher must hear the first frames too
         p["wait_topics"] = ["camera/image_raw"]
     return p
@@ -256,7 +279,8 @@ def _run_in_process(args, root: Path, with_camera: tuple[int, int] | None) -> in
     deadline = time.monotonic() + args.timeout
     try:
         recorder = OrientationRecorder(args.out / "orientation.csv", context=ctx)
-        ukf = UkfNode(context=ctx)
+        ukf = UkfNode(context=ctx, parameter_overrides=[
+            Parameter(k, value=v) for k, v in _ukf_parameters(args).items()])
         nodes += [recorder, ukf]
         bag = _bag_recorder(args, ctx)
         if bag is not None:
@@ -436,15 +460,12 @@ def _run_processes(args, root: Path, with_camera: tuple[int, int] | None, n_imu:
     stitched: dict = {}
     deadline = time.monotonic() + args.timeout
     try:
-        procs["ukf"] = subprocess.Popen(_command("ukf") + _ros_args({}, args.params_files),
+        procs["ukf"] = subprocess.Popen(_command("ukf") + _ros_args(_ukf_parameters(args),
+                                                                   args.params_files),
                                         env=env, preexec_fn=_die_with_parent)
         if with_camera:
             stitcher = {"output_path": str(_partial_png(args.out).resolve()),
                         "image_width": with_camera[0], "image_height": with_camera[1]}
-            if args.rate == 0:
-                # Across processes the player runs ahead of the filter: frames arrive long
-                # before their orientation, so let them wait longer (bounded) than live.
-                stitcher.update(max_wait=30.0, max_pending=1000)
             procs["stitcher"] = subprocess.Popen(
                 _command("stitcher") + _ros_args(stitcher, args.params_files), env=env,
                 preexec_fn=_die_with_parent, stderr=subprocess.PIPE, text=True)

@@ -67,7 +67,7 @@ from .evaluation import interpolate
 
 __all__ = [
     "FitOptions", "CalibrationFit", "SetFit", "fit_calibration", "fit_calibration_report",
-    "factory_then_rest", "factory_sets", "vicon_body_rates", "estimate_time_offset",
+    "factory_then_rest", "calibration_for", "REST_BIAS_MODES", "factory_sets", "vicon_body_rates", "estimate_time_offset",
     "set_label", "dejitter_stamps",
 ]
 
@@ -468,6 +468,32 @@ def fit_calibration_report(sets: list[tuple[ImuRecording, ViconRecording]],
 def fit_calibration(sets: list[tuple[ImuRecording, ViconRecording]]) -> Calibration:
     """The factory calibration fitted on ``sets`` (``source='factory (sets ...)'``)."""
     return fit_calibration_report(sets).calibration
+
+
+#: What ``rest_bias`` may be (:func:`calibration_for`; ``--rest-bias``, the player's
+#: ``rest_bias`` parameter).
+REST_BIAS_MODES = ("gyro", "all", "none")
+
+
+def calibration_for(cal: Calibration | None, counts: NDArray, ts: NDArray,
+                    rest_bias: str = "gyro") -> Calibration:
+    """The calibration used for one recording (raw ``counts``, stamps ``ts`` in s), the
+    one policy of the command line and the player node.
+
+    Without a file (``cal`` None): datasheet scales + both biases from the initial rest
+    period (:meth:`Calibration.from_rest`). With one, ``rest_bias`` decides: ``"gyro"``
+    re-measures the gyro bias only (:func:`factory_then_rest`), ``"all"`` the
+    accelerometer bias too (assuming the body is level at rest), ``"none"`` uses ``cal``
+    as it is. Raises :class:`CalibrationError` for another ``rest_bias``.
+    """
+    if rest_bias not in REST_BIAS_MODES:
+        raise CalibrationError(f"rest_bias must be one of {', '.join(REST_BIAS_MODES)}, "
+                               f"got {rest_bias!r}")
+    if cal is None:
+        return Calibration.from_rest(counts, ts)
+    if rest_bias == "none":
+        return cal
+    return factory_then_rest(cal, counts, ts, accel=(rest_bias == "all"))
 
 
 def factory_then_rest(cal: Calibration, counts: NDArray, ts: NDArray, *,

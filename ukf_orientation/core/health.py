@@ -43,7 +43,7 @@ def filter_health(now: Mapping[str, int], before: Mapping[str, int], *, tilt_std
 
 
 #: Stitcher counters that mean a frame was not stitched.
-DROPPED = ("frames_lost", "frames_too_old", "frames_timed_out", "frames_overflow",
+DROPPED = ("frames_lost", "frames_too_old", "frames_overflow",
            "frames_bad_size", "frames_bad_message")
 
 

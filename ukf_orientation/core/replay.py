@@ -2,7 +2,8 @@
 ``player`` node and ``ukf-orientation convert`` (so the two cannot drift apart).
 
 :func:`load_replay` loads the IMU (calibrated: datasheet scales with rest biases, or a
-calibration file used as is), the Vicon and the camera recording of a set (or explicit
+calibration file with the gyro bias re-measured over the initial rest period, as the
+command line does: :func:`~ukf_orientation.core.calibration_fit.calibration_for`), the Vicon and the camera recording of a set (or explicit
 files), cuts the ``start`` / ``duration`` / ``max_samples`` slice and merges the streams
 into one schedule sorted by stamp (IMU first at equal stamps, then Vicon, then camera).
 Camera frames stay one ``(K, H, W, 3)`` view of the loaded array; nothing is converted to
@@ -17,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from .calibration import Calibration, sensor_warnings
+from .calibration_fit import calibration_for
 from .datasets import get_set, load_camera, load_imu, load_vicon
 from .errors import UkfOrientationError
 from .timestamps import seconds_to_nanoseconds
@@ -91,7 +93,7 @@ def _ns_array(ts: np.ndarray) -> np.ndarray:
 def load_replay(*, data_root: str | Path = "", set: int = 1, imu_file: str | Path = "",
                 cam_file: str | Path = "", vicon_file: str | Path = "", camera: bool = True,
                 ground_truth: bool = True, calibration_file: str | Path = "",
-                start: float = 0.0, duration: float = 0.0, max_samples: int = 0,
+                rest_bias: str = "gyro", start: float = 0.0, duration: float = 0.0, max_samples: int = 0,
                 who: str = "player") -> Replay:
     """Load and slice one recording (see the module docstring); raises
     :class:`ReplayError` / :class:`~ukf_orientation.core.datasets.DatasetError` /
@@ -112,10 +114,8 @@ def load_replay(*, data_root: str | Path = "", set: int = 1, imu_file: str | Pat
     if not ground_truth:
         vicon_path = None
     imu = load_imu(imu_path)
-    if calibration_file:
-        cal = Calibration.load(calibration_file)
-    else:
-        cal = Calibration.from_rest(imu.counts, imu.ts)
+    cal = calibration_for(Calibration.load(calibration_file) if calibration_file else None,
+                          imu.counts, imu.ts, rest_bias)
     accel, gyro, frozen = cal.apply(imu.counts)
     warnings = sensor_warnings(imu.counts, frozen)
 

@@ -194,6 +194,16 @@ class OrientationUKF:
         new.counters = self.counters
         return new
 
+    def warm_up(self) -> None:
+        """Load (or compile) the numba kernel now, on a throwaway filter, so that the first
+        real sample is not held up by it (0.3 s from numba's cache on an idle machine,
+        several seconds while other processes start; a node calls this before it
+        subscribes). This filter's state is untouched."""
+        if self.use_kernel:
+            scratch = OrientationUKF(self.params, use_kernel=True)
+            for k in range(3):
+                scratch.update(0.01 * k, (0.0, 0.0, self.params.gravity), (0.0, 0.0, 0.0))
+
     # ---- stream -----------------------------------------------------------------------
     def update(self, stamp: float, accel, gyro, gyro_valid: bool = True,
                accel_valid: bool = True) -> StepResult:

@@ -81,6 +81,76 @@ def qos_profile(depth: int, reliable: bool = True) -> QoSProfile:
                                              else ReliabilityPolicy.BEST_EFFORT))
 
 
+class FallbackSubscription:
+    """A subscription that gives up a QoS requirement once, by itself, when a publisher
+    offers less (an *incompatible QoS* event): with ``qos`` RELIABLE a BEST_EFFORT
+    publisher (an IMU driver's sensor-data QoS), with ``qos`` TRANSIENT_LOCAL a VOLATILE
+    one, would never be heard. It then re-subscribes with ``fallback`` (which hears both
+    kinds), outside the event callback, and logs ``what`` as one warning; a publisher that
+    is incompatible with the fallback too is warned about (throttled), naming the policy.
+    ``offers_enough(qos)``: whether a publisher's offered QoS satisfies ``qos``; when a
+    publisher already on the graph does not, the subscription starts with ``fallback``
+    (so that the publisher's side never sees an incompatible request either).
+
+    ``sub``: the current :class:`rclpy.subscription.Subscription`."""
+
+    def __init__(self, node: Node, msg_type, topic: str, callback, qos: QoSProfile, *,
+                 fallback: QoSProfile, what: str, offers_enough=None,
+                 warn_period: float = 5.0, raw: bool = False) -> None:
+        self._node, self._type, self._topic, self._callback = node, msg_type, topic, callback
+        self._fallback, self._what, self._raw = fallback, what, raw
+        self.warn_period = warn_period
+        self._swap = None
+        self.fell_back = False
+        if offers_enough is not None:
+            try:
+                infos = node.get_publishers_info_by_topic(node.resolve_topic_name(topic))
+            except Exception:  # noqa: BLE001 - graph query failed: decide by the event
+                infos = []
+            if any(not offers_enough(i.qos_profile) for i in infos):
+                self.fell_back = True
+                qos = fallback
+        self.sub = self._create(qos)
+
+    def _create(self, qos: QoSProfile):
+        from rclpy.event_handler import SubscriptionEventCallbacks
+
+        return self._node.create_subscription(
+            self._type, self._topic, self._callback, qos, raw=self._raw,
+            event_callbacks=SubscriptionEventCallbacks(incompatible_qos=self._incompatible))
+
+    @property
+    def topic_name(self) -> str:
+        return self.sub.topic_name
+
+    @property
+    def qos_profile(self) -> QoSProfile:
+        return self.sub.qos_profile
+
+    def get_publisher_count(self) -> int:
+        return self.sub.get_publisher_count()
+
+    def _incompatible(self, status) -> None:
+        if self.fell_back or self._swap is not None:
+            if self.fell_back:
+                self._node.get_logger().warning(
+                    f"{self.sub.topic_name}: a publisher's QoS is incompatible with this "
+                    f"subscription (policy {status.last_policy_kind}); its messages are not "
+                    f"received", throttle_duration_sec=self.warn_period)
+            return
+        self._node.get_logger().warning(f"{self.sub.topic_name}: {self._what}")
+        self._swap = self._node.create_timer(0.0, self._resubscribe)
+
+    def _resubscribe(self) -> None:
+        self._swap.cancel()
+        self._node.destroy_timer(self._swap)
+        self._swap = None
+        old = self.sub
+        self.sub = self._create(self._fallback)
+        self.fell_back = True
+        self._node.destroy_subscription(old)
+
+
 def parameter_error_text(exc: BaseException) -> str:
     """One line for a parameter exception (rclpy's messages can span lines)."""
     text = " ".join(str(exc).split()) or type(exc).__name__

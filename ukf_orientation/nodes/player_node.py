@@ -84,7 +84,12 @@ PLAYER_PARAMETERS = {
     "camera": (True, "publish camera frames when the set has them", None),
     "ground_truth": (True, "publish Vicon orientations when the set has them", None),
     "calibration_file": ("", "calibration YAML (ukf_orientation.core.calibration); empty: "
-                         "datasheet scales with biases from the initial rest period", None),
+                         "datasheet scales with biases from the initial rest period. Give "
+                         "the ukf node the same file (its gyro_scale_std)", None),
+    "rest_bias": ("gyro", "with calibration_file, biases re-measured over the recording's "
+                  "initial rest period, as the command line's --rest-bias: 'gyro' (the gyro "
+                  "bias only), 'all' (the accelerometer's too, assuming the body is level), "
+                  "'none' (the file as is)", None),
     "rate": (1.0, "replay speed: 1.0 real time, 5.0 five times faster, 0 as fast as the "
              "subscribers take it (one message per executor turn, after they are matched)",
              (0.0, 1000.0)),
@@ -123,12 +128,37 @@ PLAYER_PARAMETERS = {
                     "their first messages are not missed", None),
     "wait_timeout": (10.0, "give up waiting for subscribers after this many seconds and "
                      "start anyway (with a warning)", (0.0, 3600.0)),
+    "follow_topic": ("orientation", "a geometry_msgs/QuaternionStamped output of the "
+                     "consumers (the ukf node's orientation). While it has a publisher: at "
+                     "rate 0 the player stays at most follow_lead seconds of stamp time ahead "
+                     "of the newest stamp heard on it, and at the end (any rate) it finishes "
+                     "only once that stamp has reached the last IMU sample's, so that "
+                     "whatever ends the replay when the player exits (ros2 launch) ends it "
+                     "after the filter has processed everything. No progress on it for "
+                     "5 s: not followed any more (a warning). Empty: off", None),
+    "follow_lead": (0.5, "rate 0 with follow_topic: most seconds of stamp time the "
+                    "replay runs ahead of the consumers' output", (0.0, 3600.0)),
 }
 
 _PERIOD = 0.002               # timer period (s) when rate > 0
 #: rate 0: most messages a publisher sends before it waits for their acknowledgement
 ACK_WINDOW = 5000
+#: follow_topic: seconds (steady) without progress after which it is no longer followed
+FOLLOW_STALL = 5.0
 _IMAGE_TYPE = "sensor_msgs/msg/Image"
+
+
+def header_stamp_ns(cdr: bytes) -> int | None:
+    """The ``header.stamp`` (ns) of a serialized message that begins with a
+    ``std_msgs/Header`` (``sensor_msgs/Imu``): after the 4-byte CDR encapsulation header,
+    ``sec`` int32 and ``nanosec`` uint32 in the encapsulation's byte order."""
+    import struct
+
+    if len(cdr) < 12:
+        return None
+    order = "<" if cdr[1] & 1 else ">"
+    sec, nsec = struct.unpack_from(order + "iI", cdr, 4)
+    return sec * NS_PER_S + nsec
 
 
 def message_class(msgtype: str):
@@ -184,9 +214,87 @@ class PlayerNode(rclpy.node.Node):
         #: rate 0: turns spent waiting for acknowledgements (see _acked_enough)
         self.ack_waits = 0
         self._timer = self.create_timer(0.01, self._wait_tick, clock=self._steady)
+        self._setup_follow(p)
         self.get_logger().info(self._describe())
         for w in getattr(self, "_warnings", []):
             self.get_logger().warning(f"player: {self.source}: {w}")
+
+    # ---- following the consumers' output ------------------------------------------------
+    def _setup_follow(self, p: dict) -> None:
+        """``follow_topic``: the newest stamp (ns) heard on it, the stamp of the last IMU
+        sample sent, and whether the fast tick is parked waiting for the consumers."""
+        self._follow_sub = None
+        self._follow_lead_ns = int(float(p["follow_lead"]) * NS_PER_S)
+        self._heard_ns: int | None = None
+        self._heard_at = time.monotonic()
+        self._sent_ns: int | None = None
+        self._parked = False
+        self._follow_off = False
+        #: rate 0: times the replay waited for the consumers (follow_topic)
+        self.follow_waits = 0
+        topic = str(p["follow_topic"]).strip()
+        if not topic:
+            return
+        if self._bag is not None and self._main_type() != "sensor_msgs/msg/Imu":
+            return                  # stamps are read from the replayed Imu headers
+        self._follow_sub = self.create_subscription(
+            QuaternionStamped, topic.lstrip("/") if topic != "/" else topic,
+            self._on_follow, qos_profile(10))
+        self._follow_timer = self.create_timer(0.5, self._follow_check, clock=self._steady)
+
+    def _main_type(self) -> str:
+        return next(t.msgtype for t in self._bag.topics if t.name == self._main)
+
+    def _following(self) -> bool:
+        return (self._follow_sub is not None and not self._follow_off
+                and self._follow_sub.get_publisher_count() > 0)
+
+    def _on_follow(self, msg: QuaternionStamped) -> None:
+        st = msg.header.stamp
+        self._heard_ns = st.sec * NS_PER_S + st.nanosec
+        self._heard_at = time.monotonic()
+        if self._parked and not self._too_far_ahead(self._follow_lead_ns // 2):
+            self._unpark()
+
+    def _too_far_ahead(self, lead_ns: int) -> bool:
+        if self._sent_ns is None or not self._following():
+            return False
+        if self._heard_ns is None:
+            return self._sent_ns - self._start_ns > lead_ns
+        return self._sent_ns - self._heard_ns > lead_ns
+
+    def _park(self) -> None:
+        """rate 0: stop the fast tick until the consumers catch up (no busy loop)."""
+        self._parked = True
+        self.follow_waits += 1
+        self._timer.cancel()
+
+    def _unpark(self) -> None:
+        self._parked = False
+        if not self.finished.done():
+            self._timer.reset()
+
+    def _follow_check(self) -> None:
+        """Every 0.5 s: give up following a topic that made no progress for FOLLOW_STALL s
+        while the replay waits for it."""
+        if self._parked and not self._too_far_ahead(self._follow_lead_ns // 2):
+            self._unpark()          # e.g. the consumer's publisher went away
+            return
+        waiting = self._parked or getattr(self, "_drain_start", None) is not None
+        if (waiting and self._following() and self._heard_ns != self._sent_ns
+                and time.monotonic() - self._heard_at > FOLLOW_STALL):
+            heard = "nothing" if self._heard_ns is None else f"stamp {self._heard_ns / NS_PER_S:.6f}"
+            self.get_logger().warning(
+                f"{self._follow_sub.topic_name}: no progress for {FOLLOW_STALL:g} s (heard "
+                f"{heard}, sent {self._sent_ns / NS_PER_S:.6f}): not followed any more")
+            self._follow_off = True
+            if self._parked:
+                self._unpark()
+
+    def _follow_done(self) -> bool:
+        """At the end: the consumers' output has reached the last IMU sample sent."""
+        return (not self._following() or self._sent_ns is None
+                or (self._heard_ns is not None and self._heard_ns >= self._sent_ns))
 
     # ---- .mat recordings ----------------------------------------------------------------
     def _setup_mat(self, p: dict) -> None:
@@ -200,6 +308,7 @@ class PlayerNode(rclpy.node.Node):
             data_root=p["data_root"], set=int(p["set"]), imu_file=p["imu_file"],
             cam_file=p["cam_file"], vicon_file=p["vicon_file"], camera=bool(p["camera"]),
             ground_truth=bool(p["ground_truth"]), calibration_file=p["calibration_file"],
+            rest_bias=str(p["rest_bias"]),
             start=float(p["start"]), duration=float(p["duration"]),
             max_samples=int(p["max_samples"]), who="player")
         self.calibration = r.calibration
@@ -386,6 +495,9 @@ class PlayerNode(rclpy.node.Node):
             return
         if not self._acked_enough():
             return
+        if self._too_far_ahead(self._follow_lead_ns):
+            self._park()
+            return
         j = self._i
         kind = self._kind
         while j < self.total and kind[j] != _IMU:
@@ -434,12 +546,17 @@ class PlayerNode(rclpy.node.Node):
         if kind != _IMU and not pub.get_subscription_count():
             return      # nobody listens: skip the conversion, do not even copy a frame
         pub.publish(self._messages.event(i)[1])
+        if kind == _IMU:
+            self._sent_ns = self._ns[i]
         self.counts[topic] += 1
         self._unacked[pub] = self._unacked.get(pub, 0) + 1
 
     def _tick_fast_bag(self) -> None:
         """rate 0: up to and including the next message of the main topic, per turn."""
         if not self._acked_enough():
+            return
+        if self._too_far_ahead(self._follow_lead_ns):
+            self._park()
             return
         batch = []
         while True:
@@ -470,6 +587,8 @@ class PlayerNode(rclpy.node.Node):
         for topic, _, data in batch:
             pub = self._pubs[topic]
             pub.publish(bytes(data))     # the stored CDR bytes, as they are
+            if topic == self._main and self._follow_sub is not None:
+                self._sent_ns = header_stamp_ns(data)
             self.counts[self._names[topic]] += 1
             self._unacked[pub] = self._unacked.get(pub, 0) + 1
             self._i += 1
@@ -498,12 +617,13 @@ class PlayerNode(rclpy.node.Node):
         self._timer = self.create_timer(0.02, self._drain_tick, clock=self._steady)
 
     def _drain_tick(self) -> None:
-        done = self._wait_for_acks(Duration(nanoseconds=1_000_000))
+        done = self._wait_for_acks(Duration(nanoseconds=1_000_000)) and self._follow_done()
         if not done and time.monotonic() - self._drain_start < self.params["drain_timeout"]:
             return
         if not done:
             self.get_logger().warning(
-                f"not every subscriber acknowledged the last messages within "
+                f"not every subscriber acknowledged the last messages (or the output on "
+                f"follow_topic did not reach the last sample) within "
                 f"{self.params['drain_timeout']:g} s")
         self._timer.cancel()
         if not self.finished.done():

@@ -13,18 +13,22 @@ Topics (relative names, so namespaces and remapping apply):
   destroyed (at shutdown) if at least one frame was stitched.
 
 Each frame is paired with the orientation at its header stamp, slerp-interpolated between
-the neighbouring estimates (:class:`~ukf_orientation.core.projection.OrientationBuffer`).
-A frame newer than the latest estimate waits in a bounded queue (``max_pending``) until
-the estimate after it arrives; it is dropped once a frame ``max_wait`` seconds newer (stamp
-time, never the wall clock) has arrived. Frames older than the oldest buffered estimate
-are dropped as too old. Every drop is counted (:attr:`StitcherNode.counters`) and warned
-about, throttled. All geometry lives in :mod:`ukf_orientation.core.projection`; see
+the neighbouring estimates, by :class:`~ukf_orientation.core.frame_pairing.FramePairing`:
+a frame newer than the latest estimate waits (however far the camera runs ahead, as at a
+replay rate of 0) until the estimate after it arrives; only memory bounds the queue
+(``max_pending``, the oldest dropped beyond). Frames older than the oldest buffered
+estimate are dropped as too old. The ``orientation`` subscription is TRANSIENT_LOCAL (the
+ukf node keeps its recent estimates for late joiners, so frames that arrive before this
+node had matched the filter still find theirs), and falls back to VOLATILE by itself when
+a publisher offers only that. Every drop is counted (:attr:`StitcherNode.counters`) and
+warned about, throttled per kind. All geometry lives in :mod:`ukf_orientation.core.projection`; see
 the README (section "The stitcher node") for the frames and the pixel convention.
 """
 from __future__ import annotations
 
+import math
 import os
-from collections import deque
+import time
 from pathlib import Path
 
 import cv2
@@ -43,10 +47,9 @@ from ..conversions.image import ImageConversionError, image_to_rgb, rgb_to_image
 from ..conversions.stamp import stamp_to_seconds
 from ..core import quaternion as quat
 from ..core.health import stitcher_health
-from ..core.projection import (
-    LookupStatus, OrientationBuffer, Panorama, PinholeCamera, ProjectionError,
-)
-from ._common import NodeError, declare, run_node
+from ..core.frame_pairing import OVERFLOW, FramePairing
+from ..core.projection import Panorama, PinholeCamera, ProjectionError
+from ._common import FallbackSubscription, NodeError, declare, run_node
 
 __all__ = ["StitcherNode", "main"]
 
@@ -54,6 +57,9 @@ __all__ = ["StitcherNode", "main"]
 WARN_PERIOD = 5.0
 #: A stamp this much older than the newest one seen means the source restarted (a loop).
 RESET_JUMP = 1.0
+#: Seconds after an orientation publisher is matched (with no estimate heard yet) before
+#: the camera is subscribed: DDS matches the two ends of a connection one after the other.
+CAMERA_SETTLE = 1.0
 
 COUNTERS = (
     "frames_received",        # camera messages received
@@ -61,7 +67,6 @@ COUNTERS = (
     "frames_skipped",         # not every_nth_frame
     "frames_stitched",        # added to the panorama
     "frames_too_old",         # older than the oldest buffered orientation
-    "frames_timed_out",       # waited max_wait (stamp time) without an orientation after them
     "frames_overflow",        # the pending queue was full (max_pending)
     "frames_bad_size",        # not image_width x image_height
     "frames_bad_message",     # unreadable Image (encoding, step, data size, stamp)
@@ -115,15 +120,14 @@ class StitcherNode(Node):
             self.panorama = Panorama(self.camera, p["canvas_width"], p["canvas_height"],
                                      camera_rotation=quat.from_euler(rpy),
                                      feather=p["feather"])
-            self.orientations = OrientationBuffer(p["orientation_buffer_size"], RESET_JUMP)
+            self.pairing = FramePairing(p["orientation_buffer_size"], p["max_pending"],
+                                        RESET_JUMP)
         except ProjectionError as exc:
             raise NodeError(str(exc)) from None
         if p["camera_qos"] not in ("reliable", "best_effort"):
             raise NodeError(f"camera_qos must be 'reliable' or 'best_effort', got "
                             f"{p['camera_qos']!r}")
         self.every_nth = p["every_nth_frame"]
-        self.max_wait = p["max_wait"]
-        self.max_pending = p["max_pending"]
         problem = output_path_problem(p["output_path"])
         if problem:
             raise NodeError(problem)
@@ -131,9 +135,7 @@ class StitcherNode(Node):
         self.add_on_set_parameters_callback(self._validate_parameters)
         self.add_post_set_parameters_callback(self._on_parameters_set)
 
-        # (stamp seconds, RGB frame, header stamp) of frames waiting for their orientation
-        self._pending: deque[tuple[float, np.ndarray, object]] = deque()
-        self._newest_frame_stamp: float | None = None
+        self._warned: dict[str, float] = {}     # warning kind -> steady time of the last
         self._last_stitched_stamp = None  # builtin_interfaces/Time of the latest stitched frame
         self._world_frame = "world"
         self._dirty = False
@@ -152,16 +154,35 @@ class StitcherNode(Node):
         self._reliable = reliable
         # KEEP_ALL: estimates are small and every one is needed to pair frames; a bounded
         # queue dropped most of them while a frame was being stitched (run --processes).
+        # TRANSIENT_LOCAL: the estimates published before this subscription matched (the
+        # ukf node keeps them) pair the frames that came in meanwhile.
         orientation_qos = QoSProfile(history=HistoryPolicy.KEEP_ALL,
-                                     reliability=ReliabilityPolicy.RELIABLE)
+                                     reliability=ReliabilityPolicy.RELIABLE,
+                                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
         panorama_qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                                   reliability=ReliabilityPolicy.RELIABLE,
                                   durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        # Before subscribing: a publisher that waits for the subscriptions (the player)
+        # then never sends into a node still loading its kernels.
+        self.panorama.warm_up()
         self._pub = self.create_publisher(Image, "panorama", panorama_qos)
-        self.create_subscription(QuaternionStamped, "orientation", self._on_orientation,
-                                 orientation_qos)
-        self._camera_sub = self.create_subscription(Image, "camera/image_raw", self._on_image,
-                                                    camera_qos)
+        self._orientation_sub = FallbackSubscription(
+            self, QuaternionStamped, "orientation", self._on_orientation, orientation_qos,
+            fallback=QoSProfile(history=HistoryPolicy.KEEP_ALL,
+                                reliability=ReliabilityPolicy.RELIABLE),
+            what="a publisher offers VOLATILE durability and this node subscribed "
+                 "TRANSIENT_LOCAL (to get the estimates published before it matched): "
+                 "re-subscribing VOLATILE so that it is heard",
+            offers_enough=lambda q: q.durability == DurabilityPolicy.TRANSIENT_LOCAL)
+        # The camera is subscribed once an orientation publisher is matched: a publisher
+        # that waits for this subscription (the player's wait_topics) then starts only when
+        # the frames can find their estimates (at rate 0, frames that arrived before the
+        # filter had matched this node overflowed the queue).
+        self._camera_qos = camera_qos
+        self._camera_sub = None
+        self._matched_at: float | None = None
+        self._camera_timer = self.create_timer(0.05, self._subscribe_camera,
+                                               clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.create_service(Trigger, "~/save", self._on_save)
         self._diag_pub = None
         if p["diagnostics_period"] > 0.0:
@@ -181,6 +202,26 @@ class StitcherNode(Node):
             f"cx={c.cx:.1f} cy={c.cy:.1f}, {c.horizontal_fov_deg:.1f}x"
             f"{c.vertical_fov_deg:.1f} deg) into a {self.panorama.width}x"
             f"{self.panorama.height} panorama; output {self.output_path or '(none)'}")
+
+    def _subscribe_camera(self) -> None:
+        """Every 50 ms until done: subscribe the camera once an orientation publisher is
+        matched *and* either an estimate has arrived (the publisher has matched this node
+        too: its history came) or CAMERA_SETTLE seconds have passed (a filter that has
+        published nothing yet, e.g. one waiting for the player)."""
+        if self._orientation_sub.get_publisher_count() == 0:
+            self._matched_at = None
+            return
+        if self._matched_at is None:
+            self._matched_at = time.monotonic()
+        if (not self.counters["orientations_received"]
+                and time.monotonic() - self._matched_at < CAMERA_SETTLE):
+            return
+        self._camera_timer.cancel()
+        self.destroy_timer(self._camera_timer)
+        self._camera_sub = self.create_subscription(Image, "camera/image_raw", self._on_image,
+                                                    self._camera_qos)
+        self.get_logger().info(f"{self._orientation_sub.topic_name} has a publisher: "
+                               f"subscribed {self._camera_sub.topic_name}")
 
     # ------------------------------------------------------------------ parameters
 
@@ -232,12 +273,10 @@ class StitcherNode(Node):
                                     "even with use_sim_time) of publishing the panorama "
                                     "when it changed; 0 = never.",
                                     lo=0.0, hi=100.0, read_only=True),
-            "max_wait": declare(n, "max_wait", 0.5, "How long (s of stamp time) a frame "
-                                "waits for the orientation estimate after its stamp.",
-                                lo=0.0, hi=3600.0),
             "max_pending": declare(n, "max_pending", 30, "Most frames waiting for their "
-                                   "orientation; the oldest is dropped beyond.", lo=1,
-                                   hi=10000),
+                                   "orientation (a frame waits until the estimate after its "
+                                   "stamp arrives, however long: this bounds the memory); "
+                                   "the oldest is dropped beyond.", lo=1, hi=10000),
             "diagnostics_period": declare(n, "diagnostics_period", 1.0, "Seconds (steady "
                                           "clock) between two /diagnostics reports (the "
                                           "counters, coverage, frames dropped since the "
@@ -268,28 +307,37 @@ class StitcherNode(Node):
         for prm in params:
             if prm.name == "every_nth_frame":
                 self.every_nth = prm.value
-            elif prm.name == "max_wait":
-                self.max_wait = prm.value
             elif prm.name == "max_pending":
-                self.max_pending = prm.value
-                self._expire_pending()
+                self.pairing.max_pending = prm.value
+                self._dropped(self.pairing.trim())
             elif prm.name == "output_path":
                 self.output_path = prm.value
 
     # ------------------------------------------------------------------ callbacks
 
-    def _warn(self, text: str) -> None:
-        self.get_logger().warning(text, throttle_duration_sec=WARN_PERIOD)
+    @property
+    def orientations(self):
+        """The estimates kept for lookup (:class:`~ukf_orientation.core.projection.OrientationBuffer`)."""
+        return self.pairing.orientations
+
+    def _warn(self, kind: str, text: str) -> None:
+        """A warning, at most one per ``WARN_PERIOD`` per ``kind`` (rclpy's throttle is per
+        call site, and this is one site for every kind)."""
+        now = time.monotonic()
+        if now - self._warned.get(kind, -math.inf) >= WARN_PERIOD:
+            self._warned[kind] = now
+            self.get_logger().warning(text)
 
     def _on_orientation(self, msg: QuaternionStamped) -> None:
         self.counters["orientations_received"] += 1
         try:
             o = msg.quaternion
             q = np.array([o.w, o.x, o.y, o.z])  # message order is x, y, z, w
-            reset = self.orientations.add(stamp_to_seconds(msg.header.stamp), q)
+            reset, paired, dropped = self.pairing.add_orientation(
+                stamp_to_seconds(msg.header.stamp), q)
         except (ProjectionError, ValueError, TypeError) as exc:
             self.counters["orientations_rejected"] += 1
-            self._warn(f"rejected an orientation: {exc} "
+            self._warn("orientation", f"rejected an orientation: {exc} "
                        f"({self.counters['orientations_rejected']} so far)")
             return
         if msg.header.frame_id:
@@ -297,7 +345,9 @@ class StitcherNode(Node):
         if reset:
             self.counters["orientation_resets"] += 1
             self.get_logger().info("orientation stamps jumped back in time: lookup buffer reset")
-        self._resolve_pending()
+        for item in paired:
+            self._stitch(item.frame, item.q, item.tag)
+        self._dropped(dropped)
 
     def _on_image(self, msg: Image, info: dict) -> None:
         self.counters["frames_received"] += 1
@@ -310,80 +360,45 @@ class StitcherNode(Node):
             frame = image_to_rgb(msg)
         except (ImageConversionError, ValueError, TypeError) as exc:
             self.counters["frames_bad_message"] += 1
-            self._warn(f"skipped an unreadable camera message: {exc} "
+            self._warn("bad_message", f"skipped an unreadable camera message: {exc} "
                        f"({self.counters['frames_bad_message']} so far)")
             return
         c = self.camera
         if frame.shape[:2] != (c.height, c.width):
             self.counters["frames_bad_size"] += 1
-            self._warn(f"skipped a {frame.shape[1]}x{frame.shape[0]} frame: expected "
+            self._warn("bad_size", f"skipped a {frame.shape[1]}x{frame.shape[0]} frame: expected "
                        f"{c.width}x{c.height} (parameters image_width/image_height) "
                        f"({self.counters['frames_bad_size']} so far)")
             return
-        if (self._newest_frame_stamp is None or stamp > self._newest_frame_stamp
-                or stamp < self._newest_frame_stamp - RESET_JUMP):
-            self._newest_frame_stamp = stamp
-        status, q = self.orientations.lookup(stamp)
-        if status is LookupStatus.OK:
-            self._stitch(frame, q, msg.header.stamp)
-        elif status is LookupStatus.TOO_OLD:
-            self._drop_too_old(stamp)
-        else:
-            self._pending.append((stamp, frame, msg.header.stamp))
-            self._expire_pending()
+        paired, dropped = self.pairing.add_frame(stamp, frame, msg.header.stamp)
+        if paired is not None:
+            self._stitch(paired.frame, paired.q, paired.tag)
+        self._dropped(dropped)
 
     # ------------------------------------------------------------------ pairing
 
-    def _drop_too_old(self, stamp: float) -> None:
-        self.counters["frames_too_old"] += 1
-        self._warn(f"dropped a frame stamped {stamp:.6f}: older than the oldest buffered "
-                   f"orientation ({self.orientations.oldest:.6f}) "
-                   f"({self.counters['frames_too_old']} so far)")
-
-    def _resolve_pending(self) -> None:
-        if not self._pending:
-            return
-        keep: deque = deque()
-        for item in self._pending:
-            status, q = self.orientations.lookup(item[0])
-            if status is LookupStatus.OK:
-                self._stitch(item[1], q, item[2])
-            elif status is LookupStatus.TOO_OLD:
-                self._drop_too_old(item[0])
+    def _dropped(self, dropped) -> None:
+        for d in dropped:
+            if d.reason == OVERFLOW:
+                self.counters["frames_overflow"] += 1
+                latest = self.orientations.latest
+                self._warn("overflow", f"dropped a frame stamped {d.stamp:.6f} waiting for "
+                           f"its orientation: more than max_pending={self.pairing.max_pending} "
+                           f"frames wait (latest orientation: "
+                           f"{'none' if latest is None else f'{latest:.6f}'}; is the filter "
+                           f"running?) ({self.counters['frames_overflow']} so far)")
             else:
-                keep.append(item)
-        self._pending = keep
-
-    def _expire_pending(self) -> None:
-        """Drop the frames that waited ``max_wait`` (stamp time), then the oldest beyond
-        ``max_pending``."""
-        newest = self._newest_frame_stamp
-        if newest is not None and self._pending:
-            keep: deque = deque()
-            for item in self._pending:
-                if newest - item[0] > self.max_wait:
-                    self.counters["frames_timed_out"] += 1
-                    latest = self.orientations.latest
-                    self._warn(f"dropped a frame stamped {item[0]:.6f}: no orientation after "
-                               f"it within max_wait={self.max_wait} s (latest orientation: "
-                               f"{'none' if latest is None else f'{latest:.6f}'}) "
-                               f"({self.counters['frames_timed_out']} so far)")
-                else:
-                    keep.append(item)
-            self._pending = keep
-        while len(self._pending) > self.max_pending:
-            self._pending.popleft()
-            self.counters["frames_overflow"] += 1
-            self._warn(f"dropped a frame waiting for its orientation: more than max_pending="
-                       f"{self.max_pending} frames pending "
-                       f"({self.counters['frames_overflow']} so far)")
+                self.counters["frames_too_old"] += 1
+                self._warn("too_old", f"dropped a frame stamped {d.stamp:.6f}: older than "
+                           f"the oldest buffered orientation ({self.orientations.oldest:.6f}) "
+                           f"({self.counters['frames_too_old']} so far)")
 
     def _stitch(self, frame: np.ndarray, q: np.ndarray, stamp) -> None:
         try:
             self.panorama.add(frame, q)
         except ProjectionError as exc:  # not expected: sizes and q are checked before
             self.counters["frames_bad_message"] += 1
-            self._warn(f"could not stitch a frame: {exc}")
+            self._warn("stitch", f"could not stitch a frame: {exc}")
             return
         self.counters["frames_stitched"] += 1
         self._last_stitched_stamp = stamp
@@ -443,7 +458,7 @@ class StitcherNode(Node):
         level, message = stitcher_health(now, self._diag_before)
         values = {**{k: str(v) for k, v in now.items()},
                   "coverage (%)": f"{100.0 * self.panorama.coverage:.1f}",
-                  "frames waiting": str(len(self._pending))}
+                  "frames waiting": str(self.pairing.pending)}
         self._diag_pub.publish(diagnostic_array(
             self.get_clock().now().to_msg(), [diagnostic_status(
                 f"{self.get_fully_qualified_name()}: panorama", "", level, message, values)]))
@@ -454,13 +469,14 @@ class StitcherNode(Node):
         sequence numbers. Counted while exactly one publisher is matched (the numbers of
         two publishers interleave); a number that goes back is a new publisher."""
         seq = (info or {}).get("publication_sequence_number")
-        if not isinstance(seq, int) or self._camera_sub.get_publisher_count() != 1:
+        if (not isinstance(seq, int) or self._camera_sub is None
+                or self._camera_sub.get_publisher_count() != 1):
             self._last_camera_seq = None
             return
         last, self._last_camera_seq = self._last_camera_seq, seq
         if last is not None and seq > last + 1:
             self.counters["frames_lost"] += seq - last - 1
-            self._warn(f"{seq - last - 1} camera frame(s) sent but never received "
+            self._warn("lost", f"{seq - last - 1} camera frame(s) sent but never received "
                        f"({self.counters['frames_lost']} so far; camera_qos "
                        f"{'reliable: the publisher overwrote them' if self._reliable else 'best_effort'})")
 
@@ -480,8 +496,7 @@ class StitcherNode(Node):
         note = None
         if not self._destroyed:
             self._destroyed = True
-            self.counters["frames_pending_at_exit"] += len(self._pending)
-            self._pending.clear()
+            self.counters["frames_pending_at_exit"] += self.pairing.clear_pending()
             if self.output_path and self.counters["frames_stitched"]:
                 try:
                     note = (self.get_logger().info, f"wrote {self.save()}")

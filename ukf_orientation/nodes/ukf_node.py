@@ -1,13 +1,15 @@
 """The ``ukf`` node: orientation from ``sensor_msgs/Imu`` with the core's quaternion UKF.
 
 Subscribes ``imu/data_raw``; for every accepted input publishes ``orientation``
-(``geometry_msgs/QuaternionStamped``, body→world in ``world_frame``) and ``imu/data`` (the
-input with ``orientation`` and its 3×3 covariance filled in), both stamped with the input's
-stamp. dt comes from the stamps only, never from a clock. A gyro whose
-``angular_velocity_covariance[0]`` is -1 (an accelerometer whose
+(``geometry_msgs/QuaternionStamped``, body→world in ``world_frame``; always, RELIABLE and
+TRANSIENT_LOCAL so that a late subscriber gets the recent estimates) and ``imu/data`` (the
+input with ``orientation`` and its 3×3 covariance filled in; only while it has a
+subscriber), both stamped with the input's stamp. dt comes from the stamps only, never
+from a clock. A gyro whose ``angular_velocity_covariance[0]`` is -1 (an accelerometer whose
 ``linear_acceleration_covariance[0]`` is -1) is treated as missing in that message (see
 :mod:`ukf_orientation.conversions.imu`). The defaults are the generic ones; a sensor
-profile is a parameters file (``--ros-args --params-file config/ese650.yaml``). Topics, QoS and parameters: the README (section "ROS 2 nodes").
+profile is a parameters file (``--ros-args --params-file config/ese650.yaml``). Topics,
+QoS and parameters: the README (section "ROS 2 nodes").
 """
 from __future__ import annotations
 
@@ -20,8 +22,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import QuaternionStamped
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
-from rclpy.event_handler import SubscriptionEventCallbacks
-from rclpy.qos import ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
 from sensor_msgs.msg import Imu
 from std_srvs.srv import Trigger
 
@@ -33,7 +34,7 @@ from ..core.input_checks import UnitsCheck
 from ..core.ukf import OrientationUKF, StepResult
 from ..core.ukf_params import PARAMETER_SPECS, FilterParamError, FilterParams
 from ._common import (
-    PUBLISHER_DEPTH, NodeError, declare, frame_id_problem, qos_profile, run_node,
+    PUBLISHER_DEPTH, FallbackSubscription, NodeError, declare, frame_id_problem, qos_profile, run_node,
     warn_unknown_parameters,
 )
 
@@ -52,6 +53,11 @@ NODE_PARAMETERS = {
     "qos_depth": (0, "history depth of the imu/data_raw subscription; 0: KEEP_ALL (a lagging "
                   "filter queues instead of dropping: lossless at rate 0, also across "
                   "processes); the publishers keep the last 10000", (0, 100000), True),
+    "calibration_file": ("", "the calibration YAML the IMU's samples were calibrated with "
+                         "(the player's calibration_file): a gyro_scale_std stated there "
+                         "sets gyro_scale_std (and raises max_gyro_scale_error to it), as "
+                         "`ukf-orientation estimate --calibration` does; empty: none",
+                         None, True),
     "reset_on_time_jump": (1.0, "reset the filter when a stamp goes back by more than this "
                            "many seconds (a bag that loops); smaller steps back are rejected",
                            (0.0, 1.0e9), False),
@@ -86,6 +92,7 @@ class UkfNode(rclpy.node.Node):
         problem = frame_id_problem("world_frame", node_values["world_frame"])
         if problem:
             raise NodeError(f"ukf: {problem}")
+        self._apply_calibration(str(node_values["calibration_file"]))
         self._world_frame = str(node_values["world_frame"])
         self._reset_jump = float(node_values["reset_on_time_jump"])
         self._reset_after = int(node_values["reset_after_rejected"])
@@ -93,20 +100,33 @@ class UkfNode(rclpy.node.Node):
         self._warn_period = float(node_values["warn_period"])
 
         self.ukf = OrientationUKF(self._filter_params)
+        # Before subscribing: a publisher that waits for this node's subscription (the
+        # player) then never sends into a node still loading its kernel.
+        self.ukf.warm_up()
         self.received = 0
         self.published = 0
         self.time_jump_resets = 0
         self.rejected_stamp = 0
 
         depth = int(node_values["qos_depth"])
-        self._sub_depth = depth
         sub_qos = qos_profile(depth, reliable=bool(node_values["reliable"]))
         pub_qos = qos_profile(PUBLISHER_DEPTH)
         self._orientation = QuaternionStamped()
-        self._pub_orientation = self.create_publisher(QuaternionStamped, "orientation", pub_qos)
+        # TRANSIENT_LOCAL: a subscriber that matches late (a stitcher whose camera frames
+        # arrived before it had matched this node) still gets the recent estimates. Every
+        # accepted sample is published on it, listened to or not, to fill that history.
+        orientation_qos = qos_profile(PUBLISHER_DEPTH)
+        orientation_qos.durability = DurabilityPolicy.TRANSIENT_LOCAL
+        self._pub_orientation = self.create_publisher(QuaternionStamped, "orientation",
+                                                      orientation_qos)
         self._pub_imu = self.create_publisher(Imu, "imu/data", pub_qos)
-        self._sub = self._subscribe(sub_qos)
-        self._swap_timer = None
+        self._sub = FallbackSubscription(
+            self, Imu, "imu/data_raw", self._on_imu, sub_qos,
+            fallback=qos_profile(depth, reliable=False), warn_period=self._warn_period,
+            what="a publisher offers BEST_EFFORT (sensor-data QoS) and this node subscribed "
+                 "RELIABLE: re-subscribing BEST_EFFORT so that it is heard (set "
+                 "reliable:=false to start so)",
+            offers_enough=lambda q: q.reliability == ReliabilityPolicy.RELIABLE)
         self.manual_resets = 0
         period = float(node_values["diagnostics_period"])
         self._diag_pub = None
@@ -127,37 +147,29 @@ class UkfNode(rclpy.node.Node):
             f"(frame '{self._world_frame}'), {self._pub_imu.topic_name}; "
             f"{'kernel' if self.ukf.use_kernel else 'numpy reference'} backend")
 
-    # ---- input --------------------------------------------------------------------------
-    def _subscribe(self, qos):
-        return self.create_subscription(
-            Imu, "imu/data_raw", self._on_imu, qos,
-            event_callbacks=SubscriptionEventCallbacks(incompatible_qos=self._on_incompatible))
-
-    def _on_incompatible(self, status) -> None:
-        """A publisher offers less than this subscription requests: with a RELIABLE
-        subscription that is a BEST_EFFORT publisher (an IMU driver's sensor-data QoS),
-        which would never be heard. Re-subscribe BEST_EFFORT (it hears both kinds), once,
-        outside this callback."""
-        if (self._sub.qos_profile.reliability != ReliabilityPolicy.RELIABLE
-                or self._swap_timer is not None):
-            self.get_logger().warning(
-                f"{self._sub.topic_name}: a publisher's QoS is incompatible with this "
-                f"subscription (policy {status.last_policy_kind}); its messages are not "
-                f"received", throttle_duration_sec=self._warn_period)
+    def _apply_calibration(self, path: str) -> None:
+        """What a calibration file says about the filter (its ``gyro_scale_std``: see
+        :func:`~ukf_orientation.core.ukf.params_for`), set as the node's own parameters so
+        that ``ros2 param get`` shows the values in use."""
+        if not path:
             return
-        self.get_logger().warning(
-            f"{self._sub.topic_name}: a publisher offers BEST_EFFORT (sensor-data QoS) and "
-            f"this node subscribed RELIABLE: re-subscribing BEST_EFFORT so that it is heard "
-            f"(set reliable:=false to start so)")
-        self._swap_timer = self.create_timer(0.0, self._resubscribe_best_effort)
+        from rclpy.parameter import Parameter
 
-    def _resubscribe_best_effort(self) -> None:
-        self._swap_timer.cancel()
-        self.destroy_timer(self._swap_timer)
-        old = self._sub
-        self._sub = self._subscribe(qos_profile(self._sub_depth, reliable=False))
-        self.destroy_subscription(old)
+        from ..core.calibration import Calibration
+        from ..core.ukf import params_for
 
+        cal = Calibration.load(path)          # CalibrationError: one line from run_node
+        adjusted = params_for(self._filter_params, cal)
+        if adjusted == self._filter_params:
+            return
+        changed = [Parameter(k, value=v) for k, v in adjusted.as_dict().items()
+                   if v != self._filter_params.as_dict()[k]]
+        self.set_parameters(changed)
+        self._filter_params = adjusted
+        self.get_logger().info(
+            f"calibration {path}: " + ", ".join(f"{p.name}={p.value:g}" for p in changed))
+
+    # ---- input --------------------------------------------------------------------------
     def _on_imu(self, msg: Imu) -> None:
         self.received += 1
         stamp = msg.header.stamp
@@ -210,15 +222,14 @@ class UkfNode(rclpy.node.Node):
             self.get_logger().warning(
                 "filter covariance became unhealthy: re-initialised from this sample",
                 throttle_duration_sec=self._warn_period)
-        # Outputs are built only for topics someone listens to (publishing to nobody still
-        # costs a message conversion); `published` counts the samples output either way.
+        # `orientation` always (its TRANSIENT_LOCAL history serves late subscribers);
+        # imu/data only when someone listens (building it costs a message conversion).
         q = ukf.q
-        if self._pub_orientation.get_subscription_count():
-            out = self._orientation
-            out.header.stamp = msg.header.stamp
-            out.header.frame_id = self._world_frame
-            quaternion_to_msg(q, out.quaternion)
-            self._pub_orientation.publish(out)
+        out = self._orientation
+        out.header.stamp = msg.header.stamp
+        out.header.frame_id = self._world_frame
+        quaternion_to_msg(q, out.quaternion)
+        self._pub_orientation.publish(out)
         if self._pub_imu.get_subscription_count():
             set_orientation(msg, q, ukf.orientation_covariance())
             self._pub_imu.publish(msg)
@@ -283,7 +294,7 @@ class UkfNode(rclpy.node.Node):
             elif p.name == "reset_after_rejected":
                 self._reset_after = int(p.value)
             elif p.name == "warn_period":
-                self._warn_period = float(p.value)
+                self._warn_period = self._sub.warn_period = float(p.value)
         if not changes:
             return
         self._filter_params = FilterParams(**{**self._filter_params.as_dict(), **changes})

@@ -83,7 +83,10 @@ def test_convert_metadata_topics_qos(slice_bag):
         q = topics[name]["topic_metadata"]["offered_qos_profiles"]
         q = yaml.safe_load(q) if isinstance(q, str) else q
         assert q[0]["history"] == "keep_last" and q[0]["depth"] == depth
-        assert q[0]["reliability"] == "reliable" and q[0]["durability"] == "volatile"
+        # the ukf keeps its orientations for late subscribers (transient local)
+        durability = "transient_local" if t["topic_metadata"]["name"] == "/orientation" \
+            else "volatile"
+        assert q[0]["reliability"] == "reliable" and q[0]["durability"] == durability
         assert q[0]["deadline"] == {"sec": 9223372036, "nsec": 854775807}
         assert topics[name]["topic_metadata"]["type_description_hash"].startswith("RIHS01_")
     assert meta["starting_time"]["nanoseconds_since_epoch"] == replay.ns[0]
@@ -496,7 +499,10 @@ def test_run_record_writes_the_pipeline_outputs(data_root, tmp_path, monkeypatch
     for t in meta["rosbag2_bagfile_information"]["topics_with_message_count"]:
         q = t["topic_metadata"]["offered_qos_profiles"]      # what the graph reports, as
         q = yaml.safe_load(q) if isinstance(q, str) else q   # ros2 bag record stores it
-        assert q[0]["reliability"] == "reliable" and q[0]["durability"] == "volatile"
+        # the ukf keeps its orientations for late subscribers (transient local)
+        durability = "transient_local" if t["topic_metadata"]["name"] == "/orientation" \
+            else "volatile"
+        assert q[0]["reliability"] == "reliable" and q[0]["durability"] == durability
         assert q[0]["deadline"] == {"sec": 9223372036, "nsec": 854775807}
     rows = (tmp_path / "out" / "orientation.csv").read_text().splitlines()
     assert len(rows) == 301

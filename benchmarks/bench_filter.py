@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Benchmark the orientation UKF against standard filters on the ESE650 sets 1–6.
 
-Prints markdown tables ready to paste into the README (and writes them, with the full
+Prints markdown tables ready to paste into docs/filter.md (and writes them, with the full
 tuning grids, as JSON with ``--json FILE``). Nothing here asserts anything about timing.
 
 Sections (``--sections accuracy,factory,cost``; default all):

@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Benchmark the panorama engine (:class:`ukf_orientation.core.projection.Panorama`).
 
-Prints markdown tables ready for the README (``--json FILE`` also writes the figures).
+Prints markdown tables ready for docs/panorama.md (``--json FILE`` also writes the figures).
 Nothing here is asserted; the tests check correctness, not speed.
 
 Sections (``--sections cost,loop,truth,real``; default all):

@@ -1,5 +1,5 @@
 """Soak benchmark: a simulated hour at 100 Hz through the filter, with health checks and
-resident-memory samples (the README, section "Reliability").
+resident-memory samples (docs/reliability.md).
 
     .venv/bin/python benchmarks/soak.py                    # OrientationUKF, one hour
     .venv/bin/python benchmarks/soak.py --nodes            # also player -> ukf, one process

@@ -1,4 +1,4 @@
-"""The bad-input matrix (the README, section "Reliability"): what the other test files do not cover.
+"""The bad-input matrix (docs/reliability.md): what the other test files do not cover.
 
 Files: every problem is one line naming the file and the problem (``DatasetError`` /
 ``CalibrationError``; the CLI prints it with exit code 2). Command-line numbers out of range:

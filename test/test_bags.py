@@ -602,7 +602,7 @@ def test_recorder_bad_parameters_exit_1_with_one_error_line(capfd, params, expec
 def test_docs_list_the_recorder_parameters(repo_root):
     from ukf_orientation.nodes.recorder_node import RECORDER_PARAMETERS
 
-    text = (repo_root / "README.md").read_text()
+    text = (repo_root / "docs" / "bags.md").read_text()
     for name in RECORDER_PARAMETERS:
         assert f"| `{name}` |" in text, name
 

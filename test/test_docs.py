@@ -72,3 +72,51 @@ def test_core_never_imports_rclpy():
             for n in names:
                 assert not n.split(".")[0] in {"rclpy", "rosidl_runtime_py", "sensor_msgs",
                                                "geometry_msgs", "std_msgs"}, (path, n)
+
+
+def _slug(heading: str) -> str:
+    """GitHub's anchor of a markdown heading: lower case, punctuation dropped (letters,
+    digits, spaces, '-' and '_' kept), spaces to '-'."""
+    import re
+
+    text = heading.strip().lower()
+    text = re.sub(r"[^\w\- ]", "", text)
+    return text.replace(" ", "-")
+
+
+def _anchors(path: Path) -> set[str]:
+    out, fenced = set(), False
+    for line in path.read_text().splitlines():
+        if line.startswith("```"):
+            fenced = not fenced
+        elif not fenced and line.startswith("#") and not line.startswith("#    "):
+            out.add(_slug(line.lstrip("#")))
+    return out
+
+
+def test_every_link_of_the_readme_and_docs_resolves():
+    """The manual moved from the README into docs/: every relative link names a file that
+    exists and, with '#', a heading of it."""
+    import re
+
+    files = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
+    bad = []
+    for f in files:
+        for target in re.findall(r"\]\(([^)\s]+)\)", f.read_text()):
+            if re.match(r"^[a-z]+://", target):
+                continue
+            name, _, anchor = target.partition("#")
+            dest = (f.parent / name).resolve() if name else f
+            if not dest.exists():
+                bad.append(f"{f.name}: {target} (no such file)")
+            elif anchor and dest.suffix == ".md" and anchor not in _anchors(dest):
+                bad.append(f"{f.name}: {target} (no such heading)")
+    assert not bad, bad
+
+
+def test_the_readme_is_the_front_door():
+    text = (ROOT / "README.md").read_text()
+    assert len(text.splitlines()) <= 250
+    for doc in ("nodes", "filter", "calibration", "panorama", "simulator", "bags",
+                "reliability", "benchmarks"):
+        assert f"(docs/{doc}.md)" in text, doc

@@ -1,4 +1,4 @@
-"""Faults with real nodes and real DDS (the README, section "Reliability").
+"""Faults with real nodes and real DDS (docs/reliability.md).
 
 * the ukf node (a process) killed and restarted mid-stream picks the stream up again: its
   outputs resume, and the new filter starts from the first sample it receives;

@@ -169,8 +169,8 @@ def test_docs_list_every_parameter_of_both_nodes(repo_root):
     from ukf_orientation.nodes.player_node import PLAYER_PARAMETERS
     from ukf_orientation.nodes.ukf_node import NODE_PARAMETERS
 
-    text = (repo_root / "README.md").read_text() + "".join(
-        f.read_text() for f in sorted((repo_root / "docs").glob("*.md")))
+    text = (repo_root / "docs" / "nodes.md").read_text() + (
+        repo_root / "docs" / "filter.md").read_text()
     for name in [*PLAYER_PARAMETERS, *PARAMETER_SPECS, *NODE_PARAMETERS]:
         assert f"| `{name}` |" in text, name
 

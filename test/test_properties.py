@@ -1,5 +1,5 @@
 """Property-based tests (hypothesis): random shapes, dtypes, values and stamp sequences never
-crash the loaders, the calibration or the message handlers (the README, section "Reliability").
+crash the loaders, the calibration or the message handlers (docs/reliability.md).
 
 * loaders: whatever ``scipy.io.savemat`` writes, ``load_imu`` / ``load_vicon`` /
   ``load_camera`` raise ``DatasetError`` or return data that meets their contract;

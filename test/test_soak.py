@@ -1,4 +1,4 @@
-"""Filter health over long runs and the health guard (the README, section "Reliability").
+"""Filter health over long runs and the health guard (docs/reliability.md).
 
 The hour-long soak is ``benchmarks/soak.py`` (not a test); here the same code runs for two
 simulated minutes through ``OrientationUKF`` and for half a minute through player → ukf

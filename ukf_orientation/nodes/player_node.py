@@ -38,7 +38,7 @@ dropped, except ``/clock``); ``/clock`` follows the bag's log time (unless the b
 ``/clock`` topic, which is then replayed like any other). At rate 0 one message of the
 bag's main topic (``imu/data_raw`` if it has one, else its busiest topic) is published per
 executor turn, with the messages before it. A bad bag ends the node with one error line
-(exit 1). Parameters: the README (section "ROS 2 nodes"); bags: the README (section "Bags").
+(exit 1). Parameters: docs/nodes.md; bags: docs/bags.md.
 """
 from __future__ import annotations
 

@@ -22,7 +22,7 @@ ukf node keeps its recent estimates for late joiners, so frames that arrive befo
 node had matched the filter still find theirs), and falls back to VOLATILE by itself when
 a publisher offers only that. Every drop is counted (:attr:`StitcherNode.counters`) and
 warned about, throttled per kind. All geometry lives in :mod:`ukf_orientation.core.projection`; see
-the README (section "The stitcher node") for the frames and the pixel convention.
+docs/nodes.md (section "The stitcher node") for the frames and the pixel convention.
 """
 from __future__ import annotations
 

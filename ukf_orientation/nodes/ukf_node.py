@@ -9,7 +9,7 @@ from a clock. A gyro whose ``angular_velocity_covariance[0]`` is -1 (an accelero
 ``linear_acceleration_covariance[0]`` is -1) is treated as missing in that message (see
 :mod:`ukf_orientation.conversions.imu`). The defaults are the generic ones; a sensor
 profile is a parameters file (``--ros-args --params-file config/ese650.yaml``). Topics,
-QoS and parameters: the README (section "ROS 2 nodes").
+QoS and parameters: docs/nodes.md.
 """
 from __future__ import annotations
 

@@ -83,10 +83,7 @@ def test_convert_metadata_topics_qos(slice_bag):
         q = topics[name]["topic_metadata"]["offered_qos_profiles"]
         q = yaml.safe_load(q) if isinstance(q, str) else q
         assert q[0]["history"] == "keep_last" and q[0]["depth"] == depth
-        # the ukf keeps its orientations for late subscribers (transient local)
-        durability = "transient_local" if t["topic_metadata"]["name"] == "/orientation" \
-            else "volatile"
-        assert q[0]["reliability"] == "reliable" and q[0]["durability"] == durability
+        assert q[0]["reliability"] == "reliable" and q[0]["durability"] == "volatile"
         assert q[0]["deadline"] == {"sec": 9223372036, "nsec": 854775807}
         assert topics[name]["topic_metadata"]["type_description_hash"].startswith("RIHS01_")
     assert meta["starting_time"]["nanoseconds_since_epoch"] == replay.ns[0]

@@ -370,10 +370,28 @@ class StitcherNode(Node):
                        f"{c.width}x{c.height} (parameters image_width/image_height) "
                        f"({self.counters['frames_bad_size']} so far)")
             return
+        if self.orientations.latest is None or stamp > self.orientations.latest:
+            self._drain_orientations()
         paired, dropped = self.pairing.add_frame(stamp, frame, msg.header.stamp)
         if paired is not None:
             self._stitch(paired.frame, paired.q, paired.tag)
         self._dropped(dropped)
+
+    def _drain_orientations(self, limit: int = 100000) -> None:
+        """Take the estimates already queued before pairing a frame newer than the latest
+        one. The executor takes one message per subscription per turn, so with both
+        queues backed up (a replay at rate 0) frames ran ahead of their estimates by the
+        ratio of the two rates (100 Hz IMU, 15 fps camera) and overflowed ``max_pending``."""
+        sub = self._orientation_sub.sub
+        try:
+            with sub.handle:
+                for _ in range(limit):
+                    taken = sub.handle.take_message(sub.msg_type, sub.raw)
+                    if taken is None:
+                        return
+                    self._on_orientation(taken[0])
+        except Exception:  # noqa: BLE001 - shutting down: the executor takes them (or not)
+            return
 
     # ------------------------------------------------------------------ pairing
 

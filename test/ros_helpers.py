@@ -23,6 +23,14 @@ def run_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def kill_leftovers(*procs) -> None:
+    """In a test's ``finally``: kill every subprocess still running and reap it."""
+    for p in procs:
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+
+
 def stamp_s(stamp) -> float:
     return stamp.sec + stamp.nanosec / 1e9
 

@@ -17,7 +17,7 @@ import yaml
 from geometry_msgs.msg import QuaternionStamped
 from rclpy.parameter import Parameter
 
-from ros_helpers import ros, stamp_s  # noqa: F401 (fixture)
+from ros_helpers import kill_leftovers, ros, stamp_s  # noqa: F401 (fixture)
 from ukf_orientation.bags import BagError, BagWriter, jazzy_typestore, offered_qos, open_bag
 from ukf_orientation.cli import main as cli_main
 from ukf_orientation.conversions.imu import quaternion_from_msg
@@ -564,10 +564,7 @@ def test_recorder_stopped_mid_stream_writes_everything_it_received(repo_root, tm
         rec.send_signal(signal.SIGTERM)
         text, _ = rec.communicate(timeout=20)
     finally:
-        for p in (rec, player):
-            if p.poll() is None:
-                p.kill()
-                p.wait()
+        kill_leftovers(rec, player)
     assert rec.returncode == 0 and "Traceback" not in text, text
     said = int(re.search(r"recorder: (\d+) messages written", text).group(1))
     with open_bag(out) as b:

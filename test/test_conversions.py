@@ -143,3 +143,24 @@ def test_cdr_encoding_matches_rosbags_and_rclpy(frame_id):
         assert got == ts.serialize_cdr(ref, "sensor_msgs/msg/Image"), enc
         m = deserialize_message(got, RosImage)
         assert bytes(m.data) == frame.tobytes() and m.encoding == enc and m.step == 15
+
+
+def test_header_stamp_is_read_back_from_the_cdr_bytes():
+    """The player reads a replayed Imu's stamp from its bytes (follow_topic with a bag):
+    the reading side of ``cdr.header``, in both byte orders, and rclpy's own bytes."""
+    import struct
+
+    from rclpy.serialization import serialize_message
+    from sensor_msgs.msg import Imu
+
+    from ukf_orientation.conversions import cdr
+
+    for ns in (0, 1, 1_300_000_007_048_976_123, 2**31 * 10**9 - 1):
+        assert cdr.header_stamp_ns(cdr.header(ns, "imu_link", 8)) == ns
+        sec, nsec = divmod(ns, 10**9)
+        big = b"\x00\x00\x00\x00" + struct.pack(">iI", sec, nsec) + b"\x00" * 8
+        assert cdr.header_stamp_ns(big) == ns
+    msg = Imu()
+    msg.header.stamp.sec, msg.header.stamp.nanosec = 12, 345
+    assert cdr.header_stamp_ns(serialize_message(msg)) == 12 * 10**9 + 345
+    assert cdr.header_stamp_ns(b"\x00\x01\x00\x00") is None

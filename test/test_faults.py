@@ -29,7 +29,7 @@ from geometry_msgs.msg import QuaternionStamped
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import Imu
 
-from ros_helpers import ros, stamp_s  # noqa: F401 (a fixture)
+from ros_helpers import kill_leftovers, ros, stamp_s  # noqa: F401 (a fixture)
 from ukf_orientation.core.calibration import Calibration
 from ukf_orientation.core.datasets import get_set
 from ukf_orientation.core.ukf import OrientationUKF
@@ -261,10 +261,7 @@ def test_player_killed_mid_run_leaves_a_readable_bag(repo_root, tmp_path):
         rec.send_signal(signal.SIGINT)
         text, _ = rec.communicate(timeout=20)
     finally:
-        for p in (rec, player):
-            if p.poll() is None:
-                p.kill()
-                p.wait()
+        kill_leftovers(rec, player)
     assert player.returncode == -signal.SIGKILL
     assert rec.returncode == 0 and "Traceback" not in text, text
     said = int(re.search(r"recorder: (\d+) messages written", text).group(1))
@@ -311,10 +308,7 @@ def test_recorder_killed_keeps_all_but_the_last_second_and_bag_reindex_recovers_
         rec.send_signal(signal.SIGKILL)
         rec.wait(10)
     finally:
-        for p in (rec, player):
-            if p.poll() is None:
-                p.kill()
-                p.wait()
+        kill_leftovers(rec, player)
     assert rec.returncode == -signal.SIGKILL
     assert not (out / "metadata.yaml").exists()
     proc = subprocess.run([str(BIN / "ukf-orientation"), "bag-reindex", str(out)], env=env,
@@ -418,10 +412,7 @@ def test_pipeline_processes_in_any_order_lose_nothing(sim_root, tmp_path, order,
         for name in ("ukf", "stitcher"):
             out[name], _ = procs[name].communicate(timeout=30)
     finally:
-        for p in procs.values():
-            if p.poll() is None:
-                p.kill()
-                p.wait()
+        kill_leftovers(*procs.values())
     text = "\n".join(out.values())
     assert "Traceback" not in text, text
     sent = re.search(r"player summary: imu/data_raw (\d+), camera/image_raw (\d+)",

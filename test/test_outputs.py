@@ -15,6 +15,7 @@ from pathlib import Path
 import pytest
 
 from conftest import SIM_SET
+from ros_helpers import kill_leftovers
 from ukf_orientation.cli import main as cli_main
 
 
@@ -238,8 +239,6 @@ def test_sigterm_during_convert_leaves_no_bag(root, tmp_path):
         proc.send_signal(signal.SIGTERM)
         _, err = proc.communicate(timeout=60)
     finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
+        kill_leftovers(proc)
     assert proc.returncode == 130 and "Traceback" not in err, err
     assert not bag.exists()

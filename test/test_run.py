@@ -11,7 +11,9 @@ import pytest
 from geometry_msgs.msg import QuaternionStamped
 from rclpy.parameter import Parameter
 
-from ros_helpers import profile_overrides, ros, run_parser, stamp_s  # noqa: F401 (fixture)
+from ros_helpers import (  # noqa: F401 (ros: a fixture)
+    kill_leftovers, profile_overrides, ros, run_parser, stamp_s,
+)
 
 from ukf_orientation.cli import main as cli_main
 from ukf_orientation.conversions.imu import quaternion_from_msg
@@ -236,9 +238,7 @@ def test_sigterm_to_run_processes_stops_the_node_processes(sim_root, tmp_path):
         proc.send_signal(signal.SIGTERM)
         text, _ = proc.communicate(timeout=60)
     finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
+        kill_leftovers(proc)
     assert proc.returncode == 128 + signal.SIGTERM, text
     assert "Traceback" not in text, text
     # An interrupted run leaves no orientation.csv that looks complete.

@@ -15,7 +15,8 @@ import struct
 
 import numpy as np
 
-__all__ = ["ENCAPSULATION", "header", "imu", "quaternion_stamped", "image"]
+__all__ = ["ENCAPSULATION", "header", "header_stamp_ns", "imu", "quaternion_stamped",
+           "image"]
 
 #: CDR encapsulation: representation CDR_LE, options 0.
 ENCAPSULATION = b"\x00\x01\x00\x00"
@@ -30,6 +31,17 @@ def header(ns: int, frame_id: str, align: int) -> bytes:
     fid = frame_id.encode() + b"\x00"
     body = struct.pack("<iII", sec, nsec, len(fid)) + fid
     return ENCAPSULATION + body + b"\x00" * (-len(body) % align)
+
+
+def header_stamp_ns(cdr: bytes) -> int | None:
+    """The ``header.stamp`` (integer ns) of a serialized message that begins with a
+    ``std_msgs/Header`` (``sensor_msgs/Imu``, any encapsulation byte order); None when
+    ``cdr`` is too short. The reading side of :func:`header`."""
+    if len(cdr) < 12:
+        return None
+    order = "<" if cdr[1] & 1 else ">"
+    sec, nsec = struct.unpack_from(order + "iI", cdr, 4)
+    return sec * _NS + nsec
 
 
 _F37 = struct.Struct("<37d")

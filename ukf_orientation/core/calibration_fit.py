@@ -67,7 +67,8 @@ from .evaluation import interpolate
 
 __all__ = [
     "FitOptions", "CalibrationFit", "SetFit", "fit_calibration", "fit_calibration_report",
-    "factory_then_rest", "calibration_for", "REST_BIAS_MODES", "factory_sets", "vicon_body_rates", "estimate_time_offset",
+    "factory_then_rest", "calibration_for", "REST_BIAS_MODES", "factory_sets",
+    "vicon_body_rates", "estimate_time_offset",
     "set_label", "dejitter_stamps",
 ]
 

@@ -539,17 +539,6 @@ class Panorama:
 
     #: Denominator floor of the normalisation (uncovered pixels: 0 / floor = black).
     _TINY = 1e-30
-
-    def warm_up(self) -> None:
-        """Load (or compile) the numba kernels now, with one grey frame stitched into a
-        small throwaway panorama of the same camera, so that the first real frame is not
-        held up by it (a node calls this before it subscribes). This panorama is
-        untouched."""
-        if self._kernel is None:
-            return
-        scratch = Panorama(self.camera, 64, 32, self.camera_rotation, self.feather)
-        frame = np.full((self.camera.height, self.camera.width, 3), 128, np.uint8)
-        scratch.add(frame, np.array([1.0, 0.0, 0.0, 0.0]))
     #: Depth below which a canvas direction counts as behind the camera.
     _Z_MIN = 1e-6
     #: Camera coordinate of canvas pixels behind the camera (off any image).
@@ -595,6 +584,17 @@ class Panorama:
         self._src[..., 3] = alpha
         self._scratch: dict[str, NDArray] = {}
         self.frames_added = 0
+
+    def warm_up(self) -> None:
+        """Load (or compile) the numba kernels now, with one grey frame stitched into a
+        small throwaway panorama of the same camera, so that the first real frame is not
+        held up by it (a node calls this before it subscribes). This panorama is
+        untouched."""
+        if self._kernel is None:
+            return
+        scratch = Panorama(self.camera, 64, 32, self.camera_rotation, self.feather)
+        frame = np.full((self.camera.height, self.camera.width, 3), 128, np.uint8)
+        scratch.add(frame, np.array([1.0, 0.0, 0.0, 0.0]))
 
     # ------------------------------------------------------------------ state
 

@@ -3,8 +3,8 @@
 
 :func:`load_replay` loads the IMU (calibrated: datasheet scales with rest biases, or a
 calibration file with the gyro bias re-measured over the initial rest period, as the
-command line does: :func:`~ukf_orientation.core.calibration_fit.calibration_for`), the Vicon and the camera recording of a set (or explicit
-files), cuts the ``start`` / ``duration`` / ``max_samples`` slice and merges the streams
+command line does: :func:`~ukf_orientation.core.calibration_fit.calibration_for`), the
+Vicon and the camera recording of a set (or explicit files), cuts the ``start`` / ``duration`` / ``max_samples`` slice and merges the streams
 into one schedule sorted by stamp (IMU first at equal stamps, then Vicon, then camera).
 Camera frames stay one ``(K, H, W, 3)`` view of the loaded array; nothing is converted to
 messages here (no ROS types: see :mod:`ukf_orientation.conversions.imu` for that).
@@ -93,7 +93,8 @@ def _ns_array(ts: np.ndarray) -> np.ndarray:
 def load_replay(*, data_root: str | Path = "", set: int = 1, imu_file: str | Path = "",
                 cam_file: str | Path = "", vicon_file: str | Path = "", camera: bool = True,
                 ground_truth: bool = True, calibration_file: str | Path = "",
-                rest_bias: str = "gyro", start: float = 0.0, duration: float = 0.0, max_samples: int = 0,
+                rest_bias: str = "gyro", start: float = 0.0, duration: float = 0.0,
+                max_samples: int = 0,
                 who: str = "player") -> Replay:
     """Load and slice one recording (see the module docstring); raises
     :class:`ReplayError` / :class:`~ukf_orientation.core.datasets.DatasetError` /

@@ -56,6 +56,7 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import Image, Imu
 
 from ..bags import BagError
+from ..conversions.cdr import header_stamp_ns
 from ..conversions.imu import diagonal_covariance
 from ..conversions.replay import ACCEL_VAR as _ACCEL_VAR
 from ..conversions.replay import GYRO_VAR as _GYRO_VAR
@@ -148,19 +149,6 @@ FOLLOW_STALL = 5.0
 _IMAGE_TYPE = "sensor_msgs/msg/Image"
 
 
-def header_stamp_ns(cdr: bytes) -> int | None:
-    """The ``header.stamp`` (ns) of a serialized message that begins with a
-    ``std_msgs/Header`` (``sensor_msgs/Imu``): after the 4-byte CDR encapsulation header,
-    ``sec`` int32 and ``nanosec`` uint32 in the encapsulation's byte order."""
-    import struct
-
-    if len(cdr) < 12:
-        return None
-    order = "<" if cdr[1] & 1 else ">"
-    sec, nsec = struct.unpack_from(order + "iI", cdr, 4)
-    return sec * NS_PER_S + nsec
-
-
 def message_class(msgtype: str):
     """The installed Python class of a ROS 2 type name (``pkg/msg/Name``), or NodeError."""
     parts = str(msgtype).split("/")
@@ -238,8 +226,7 @@ class PlayerNode(rclpy.node.Node):
         if self._bag is not None and self._main_type() != "sensor_msgs/msg/Imu":
             return                  # stamps are read from the replayed Imu headers
         self._follow_sub = self.create_subscription(
-            QuaternionStamped, topic.lstrip("/") if topic != "/" else topic,
-            self._on_follow, qos_profile(10))
+            QuaternionStamped, topic, self._on_follow, qos_profile(10))
         self._follow_timer = self.create_timer(0.5, self._follow_check, clock=self._steady)
 
     def _main_type(self) -> str:

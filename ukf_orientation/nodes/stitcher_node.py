@@ -21,8 +21,9 @@ estimate are dropped as too old. The ``orientation`` subscription is TRANSIENT_L
 ukf node keeps its recent estimates for late joiners, so frames that arrive before this
 node had matched the filter still find theirs), and falls back to VOLATILE by itself when
 a publisher offers only that. Every drop is counted (:attr:`StitcherNode.counters`) and
-warned about, throttled per kind. All geometry lives in :mod:`ukf_orientation.core.projection`; see
-docs/nodes.md (section "The stitcher node") for the frames and the pixel convention.
+warned about, throttled per kind. All geometry lives in
+:mod:`ukf_orientation.core.projection`; see docs/nodes.md (section "The stitcher node") for
+the frames and the pixel convention.
 """
 from __future__ import annotations
 

@@ -34,8 +34,8 @@ from ..core.input_checks import UnitsCheck
 from ..core.ukf import OrientationUKF, StepResult
 from ..core.ukf_params import PARAMETER_SPECS, FilterParamError, FilterParams
 from ._common import (
-    PUBLISHER_DEPTH, FallbackSubscription, NodeError, declare, frame_id_problem, qos_profile, run_node,
-    warn_unknown_parameters,
+    PUBLISHER_DEPTH, FallbackSubscription, NodeError, declare, frame_id_problem, qos_profile,
+    run_node, warn_unknown_parameters,
 )
 
 __all__ = ["UkfNode", "main", "NODE_PARAMETERS"]
@@ -162,8 +162,9 @@ class UkfNode(rclpy.node.Node):
         adjusted = params_for(self._filter_params, cal)
         if adjusted == self._filter_params:
             return
+        before = self._filter_params.as_dict()
         changed = [Parameter(k, value=v) for k, v in adjusted.as_dict().items()
-                   if v != self._filter_params.as_dict()[k]]
+                   if v != before[k]]
         self.set_parameters(changed)
         self._filter_params = adjusted
         self.get_logger().info(

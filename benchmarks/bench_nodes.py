@@ -156,13 +156,13 @@ def bench_latency(msgs: list[Imu], seconds: float = 10.0) -> tuple[np.ndarray, n
         sink = rclpy.create_node("bench_sink", context=ctx)
         pub = src.create_publisher(Imu, "imu/data_raw", QOS)
         inner, e2e, sent = [], [], {}
-        callback = ukf._sub.callback
+        callback = ukf._sub.sub.callback      # the rclpy Subscription inside
 
         def timed(msg):
             t = time.perf_counter_ns()
             callback(msg)
             inner.append(time.perf_counter_ns() - t)
-        ukf._sub.callback = timed
+        ukf._sub.sub.callback = timed
 
         def received(m):
             t = time.perf_counter_ns()

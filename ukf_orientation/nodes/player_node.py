@@ -210,13 +210,19 @@ class PlayerNode(rclpy.node.Node):
     # ---- following the consumers' output ------------------------------------------------
     def _setup_follow(self, p: dict) -> None:
         """``follow_topic``: the newest stamp (ns) heard on it, the stamp of the last IMU
-        sample sent, and whether the fast tick is parked waiting for the consumers."""
-        self._follow_sub = None
+        sample sent, and whether the fast tick is parked waiting for the consumers.
+
+        The subscription lives on a hidden helper node that no executor spins: the newest
+        estimate (KEEP_LAST 1) is taken only when the replay might be too far ahead, at the
+        end and every 0.5 s. A callback for every estimate cost the one-process pipeline a
+        fifth of its throughput."""
+        self._follow_node = self._follow_sub = None
         self._follow_lead_ns = int(float(p["follow_lead"]) * NS_PER_S)
         self._heard_ns: int | None = None
         self._heard_at = time.monotonic()
         self._sent_ns: int | None = None
         self._parked = False
+        self._park_timer = None
         self._follow_off = False
         #: rate 0: times the replay waited for the consumers (follow_topic)
         self.follow_waits = 0
@@ -225,8 +231,12 @@ class PlayerNode(rclpy.node.Node):
             return
         if self._bag is not None and self._main_type() != "sensor_msgs/msg/Imu":
             return                  # stamps are read from the replayed Imu headers
-        self._follow_sub = self.create_subscription(
-            QuaternionStamped, topic, self._on_follow, qos_profile(10))
+        self._follow_node = rclpy.create_node(
+            f"_{self.get_name()}_follow", context=self.context,
+            namespace=self.get_namespace(), enable_rosout=False,
+            start_parameter_services=False)
+        self._follow_sub = self._follow_node.create_subscription(
+            QuaternionStamped, topic, lambda _msg: None, qos_profile(1))
         self._follow_timer = self.create_timer(0.5, self._follow_check, clock=self._steady)
 
     def _main_type(self) -> str:
@@ -236,41 +246,57 @@ class PlayerNode(rclpy.node.Node):
         return (self._follow_sub is not None and not self._follow_off
                 and self._follow_sub.get_publisher_count() > 0)
 
-    def _on_follow(self, msg: QuaternionStamped) -> None:
-        st = msg.header.stamp
-        self._heard_ns = st.sec * NS_PER_S + st.nanosec
-        self._heard_at = time.monotonic()
-        if self._parked and not self._too_far_ahead(self._follow_lead_ns // 2):
-            self._unpark()
+    def _poll_follow(self) -> None:
+        """Take the newest estimate on follow_topic, if one came since the last take."""
+        sub = self._follow_sub
+        with sub.handle:
+            taken = sub.handle.take_message(sub.msg_type, sub.raw)
+        if taken is not None:
+            st = taken[0].header.stamp
+            ns = st.sec * NS_PER_S + st.nanosec
+            if ns != self._heard_ns:
+                self._heard_at = time.monotonic()
+            self._heard_ns = ns
+
+    def _lead_ns(self) -> int:
+        return self._sent_ns - (self._start_ns if self._heard_ns is None else self._heard_ns)
 
     def _too_far_ahead(self, lead_ns: int) -> bool:
-        if self._sent_ns is None or not self._following():
+        if self._sent_ns is None or self._follow_sub is None or self._follow_off:
             return False
-        if self._heard_ns is None:
-            return self._sent_ns - self._start_ns > lead_ns
-        return self._sent_ns - self._heard_ns > lead_ns
+        if self._lead_ns() <= lead_ns:
+            return False            # what was heard already says enough: no take
+        self._poll_follow()
+        return self._lead_ns() > lead_ns and self._following()
 
     def _park(self) -> None:
-        """rate 0: stop the fast tick until the consumers catch up (no busy loop)."""
+        """rate 0: stop the fast tick until the consumers catch up (polled every 2 ms)."""
         self._parked = True
         self.follow_waits += 1
         self._timer.cancel()
+        self._park_timer = self.create_timer(0.002, self._park_tick, clock=self._steady)
+
+    def _park_tick(self) -> None:
+        if not self._too_far_ahead(self._follow_lead_ns // 2):
+            self._unpark()          # caught up, or the consumer's publisher went away
 
     def _unpark(self) -> None:
         self._parked = False
+        self._park_timer.cancel()
+        self.destroy_timer(self._park_timer)
+        self._park_timer = None
         if not self.finished.done():
             self._timer.reset()
 
     def _follow_check(self) -> None:
         """Every 0.5 s: give up following a topic that made no progress for FOLLOW_STALL s
         while the replay waits for it."""
-        if self._parked and not self._too_far_ahead(self._follow_lead_ns // 2):
-            self._unpark()          # e.g. the consumer's publisher went away
-            return
+        self._poll_follow()
         waiting = self._parked or getattr(self, "_drain_start", None) is not None
         if (waiting and self._following() and self._heard_ns != self._sent_ns
                 and time.monotonic() - self._heard_at > FOLLOW_STALL):
-            heard = "nothing" if self._heard_ns is None else f"stamp {self._heard_ns / NS_PER_S:.6f}"
+            heard = ("nothing" if self._heard_ns is None
+                     else f"stamp {self._heard_ns / NS_PER_S:.6f}")
             self.get_logger().warning(
                 f"{self._follow_sub.topic_name}: no progress for {FOLLOW_STALL:g} s (heard "
                 f"{heard}, sent {self._sent_ns / NS_PER_S:.6f}): not followed any more")
@@ -280,8 +306,10 @@ class PlayerNode(rclpy.node.Node):
 
     def _follow_done(self) -> bool:
         """At the end: the consumers' output has reached the last IMU sample sent."""
-        return (not self._following() or self._sent_ns is None
-                or (self._heard_ns is not None and self._heard_ns >= self._sent_ns))
+        if not self._following() or self._sent_ns is None:
+            return True
+        self._poll_follow()
+        return self._heard_ns is not None and self._heard_ns >= self._sent_ns
 
     # ---- .mat recordings ----------------------------------------------------------------
     def _setup_mat(self, p: dict) -> None:
@@ -639,6 +667,9 @@ class PlayerNode(rclpy.node.Node):
     def destroy_node(self) -> None:
         if self._bag is not None:
             self._bag.close()
+        if getattr(self, "_follow_node", None) is not None:
+            self._follow_node.destroy_node()
+            self._follow_node = None
         super().destroy_node()
 
 

@@ -336,8 +336,10 @@ def test_recorder_killed_keeps_all_but_the_last_second_and_bag_reindex_recovers_
 def test_ctrl_c_at_random_moments_ends_every_node_quietly(repo_root, node, tmp_path):
     """Ctrl-C at any moment: during the imports it ended in a KeyboardInterrupt traceback;
     while rclpy is mid-call, 2 of 6 tries under ros2 launch ended with one ("publisher's
-    context is invalid", "failed to initialize wait set"). Each node is interrupted ten
-    times at random moments from its start, with traffic flowing."""
+    context is invalid", "failed to initialize wait set"); a KeyboardInterrupt raised in
+    the middle of rclpy's own Python left a half-built Task whose ``__del__`` printed a
+    traceback. Each node is interrupted ten times at random moments from its start, with
+    traffic flowing."""
     _need("ukf", "player", "stitcher")
     import random
 
@@ -364,6 +366,8 @@ def test_ctrl_c_at_random_moments_ends_every_node_quietly(repo_root, node, tmp_p
             p.send_signal(signal.SIGINT)
             text, _ = p.communicate(timeout=30)
             assert "Traceback" not in text and "RCLError" not in text, text
+            # a KeyboardInterrupt raised inside rclpy's Task.__init__ (CI, 1 in 30 tries)
+            assert "Exception ignored" not in text, text
             assert p.returncode in (0, -signal.SIGINT, 130), (p.returncode, text)
     finally:
         if feeder is not None:

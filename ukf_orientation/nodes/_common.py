@@ -3,9 +3,12 @@
 logged error line and exit code 1 for bad parameters or files)."""
 from __future__ import annotations
 
+import contextlib
+import signal
 import sys
+import threading
 import time
-from typing import Callable
+from typing import Callable, Iterator
 
 import rclpy
 import rclpy.logging
@@ -195,19 +198,55 @@ def use_packaged_dds_profile(env=None) -> str | None:
     return None
 
 
+@contextlib.contextmanager
+def stop_signals() -> Iterator[list[int]]:
+    """SIGINT / SIGTERM recorded, never raised, while the block runs; yields the list the
+    signal numbers are appended to.
+
+    A ``KeyboardInterrupt`` raised at whatever bytecode the main thread happens to be on
+    can land inside rclpy's own Python (a ``Task`` half-built in ``__init__`` then prints
+    "Exception ignored in Future.__del__ ... Traceback" when it is collected). Installed
+    before ``rclpy.init``, these handlers are the ones rclpy's signal handler chains to:
+    rclpy still shuts the context down and wakes the executor, and nothing is raised
+    anywhere. Outside the main thread (where Python cannot install handlers) the block
+    runs with the handlers as they are."""
+    stop: list[int] = []
+    if threading.current_thread() is not threading.main_thread():
+        yield stop
+        return
+
+    def on_signal(signum, frame):
+        stop.append(signum)
+
+    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield stop
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+
+
 def run_node(factory: Callable[[], Node], args=None, *, name: str) -> int:
     """The body of a node's ``main``: returns the process exit code.
 
     The node may define ``finished`` (an ``rclpy.task.Future``: spin until it completes)
-    and ``exit_code`` (int); ``summary()`` is logged at the end when present."""
+    and ``exit_code`` (int); ``summary()`` is logged at the end when present. Ctrl-C and
+    SIGTERM end it quietly whenever they arrive (:func:`stop_signals`): exit 0 once the
+    node runs, 128 + signal number before ``rclpy.init`` had installed its handlers."""
+    with stop_signals() as stop:
+        return _run_node(factory, args, name, stop)
+
+
+def _run_node(factory: Callable[[], Node], args, name: str, stop: list[int]) -> int:
     logger = rclpy.logging.get_logger(name)
     try:
         rclpy.init(args=args)
-    except KeyboardInterrupt:    # Ctrl-C before rclpy's own handlers were installed
-        return 130
     except Exception as exc:  # bad --ros-args: rclpy raises RCLError
         print(f"[{name}] error: {parameter_error_text(exc)}", file=sys.stderr)
         return 2
+    if stop:    # the signal came before rclpy's handlers could shut the context down
+        rclpy.try_shutdown()
+        return 128 + stop[0]
     node = None
     code = 0
     try:

@@ -2,11 +2,11 @@
 
 Importing rclpy, the messages, numpy and numba takes about a second. A Ctrl-C (or
 SIGTERM) in that second used to end the process with a ``KeyboardInterrupt`` traceback
-from somewhere inside an import. Here the import runs under a handler that ends the
-process quietly (exit 130 for SIGINT, 143 for SIGTERM); then the default handlers are
-back and the node's ``main`` (``rclpy.init``'s handlers, ``run_node``) takes over; a
-``KeyboardInterrupt`` that still gets out of it (a Ctrl-C inside ``rclpy.init``, before
-its handlers are in place) ends the process quietly too.
+from somewhere inside an import. Here the import and the start of the node's ``main``
+run under a handler that ends the process at once and quietly (exit 130 for SIGINT, 143
+for SIGTERM), until ``main`` installs its own (``run_node``'s ``stop_signals``, the
+recorder's): from then on a signal is recorded and the node ends in order, never with a
+``KeyboardInterrupt`` raised wherever the interpreter happened to be.
 """
 from __future__ import annotations
 
@@ -25,16 +25,10 @@ def _quiet(signum, frame):
 
 
 def _main(module: str) -> int:
-    old = {s: signal.signal(s, _quiet) for s in (signal.SIGINT, signal.SIGTERM)}
-    try:
-        main = importlib.import_module(f"ukf_orientation.nodes.{module}").main
-    finally:
-        for s, h in old.items():
-            signal.signal(s, h)
-    try:
-        return main()
-    except KeyboardInterrupt:      # one that got past main's own handling: still quiet
-        return 130
+    for s in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(s, _quiet)
+    main = importlib.import_module(f"ukf_orientation.nodes.{module}").main
+    return main()
 
 
 def player() -> int:

@@ -12,10 +12,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import peers as peerlib  # noqa: E402
 
-from ukf_orientation.core.evaluation import tilt_angle  # noqa: E402
-from ukf_orientation.core.motions import MOTIONS, motion  # noqa: E402
-from ukf_orientation.core.sensors import sample_imu, sensor  # noqa: E402
-from ukf_orientation.core.ukf import estimate, initial_attitude  # noqa: E402
+from ukf_orientation.core.data.evaluation import tilt_angle  # noqa: E402
+from ukf_orientation.core.sim.motions import MOTIONS, motion  # noqa: E402
+from ukf_orientation.core.sim.sensors import sample_imu, sensor  # noqa: E402
+from ukf_orientation.core.filter.ukf import estimate, initial_attitude  # noqa: E402
 
 VQF_TAUS = (0.5, 1.0, 2.0, 3.0, 5.0, 8.0)
 

@@ -26,12 +26,12 @@ import numpy as np
 from _tuning import SimSet
 from baseline import Baseline
 
-from ukf_orientation.core.calibration import Calibration
-from ukf_orientation.core.datasets import find_sets
-from ukf_orientation.core.evaluation import evaluate
-from ukf_orientation.core.profiles import profile_params
-from ukf_orientation.core.ukf import estimate
-from ukf_orientation.core.ukf_params import FilterParams
+from ukf_orientation.core.data.calibration import Calibration
+from ukf_orientation.core.data.datasets import find_sets
+from ukf_orientation.core.data.evaluation import evaluate
+from ukf_orientation.core.filter.profiles import profile_params
+from ukf_orientation.core.filter.ukf import estimate
+from ukf_orientation.core.filter.params import FilterParams
 
 REPO = Path(__file__).resolve().parents[1]
 BASELINE = "b74fbbd"

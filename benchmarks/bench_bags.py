@@ -28,8 +28,8 @@ os.environ.setdefault("ROS_DOMAIN_ID", "65")
 import numpy as np  # noqa: E402
 
 from ukf_orientation.commands.convert import convert  # noqa: E402
-from ukf_orientation.core.datasets import get_set  # noqa: E402
-from ukf_orientation.core.replay import load_replay  # noqa: E402
+from ukf_orientation.core.data.datasets import get_set  # noqa: E402
+from ukf_orientation.core.data.replay import load_replay  # noqa: E402
 
 
 def _camera_root(data_root: Path, root: Path, frames: int) -> Path:

@@ -47,13 +47,13 @@ sys.path.insert(0, str(HERE))
 
 import peers as peerlib  # noqa: E402
 
-from ukf_orientation.core.calibration import Calibration  # noqa: E402
-from ukf_orientation.core.datasets import find_sets  # noqa: E402
-from ukf_orientation.core.evaluation import evaluate  # noqa: E402
-from ukf_orientation.core.ukf import (  # noqa: E402
+from ukf_orientation.core.data.calibration import Calibration  # noqa: E402
+from ukf_orientation.core.data.datasets import find_sets  # noqa: E402
+from ukf_orientation.core.data.evaluation import evaluate  # noqa: E402
+from ukf_orientation.core.filter.ukf import (  # noqa: E402
     OrientationUKF, estimate, initial_attitude, params_for)
-from ukf_orientation.core.profiles import profile_params  # noqa: E402
-from ukf_orientation.core.ukf_params import FilterParams  # noqa: E402
+from ukf_orientation.core.filter.profiles import profile_params  # noqa: E402
+from ukf_orientation.core.filter.params import FilterParams  # noqa: E402
 
 SECTIONS = ("accuracy", "factory", "cost")
 OURS = "ours"
@@ -288,9 +288,9 @@ def _notes_common(args) -> str:
 
 def section_factory(args, sets, numbers, tuned, out):
     try:
-        from ukf_orientation.core import calibration_fit as cf
+        from ukf_orientation.core.data import calibration_fit as cf
     except ImportError as exc:
-        msg = (f"factory section skipped: ukf_orientation.core.calibration_fit is not "
+        msg = (f"factory section skipped: ukf_orientation.core.data.calibration_fit is not "
                f"available ({exc})")
         print(f"## Accuracy — factory calibration, leave-one-out\n\n_{msg}_\n")
         out["factory"] = {"skipped": msg}
@@ -369,7 +369,7 @@ _FIRST_CALL = r"""
 import json, time
 t0 = time.perf_counter()
 import numpy as np
-from ukf_orientation.core.ukf import OrientationUKF
+from ukf_orientation.core.filter.ukf import OrientationUKF
 f = OrientationUKF()
 t1 = time.perf_counter()
 a = np.array([0.1, 0.2, 9.7]); g = np.array([0.01, -0.02, 0.03])

@@ -35,8 +35,8 @@ from sensor_msgs.msg import Imu  # noqa: E402
 
 from ukf_orientation.conversions.imu import diagonal_covariance, imu_message  # noqa: E402
 from ukf_orientation.conversions.stamp import seconds_to_nanoseconds  # noqa: E402
-from ukf_orientation.core.calibration import Calibration  # noqa: E402
-from ukf_orientation.core.datasets import get_set  # noqa: E402
+from ukf_orientation.core.data.calibration import Calibration  # noqa: E402
+from ukf_orientation.core.data.datasets import get_set  # noqa: E402
 from ukf_orientation.nodes.player_node import PlayerNode  # noqa: E402
 from ukf_orientation.nodes.ukf_node import UkfNode  # noqa: E402
 

@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Benchmark the panorama engine (:class:`ukf_orientation.core.projection.Panorama`).
+"""Benchmark the panorama engine (:class:`ukf_orientation.core.panorama.projection.Panorama`).
 
 Prints markdown tables ready for docs/panorama.md (``--json FILE`` also writes the figures).
 Nothing here is asserted; the tests check correctness, not speed.
@@ -47,11 +47,11 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 
 from ukf_orientation.core import quaternion as quat  # noqa: E402
-from ukf_orientation.core.calibration import Calibration  # noqa: E402
-from ukf_orientation.core.datasets import load_imu, load_vicon  # noqa: E402
-from ukf_orientation.core.evaluation import interpolate  # noqa: E402
-from ukf_orientation.core.image_metrics import compare_panorama  # noqa: E402
-from ukf_orientation.core.projection import (  # noqa: E402
+from ukf_orientation.core.data.calibration import Calibration  # noqa: E402
+from ukf_orientation.core.data.datasets import load_imu, load_vicon  # noqa: E402
+from ukf_orientation.core.data.evaluation import interpolate  # noqa: E402
+from ukf_orientation.core.panorama.image_metrics import compare_panorama  # noqa: E402
+from ukf_orientation.core.panorama.projection import (  # noqa: E402
     Panorama, PinholeCamera, optical_to_world, render_view,
 )
 
@@ -83,8 +83,8 @@ def ypr(yaw_deg, pitch_deg=0.0, roll_deg=0.0):
 
 def simulated_set(duration: float, seed: int = 1):
     """A simulated set with camera, in memory (built-in motion, 4096×2048 texture)."""
-    from ukf_orientation.core.simulate import SimulationConfig, simulate
-    from ukf_orientation.core.texture import procedural_texture
+    from ukf_orientation.core.sim.simulate import SimulationConfig, simulate
+    from ukf_orientation.core.sim.texture import procedural_texture
 
     t0 = time.perf_counter()
     texture = procedural_texture(4096, 2048, seed=0)
@@ -99,8 +99,8 @@ def frames_of(cam: np.ndarray) -> list[np.ndarray]:
 
 def filter_orientations(ts, counts):
     """Our filter with the datasheet + rest biases (what ``estimate`` does by default)."""
-    from ukf_orientation.core.ukf import estimate, params_for
-    from ukf_orientation.core.ukf_params import FilterParams
+    from ukf_orientation.core.filter.ukf import estimate, params_for
+    from ukf_orientation.core.filter.params import FilterParams
 
     cal = Calibration.from_rest(counts, ts)
     accel, gyro, frozen = cal.apply(counts)
@@ -111,7 +111,7 @@ def gyro_orientations(ts, counts):
     """Gyro integration alone (same calibration; frozen samples zeroed, as the peers)."""
     from peers import run_gyro
 
-    from ukf_orientation.core.ukf import initial_attitude
+    from ukf_orientation.core.filter.ukf import initial_attitude
 
     cal = Calibration.from_rest(counts, ts)
     accel, gyro, frozen = cal.apply(counts)
@@ -270,8 +270,8 @@ def section_truth(sim, texture, frames, results: dict) -> str:
 
 
 def section_real(sets: list[int], results: dict) -> str:
-    from ukf_orientation.core.simulate import camera_for_recording
-    from ukf_orientation.core.texture import procedural_texture
+    from ukf_orientation.core.sim.simulate import camera_for_recording
+    from ukf_orientation.core.sim.texture import procedural_texture
 
     texture = procedural_texture(4096, 2048, seed=0)
     rows = []

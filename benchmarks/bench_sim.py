@@ -1,9 +1,9 @@
 #!/usr/bin/env python3
 """Benchmark the orientation UKF against standard filters on simulated IMUs.
 
-Every run: one sensor model (``core.sensors.SENSORS``: consumer MEMS with its gyro bias
+Every run: one sensor model (``core.sim.sensors.SENSORS``: consumer MEMS with its gyro bias
 not removed, a calibrated industrial unit, the ESE650-like 10-bit board, a tactical-grade
-unit) at one rate, one motion class (``core.motions.MOTIONS``: slow and fast rotation,
+unit) at one rate, one motion class (``core.sim.motions.MOTIONS``: slow and fast rotation,
 rotation with translation, tapping, vibration, rests) and one seed; the metric is the
 inclination RMSE (the angle between the true and the estimated vertical, degrees, the
 whole run). Nothing here asserts anything about timing.
@@ -46,12 +46,12 @@ sys.path.insert(0, str(HERE))
 import peers as peerlib  # noqa: E402
 
 from ukf_orientation.core import quaternion as quat  # noqa: E402
-from ukf_orientation.core.evaluation import tilt_angle  # noqa: E402
-from ukf_orientation.core.motions import MOTIONS, motion  # noqa: E402
-from ukf_orientation.core.profiles import profile_params  # noqa: E402
-from ukf_orientation.core.sensors import filter_params_for, sample_imu, sensor  # noqa: E402
-from ukf_orientation.core.ukf import OrientationUKF, estimate, initial_attitude  # noqa: E402
-from ukf_orientation.core.ukf_params import FilterParams  # noqa: E402
+from ukf_orientation.core.data.evaluation import tilt_angle  # noqa: E402
+from ukf_orientation.core.sim.motions import MOTIONS, motion  # noqa: E402
+from ukf_orientation.core.filter.profiles import profile_params  # noqa: E402
+from ukf_orientation.core.sim.sensors import filter_params_for, sample_imu, sensor  # noqa: E402
+from ukf_orientation.core.filter.ukf import OrientationUKF, estimate, initial_attitude  # noqa: E402
+from ukf_orientation.core.filter.params import FilterParams  # noqa: E402
 
 SECTIONS = ("accuracy", "rates", "honesty", "scale", "bias")
 MODELS = {"consumer": (100.0, 286.0, 1000.0), "calibrated": (100.0, 286.0, 1000.0),

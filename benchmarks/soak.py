@@ -5,13 +5,13 @@ resident-memory samples (docs/reliability.md).
     .venv/bin/python benchmarks/soak.py --nodes            # also player -> ukf, one process
     .venv/bin/python benchmarks/soak.py --minutes 2 --check-every 100
 
-The motion is the simulator's built-in hand-held trajectory (``core.simulate``:
+The motion is the simulator's built-in hand-held trajectory (``core.sim.simulate``:
 ``builtin_trajectory`` + ``ImuModel``: raw 10-bit counts with noise, bias random walks,
 lever arm and quantisation) without a camera or a fault, generated in 10 s chunks while the
 filter runs (so the stream, not a preloaded array, is what is measured), calibrated with the
 simulator's true calibration. Every ``--check-every`` samples the filter state is checked:
 covariance finite, symmetric and positive definite (Cholesky), quaternion unit
-(:func:`ukf_orientation.core.ukf.healthy`). RSS is read from ``/proc/self/statm`` at
+(:func:`ukf_orientation.core.filter.ukf.healthy`). RSS is read from ``/proc/self/statm`` at
 minutes 5, 15, 30 and 60 of simulated time (those within ``--minutes``); the growth is
 ``RSS(last mark) / RSS(minute 5) - 1``. µs/update is the filter's own time (the generator
 is timed apart).
@@ -38,12 +38,12 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from ukf_orientation.core.calibration import ACCEL_ROWS, GYRO_ROWS  # noqa: E402
-from ukf_orientation.core.datasets import ADC_MAX  # noqa: E402
-from ukf_orientation.core.simulate import (  # noqa: E402
+from ukf_orientation.core.data.calibration import ACCEL_ROWS, GYRO_ROWS  # noqa: E402
+from ukf_orientation.core.data.datasets import ADC_MAX  # noqa: E402
+from ukf_orientation.core.sim.simulate import (  # noqa: E402
     DEFAULT_T0, ImuModel, _rngs, builtin_trajectory, imu_stamps,
 )
-from ukf_orientation.core.ukf import OrientationUKF, healthy  # noqa: E402
+from ukf_orientation.core.filter.ukf import OrientationUKF, healthy  # noqa: E402
 
 MARKS_MIN = (5, 15, 30, 60)
 CHUNK_S = 10.0

@@ -11,7 +11,7 @@ consumer and calibrated models with their scale error set to zero.
 
     .venv/bin/python benchmarks/tune_defaults.py [--rounds 2]
 
-Prints the best parameter set (the defaults are then written into core/ukf_params.py by
+Prints the best parameter set (the defaults are then written into core/filter/params.py by
 hand, and config/ukf.yaml by benchmarks/write_defaults.py). About 5 minutes a round.
 """
 from __future__ import annotations
@@ -24,8 +24,8 @@ import numpy as np
 
 from _tuning import SimSet, coordinate_search
 
-from ukf_orientation.core.sensors import sensor
-from ukf_orientation.core.ukf_params import FilterParams
+from ukf_orientation.core.sim.sensors import sensor
+from ukf_orientation.core.filter.params import FilterParams
 
 GRID = {
     "velocity_decay_time": [1.0, 2.0, 3.0, 5.0],

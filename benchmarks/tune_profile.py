@@ -25,13 +25,13 @@ import numpy as np
 from _tuning import SimSet, coordinate_search
 
 from ukf_orientation.conversions.replay import ACCEL_VAR, GYRO_VAR
-from ukf_orientation.core import calibration_fit as cf
-from ukf_orientation.core.calibration import Calibration
-from ukf_orientation.core.datasets import find_sets
-from ukf_orientation.core.evaluation import evaluate
-from ukf_orientation.core.profiles import load_profile, parameters_file_text
-from ukf_orientation.core.ukf import estimate, params_for
-from ukf_orientation.core.ukf_params import PARAMETER_SPECS, FilterParams
+from ukf_orientation.core.data import calibration_fit as cf
+from ukf_orientation.core.data.calibration import Calibration
+from ukf_orientation.core.data.datasets import find_sets
+from ukf_orientation.core.data.evaluation import evaluate
+from ukf_orientation.core.filter.profiles import load_profile, parameters_file_text
+from ukf_orientation.core.filter.ukf import estimate, params_for
+from ukf_orientation.core.filter.params import PARAMETER_SPECS, FilterParams
 
 REPO = Path(__file__).resolve().parents[1]
 GRID = {

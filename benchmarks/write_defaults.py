@@ -8,12 +8,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ukf_orientation.core.profiles import parameters_file_text
-from ukf_orientation.core.ukf_params import PARAMETER_SPECS
+from ukf_orientation.core.filter.profiles import parameters_file_text
+from ukf_orientation.core.filter.params import PARAMETER_SPECS
 from ukf_orientation.nodes.ukf_node import NODE_PARAMETERS
 
 HEADER = """Defaults of the `ukf` node (a ROS 2 parameters file): the generic defaults of
-ukf_orientation.core.ukf_params.PARAMETER_SPECS and the node's own parameters, written by
+ukf_orientation.core.filter.params.PARAMETER_SPECS and the node's own parameters, written by
 benchmarks/write_defaults.py (a test keeps them equal). Meanings: docs/filter.md and the
 README (ROS 2 nodes); sensor profiles: config/ese650.yaml.
 Use: ukf --ros-args --params-file config/ukf.yaml"""

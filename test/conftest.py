@@ -75,10 +75,10 @@ def sim_root(tmp_path_factory) -> Path:
     """A short simulated data set, written once per session: set ``SIM_SET`` (12 s: 3 s
     rest, then a yaw sweep) with IMU, Vicon and a 15 fps camera in the ESE650 layout, its
     1024×512 procedural texture as ``texture.png`` and the truth under ``truth/``
-    (``ukf_orientation.core.simulate``). No rclpy.
+    (``ukf_orientation.core.sim.simulate``). No rclpy.
     """
-    from ukf_orientation.core.simulate import SimulationConfig, simulate, write_set
-    from ukf_orientation.core.texture import procedural_texture
+    from ukf_orientation.core.sim.simulate import SimulationConfig, simulate, write_set
+    from ukf_orientation.core.sim.texture import procedural_texture
 
     root = tmp_path_factory.mktemp('sim_root')
     texture = procedural_texture(*SIM_TEXTURE_SIZE, seed=0)

@@ -102,6 +102,6 @@ def profile_overrides(name: str = "ese650", node: str = "ukf"):
     ``--params-file config/<name>.yaml`` gives the node)."""
     from rclpy.parameter import Parameter
 
-    from ukf_orientation.core.profiles import load_profile
+    from ukf_orientation.core.filter.profiles import load_profile
 
     return [Parameter(k, value=v) for k, v in load_profile(name, node).items()]

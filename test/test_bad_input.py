@@ -29,8 +29,8 @@ from rclpy.parameter import Parameter
 
 from ros_helpers import ros  # noqa: F401 (a fixture)
 from ukf_orientation.cli import main as cli_main
-from ukf_orientation.core import datasets as ds
-from ukf_orientation.core.calibration import GRAVITY, Calibration, CalibrationError
+from ukf_orientation.core.data import datasets as ds
+from ukf_orientation.core.data.calibration import GRAVITY, Calibration, CalibrationError
 
 from test_datasets import N, assert_dataset_error, good_cam, good_imu, good_vicon, write_mat
 

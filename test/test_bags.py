@@ -22,7 +22,7 @@ from ukf_orientation.bags import BagError, BagWriter, jazzy_typestore, offered_q
 from ukf_orientation.cli import main as cli_main
 from ukf_orientation.conversions.imu import quaternion_from_msg
 from ukf_orientation.conversions.replay import ACCEL_VAR, GYRO_VAR
-from ukf_orientation.core.replay import load_replay
+from ukf_orientation.core.data.replay import load_replay
 from ukf_orientation.nodes._common import qos_profile
 from ukf_orientation.nodes.player_node import PlayerNode
 from ukf_orientation.nodes.player_node import main as player_main
@@ -39,7 +39,7 @@ def _camera_root(data_root: Path, root: Path, frames: int = 6) -> Path:
     """Set 1 (IMU + Vicon linked) plus a synthetic camN.mat in the loaders' layout."""
     import scipy.io
 
-    from ukf_orientation.core.datasets import get_set
+    from ukf_orientation.core.data.datasets import get_set
 
     for sub, name in (("imu", "imuRaw1.mat"), ("vicon", "viconRot1.mat")):
         (root / sub).mkdir(parents=True)
@@ -606,7 +606,7 @@ def test_run_record_panorama_in_one_process(data_root, tmp_path, monkeypatch, ca
     import scipy.io
 
     from ros_helpers import run_parser
-    from ukf_orientation.core.datasets import get_set
+    from ukf_orientation.core.data.datasets import get_set
 
     root = tmp_path / "data"
     for sub, name in (("imu", "imuRaw1.mat"), ("vicon", "viconRot1.mat")):

@@ -1,18 +1,18 @@
 """Calibration (datasheet, rest biases, YAML, frozen gyro) and the factory fit against
-Vicon (ukf_orientation.core.calibration_fit). No rclpy."""
+Vicon (ukf_orientation.core.data.calibration_fit). No rclpy."""
 import math
 
 import numpy as np
 import pytest
 
-from ukf_orientation.core import calibration as calmod
-from ukf_orientation.core import datasets as ds
-from ukf_orientation.core.calibration import GRAVITY, Calibration, CalibrationError
-from ukf_orientation.core.calibration_fit import (
+from ukf_orientation.core.data import calibration as calmod
+from ukf_orientation.core.data import datasets as ds
+from ukf_orientation.core.data.calibration import GRAVITY, Calibration, CalibrationError
+from ukf_orientation.core.data.calibration_fit import (
     dejitter_stamps, factory_sets, factory_then_rest, fit_calibration, fit_calibration_report,
 )
-from ukf_orientation.core.evaluation import evaluate
-from ukf_orientation.core.ukf import estimate, kernel_available
+from ukf_orientation.core.data.evaluation import evaluate
+from ukf_orientation.core.filter.ukf import estimate, kernel_available
 
 VICON_SETS = (1, 2, 3, 4, 5, 6)
 ALL_SETS = (1, 2, 3, 4, 5, 6, 11, 12, 13)
@@ -315,7 +315,7 @@ def test_rest_bias_modes_are_one_list():
     """The command line writes the modes out (it does not import numpy to parse); the core
     policy is the one that applies them."""
     from ukf_orientation.commands._common import REST_BIAS_MODES as cli_modes
-    from ukf_orientation.core.calibration_fit import REST_BIAS_MODES, calibration_for
+    from ukf_orientation.core.data.calibration_fit import REST_BIAS_MODES, calibration_for
 
     assert cli_modes == REST_BIAS_MODES
     with pytest.raises(CalibrationError, match="rest_bias must be one of"):

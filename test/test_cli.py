@@ -12,7 +12,7 @@ import pytest
 import scipy.io
 
 from ukf_orientation.cli import main
-from ukf_orientation.core.calibration import Calibration
+from ukf_orientation.core.data.calibration import Calibration
 
 SHORT = 400          # samples of the short IMU file used for `estimate`
 
@@ -327,7 +327,7 @@ def test_console_script(short_imu, tmp_path):
 def test_cli_and_core_do_not_import_rclpy():
     code = ("import sys, contextlib, io\n"
             "from ukf_orientation.cli import main\n"
-            "import ukf_orientation.core.calibration_fit\n"
+            "import ukf_orientation.core.data.calibration_fit\n"
             "with contextlib.redirect_stdout(io.StringIO()):\n"
             "    assert main(['--help']) == 0\n"
             "print(sorted(m for m in sys.modules if m.split('.')[0] == 'rclpy'))\n")

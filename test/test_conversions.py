@@ -34,7 +34,7 @@ def test_small_seconds_round_trip_within_half_a_nanosecond(t):
 
 
 def test_real_recording_stamps_round_trip_exactly(data_root):
-    from ukf_orientation.core.datasets import get_set
+    from ukf_orientation.core.data.datasets import get_set
 
     ts = get_set(data_root, 1).imu().ts
     back = np.array([stamp_to_seconds(seconds_to_stamp(t)) for t in ts])

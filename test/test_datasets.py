@@ -1,4 +1,4 @@
-"""Loaders of ukf_orientation.core.datasets: real recordings and a matrix of bad inputs.
+"""Loaders of ukf_orientation.core.data.datasets: real recordings and a matrix of bad inputs.
 
 Every bad input must raise DatasetError (never another exception type) with a message
 that names the file and says what is wrong.
@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 import scipy.io
 
-from ukf_orientation.core import datasets as ds
-from ukf_orientation.core.datasets import DatasetError
+from ukf_orientation.core.data import datasets as ds
+from ukf_orientation.core.data.datasets import DatasetError
 from ukf_orientation.core.errors import UkfOrientationError
 
 

@@ -4,7 +4,7 @@ from pathlib import Path
 
 import pytest
 
-from ukf_orientation.core.ukf_params import PARAMETER_SPECS, markdown_table
+from ukf_orientation.core.filter.params import PARAMETER_SPECS, markdown_table
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -22,8 +22,8 @@ def test_kernel_reads_every_filter_parameter_by_name():
     """The packed vector's layout names FilterParams fields (and the derived values), and
     every named index constant of the kernel points at its own name."""
     pytest.importorskip("numba")
-    from ukf_orientation.core import ukf_kernel as k
-    from ukf_orientation.core.ukf_params import FilterParams
+    from ukf_orientation.core.filter import kernel as k
+    from ukf_orientation.core.filter.params import FilterParams
 
     derived = set(k._DERIVED)
     assert set(k.PARAM_LAYOUT) - derived == set(PARAMETER_SPECS)
@@ -60,18 +60,64 @@ def test_readme_starts_with_the_two_commands():
     assert "make demo" in head and "make test" in head
 
 
-def test_core_never_imports_rclpy():
-    for path in (ROOT / "ukf_orientation" / "core").glob("*.py"):
-        tree = ast.parse(path.read_text(), str(path))
-        for node in ast.walk(tree):
-            names = []
-            if isinstance(node, ast.Import):
-                names = [a.name for a in node.names]
-            elif isinstance(node, ast.ImportFrom) and node.module:
-                names = [node.module]
-            for n in names:
-                assert not n.split(".")[0] in {"rclpy", "rosidl_runtime_py", "sensor_msgs",
-                                               "geometry_msgs", "std_msgs"}, (path, n)
+ROS_PACKAGES = {"rclpy", "rosidl_runtime_py", "sensor_msgs", "geometry_msgs", "std_msgs"}
+# The core's domains and which others each may import (the shared basics at core/ top —
+# quaternion, errors, atomic files, YAML numbers, timestamps — are open to all).
+DOMAIN_IMPORTS = {"filter": set(), "data": set(), "panorama": set(),
+                  "sim": {"data", "panorama", "filter"}}
+
+
+def _imports(path: Path, text: str | None = None) -> list[str]:
+    """Absolute module names imported by ``path`` (its ``text``; relative imports
+    resolved)."""
+    package = ".".join(path.relative_to(ROOT).with_suffix("").parts[:-1])
+    tree = ast.parse(path.read_text() if text is None else text, str(path))
+    out = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            out += [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            base = package.split(".")
+            if node.level:
+                base = base[:len(base) - node.level + 1]
+                mod = ".".join(base + ([node.module] if node.module else []))
+            else:
+                mod = node.module
+            if node.module is None or node.level:
+                # `from . import x`: x may be a module
+                out += [f"{mod}.{a.name}" for a in node.names]
+            out.append(mod)
+    return out
+
+
+def test_core_never_imports_rclpy_and_its_domains_keep_their_arrows():
+    core = ROOT / "ukf_orientation" / "core"
+    paths = sorted(core.rglob("*.py"))
+    assert {p.parent.name for p in paths} >= set(DOMAIN_IMPORTS) | {"core"}
+    for path in paths:
+        domain = path.parent.name if path.parent != core else None
+        for name in _imports(path):
+            top = name.split(".")[0]
+            assert top not in ROS_PACKAGES, (path, name)
+            if top != "ukf_orientation":
+                continue
+            parts = name.split(".")
+            # the core imports nothing of the package outside it
+            assert parts[1:2] == ["core"], (path, name)
+            other = parts[2] if len(parts) > 2 else None
+            if domain and other in DOMAIN_IMPORTS and other != domain:
+                assert other in DOMAIN_IMPORTS[domain], (path, f"{domain} imports {other}")
+
+
+def test_import_check_sees_a_forbidden_arrow():
+    """The check above can fail: a filter module importing the simulator is caught."""
+    core = ROOT / "ukf_orientation" / "core"
+    text = "from ..sim.texture import load_texture\nfrom .. import quaternion\n"
+    fake = core / "filter" / "_fake_for_test.py"
+    names = _imports(fake, text)
+    assert "ukf_orientation.core.sim.texture" in names
+    assert "ukf_orientation.core.quaternion" in names
+    assert "sim" not in DOMAIN_IMPORTS["filter"]
 
 
 def _slug(heading: str) -> str:

@@ -30,9 +30,9 @@ from rclpy.parameter import Parameter
 from sensor_msgs.msg import Imu
 
 from ros_helpers import kill_leftovers, ros, stamp_s  # noqa: F401 (a fixture)
-from ukf_orientation.core.calibration import Calibration
-from ukf_orientation.core.datasets import get_set
-from ukf_orientation.core.ukf import OrientationUKF
+from ukf_orientation.core.data.calibration import Calibration
+from ukf_orientation.core.data.datasets import get_set
+from ukf_orientation.core.filter.ukf import OrientationUKF
 from ukf_orientation.nodes._common import qos_profile
 from ukf_orientation.nodes.player_node import PlayerNode
 from ukf_orientation.nodes.stitcher_node import StitcherNode

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from ukf_orientation.core import quaternion as quat
-from ukf_orientation.core.frame_pairing import OVERFLOW, TOO_OLD, FramePairing
-from ukf_orientation.core.projection import ProjectionError
+from ukf_orientation.core.panorama.frame_pairing import OVERFLOW, TOO_OLD, FramePairing
+from ukf_orientation.core.panorama.projection import ProjectionError
 
 
 def q_at(t):

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from ukf_orientation.core.input_checks import UnitsCheck
+from ukf_orientation.core.filter.input_checks import UnitsCheck
 
 
 def feed(check, accel, gyro, n=150):

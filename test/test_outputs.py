@@ -162,7 +162,7 @@ def test_a_gyro_flagged_frozen_everywhere_is_said(root, tmp_path, capsys):
     summary that never said the gyro was ignored."""
     import yaml
 
-    from ukf_orientation.core.calibration import Calibration
+    from ukf_orientation.core.data.calibration import Calibration
 
     imu = root / "imu" / f"imuRaw{SIM_SET}.mat"
     cal = tmp_path / "cal.yaml"

@@ -15,10 +15,10 @@ import pytest
 
 from ukf_orientation.cli import main
 from ukf_orientation.core import quaternion as quat
-from ukf_orientation.core.image_metrics import (
+from ukf_orientation.core.panorama.image_metrics import (
     ImageMetricsError, best_yaw_shift, compare_panorama, mask_from_black, psnr, ssim,
 )
-from ukf_orientation.core.projection import (
+from ukf_orientation.core.panorama.projection import (
     Panorama, PinholeCamera, canvas_to_camera, footprint, optical_to_world, pixel_to_direction,
     render_view,
 )
@@ -165,7 +165,7 @@ def test_no_holes_with_narrow_and_wide_angle_cameras(fov):
 
 
 def test_footprint_numba_and_numpy_give_the_same_boxes():
-    from ukf_orientation.core.projection import _footprint
+    from ukf_orientation.core.panorama.projection import _footprint
 
     rng = np.random.default_rng(6)
     qs = [quat.normalize(rng.normal(size=4)) for _ in range(150)] + HOLE_CASES
@@ -293,7 +293,7 @@ def test_stitch_from_an_estimate_csv_and_from_the_filter(sim_root, tmp_path, cap
     from conftest import SIM_SET
 
     from ukf_orientation.commands.estimate import write_csv
-    from ukf_orientation.core.datasets import load_vicon
+    from ukf_orientation.core.data.datasets import load_vicon
 
     vic = load_vicon(sim_root / "vicon" / f"viconRot{SIM_SET}.mat")
     csv = tmp_path / "truth.csv"

@@ -12,8 +12,8 @@ from sensor_msgs.msg import Image, Imu
 
 from ros_helpers import ros, stamp_s  # noqa: F401 (ros: a fixture)
 from ukf_orientation.conversions.imu import quaternion_from_msg
-from ukf_orientation.core.calibration import Calibration
-from ukf_orientation.core.datasets import get_set
+from ukf_orientation.core.data.calibration import Calibration
+from ukf_orientation.core.data.datasets import get_set
 from ukf_orientation.nodes._common import qos_profile
 from ukf_orientation.nodes.player_node import PlayerNode
 from ukf_orientation.nodes.player_node import main as player_main
@@ -165,7 +165,7 @@ def test_bad_parameters_exit_1_with_one_error_line(capfd, params, expect):
 
 
 def test_docs_list_every_parameter_of_both_nodes(repo_root):
-    from ukf_orientation.core.ukf_params import PARAMETER_SPECS
+    from ukf_orientation.core.filter.params import PARAMETER_SPECS
     from ukf_orientation.nodes.player_node import PLAYER_PARAMETERS
     from ukf_orientation.nodes.ukf_node import NODE_PARAMETERS
 
@@ -185,7 +185,7 @@ def test_calibration_file_is_used(ros, data_root, set1, tmp_path):
                            calibration_file=str(tmp_path / "cal.yaml"))
     # By default (rest_bias 'gyro', as the command line) the gyro bias is re-measured
     # over the initial rest period; the scales and the accelerometer bias are the file's.
-    from ukf_orientation.core.calibration_fit import factory_then_rest
+    from ukf_orientation.core.data.calibration_fit import factory_then_rest
 
     expected = factory_then_rest(Calibration.load(tmp_path / "cal.yaml"), imu.counts, imu.ts)
     assert player.calibration == expected

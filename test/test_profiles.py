@@ -9,12 +9,12 @@ from ukf_orientation.bags import BagError, jazzy_typestore, offered_qos
 from ukf_orientation.bags.streams import read_imu, read_orientations
 from ukf_orientation.cli import main as cli_main
 from ukf_orientation.core import quaternion as quat
-from ukf_orientation.core.motions import motion
-from ukf_orientation.core.profiles import (
+from ukf_orientation.core.sim.motions import motion
+from ukf_orientation.core.filter.profiles import (
     MAT_PROFILE, ProfileError, available_profiles, find_profile, load_profile, profile_params)
-from ukf_orientation.core.sensors import sample_imu, sensor
-from ukf_orientation.core.ukf import estimate
-from ukf_orientation.core.ukf_params import FilterParams
+from ukf_orientation.core.sim.sensors import sample_imu, sensor
+from ukf_orientation.core.filter.ukf import estimate
+from ukf_orientation.core.filter.params import FilterParams
 
 
 # ---- profiles ------------------------------------------------------------------------

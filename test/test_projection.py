@@ -7,7 +7,7 @@ import pytest
 
 from ukf_orientation.core import quaternion as quat
 from ukf_orientation.core.errors import UkfOrientationError
-from ukf_orientation.core.projection import (
+from ukf_orientation.core.panorama.projection import (
     LookupStatus, OrientationBuffer, Panorama, PinholeCamera, ProjectionError, canvas_to_camera,
     direction_to_pixel, footprint, optical_to_world, pixel_to_direction, render_view,
 )

@@ -26,9 +26,9 @@ from hypothesis import HealthCheck, event, example, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
-from ukf_orientation.core import datasets as ds
-from ukf_orientation.core.calibration import Calibration, CalibrationError
-from ukf_orientation.core.datasets import DatasetError
+from ukf_orientation.core.data import datasets as ds
+from ukf_orientation.core.data.calibration import Calibration, CalibrationError
+from ukf_orientation.core.data.datasets import DatasetError
 
 SETTINGS = settings(max_examples=60, deadline=None, derandomize=True,
                     suppress_health_check=[HealthCheck.too_slow,

@@ -17,11 +17,11 @@ from ros_helpers import (  # noqa: F401 (ros: a fixture)
 
 from ukf_orientation.cli import main as cli_main
 from ukf_orientation.conversions.imu import quaternion_from_msg
-from ukf_orientation.core.calibration import Calibration
-from ukf_orientation.core.datasets import get_set
-from ukf_orientation.core.profiles import profile_params
+from ukf_orientation.core.data.calibration import Calibration
+from ukf_orientation.core.data.datasets import get_set
+from ukf_orientation.core.filter.profiles import profile_params
 from ukf_orientation.core.timestamps import format_nanoseconds, seconds_to_nanoseconds
-from ukf_orientation.core.ukf import estimate
+from ukf_orientation.core.filter.ukf import estimate
 from ukf_orientation.nodes._common import qos_profile
 from ukf_orientation.nodes.player_node import PlayerNode
 from ukf_orientation.nodes.ukf_node import UkfNode

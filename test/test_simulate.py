@@ -1,4 +1,4 @@
-"""The simulator (core/simulate.py and `ukf-orientation simulate`): the raw IMU is the
+"""The simulator (core/sim/simulate.py and `ukf-orientation simulate`): the raw IMU is the
 inverse of the foundation's calibration, the files load with the foundation's loaders,
 stamps, fault, camera and determinism. No rclpy."""
 from dataclasses import replace
@@ -9,17 +9,17 @@ import scipy.io
 
 from conftest import SIM_DURATION, SIM_SEED, SIM_SET, SIM_TEXTURE_SIZE
 from ukf_orientation.cli import main
-from ukf_orientation.core import datasets
+from ukf_orientation.core.data import datasets
 from ukf_orientation.core import quaternion as quat
-from ukf_orientation.core.calibration import Calibration
-from ukf_orientation.core.evaluation import evaluate, interpolate
-from ukf_orientation.core.projection import PinholeCamera, render_view
-from ukf_orientation.core.simulate import (
+from ukf_orientation.core.data.calibration import Calibration
+from ukf_orientation.core.data.evaluation import evaluate, interpolate
+from ukf_orientation.core.panorama.projection import PinholeCamera, render_view
+from ukf_orientation.core.sim.simulate import (
     DEFAULT_T0, FREEZE_COUNTS, SimulationConfig, SimulationError, from_vicon,
     simulate,
 )
-from ukf_orientation.core.texture import load_texture, procedural_texture
-from ukf_orientation.core.ukf import estimate
+from ukf_orientation.core.sim.texture import load_texture, procedural_texture
+from ukf_orientation.core.filter.ukf import estimate
 
 FAULT = (15.0, 2.0)          # start (s from the start), length
 
@@ -220,7 +220,7 @@ def test_sim_root_files_load(sim_root):
 
 
 def score(s):
-    from ukf_orientation.core.profiles import profile_params
+    from ukf_orientation.core.filter.profiles import profile_params
 
     cal = Calibration.from_rest(s.counts, s.imu_ts)          # what `evaluate` does,
     accel, gyro, frozen = cal.apply(s.counts)                # with the ESE650 profile

@@ -16,8 +16,8 @@ import pytest
 from rclpy.parameter import Parameter
 
 from ros_helpers import ros  # noqa: F401 (a fixture)
-from ukf_orientation.core.calibration import GRAVITY
-from ukf_orientation.core.ukf import OrientationUKF, StepResult, healthy, initial_attitude
+from ukf_orientation.core.data.calibration import GRAVITY
+from ukf_orientation.core.filter.ukf import OrientationUKF, StepResult, healthy, initial_attitude
 
 _spec = importlib.util.spec_from_file_location(
     "soak", __import__("pathlib").Path(__file__).resolve().parents[1] / "benchmarks" / "soak.py")

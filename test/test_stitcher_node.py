@@ -31,7 +31,7 @@ from ukf_orientation.conversions.image import (  # noqa: E402
 )
 from ukf_orientation.conversions.stamp import seconds_to_stamp  # noqa: E402
 from ukf_orientation.core import quaternion as quat  # noqa: E402
-from ukf_orientation.core.projection import (  # noqa: E402
+from ukf_orientation.core.panorama.projection import (  # noqa: E402
     PinholeCamera, pixel_to_direction, render_view,
 )
 from ukf_orientation.nodes._common import NodeError  # noqa: E402
@@ -359,7 +359,7 @@ def test_output_path_is_checked_at_start_and_when_set(ros_context, ns, tmp_path)
 def test_diagnostics_say_which_frames_were_dropped(ros_context, ns, tmp_path):
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 
-    from ukf_orientation.core.health import OK, WARN, stitcher_health
+    from ukf_orientation.core.filter.health import OK, WARN, stitcher_health
 
     assert stitcher_health({"frames_received": 0}, {})[0] == OK
     level, text = stitcher_health({"frames_received": 5, "frames_too_old": 2},

@@ -6,7 +6,7 @@ import cv2
 import numpy as np
 import pytest
 
-from ukf_orientation.core.texture import (
+from ukf_orientation.core.sim.texture import (
     TextureError, TextureWarning, load_texture, procedural_texture, save_texture,
 )
 

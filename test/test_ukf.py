@@ -7,12 +7,12 @@ import numpy as np
 import pytest
 
 from ukf_orientation.core import quaternion as quat
-from ukf_orientation.core.calibration import GRAVITY, Calibration
-from ukf_orientation.core.evaluation import evaluate, tilt_angle
-from ukf_orientation.core.motions import motion
-from ukf_orientation.core.sensors import SENSORS, filter_params_for, sample_imu, sensor
-from ukf_orientation.core.ukf import OrientationUKF, StepResult, estimate, kernel_available
-from ukf_orientation.core.ukf_params import FilterParamError, FilterParams
+from ukf_orientation.core.data.calibration import GRAVITY, Calibration
+from ukf_orientation.core.data.evaluation import evaluate, tilt_angle
+from ukf_orientation.core.sim.motions import motion
+from ukf_orientation.core.sim.sensors import SENSORS, filter_params_for, sample_imu, sensor
+from ukf_orientation.core.filter.ukf import OrientationUKF, StepResult, estimate, kernel_available
+from ukf_orientation.core.filter.params import FilterParamError, FilterParams
 
 BACKENDS = [pytest.param(False, id="reference")]
 if kernel_available():
@@ -159,8 +159,8 @@ def test_kernel_equals_reference_on_synthetic_streams(kind, gravity):
 
 @needs_kernel
 def test_kernel_equals_reference_on_real_data(data_root):
-    from ukf_orientation.core.datasets import get_set
-    from ukf_orientation.core.profiles import profile_params
+    from ukf_orientation.core.data.datasets import get_set
+    from ukf_orientation.core.filter.profiles import profile_params
 
     imu = get_set(data_root, 4).imu()  # has the frozen-gyro fault
     cal = Calibration.from_rest(imu.counts, imu.ts)
@@ -334,8 +334,8 @@ def test_same_accuracy_at_50_100_286_and_1000_hz():
 @needs_kernel
 @pytest.mark.parametrize("model", sorted(SENSORS))
 def test_no_divergence_on_any_motion(model):
-    from ukf_orientation.core.motions import MOTIONS
-    from ukf_orientation.core.profiles import profile_params
+    from ukf_orientation.core.sim.motions import MOTIONS
+    from ukf_orientation.core.filter.profiles import profile_params
 
     p = profile_params("ese650") if model == "ese650" else FilterParams()
     for name in MOTIONS:
@@ -361,7 +361,7 @@ def test_mean_iterations_must_be_whole():
 
 
 def test_params_for_takes_scale_uncertainty_from_calibration(tmp_path):
-    from ukf_orientation.core.ukf import params_for
+    from ukf_orientation.core.filter.ukf import params_for
 
     base = FilterParams()
     assert params_for(base, Calibration.datasheet()) is base
@@ -388,9 +388,9 @@ def test_real_data_datasheet_accuracy_beats_vqf(data_root):
     """Sets 1–6, datasheet calibration, the ESE650 profile; VQF (tuned on nothing, its
     defaults) runs here on the same data as the yardstick."""
     vqf = pytest.importorskip("vqf")
-    from ukf_orientation.core.datasets import find_sets
-    from ukf_orientation.core.profiles import profile_params
-    from ukf_orientation.core.ukf import initial_attitude  # noqa: F401 (same start)
+    from ukf_orientation.core.data.datasets import find_sets
+    from ukf_orientation.core.filter.profiles import profile_params
+    from ukf_orientation.core.filter.ukf import initial_attitude  # noqa: F401 (same start)
 
     p = profile_params("ese650")
     ours, peer = [], []
@@ -417,7 +417,7 @@ def test_every_parameter_has_an_effect():
     """No dead tunable: changing any one parameter (within its range) changes the output
     on a stream that exercises every path — rest, motion, a gap, a missing gyro, the
     direct gravity update for the parameters that only act there."""
-    from ukf_orientation.core.ukf_params import PARAMETER_SPECS
+    from ukf_orientation.core.filter.params import PARAMETER_SPECS
 
     ts, a, g, gv, av = _stream("missing")
     ts = ts.copy()
@@ -456,7 +456,7 @@ def test_every_parameter_has_an_effect():
 def test_warm_up_leaves_the_filter_untouched():
     """The node calls warm_up() before it subscribes (the kernel's first call took seconds
     while other processes started, and a launch stopped the node after 1 sample)."""
-    from ukf_orientation.core.ukf import OrientationUKF
+    from ukf_orientation.core.filter.ukf import OrientationUKF
 
     a = OrientationUKF()
     a.warm_up()

@@ -23,9 +23,9 @@ from ros_helpers import (  # noqa: F401 (ros: a fixture)
 from ukf_orientation.conversions.imu import diagonal_covariance, imu_message, quaternion_from_msg
 from ukf_orientation.conversions.stamp import seconds_to_nanoseconds
 from ukf_orientation.core import quaternion as quat
-from ukf_orientation.core.calibration import GRAVITY
-from ukf_orientation.core.ukf import OrientationUKF
-from ukf_orientation.core.ukf_params import PARAMETER_SPECS
+from ukf_orientation.core.data.calibration import GRAVITY
+from ukf_orientation.core.filter.ukf import OrientationUKF
+from ukf_orientation.core.filter.params import PARAMETER_SPECS
 from ukf_orientation.nodes._common import qos_profile
 from ukf_orientation.nodes.ukf_node import NODE_PARAMETERS, UkfNode
 from ukf_orientation.nodes.ukf_node import main as ukf_main
@@ -328,7 +328,7 @@ def test_units_and_frame_id_changes_are_said_once(ros, capfd):
 def test_diagnostics_report_rate_counters_and_levels(ros):
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 
-    from ukf_orientation.core.health import ERROR, OK, WARN, filter_health
+    from ukf_orientation.core.filter.health import ERROR, OK, WARN, filter_health
 
     # the level policy (pure)
     base = {"received": 100, "resets": 0, "rejected_dt": 0, "gaps": 0}

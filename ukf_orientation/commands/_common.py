@@ -12,9 +12,9 @@ from ..core.errors import UkfOrientationError
 if TYPE_CHECKING:  # pragma: no cover
     import numpy as np
 
-    from ..core.calibration import Calibration
-    from ..core.datasets import DataSet, ImuRecording
-    from ..core.ukf_params import FilterParams
+    from ..core.data.calibration import Calibration
+    from ..core.data.datasets import DataSet, ImuRecording
+    from ..core.filter.params import FilterParams
 
 
 class CommandError(UkfOrientationError):
@@ -43,7 +43,7 @@ def set_list(text: str) -> list[int]:
     return out
 
 
-#: = core.calibration_fit.REST_BIAS_MODES (written out: parsing the command line does not
+#: = core.data.calibration_fit.REST_BIAS_MODES (written out: parsing the command line does not
 #: import numpy; test_calibration holds the two equal)
 REST_BIAS_MODES = ("gyro", "all", "none")
 
@@ -83,15 +83,15 @@ def load_params(path: Path | None, profile: str | None = None) -> "FilterParams"
 
     Raises :class:`FilterParamError` (naming the file) for a missing or unreadable file,
     a non-mapping, unknown keys and out-of-range or non-numeric values, and
-    :class:`~ukf_orientation.core.profiles.ProfileError` for a bad profile.
+    :class:`~ukf_orientation.core.filter.profiles.ProfileError` for a bad profile.
     """
     import yaml
 
     from ..core.yaml_numbers import safe_load
     from dataclasses import replace
 
-    from ..core.profiles import profile_params
-    from ..core.ukf_params import PARAMETER_SPECS, FilterParamError
+    from ..core.filter.profiles import profile_params
+    from ..core.filter.params import PARAMETER_SPECS, FilterParamError
 
     base = profile_params(profile)
     if path is None:
@@ -131,7 +131,7 @@ def load_params(path: Path | None, profile: str | None = None) -> "FilterParams"
 
 # ---- calibration ---------------------------------------------------------------------
 def load_calibration(path: Path | None) -> "Calibration | None":
-    from ..core.calibration import Calibration
+    from ..core.data.calibration import Calibration
 
     return None if path is None else Calibration.load(path)
 
@@ -139,9 +139,9 @@ def load_calibration(path: Path | None) -> "Calibration | None":
 def calibration_for(imu: "ImuRecording", cal: "Calibration | None",
                     rest_bias: str = "gyro") -> "Calibration":
     """The calibration used for one recording: the core's policy
-    (:func:`~ukf_orientation.core.calibration_fit.calibration_for`), which the player node
+    (:func:`~ukf_orientation.core.data.calibration_fit.calibration_for`), which the player node
     applies too (its ``rest_bias`` parameter)."""
-    from ..core.calibration_fit import calibration_for as policy
+    from ..core.data.calibration_fit import calibration_for as policy
 
     return policy(cal, imu.counts, imu.ts, rest_bias)
 
@@ -149,7 +149,7 @@ def calibration_for(imu: "ImuRecording", cal: "Calibration | None",
 def profile_for(args: argparse.Namespace, mat: bool) -> str | None:
     """The profile a command uses: ``--profile`` if given, else the ESE650 profile for
     ``.mat`` recordings (``mat``) and none for bags."""
-    from ..core.profiles import MAT_PROFILE
+    from ..core.filter.profiles import MAT_PROFILE
 
     chosen = getattr(args, "profile", None)
     if chosen is not None:
@@ -161,11 +161,11 @@ def run_filter(imu: "ImuRecording", cal: "Calibration",
                params: "FilterParams", *, return_counters: bool = False):
     """``(N, 4)`` body→world quaternions (w, x, y, z), one per IMU sample (with
     ``return_counters``: and the filter's counters)."""
-    from ..core.ukf import estimate, params_for
+    from ..core.filter.ukf import estimate, params_for
 
     import sys
 
-    from ..core.calibration import sensor_warnings
+    from ..core.data.calibration import sensor_warnings
 
     accel, gyro, frozen = cal.apply(imu.counts)
     for w in sensor_warnings(imu.counts, frozen):
@@ -249,7 +249,7 @@ def refuse_overwriting_inputs(path: Path, what: str, reads) -> None:
 # ---- data sets -----------------------------------------------------------------------
 def vicon_sets(root: Path, wanted: list[int] | None) -> "list[DataSet]":
     """The sets with Vicon under ``root``, restricted to ``wanted`` (in that order)."""
-    from ..core.datasets import find_sets
+    from ..core.data.datasets import find_sets
 
     have = find_sets(root, with_vicon=True)
     if wanted is None:

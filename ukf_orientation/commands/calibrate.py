@@ -1,7 +1,7 @@
 """``ukf-orientation calibrate DATA_ROOT -o calib.yaml``: fit a factory calibration.
 
 Fits per-axis bias and signed scale of the gyro and the accelerometer against the Vicon
-sets under DATA_ROOT (see :mod:`ukf_orientation.core.calibration_fit`), writes them as a
+sets under DATA_ROOT (see :mod:`ukf_orientation.core.data.calibration_fit`), writes them as a
 calibration YAML (``--calibration`` of ``estimate``/``evaluate``) and prints the values,
 their ratio to the datasheet and the per-axis residuals.
 """
@@ -29,7 +29,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 
 def format_report(fit) -> str:
-    from ..core.calibration import Calibration
+    from ..core.data.calibration import Calibration
 
     ds = Calibration.datasheet()
     cal = fit.calibration
@@ -63,7 +63,7 @@ def format_report(fit) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..core.calibration_fit import fit_calibration_report
+    from ..core.data.calibration_fit import fit_calibration_report
 
     check_output(args.output, "calibration YAML", reads=[args.data_root])
     sets = vicon_sets(args.data_root, args.sets)

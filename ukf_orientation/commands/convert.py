@@ -63,7 +63,7 @@ def player_qos(depth: int):
 
 def convert(replay, output: Path, storage: str = "mcap", *, progress=None,
             messages=None) -> dict[str, int]:
-    """Write ``replay`` (a :class:`~ukf_orientation.core.replay.Replay`) to a new bag;
+    """Write ``replay`` (a :class:`~ukf_orientation.core.data.replay.Replay`) to a new bag;
     returns the message count per topic. A bag left unfinished by an error is removed."""
     from ..bags import BagWriter
     from ..conversions.replay import KIND_TOPIC, TOPICS, TYPES, ReplayMessages
@@ -104,7 +104,7 @@ def convert(replay, output: Path, storage: str = "mcap", *, progress=None,
 
 def run(args: argparse.Namespace) -> int:
     from ..bags import BagError
-    from ..core.replay import load_replay
+    from ..core.data.replay import load_replay
     from ._common import CommandError, check_output
     from ._progress import Progress
 

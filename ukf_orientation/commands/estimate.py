@@ -69,7 +69,7 @@ def estimate_bag(bag: Path, args: argparse.Namespace):
     header stamps relative to the first one, from integer nanoseconds (float seconds at the
     ROS epoch have only 0.24 µs steps)."""
     from ..bags.streams import read_imu
-    from ..core.ukf import estimate
+    from ..core.filter.ukf import estimate
 
     if args.calibration is not None:
         raise CommandError("--calibration applies to raw .mat recordings; a bag's "
@@ -82,7 +82,7 @@ def estimate_bag(bag: Path, args: argparse.Namespace):
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..core.datasets import load_imu
+    from ..core.data.datasets import load_imu
 
     check_output(args.output, "CSV file",
                  reads=[args.input, args.calibration, args.params])

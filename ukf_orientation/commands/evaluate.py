@@ -2,7 +2,7 @@
 
 Prints one row per set and a ``mean`` row: RMS errors in degrees (roll, pitch, yaw, the
 geodesic ``total`` and ``tilt`` — the inclination error, the angle between the true and
-the estimated vertical; see :mod:`ukf_orientation.core.evaluation`) and the number of
+the estimated vertical; see :mod:`ukf_orientation.core.data.evaluation`) and the number of
 ground-truth samples compared (the ``mean`` row gives their sum).
 
 With a rosbag2 ``BAG``: the filter runs over its ``sensor_msgs/msg/Imu`` topic
@@ -134,7 +134,7 @@ def read_estimate_csv(path: Path):
 def run_bag(args: argparse.Namespace) -> int:
     """One row: the filter (or ``--estimate``) over the bag against its ground truth."""
     from ..bags.streams import read_orientations
-    from ..core.evaluation import evaluate
+    from ..core.data.evaluation import evaluate
     from .estimate import estimate_bag
 
     if args.leave_one_out or args.sets is not None or args.plots is not None:
@@ -168,9 +168,9 @@ def run_bag(args: argparse.Namespace) -> int:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..core.calibration_fit import factory_sets, fit_calibration
-    from ..core.evaluation import evaluate
-    from ..core.profiles import MAT_PROFILE
+    from ..core.data.calibration_fit import factory_sets, fit_calibration
+    from ..core.data.evaluation import evaluate
+    from ..core.filter.profiles import MAT_PROFILE
 
     if (args.data_root / "metadata.yaml").is_file():
         return run_bag(args)

@@ -4,7 +4,7 @@ Prints PSNR (dB, all channels), SSIM (Wang et al. 2004 on the grey images, Gauss
 window σ = 1.5) and the coverage over the covered area, as stitched and after the best
 global yaw shift (heading is unobservable, so a panorama from estimated orientations may be
 turned about the vertical as a whole), and that shift in columns and degrees. See
-:mod:`ukf_orientation.core.image_metrics`.
+:mod:`ukf_orientation.core.panorama.image_metrics`.
 
 The covered area is ``--mask FILE`` (non-zero = covered); by default ``PANO_mask.png``
 next to the panorama when it exists (``stitch`` writes it: blending weight > 0), else the
@@ -55,7 +55,7 @@ def _read(path: Path, what: str, grey: bool = False):
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..core.image_metrics import ImageMetricsError, compare_panorama
+    from ..core.panorama.image_metrics import ImageMetricsError, compare_panorama
     from .stitch import mask_path
 
     check_output(args.json, "JSON file",

@@ -77,7 +77,7 @@ def _error(text: str) -> int:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..core.datasets import get_set
+    from ..core.data.datasets import get_set
     from ._common import CommandError
 
     # A user's mistake raises CommandError (one line, exit 2, like every subcommand);
@@ -91,7 +91,7 @@ def run(args: argparse.Namespace) -> int:
     if args.params_file is not None and not args.params_file.is_file():
         raise CommandError(f"{args.params_file}: no such parameters file")
     if args.calibration is not None:
-        from ..core.calibration import Calibration
+        from ..core.data.calibration import Calibration
 
         if not args.calibration.is_file():
             raise CommandError(f"{args.calibration}: no such calibration file")
@@ -123,7 +123,7 @@ def run(args: argparse.Namespace) -> int:
 
 def _params_files(args) -> list[Path]:
     """The profile (checked: it must load as filter parameters), then ``--params-file``."""
-    from ..core.profiles import MAT_PROFILE, NO_PROFILE, find_profile, profile_params
+    from ..core.filter.profiles import MAT_PROFILE, NO_PROFILE, find_profile, profile_params
 
     name = args.profile if args.profile is not None else MAT_PROFILE
     files = []
@@ -145,7 +145,7 @@ def check_parameters_file(path: Path) -> None:
 
     import yaml
 
-    from ..core.ukf_params import FilterParamError, FilterParams
+    from ..core.filter.params import FilterParamError, FilterParams
     from ..core.yaml_numbers import safe_load
     from ._common import CommandError
 
@@ -175,7 +175,7 @@ def _camera_size(path: Path) -> tuple[int, int]:
     file's directory without loading the frames; a malformed file is the loader's error."""
     import scipy.io
 
-    from ..core.datasets import load_camera
+    from ..core.data.datasets import load_camera
 
     try:
         shapes = {name: shape for name, shape, _ in scipy.io.whosmat(str(path))}

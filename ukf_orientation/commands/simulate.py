@@ -145,8 +145,8 @@ def _check(args: argparse.Namespace) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..core import simulate as sim_core
-    from ..core.texture import DEFAULT_SIZE, load_texture, procedural_texture
+    from ..core.sim import simulate as sim_core
+    from ..core.sim.texture import DEFAULT_SIZE, load_texture, procedural_texture
 
     _check(args)
     t_start = time.monotonic()

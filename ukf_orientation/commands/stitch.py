@@ -1,7 +1,7 @@
 """``ukf-orientation stitch DATA_ROOT --set N -o pano.png``: an offline panorama of one set.
 
 Stitches the set's camera frames (``cam/camN.mat``) into an equirectangular panorama
-(:class:`~ukf_orientation.core.projection.Panorama`) with the orientation at each frame
+(:class:`~ukf_orientation.core.panorama.projection.Panorama`) with the orientation at each frame
 stamp interpolated by slerp from
 
 * ``--orientation est.csv``: an estimate file, header ``stamp,qx,qy,qz,qw`` (body→world,
@@ -159,9 +159,9 @@ def run(args: argparse.Namespace) -> int:
     import cv2
     import numpy as np
 
-    from ..core.datasets import DataSet
-    from ..core.evaluation import interpolate
-    from ..core.projection import Panorama, PinholeCamera, ProjectionError
+    from ..core.data.datasets import DataSet
+    from ..core.data.evaluation import interpolate
+    from ..core.panorama.projection import Panorama, PinholeCamera, ProjectionError
 
     if not (1.0 <= args.fov <= 170.0):      # also NaN; before any file is read
         raise CommandError(f"--fov must be in [1, 170] degrees, got {args.fov:g}")

@@ -1,4 +1,4 @@
-"""The messages of a replay (:class:`ukf_orientation.core.replay.Replay`): the ONE place
+"""The messages of a replay (:class:`ukf_orientation.core.data.replay.Replay`): the ONE place
 that builds them, as serialized CDR bytes (:mod:`.cdr`), used by the ``player`` node (which
 publishes the bytes) and by ``ukf-orientation convert`` (which stores them in a bag).
 
@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..core.replay import CAMERA, IMU, VICON, Replay
+from ..core.data.replay import CAMERA, IMU, VICON, Replay
 from . import cdr
 from .imu import NO_DATA, diagonal_covariance
 

@@ -185,7 +185,7 @@ def use_packaged_dds_profile(env=None) -> str | None:
     before ``rclpy.init``; or a child process's). Returns the file used, or None."""
     import os
 
-    from ..core.profiles import profile_dirs
+    from ..core.filter.profiles import profile_dirs
 
     env = os.environ if env is None else env
     if any(env.get(v) for v in DDS_PROFILE_VARIABLES):

@@ -4,7 +4,7 @@ Publishes, merged in time order and stamped with the recording's own ``ts``:
 
 * ``imu/data_raw`` (``sensor_msgs/Imu``): calibrated, SI, body frame; no orientation
   (``orientation_covariance[0] = -1``); samples where the gyro is frozen (the known fault,
-  see :mod:`ukf_orientation.core.calibration`) keep their recorded values but carry
+  see :mod:`ukf_orientation.core.data.calibration`) keep their recorded values but carry
   ``angular_velocity_covariance[0] = -1`` ("no angular-velocity data"), which the ``ukf``
   node treats as gyro missing;
 * ``camera/image_raw`` (``sensor_msgs/Image``, rgb8), one frame at a time from the loaded
@@ -62,9 +62,9 @@ from ..conversions.replay import ACCEL_VAR as _ACCEL_VAR
 from ..conversions.replay import GYRO_VAR as _GYRO_VAR
 from ..conversions.replay import TOPICS, ReplayMessages
 from ..conversions.stamp import NS_PER_S, nanoseconds_to_stamp
-from ..core.replay import IMU as _IMU
-from ..core.replay import VICON as _VICON
-from ..core.replay import load_replay
+from ..core.data.replay import IMU as _IMU
+from ..core.data.replay import VICON as _VICON
+from ..core.data.replay import load_replay
 from ._common import (
     NodeError, declare, frame_id_problem, qos_profile, run_node, use_packaged_dds_profile,
 )
@@ -84,7 +84,7 @@ PLAYER_PARAMETERS = {
     "vicon_file": ("", "explicit viconRotN.mat (with imu_file; empty: no ground truth)", None),
     "camera": (True, "publish camera frames when the set has them", None),
     "ground_truth": (True, "publish Vicon orientations when the set has them", None),
-    "calibration_file": ("", "calibration YAML (ukf_orientation.core.calibration); empty: "
+    "calibration_file": ("", "calibration YAML (ukf_orientation.core.data.calibration); empty: "
                          "datasheet scales with biases from the initial rest period. Give "
                          "the ukf node the same file (its gyro_scale_std)", None),
     "rest_bias": ("gyro", "with calibration_file, biases re-measured over the recording's "

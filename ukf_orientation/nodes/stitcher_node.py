@@ -13,7 +13,7 @@ Topics (relative names, so namespaces and remapping apply):
   destroyed (at shutdown) if at least one frame was stitched.
 
 Each frame is paired with the orientation at its header stamp, slerp-interpolated between
-the neighbouring estimates, by :class:`~ukf_orientation.core.frame_pairing.FramePairing`:
+the neighbouring estimates, by :class:`~ukf_orientation.core.panorama.frame_pairing.FramePairing`:
 a frame newer than the latest estimate waits (however far the camera runs ahead, as at a
 replay rate of 0) until the estimate after it arrives; only memory bounds the queue
 (``max_pending``, the oldest dropped beyond). Frames older than the oldest buffered
@@ -22,7 +22,7 @@ ukf node keeps its recent estimates for late joiners, so frames that arrive befo
 node had matched the filter still find theirs), and falls back to VOLATILE by itself when
 a publisher offers only that. Every drop is counted (:attr:`StitcherNode.counters`) and
 warned about, throttled per kind. All geometry lives in
-:mod:`ukf_orientation.core.projection`; see docs/nodes.md (section "The stitcher node") for
+:mod:`ukf_orientation.core.panorama.projection`; see docs/nodes.md (section "The stitcher node") for
 the frames and the pixel convention.
 """
 from __future__ import annotations
@@ -47,9 +47,9 @@ from ..conversions.diagnostics import diagnostic_array, diagnostic_status
 from ..conversions.image import ImageConversionError, image_to_rgb, rgb_to_image
 from ..conversions.stamp import stamp_to_seconds
 from ..core import quaternion as quat
-from ..core.health import stitcher_health
-from ..core.frame_pairing import OVERFLOW, FramePairing
-from ..core.projection import Panorama, PinholeCamera, ProjectionError
+from ..core.filter.health import stitcher_health
+from ..core.panorama.frame_pairing import OVERFLOW, FramePairing
+from ..core.panorama.projection import Panorama, PinholeCamera, ProjectionError
 from ._common import FallbackSubscription, NodeError, declare, run_node
 
 __all__ = ["StitcherNode", "main"]
@@ -318,7 +318,7 @@ class StitcherNode(Node):
 
     @property
     def orientations(self):
-        """The estimates kept for lookup (:class:`~ukf_orientation.core.projection.OrientationBuffer`)."""
+        """The estimates kept for lookup (:class:`~ukf_orientation.core.panorama.projection.OrientationBuffer`)."""
         return self.pairing.orientations
 
     def _warn(self, kind: str, text: str) -> None:

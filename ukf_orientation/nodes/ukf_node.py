@@ -29,10 +29,10 @@ from std_srvs.srv import Trigger
 from ..conversions.imu import NO_DATA, quaternion_to_msg, set_orientation
 from ..conversions.stamp import NS_PER_S, stamp_to_seconds
 from ..conversions.diagnostics import diagnostic_array, diagnostic_status
-from ..core.health import filter_health
-from ..core.input_checks import UnitsCheck
-from ..core.ukf import OrientationUKF, StepResult
-from ..core.ukf_params import PARAMETER_SPECS, FilterParamError, FilterParams
+from ..core.filter.health import filter_health
+from ..core.filter.input_checks import UnitsCheck
+from ..core.filter.ukf import OrientationUKF, StepResult
+from ..core.filter.params import PARAMETER_SPECS, FilterParamError, FilterParams
 from ._common import (
     PUBLISHER_DEPTH, FallbackSubscription, NodeError, declare, frame_id_problem, qos_profile,
     run_node, warn_unknown_parameters,
@@ -75,7 +75,7 @@ _REJECTED = (StepResult.REJECTED_NONFINITE, StepResult.REJECTED_DT)
 
 
 class UkfNode(rclpy.node.Node):
-    """Thin wrapper of :class:`~ukf_orientation.core.ukf.OrientationUKF`."""
+    """Thin wrapper of :class:`~ukf_orientation.core.filter.ukf.OrientationUKF`."""
 
     def __init__(self, **kwargs):
         super().__init__("ukf", **kwargs)
@@ -149,14 +149,14 @@ class UkfNode(rclpy.node.Node):
 
     def _apply_calibration(self, path: str) -> None:
         """What a calibration file says about the filter (its ``gyro_scale_std``: see
-        :func:`~ukf_orientation.core.ukf.params_for`), set as the node's own parameters so
+        :func:`~ukf_orientation.core.filter.ukf.params_for`), set as the node's own parameters so
         that ``ros2 param get`` shows the values in use."""
         if not path:
             return
         from rclpy.parameter import Parameter
 
-        from ..core.calibration import Calibration
-        from ..core.ukf import params_for
+        from ..core.data.calibration import Calibration
+        from ..core.filter.ukf import params_for
 
         cal = Calibration.load(path)          # CalibrationError: one line from run_node
         adjusted = params_for(self._filter_params, cal)

@@ -21,8 +21,8 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from . import quaternion as quat
-from .errors import UkfOrientationError
+from .. import quaternion as quat
+from ..errors import UkfOrientationError
 
 __all__ = [
     "DatasetError", "ImuRecording", "ViconRecording", "CameraRecording", "DataSet",

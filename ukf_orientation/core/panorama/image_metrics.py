@@ -34,7 +34,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from .errors import UkfOrientationError
+from ..errors import UkfOrientationError
 
 __all__ = [
     "ImageMetricsError", "PanoramaComparison", "to_grey", "mask_from_black", "psnr", "ssim",

@@ -1,7 +1,7 @@
 """Streaming orientation filter: one IMU sample at a time, dt from the stamps.
 
-:class:`OrientationUKF` wraps the step of :mod:`ukf_reference` (readable numpy) or of
-:mod:`ukf_kernel` (the same arithmetic compiled with numba, the default when numba is
+:class:`OrientationUKF` wraps the step of :mod:`.reference` (readable numpy) or of
+:mod:`.kernel` (the same arithmetic compiled with numba, the default when numba is
 installed) and adds what a stream needs: initialisation from the first accelerometer
 sample, rejection of non-finite samples and of steps with ``dt <= 0``, integration of long
 gaps as ``max_dt`` with the covariance inflated for the whole gap, and a health guard that
@@ -20,9 +20,9 @@ from enum import Enum
 import numpy as np
 from numpy.typing import NDArray
 
-from . import quaternion as quat
-from . import ukf_reference as ref
-from .ukf_params import N_STATE, FilterParams
+from .. import quaternion as quat
+from . import reference as ref
+from .params import N_STATE, FilterParams
 
 __all__ = ["OrientationUKF", "StepResult", "FilterCounters", "estimate", "healthy",
            "initial_attitude", "kernel_available", "params_for"]
@@ -58,7 +58,7 @@ def params_for(params: FilterParams, calibration) -> FilterParams:
 def kernel_available() -> bool:
     """True when the numba kernel can be used."""
     try:
-        from . import ukf_kernel  # noqa: F401
+        from . import kernel  # noqa: F401
     except ImportError:
         return False
     return True
@@ -96,7 +96,7 @@ def gap_noise(p: FilterParams) -> np.ndarray:
 
 
 class OrientationUKF:
-    """The streaming quaternion UKF (see :mod:`ukf_reference` for the algorithm).
+    """The streaming quaternion UKF (see :mod:`.reference` for the algorithm).
 
     ``use_kernel`` picks the numba kernel (default when numba is installed) or the
     readable numpy reference; both give the same numbers.
@@ -109,7 +109,7 @@ class OrientationUKF:
         self.use_kernel = bool(use_kernel)
         self._gap_q = gap_noise(self.params)
         if self.use_kernel:
-            from . import ukf_kernel
+            from . import kernel as ukf_kernel
             self._kernel_update = ukf_kernel.update
             self._pvec = ukf_kernel.pack_params(self.params)
         self.counters = FilterCounters()
@@ -341,7 +341,7 @@ def estimate(ts: NDArray[np.float64], accel: NDArray[np.float64], gyro: NDArray[
     out = np.empty((n, 4))
     cov = np.empty((n, 3, 3)) if covariance else np.empty((0, 3, 3))
     if f.use_kernel:
-        from . import ukf_kernel
+        from . import kernel as ukf_kernel
         codes = np.empty(n, dtype=np.int8)
         ukf_kernel.run(f.q, f.x, f.P, f.mem, ts, accel, gyro, gv, av, f._pvec, f._gap_q,
                        out, codes, cov, covariance)

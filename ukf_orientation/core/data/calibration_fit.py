@@ -58,7 +58,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from . import quaternion as quat
+from .. import quaternion as quat
 from .calibration import (
     ACCEL_ROWS, ADC_COUNTS, GRAVITY, GYRO_ROWS, Calibration, CalibrationError,
 )

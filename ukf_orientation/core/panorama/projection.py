@@ -42,8 +42,8 @@ import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from . import quaternion as quat
-from .errors import UkfOrientationError
+from .. import quaternion as quat
+from ..errors import UkfOrientationError
 
 __all__ = [
     "ProjectionError", "PinholeCamera", "OPTICAL_TO_CAMERA", "pixel_to_direction",
@@ -331,10 +331,10 @@ _KERNEL: list = []
 
 
 def _kernel_module():
-    """:mod:`.panorama_kernel` (numba), or ``None`` when numba is not installed."""
+    """:mod:`.kernel` (numba), or ``None`` when numba is not installed."""
     if not _KERNEL:
         try:
-            from . import panorama_kernel
+            from . import kernel as panorama_kernel
         except ImportError:
             panorama_kernel = None
         _KERNEL.append(panorama_kernel)
@@ -521,7 +521,7 @@ class Panorama:
        the display image is renormalised (sum / weight, rounded to uint8) inside the box
        only, so :attr:`image` is always the blended panorama.
 
-    The footprint and steps 1, 2 and 4 run as fused numba loops (:mod:`.panorama_kernel`)
+    The footprint and steps 1, 2 and 4 run as fused numba loops (:mod:`.kernel`)
     when numba is installed (``use_kernel=None``, the default), else as numpy and
     whole-array OpenCV calls (``use_kernel=False``); both give the same boxes and the same
     panorama (to one grey level of rounding).

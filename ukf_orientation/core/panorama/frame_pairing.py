@@ -2,7 +2,7 @@
 arrive (the stitcher node's policy, kept here so that it is tested without ROS).
 
 A frame is paired with the orientation at its stamp, slerp-interpolated between the
-neighbouring estimates (:class:`~ukf_orientation.core.projection.OrientationBuffer`).
+neighbouring estimates (:class:`~ukf_orientation.core.panorama.projection.OrientationBuffer`).
 A frame newer than the latest estimate *waits* until an estimate at or after its stamp
 arrives, whatever the wall clock or the camera stream do meanwhile: at a replay rate of 0
 across processes the frames run far ahead of a filter that is still working through its
@@ -51,7 +51,7 @@ class Dropped:
 
 class FramePairing:
     """Frames waiting for their orientation, resolved as estimates arrive (see the module
-    docstring). :class:`~ukf_orientation.core.projection.ProjectionError` for a bad
+    docstring). :class:`~ukf_orientation.core.panorama.projection.ProjectionError` for a bad
     estimate (from the buffer); nothing else raises."""
 
     def __init__(self, capacity: int = 2000, max_pending: int = 30,

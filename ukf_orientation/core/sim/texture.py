@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from .errors import UkfOrientationError
+from ..errors import UkfOrientationError
 
 __all__ = ["TextureError", "TextureWarning", "procedural_texture", "load_texture",
            "save_texture", "texture_directions", "DEFAULT_SIZE"]

@@ -19,7 +19,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from . import quaternion as quat
+from .. import quaternion as quat
 
 __all__ = ["Metrics", "interpolate", "align_heading", "evaluate", "tilt_angle"]
 

@@ -6,14 +6,14 @@ ROS node declares, and the parameter table in the documentation.
 Every noise figure is a continuous-time quantity (a density or a time constant), so the
 same values mean the same filter at 50 Hz and at 1 kHz. The defaults describe a generic
 calibrated MEMS IMU in SI units (gyro bias not necessarily removed); sensor profiles
-(``config/<name>.yaml``, see :mod:`ukf_orientation.core.profiles`) override them for a
+(``config/<name>.yaml``, see :mod:`ukf_orientation.core.filter.profiles`) override them for a
 particular board, e.g. the ESE650 rig.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass, fields, make_dataclass
 
-from .errors import UkfOrientationError
+from ..errors import UkfOrientationError
 
 __all__ = ["FilterParams", "FilterParamError", "PARAMETER_SPECS", "N_STATE", "STATE_LAYOUT",
            "markdown_table"]

@@ -6,7 +6,7 @@ ukf node takes it with ``--ros-args --params-file``, the launch file and ``run``
 to the nodes, and the command line reads its ``ukf`` section (filter parameters) and its
 ``player`` section (message covariances). Everything that reads ESE650 ``.mat``
 recordings applies :data:`MAT_PROFILE` unless told otherwise; a bag or a live driver gets
-the generic defaults (:class:`~.ukf_params.FilterParams`) unless a profile is named.
+the generic defaults (:class:`~.params.FilterParams`) unless a profile is named.
 
 Profiles are found by name in the package's ``config`` folder wherever it is installed
 (a source checkout or editable install, a pip install's ``share/ukf_orientation/config``,
@@ -19,8 +19,8 @@ import sys
 from dataclasses import fields, replace
 from pathlib import Path
 
-from .errors import UkfOrientationError
-from .ukf_params import FilterParamError, FilterParams
+from ..errors import UkfOrientationError
+from .params import FilterParamError, FilterParams
 
 __all__ = ["ProfileError", "MAT_PROFILE", "NO_PROFILE", "profile_dirs", "find_profile",
            "load_profile", "profile_params", "available_profiles", "parameters_file_text"]
@@ -38,7 +38,7 @@ class ProfileError(UkfOrientationError):
 
 def profile_dirs() -> list[Path]:
     """Folders searched for ``<name>.yaml``, in order."""
-    dirs = [Path(__file__).resolve().parents[2] / "config"]           # source / editable
+    dirs = [Path(__file__).resolve().parents[3] / "config"]           # source / editable
     dirs.append(Path(sys.prefix) / "share" / _PACKAGE / "config")       # pip install
     for prefix in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep):
         if prefix:
@@ -85,7 +85,7 @@ def find_profile(name: str | os.PathLike) -> Path:
 def _read(path: Path) -> dict:
     import yaml
 
-    from .yaml_numbers import safe_load
+    from ..yaml_numbers import safe_load
 
     try:
         data = safe_load(path.read_text())

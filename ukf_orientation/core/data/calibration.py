@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from .errors import UkfOrientationError
+from ..errors import UkfOrientationError
 
 __all__ = [
     "CalibrationError", "Calibration", "GRAVITY", "VREF_MV", "ADC_COUNTS", "ACCEL_MV_PER_G",
@@ -86,7 +86,7 @@ class Calibration:
     ``source`` says where it came from (``datasheet``, ``factory``, a file name).
     ``gyro_scale_std`` is how well the gyro scales are known (relative, 1σ); when set, the
     filter starts its gyro-scale-error state with that uncertainty instead of
-    ``FilterParams.initial_scale_std`` (see :func:`ukf_orientation.core.ukf.params_for`).
+    ``FilterParams.initial_scale_std`` (see :func:`ukf_orientation.core.filter.ukf.params_for`).
     ``None`` (the datasheet) leaves the filter's default.
     """
 
@@ -211,9 +211,9 @@ class Calibration:
         import yaml
 
         text = ("# ukf_orientation IMU calibration: bias in raw counts, signed scale in SI per\n"
-                "# count (m/s² and rad/s), body axes x, y, z. See ukf_orientation.core.calibration.\n")
+                "# count (m/s² and rad/s), body axes x, y, z. See ukf_orientation.core.data.calibration.\n")
         text += yaml.safe_dump(self.to_dict(), sort_keys=False)
-        from .atomic import atomic_open
+        from ..atomic import atomic_open
 
         with atomic_open(path, "w") as fh:
             fh.write(text)
@@ -222,7 +222,7 @@ class Calibration:
     def load(cls, path: str | Path) -> "Calibration":
         import yaml
 
-        from .yaml_numbers import safe_load
+        from ..yaml_numbers import safe_load
 
         path = Path(path)
         if not path.is_file():

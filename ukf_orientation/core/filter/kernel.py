@@ -1,4 +1,4 @@
-"""The UKF of :mod:`ukf_reference`, compiled with numba.
+"""The UKF of :mod:`.reference`, compiled with numba.
 
 Same arithmetic, written as scalar loops so numba turns it into machine code without
 temporary arrays (a numpy call on a 4-vector costs about a microsecond; a whole step here
@@ -23,8 +23,8 @@ import math
 import numba
 import numpy as np
 
-from . import ukf_reference as ref
-from .ukf_params import N_STATE, FilterParams
+from . import reference as ref
+from .params import N_STATE, FilterParams
 
 __all__ = ["PARAM_LAYOUT", "pack_params", "step", "update", "run"]
 
@@ -486,7 +486,7 @@ def _cap_heading(q, P, max_std):
 # ---------------------------------------------------------------- the step
 @_jit
 def step(q, x, P, mem, dt, a, g, gyro_valid, accel_valid, prm):
-    """One predict + update in place (see :func:`ukf_reference.step`). Returns False when
+    """One predict + update in place (see :func:`.reference.step`). Returns False when
     a covariance is not positive definite (the state is then unusable)."""
     n = _N
     nu = _NU

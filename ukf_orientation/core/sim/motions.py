@@ -28,8 +28,8 @@ from typing import Callable
 import numpy as np
 from numpy.typing import NDArray
 
-from . import quaternion as quat
-from .errors import UkfOrientationError
+from .. import quaternion as quat
+from ..errors import UkfOrientationError
 from .simulate import Trajectory
 
 __all__ = ["MotionError", "MOTIONS", "motion", "min_jerk"]

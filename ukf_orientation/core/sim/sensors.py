@@ -31,9 +31,9 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from numpy.typing import NDArray
 
-from . import quaternion as quat
-from .calibration import GRAVITY
-from .errors import UkfOrientationError
+from .. import quaternion as quat
+from ..data.calibration import GRAVITY
+from ..errors import UkfOrientationError
 from .simulate import Trajectory
 
 __all__ = ["SensorError", "SensorSpec", "SiRecording", "SENSORS", "sample_imu", "sensor",
@@ -243,11 +243,11 @@ def sample_imu(trajectory: Trajectory, spec: SensorSpec, seed: int = 0) -> SiRec
 
 
 def filter_params_for(spec: SensorSpec, **overrides):
-    """:class:`~.ukf_params.FilterParams` that describe ``spec`` (its datasheet numbers):
+    """:class:`~ukf_orientation.core.filter.params.FilterParams` that describe ``spec`` (its datasheet numbers):
     noise densities with the quantisation added, bias, scale and accelerometer-bias priors
     and walks, the lever arm. The modelling parameters (velocity prior, rest detection)
     keep their defaults. This is how to make a profile for a sensor one knows."""
-    from .ukf_params import FilterParams
+    from ..filter.params import FilterParams
 
     dt = 1.0 / spec.rate
     scale = math.sqrt(spec.gyro_scale_std ** 2 + float(np.mean(np.square(spec.gyro_scale_offset))))

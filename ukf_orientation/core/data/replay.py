@@ -3,7 +3,7 @@
 
 :func:`load_replay` loads the IMU (calibrated: datasheet scales with rest biases, or a
 calibration file with the gyro bias re-measured over the initial rest period, as the
-command line does: :func:`~ukf_orientation.core.calibration_fit.calibration_for`), the
+command line does: :func:`~ukf_orientation.core.data.calibration_fit.calibration_for`), the
 Vicon and the camera recording of a set (or explicit files), cuts the ``start`` / ``duration`` / ``max_samples`` slice and merges the streams
 into one schedule sorted by stamp (IMU first at equal stamps, then Vicon, then camera).
 Camera frames stay one ``(K, H, W, 3)`` view of the loaded array; nothing is converted to
@@ -20,8 +20,8 @@ import numpy as np
 from .calibration import Calibration, sensor_warnings
 from .calibration_fit import calibration_for
 from .datasets import get_set, load_camera, load_imu, load_vicon
-from .errors import UkfOrientationError
-from .timestamps import seconds_to_nanoseconds
+from ..errors import UkfOrientationError
+from ..timestamps import seconds_to_nanoseconds
 
 __all__ = ["ReplayError", "Replay", "load_replay", "contiguous_frame", "IMU", "VICON",
            "CAMERA"]
@@ -53,7 +53,7 @@ class Replay:
     ns: list[int]
     kind: list[int]
     index: list[int]
-    #: what :func:`~ukf_orientation.core.calibration.sensor_warnings` says of the recording
+    #: what :func:`~ukf_orientation.core.data.calibration.sensor_warnings` says of the recording
     warnings: list[str] = dataclasses.field(default_factory=list)
 
     @property
@@ -97,8 +97,8 @@ def load_replay(*, data_root: str | Path = "", set: int = 1, imu_file: str | Pat
                 max_samples: int = 0,
                 who: str = "player") -> Replay:
     """Load and slice one recording (see the module docstring); raises
-    :class:`ReplayError` / :class:`~ukf_orientation.core.datasets.DatasetError` /
-    :class:`~ukf_orientation.core.calibration.CalibrationError` with one-line messages."""
+    :class:`ReplayError` / :class:`~ukf_orientation.core.data.datasets.DatasetError` /
+    :class:`~ukf_orientation.core.data.calibration.CalibrationError` with one-line messages."""
     if imu_file:
         imu_path = Path(imu_file)
         cam_path = Path(cam_file) if cam_file else None

@@ -49,11 +49,11 @@ from typing import Callable
 import numpy as np
 from numpy.typing import NDArray
 
-from . import quaternion as quat
-from .calibration import (ACCEL_ROWS, GRAVITY, GYRO_ROWS, Calibration, _ACCEL_COUNT,
+from .. import quaternion as quat
+from ..data.calibration import (ACCEL_ROWS, GRAVITY, GYRO_ROWS, Calibration, _ACCEL_COUNT,
                           _GYRO_COUNT)
-from .datasets import ADC_MAX, load_imu, load_vicon
-from .errors import UkfOrientationError
+from ..data.datasets import ADC_MAX, load_imu, load_vicon
+from ..errors import UkfOrientationError
 
 __all__ = [
     "SimulationError", "Trajectory", "builtin_trajectory", "from_vicon", "ImuModel",
@@ -421,7 +421,7 @@ class FrameRenderer:
     def __init__(self, texture: NDArray[np.uint8], camera=None, camera_rotation=None) -> None:
         import cv2
 
-        from .projection import PinholeCamera
+        from ..panorama.projection import PinholeCamera
 
         self.camera = camera or PinholeCamera.from_fov(320, 240, 60.0)
         self.camera_rotation = camera_rotation
@@ -440,7 +440,7 @@ class FrameRenderer:
         """The ``(H, W, 3)`` frame seen from body→world orientation ``q``."""
         import cv2
 
-        from .projection import direction_to_pixel, optical_to_world
+        from ..panorama.projection import direction_to_pixel, optical_to_world
 
         d = self._rays @ optical_to_world(q, self.camera_rotation).T
         u, v = direction_to_pixel(d, self.tex_w, self.tex_h)
@@ -715,7 +715,7 @@ def simulate(config: SimulationConfig | None = None, *, trajectory: Trajectory |
     # ---- camera
     cam_ts = cam = cam_q = None
     if cfg.camera and texture is not None:
-        from .projection import PinholeCamera
+        from ..panorama.projection import PinholeCamera
 
         camera = PinholeCamera.from_fov(cfg.image_width, cfg.image_height, cfg.fov_deg)
         renderer = FrameRenderer(texture, camera)

@@ -1,6 +1,6 @@
 """The quaternion UKF, written for reading: numpy, vectorised over the sigma points.
 
-This is the definition of the algorithm; :mod:`ukf_orientation.core.ukf_kernel` is the same
+This is the definition of the algorithm; :mod:`ukf_orientation.core.filter.kernel` is the same
 arithmetic compiled with numba, and the tests hold the two equal.
 
 State
@@ -8,7 +8,7 @@ State
 Nominal: ``q`` (body→world unit quaternion, scalar-first ``(w, x, y, z)``) and
 ``x = [b, s, v, c]`` — gyro bias ``b`` (rad/s), gyro scale error ``s`` (1), world-frame
 velocity ``v`` (m/s) and accelerometer bias ``c`` (m/s², body frame). The error state
-(dimension 15, :data:`~.ukf_params.STATE_LAYOUT`) is ``[δθ, δb, δs, δv, δc]`` with the
+(dimension 15, :data:`~.params.STATE_LAYOUT`) is ``[δθ, δb, δs, δv, δc]`` with the
 attitude error a rotation vector on the body side: ``q_true = q ⊗ exp(δθ)`` (Kraft 2003).
 
 Sensor model (body frame: x forward, y left, z up)::
@@ -62,8 +62,8 @@ import math
 
 import numpy as np
 
-from . import quaternion as quat
-from .ukf_params import N_STATE, FilterParams
+from .. import quaternion as quat
+from .params import N_STATE, FilterParams
 
 __all__ = ["MEM_SIZE", "initialize", "detect_rest", "step", "process_noise_per_second",
            "orientation_covariance"]

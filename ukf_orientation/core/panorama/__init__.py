@@ -1,0 +1,2 @@
+"""Camera model, equirectangular projection, the incremental panorama and its kernel,
+frame ↔ orientation pairing, image metrics."""

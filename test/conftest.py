@@ -5,7 +5,8 @@ Set at import time, before any test module can import rclpy:
 * ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` (hard rule: DDS discovery must
   never leave this machine), with no static peers;
 * a test-private ``ROS_DOMAIN_ID`` so tests never talk to a demo running with
-  the Makefile's domain. This always overrides whatever the caller set.
+  the Makefile's domain. This always overrides whatever the caller set (but for
+  ``UKF_TEST_ROS_DOMAIN_ID``).
 """
 
 import os
@@ -15,7 +16,8 @@ import pytest
 
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ['ROS_STATIC_PEERS'] = ''
-TEST_ROS_DOMAIN_ID = '61'
+# UKF_TEST_ROS_DOMAIN_ID: a different domain per checkout when two suites run at once
+TEST_ROS_DOMAIN_ID = os.environ.get('UKF_TEST_ROS_DOMAIN_ID', '61')
 os.environ['ROS_DOMAIN_ID'] = TEST_ROS_DOMAIN_ID
 
 REPO_ROOT = Path(__file__).resolve().parents[1]

@@ -26,7 +26,7 @@ import numpy as np
 from . import reference as ref
 from .params import N_STATE, FilterParams
 
-__all__ = ["PARAM_LAYOUT", "pack_params", "step", "update", "run"]
+__all__ = ["PARAM_LAYOUT", "pack_params", "update", "run"]
 
 #: Order of the parameters in the packed vector; the last entries are derived from them.
 PARAM_LAYOUT = (
@@ -483,34 +483,23 @@ def _cap_heading(q, P, max_std):
     return var - max_std * max_std
 
 
-# ---------------------------------------------------------------- the step
+# ---------------------------------------------------------------- the step, in its parts
 @_jit
-def step(q, x, P, mem, dt, a, g, gyro_valid, accel_valid, prm):
-    """One predict + update in place (see :func:`.reference.step`). Returns False when
-    a covariance is not positive definite (the state is then unusable)."""
-    n = _N
-    nu = _NU
-    if gyro_valid and accel_valid:
-        rest = _detect_rest(mem, x, P, dt, a, g, prm)
-    else:
-        rest = False
-        mem[MEM_REST_TIME] = 0.0
-    mem[MEM_REST] = 1.0 if rest else 0.0
+def _nominal_rate(mem, x, dt, g, gyro_valid, prm):
+    """The bias- and scale-corrected rate ω (rad/s) and the coning term of this step
+    (rad); without a gyro the last rate, decaying. Updates the rate and increment memory."""
     b0, b1, b2 = x[0], x[1], x[2]
     s0, s1, s2 = x[3], x[4], x[5]
-
-    # nominal rate and coning
     if gyro_valid:
         w0 = (1.0 - s0) * (g[0] - b0)
         w1 = (1.0 - s1) * (g[1] - b1)
         w2 = (1.0 - s2) * (g[2] - b2)
-        mem[MEM_RATE], mem[MEM_RATE + 1], mem[MEM_RATE + 2] = w0, w1, w2
     else:
         dec = math.exp(-dt / prm[P_MISS_DECAY])
         w0 = mem[MEM_RATE] * dec
         w1 = mem[MEM_RATE + 1] * dec
         w2 = mem[MEM_RATE + 2] * dec
-        mem[MEM_RATE], mem[MEM_RATE + 1], mem[MEM_RATE + 2] = w0, w1, w2
+    mem[MEM_RATE], mem[MEM_RATE + 1], mem[MEM_RATE + 2] = w0, w1, w2
     c0 = c1 = c2 = 0.0
     if gyro_valid and mem[MEM_CONING] > 0.0:
         i0, i1, i2 = mem[MEM_INCREMENT], mem[MEM_INCREMENT + 1], mem[MEM_INCREMENT + 2]
@@ -523,15 +512,18 @@ def step(q, x, P, mem, dt, a, g, gyro_valid, accel_valid, prm):
         mem[MEM_CONING] = 1.0
     else:
         mem[MEM_CONING] = 0.0
+    return w0, w1, w2, c0, c1, c2
 
-    # ---- prediction: transform on u = [δθ, δb, δs]
-    L = np.empty((nu, nu))
-    if not _cholesky(P, L, nu):
-        return False
+
+@_jit
+def _propagate_sigma_points(q, x, L, dt, a, g, gyro_valid, accel_valid, w, c, prm, qs, dv):
+    """The 2·nu sigma points of u = [δθ, δb, δs] (``±√nu`` times the columns of ``L``)
+    through one step: their propagated attitudes into ``qs`` (w, x, y, z) and, with an
+    accelerometer, their world velocity increments into ``dv`` (m/s, gravity removed)."""
+    nu = _NU
     sq = math.sqrt(nu)
-    m = 2 * nu
-    qs = np.empty((m, 4))
-    dv = np.zeros((m, 3))
+    b0, b1, b2 = x[0], x[1], x[2]
+    s0, s1, s2 = x[3], x[4], x[5]
     f0 = a[0] - x[9]
     f1 = a[1] - x[10]
     f2 = a[2] - x[11]
@@ -540,21 +532,21 @@ def step(q, x, P, mem, dt, a, g, gyro_valid, accel_valid, prm):
     half = tau == 0.5
     rest_t = 1.0 - tau
     scul = (dt * dt / 24.0) * max(0.0, 1.0 - 2.0 * abs(tau - 0.5))
-    for j in range(m):
-        c = j if j < nu else j - nu
+    for j in range(2 * nu):
+        col = j if j < nu else j - nu
         sgn = sq if j < nu else -sq
-        if c < 3:
-            d0, d1, d2, d3 = _qexp(sgn * L[0, c], sgn * L[1, c], sgn * L[2, c])
+        if col < 3:
+            d0, d1, d2, d3 = _qexp(sgn * L[0, col], sgn * L[1, col], sgn * L[2, col])
             a0, a1, a2, a3 = _qmul(q[0], q[1], q[2], q[3], d0, d1, d2, d3)
         else:                       # L is lower triangular: no attitude offset here
             a0, a1, a2, a3 = q[0], q[1], q[2], q[3]
         if gyro_valid:
-            wi0 = (1.0 - s0 - sgn * L[6, c]) * (g[0] - b0 - sgn * L[3, c])
-            wi1 = (1.0 - s1 - sgn * L[7, c]) * (g[1] - b1 - sgn * L[4, c])
-            wi2 = (1.0 - s2 - sgn * L[8, c]) * (g[2] - b2 - sgn * L[5, c])
+            wi0 = (1.0 - s0 - sgn * L[6, col]) * (g[0] - b0 - sgn * L[3, col])
+            wi1 = (1.0 - s1 - sgn * L[7, col]) * (g[1] - b1 - sgn * L[4, col])
+            wi2 = (1.0 - s2 - sgn * L[8, col]) * (g[2] - b2 - sgn * L[5, col])
         else:
-            wi0, wi1, wi2 = w0, w1, w2
-        r0, r1, r2 = wi0 * dt + c0, wi1 * dt + c1, wi2 * dt + c2
+            wi0, wi1, wi2 = w[0], w[1], w[2]
+        r0, r1, r2 = wi0 * dt + c[0], wi1 * dt + c[1], wi2 * dt + c[2]
         d0, d1, d2, d3 = _qexp(tau * r0, tau * r1, tau * r2)
         h0, h1, h2, h3 = _qmul(a0, a1, a2, a3, d0, d1, d2, d3)          # at accel_timing
         if not half:
@@ -573,10 +565,16 @@ def step(q, x, P, mem, dt, a, g, gyro_valid, accel_valid, prm):
             dv[j, 0] = dt * v0
             dv[j, 1] = dt * v1
             dv[j, 2] = dt * v2 - dt * grav
-    # quaternion mean (Kraft), from the nominal propagation
-    d0, d1, d2, d3 = _qexp(w0 * dt + c0, w1 * dt + c1, w2 * dt + c2)
+
+
+@_jit
+def _quaternion_mean(q, qs, dt, w, c, iterations):
+    """Kraft's iterative mean of the attitudes ``qs``, started from the nominal
+    propagation of ``q``: the mean error rotation is folded in until it vanishes."""
+    m = qs.shape[0]
+    d0, d1, d2, d3 = _qexp(w[0] * dt + c[0], w[1] * dt + c[1], w[2] * dt + c[2])
     m0, m1, m2, m3 = _qmul(q[0], q[1], q[2], q[3], d0, d1, d2, d3)
-    for it in range(int(prm[P_ITERS])):
+    for it in range(iterations):
         e0 = e1 = e2 = 0.0
         for j in range(m):
             r0_, r1_, r2_, r3_ = _qmul(m0, -m1, -m2, -m3, qs[j, 0], qs[j, 1], qs[j, 2], qs[j, 3])
@@ -593,8 +591,14 @@ def step(q, x, P, mem, dt, a, g, gyro_valid, accel_valid, prm):
         m0, m1, m2, m3 = m0 / nn, m1 / nn, m2 / nn, m3 / nn
         if e0 * e0 + e1 * e1 + e2 * e2 < 1e-18:
             break
-    # outputs y = [θ', Δv] per sigma point, minus their mean
-    Y = np.empty((m, 6))
+    return m0, m1, m2, m3
+
+
+@_jit
+def _sigma_outputs(qm, qs, dv, Y):
+    """The outputs y = [θ', Δv] of each sigma point, minus their mean, into ``Y``
+    (θ' is the attitude's error against the mean ``qm``); returns the mean Δv."""
+    m = qs.shape[0]
     dvm0 = dvm1 = dvm2 = 0.0
     for j in range(m):
         dvm0 += dv[j, 0]
@@ -604,20 +608,30 @@ def step(q, x, P, mem, dt, a, g, gyro_valid, accel_valid, prm):
     dvm1 /= m
     dvm2 /= m
     for j in range(m):
-        r0_, r1_, r2_, r3_ = _qmul(m0, -m1, -m2, -m3, qs[j, 0], qs[j, 1], qs[j, 2], qs[j, 3])
+        r0_, r1_, r2_, r3_ = _qmul(qm[0], -qm[1], -qm[2], -qm[3],
+                                   qs[j, 0], qs[j, 1], qs[j, 2], qs[j, 3])
         Y[j, 0], Y[j, 1], Y[j, 2] = _qlog(r0_, r1_, r2_, r3_)
         Y[j, 3] = dv[j, 0] - dvm0
         Y[j, 4] = dv[j, 1] - dvm1
         Y[j, 5] = dv[j, 2] - dvm2
-    # statistical linearisation A = D L⁻¹ / (2√n) (solve A L = D / (2√n)), residual H Hᵀ/(4n)
-    A = np.empty((6, nu))
+    return dvm0, dvm1, dvm2
+
+
+@_jit
+def _linearise(Y, L, A, Res):
+    """Statistical linearisation of the outputs ``Y`` on u: ``A = D L⁻¹ / (2√nu)`` (solve
+    ``A L = D / (2√nu)``) and the residual covariance ``Res = Σ H Hᵀ / (4nu)``."""
+    nu = _NU
+    sq = math.sqrt(nu)
     for r in range(6):
         for k in range(nu - 1, -1, -1):
             t = (Y[k, r] - Y[k + nu, r]) / (2.0 * sq)
             for j in range(k + 1, nu):
                 t -= A[r, j] * L[j, k]
             A[r, k] = t / L[k, k]
-    Res = np.zeros((6, 6))
+    for r in range(6):
+        for c in range(6):
+            Res[r, c] = 0.0
     for k in range(nu):
         for r in range(6):
             hr = Y[k, r] + Y[k + nu, r]
@@ -627,10 +641,15 @@ def step(q, x, P, mem, dt, a, g, gyro_valid, accel_valid, prm):
         for c in range(r, 6):
             Res[r, c] /= 4.0 * nu
             Res[c, r] = Res[r, c]
-    # M: θ rows = A[0:3] on u; v rows = I + A[3:6] on u − dt R_mid on c; other rows I
-    Rm = np.empty((3, 3))
+
+
+@_jit
+def _accel_rotation(q, dt, w, c, accel_valid, tau, Rm):
+    """``Rm`` = −dt · R(q at accel_timing within the step): how the accelerometer bias
+    enters the velocity increment; zero without an accelerometer."""
     if accel_valid:
-        d0, d1, d2, d3 = _qexp(tau * (w0 * dt + c0), tau * (w1 * dt + c1), tau * (w2 * dt + c2))
+        d0, d1, d2, d3 = _qexp(tau * (w[0] * dt + c[0]), tau * (w[1] * dt + c[1]),
+                               tau * (w[2] * dt + c[2]))
         h = np.empty(4)
         h[0], h[1], h[2], h[3] = _qmul(q[0], q[1], q[2], q[3], d0, d1, d2, d3)
         _rotmat(h, Rm)
@@ -641,9 +660,15 @@ def step(q, x, P, mem, dt, a, g, gyro_valid, accel_valid, prm):
         for i in range(3):
             for k in range(3):
                 Rm[i, k] = 0.0
-    leak = math.exp(-dt / prm[P_VEL_DECAY])
-    # M differs from I only in the rows of θ (0:3) and v (_IV:_IV+3): the new P keeps its
-    # other block, and only those six rows (and columns, by symmetry) change.
+
+
+@_jit
+def _propagate_covariance(P, A, Res, Rm, leak):
+    """P ← M P Mᵀ + Res on the rows of θ and v, in place. M: θ rows = A[0:3] on u; v rows
+    = leak·I + A[3:6] on u + Rm on c; every other row is I — so the other block of P is
+    kept and only those six rows (and columns, by symmetry) change."""
+    n = _N
+    nu = _NU
     SP = (0, 1, 2, _IV, _IV + 1, _IV + 2)
     T = np.empty((6, n))                      # the six rows of M P
     for si in range(6):
@@ -694,6 +719,11 @@ def step(q, x, P, mem, dt, a, g, gyro_valid, accel_valid, prm):
         for c in range(6):
             ic = c if c < 3 else _IV + c - 3
             P[ir, ic] += Res[r, c]
+
+
+@_jit
+def _add_process_noise(P, dt, gyro_valid, accel_valid, prm):
+    """The process noise of one step of ``dt`` seconds on the diagonal of ``P``."""
     qa = prm[P_GYRO_ND] ** 2
     if not gyro_valid:
         qa += prm[P_MISS_ND] ** 2
@@ -707,22 +737,20 @@ def step(q, x, P, mem, dt, a, g, gyro_valid, accel_valid, prm):
         P[6 + i, 6 + i] += prm[P_SCALE_WALK] ** 2 * dt
         P[9 + i, 9 + i] += qv * dt
         P[12 + i, 12 + i] += prm[P_ABIAS_WALK] ** 2 * dt
-    _symmetrize(P, n)
-    xm = np.empty(12)
-    for k in range(12):
-        xm[k] = x[k]
-    xm[6] = leak * xm[6] + dvm0
-    xm[7] = leak * xm[7] + dvm1
-    xm[8] = leak * xm[8] + dvm2
+    _symmetrize(P, _N)
 
-    # ---- updates
-    dx = np.zeros(n)
+
+@_jit
+def _measurement_updates(qm, xm, dx, P, mem, dt, a, w, rest, accel_valid, prm):
+    """The updates of one step into the error ``dx``: the velocity pseudo-measurement
+    (zero velocity, looser in motion), at rest the gyro bias from the slow gyro average,
+    and the gravity direction. False when a covariance is not positive definite."""
     if accel_valid:
         if rest:
             dens = prm[P_REST_VEL_DENS]
         else:
-            dens = prm[P_VEL_DENS] + 2.0 * (w0 * w0 + w1 * w1 + w2 * w2) * prm[P_LEVER] ** 2 \
-                * prm[P_VEL_TIME]
+            dens = prm[P_VEL_DENS] + 2.0 * (w[0] * w[0] + w[1] * w[1] + w[2] * w[2]) \
+                * prm[P_LEVER] ** 2 * prm[P_VEL_TIME]
         if not _linear_update(dx, P, _IV, -xm[6], -xm[7], -xm[8], dens / dt):
             return False
     if rest:
@@ -730,15 +758,18 @@ def step(q, x, P, mem, dt, a, g, gyro_valid, accel_valid, prm):
         if not _linear_update(dx, P, 3, mem[MEM_GYRO_SLOW] - xm[0], mem[MEM_GYRO_SLOW + 1] - xm[1],
                               mem[MEM_GYRO_SLOW + 2] - xm[2], r):
             return False
-    qm = np.empty(4)
-    qm[0], qm[1], qm[2], qm[3] = m0, m1, m2, m3
     if accel_valid and prm[P_DIR_ND] > 0.0:
-        if not _gravity_update(qm, xm, dx, P, dt, a, w0, w1, w2, prm):
+        if not _gravity_update(qm, xm, dx, P, dt, a, w[0], w[1], w[2], prm):
             return False
+    return True
 
-    # ---- inject
+
+@_jit
+def _inject(q, x, qm, xm, dx, mem, P, prm):
+    """The error ``dx`` folded into the mean: attitude, then the vector states (clamped to
+    their bounds); the heading's standard deviation capped."""
     d0, d1, d2, d3 = _qexp(dx[0], dx[1], dx[2])
-    b0_, b1_, b2_, b3_ = _qmul(m0, m1, m2, m3, d0, d1, d2, d3)
+    b0_, b1_, b2_, b3_ = _qmul(qm[0], qm[1], qm[2], qm[3], d0, d1, d2, d3)
     nn = math.sqrt(b0_ * b0_ + b1_ * b1_ + b2_ * b2_ + b3_ * b3_)
     q[0], q[1], q[2], q[3] = b0_ / nn, b1_ / nn, b2_ / nn, b3_ / nn
     for k in range(12):
@@ -749,6 +780,57 @@ def step(q, x, P, mem, dt, a, g, gyro_valid, accel_valid, prm):
         x[3 + i] = min(max(x[3 + i], -smax), smax)
         x[9 + i] = min(max(x[9 + i], -cmax), cmax)
     mem[MEM_HEADING_EXTRA] += _cap_heading(q, P, prm[P_HEAD_MAX])
+
+
+# ---------------------------------------------------------------- the step
+@_jit
+def step(q, x, P, mem, dt, a, g, gyro_valid, accel_valid, prm):
+    """One predict + update in place (see :func:`.reference.step`). Returns False when
+    a covariance is not positive definite (the state is then unusable)."""
+    nu = _NU
+    if gyro_valid and accel_valid:
+        rest = _detect_rest(mem, x, P, dt, a, g, prm)
+    else:
+        rest = False
+        mem[MEM_REST_TIME] = 0.0
+    mem[MEM_REST] = 1.0 if rest else 0.0
+    w0, w1, w2, c0, c1, c2 = _nominal_rate(mem, x, dt, g, gyro_valid, prm)
+    w = np.empty(3)
+    w[0], w[1], w[2] = w0, w1, w2
+    c = np.empty(3)
+    c[0], c[1], c[2] = c0, c1, c2
+
+    # ---- prediction: unscented transform on u = [δθ, δb, δs]
+    L = np.empty((nu, nu))
+    if not _cholesky(P, L, nu):
+        return False
+    qs = np.empty((2 * nu, 4))
+    dv = np.zeros((2 * nu, 3))
+    _propagate_sigma_points(q, x, L, dt, a, g, gyro_valid, accel_valid, w, c, prm, qs, dv)
+    qm = np.empty(4)
+    qm[0], qm[1], qm[2], qm[3] = _quaternion_mean(q, qs, dt, w, c, int(prm[P_ITERS]))
+    Y = np.empty((2 * nu, 6))
+    dvm0, dvm1, dvm2 = _sigma_outputs(qm, qs, dv, Y)
+    A = np.empty((6, nu))
+    Res = np.empty((6, 6))
+    _linearise(Y, L, A, Res)
+    Rm = np.empty((3, 3))
+    _accel_rotation(q, dt, w, c, accel_valid, prm[P_ACC_TIMING], Rm)
+    leak = math.exp(-dt / prm[P_VEL_DECAY])
+    _propagate_covariance(P, A, Res, Rm, leak)
+    _add_process_noise(P, dt, gyro_valid, accel_valid, prm)
+    xm = np.empty(12)
+    for k in range(12):
+        xm[k] = x[k]
+    xm[6] = leak * xm[6] + dvm0
+    xm[7] = leak * xm[7] + dvm1
+    xm[8] = leak * xm[8] + dvm2
+
+    # ---- updates, then the error folded into the state
+    dx = np.zeros(_N)
+    if not _measurement_updates(qm, xm, dx, P, mem, dt, a, w, rest, accel_valid, prm):
+        return False
+    _inject(q, x, qm, xm, dx, mem, P, prm)
     return True
 
 

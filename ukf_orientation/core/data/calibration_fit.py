@@ -314,19 +314,10 @@ def _rms(x: NDArray) -> float:
 
 
 # ---- the fit -------------------------------------------------------------------------
-def fit_calibration_report(sets: list[tuple[ImuRecording, ViconRecording]],
-                           options: FitOptions | None = None,
-                           base: Calibration | None = None) -> CalibrationFit:
-    """Fit bias and signed scale of both sensors from IMU recordings with Vicon.
-
-    ``base`` (default: datasheet) supplies the frozen-gyro signature and the starting
-    point; raises :class:`CalibrationError` when the data cannot determine the fit.
-    """
-    opt = options or FitOptions()
-    base = base or Calibration.datasheet()
-    if not sets:
-        raise CalibrationError("fitting a calibration needs at least one set with Vicon")
-    notes: list[str] = []
+def _prepare(sets: list[tuple[ImuRecording, ViconRecording]], opt: FitOptions,
+             base: Calibration) -> list[_Prepared]:
+    """Each set's time offset to Vicon and its smoothed gyro counts and Vicon body rates
+    (rad/s) at the IMU stamps, with the mask of usable samples."""
     prepared: list[_Prepared] = []
     for imu, vicon in sets:
         label = set_label(imu)
@@ -341,13 +332,29 @@ def fit_calibration_report(sets: list[tuple[ImuRecording, ViconRecording]],
                 f"set {label}: only {int(m.sum())} usable gyro samples overlap the Vicon "
                 f"recording (need {opt.min_gyro_samples})")
         prepared.append(_Prepared(label, imu, vicon, offset, corr, c, v, m))
+    return prepared
 
-    # -- gyro: counts = ω / scale + bias_set, common scale, per-set bias. The Vicon rate
-    # has rare glitches (marker swaps: ±300 °/s for a few frames while the gyro reads
-    # 0 °/s), which plain least squares cannot tolerate. The honest residuals grow with
-    # the rate (stamp jitter, interpolation), so a sample is an outlier when its residual
-    # on any axis exceeds `outlier_floor + outlier_fraction·|ω|`; the fit is repeated
-    # without the outliers, starting from the base scales.
+
+@dataclass
+class _GyroFit:
+    scale: list[float]             # rad/s per count, signed, body x, y, z
+    bias_sets: NDArray             # counts, one row per set
+    bias: NDArray                  # counts, the mean over the sets with samples
+    groups: NDArray                # set index of each sample
+    keep: NDArray                  # samples that are not outliers
+    residual_rms: list[float]      # rad/s, with the fit
+    residual_rms_datasheet: list[float]   # rad/s, with the base scales
+
+
+def _fit_gyro(prepared: list[_Prepared], opt: FitOptions, base: Calibration,
+              notes: list[str]) -> _GyroFit:
+    """Gyro: counts = ω / scale + bias_set, common scale, per-set bias.
+
+    The Vicon rate has rare glitches (marker swaps: ±300 °/s for a few frames while the
+    gyro reads 0 °/s), which plain least squares cannot tolerate. The honest residuals grow
+    with the rate (stamp jitter, interpolation), so a sample is an outlier when its
+    residual on any axis exceeds ``outlier_floor + outlier_fraction·|ω|``; the fit is
+    repeated without the outliers, starting from the base scales."""
     groups = np.concatenate([np.full(int(p.mask.sum()), i) for i, p in enumerate(prepared)])
     n_sets = len(prepared)
     X = np.concatenate([p.rates_s[p.mask] for p in prepared])
@@ -388,44 +395,53 @@ def fit_calibration_report(sets: list[tuple[ImuRecording, ViconRecording]],
         for i in range(n_sets):
             r_ds[gk == i] -= r_ds[gk == i].mean() if (gk == i).any() else 0.0
         g_res_ds.append(_rms(r_ds * abs(base.gyro_scale[j])))
-    g_bias = g_bias_sets[present].mean(axis=0)
     g_outliers = int((~keep).sum())
     if g_outliers:
         notes.append(f"gyro: {g_outliers} of {keep.size} samples rejected as outliers "
                      f"(residual > {math.degrees(opt.outlier_floor):.0f} °/s + "
                      f"{opt.outlier_fraction:g}·|ω|: Vicon glitches)")
-    g_scale = [float(v) for v in g_scale]
+    return _GyroFit(scale=[float(v) for v in g_scale], bias_sets=g_bias_sets,
+                    bias=g_bias_sets[present].mean(axis=0), groups=groups, keep=keep,
+                    residual_rms=g_res, residual_rms_datasheet=g_res_ds)
 
-    # -- accelerometer: counts = a / scale + bias on quasi-static samples (two passes)
-    per_set = [0] * n_sets
 
-    def static_samples(cal: Calibration):
-        xs, ys = [], []
-        for i, p in enumerate(prepared):
-            imu = p.imu
-            t = imu.ts + p.offset
-            inside = (t >= p.vicon.ts[0]) & (t <= p.vicon.ts[-1])
-            _, ok = _resample_rates(*vicon_body_rates(p.vicon, opt.max_vicon_gap), t,
-                                    opt.max_vicon_gap)
-            still = inside & ok & (np.linalg.norm(p.rates_s, axis=1) < opt.static_rate)
-            acc = cal.accel(imu.counts)
-            still &= np.abs(np.linalg.norm(acc, axis=1) / GRAVITY - 1.0) \
-                < opt.static_accel_tolerance
-            per_set[i] = int(still.sum())
-            if not still.any():
-                continue
-            q = interpolate(dejitter_stamps(p.vicon.ts, opt.max_vicon_gap), p.vicon.quats,
-                            t[still])
-            up = quat.rotate_inverse(q, np.array([0.0, 0.0, 1.0]))
-            xs.append(GRAVITY * up)
-            ys.append(imu.counts[still][:, ACCEL_ROWS])
-        if not xs:
-            return np.zeros((0, 3)), np.zeros((0, 3))
-        return np.concatenate(xs), np.concatenate(ys)
+def _static_samples(prepared: list[_Prepared], cal: Calibration, opt: FitOptions,
+                    per_set: list[int]) -> tuple[NDArray, NDArray]:
+    """Quasi-static samples of all sets: gravity in body axes (m/s², from Vicon) and the
+    raw accelerometer counts; ``per_set`` receives each set's count."""
+    xs, ys = [], []
+    for i, p in enumerate(prepared):
+        imu = p.imu
+        t = imu.ts + p.offset
+        inside = (t >= p.vicon.ts[0]) & (t <= p.vicon.ts[-1])
+        _, ok = _resample_rates(*vicon_body_rates(p.vicon, opt.max_vicon_gap), t,
+                                opt.max_vicon_gap)
+        still = inside & ok & (np.linalg.norm(p.rates_s, axis=1) < opt.static_rate)
+        acc = cal.accel(imu.counts)
+        still &= np.abs(np.linalg.norm(acc, axis=1) / GRAVITY - 1.0) \
+            < opt.static_accel_tolerance
+        per_set[i] = int(still.sum())
+        if not still.any():
+            continue
+        q = interpolate(dejitter_stamps(p.vicon.ts, opt.max_vicon_gap), p.vicon.quats,
+                        t[still])
+        up = quat.rotate_inverse(q, np.array([0.0, 0.0, 1.0]))
+        xs.append(GRAVITY * up)
+        ys.append(imu.counts[still][:, ACCEL_ROWS])
+    if not xs:
+        return np.zeros((0, 3)), np.zeros((0, 3))
+    return np.concatenate(xs), np.concatenate(ys)
 
-    a_cal = replace(base, gyro_bias=tuple(g_bias), gyro_scale=tuple(g_scale))
+
+def _fit_accel(prepared: list[_Prepared], opt: FitOptions, base: Calibration,
+               a_cal: Calibration, notes: list[str]):
+    """Accelerometer: counts = a / scale + bias on quasi-static samples, in two passes
+    (the second finds the static samples with the first pass's calibration). Returns the
+    calibration, the residual RMS with it and with the base scales (m/s²), the number of
+    samples and their count per set."""
+    per_set = [0] * len(prepared)
     for _pass in range(2):
-        XA, YA = static_samples(a_cal)
+        XA, YA = _static_samples(prepared, a_cal, opt, per_set)
         n_accel = int(XA.shape[0])
         if n_accel < opt.min_accel_samples:
             raise CalibrationError(
@@ -438,7 +454,7 @@ def fit_calibration_report(sets: list[tuple[ImuRecording, ViconRecording]],
                 scale = base.accel_scale[j]
                 bias = float(np.mean(y - x / scale))
                 if _pass == 1:
-                        notes.append(f"accelerometer {_AXES[j]}: too little excitation "
+                    notes.append(f"accelerometer {_AXES[j]}: too little excitation "
                                  f"(std {np.std(x) / GRAVITY:.2f} g); kept the base scale")
             else:
                 a, b, _ = _lstsq_line(x, y, np.zeros(x.size, dtype=int), 1)
@@ -449,21 +465,41 @@ def fit_calibration_report(sets: list[tuple[ImuRecording, ViconRecording]],
             r_ds = (y - x / base.accel_scale[j])
             a_res_ds.append(_rms((r_ds - r_ds.mean()) * abs(base.accel_scale[j])))
         a_cal = replace(a_cal, accel_scale=tuple(a_scale), accel_bias=tuple(a_bias))
+    return a_cal, a_res, a_res_ds, n_accel, per_set
 
+
+def fit_calibration_report(sets: list[tuple[ImuRecording, ViconRecording]],
+                           options: FitOptions | None = None,
+                           base: Calibration | None = None) -> CalibrationFit:
+    """Fit bias and signed scale of both sensors from IMU recordings with Vicon.
+
+    ``base`` (default: datasheet) supplies the frozen-gyro signature and the starting
+    point; raises :class:`CalibrationError` when the data cannot determine the fit.
+    """
+    opt = options or FitOptions()
+    base = base or Calibration.datasheet()
+    if not sets:
+        raise CalibrationError("fitting a calibration needs at least one set with Vicon")
+    notes: list[str] = []
+    prepared = _prepare(sets, opt, base)
+    gyro = _fit_gyro(prepared, opt, base, notes)
+    a_cal = replace(base, gyro_bias=tuple(gyro.bias), gyro_scale=tuple(gyro.scale))
+    a_cal, a_res, a_res_ds, n_accel, per_set = _fit_accel(prepared, opt, base, a_cal, notes)
     labels = [p.label for p in prepared]
     cal = replace(a_cal, gyro_scale_std=FACTORY_GYRO_SCALE_STD,
                   source=f"factory (sets {', '.join(labels)})")
     set_fits = tuple(
         SetFit(label=p.label, time_offset=p.offset, offset_correlation=p.corr,
-               gyro_bias=tuple(float(v) for v in g_bias_sets[i]),
-               gyro_samples=int(keep[groups == i].sum()), accel_samples=int(per_set[i]))
+               gyro_bias=tuple(float(v) for v in gyro.bias_sets[i]),
+               gyro_samples=int(gyro.keep[gyro.groups == i].sum()),
+               accel_samples=int(per_set[i]))
         for i, p in enumerate(prepared))
     return CalibrationFit(
         calibration=cal, sets=set_fits,
-        gyro_residual_rms=tuple(g_res), accel_residual_rms=tuple(a_res),
-        gyro_residual_rms_datasheet=tuple(g_res_ds),
+        gyro_residual_rms=tuple(gyro.residual_rms), accel_residual_rms=tuple(a_res),
+        gyro_residual_rms_datasheet=tuple(gyro.residual_rms_datasheet),
         accel_residual_rms_datasheet=tuple(a_res_ds),
-        gyro_samples=int(keep.sum()), accel_samples=n_accel, notes=tuple(notes))
+        gyro_samples=int(gyro.keep.sum()), accel_samples=n_accel, notes=tuple(notes))
 
 
 def fit_calibration(sets: list[tuple[ImuRecording, ViconRecording]]) -> Calibration:

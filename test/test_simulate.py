@@ -53,7 +53,7 @@ def test_true_calibration_returns_the_simulated_rates_and_gravity(sim):
     g_noise, a_noise = counts_noise(sim.model)
     gscale = np.abs(sim.model.gyro_scale)
     ascale = np.abs(sim.model.accel_scale)
-    err_g = (gyro - sim.rate)[ok] / gscale                 # in counts
+    err_g = (gyro - sim.body_rate)[ok] / gscale                 # in counts
     err_a = (accel - sim.specific_force) / ascale
     # within noise (+ a little for the bias random walk over 30 s)
     assert (rms(err_g) < 1.15 * g_noise).all(), rms(err_g)
@@ -82,7 +82,7 @@ def test_rest_calibration_with_datasheet_scales(sim, level_sim):
         factor = np.asarray(s.model.gyro_scale_factor)
         # datasheet scales: the rates come out 1/factor too large or small ...
         gyro = cal.gyro(s.counts)[ok]
-        rate = s.rate[ok]
+        rate = s.body_rate[ok]
         moving = np.abs(rate) > 0.3
         for i in range(3):
             slope = np.sum(gyro[moving[:, i], i] * rate[moving[:, i], i]) / np.sum(
@@ -132,7 +132,7 @@ def test_frozen_gyro_where_requested(sim):
     gyro_counts = sim.counts[inside][:, [4, 5, 3]]          # wx, wy, wz
     assert (np.abs(gyro_counts - np.asarray(FREEZE_COUNTS)) <= 1.0).all()
     # ... while the body moves
-    assert np.linalg.norm(sim.rate[inside], axis=1).mean() > 0.3
+    assert np.linalg.norm(sim.body_rate[inside], axis=1).mean() > 0.3
 
 
 def test_random_fault_lies_in_the_motion():
@@ -149,7 +149,7 @@ def test_random_fault_lies_in_the_motion():
 def test_builtin_motion():
     s = simulate(SimulationConfig(duration=60.0, seed=2, camera=False))
     t = s.imu_ts - s.imu_ts[0]
-    speed = np.linalg.norm(s.rate, axis=1)
+    speed = np.linalg.norm(s.body_rate, axis=1)
     assert speed[t < s.config.rest - 0.05].max() < 1e-6          # still at rest
     assert 2.0 < speed.max() < 6.0                                # a few rad/s at most
     forward = quat.rotate(s.orientation, [1.0, 0.0, 0.0])
@@ -236,7 +236,7 @@ def test_filter_on_a_simulated_set(level_sim):
     s = simulate(SimulationConfig(duration=60.0, seed=3, fault=True, camera=False))
     inside = (s.imu_ts >= s.fault[0]) & (s.imu_ts < s.fault[1])
     turn = quat.angle_between(s.orientation[inside][0], s.orientation[inside][-1])
-    assert np.degrees(turn) <= 15 and np.linalg.norm(s.rate[inside], axis=1).mean() > 0.25
+    assert np.degrees(turn) <= 15 and np.linalg.norm(s.body_rate[inside], axis=1).mean() > 0.25
     m = score(s)
     assert m.tilt < 2.0 and m.total < 10.0, m
 
@@ -258,8 +258,8 @@ def test_following_a_recorded_track(data_root):
     assert np.median(err) < 0.5 and np.percentile(err, 99) < 3.0
     accel, gyro, frozen = s.calibration.apply(s.counts)
     assert frozen.sum() <= 3           # no fault; motion may cross the freeze value briefly
-    assert (rms(gyro - s.rate) < 1.2 * counts_noise(s.model)[0] * s.model.gyro_scale).all()
-    assert traj.rest > 2.0 and np.linalg.norm(s.rate, axis=1).max() > 2.0
+    assert (rms(gyro - s.body_rate) < 1.2 * counts_noise(s.model)[0] * s.model.gyro_scale).all()
+    assert traj.rest > 2.0 and np.linalg.norm(s.body_rate, axis=1).max() > 2.0
 
 
 # ---- the command --------------------------------------------------------------------

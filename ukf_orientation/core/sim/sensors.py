@@ -50,7 +50,7 @@ class SensorSpec:
 
     name: str
     description: str
-    rate: float                          # Hz, the model's usual output rate
+    rate_hz: float                       # the model's usual output rate (Hz)
     gyro_noise_density: float            # rad/s/√Hz
     gyro_bias_std: float                 # rad/s
     gyro_bias_walk: float                # rad/s/√s
@@ -69,7 +69,7 @@ class SensorSpec:
     gyro_scale_offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     def __post_init__(self) -> None:
-        for f in ("rate", "gyro_range", "accel_range"):
+        for f in ("rate_hz", "gyro_range", "accel_range"):
             v = getattr(self, f)
             if not (math.isfinite(v) and v > 0):
                 raise SensorError(f"sensor '{self.name}': {f} must be > 0, got {v!r}")
@@ -80,9 +80,9 @@ class SensorSpec:
             if not (math.isfinite(v) and v >= 0):
                 raise SensorError(f"sensor '{self.name}': {f} must be >= 0, got {v!r}")
 
-    def at_rate(self, rate: float) -> "SensorSpec":
+    def at_rate(self, rate_hz: float) -> "SensorSpec":
         """The same sensor configured for another output rate (Hz)."""
-        return replace(self, rate=float(rate))
+        return replace(self, rate_hz=float(rate_hz))
 
 
 _DPS = math.pi / 180.0
@@ -128,12 +128,12 @@ SENSORS: dict[str, SensorSpec] = {
 }
 
 
-def sensor(name: str, rate: float | None = None) -> SensorSpec:
-    """The model ``name`` of :data:`SENSORS`, at ``rate`` Hz (default: its own)."""
+def sensor(name: str, rate_hz: float | None = None) -> SensorSpec:
+    """The model ``name`` of :data:`SENSORS`, at ``rate_hz`` (default: its own rate)."""
     if name not in SENSORS:
         raise SensorError(f"unknown sensor {name!r}; choose from {', '.join(SENSORS)}")
     spec = SENSORS[name]
-    return spec if rate is None else spec.at_rate(rate)
+    return spec if rate_hz is None else spec.at_rate(rate_hz)
 
 
 @dataclass
@@ -157,9 +157,9 @@ class SiRecording:
         return int(self.ts.size)
 
 
-def _stamps(duration: float, rate: float, jitter: float, rng: np.random.Generator) -> NDArray:
-    period = 1.0 / rate
-    n = int(math.floor(duration * rate)) + 1
+def _stamps(duration: float, rate_hz: float, jitter: float, rng: np.random.Generator) -> NDArray:
+    period = 1.0 / rate_hz
+    n = int(math.floor(duration * rate_hz)) + 1
     t = period * np.arange(n)
     if jitter > 0:
         t = t + np.clip(rng.normal(0.0, jitter * period, n), -0.4 * period, 0.4 * period)
@@ -180,17 +180,17 @@ def _interval_mean(t_fine: NDArray, y_fine: NDArray, ts: NDArray) -> NDArray:
 
 
 def sample_imu(trajectory: Trajectory, spec: SensorSpec, seed: int = 0) -> SiRecording:
-    """Record ``trajectory`` with the IMU ``spec`` at ``spec.rate`` (see the module text)."""
+    """Record ``trajectory`` with the IMU ``spec`` at ``spec.rate_hz`` (see the module text)."""
     # Separate streams: the sensor's constants (bias, scale) do not depend on the rate, so
     # one seed is the same sensor at 100 Hz and at 1 kHz.
     r_const, r_stamp, r_walk, r_noise = (np.random.default_rng(s) for s in
                                         np.random.SeedSequence([int(seed), 7919]).spawn(4))
     duration = trajectory.duration
-    ts = _stamps(duration, spec.rate, spec.jitter, r_stamp)
+    ts = _stamps(duration, spec.rate_hz, spec.jitter, r_stamp)
     n = ts.size
     # fine grid: ≥ 8 sub-samples per period and ≥ 4 kHz (vibration, taps)
-    fs = max(4000.0, 8.0 * spec.rate)
-    t0 = -2.0 / spec.rate
+    fs = max(4000.0, 8.0 * spec.rate_hz)
+    t0 = -2.0 / spec.rate_hz
     tf = np.linspace(t0, duration, int(math.ceil((duration - t0) * fs)) + 1)
     h = tf[1] - tf[0]
     qf = trajectory.orientation(tf)
@@ -210,7 +210,7 @@ def sample_imu(trajectory: Trajectory, spec: SensorSpec, seed: int = 0) -> SiRec
     w_bar = _interval_mean(tf, w_f, ts)
     f_bar = _interval_mean(tf, f_f, ts)
 
-    dt = np.diff(ts, prepend=ts[0] - 1.0 / spec.rate)
+    dt = np.diff(ts, prepend=ts[0] - 1.0 / spec.rate_hz)
 
     u = r_const.normal(0.0, 1.0, (4, 3))
     s_g = u[0] * spec.gyro_scale_std + np.asarray(spec.gyro_scale_offset)
@@ -238,7 +238,7 @@ def sample_imu(trajectory: Trajectory, spec: SensorSpec, seed: int = 0) -> SiRec
     return SiRecording(ts=ts, accel=accel, gyro=gyro, orientation=trajectory.orientation(ts),
                        spec=spec, gyro_bias=b_g, accel_bias=b_a, gyro_scale=s_g,
                        accel_scale=s_a, rate_true=w_bar, force_true=f_bar,
-                       description=f"{spec.name} at {spec.rate:g} Hz, "
+                       description=f"{spec.name} at {spec.rate_hz:g} Hz, "
                                    f"{trajectory.description}")
 
 
@@ -249,7 +249,7 @@ def filter_params_for(spec: SensorSpec, **overrides):
     keep their defaults. This is how to make a profile for a sensor one knows."""
     from ..filter.params import FilterParams
 
-    dt = 1.0 / spec.rate
+    dt = 1.0 / spec.rate_hz
     scale = math.sqrt(spec.gyro_scale_std ** 2 + float(np.mean(np.square(spec.gyro_scale_offset))))
     values = dict(
         gyro_noise_density=math.hypot(spec.gyro_noise_density,

@@ -536,7 +536,7 @@ class SimulatedSet:
     #: Truth at the IMU stamps: orientation (N, 4), body rate (N, 3) rad/s, specific
     #: force (N, 3) m/s², gyro and accelerometer biases (N, 3) counts.
     orientation: NDArray[np.float64] = field(repr=False, default=None)
-    rate: NDArray[np.float64] = field(repr=False, default=None)
+    body_rate: NDArray[np.float64] = field(repr=False, default=None)
     specific_force: NDArray[np.float64] = field(repr=False, default=None)
     gyro_bias: NDArray[np.float64] = field(repr=False, default=None)
     accel_bias: NDArray[np.float64] = field(repr=False, default=None)
@@ -572,7 +572,7 @@ class SimulatedSet:
             "fault": None if self.fault is None else list(self.fault),
             "fault_from_start_s": None if self.fault is None else
             [float(self.fault[0] - self.imu_ts[0]), float(self.fault[1] - self.imu_ts[0])],
-            "max_rate_rad_s": float(np.linalg.norm(self.rate, axis=1).max()),
+            "max_rate_rad_s": float(np.linalg.norm(self.body_rate, axis=1).max()),
             "camera": {"width": self.config.image_width, "height": self.config.image_height,
                        "fov_deg": self.config.fov_deg, "looks_along": "body +x",
                        "offset_m": [0.0, 0.0, 0.1],
@@ -639,37 +639,36 @@ def check_config(config: SimulationConfig, trajectory: Trajectory | None = None)
         _fault_interval(cfg, trajectory, np.random.default_rng(0))
 
 
-def simulate(config: SimulationConfig | None = None, *, trajectory: Trajectory | None = None,
-             texture: NDArray[np.uint8] | None = None, model: ImuModel | None = None,
-             progress: ProgressFn | None = None) -> SimulatedSet:
-    """Simulate one set: IMU, Vicon and (with ``config.camera`` and a ``texture``) camera.
-
-    ``trajectory`` defaults to :func:`builtin_trajectory` (``config.duration``,
-    ``config.rest``); a recorded track (:func:`from_vicon`) is cut to ``config.duration``
-    and keeps its own start time. ``model`` defaults to :class:`ImuModel` (perturbed per
-    seed when ``config.perturb_sensor``).
-    """
-    cfg = config or SimulationConfig()
-    rngs = _rngs(cfg.seed)
-    say = progress or (lambda _msg: None)
-    check_config(cfg, trajectory)
+def _cut_trajectory(cfg: SimulationConfig, trajectory: Trajectory | None,
+                    rngs: dict) -> Trajectory:
+    """The built-in trajectory for ``cfg``, or ``trajectory`` cut to ``cfg.duration``."""
     if trajectory is None:
-        trajectory = builtin_trajectory(cfg.duration, rest=cfg.rest,
-                                        rest_tilt_deg=cfg.rest_tilt_deg, sway=cfg.sway,
-                                        rng=rngs["trajectory"])
-    elif cfg.duration < trajectory.duration:
-        trajectory = Trajectory(trajectory._orientation, cfg.duration,
-                                position=trajectory._position, rest=min(trajectory.rest, cfg.duration),
-                                t0=trajectory.t0, description=trajectory.description
-                                + f", first {cfg.duration:g} s")
-    model = model or ImuModel()
-    if cfg.perturb_sensor:
-        model = model.perturbed(rngs["sensor"])
-    t0 = cfg.t0 if cfg.t0 is not None else (
-        trajectory.t0 if trajectory.t0 is not None else DEFAULT_T0 + cfg.seed)
-    say(f"motion: {trajectory.description}")
+        return builtin_trajectory(cfg.duration, rest=cfg.rest, rest_tilt_deg=cfg.rest_tilt_deg,
+                                  sway=cfg.sway, rng=rngs["trajectory"])
+    if cfg.duration < trajectory.duration:
+        return Trajectory(trajectory._orientation, cfg.duration,
+                          position=trajectory._position, rest=min(trajectory.rest, cfg.duration),
+                          t0=trajectory.t0, description=trajectory.description
+                          + f", first {cfg.duration:g} s")
+    return trajectory
 
-    # ---- IMU
+
+@dataclass
+class _ImuTruth:
+    ts: NDArray[np.float64]           # absolute stamps, s
+    vals: NDArray[np.uint16]          # (6, N) raw counts, file row order
+    orientation: NDArray[np.float64]  # (N, 4) body→world
+    body_rate: NDArray[np.float64]    # (N, 3) rad/s
+    specific_force: NDArray[np.float64]   # (N, 3) m/s²
+    gyro_bias: NDArray[np.float64]    # (N, 3) counts
+    accel_bias: NDArray[np.float64]   # (N, 3) counts
+    fault: tuple[float, float] | None     # absolute (start, end) of the frozen gyro
+
+
+def _simulate_imu(cfg: SimulationConfig, trajectory: Trajectory, model: ImuModel, t0: float,
+                  rngs: dict, say: ProgressFn) -> _ImuTruth:
+    """The ESE650-style IMU along ``trajectory``: 10-bit counts with noise, walking biases
+    and (``cfg.fault``) a frozen-gyro interval."""
     rng = rngs["imu"]
     ts = imu_stamps(trajectory.duration, rng, t0)
     t = ts - t0
@@ -678,6 +677,7 @@ def simulate(config: SimulationConfig | None = None, *, trajectory: Trajectory |
     omega = trajectory.body_rate(t)
     force = trajectory.specific_force(t, model.lever_arm)
     dt = np.diff(t, prepend=t[0])
+
     def walk(sd):
         steps = rng.normal(0.0, 1.0, (n, 3)) * (sd * np.sqrt(dt))[:, None]
         return np.cumsum(steps, axis=0)
@@ -693,7 +693,8 @@ def simulate(config: SimulationConfig | None = None, *, trajectory: Trajectory |
         sel = (t >= fault[0]) & (t < fault[1])
         frozen = np.asarray(FREEZE_COUNTS)
         stuck = np.rint(frozen + rngs["fault"].normal(0.0, 0.45, (int(sel.sum()), 3)))
-        counts[np.ix_(sel, list(GYRO_ROWS))] = np.clip(stuck, np.ceil(frozen - 1), np.floor(frozen + 1))
+        counts[np.ix_(sel, list(GYRO_ROWS))] = np.clip(stuck, np.ceil(frozen - 1),
+                                                       np.floor(frozen + 1))
         fault = (t0 + fault[0], t0 + fault[1])
     vals = np.clip(np.rint(counts), 0, ADC_MAX).astype(np.uint16).T.copy()
     saturated = int(((counts < -0.5) | (counts > ADC_MAX + 0.5)).any(axis=1).sum())
@@ -702,34 +703,68 @@ def simulate(config: SimulationConfig | None = None, *, trajectory: Trajectory |
         f"{np.linalg.norm(omega, axis=1).max():.2f} rad/s"
         + (f", {saturated} saturated" if saturated else "")
         + (f", gyro frozen {fault[0] - t0:.2f}–{fault[1] - t0:.2f} s" if fault else ""))
+    return _ImuTruth(ts, vals, q_true, omega, force, gyro_bias, accel_bias, fault)
 
-    # ---- Vicon
-    rng = rngs["vicon"]
+
+def _simulate_vicon(cfg: SimulationConfig, trajectory: Trajectory, t0: float,
+                    rng) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Vicon stamps (absolute s, starting a little before the IMU, with jitter) and its
+    body→world rotation matrices (lagging by ``cfg.vicon_lag``)."""
     step = 1.0 / cfg.vicon_rate
     first = -rng.uniform(0.05, 0.3)
     m = int((trajectory.duration - first + 0.2) / step) + 1
     vt = first + step * np.arange(m) + rng.normal(0.0, 3e-5, m)
-    vicon_rots = quat.to_matrix(trajectory.orientation(vt - cfg.vicon_lag))
-    vicon_ts = t0 + vt
+    return t0 + vt, quat.to_matrix(trajectory.orientation(vt - cfg.vicon_lag))
 
-    # ---- camera
+
+def _simulate_camera(cfg: SimulationConfig, trajectory: Trajectory,
+                     texture: NDArray[np.uint8], t0: float, rng, say: ProgressFn,
+                     progress: ProgressFn | None):
+    """Camera stamps (absolute s), frames (H, W, 3, K) and the true orientation of each."""
+    from ..panorama.projection import PinholeCamera
+
+    camera = PinholeCamera.from_fov(cfg.image_width, cfg.image_height, cfg.fov_deg)
+    renderer = FrameRenderer(texture, camera)
+    ct = camera_stamps(0.0, trajectory.duration, cfg.fps, rng)
+    say(f"camera: rendering {ct.size} frames {camera.width}x{camera.height} at "
+        f"{cfg.fps:g} fps")
+    cam_q = trajectory.orientation(ct)
+    return t0 + ct, render_camera(renderer, cam_q, progress), cam_q
+
+
+def simulate(config: SimulationConfig | None = None, *, trajectory: Trajectory | None = None,
+             texture: NDArray[np.uint8] | None = None, model: ImuModel | None = None,
+             progress: ProgressFn | None = None) -> SimulatedSet:
+    """Simulate one set: IMU, Vicon and (with ``config.camera`` and a ``texture``) camera.
+
+    ``trajectory`` defaults to :func:`builtin_trajectory` (``config.duration``,
+    ``config.rest``); a recorded track (:func:`from_vicon`) is cut to ``config.duration``
+    and keeps its own start time. ``model`` defaults to :class:`ImuModel` (perturbed per
+    seed when ``config.perturb_sensor``).
+    """
+    cfg = config or SimulationConfig()
+    rngs = _rngs(cfg.seed)
+    say = progress or (lambda _msg: None)
+    check_config(cfg, trajectory)
+    trajectory = _cut_trajectory(cfg, trajectory, rngs)
+    model = model or ImuModel()
+    if cfg.perturb_sensor:
+        model = model.perturbed(rngs["sensor"])
+    t0 = cfg.t0 if cfg.t0 is not None else (
+        trajectory.t0 if trajectory.t0 is not None else DEFAULT_T0 + cfg.seed)
+    say(f"motion: {trajectory.description}")
+    imu = _simulate_imu(cfg, trajectory, model, t0, rngs, say)
+    vicon_ts, vicon_rots = _simulate_vicon(cfg, trajectory, t0, rngs["vicon"])
     cam_ts = cam = cam_q = None
     if cfg.camera and texture is not None:
-        from ..panorama.projection import PinholeCamera
-
-        camera = PinholeCamera.from_fov(cfg.image_width, cfg.image_height, cfg.fov_deg)
-        renderer = FrameRenderer(texture, camera)
-        ct = camera_stamps(0.0, trajectory.duration, cfg.fps, rngs["camera"])
-        say(f"camera: rendering {ct.size} frames {camera.width}x{camera.height} at "
-            f"{cfg.fps:g} fps")
-        cam_q = trajectory.orientation(ct)
-        cam = render_camera(renderer, cam_q, progress)
-        cam_ts = t0 + ct
-    return SimulatedSet(imu_ts=ts, vals=vals, vicon_ts=vicon_ts, vicon_rots=vicon_rots,
+        cam_ts, cam, cam_q = _simulate_camera(cfg, trajectory, texture, t0, rngs["camera"],
+                                              say, progress)
+    return SimulatedSet(imu_ts=imu.ts, vals=imu.vals, vicon_ts=vicon_ts, vicon_rots=vicon_rots,
                         cam_ts=cam_ts, cam=cam, texture=texture, model=model, config=cfg,
-                        trajectory=trajectory, orientation=q_true, rate=omega,
-                        specific_force=force, gyro_bias=gyro_bias, accel_bias=accel_bias,
-                        fault=fault, cam_orientation=cam_q)
+                        trajectory=trajectory, orientation=imu.orientation,
+                        body_rate=imu.body_rate, specific_force=imu.specific_force,
+                        gyro_bias=imu.gyro_bias, accel_bias=imu.accel_bias, fault=imu.fault,
+                        cam_orientation=cam_q)
 
 
 def camera_for_recording(vicon_path: str | Path, texture: NDArray[np.uint8], *,

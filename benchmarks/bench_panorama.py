@@ -49,7 +49,6 @@ sys.path.insert(0, str(HERE))
 from ukf_orientation.core import quaternion as quat  # noqa: E402
 from ukf_orientation.core.data.calibration import Calibration  # noqa: E402
 from ukf_orientation.core.data.datasets import load_imu, load_vicon  # noqa: E402
-from ukf_orientation.core.data.evaluation import interpolate  # noqa: E402
 from ukf_orientation.core.panorama.image_metrics import compare_panorama  # noqa: E402
 from ukf_orientation.core.panorama.projection import (  # noqa: E402
     Panorama, PinholeCamera, optical_to_world, render_view,
@@ -254,10 +253,10 @@ def section_truth(sim, texture, frames, results: dict) -> str:
     rows = []
     vic_q = quat.from_matrix(sim.vicon_rots)
     sources = {
-        "true (Vicon, slerp at the frame stamps)": interpolate(sim.vicon_ts, vic_q, sim.cam_ts),
-        "our filter": interpolate(sim.imu_ts, filter_orientations(sim.imu_ts, sim.counts),
+        "true (Vicon, slerp at the frame stamps)": quat.interpolate(sim.vicon_ts, vic_q, sim.cam_ts),
+        "our filter": quat.interpolate(sim.imu_ts, filter_orientations(sim.imu_ts, sim.counts),
                                   sim.cam_ts),
-        "gyro integration": interpolate(sim.imu_ts, gyro_orientations(sim.imu_ts, sim.counts),
+        "gyro integration": quat.interpolate(sim.imu_ts, gyro_orientations(sim.imu_ts, sim.counts),
                                         sim.cam_ts),
     }
     for label, q in sources.items():
@@ -296,7 +295,7 @@ def section_real(sets: list[int], results: dict) -> str:
             "our filter": (imu.ts, filter_orientations(imu.ts, imu.counts)),
             "gyro only": (imu.ts, gyro_orientations(imu.ts, imu.counts)),
         }.items():
-            r_row[label] = score(stitch(frames, interpolate(ts, q, cts)), texture)
+            r_row[label] = score(stitch(frames, quat.interpolate(ts, q, cts)), texture)
         results.setdefault("real", {})[str(n)] = r_row
         rows.append([n, len(frames)] + [r_row[k]["psnr_aligned"] for k in ("our filter", "Vicon", "gyro only")]
                     + [r_row[k]["ssim_aligned"] for k in ("our filter", "Vicon", "gyro only")]

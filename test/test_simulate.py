@@ -12,7 +12,7 @@ from ukf_orientation.cli import main
 from ukf_orientation.core.data import datasets
 from ukf_orientation.core import quaternion as quat
 from ukf_orientation.core.data.calibration import Calibration
-from ukf_orientation.core.data.evaluation import evaluate, interpolate
+from ukf_orientation.core.data.evaluation import evaluate
 from ukf_orientation.core.panorama.projection import PinholeCamera, render_view
 from ukf_orientation.core.sim.simulate import (
     DEFAULT_T0, FREEZE_COUNTS, SimulationConfig, SimulationError, from_vicon,
@@ -213,7 +213,7 @@ def test_sim_root_files_load(sim_root):
     assert datasets.find_sets(sim_root, with_vicon=True)[0].number == SIM_SET
     # The frames are what the camera sees at the Vicon orientation of their stamps.
     camera = PinholeCamera.from_fov(320, 240, 60.0)
-    q = interpolate(vicon.ts, vicon.quats, cam.ts)
+    q = quat.interpolate(vicon.ts, vicon.quats, cam.ts)
     for i in (5, len(cam) // 2, len(cam) - 1):
         diff = np.abs(render_view(tex, camera, q[i]).astype(float) - cam.frames[i])
         assert diff.mean() < 1.0, (i, diff.mean())
@@ -253,7 +253,7 @@ def test_following_a_recorded_track(data_root):
     traj = from_vicon(path)
     s = simulate(SimulationConfig(duration=traj.duration, seed=1, camera=False), trajectory=traj)
     assert s.imu_ts[0] == real.ts[0]
-    q_real = interpolate(real.ts, real.quats, s.vicon_ts.clip(real.ts[0], real.ts[-1]))
+    q_real = quat.interpolate(real.ts, real.quats, s.vicon_ts.clip(real.ts[0], real.ts[-1]))
     err = np.degrees(quat.angle_between(quat.from_matrix(s.vicon_rots), q_real))
     assert np.median(err) < 0.5 and np.percentile(err, 99) < 3.0
     accel, gyro, frozen = s.calibration.apply(s.counts)

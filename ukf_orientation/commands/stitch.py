@@ -159,8 +159,8 @@ def run(args: argparse.Namespace) -> int:
     import cv2
     import numpy as np
 
+    from ..core import quaternion as quat
     from ..core.data.datasets import DataSet
-    from ..core.data.evaluation import interpolate
     from ..core.panorama.projection import Panorama, PinholeCamera, ProjectionError
 
     if not (1.0 <= args.fov <= 170.0):      # also NaN; before any file is read
@@ -187,7 +187,7 @@ def run(args: argparse.Namespace) -> int:
             f"({ts[0]:.3f}–{ts[-1]:.3f} s) cover none of the {n} camera frames "
             f"({cam.ts[0]:.3f}–{cam.ts[-1]:.3f} s)")
     use = picked[inside]
-    q_frames = interpolate(ts, q, cam.ts[use])
+    q_frames = quat.interpolate(ts, q, cam.ts[use])
     height, width = cam.frames.shape[1:3]
     try:
         camera = PinholeCamera.from_fov(width, height, args.fov)

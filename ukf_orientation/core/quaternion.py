@@ -112,15 +112,23 @@ def to_rotvec(q: ArrayLike) -> Array:
     return k * q[..., 1:]
 
 
+def _matrix_rows(w, x, y, z):
+    """The rotation matrix of a unit quaternion, row by row (scalars or arrays)."""
+    return ((1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)),
+            (2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)),
+            (2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)))
+
+
 def to_matrix(q: ArrayLike) -> Array:
-    """Rotation matrices ``[..., 3, 3]`` of unit quaternions (body→world for an orientation)."""
+    """Rotation matrices ``[..., 3, 3]`` of unit quaternions (body→world for an orientation).
+
+    One quaternion (shape ``(4,)``) takes the scalar path: a few microseconds, where the
+    vectorised one costs ~25 (the ukf node and the stitcher call it once per message)."""
     q = _asq(q)
+    if q.ndim == 1:
+        return np.array(_matrix_rows(*q.tolist()))
     w, x, y, z = np.moveaxis(q, -1, 0)
-    return np.stack([
-        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
-        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
-        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
-    ], -2)
+    return np.stack([np.stack(row, -1) for row in _matrix_rows(w, x, y, z)], -2)
 
 
 def from_matrix(m: ArrayLike) -> Array:
@@ -207,6 +215,18 @@ def slerp(a: ArrayLike, b: ArrayLike, t: ArrayLike) -> Array:
     wa = np.where(lin, 1.0 - t, np.sin((1.0 - t) * theta) / safe)
     wb = np.where(lin, t, np.sin(t * theta) / safe)
     return normalize(wa * a + wb * b)
+
+
+def interpolate(ts: ArrayLike, qs: ArrayLike, t: ArrayLike) -> Array:
+    """Orientation at times ``t`` by slerp between the samples ``(ts, qs)`` (``ts``
+    increasing, seconds); ``t`` outside ``[ts[0], ts[-1]]`` gets the end sample."""
+    ts = np.asarray(ts, dtype=np.float64)
+    qs = _asq(qs)
+    t = np.asarray(t, dtype=np.float64)
+    i = np.clip(np.searchsorted(ts, t, side="right") - 1, 0, len(ts) - 2)
+    span = ts[i + 1] - ts[i]
+    u = np.clip((t - ts[i]) / np.where(span > 0, span, 1.0), 0.0, 1.0)
+    return slerp(qs[i], qs[i + 1], u)
 
 
 def to_xyzw(q: ArrayLike) -> Array:

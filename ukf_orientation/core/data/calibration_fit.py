@@ -63,7 +63,6 @@ from .calibration import (
     ACCEL_ROWS, ADC_COUNTS, GRAVITY, GYRO_ROWS, Calibration, CalibrationError,
 )
 from .datasets import ImuRecording, ViconRecording
-from .evaluation import interpolate
 
 __all__ = [
     "FitOptions", "CalibrationFit", "SetFit", "fit_calibration", "fit_calibration_report",
@@ -423,7 +422,7 @@ def _static_samples(prepared: list[_Prepared], cal: Calibration, opt: FitOptions
         per_set[i] = int(still.sum())
         if not still.any():
             continue
-        q = interpolate(dejitter_stamps(p.vicon.ts, opt.max_vicon_gap), p.vicon.quats,
+        q = quat.interpolate(dejitter_stamps(p.vicon.ts, opt.max_vicon_gap), p.vicon.quats,
                         t[still])
         up = quat.rotate_inverse(q, np.array([0.0, 0.0, 1.0]))
         xs.append(GRAVITY * up)

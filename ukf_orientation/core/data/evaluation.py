@@ -39,17 +39,6 @@ class Metrics:
         return asdict(self)
 
 
-def interpolate(ts: NDArray, qs: NDArray, t: NDArray) -> NDArray:
-    """Orientation at times ``t`` by slerp between the samples ``(ts, qs)``; ``t`` must lie
-    within ``[ts[0], ts[-1]]``."""
-    ts = np.asarray(ts, dtype=np.float64)
-    t = np.asarray(t, dtype=np.float64)
-    i = np.clip(np.searchsorted(ts, t, side="right") - 1, 0, len(ts) - 2)
-    span = ts[i + 1] - ts[i]
-    u = np.clip((t - ts[i]) / np.where(span > 0, span, 1.0), 0.0, 1.0)
-    return quat.slerp(qs[i], qs[i + 1], u)
-
-
 def _yaw_quat(psi: NDArray | float) -> NDArray:
     psi = np.asarray(psi, dtype=np.float64)
     return np.stack([np.cos(psi / 2), 0 * psi, 0 * psi, np.sin(psi / 2)], -1)
@@ -84,7 +73,7 @@ def evaluate(est_ts: NDArray, est_q: NDArray, true_ts: NDArray, true_q: NDArray,
         raise ValueError("the estimate and the ground truth do not overlap in time")
     t = true_ts[inside]
     qt = np.asarray(true_q)[inside]
-    qe = interpolate(est_ts, np.asarray(est_q), t)
+    qe = quat.interpolate(est_ts, np.asarray(est_q), t)
     n_align = max(1, int(np.searchsorted(t, t[0] + align_seconds)))
     qe = align_heading(qe, qt, n_align)
     rpy_e = quat.to_euler(qe)

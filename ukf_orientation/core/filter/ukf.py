@@ -170,14 +170,7 @@ class OrientationUKF:
     def orientation_covariance(self) -> NDArray[np.float64]:
         """3×3 covariance (rad²) of the orientation error as a rotation vector about the
         fixed world axes (``q_true ≈ exp(e) ⊗ q``), as ``sensor_msgs/Imu`` carries it."""
-        # quat.to_matrix written out for one quaternion: this runs once per message in the
-        # ukf node, where the vectorised version costs ~25 µs.
-        w, x, y, z = self.q.tolist()
-        R = np.array([
-            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-        ])
+        R = quat.to_matrix(self.q)           # the scalar path: once per message in the node
         C = R @ self.P[:3, :3] @ R.T
         C[2, 2] += self.mem[ref.MEM_HEADING_EXTRA]
         return C

@@ -157,8 +157,7 @@ def _rotation_matrix(camera_rotation: ArrayLike | None) -> NDArray[np.float64]:
 
 
 def _quaternion_matrix(q: ArrayLike) -> NDArray[np.float64]:
-    """Rotation matrix of a finite non-zero ``(w, x, y, z)`` (normalised here); scalar
-    arithmetic, a few microseconds (``quaternion.to_matrix`` is vectorised, not fast for one)."""
+    """Rotation matrix of a finite non-zero ``(w, x, y, z)`` (normalised here)."""
     qa = np.asarray(q, dtype=np.float64)
     if qa.shape != (4,):
         raise ProjectionError(f"orientation must be a finite (w, x, y, z) quaternion, got {q!r}")
@@ -166,11 +165,7 @@ def _quaternion_matrix(q: ArrayLike) -> NDArray[np.float64]:
     n2 = w * w + x * x + y * y + z * z
     if not (math.isfinite(n2) and n2 > 1e-18):
         raise ProjectionError(f"orientation must be a finite (w, x, y, z) quaternion, got {q!r}")
-    s = 2.0 / n2
-    return np.array([
-        [1.0 - s * (y * y + z * z), s * (x * y - w * z), s * (x * z + w * y)],
-        [s * (x * y + w * z), 1.0 - s * (x * x + z * z), s * (y * z - w * x)],
-        [s * (x * z - w * y), s * (y * z + w * x), 1.0 - s * (x * x + y * y)]])
+    return quat.to_matrix(qa / math.sqrt(n2))
 
 
 def optical_to_world(q: ArrayLike, camera_rotation: ArrayLike | None = None) -> NDArray[np.float64]:

@@ -295,12 +295,6 @@ def _continuous(qs: NDArray) -> NDArray:
     return q
 
 
-def _resample(ts: NDArray, qs: NDArray, t: NDArray) -> NDArray:
-    i = np.clip(np.searchsorted(ts, t, side="right") - 1, 0, ts.size - 2)
-    u = np.clip((t - ts[i]) / (ts[i + 1] - ts[i]), 0.0, 1.0)
-    return quat.slerp(qs[i], qs[i + 1], u)
-
-
 def from_vicon(path: str | Path, *, smooth: float = 0.015, sway: float = 0.02,
                seed: int = 0, rng: np.random.Generator | None = None) -> Trajectory:
     """A trajectory following a recorded Vicon track (``viconRotN.mat``).
@@ -321,7 +315,7 @@ def from_vicon(path: str | Path, *, smooth: float = 0.015, sway: float = 0.02,
     qs = _continuous(qs)
     fs = 200.0
     tt = np.arange(0.0, ts[-1] - ts[0], 1.0 / fs)
-    qq = _continuous(_resample(ts - ts[0], qs, tt))
+    qq = _continuous(quat.interpolate(ts - ts[0], qs, tt))
     if smooth > 0:
         qq = gaussian_filter1d(qq, smooth * fs, axis=0, mode="nearest")
     qq = quat.normalize(qq)
@@ -797,7 +791,7 @@ def camera_for_recording(vicon_path: str | Path, texture: NDArray[np.uint8], *,
     if progress is not None:
         progress(f"camera: rendering {ct.size} frames from {Path(vicon_path).name} "
                  f"({hi - lo:.1f} s, {int((~ok).sum())} skipped in Vicon gaps)")
-    return ct, render_camera(renderer, _resample(ts, qs, ct), progress)
+    return ct, render_camera(renderer, quat.interpolate(ts, qs, ct), progress)
 
 
 # --------------------------------------------------------------------------- files

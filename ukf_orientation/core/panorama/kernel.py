@@ -109,19 +109,12 @@ def blend(sample, acc, wsum, image, r0, c0):  # pragma: no cover - compiled
 
 
 @_jit
-def footprint_boxes(d, width, height, margin, strip, box_cost, north, south, axis_up,
-                    out):  # pragma: no cover - compiled
-    """The footprint boxes of :func:`.projection.footprint` from the outline rays ``d``
-    (``N × 3``, world frame, in loop order), the same steps as its numpy version: unwrap
-    the longitude along the closed loop (a loop winding by ±2π around a pole the pole
-    tests missed takes the pole on the optical axis' side, ``axis_up``), per
-    ``strip``-column strip the row range of the outline segments over it (full height
-    from a pole in view), then the greedy merge. Writes ``(row0, row1, col0, col1)``
-    (ends exclusive) into ``out`` and returns how many."""
+def _unwrapped_longitude(d, lam):  # pragma: no cover - compiled
+    """Longitude (rad) along the closed outline ``d`` into ``lam`` (n + 1: the first
+    point again at the end), unwrapped; returns its total winding."""
     n = d.shape[0]
     pi = np.pi
     two_pi = 2.0 * np.pi
-    lam = np.empty(n + 1)
     prev = math.atan2(d[0, 1], d[0, 0])
     lam[0] = prev
     acc = prev
@@ -132,16 +125,17 @@ def footprint_boxes(d, width, height, margin, strip, box_cost, north, south, axi
         acc += step
         lam[i] = acc
         prev = raw
-    if abs(lam[n] - lam[0]) > pi and not (north or south):
-        if axis_up:
-            north = True
-        else:
-            south = True
-    n_strips = (width + strip - 1) // strip
-    lo = np.full(n_strips, height, np.int64)
-    hi = np.full(n_strips, -1, np.int64)
-    used = np.zeros(n_strips, np.bool_)
-    su = width / two_pi
+    return lam[n] - lam[0]
+
+
+@_jit
+def _strip_rows(d, lam, width, height, margin, strip, lo, hi, used):  # pragma: no cover
+    """Per ``strip``-column strip, the row range ``lo..hi`` of the outline segments over
+    it (their column ranges wrapped across the ±180° seam) and whether any is."""
+    n = d.shape[0]
+    n_strips = lo.shape[0]
+    pi = np.pi
+    su = width / (2.0 * np.pi)
     sv = height / pi
     for i in range(n):
         j = (i + 1) % n
@@ -170,10 +164,17 @@ def footprint_boxes(d, width, height, margin, strip, box_cost, north, south, axi
             lo[s] = min(lo[s], r0)
             hi[s] = max(hi[s], r1)
             used[s] = True
+
+
+@_jit
+def _merge_strips(width, height, strip, box_cost, north, south, lo, hi, used,
+                  out):  # pragma: no cover - compiled
+    """The greedy merge of the used strips, left to right (a pole in view extends every
+    strip to the top or bottom row); writes the boxes into ``out``, returns how many."""
     count = 0
     have = False
     b_c0 = b_c1 = b_r0 = b_r1 = b_own = 0
-    for s in range(n_strips):
+    for s in range(lo.shape[0]):
         if north:
             lo[s] = 0
             used[s] = True
@@ -208,3 +209,27 @@ def footprint_boxes(d, width, height, margin, strip, box_cost, north, south, axi
         out[count, 3] = b_c1 + 1
         count += 1
     return count
+
+
+@_jit
+def footprint_boxes(d, width, height, margin, strip, box_cost, north, south, axis_up,
+                    out):  # pragma: no cover - compiled
+    """The footprint boxes of :func:`.projection.footprint` from the outline rays ``d``
+    (``N × 3``, world frame, in loop order), the same steps as its numpy version: unwrap
+    the longitude along the closed loop (a loop winding by ±2π around a pole the pole
+    tests missed takes the pole on the optical axis' side, ``axis_up``), per
+    ``strip``-column strip the row range of the outline segments over it (full height
+    from a pole in view), then the greedy merge. Writes ``(row0, row1, col0, col1)``
+    (ends exclusive) into ``out`` and returns how many."""
+    lam = np.empty(d.shape[0] + 1)
+    if abs(_unwrapped_longitude(d, lam)) > np.pi and not (north or south):
+        if axis_up:
+            north = True
+        else:
+            south = True
+    n_strips = (width + strip - 1) // strip
+    lo = np.full(n_strips, height, np.int64)
+    hi = np.full(n_strips, -1, np.int64)
+    used = np.zeros(n_strips, np.bool_)
+    _strip_rows(d, lam, width, height, margin, strip, lo, hi, used)
+    return _merge_strips(width, height, strip, box_cost, north, south, lo, hi, used, out)

@@ -390,8 +390,20 @@ def _footprint(camera: PinholeCamera, r_wo: NDArray, width: int, height: int,
                                    south, bool(pz[2] > 0), out)
         return [(slice(int(r0), int(r1)), slice(int(c0), int(c1)))
                 for r0, r1, c0, c1 in out[:k].tolist()]
-    # Longitude along the closed outline, unwrapped (neighbouring samples are far less
-    # than 180° apart); a loop around a pole winds by ±2π.
+    u, v, north, south = _outline_pixels(d, width, height, north, south, bool(pz[2] > 0))
+    r0, r1, c0, c1 = _segment_boxes(u, v, width, margin)
+    s = max(int(strip), 1)
+    s0, s1, lo, hi, used = _strip_rows(r0, r1, c0, c1, width, height, s, north, south)
+    return _merge_strips(s0, s1, lo, hi, used, box_cost)
+
+
+def _outline_pixels(d: NDArray, width: int, height: int, north: bool, south: bool,
+                    axis_up: bool) -> tuple[NDArray, NDArray, bool, bool]:
+    """Canvas coordinates (continuous column ``u``, row ``v``) of the closed outline
+    ``d`` (world directions), its longitude unwrapped; the first point repeated at the
+    end. A loop around a pole that projects just outside the support (rounding) marks
+    the pole on the optical axis' side (``axis_up``) as in view."""
+    # Neighbouring samples are far less than 180° apart; a loop around a pole winds ±2π.
     raw = np.arctan2(d[:, 1], d[:, 0])
     step = np.diff(raw, append=raw[:1])
     step = (step + np.pi) % (2.0 * np.pi) - np.pi
@@ -400,34 +412,42 @@ def _footprint(camera: PinholeCamera, r_wo: NDArray, width: int, height: int,
     np.cumsum(step, out=lam[1:])
     lam[1:] += raw[0]
     if abs(lam[-1] - lam[0]) > np.pi and not (north or south):
-        # Encircles a pole that projects just outside the support (rounding): the one
-        # on the optical axis' side.
-        north, south = (True, False) if pz[2] > 0 else (False, True)
+        north, south = (True, False) if axis_up else (False, True)
     phi = np.arcsin(np.clip(d[:, 2], -1.0, 1.0))
     v = (np.pi / 2.0 - np.append(phi, phi[0])) * (height / np.pi) - 0.5
     u = (np.pi - lam) * (width / (2.0 * np.pi)) - 0.5
-    # Segment i joins samples i and i + 1: its column and row ranges (continuous u).
+    return u, v, north, south
+
+
+def _segment_boxes(u: NDArray, v: NDArray, width: int, margin: int):
+    """Row and column ranges ``(r0, r1, c0, c1)`` (inclusive pixels, ``margin`` added) of
+    each outline segment (samples i and i + 1), columns wrapped onto ``[0, width)``: a
+    segment across the ±180° seam gives two ranges."""
     u0, u1 = np.minimum(u[:-1], u[1:]), np.maximum(u[:-1], u[1:])
     seg_c0 = np.floor(u0).astype(np.int64) - margin
     seg_c1 = np.ceil(u1).astype(np.int64) + margin
     seg_r0 = np.floor(np.minimum(v[:-1], v[1:])).astype(np.int64) - margin
     seg_r1 = np.ceil(np.maximum(v[:-1], v[1:])).astype(np.int64) + margin
-    # Wrap each segment's columns onto [0, W): one interval, or two across the seam.
     full = seg_c1 - seg_c0 + 1 >= width
     a0 = np.where(full, 0, seg_c0 % width)
     a1 = np.where(full, width - 1, a0 + (seg_c1 - seg_c0))
     over = a1 >= width
-    if over.any():
-        c0 = np.concatenate([a0, np.zeros(int(over.sum()), np.int64)])
-        c1 = np.concatenate([np.minimum(a1, width - 1), a1[over] - width])
-        r0 = np.concatenate([seg_r0, seg_r0[over]])
-        r1 = np.concatenate([seg_r1, seg_r1[over]])
-    else:
-        c0, c1, r0, r1 = a0, a1, seg_r0, seg_r1
-    # Per strip: the rows of the segments that overlap it.
-    s = max(int(strip), 1)
-    s0 = np.arange(0, width, s)
-    s1 = np.minimum(s0 + s, width) - 1
+    if not over.any():
+        return seg_r0, seg_r1, a0, a1
+    c0 = np.concatenate([a0, np.zeros(int(over.sum()), np.int64)])
+    c1 = np.concatenate([np.minimum(a1, width - 1), a1[over] - width])
+    r0 = np.concatenate([seg_r0, seg_r0[over]])
+    r1 = np.concatenate([seg_r1, seg_r1[over]])
+    return r0, r1, c0, c1
+
+
+def _strip_rows(r0, r1, c0, c1, width: int, height: int, strip: int, north: bool,
+                south: bool):
+    """Per column strip of ``strip`` pixels: its columns ``s0..s1``, the rows ``lo..hi``
+    of the segments that overlap it, and whether any does (a pole in view extends every
+    strip to the top or bottom row)."""
+    s0 = np.arange(0, width, strip)
+    s1 = np.minimum(s0 + strip, width) - 1
     hit = (c0[None, :] <= s1[:, None]) & (c1[None, :] >= s0[:, None])
     lo = np.where(hit, r0[None, :], height).min(axis=1)
     hi = np.where(hit, r1[None, :], -1).max(axis=1)
@@ -438,11 +458,15 @@ def _footprint(camera: PinholeCamera, r_wo: NDArray, width: int, height: int,
     if south:
         hi[:] = height - 1
         used[:] = True
-    lo = np.clip(lo, 0, height - 1).tolist()
-    hi = np.clip(hi, 0, height - 1).tolist()
-    s0l, s1l = s0.tolist(), s1.tolist()
-    # Greedy merge, left to right: a box grows while it holds at most `box_cost` pixels
-    # more than its strips' own boxes would.
+    lo = np.clip(lo, 0, height - 1)
+    hi = np.clip(hi, 0, height - 1)
+    return s0, s1, lo, hi, used
+
+
+def _merge_strips(s0, s1, lo, hi, used, box_cost: int) -> list[tuple[slice, slice]]:
+    """Greedy merge of the used strips, left to right: a box grows while it holds at most
+    ``box_cost`` pixels more than its strips' own boxes would."""
+    s0l, s1l, lo, hi = s0.tolist(), s1.tolist(), lo.tolist(), hi.tolist()
     boxes: list[tuple[slice, slice]] = []
     cur = None  # [col0, col1, row0, row1, pixels of its strips' own boxes]
     for j in np.flatnonzero(used).tolist():

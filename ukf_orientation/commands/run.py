@@ -425,6 +425,114 @@ def _stop(proc: subprocess.Popen, timeout: float = 10.0) -> int:
     return proc.returncode
 
 
+class _ProcessRun:
+    """The node processes of one ``run --processes`` and this process's recorders (the
+    orientation CSV, the optional bag) on their own context, in the order the run takes:
+    consumers up, player, drain, stop, check."""
+
+    def __init__(self, args, root: Path, with_camera: tuple[int, int] | None, ctx,
+                 executor, recorder, bag):
+        from ..nodes._common import use_packaged_dds_profile
+
+        self.args, self.root, self.with_camera = args, root, with_camera
+        self.ctx, self.executor, self.recorder, self.bag = ctx, executor, recorder, bag
+        self.procs: dict[str, subprocess.Popen] = {}
+        self.stitched: dict = {}
+        self.env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+                        PYTHONUNBUFFERED="1")
+        use_packaged_dds_profile(self.env)   # the player's rate-0 pacing: prompt acks
+
+    def spin_until(self, condition, timeout: float) -> bool:
+        from ..nodes._common import spin_until
+
+        return spin_until(self.executor, condition, timeout)
+
+    def start_consumers(self) -> None:
+        """The ukf (and, with a camera, the stitcher) processes."""
+        args = self.args
+        self.procs["ukf"] = subprocess.Popen(
+            _command("ukf") + _ros_args(_ukf_parameters(args), args.params_files),
+            env=self.env, preexec_fn=_die_with_parent)
+        if self.with_camera:
+            stitcher = {"output_path": str(_partial_png(args.out).resolve()),
+                        "image_width": self.with_camera[0],
+                        "image_height": self.with_camera[1]}
+            self.procs["stitcher"] = proc = subprocess.Popen(
+                _command("stitcher") + _ros_args(stitcher, args.params_files), env=self.env,
+                preexec_fn=_die_with_parent, stderr=subprocess.PIPE, text=True)
+            self.stitched = _forward(proc.stderr, _STITCHED)
+
+    def wait_ready(self) -> str | None:
+        """Until the consumers subscribe and publish to the recorders; else what failed."""
+        rec, bag, cam = self.recorder, self.bag, self.with_camera
+
+        def ready() -> bool:
+            return (rec.sub.get_publisher_count() > 0 and (bag is None or bag.matched())
+                    and rec.count_subscribers("/imu/data_raw") > 0
+                    and (not cam or rec.count_subscribers("/camera/image_raw") > 0))
+        if not self.spin_until(lambda: ready() or any(p.poll() is not None
+                                                      for p in self.procs.values()), 60.0):
+            return "the ukf/stitcher processes did not come up within 60 s"
+        for name, p in self.procs.items():
+            if p.poll() is not None:
+                return f"the {name} process exited early (code {p.returncode})"
+        return None
+
+    def play(self, deadline: float) -> str | None:
+        """The player process, to its end; else what failed."""
+        args = self.args
+        self.procs["player"] = player = subprocess.Popen(
+            _command("player") + _ros_args(_player_parameters(args, self.root, self.with_camera),
+                                           args.params_files),
+            env=self.env, preexec_fn=_die_with_parent)
+        if not self.spin_until(lambda: player.poll() is not None,
+                               max(0.0, deadline - time.monotonic())):
+            return f"timed out after {args.timeout:g} s"
+        if player.returncode != 0:
+            return f"the player exited with code {player.returncode}"
+        return None
+
+    def drain(self) -> None:
+        """The player waited for its messages to be acknowledged; the filter drains its
+        queue: done once no estimate has arrived for a second."""
+        rec, bag = self.recorder, self.bag
+        last = [-1, time.monotonic()]
+
+        def seen() -> int:
+            return rec.count + (0 if bag is None else bag.received)
+
+        def quiet() -> bool:
+            if seen() != last[0]:
+                last[:] = [seen(), time.monotonic()]
+            return time.monotonic() - last[1] > 1.0
+        self.spin_until(quiet, 60.0)
+        if bag is not None and self.args.record_panorama and self.with_camera:
+            # The stitcher process publishes a changed panorama once a second (its
+            # publish_rate): wait for the one after the last frame.
+            end = time.monotonic() + 1.5
+            self.spin_until(lambda: time.monotonic() > end, 3.0)
+
+    def stop(self, n_imu: int) -> str | None:
+        """Stop the consumers, close the recorders; what went wrong, if anything (a node
+        that failed, an orientation missing for any of the ``n_imu`` samples sent)."""
+        rec, bag = self.recorder, self.bag
+        rec.get_logger().info(rec.summary())
+        rec.close()
+        codes = {name: _stop(p) for name, p in self.procs.items() if name != "player"}
+        if bag is not None:
+            for _ in range(20):         # the panorama the stitcher publishes when stopped
+                self.executor.spin_once(timeout_sec=0.01)
+            bag.close()
+        bad = {k: c for k, c in codes.items() if c not in (0, -signal.SIGINT)}
+        if bad:
+            return f"node process(es) failed: {bad}"
+        if rec.count != n_imu:
+            return (f"recorded {rec.count} orientations for the {n_imu} IMU samples "
+                    f"sent: {n_imu - rec.count} lost between the processes "
+                    f"(what arrived is in {rec.partial_path})")
+        return None
+
+
 def _run_processes(args, root: Path, with_camera: tuple[int, int] | None, n_imu: int) -> int:
     """The nodes as processes; ``n_imu``: the IMU samples the player will send (every one
     of them must come back as an orientation, or the run fails saying how many did not)."""
@@ -432,13 +540,8 @@ def _run_processes(args, root: Path, with_camera: tuple[int, int] | None, n_imu:
     import rclpy.context
     from rclpy.executors import SingleThreadedExecutor
 
-    from ..nodes._common import spin_until as _spin_until
     from ..nodes.recorder_node import OrientationRecorder
 
-    from ..nodes._common import use_packaged_dds_profile
-
-    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", PYTHONUNBUFFERED="1")
-    use_packaged_dds_profile(env)        # the player's rate-0 pacing: prompt acknowledgements
     ctx = rclpy.context.Context()
     rclpy.init(args=["ukf-orientation"], context=ctx)
     # SIGTERM ends the run like Ctrl-C: through the finally below, which stops the node
@@ -456,81 +559,27 @@ def _run_processes(args, root: Path, with_camera: tuple[int, int] | None, n_imu:
         raise
     if bag is not None:
         executor.add_node(bag)
-    procs: dict[str, subprocess.Popen] = {}
-    stitched: dict = {}
+    run = _ProcessRun(args, root, with_camera, ctx, executor, recorder, bag)
     deadline = time.monotonic() + args.timeout
     try:
-        procs["ukf"] = subprocess.Popen(_command("ukf") + _ros_args(_ukf_parameters(args),
-                                                                   args.params_files),
-                                        env=env, preexec_fn=_die_with_parent)
-        if with_camera:
-            stitcher = {"output_path": str(_partial_png(args.out).resolve()),
-                        "image_width": with_camera[0], "image_height": with_camera[1]}
-            procs["stitcher"] = subprocess.Popen(
-                _command("stitcher") + _ros_args(stitcher, args.params_files), env=env,
-                preexec_fn=_die_with_parent, stderr=subprocess.PIPE, text=True)
-            stitched = _forward(procs["stitcher"].stderr, _STITCHED)
-
-        def ready() -> bool:
-            return (recorder.sub.get_publisher_count() > 0 and (bag is None or bag.matched())
-                    and recorder.count_subscribers("/imu/data_raw") > 0
-                    and (not with_camera or recorder.count_subscribers("/camera/image_raw") > 0))
-        if not _spin_until(executor, lambda: ready() or any(p.poll() is not None
-                                                            for p in procs.values()), 60.0):
-            return _error("the ukf/stitcher processes did not come up within 60 s")
-        for name, p in procs.items():
-            if p.poll() is not None:
-                return _error(f"the {name} process exited early (code {p.returncode})")
-        procs["player"] = player = subprocess.Popen(
-            _command("player") + _ros_args(_player_parameters(args, root, with_camera), args.params_files),
-            env=env, preexec_fn=_die_with_parent)
-        if not _spin_until(executor, lambda: player.poll() is not None,
-                           max(0.0, deadline - time.monotonic())):
-            return _error(f"timed out after {args.timeout:g} s")
-        if player.returncode != 0:
-            return _error(f"the player exited with code {player.returncode}")
-        # The player waited for its messages to be acknowledged; the filter drains its
-        # queue: done once no estimate has arrived for a second.
-        last = [-1, time.monotonic()]
-
-        def seen() -> int:
-            return recorder.count + (0 if bag is None else bag.received)
-
-        def quiet() -> bool:
-            if seen() != last[0]:
-                last[:] = [seen(), time.monotonic()]
-            return time.monotonic() - last[1] > 1.0
-        _spin_until(executor, quiet, 60.0)
-        if bag is not None and args.record_panorama and with_camera:
-            # The stitcher process publishes a changed panorama once a second (its
-            # publish_rate): wait for the one after the last frame.
-            end = time.monotonic() + 1.5
-            _spin_until(executor, lambda: time.monotonic() > end, 3.0)
-        recorder.get_logger().info(recorder.summary())
-        recorder.close()
-        codes = {name: _stop(p) for name, p in procs.items() if name != "player"}
-        if bag is not None:
-            for _ in range(20):         # the panorama the stitcher publishes when stopped
-                executor.spin_once(timeout_sec=0.01)
-            bag.close()
-        bad = {k: c for k, c in codes.items() if c not in (0, -signal.SIGINT)}
-        if bad:
-            return _error(f"node process(es) failed: {bad}")
-        if recorder.count != n_imu:
-            return _error(f"recorded {recorder.count} orientations for the {n_imu} IMU samples "
-                          f"sent: {n_imu - recorder.count} lost between the processes "
-                          f"(what arrived is in {recorder.partial_path})")
+        run.start_consumers()
+        problem = run.wait_ready() or run.play(deadline)
+        if problem is None:
+            run.drain()
+            problem = run.stop(n_imu)
+        if problem is not None:
+            return _error(problem)
         recorder.finish()
-        if "thread" in stitched:
-            stitched["thread"].join(5.0)       # the stitcher's last line, logged as it ended
-        _report(args.out, recorder, with_camera, bag, stitched.get("line"))
+        if "thread" in run.stitched:
+            run.stitched["thread"].join(5.0)   # the stitcher's last line, logged as it ended
+        _report(args.out, recorder, with_camera, bag, run.stitched.get("line"))
         return 0
     except KeyboardInterrupt:
         return 130
     except _Terminated:
         return 128 + signal.SIGTERM
     finally:
-        for p in procs.values():
+        for p in run.procs.values():
             _stop(p)
         recorder.destroy_node()
         if bag is not None:

@@ -216,7 +216,7 @@ def runs(mask):
 
 def test_frozen_gyro_set4_one_run_of_2_to_3_s(data_root):
     imu = ds.get_set(data_root, 4).imu()
-    frozen = Calibration().gyro_frozen(imu.counts)
+    frozen = Calibration().frozen_samples(imu.counts)
     found = runs(frozen)
     assert len(found) == 1, found
     a, b = found[0]
@@ -227,7 +227,7 @@ def test_frozen_gyro_set4_one_run_of_2_to_3_s(data_root):
 
 def test_frozen_gyro_none_in_set3(data_root):
     imu = ds.get_set(data_root, 3).imu()
-    assert not Calibration().gyro_frozen(imu.counts).any()
+    assert not Calibration().frozen_samples(imu.counts).any()
 
 
 # ---- factory fit ---------------------------------------------------------------------

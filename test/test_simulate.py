@@ -78,7 +78,7 @@ def test_rest_calibration_with_datasheet_scales(sim, level_sim):
         # the rest period is found and the gyro bias measured within noise
         assert "rest biases" in cal.source
         assert np.allclose(cal.gyro_bias, s.gyro_bias[0], atol=0.15)
-        ok = ~cal.gyro_frozen(s.counts)
+        ok = ~cal.frozen_samples(s.counts)
         factor = np.asarray(s.model.gyro_scale_factor)
         # datasheet scales: the rates come out 1/factor too large or small ...
         gyro = cal.gyro(s.counts)[ok]
@@ -126,7 +126,7 @@ def test_frozen_gyro_where_requested(sim):
     t = sim.imu_ts - sim.imu_ts[0]
     inside = (t >= FAULT[0]) & (t < FAULT[0] + FAULT[1])
     assert sim.fault == pytest.approx((sim.imu_ts[0] + FAULT[0], sim.imu_ts[0] + sum(FAULT)))
-    frozen = Calibration.datasheet().gyro_frozen(sim.counts)
+    frozen = Calibration.datasheet().frozen_samples(sim.counts)
     assert frozen[inside].all()
     assert frozen[~inside].sum() <= 3
     gyro_counts = sim.counts[inside][:, [4, 5, 3]]          # wx, wy, wz
@@ -140,7 +140,7 @@ def test_random_fault_lies_in_the_motion():
     t0 = s.imu_ts[0]
     start, end = s.fault[0] - t0, s.fault[1] - t0
     assert s.config.rest < start and end < 20.0 and 1.0 <= end - start <= 3.0
-    frozen = Calibration.datasheet().gyro_frozen(s.counts)
+    frozen = Calibration.datasheet().frozen_samples(s.counts)
     assert frozen.sum() == pytest.approx((end - start) * 100, rel=0.1)
     with pytest.raises(SimulationError, match="within the motion"):
         simulate(SimulationConfig(duration=6.0, seed=1, fault_start=1.0, camera=False))
@@ -375,6 +375,6 @@ def test_cli_following_a_real_track(capsys, tmp_path, data_root):
     imu = datasets.load_imu(root / "imu" / "imuRaw6.mat")          # set number from the name
     real = datasets.load_vicon(data_root / "vicon" / "viconRot6.mat")
     assert imu.ts[0] == real.ts[0] and imu.ts[-1] - imu.ts[0] == pytest.approx(12, abs=0.02)
-    frozen = Calibration.datasheet().gyro_frozen(imu.counts)
+    frozen = Calibration.datasheet().frozen_samples(imu.counts)
     assert frozen.sum() == pytest.approx(150, abs=5)
     assert not (root / "cam").exists() and not (root / "texture.png").exists()

@@ -14,7 +14,7 @@ scales are negative. Datasheet sensitivities: Vref 3300 mV over 1023 counts, acc
 
 Known fault: the three gyro channels sometimes freeze together at about
 ``(wx, wy, wz) = (382.6, 383.7, 382.0)`` counts for 1–3 s while the body moves. Such
-samples carry no information; :meth:`Calibration.gyro_frozen` flags them so the filter
+samples carry no information; :meth:`Calibration.frozen_samples` flags them so the filter
 treats the gyro as missing there.
 """
 from __future__ import annotations
@@ -147,15 +147,17 @@ class Calibration:
         c = np.asarray(counts, dtype=np.float64)[..., GYRO_ROWS]
         return (c - np.asarray(self.gyro_bias)) * np.asarray(self.gyro_scale)
 
-    def gyro_frozen(self, counts: NDArray[np.float64]) -> NDArray[np.bool_]:
-        """``(N,)`` True where all three gyro channels sit at the known freeze value."""
+    def frozen_samples(self, counts: NDArray[np.float64]) -> NDArray[np.bool_]:
+        """``(N,)`` True for the samples whose three gyro channels all sit at the freeze
+        signature ``gyro_freeze`` (counts, within ``gyro_freeze_tolerance``): the gyro is
+        frozen there and carries no information."""
         c = np.asarray(counts, dtype=np.float64)[..., GYRO_ROWS]
         return np.all(np.abs(c - np.asarray(self.gyro_freeze)) <= self.gyro_freeze_tolerance,
                       axis=-1)
 
     def apply(self, counts: NDArray[np.float64]) -> tuple[NDArray, NDArray, NDArray]:
         """``(accel m/s², gyro rad/s, frozen mask)`` for ``(N, 6)`` raw counts."""
-        return self.accel(counts), self.gyro(counts), self.gyro_frozen(counts)
+        return self.accel(counts), self.gyro(counts), self.frozen_samples(counts)
 
     # ---- construction -----------------------------------------------------------------
     @classmethod

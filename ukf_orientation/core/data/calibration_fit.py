@@ -14,7 +14,7 @@ Vicon rates
     by the set's time offset (below).
 
 Gyro
-    Excluded: frozen-gyro samples (:meth:`Calibration.gyro_frozen`), samples next to Vicon
+    Excluded: frozen-gyro samples (:meth:`Calibration.frozen_samples`), samples next to Vicon
     intervals longer than ``max_vicon_gap`` (dropped frames), the first/last
     ``edge_seconds`` of the overlap, and ADC-saturated samples. Both series get the same
     centred moving average (``smooth_seconds``); the exclusions are dilated by its
@@ -276,7 +276,7 @@ def estimate_time_offset(imu: ImuRecording, vicon: ViconRecording,
     """``(δ, correlation)``: Vicon stamp minus IMU stamp of the same instant, seconds."""
     opt = options or FitOptions()
     if frozen is None:
-        frozen = Calibration().gyro_frozen(imu.counts)
+        frozen = Calibration().frozen_samples(imu.counts)
     rates = vicon_body_rates(vicon, opt.max_vicon_gap)
     n = int(round(opt.max_offset / opt.offset_step))
     offsets = np.arange(-n, n + 1) * opt.offset_step
@@ -322,7 +322,7 @@ def _prepare(sets: list[tuple[ImuRecording, ViconRecording]], opt: FitOptions,
         label = set_label(imu)
         if len(vicon) < 10 or len(imu) < 10:
             raise CalibrationError(f"set {label}: too few samples to fit a calibration")
-        frozen = base.gyro_frozen(imu.counts)
+        frozen = base.frozen_samples(imu.counts)
         offset, corr = estimate_time_offset(imu, vicon, opt, frozen)
         c, v, m = _gyro_series(imu, vicon, vicon_body_rates(vicon, opt.max_vicon_gap), offset,
                               opt, frozen)

@@ -12,7 +12,8 @@ Ours runs at its defaults (``FilterParams()``; on the ESE650-like board also wit
 ``ese650`` profile, the product's setting for that board), chosen on seeds 1–3; the runs
 here use seeds 4–6 (``--quick``: seed 4, 20 s runs). Each peer — VQF, ahrs Madgwick,
 Mahony and EKF, imufusion — is tuned by a small grid over its main gains *per sensor
-model* (its best mean over that model's runs), which favours the peers.
+model* (its best mean over the very runs it is scored on). Ours was tuned on other seeds
+of the same models and motion classes: tuned to this simulator, not to these runs.
 
 Sections (``--sections``; default all):
 

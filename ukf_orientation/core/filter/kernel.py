@@ -100,8 +100,8 @@ _NG = 6            # sub-state of the gravity-direction transform: δθ, δc
 _IV = 9            # error index of the velocity
 _IC = 12           # error index of the accelerometer bias
 
-MEM_INIT, MEM_STAMP, MEM_REST_TIME, MEM_REST = ref.MEM_INIT, ref.MEM_STAMP, ref.MEM_REST_TIME, ref.MEM_REST
-MEM_CONING, MEM_HEADING_EXTRA = ref.MEM_CONING, ref.MEM_HEADING_EXTRA
+MEM_STAMP, MEM_REST_TIME, MEM_HEADING_EXTRA = ref.MEM_STAMP, ref.MEM_REST_TIME, ref.MEM_HEADING_EXTRA
+FLAG_INIT, FLAG_REST, FLAG_CONING = ref.FLAG_INIT, ref.FLAG_REST, ref.FLAG_CONING
 MEM_RATE_FAST, MEM_ACCEL_FAST = ref.MEM_RATE_FAST, ref.MEM_ACCEL_FAST
 MEM_GYRO_SLOW, MEM_ACCEL_SLOW = ref.MEM_GYRO_SLOW, ref.MEM_ACCEL_SLOW
 MEM_RATE, MEM_INCREMENT = ref.MEM_RATE, ref.MEM_INCREMENT
@@ -258,7 +258,7 @@ def _symmetrize(P, n):
 
 # ---------------------------------------------------------------- start, rest
 @_jit
-def initialize(q, x, P, mem, a, g, gyro_valid, accel_valid, prm):
+def initialize(q, x, P, mem, flags, a, g, gyro_valid, accel_valid, prm):
     """Start from one sample: tilt from ``a`` (zero heading), zero biases (see reference)."""
     tilt = prm[P_TILT0]
     if accel_valid and (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]) > 0.0:
@@ -292,7 +292,9 @@ def initialize(q, x, P, mem, a, g, gyro_valid, accel_valid, prm):
         P[12 + i, 12 + i] = c2
     for k in range(mem.shape[0]):
         mem[k] = 0.0
-    mem[MEM_INIT] = 1.0
+    for k in range(flags.shape[0]):
+        flags[k] = False
+    flags[FLAG_INIT] = True
     for i in range(3):
         mem[MEM_ACCEL_FAST + i] = a[i]
         mem[MEM_ACCEL_SLOW + i] = a[i]
@@ -485,7 +487,7 @@ def _cap_heading(q, P, max_std):
 
 # ---------------------------------------------------------------- the step, in its parts
 @_jit
-def _nominal_rate(mem, x, dt, g, gyro_valid, prm):
+def _nominal_rate(mem, flags, x, dt, g, gyro_valid, prm):
     """The bias- and scale-corrected rate ω (rad/s) and the coning term of this step
     (rad); without a gyro the last rate, decaying. Updates the rate and increment memory."""
     b0, b1, b2 = x[0], x[1], x[2]
@@ -501,7 +503,7 @@ def _nominal_rate(mem, x, dt, g, gyro_valid, prm):
         w2 = mem[MEM_RATE + 2] * dec
     mem[MEM_RATE], mem[MEM_RATE + 1], mem[MEM_RATE + 2] = w0, w1, w2
     c0 = c1 = c2 = 0.0
-    if gyro_valid and mem[MEM_CONING] > 0.0:
+    if gyro_valid and flags[FLAG_CONING]:
         i0, i1, i2 = mem[MEM_INCREMENT], mem[MEM_INCREMENT + 1], mem[MEM_INCREMENT + 2]
         r0, r1, r2 = w0 * dt, w1 * dt, w2 * dt
         c0 = (i1 * r2 - i2 * r1) / 12.0
@@ -509,9 +511,7 @@ def _nominal_rate(mem, x, dt, g, gyro_valid, prm):
         c2 = (i0 * r1 - i1 * r0) / 12.0
     if gyro_valid:
         mem[MEM_INCREMENT], mem[MEM_INCREMENT + 1], mem[MEM_INCREMENT + 2] = w0 * dt, w1 * dt, w2 * dt
-        mem[MEM_CONING] = 1.0
-    else:
-        mem[MEM_CONING] = 0.0
+    flags[FLAG_CONING] = gyro_valid
     return w0, w1, w2, c0, c1, c2
 
 
@@ -784,7 +784,7 @@ def _inject(q, x, qm, xm, dx, mem, P, prm):
 
 # ---------------------------------------------------------------- the step
 @_jit
-def step(q, x, P, mem, dt, a, g, gyro_valid, accel_valid, prm):
+def step(q, x, P, mem, flags, dt, a, g, gyro_valid, accel_valid, prm):
     """One predict + update in place (see :func:`.reference.step`). Returns False when
     a covariance is not positive definite (the state is then unusable)."""
     nu = _NU
@@ -793,8 +793,8 @@ def step(q, x, P, mem, dt, a, g, gyro_valid, accel_valid, prm):
     else:
         rest = False
         mem[MEM_REST_TIME] = 0.0
-    mem[MEM_REST] = 1.0 if rest else 0.0
-    w0, w1, w2, c0, c1, c2 = _nominal_rate(mem, x, dt, g, gyro_valid, prm)
+    flags[FLAG_REST] = rest
+    w0, w1, w2, c0, c1, c2 = _nominal_rate(mem, flags, x, dt, g, gyro_valid, prm)
     w = np.empty(3)
     w[0], w[1], w[2] = w0, w1, w2
     c = np.empty(3)
@@ -874,7 +874,8 @@ def _healthy(q, x, P, definite):
 
 
 @_jit
-def update(q, x, P, mem, stamp, a, g, gyro_valid, accel_valid, prm, gap_q, check_input=True):
+def update(q, x, P, mem, flags, stamp, a, g, gyro_valid, accel_valid, prm, gap_q,
+           check_input=True):
     """The whole streaming update of :class:`ukf.OrientationUKF` for one sample.
 
     ``gap_q`` = per-axis variance added per second of a gap beyond ``max_dt``. Returns one
@@ -883,15 +884,15 @@ def update(q, x, P, mem, stamp, a, g, gyro_valid, accel_valid, prm, gap_q, check
         return REJECTED_NONFINITE
     if accel_valid and not ((a[0] * a[0] + a[1] * a[1] + a[2] * a[2]) > 0.0):
         accel_valid = False
-    if mem[MEM_INIT] == 0.0:
-        initialize(q, x, P, mem, a, g, gyro_valid, accel_valid, prm)
+    if not flags[FLAG_INIT]:
+        initialize(q, x, P, mem, flags, a, g, gyro_valid, accel_valid, prm)
         mem[MEM_STAMP] = stamp
         return INITIALIZED
     dt = stamp - mem[MEM_STAMP]
     if not (dt > 0.0):
         return REJECTED_DT
     if check_input and not _healthy(q, x, P, False):
-        initialize(q, x, P, mem, a, g, gyro_valid, accel_valid, prm)
+        initialize(q, x, P, mem, flags, a, g, gyro_valid, accel_valid, prm)
         mem[MEM_STAMP] = stamp
         return RESET
     code = UPDATED
@@ -903,8 +904,9 @@ def update(q, x, P, mem, stamp, a, g, gyro_valid, accel_valid, prm, gap_q, check
         dt = max_dt
         code = GAP
     mem[MEM_STAMP] = stamp
-    if not step(q, x, P, mem, dt, a, g, gyro_valid, accel_valid, prm) or not _healthy(q, x, P, True):
-        initialize(q, x, P, mem, a, g, gyro_valid, accel_valid, prm)
+    if not step(q, x, P, mem, flags, dt, a, g, gyro_valid, accel_valid, prm) \
+            or not _healthy(q, x, P, True):
+        initialize(q, x, P, mem, flags, a, g, gyro_valid, accel_valid, prm)
         mem[MEM_STAMP] = stamp
         return RESET
     return code
@@ -925,7 +927,8 @@ def _world_covariance(q, P, extra, C):
 
 
 @_jit
-def run(q, x, P, mem, ts, acc, gyr, gvalid, avalid, prm, gap_q, out, codes, cov, want_cov):
+def run(q, x, P, mem, flags, ts, acc, gyr, gvalid, avalid, prm, gap_q, out, codes, cov,
+        want_cov):
     """:func:`update` over whole arrays in one compiled loop: ``out[i]`` the orientation
     after sample ``i``, ``codes[i]`` its result code, ``cov[i]`` (when ``want_cov``) the
     published world-frame orientation covariance."""
@@ -935,7 +938,8 @@ def run(q, x, P, mem, ts, acc, gyr, gvalid, avalid, prm, gap_q, out, codes, cov,
         for k in range(3):
             a[k] = acc[i, k] if avalid[i] else 0.0
             g[k] = gyr[i, k] if gvalid[i] else 0.0
-        codes[i] = update(q, x, P, mem, ts[i], a, g, gvalid[i], avalid[i], prm, gap_q, i == 0)
+        codes[i] = update(q, x, P, mem, flags, ts[i], a, g, gvalid[i], avalid[i], prm, gap_q,
+                          i == 0)
         for k in range(4):
             out[i, k] = q[k]
         if want_cov:

@@ -65,25 +65,27 @@ import numpy as np
 from .. import quaternion as quat
 from .params import N_STATE, FilterParams
 
-__all__ = ["MEM_SIZE", "initialize", "detect_rest", "step", "process_noise_per_second",
+__all__ = ["MEM_SIZE", "FLAG_SIZE", "initialize", "detect_rest", "step", "process_noise_per_second",
            "orientation_covariance"]
 
 GRAVITY_DIR_WORLD = np.array([0.0, 0.0, 1.0])
 
-# --- layout of the filter's memory (everything besides q, x, P that a step carries over)
-MEM_INIT = 0            # 1 once initialised
-MEM_STAMP = 1           # stamp of the last sample used (s)
-MEM_REST_TIME = 2       # how long the body has been still (s)
-MEM_REST = 3            # 1 while at rest
-MEM_CONING = 4          # 1 when MEM_INCREMENT holds the previous sample's rotation
-MEM_HEADING_EXTRA = 5   # heading variance removed by the cap (rad²)
-MEM_RATE_FAST = 6       # 3: fast average of the bias-corrected rate (rad/s)
-MEM_ACCEL_FAST = 9      # 3: fast average of the specific force (m/s²)
-MEM_GYRO_SLOW = 12      # 3: slow average of the gyro while still (rad/s)
-MEM_ACCEL_SLOW = 15     # 3: slow average of the specific force while still (m/s²)
-MEM_RATE = 18           # 3: the last nominal body rate (rad/s)
-MEM_INCREMENT = 21      # 3: the last rotation increment (rad)
-MEM_SIZE = 24
+# --- what a step carries over besides q, x, P: the memory (float64 quantities, each
+# with its unit) and the flags (booleans); no entry is both.
+MEM_STAMP = 0           # stamp of the last sample used (s)
+MEM_REST_TIME = 1       # how long the body has been still (s)
+MEM_HEADING_EXTRA = 2   # heading variance removed by the cap (rad²)
+MEM_RATE_FAST = 3       # 3: fast average of the bias-corrected rate (rad/s)
+MEM_ACCEL_FAST = 6      # 3: fast average of the specific force (m/s²)
+MEM_GYRO_SLOW = 9       # 3: slow average of the gyro while still (rad/s)
+MEM_ACCEL_SLOW = 12     # 3: slow average of the specific force while still (m/s²)
+MEM_RATE = 15           # 3: the last nominal body rate (rad/s)
+MEM_INCREMENT = 18      # 3: the last rotation increment (rad)
+MEM_SIZE = 21
+FLAG_INIT = 0           # initialised
+FLAG_REST = 1           # at rest
+FLAG_CONING = 2         # MEM_INCREMENT holds the previous sample's rotation
+FLAG_SIZE = 3
 
 _NU = 9     # the sub-state of the prediction's unscented transform: δθ, δb, δs
 _I_V = 9    # first error index of the velocity
@@ -94,7 +96,7 @@ _I_C = 12   # first error index of the accelerometer bias
 UNKNOWN_TILT_STD = 1.0
 
 
-def initialize(q, x, P, mem, a, g, gyro_valid: bool, accel_valid: bool,
+def initialize(q, x, P, mem, flags, a, g, gyro_valid: bool, accel_valid: bool,
                p: FilterParams) -> None:
     """Start from one sample (in place): tilt from ``a`` (zero heading), zero biases; with
     no accelerometer sample, level with a tilt uncertainty of :data:`UNKNOWN_TILT_STD`."""
@@ -115,7 +117,8 @@ def initialize(q, x, P, mem, a, g, gyro_valid: bool, accel_valid: bool,
     P[9:12, 9:12] = np.eye(3) * p.velocity_std ** 2
     P[12:15, 12:15] = np.eye(3) * p.initial_accel_bias_std ** 2
     mem[:] = 0.0
-    mem[MEM_INIT] = 1.0
+    flags[:] = False
+    flags[FLAG_INIT] = True
     mem[MEM_ACCEL_FAST:MEM_ACCEL_FAST + 3] = a
     mem[MEM_ACCEL_SLOW:MEM_ACCEL_SLOW + 3] = a
     if gyro_valid:
@@ -212,17 +215,17 @@ def _gravity_update(qm, xm, dx, P, dt, a, rate, p: FilterParams) -> None:
     P[:] = 0.5 * (P + P.T)
 
 
-def step(q, x, P, mem, dt: float, a, g, gyro_valid: bool, accel_valid: bool,
+def step(q, x, P, mem, flags, dt: float, a, g, gyro_valid: bool, accel_valid: bool,
          p: FilterParams) -> None:
     """One predict + update in place. ``q`` (4,), ``x`` (12,), ``P`` (15, 15), ``mem``
-    (:data:`MEM_SIZE`,). Raises ``numpy.linalg.LinAlgError`` when a covariance is not
+    (:data:`MEM_SIZE`,) float64, ``flags`` (:data:`FLAG_SIZE`,) bool. Raises ``numpy.linalg.LinAlgError`` when a covariance is not
     positive definite."""
     n = N_STATE
     rest = (detect_rest(mem, x, P, dt, a, g, p) if (gyro_valid and accel_valid)
             else False)
     if not (gyro_valid and accel_valid):
         mem[MEM_REST_TIME] = 0.0
-    mem[MEM_REST] = 1.0 if rest else 0.0
+    flags[FLAG_REST] = rest
     b, s, v, c = x[0:3], x[3:6], x[6:9], x[9:12]
 
     # nominal rate and the coning term from the previous increment
@@ -233,13 +236,11 @@ def step(q, x, P, mem, dt: float, a, g, gyro_valid: bool, accel_valid: bool,
         mem[MEM_RATE:MEM_RATE + 3] *= math.exp(-dt / p.missing_gyro_decay_time)
         w = mem[MEM_RATE:MEM_RATE + 3].copy()
     coning = np.zeros(3)
-    if gyro_valid and mem[MEM_CONING] > 0.0:
+    if gyro_valid and flags[FLAG_CONING]:
         coning = np.cross(mem[MEM_INCREMENT:MEM_INCREMENT + 3], w * dt) / 12.0
     if gyro_valid:
         mem[MEM_INCREMENT:MEM_INCREMENT + 3] = w * dt
-        mem[MEM_CONING] = 1.0
-    else:
-        mem[MEM_CONING] = 0.0
+    flags[FLAG_CONING] = gyro_valid
 
     # ---- prediction: unscented transform on u = [δθ, δb, δs]
     Puu = P[0:_NU, 0:_NU]

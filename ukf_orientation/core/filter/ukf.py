@@ -116,7 +116,8 @@ class OrientationUKF:
         self.q = quat.identity()
         self.x = np.zeros(N_STATE - 3)
         self.P = np.eye(N_STATE)
-        self.mem = np.zeros(ref.MEM_SIZE)
+        self.mem = np.zeros(ref.MEM_SIZE)             # carried quantities (float64)
+        self.flags = np.zeros(ref.FLAG_SIZE, bool)    # initialised, at rest, coning
         self._buf_a = np.zeros(3)
         self._buf_g = np.zeros(3)
 
@@ -127,10 +128,11 @@ class OrientationUKF:
         self.x[:] = 0.0
         self.P[:] = np.eye(N_STATE)
         self.mem[:] = 0.0
+        self.flags[:] = False
 
     @property
     def initialized(self) -> bool:
-        return bool(self.mem[ref.MEM_INIT])
+        return bool(self.flags[ref.FLAG_INIT])
 
     @property
     def stamp(self) -> float | None:
@@ -140,7 +142,7 @@ class OrientationUKF:
     @property
     def at_rest(self) -> bool:
         """True while the rest detector holds the body still (zero-rate updates on)."""
-        return bool(self.mem[ref.MEM_REST])
+        return bool(self.flags[ref.FLAG_REST])
 
     @property
     def rate(self) -> NDArray[np.float64]:
@@ -184,6 +186,7 @@ class OrientationUKF:
         new.x[:] = self.x
         new.P[:] = self.P
         new.mem[:] = self.mem
+        new.flags[:] = self.flags
         new.counters = self.counters
         return new
 
@@ -214,7 +217,8 @@ class OrientationUKF:
                 g[0], g[1], g[2] = gyro[0], gyro[1], gyro[2]
             else:
                 g[:] = 0.0
-            code = self._kernel_update(self.q, self.x, self.P, self.mem, float(stamp), a, g,
+            code = self._kernel_update(self.q, self.x, self.P, self.mem, self.flags,
+                                       float(stamp), a, g,
                                        bool(gyro_valid), bool(accel_valid), self._pvec,
                                        self._gap_q)
             result = CODES[code]
@@ -249,8 +253,9 @@ class OrientationUKF:
         p = self.params
         if accel_valid and not float(a @ a) > 0.0:
             accel_valid = False
-        if not self.mem[ref.MEM_INIT]:
-            ref.initialize(self.q, self.x, self.P, self.mem, a, g, gyro_valid, accel_valid, p)
+        if not self.flags[ref.FLAG_INIT]:
+            ref.initialize(self.q, self.x, self.P, self.mem, self.flags, a, g, gyro_valid,
+                           accel_valid, p)
             self.mem[ref.MEM_STAMP] = stamp
             return StepResult.INITIALIZED
         dt = stamp - self.mem[ref.MEM_STAMP]
@@ -266,20 +271,22 @@ class OrientationUKF:
             dt = p.max_dt
             result = StepResult.GAP
         self.mem[ref.MEM_STAMP] = stamp
-        state = (self.q.copy(), self.x.copy(), self.P.copy(), self.mem.copy())
+        state = (self.q.copy(), self.x.copy(), self.P.copy(), self.mem.copy(),
+                 self.flags.copy())
         try:
-            ref.step(self.q, self.x, self.P, self.mem, dt, a, g, gyro_valid, accel_valid, p)
+            ref.step(self.q, self.x, self.P, self.mem, self.flags, dt, a, g, gyro_valid,
+                     accel_valid, p)
             ok = healthy(self.q, self.x, self.P)
         except np.linalg.LinAlgError:
             ok = False
         if not ok:
-            self.q[:], self.x[:], self.P[:], self.mem[:] = state
+            self.q[:], self.x[:], self.P[:], self.mem[:], self.flags[:] = state
             return self._reinitialize(stamp, a, g, gyro_valid, accel_valid)
         return result
 
     def _reinitialize(self, stamp, a, g, gyro_valid, accel_valid) -> StepResult:
-        ref.initialize(self.q, self.x, self.P, self.mem, a, g, gyro_valid, accel_valid,
-                       self.params)
+        ref.initialize(self.q, self.x, self.P, self.mem, self.flags, a, g, gyro_valid,
+                       accel_valid, self.params)
         self.mem[ref.MEM_STAMP] = stamp
         return StepResult.RESET
 
@@ -336,7 +343,7 @@ def estimate(ts: NDArray[np.float64], accel: NDArray[np.float64], gyro: NDArray[
     if f.use_kernel:
         from . import kernel as ukf_kernel
         codes = np.empty(n, dtype=np.int8)
-        ukf_kernel.run(f.q, f.x, f.P, f.mem, ts, accel, gyro, gv, av, f._pvec, f._gap_q,
+        ukf_kernel.run(f.q, f.x, f.P, f.mem, f.flags, ts, accel, gyro, gv, av, f._pvec, f._gap_q,
                        out, codes, cov, covariance)
         for i, k in zip(*np.unique(codes, return_counts=True)):
             result = CODES[int(i)]

@@ -218,17 +218,28 @@ def _gravity_update(qm, xm, dx, P, dt, a, rate, p: FilterParams) -> None:
 def step(q, x, P, mem, flags, dt: float, a, g, gyro_valid: bool, accel_valid: bool,
          p: FilterParams) -> None:
     """One predict + update in place. ``q`` (4,), ``x`` (12,), ``P`` (15, 15), ``mem``
-    (:data:`MEM_SIZE`,) float64, ``flags`` (:data:`FLAG_SIZE`,) bool. Raises ``numpy.linalg.LinAlgError`` when a covariance is not
-    positive definite."""
-    n = N_STATE
+    (:data:`MEM_SIZE`,) float64, ``flags`` (:data:`FLAG_SIZE`,) bool. Raises
+    ``numpy.linalg.LinAlgError`` when a covariance is not positive definite."""
     rest = (detect_rest(mem, x, P, dt, a, g, p) if (gyro_valid and accel_valid)
             else False)
     if not (gyro_valid and accel_valid):
         mem[MEM_REST_TIME] = 0.0
     flags[FLAG_REST] = rest
-    b, s, v, c = x[0:3], x[3:6], x[6:9], x[9:12]
+    w, coning = _nominal_rate(mem, flags, x, dt, g, gyro_valid, p)
+    qm, xm = _predict(q, x, P, dt, a, g, w, coning, gyro_valid, accel_valid, p)
+    dx = _updates(qm, xm, P, mem, dt, a, w, rest, accel_valid, p)
+    # ---- inject
+    q[:] = quat.normalize(quat.multiply(qm, quat.from_rotvec(dx[0:3])))
+    x[:] = xm + dx[3:]
+    np.clip(x[3:6], -p.max_gyro_scale_error, p.max_gyro_scale_error, out=x[3:6])
+    np.clip(x[9:12], -p.max_accel_bias, p.max_accel_bias, out=x[9:12])
+    mem[MEM_HEADING_EXTRA] += cap_heading(q, P, p.max_heading_std)
 
-    # nominal rate and the coning term from the previous increment
+
+def _nominal_rate(mem, flags, x, dt: float, g, gyro_valid: bool, p: FilterParams):
+    """The bias- and scale-corrected rate ω (rad/s; without a gyro the last one, decaying)
+    and the coning term (rad) from the previous increment; updates the memory."""
+    b, s = x[0:3], x[3:6]
     if gyro_valid:
         w = (1.0 - s) * (g - b)
         mem[MEM_RATE:MEM_RATE + 3] = w
@@ -241,8 +252,16 @@ def step(q, x, P, mem, flags, dt: float, a, g, gyro_valid: bool, accel_valid: bo
     if gyro_valid:
         mem[MEM_INCREMENT:MEM_INCREMENT + 3] = w * dt
     flags[FLAG_CONING] = gyro_valid
+    return w, coning
 
-    # ---- prediction: unscented transform on u = [δθ, δb, δs]
+
+def _predict(q, x, P, dt: float, a, g, w, coning, gyro_valid: bool, accel_valid: bool,
+             p: FilterParams):
+    """The prediction: unscented transform on u = [δθ, δb, δs], exact for the rest of the
+    state; ``P`` updated in place. Returns the predicted attitude (Kraft's quaternion
+    mean) and vector state."""
+    n = N_STATE
+    b, s, v, c = x[0:3], x[3:6], x[6:9], x[9:12]
     Puu = P[0:_NU, 0:_NU]
     L = np.linalg.cholesky(Puu)
     S = math.sqrt(_NU) * L
@@ -293,9 +312,15 @@ def step(q, x, P, mem, flags, dt: float, a, g, gyro_valid: bool, accel_valid: bo
     P[:] = 0.5 * (Pn + Pn.T)
     xm = x.copy()
     xm[6:9] = leak * v + dv_m
+    return qm, xm
 
-    # ---- updates
-    dx = np.zeros(n)
+
+def _updates(qm, xm, P, mem, dt: float, a, w, rest: bool, accel_valid: bool,
+             p: FilterParams):
+    """The measurement updates of one step (``P`` in place); returns the error ``dx``:
+    the velocity pseudo-measurement (zero, looser in motion), at rest the gyro bias from
+    the slow gyro average, and the gravity direction."""
+    dx = np.zeros(N_STATE)
     if accel_valid:
         if rest:
             var = p.rest_velocity_std ** 2
@@ -307,13 +332,7 @@ def step(q, x, P, mem, flags, dt: float, a, g, gyro_valid: bool, accel_valid: bo
         _linear_update(dx, P, 3, mem[MEM_GYRO_SLOW:MEM_GYRO_SLOW + 3] - xm[0:3], r)
     if accel_valid and p.gravity_direction_noise > 0.0:
         _gravity_update(qm, xm, dx, P, dt, a, w, p)
-
-    # ---- inject
-    q[:] = quat.normalize(quat.multiply(qm, quat.from_rotvec(dx[0:3])))
-    x[:] = xm + dx[3:]
-    np.clip(x[3:6], -p.max_gyro_scale_error, p.max_gyro_scale_error, out=x[3:6])
-    np.clip(x[9:12], -p.max_accel_bias, p.max_accel_bias, out=x[9:12])
-    mem[MEM_HEADING_EXTRA] += cap_heading(q, P, p.max_heading_std)
+    return dx
 
 
 def cap_heading(q, P, max_std: float) -> float:

@@ -23,6 +23,7 @@ the arguments named ``*_deg``; positions in metres in the world frame (z up).
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
@@ -155,7 +156,7 @@ MOTIONS: dict[str, str] = {
 }
 
 
-def _drive(rng: np.random.Generator, t_start: float, duration: float):
+def _drive_path(rng: np.random.Generator, t_start: float, duration: float):
     """Speed and yaw-rate profiles of a ground vehicle: legs of speed-up, cruise, turn,
     brake and stop; returns (heading(t), position(t)) with position in metres."""
     dt = 0.01
@@ -204,6 +205,112 @@ def _drive(rng: np.random.Generator, t_start: float, duration: float):
         [interp(tt, x), interp(tt, y), np.zeros_like(tt)], -1))
 
 
+@dataclass
+class _Setting:
+    """What every motion class is built from: its random stream, the base attitude
+    (roll, pitch, yaw in rad), the initial rest and the duration (s)."""
+
+    rng: np.random.Generator
+    base: NDArray
+    rest: float
+    duration: float
+
+    def fade(self, t: NDArray) -> NDArray:
+        """0 during the initial rest, rising smoothly to 1 over 1.5 s."""
+        return min_jerk((t - self.rest) / 1.5)
+
+    def rotation(self, amp_deg, freq, n=3) -> list:
+        """One sum of ``n`` random sines per amplitude (degrees), in the band ``freq``."""
+        return [_Sines(self.rng, math.radians(a), freq, n) for a in amp_deg]
+
+    def moving(self, r, t: NDArray) -> NDArray:
+        """The base attitude plus the faded sines ``r`` (roll, pitch, yaw)."""
+        return self.base + self.fade(t)[..., None] * np.stack([f(t) for f in r], -1)
+
+
+def _slow(m: _Setting):
+    r = m.rotation((50.0, 40.0), (0.03, 0.3)) + m.rotation((150.0,), (0.02, 0.12))
+    return (lambda t: m.moving(r, t)), None
+
+
+def _fast(m: _Setting):
+    r = m.rotation((35.0, 30.0, 50.0), (0.6, 2.5), n=4)
+    slow = m.rotation((20.0, 20.0, 90.0), (0.05, 0.2))
+
+    def rpy(t):
+        e = m.fade(t)[..., None]
+        return m.base + e * np.stack([f(t) + g(t) for f, g in zip(r, slow)], -1)
+    return rpy, None
+
+
+def _translation(m: _Setting):
+    r = m.rotation((30.0, 25.0, 90.0), (0.05, 0.4))
+    p = [_Sines(m.rng, 0.25, (0.2, 0.8)) for _ in range(3)]
+
+    def position(t):
+        return m.fade(t)[..., None] * np.stack([f(t) for f in p], -1)
+    return (lambda t: m.moving(r, t)), position
+
+
+def _tapping(m: _Setting):
+    r = m.rotation((20.0, 20.0, 60.0), (0.03, 0.3))
+    disp, kick = _taps(m.rng, m.rest + 1.5, m.duration)
+    return (lambda t: m.moving(r, t) + kick(t)), disp
+
+
+def _vibration(m: _Setting):
+    rng = m.rng
+    r = m.rotation((25.0, 25.0, 80.0), (0.03, 0.3))
+    fv = rng.uniform(12.0, 35.0)
+    av = rng.uniform(2.0, 8.0)
+    dv = rng.normal(size=3)
+    dv *= av / np.linalg.norm(dv) / (2.0 * np.pi * fv) ** 2
+    kv = rng.normal(0.0, math.radians(0.3), 3)
+    ph = rng.uniform(0.0, 2.0 * np.pi)
+
+    def rpy(t):
+        e = m.fade(t)[..., None]
+        s = np.sin(2.0 * np.pi * fv * t + ph)[..., None]
+        return m.base + e * (np.stack([f(t) for f in r], -1) + s * kv)
+
+    def position(t):
+        s = np.sin(2.0 * np.pi * fv * t + ph)[..., None]
+        return m.fade(t)[..., None] * s * dv
+    return rpy, position
+
+
+def _drive(m: _Setting):
+    heading, pos = _drive_path(m.rng, m.rest, m.duration)
+    slope = m.rotation((4.0, 4.0), (0.02, 0.1))
+    vib = [_Sines(m.rng, math.radians(0.2), (4.0, 12.0)) for _ in range(2)]
+    base = np.array([0.0, 0.0, m.base[2]])          # a vehicle starts level
+
+    def rpy(t):
+        e = m.fade(t)
+        roll = e * (slope[0](t) + vib[0](t))
+        pitch = e * (slope[1](t) + vib[1](t))
+        return base + np.stack([roll, pitch, heading(t)], -1)
+    return rpy, pos
+
+
+def _rests(m: _Setting):
+    r = m.rotation((25.0, 25.0, 60.0), (0.1, 0.6))
+    p = [_Sines(m.rng, 0.1, (0.3, 1.0)) for _ in range(3)]
+    envelope, offsets = _rest_schedule(m.rng, m.rest, m.duration)
+
+    def rpy(t):
+        e = envelope(t)[..., None]
+        return m.base + offsets(t) + e * np.stack([f(t) for f in r], -1)
+
+    def position(t):
+        return envelope(t)[..., None] * np.stack([f(t) for f in p], -1)
+    return rpy, position
+
+
+_BUILDERS = {"slow": _slow, "fast": _fast, "translation": _translation, "tapping": _tapping,
+             "vibration": _vibration, "drive": _drive, "rests": _rests}
+
+
 def motion(name: str, duration: float = 60.0, seed: int = 0, *, rest: float = 3.0,
            tilt_deg: float = 25.0) -> Trajectory:
     """The motion class ``name`` (see :data:`MOTIONS`) for ``duration`` seconds."""
@@ -216,88 +323,6 @@ def motion(name: str, duration: float = 60.0, seed: int = 0, *, rest: float = 3.
     tilt = math.radians(tilt_deg)
     base = np.array([rng.uniform(-tilt, tilt), rng.uniform(-tilt, tilt),
                      rng.uniform(-np.pi, np.pi)])
-
-    def fade(t: NDArray) -> NDArray:
-        return min_jerk((t - rest) / 1.5)
-
-    def rotation(amp_deg, freq, n=3):
-        return [_Sines(rng, math.radians(a), freq, n) for a in amp_deg]
-
-    position = None
-    if name == "slow":
-        r = rotation((50.0, 40.0), (0.03, 0.3)) + rotation((150.0,), (0.02, 0.12))
-
-        def rpy(t):
-            e = fade(t)[..., None]
-            return base + e * np.stack([f(t) for f in r], -1)
-    elif name == "fast":
-        r = rotation((35.0, 30.0, 50.0), (0.6, 2.5), n=4)
-        slow = rotation((20.0, 20.0, 90.0), (0.05, 0.2))
-
-        def rpy(t):
-            e = fade(t)[..., None]
-            return base + e * np.stack([f(t) + g(t) for f, g in zip(r, slow)], -1)
-    elif name == "translation":
-        r = rotation((30.0, 25.0, 90.0), (0.05, 0.4))
-        p = [_Sines(rng, 0.25, (0.2, 0.8)) for _ in range(3)]
-
-        def rpy(t):
-            e = fade(t)[..., None]
-            return base + e * np.stack([f(t) for f in r], -1)
-
-        def position(t):
-            return fade(t)[..., None] * np.stack([f(t) for f in p], -1)
-    elif name == "tapping":
-        r = rotation((20.0, 20.0, 60.0), (0.03, 0.3))
-        disp, kick = _taps(rng, rest + 1.5, duration)
-
-        def rpy(t):
-            e = fade(t)[..., None]
-            return base + e * np.stack([f(t) for f in r], -1) + kick(t)
-
-        def position(t):
-            return disp(t)
-    elif name == "vibration":
-        r = rotation((25.0, 25.0, 80.0), (0.03, 0.3))
-        fv = rng.uniform(12.0, 35.0)
-        av = rng.uniform(2.0, 8.0)
-        dv = rng.normal(size=3)
-        dv *= av / np.linalg.norm(dv) / (2.0 * np.pi * fv) ** 2
-        kv = rng.normal(0.0, math.radians(0.3), 3)
-        ph = rng.uniform(0.0, 2.0 * np.pi)
-
-        def rpy(t):
-            e = fade(t)[..., None]
-            s = np.sin(2.0 * np.pi * fv * t + ph)[..., None]
-            return base + e * (np.stack([f(t) for f in r], -1) + s * kv)
-
-        def position(t):
-            s = np.sin(2.0 * np.pi * fv * t + ph)[..., None]
-            return fade(t)[..., None] * s * dv
-    elif name == "drive":
-        heading, pos = _drive(rng, rest, duration)
-        slope = rotation((4.0, 4.0), (0.02, 0.1))
-        vib = [_Sines(rng, math.radians(0.2), (4.0, 12.0)) for _ in range(2)]
-        base = np.array([0.0, 0.0, base[2]])          # a vehicle starts level
-
-        def rpy(t):
-            e = fade(t)
-            roll = e * (slope[0](t) + vib[0](t))
-            pitch = e * (slope[1](t) + vib[1](t))
-            return base + np.stack([roll, pitch, heading(t)], -1)
-
-        def position(t):
-            return pos(t)
-    else:  # rests
-        r = rotation((25.0, 25.0, 60.0), (0.1, 0.6))
-        p = [_Sines(rng, 0.1, (0.3, 1.0)) for _ in range(3)]
-        envelope, offsets = _rest_schedule(rng, rest, duration)
-
-        def rpy(t):
-            e = envelope(t)[..., None]
-            return base + offsets(t) + e * np.stack([f(t) for f in r], -1)
-
-        def position(t):
-            return envelope(t)[..., None] * np.stack([f(t) for f in p], -1)
+    rpy, position = _BUILDERS[name](_Setting(rng, base, rest, float(duration)))
     return _rpy_trajectory(rpy, float(duration), rest, position,
                            f"{name}: {MOTIONS[name]}, {duration:g} s (rest {rest:g} s)")

@@ -167,47 +167,37 @@ def run_bag(args: argparse.Namespace) -> int:
     return 0
 
 
-def run(args: argparse.Namespace) -> int:
-    from ..core.data.calibration_fit import factory_sets, fit_calibration
-    from ..core.data.evaluation import evaluate
-    from ..core.filter.profiles import MAT_PROFILE
+def _in_sample(args, sets, cal_file) -> list[int]:
+    """The sets the calibration file was fitted on (a warning says so)."""
+    from ..core.data.calibration_fit import factory_sets
 
-    if (args.data_root / "metadata.yaml").is_file():
-        return run_bag(args)
-    if args.topic is not None or args.truth_topic is not None or args.estimate is not None:
-        raise CommandError("--topic, --truth-topic and --estimate apply to a bag; "
-                           f"{args.data_root} is not one (no metadata.yaml)")
-    if args.leave_one_out and args.calibration is not None:
-        raise CommandError("--leave-one-out fits its own calibrations; drop --calibration")
-    check_output(args.json, "JSON file",
-                 reads=[args.data_root, args.estimate, args.calibration, args.params])
-    profile = args.profile if args.profile is not None else MAT_PROFILE
-    params = load_params(args.params, profile)
-    cal_file = load_calibration(args.calibration)
-    sets = vicon_sets(args.data_root, args.sets)
-    if args.plots is not None:
-        args.plots.mkdir(parents=True, exist_ok=True)
-
-    in_sample: list[int] = []
     fitted_on = factory_sets(cal_file) if cal_file is not None else None
-    if fitted_on is not None:
-        in_sample = [s.number for s in sets if str(s.number) in fitted_on]
-        if in_sample:
-            print(f"ukf-orientation: warning: {args.calibration} was fitted on sets "
-                  f"{', '.join(fitted_on)}; set(s) {', '.join(map(str, in_sample))} are "
-                  f"scored in-sample (marked *); use --leave-one-out for a fair score",
-                  file=sys.stderr)
+    if fitted_on is None:
+        return []
+    in_sample = [s.number for s in sets if str(s.number) in fitted_on]
+    if in_sample:
+        print(f"ukf-orientation: warning: {args.calibration} was fitted on sets "
+              f"{', '.join(fitted_on)}; set(s) {', '.join(map(str, in_sample))} are "
+              f"scored in-sample (marked *); use --leave-one-out for a fair score",
+              file=sys.stderr)
+    return in_sample
+
+
+def _score_sets(args, sets, cal_file, params, in_sample: list[int]):
+    """The filter over each set against its Vicon: table rows, metrics and calibration
+    source per set (a plot each with ``--plots``)."""
+    from ..core.data.calibration_fit import fit_calibration
+    from ..core.data.evaluation import evaluate
 
     all_vicon = vicon_sets(args.data_root, None) if args.leave_one_out else []
+    if args.leave_one_out and len(all_vicon) < 2:
+        raise CommandError(f"{args.data_root}: --leave-one-out needs at least two sets with Vicon")
     loaded: dict[int, tuple] = {}
 
     def recordings(s):
         if s.number not in loaded:
             loaded[s.number] = (s.imu(), s.vicon())
         return loaded[s.number]
-
-    if args.leave_one_out and len(all_vicon) < 2:
-        raise CommandError(f"{args.data_root}: --leave-one-out needs at least two sets with Vicon")
 
     rows, per_set, sources = [], {}, {}
     for s in sets:
@@ -230,10 +220,10 @@ def run(args: argparse.Namespace) -> int:
         if args.plots is not None:
             write_plot(args.plots / f"set{s.number}.png",
                        f"set {s.number}: {cal.source}", series)
+    return rows, per_set, sources
 
-    mean = mean_metrics(list(per_set.values()))
-    mean["inclination"] = mean["tilt"]
-    rows.append(("mean", mean))
+
+def _calibration_description(args, cal_file) -> str:
     if args.leave_one_out:
         description = "leave-one-out factory calibration"
     elif cal_file is None:
@@ -243,12 +233,38 @@ def run(args: argparse.Namespace) -> int:
     if cal_file is not None or args.leave_one_out:
         description += {"gyro": " + rest gyro bias", "all": " + rest biases",
                         "none": ""}[args.rest_bias]
+    return description
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..core.filter.profiles import MAT_PROFILE
+
+    if (args.data_root / "metadata.yaml").is_file():
+        return run_bag(args)
+    if args.topic is not None or args.truth_topic is not None or args.estimate is not None:
+        raise CommandError("--topic, --truth-topic and --estimate apply to a bag; "
+                           f"{args.data_root} is not one (no metadata.yaml)")
+    if args.leave_one_out and args.calibration is not None:
+        raise CommandError("--leave-one-out fits its own calibrations; drop --calibration")
+    check_output(args.json, "JSON file",
+                 reads=[args.data_root, args.estimate, args.calibration, args.params])
+    profile = args.profile if args.profile is not None else MAT_PROFILE
+    params = load_params(args.params, profile)
+    cal_file = load_calibration(args.calibration)
+    sets = vicon_sets(args.data_root, args.sets)
+    if args.plots is not None:
+        args.plots.mkdir(parents=True, exist_ok=True)
+    in_sample = _in_sample(args, sets, cal_file)
+    rows, per_set, sources = _score_sets(args, sets, cal_file, params, in_sample)
+    mean = mean_metrics(list(per_set.values()))
+    mean["inclination"] = mean["tilt"]
+    rows.append(("mean", mean))
+    description = _calibration_description(args, cal_file)
     print(f"calibration: {description}; filter profile: {profile}")
     print(format_table(rows))
     print(f"inclination RMSE (the tilt column), mean over the sets: {mean['tilt']:.2f}°")
     if in_sample:
         print("* in-sample: the calibration was fitted on this set")
-
     if args.json is not None:
         doc = {
             "sets": {str(n): m for n, m in per_set.items()},

@@ -376,20 +376,12 @@ def _linear_update(dx, P, i0, n0, n1, n2, r):
 
 
 @_jit
-def _gravity_update(qm, xm, dx, P, dt, a, w0, w1, w2, prm):
-    """The unscented gravity-direction update of the reference (in place)."""
-    sub = (0, 1, 2, _IC, _IC + 1, _IC + 2)
-    ns = _NG
-    Pss = np.empty((ns, ns))
-    for i in range(ns):
-        for j in range(ns):
-            Pss[i, j] = P[sub[i], sub[j]]
-    L = np.empty((ns, ns))
-    if not _cholesky(Pss, L, ns):
-        return False
+def _up_sigma_points(qm, dx, L, Z):
+    """World up in body axes (``Z``, one row per sigma point) for the attitude sigma
+    points ``qm ⊗ exp(dx[0:3] ± √ns·L)`` of the sub-state [δθ, δc]; returns their mean."""
+    ns = L.shape[0]
     sq = math.sqrt(ns)
     m = 2 * ns
-    Z = np.empty((m, 3))
     for j in range(m):
         c = j if j < ns else j - ns
         sgn = sq if j < ns else -sq
@@ -402,19 +394,17 @@ def _gravity_update(qm, xm, dx, P, dt, a, w0, w1, w2, prm):
         zm0 += Z[j, 0]
         zm1 += Z[j, 1]
         zm2 += Z[j, 2]
-    zm0 /= m
-    zm1 /= m
-    zm2 /= m
-    f0 = a[0] - (xm[9] + dx[_IC])
-    f1 = a[1] - (xm[10] + dx[_IC + 1])
-    f2 = a[2] - (xm[11] + dx[_IC + 2])
-    fn = math.sqrt(f0 * f0 + f1 * f1 + f2 * f2)
-    if not (fn > 0.0):
-        return True
-    dev = (fn / prm[P_GRAVITY] - 1.0) / prm[P_NORM_TOL]
-    rt = math.sqrt(w0 * w0 + w1 * w1 + w2 * w2) / prm[P_RATE_TOL]
-    r = prm[P_DIR_ND] ** 2 / dt * (1.0 + dev * dev + rt * rt)
-    Pzz = np.zeros((3, 3))
+    return zm0 / m, zm1 / m, zm2 / m
+
+
+@_jit
+def _up_covariance(Z, zm0, zm1, zm2, r, Pzz):
+    """The predicted covariance of the measured direction: the spread of ``Z`` plus the
+    measurement variance ``r`` on the diagonal."""
+    m = Z.shape[0]
+    for i in range(3):
+        for j in range(3):
+            Pzz[i, j] = 0.0
     for j in range(m):
         e0, e1, e2 = Z[j, 0] - zm0, Z[j, 1] - zm1, Z[j, 2] - zm2
         Pzz[0, 0] += e0 * e0
@@ -428,7 +418,14 @@ def _gravity_update(qm, xm, dx, P, dt, a, w0, w1, w2, prm):
             Pzz[i, j] /= m
             Pzz[j, i] = Pzz[i, j]
         Pzz[i, i] += r
-    # Pss⁻¹ Psz = L⁻ᵀ Dᵀ / (2√n): solve Lᵀ X = Dᵀ/(2√n), D the ± differences (3 × ns)
+
+
+@_jit
+def _cross_covariance(P, L, Z, sub, Pxz):
+    """``Pxz`` = cov(error state, direction) = P[:, sub] Pss⁻¹ Psz, with
+    Pss⁻¹ Psz = L⁻ᵀ Dᵀ / (2√ns): solve Lᵀ X = Dᵀ/(2√ns), D the ± differences (3 × ns)."""
+    ns = L.shape[0]
+    sq = math.sqrt(ns)
     X = np.empty((ns, 3))
     for k in range(3):
         for i in range(ns - 1, -1, -1):
@@ -436,13 +433,43 @@ def _gravity_update(qm, xm, dx, P, dt, a, w0, w1, w2, prm):
             for j in range(i + 1, ns):
                 t -= L[j, i] * X[j, k]
             X[i, k] = t / L[i, i]
-    Pxz = np.empty((_N, 3))
     for rr in range(_N):
         for k in range(3):
             t = 0.0
             for j in range(ns):
                 t += P[rr, sub[j]] * X[j, k]
             Pxz[rr, k] = t
+
+
+@_jit
+def _gravity_update(qm, xm, dx, P, dt, a, w0, w1, w2, prm):
+    """The unscented gravity-direction update of the reference (in place): the measured
+    direction of the specific force against world up seen from the sigma points of
+    [δθ, δc], its noise widened by the force's deviation from g and by the rate."""
+    sub = (0, 1, 2, _IC, _IC + 1, _IC + 2)
+    ns = _NG
+    Pss = np.empty((ns, ns))
+    for i in range(ns):
+        for j in range(ns):
+            Pss[i, j] = P[sub[i], sub[j]]
+    L = np.empty((ns, ns))
+    if not _cholesky(Pss, L, ns):
+        return False
+    Z = np.empty((2 * ns, 3))
+    zm0, zm1, zm2 = _up_sigma_points(qm, dx, L, Z)
+    f0 = a[0] - (xm[9] + dx[_IC])
+    f1 = a[1] - (xm[10] + dx[_IC + 1])
+    f2 = a[2] - (xm[11] + dx[_IC + 2])
+    fn = math.sqrt(f0 * f0 + f1 * f1 + f2 * f2)
+    if not (fn > 0.0):
+        return True
+    dev = (fn / prm[P_GRAVITY] - 1.0) / prm[P_NORM_TOL]
+    rt = math.sqrt(w0 * w0 + w1 * w1 + w2 * w2) / prm[P_RATE_TOL]
+    r = prm[P_DIR_ND] ** 2 / dt * (1.0 + dev * dev + rt * rt)
+    Pzz = np.empty((3, 3))
+    _up_covariance(Z, zm0, zm1, zm2, r, Pzz)
+    Pxz = np.empty((_N, 3))
+    _cross_covariance(P, L, Z, sub, Pxz)
     Si = np.empty((3, 3))
     if not _inv3(Pzz, Si):
         return False

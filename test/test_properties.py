@@ -10,7 +10,10 @@ crash the loaders, the calibration or the message handlers (docs/reliability.md)
   a finite symmetric covariance); the image conversion and the stitcher's ``_on_image`` with
   random messages raise only ``ImageConversionError`` / count the frame.
 
-Modest settings (50–80 examples, no deadline) keep the file at a few seconds.
+Every test runs derandomised (fixed seeds: the same examples on every run) with 60
+generated examples (the ukf handler: 50 sequences of up to 40 samples), plus a few explicit
+ones, no deadline; each counts its two outcomes (the documented error / valid result, for
+the handlers rejected / published and dropped / kept) and fails unless both occurred.
 """
 from __future__ import annotations
 
@@ -22,7 +25,7 @@ import numpy as np
 import pytest
 import scipy.io
 import yaml
-from hypothesis import HealthCheck, event, example, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
@@ -154,22 +157,33 @@ def test_loaders_raise_dataset_error_or_return_valid_data(kind):
     assert min(outcomes.values()) >= 3, outcomes     # both branches were exercised
 
 
-@SETTINGS
-@given(data=st.binary(min_size=0, max_size=600), keep=st.integers(0, 400))
-def test_loaders_on_random_or_cut_bytes(data, keep):
-    with tempfile.TemporaryDirectory() as d:
-        good = Path(d) / "good.mat"
-        scipy.io.savemat(good, {"vals": np.full((6, 5), 500, np.uint16),
-                                "ts": np.arange(5.0)[None, :]})
-        for name, blob in (("random.mat", data), ("cut.mat", good.read_bytes()[:keep]),
-                           ("spliced.mat", good.read_bytes()[:keep] + data)):
-            path = Path(d) / name
-            path.write_bytes(blob)
-            for load in (ds.load_imu, ds.load_vicon, ds.load_camera):
-                try:
-                    load(path)
-                except DatasetError as exc:
-                    assert name in str(exc)
+def test_loaders_on_random_or_cut_bytes():
+    outcomes = {"DatasetError": 0, "loaded": 0}
+
+    # keep=10_000 with no data: the whole good file, which load_imu reads.
+    @SETTINGS
+    @example(data=b"", keep=10_000)
+    @given(data=st.binary(min_size=0, max_size=600), keep=st.integers(0, 400))
+    def run(data, keep):
+        with tempfile.TemporaryDirectory() as d:
+            good = Path(d) / "good.mat"
+            scipy.io.savemat(good, {"vals": np.full((6, 5), 500, np.uint16),
+                                    "ts": np.arange(5.0)[None, :]})
+            for name, blob in (("random.mat", data), ("cut.mat", good.read_bytes()[:keep]),
+                               ("spliced.mat", good.read_bytes()[:keep] + data)):
+                path = Path(d) / name
+                path.write_bytes(blob)
+                for load in (ds.load_imu, ds.load_vicon, ds.load_camera):
+                    try:
+                        load(path)
+                    except DatasetError as exc:
+                        assert name in str(exc)
+                        outcomes["DatasetError"] += 1
+                    else:
+                        outcomes["loaded"] += 1
+
+    run()
+    assert min(outcomes.values()) >= 1, outcomes     # both branches were exercised
 
 
 # ---- calibration ------------------------------------------------------------------------------
@@ -201,36 +215,51 @@ CHANGED = st.dictionaries(st.sampled_from(FIELDS), VALUE, max_size=3).map(
     lambda c: {**GOOD, **c})
 
 
-@SETTINGS
-@given(d=st.one_of(MAPPING, VALUE, CHANGED, st.just(GOOD)))
-def test_calibration_from_random_mappings(d):
-    try:
-        cal = Calibration.from_dict(d, where="random.yaml")
-    except CalibrationError as exc:
-        assert "random.yaml" in str(exc) and "\n" not in str(exc)
-        event("CalibrationError")
-        return
-    event("Calibration")
-    _check_calibration(cal)
+def test_calibration_from_random_mappings():
+    outcomes = {"CalibrationError": 0, "Calibration": 0}
+
+    @SETTINGS
+    @example(d=GOOD)
+    @example(d={**GOOD, "gyro_bias": "x"})
+    @given(d=st.one_of(MAPPING, VALUE, CHANGED, st.just(GOOD)))
+    def run(d):
+        try:
+            cal = Calibration.from_dict(d, where="random.yaml")
+        except CalibrationError as exc:
+            assert "random.yaml" in str(exc) and "\n" not in str(exc)
+            outcomes["CalibrationError"] += 1
+            return
+        outcomes["Calibration"] += 1
+        _check_calibration(cal)
+
+    run()
+    assert min(outcomes.values()) >= 2, outcomes     # both branches were exercised
 
 
-@SETTINGS
-@given(changes=st.dictionaries(st.sampled_from(FIELDS), VALUE, max_size=3),
-       text=st.text(max_size=80))
-def test_calibration_yaml_files(changes, text):
-    with tempfile.TemporaryDirectory() as d:
-        for name, body in (("changed.yaml", yaml.safe_dump({**GOOD, **changes})),
-                           ("text.yaml", text)):
-            path = Path(d) / name
-            path.write_text(body)
-            try:
-                cal = Calibration.load(path)
-            except CalibrationError as exc:
-                assert name in str(exc) and "\n" not in str(exc)
-                event(f"{name}: CalibrationError")
-                continue
-            event(f"{name}: Calibration")
-            _check_calibration(cal)
+def test_calibration_yaml_files():
+    outcomes = {"CalibrationError": 0, "Calibration": 0}
+
+    @SETTINGS
+    @example(changes={}, text="[")
+    @given(changes=st.dictionaries(st.sampled_from(FIELDS), VALUE, max_size=3),
+           text=st.text(max_size=80))
+    def run(changes, text):
+        with tempfile.TemporaryDirectory() as d:
+            for name, body in (("changed.yaml", yaml.safe_dump({**GOOD, **changes})),
+                               ("text.yaml", text)):
+                path = Path(d) / name
+                path.write_text(body)
+                try:
+                    cal = Calibration.load(path)
+                except CalibrationError as exc:
+                    assert name in str(exc) and "\n" not in str(exc)
+                    outcomes["CalibrationError"] += 1
+                    continue
+                outcomes["Calibration"] += 1
+                _check_calibration(cal)
+
+    run()
+    assert min(outcomes.values()) >= 1, outcomes     # both branches were exercised
 
 
 # ---- the ukf node's handler ---------------------------------------------------------------------
@@ -292,19 +321,32 @@ def test_ukf_handler_never_raises_and_outputs_are_unit_or_rejected(module_contex
             node.destroy_node()
 
     run()
-    assert min(outcomes.values()) >= 20, outcomes
-@given(t=st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.floats(0, 2.1e9)))
-def test_stamp_conversion_exact_or_value_error(t):
+    assert min(outcomes.values()) >= 20, outcomes     # both branches were exercised
+
+
+def test_stamp_conversion_exact_or_value_error():
     from ukf_orientation.conversions.stamp import (
         seconds_to_stamp, stamp_to_nanoseconds, stamp_to_seconds, seconds_to_nanoseconds)
 
-    try:
-        s = seconds_to_stamp(t)
-    except ValueError:
-        assert not math.isfinite(t) or t < 0 or t >= 2 ** 31
-        return
-    assert stamp_to_nanoseconds(s) == seconds_to_nanoseconds(t)
-    assert abs(stamp_to_seconds(s) - t) <= max(5e-10, abs(t) * 2.3e-16)
+    outcomes = {"ValueError": 0, "converted": 0}
+
+    @SETTINGS
+    @example(t=math.nan)
+    @example(t=1.3e9 + 0.25)
+    @given(t=st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.floats(0, 2.1e9)))
+    def run(t):
+        try:
+            s = seconds_to_stamp(t)
+        except ValueError:
+            assert not math.isfinite(t) or t < 0 or t >= 2 ** 31
+            outcomes["ValueError"] += 1
+            return
+        outcomes["converted"] += 1
+        assert stamp_to_nanoseconds(s) == seconds_to_nanoseconds(t)
+        assert abs(stamp_to_seconds(s) - t) <= max(5e-10, abs(t) * 2.3e-16)
+
+    run()
+    assert min(outcomes.values()) >= 2, outcomes     # both branches were exercised
 
 
 ENCODINGS = st.sampled_from(["rgb8", "bgr8", "rgba8", "bgra8", "mono8", "rgb16", "32FC1", "",
@@ -327,19 +369,36 @@ def image_messages(draw):
     return m
 
 
-@SETTINGS
-@given(msg=image_messages())
-def test_image_conversion_raises_only_its_own_error(msg):
+def _valid_image(width=4, height=3, encoding="rgb8"):
+    from sensor_msgs.msg import Image
+
+    m = Image()
+    m.width, m.height, m.encoding, m.step = width, height, encoding, 3 * width
+    m.data = bytes(range(3 * width * height))
+    return m
+
+
+def test_image_conversion_raises_only_its_own_error():
     from ukf_orientation.conversions.image import ImageConversionError, image_to_rgb
 
-    try:
-        rgb = image_to_rgb(msg)
-    except ImageConversionError as exc:
-        assert "\n" not in str(exc)
-        event("ImageConversionError")
-        return
-    event("converted")
-    assert rgb.shape == (msg.height, msg.width, 3) and rgb.dtype == np.uint8
+    outcomes = {"ImageConversionError": 0, "converted": 0}
+
+    @SETTINGS
+    @example(msg=_valid_image())
+    @example(msg=_valid_image(encoding="bgr8"))
+    @given(msg=image_messages())
+    def run(msg):
+        try:
+            rgb = image_to_rgb(msg)
+        except ImageConversionError as exc:
+            assert "\n" not in str(exc)
+            outcomes["ImageConversionError"] += 1
+            return
+        outcomes["converted"] += 1
+        assert rgb.shape == (msg.height, msg.width, 3) and rgb.dtype == np.uint8
+
+    run()
+    assert min(outcomes.values()) >= 2, outcomes     # both branches were exercised
 
 
 def test_stitcher_handler_counts_every_random_frame(module_context, tmp_path):
@@ -352,19 +411,26 @@ def test_stitcher_handler_counts_every_random_frame(module_context, tmp_path):
         Parameter("image_height", value=3), Parameter("canvas_width", value=32),
         Parameter("canvas_height", value=16), Parameter("publish_rate", value=0.0)])
     seen = []
+    outcomes = {"dropped": 0, "kept": 0}
+
+    def dropped():
+        return sum(v for k, v in node.counters.items() if k.startswith("frames_")
+                   and k not in ("frames_received", "frames_pending_at_exit"))
 
     @SETTINGS
+    @example(msg=_valid_image())
+    @example(msg=_valid_image(encoding="bgr8"))
     @given(msg=image_messages())
     def run(msg):
+        before = dropped()
         node._on_image(msg, {})
         seen.append(1)
-        c = node.counters
-        dropped = sum(v for k, v in c.items() if k.startswith("frames_")
-                      and k not in ("frames_received", "frames_pending_at_exit"))
-        assert c["frames_received"] == len(seen)
-        assert dropped + node.pairing.pending == len(seen)
+        assert node.counters["frames_received"] == len(seen)
+        assert dropped() + node.pairing.pending == len(seen)
+        outcomes["dropped" if dropped() > before else "kept"] += 1
 
     try:
         run()
     finally:
         node.destroy_node()
+    assert min(outcomes.values()) >= 2, outcomes     # both branches were exercised

@@ -45,8 +45,7 @@ sys.path.insert(0, str(HERE))
 
 import peers as peerlib  # noqa: E402
 
-from ukf_orientation.core import quaternion as quat  # noqa: E402
-from ukf_orientation.core.data.evaluation import tilt_angle  # noqa: E402
+from ukf_orientation.core.data.evaluation import attitude_nees, tilt_angle  # noqa: E402
 from ukf_orientation.core.sim.motions import MOTIONS, motion  # noqa: E402
 from ukf_orientation.core.filter.profiles import profile_params  # noqa: E402
 from ukf_orientation.core.sim.sensors import filter_params_for, sample_imu, sensor  # noqa: E402
@@ -221,14 +220,7 @@ def section_rates(args, out):
 
 def _nees(r, p):
     q, C = estimate(r.ts, r.accel, r.gyro, None, p, covariance=True)
-    d = quat.multiply(r.orientation[0], quat.conjugate(q[0]))
-    h = np.arctan2(d[3], d[0])
-    yaw = np.array([np.cos(h), 0.0, 0.0, np.sin(h)])
-    e = quat.to_rotvec(quat.multiply(r.orientation, quat.conjugate(quat.multiply(yaw, q))))
-    Rz = quat.to_matrix(yaw)
-    C = Rz @ C @ Rz.T
-    sel = r.ts > 1.0
-    return float(np.einsum("ni,nij,nj->n", e[sel], np.linalg.inv(C[sel]), e[sel]).mean() / 3)
+    return float(attitude_nees(q, C, r.orientation)[r.ts > 1.0].mean() / 3)
 
 
 def section_honesty(args, out):

@@ -8,7 +8,7 @@ import pytest
 
 from ukf_orientation.core import quaternion as quat
 from ukf_orientation.core.data.calibration import GRAVITY, Calibration
-from ukf_orientation.core.data.evaluation import evaluate, tilt_angle
+from ukf_orientation.core.data.evaluation import attitude_nees, evaluate, tilt_angle
 from ukf_orientation.core.sim.motions import motion
 from ukf_orientation.core.sim.sensors import SENSORS, filter_params_for, sample_imu, sensor
 from ukf_orientation.core.filter.ukf import OrientationUKF, StepResult, estimate, kernel_available
@@ -138,12 +138,19 @@ def _stream(kind: str, seed: int = 0):
         gv[500:650] = False                   # the gyro frozen for 1.5 s
         g[500:650] = 0.15
         av[800:820] = False                   # accelerometer missing
+    if kind == "no-gyro":
+        gv[400:] = False                      # the gyro gone for good, its values NaN
+        g[400:] = np.nan
+        gv[200:203] = False                   # ... and a few single samples before
+        g[200:203] = np.nan
+        av[600:610] = False                   # both missing for a while
+        a[600:610] = np.nan
     del rng
     return ts, a, g, gv, av
 
 
 @needs_kernel
-@pytest.mark.parametrize("kind", ["rest", "fast", "translation", "gaps", "missing"])
+@pytest.mark.parametrize("kind", ["rest", "fast", "translation", "gaps", "missing", "no-gyro"])
 @pytest.mark.parametrize("gravity", [0.0, 0.02], ids=["velocity", "with-gravity-update"])
 def test_kernel_equals_reference_on_synthetic_streams(kind, gravity):
     ts, a, g, gv, av = _stream(kind)
@@ -170,6 +177,55 @@ def test_kernel_equals_reference_on_real_data(data_root):
     q_k = estimate(imu.ts[sl], a[sl], g[sl], ~frozen[sl], p, use_kernel=True)
     q_r = estimate(imu.ts[sl], a[sl], g[sl], ~frozen[sl], p, use_kernel=False)
     assert np.abs(q_k - q_r).max() < 1e-9
+
+
+def _damage(f, kind):
+    """Damage the state of ``f`` from outside, as a bad bit or a bug elsewhere might."""
+    if kind == "nan":
+        f.P[4, 4] = np.nan
+    elif kind == "inf-state":
+        f.x[1] = np.inf
+    elif kind == "asymmetric":
+        f.P[2, 9] += 1e-3
+    elif kind == "negative":
+        f.P[11, 11] = -1.0
+    elif kind == "indefinite-attitude":      # symmetric, positive diagonal, not definite
+        c = 3.0 * math.sqrt(f.P[0, 0] * f.P[1, 1])
+        f.P[0, 1] = f.P[1, 0] = c
+    elif kind == "indefinite-velocity":      # the same outside the prediction's sub-state
+        c = 3.0 * math.sqrt(f.P[9, 9] * f.P[13, 13])
+        f.P[9, 13] = f.P[13, 9] = c
+    elif kind == "huge":
+        f.P[7, 7] = 1e7
+    else:
+        raise ValueError(kind)
+
+
+DAMAGES = ["nan", "inf-state", "asymmetric", "negative", "indefinite-attitude",
+           "indefinite-velocity", "huge"]
+
+
+@needs_kernel
+def test_kernel_equals_reference_through_damaged_states():
+    """The same stream through both back-ends, sample by sample, with the state damaged
+    from outside every 150 samples (each kind of damage the health guard knows): the same
+    results, resets, states and covariances throughout."""
+    ts, a, g, gv, av = _stream("fast", seed=1)
+    fk, fr = OrientationUKF(use_kernel=True), OrientationUKF(use_kernel=False)
+    damage_at = {150 * (k + 1): kind for k, kind in enumerate(DAMAGES)}
+    resets = 0
+    for i in range(len(ts)):
+        if i in damage_at:
+            for f in (fk, fr):
+                _damage(f, damage_at[i])
+        rk = fk.update(ts[i], a[i], g[i], gv[i], av[i])
+        rr = fr.update(ts[i], a[i], g[i], gv[i], av[i])
+        assert rk is rr, (i, rk, rr)
+        resets += rk is StepResult.RESET
+        assert np.abs(fk.q - fr.q).max() < 1e-9, i
+        assert np.abs(fk.P - fr.P).max() < 1e-12, i
+        assert np.abs(fk.x - fr.x).max() < 1e-9, i
+    assert resets == len(DAMAGES) and fk.counters == fr.counters
 
 
 @pytest.mark.parametrize("use_kernel", BACKENDS)
@@ -309,14 +365,12 @@ def test_covariance_is_honest_when_the_parameters_describe_the_sensor():
     for name in ("slow", "rests", "vibration"):
         r = sample_imu(motion(name, 30.0, seed=5), spec, seed=5)
         q, C = estimate(r.ts, r.accel, r.gyro, None, filter_params_for(spec), covariance=True)
-        d = quat.multiply(r.orientation[0], quat.conjugate(q[0]))
-        yaw = np.array([math.cos(math.atan2(d[3], d[0])), 0, 0, math.sin(math.atan2(d[3], d[0]))])
-        qa = quat.multiply(yaw, q)                    # heading is relative: align at t = 0
-        e = quat.to_rotvec(quat.multiply(r.orientation, quat.conjugate(qa)))
-        Rz = quat.to_matrix(yaw)
-        C = Rz @ C @ Rz.T
-        sel = r.ts > 1.0
-        nees.append(np.einsum("ni,nij,nj->n", e[sel], np.linalg.inv(C[sel]), e[sel]).mean() / 3)
+        # attitude_nees is what benchmarks/bench_sim.py reports (heading aligned at t = 0)
+        nees.append(attitude_nees(q, C, r.orientation)[r.ts > 1.0].mean() / 3)
+    # NEES / 3 of an honest covariance has mean 1 (χ² with 3 DoF over 3). The samples of
+    # one run are strongly correlated (the error changes over seconds, not samples), so
+    # the band for the mean of three 30 s runs is wide: a factor of 2 either way. A
+    # covariance 10× too large (or too small) in variance falls outside it.
     assert 0.5 <= np.mean(nees) <= 2.0, nees
 
 

@@ -21,7 +21,7 @@ from numpy.typing import NDArray
 
 from .. import quaternion as quat
 
-__all__ = ["Metrics", "interpolate", "align_heading", "evaluate", "tilt_angle"]
+__all__ = ["Metrics", "interpolate", "align_heading", "evaluate", "tilt_angle", "attitude_nees"]
 
 
 @dataclass(frozen=True)
@@ -63,6 +63,21 @@ def align_heading(q_est: NDArray, q_true: NDArray, n_align: int) -> NDArray:
     psi = 2.0 * np.arctan2(d[:, 3], d[:, 0])
     mean = np.arctan2(np.sin(psi).mean(), np.cos(psi).mean())
     return quat.multiply(_yaw_quat(mean), q_est)
+
+
+def attitude_nees(q_est: NDArray, cov: NDArray, q_true: NDArray) -> NDArray:
+    """Normalised estimation error squared of the attitude, per sample: ``eᵀ C⁻¹ e`` with
+    ``e`` the rotation vector of ``q_true ⊗ q_est⁻¹`` (world axes, the convention of the
+    published orientation covariance ``C``, ``(N, 3, 3)``). Heading is relative: the
+    estimate (and its covariance) is first turned about world z to the truth's heading at
+    the first sample. An honest covariance gives a mean of 3 (χ² with 3 degrees of
+    freedom)."""
+    d = quat.multiply(q_true[0], quat.conjugate(q_est[0]))
+    yaw = _yaw_quat(2.0 * np.arctan2(d[3], d[0]))
+    e = quat.to_rotvec(quat.multiply(q_true, quat.conjugate(quat.multiply(yaw, q_est))))
+    rz = quat.to_matrix(yaw)
+    c = rz @ cov @ rz.T
+    return np.einsum("ni,nij,nj->n", e, np.linalg.inv(c), e)
 
 
 def tilt_angle(q_a: NDArray, q_b: NDArray) -> NDArray:

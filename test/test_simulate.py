@@ -219,18 +219,37 @@ def test_sim_root_files_load(sim_root):
         assert diff.mean() < 1.0, (i, diff.mean())
 
 
-def score(s):
+def score(s, method="ukf"):
+    """Metrics of an estimate on a simulated set, calibrated as `evaluate` does: the UKF
+    with the ESE650 profile, or a baseline computed here — ``gyro``: plain integration of
+    the calibrated gyro from the first sample's tilt (zero rate while frozen), ``accel``:
+    the accelerometer's tilt of each sample alone (zero heading)."""
     from ukf_orientation.core.filter.profiles import profile_params
+    from ukf_orientation.core.filter.ukf import initial_attitude
 
-    cal = Calibration.from_rest(s.counts, s.imu_ts)          # what `evaluate` does,
-    accel, gyro, frozen = cal.apply(s.counts)                # with the ESE650 profile
-    q = estimate(s.imu_ts, accel, gyro, ~frozen, profile_params("ese650"))
+    cal = Calibration.from_rest(s.counts, s.imu_ts)
+    accel, gyro, frozen = cal.apply(s.counts)
+    if method == "ukf":
+        q = estimate(s.imu_ts, accel, gyro, ~frozen, profile_params("ese650"))
+    elif method == "gyro":
+        q = [initial_attitude(accel[0])]
+        dt = np.diff(s.imu_ts)
+        for i in range(1, len(s.imu_ts)):
+            w = np.zeros(3) if frozen[i] else gyro[i]
+            q.append(quat.normalize(quat.multiply(q[-1], quat.from_rotvec(w * dt[i - 1]))))
+        q = np.array(q)
+    else:
+        q = np.array([initial_attitude(a) for a in accel])
     return evaluate(s.imu_ts, q, s.vicon_ts, quat.from_matrix(s.vicon_rots))[0]
 
 
 def test_filter_on_a_simulated_set(level_sim):
+    """The filter's tilt is at most half that of either sensor alone (plain gyro
+    integration drifts, the accelerometer alone reads every acceleration as tilt), both
+    computed here on the same set; its heading stays within 10° RMS."""
     m = score(level_sim)
-    assert m.tilt < 2.0 and m.total < 10.0, m
+    baseline = min(score(level_sim, "gyro").tilt, score(level_sim, "accel").tilt)
+    assert m.tilt < 0.5 * baseline and m.tilt < 1.2 and m.total < 10.0, (m, baseline)
     # A random freeze is placed where the body turns by <= 15 degrees (as in the real
     # recordings): the filter keeps its tilt and most of its heading.
     s = simulate(SimulationConfig(duration=60.0, seed=3, fault=True, camera=False))
@@ -238,7 +257,8 @@ def test_filter_on_a_simulated_set(level_sim):
     turn = quat.angle_between(s.orientation[inside][0], s.orientation[inside][-1])
     assert np.degrees(turn) <= 15 and np.linalg.norm(s.rate[inside], axis=1).mean() > 0.25
     m = score(s)
-    assert m.tilt < 2.0 and m.total < 10.0, m
+    baseline = min(score(s, "gyro").tilt, score(s, "accel").tilt)
+    assert m.tilt < 0.5 * baseline and m.tilt < 1.2 and m.total < 10.0, (m, baseline)
 
 def test_filter_keeps_tilt_through_a_freeze_over_a_fast_sweep(sim):
     # The fixture's freeze (15-17 s) hides a fast yaw sweep: heading is lost there (it is

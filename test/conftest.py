@@ -88,3 +88,25 @@ def sim_root(tmp_path_factory) -> Path:
                    texture=texture)
     write_set(root, SIM_SET, sim)
     return root
+
+
+#: What the ``sim_sets_root`` fixture simulates: sets 1–6 (like the ESE650 recordings),
+#: IMU + Vicon, ``SIM_SETS_DURATION`` s each, set ``n`` from seed ``SIM_SETS_SEED + n``,
+#: set 4 with a frozen-gyro fault (as the real set 4).
+SIM_SETS = (1, 2, 3, 4, 5, 6)
+SIM_SETS_SEED = 20
+SIM_SETS_DURATION = 35.0
+
+
+@pytest.fixture(scope='session')
+def sim_sets_root(tmp_path_factory) -> Path:
+    """Six simulated IMU + Vicon sets in the ESE650 layout (no camera), for the tests that
+    need several sets with ground truth but not the real recordings (the command line's
+    evaluate / calibrate / leave-one-out). Written once per session; ~2 s. No rclpy."""
+    from ukf_orientation.core.sim.simulate import SimulationConfig, simulate, write_set
+
+    root = tmp_path_factory.mktemp('sim_sets_root')
+    for n in SIM_SETS:
+        write_set(root, n, simulate(SimulationConfig(
+            duration=SIM_SETS_DURATION, seed=SIM_SETS_SEED + n, camera=False, fault=(n == 4))))
+    return root

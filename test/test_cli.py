@@ -18,19 +18,19 @@ SHORT = 400          # samples of the short IMU file used for `estimate`
 
 
 @pytest.fixture(scope="module")
-def short_imu(data_root, tmp_path_factory):
-    """The first SHORT samples of set 3 (rest + some motion) as a .mat file."""
-    raw = scipy.io.loadmat(data_root / "imu" / "imuRaw3.mat")
+def short_imu(sim_sets_root, tmp_path_factory):
+    """The first SHORT samples of simulated set 3 (its rest) as a .mat file."""
+    raw = scipy.io.loadmat(sim_sets_root / "imu" / "imuRaw3.mat")
     path = tmp_path_factory.mktemp("imu") / "imuShort.mat"
     scipy.io.savemat(path, {"vals": raw["vals"][:, :SHORT], "ts": raw["ts"][:, :SHORT]})
     return path, raw["ts"].ravel()[:SHORT]
 
 
 @pytest.fixture(scope="module")
-def factory_yaml(data_root, tmp_path_factory):
-    """A factory calibration fitted on sets 3, 4, 5 by the `calibrate` command."""
+def factory_yaml(sim_sets_root, tmp_path_factory):
+    """A factory calibration fitted on simulated sets 3, 4, 5 by the `calibrate` command."""
     path = tmp_path_factory.mktemp("cal") / "calib.yaml"
-    assert main(["calibrate", str(data_root), "-o", str(path), "--sets", "3,4,5"]) == 0
+    assert main(["calibrate", str(sim_sets_root), "-o", str(path), "--sets", "3,4,5"]) == 0
     return path
 
 
@@ -144,9 +144,9 @@ def test_estimate_empty_params_file_means_defaults(capsys, short_imu, tmp_path):
 
 
 # ---- evaluate ------------------------------------------------------------------------
-def test_evaluate_set3_json_and_plots(capsys, data_root, tmp_path):
+def test_evaluate_set3_json_and_plots(capsys, sim_sets_root, tmp_path):
     js, plots = tmp_path / "m.json", tmp_path / "plots"
-    code, out, err = run_main(capsys, "evaluate", data_root, "--sets", "3",
+    code, out, err = run_main(capsys, "evaluate", sim_sets_root, "--sets", "3",
                               "--json", js, "--plots", plots)
     assert code == 0, err
     lines = out.splitlines()
@@ -170,10 +170,10 @@ def test_evaluate_set3_json_and_plots(capsys, data_root, tmp_path):
     assert png.stat().st_size > 10_000
 
 
-def test_evaluate_factory_calibration_marks_in_sample(capsys, data_root, factory_yaml,
+def test_evaluate_factory_calibration_marks_in_sample(capsys, sim_sets_root, factory_yaml,
                                                       tmp_path):
     js = tmp_path / "f.json"
-    code, out, err = run_main(capsys, "evaluate", data_root, "--sets", "3,6",
+    code, out, err = run_main(capsys, "evaluate", sim_sets_root, "--sets", "3,6",
                               "--calibration", factory_yaml, "--json", js)
     assert code == 0, err
     assert "warning" in err and "in-sample" in err and "Traceback" not in err
@@ -185,9 +185,9 @@ def test_evaluate_factory_calibration_marks_in_sample(capsys, data_root, factory
     assert "rest gyro bias" in doc["set_calibrations"]["6"]
 
 
-def test_evaluate_leave_one_out(capsys, data_root, tmp_path):
+def test_evaluate_leave_one_out(capsys, sim_sets_root, tmp_path):
     js = tmp_path / "loo.json"
-    code, out, err = run_main(capsys, "evaluate", data_root, "--sets", "6",
+    code, out, err = run_main(capsys, "evaluate", sim_sets_root, "--sets", "6",
                               "--leave-one-out", "--json", js)
     assert code == 0, err
     doc = json.loads(js.read_text())
@@ -197,7 +197,7 @@ def test_evaluate_leave_one_out(capsys, data_root, tmp_path):
 
 
 # ---- calibrate -----------------------------------------------------------------------
-def test_calibrate_writes_loadable_yaml(capsys, data_root, factory_yaml):
+def test_calibrate_writes_loadable_yaml(capsys, sim_sets_root, factory_yaml):
     cal = Calibration.load(factory_yaml)
     assert cal.source == "factory (sets 3, 4, 5)"
     ds = Calibration.datasheet()
@@ -206,8 +206,8 @@ def test_calibrate_writes_loadable_yaml(capsys, data_root, factory_yaml):
     assert cal.accel_scale[0] < 0 and cal.accel_scale[1] < 0 and cal.accel_scale[2] > 0
 
 
-def test_calibrate_prints_report(capsys, data_root, tmp_path):
-    code, out, err = run_main(capsys, "calibrate", data_root, "-o", tmp_path / "c.yaml",
+def test_calibrate_prints_report(capsys, sim_sets_root, tmp_path):
+    code, out, err = run_main(capsys, "calibrate", sim_sets_root, "-o", tmp_path / "c.yaml",
                               "--sets", "4")
     assert code == 0, err
     assert "resid" in out and "vs datasheet" in out and "vicon lag" in out
@@ -240,16 +240,16 @@ def test_error_bad_calibration_yaml(capsys, short_imu, tmp_path, text, fragment)
     assert not (tmp_path / "o.csv").exists()
 
 
-def test_error_missing_calibration_file(capsys, data_root, tmp_path):
-    code, _, err = run_main(capsys, "evaluate", data_root, "--calibration", tmp_path / "no.yaml")
+def test_error_missing_calibration_file(capsys, sim_sets_root, tmp_path):
+    code, _, err = run_main(capsys, "evaluate", sim_sets_root, "--calibration", tmp_path / "no.yaml")
     assert_one_line_error(code, err, "no.yaml")
 
 
 @pytest.mark.parametrize("sets,fragment", [("99", "99"), ("11", "11"), ("3,42", "42")])
-def test_error_unknown_set(capsys, data_root, sets, fragment):
-    code, _, err = run_main(capsys, "evaluate", data_root, "--sets", sets)
+def test_error_unknown_set(capsys, sim_sets_root, sets, fragment):
+    code, _, err = run_main(capsys, "evaluate", sim_sets_root, "--sets", sets)
     assert_one_line_error(code, err, fragment, "Vicon")
-    code, _, err = run_main(capsys, "calibrate", data_root, "-o", "unused.yaml", "--sets", sets)
+    code, _, err = run_main(capsys, "calibrate", sim_sets_root, "-o", "unused.yaml", "--sets", sets)
     assert_one_line_error(code, err, fragment)
 
 
@@ -286,16 +286,16 @@ def test_error_bad_command_line(capsys, argv, fragment):
     assert "usage:" not in err
 
 
-def test_error_unwritable_output(capsys, short_imu, data_root, tmp_path):
+def test_error_unwritable_output(capsys, short_imu, sim_sets_root, tmp_path):
     code, _, err = run_main(capsys, "estimate", short_imu[0], "-o", tmp_path / "no" / "o.csv")
     assert_one_line_error(code, err, "o.csv", "does not exist")
-    code, _, err = run_main(capsys, "evaluate", data_root, "--sets", "3",
+    code, _, err = run_main(capsys, "evaluate", sim_sets_root, "--sets", "3",
                             "--json", tmp_path / "no" / "m.json")
     assert_one_line_error(code, err, "m.json")
 
 
-def test_error_leave_one_out_with_calibration(capsys, data_root, factory_yaml):
-    code, _, err = run_main(capsys, "evaluate", data_root, "--leave-one-out",
+def test_error_leave_one_out_with_calibration(capsys, sim_sets_root, factory_yaml):
+    code, _, err = run_main(capsys, "evaluate", sim_sets_root, "--leave-one-out",
                             "--calibration", factory_yaml)
     assert_one_line_error(code, err, "--leave-one-out")
 

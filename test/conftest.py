@@ -92,21 +92,25 @@ def sim_root(tmp_path_factory) -> Path:
 
 #: What the ``sim_sets_root`` fixture simulates: sets 1–6 (like the ESE650 recordings),
 #: IMU + Vicon, ``SIM_SETS_DURATION`` s each, set ``n`` from seed ``SIM_SETS_SEED + n``,
-#: set 4 with a frozen-gyro fault (as the real set 4).
+#: set 4 with a random frozen-gyro fault (as the real set 4), set 1 with one at
+#: ``SIM_SETS_FAULT`` (start, length; s from the start: the player's replay tests).
 SIM_SETS = (1, 2, 3, 4, 5, 6)
 SIM_SETS_SEED = 20
 SIM_SETS_DURATION = 35.0
+SIM_SETS_FAULT = (9.0, 2.0)
 
 
 @pytest.fixture(scope='session')
 def sim_sets_root(tmp_path_factory) -> Path:
     """Six simulated IMU + Vicon sets in the ESE650 layout (no camera), for the tests that
     need several sets with ground truth but not the real recordings (the command line's
-    evaluate / calibrate / leave-one-out). Written once per session; ~2 s. No rclpy."""
+    evaluate / calibrate / leave-one-out, the player's replay). Written once per session; ~2 s. No rclpy."""
     from ukf_orientation.core.sim.simulate import SimulationConfig, simulate, write_set
 
     root = tmp_path_factory.mktemp('sim_sets_root')
     for n in SIM_SETS:
+        fault = dict(fault_start=SIM_SETS_FAULT[0], fault_length=SIM_SETS_FAULT[1]) if n == 1 \
+            else dict(fault=(n == 4))
         write_set(root, n, simulate(SimulationConfig(
-            duration=SIM_SETS_DURATION, seed=SIM_SETS_SEED + n, camera=False, fault=(n == 4))))
+            duration=SIM_SETS_DURATION, seed=SIM_SETS_SEED + n, camera=False, **fault)))
     return root

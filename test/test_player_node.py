@@ -1,4 +1,5 @@
-"""The player node: exact replay of a real slice, camera frames, pacing, loop, errors."""
+"""The player node: exact replay of a slice (of a simulated set, and of a real one when
+../shared is there), camera frames, pacing, loop, errors."""
 from __future__ import annotations
 
 import time
@@ -50,16 +51,29 @@ def play(ros, timeout=30.0, **params):
     return player, sink, wall
 
 
-@pytest.fixture(scope="module")
-def set1(data_root):
-    s = get_set(data_root, 1)
+def _set1(root):
+    s = get_set(root, 1)
     imu = s.imu()
     cal = Calibration.from_rest(imu.counts, imu.ts)
     return s, imu, cal.apply(imu.counts), s.vicon()
 
 
-def test_replays_a_real_slice_exactly(ros, data_root, set1):
-    s, imu, (accel, gyro, frozen), vicon = set1
+@pytest.fixture(scope="module")
+def set1(sim_sets_root):
+    """Simulated set 1 (gyro frozen 9–11 s from its start, conftest.SIM_SETS_FAULT)."""
+    return _set1(sim_sets_root)
+
+
+@pytest.fixture(scope="module", params=["simulated", "real"])
+def slice_root(request):
+    """The simulated set 1, and the real set 1 (skipped without ../shared)."""
+    root = request.getfixturevalue("sim_sets_root" if request.param == "simulated"
+                                   else "data_root")
+    return root, _set1(root)
+
+
+def test_replays_a_slice_exactly(ros, slice_root):
+    data_root, (s, imu, (accel, gyro, frozen), vicon) = slice_root
     player, sink, _ = play(ros, data_root=str(data_root), set=1, rate=0.0,
                            start=8.4, max_samples=300,
                            angular_velocity_covariance=[1e-4, 2e-4, 3e-4])
@@ -97,7 +111,7 @@ def test_replays_a_real_slice_exactly(ros, data_root, set1):
     assert "imu/data_raw 300" in player.summary()
 
 
-def test_camera_frames_are_published_lazily_as_rgb8(ros, data_root, set1, tmp_path):
+def test_camera_frames_are_published_lazily_as_rgb8(ros, sim_sets_root, set1, tmp_path):
     import scipy.io
 
     s, imu, _, _ = set1
@@ -121,19 +135,19 @@ def test_camera_frames_are_published_lazily_as_rgb8(ros, data_root, set1, tmp_pa
     assert sorted(set(player._kind)) == [0, 2] and player.total == 104
 
 
-def test_rate_paces_against_the_wall_clock(ros, data_root):
-    _, _, wall1 = play(ros, data_root=str(data_root), set=1, rate=1.0, duration=0.6,
+def test_rate_paces_against_the_wall_clock(ros, sim_sets_root):
+    _, _, wall1 = play(ros, data_root=str(sim_sets_root), set=1, rate=1.0, duration=0.6,
                        ground_truth=False)
-    _, _, wall5 = play(ros, data_root=str(data_root), set=1, rate=5.0, duration=1.0,
+    _, _, wall5 = play(ros, data_root=str(sim_sets_root), set=1, rate=5.0, duration=1.0,
                        ground_truth=False)
     assert 0.55 <= wall1 < 5.0, wall1
     assert 0.18 <= wall5 < 3.0, wall5
 
 
-def test_loop_starts_again_with_the_same_stamps(ros, data_root):
+def test_loop_starts_again_with_the_same_stamps(ros, sim_sets_root):
     sink = Sink(ros)
     player = ros.add(PlayerNode, parameter_overrides=[
-        Parameter("data_root", value=str(data_root)), Parameter("rate", value=0.0),
+        Parameter("data_root", value=str(sim_sets_root)), Parameter("rate", value=0.0),
         Parameter("max_samples", value=20), Parameter("loop", value=True)])
     assert ros.spin_until(lambda: len(sink.msgs["imu"]) >= 50, 10.0)
     ts = [stamp_s(m.header.stamp) for m in sink.msgs["imu"][:50]]
@@ -141,8 +155,8 @@ def test_loop_starts_again_with_the_same_stamps(ros, data_root):
     assert player.loops >= 2 and not player.finished.done()
 
 
-def test_wait_for_subscribers_times_out_and_starts(ros, data_root):
-    player, sink, wall = play(ros, data_root=str(data_root), rate=0.0,
+def test_wait_for_subscribers_times_out_and_starts(ros, sim_sets_root):
+    player, sink, wall = play(ros, data_root=str(sim_sets_root), rate=0.0,
                               max_samples=10, wait_for_subscribers=3, wait_timeout=0.3)
     assert wall >= 0.3
     assert len(sink.msgs["imu"]) == 10
@@ -175,13 +189,13 @@ def test_docs_list_every_parameter_of_both_nodes(repo_root):
         assert f"| `{name}` |" in text, name
 
 
-def test_calibration_file_is_used(ros, data_root, set1, tmp_path):
+def test_calibration_file_is_used(ros, sim_sets_root, set1, tmp_path):
     from dataclasses import replace
 
     s, imu, _, _ = set1
     cal = replace(Calibration.datasheet(), gyro_bias=(370.0, 371.0, 372.0), source="test")
     cal.save(tmp_path / "cal.yaml")
-    player, sink, _ = play(ros, data_root=str(data_root), rate=0.0, max_samples=50,
+    player, sink, _ = play(ros, data_root=str(sim_sets_root), rate=0.0, max_samples=50,
                            calibration_file=str(tmp_path / "cal.yaml"))
     # By default (rest_bias 'gyro', as the command line) the gyro bias is re-measured
     # over the initial rest period; the scales and the accelerometer bias are the file's.
@@ -195,7 +209,7 @@ def test_calibration_file_is_used(ros, data_root, set1, tmp_path):
                     for m in sink.msgs["imu"]])
     np.testing.assert_array_equal(got, gyro)
     # rest_bias 'none': the file as it is
-    player, sink, _ = play(ros, data_root=str(data_root), rate=0.0, max_samples=50,
+    player, sink, _ = play(ros, data_root=str(sim_sets_root), rate=0.0, max_samples=50,
                            calibration_file=str(tmp_path / "cal.yaml"), rest_bias="none")
     assert player.calibration.gyro_bias == (370.0, 371.0, 372.0)
     _, gyro, _ = Calibration.load(tmp_path / "cal.yaml").apply(imu.counts[:50])
@@ -204,7 +218,7 @@ def test_calibration_file_is_used(ros, data_root, set1, tmp_path):
     np.testing.assert_array_equal(got, gyro)
 
 
-def test_wait_topics_waits_for_the_camera_subscriber_too(ros, data_root, set1, tmp_path):
+def test_wait_topics_waits_for_the_camera_subscriber_too(ros, sim_sets_root, set1, tmp_path):
     import scipy.io
 
     s, imu, _, _ = set1
@@ -225,11 +239,11 @@ def test_wait_topics_waits_for_the_camera_subscriber_too(ros, data_root, set1, t
     assert ros.spin_until(lambda: len(got) == 10, 5.0)
 
 
-def test_at_rate_1_the_player_waits_for_a_filter_started_later(ros, data_root):
+def test_at_rate_1_the_player_waits_for_a_filter_started_later(ros, sim_sets_root):
     """Started in any order, nothing is lost at the start: at rate 1 the player started at
     once and a ukf started after it missed the first samples (0.6-1 % across processes)."""
     player = ros.add(PlayerNode, parameter_overrides=[
-        Parameter("data_root", value=str(data_root)), Parameter("set", value=1),
+        Parameter("data_root", value=str(sim_sets_root)), Parameter("set", value=1),
         Parameter("rate", value=1.0), Parameter("max_samples", value=40),
         Parameter("ground_truth", value=False)])
     end = time.monotonic() + 1.0                  # the "filter" comes up a second later

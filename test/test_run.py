@@ -1,4 +1,5 @@
-"""The pipeline end to end: nodes = core on real data, use_sim_time, ``run`` in one process
+"""The pipeline end to end: nodes = core on a simulated set (and on the real set 1 when
+../shared is there), use_sim_time, ``run`` in one process
 and as separate processes (console scripts over DDS on a private domain)."""
 from __future__ import annotations
 
@@ -31,17 +32,30 @@ from ukf_orientation.nodes.ukf_node import UkfNode
 PRIVATE_DOMAIN = str(150 + os.getpid() % 80)
 
 
-@pytest.fixture(scope="module")
-def core_estimate(data_root):
+def _core_estimate(root):
     """What the core's ``estimate`` gives on set 1 with the player's calibration and mask."""
-    imu = get_set(data_root, 1).imu()
+    imu = get_set(root, 1).imu()
     cal = Calibration.from_rest(imu.counts, imu.ts)
     a, g, frozen = cal.apply(imu.counts)
     return imu.ts, estimate(imu.ts, a, g, ~frozen, profile_params("ese650"))
 
 
-def test_node_stream_equals_core_estimate_and_loses_nothing(ros, data_root, core_estimate):
-    ts, q_ref = core_estimate
+@pytest.fixture(scope="module")
+def core_estimate(sim_sets_root):
+    """``_core_estimate`` of simulated set 1 (its gyro frozen for 2 s)."""
+    return _core_estimate(sim_sets_root)
+
+
+@pytest.fixture(params=["simulated", "real"])
+def stream_root(request):
+    """Simulated set 1, and the real set 1 (skipped without ../shared)."""
+    root = request.getfixturevalue("sim_sets_root" if request.param == "simulated"
+                                   else "data_root")
+    return root, _core_estimate(root)
+
+
+def test_node_stream_equals_core_estimate_and_loses_nothing(ros, stream_root):
+    data_root, (ts, q_ref) = stream_root
     got: list[QuaternionStamped] = []
     sink = ros.node("test_sink")
     sub = sink.create_subscription(QuaternionStamped, "orientation", got.append, qos_profile(0))
@@ -60,12 +74,12 @@ def test_node_stream_equals_core_estimate_and_loses_nothing(ros, data_root, core
     assert ukf.counters()["gyro_missing"] > 0          # the frozen mask reached the filter
 
 
-def test_use_sim_time_follows_the_players_clock(ros, data_root, core_estimate):
+def test_use_sim_time_follows_the_players_clock(ros, sim_sets_root, core_estimate):
     ts, _ = core_estimate
     ukf = ros.add(UkfNode, parameter_overrides=[Parameter("use_sim_time", value=True)])
     # The player itself also runs on sim time here: its pacing uses the steady clock.
     player = ros.add(PlayerNode, parameter_overrides=[
-        Parameter("data_root", value=str(data_root)), Parameter("rate", value=0.0),
+        Parameter("data_root", value=str(sim_sets_root)), Parameter("rate", value=0.0),
         Parameter("max_samples", value=200), Parameter("use_sim_time", value=True),
         Parameter("ground_truth", value=False)])
     assert ukf.get_clock().now().nanoseconds == 0          # no /clock yet
@@ -95,32 +109,32 @@ def _check_csv(path: Path, core_estimate, n: int) -> None:
         seconds_to_nanoseconds(ts[0]))
 
 
-def test_run_command_in_one_process(data_root, core_estimate, tmp_path, monkeypatch, capsys,
+def test_run_command_in_one_process(sim_sets_root, core_estimate, tmp_path, monkeypatch, capsys,
                                    repo_root):
     monkeypatch.setenv("ROS_DOMAIN_ID", PRIVATE_DOMAIN)
-    args = run_parser().parse_args(["run", str(data_root), "--set", "1", "--out",
+    args = run_parser().parse_args(["run", str(sim_sets_root), "--set", "1", "--out",
                                     str(tmp_path / "out"), "--max-samples", "1500"])
     assert args.func(args) == 0                      # the ESE650 profile, as `estimate`
     _check_csv(tmp_path / "out" / "orientation.csv", core_estimate, 1500)
     assert "wrote 1500 orientations" in capsys.readouterr().out
     # A parameters file given after the profile wins: config/ukf.yaml holds every generic
     # default, so the result is the generic filter's.
-    args = run_parser().parse_args(["run", str(data_root), "--set", "1", "--out",
+    args = run_parser().parse_args(["run", str(sim_sets_root), "--set", "1", "--out",
                                     str(tmp_path / "out2"), "--max-samples", "1500",
                                     "--params-file", str(repo_root / "config" / "ukf.yaml")])
     assert args.func(args) == 0
-    imu = get_set(data_root, 1).imu()
+    imu = get_set(sim_sets_root, 1).imu()
     a, g, frozen = Calibration.from_rest(imu.counts, imu.ts).apply(imu.counts)
     _check_csv(tmp_path / "out2" / "orientation.csv", (imu.ts, estimate(imu.ts, a, g, ~frozen)),
                1500)
 
 
-def test_run_command_errors_are_one_line(data_root, tmp_path, capsys):
+def test_run_command_errors_are_one_line(sim_sets_root, tmp_path, capsys):
     for argv, expect in ((["run", str(tmp_path / "nowhere"), "--out", str(tmp_path)],
                           "no such data directory"),
-                         (["run", str(data_root), "--set", "99", "--out", str(tmp_path)],
+                         (["run", str(sim_sets_root), "--set", "99", "--out", str(tmp_path)],
                           "sets available"),
-                         (["run", str(data_root), "--rate", "-2", "--out", str(tmp_path)],
+                         (["run", str(sim_sets_root), "--rate", "-2", "--out", str(tmp_path)],
                           "--rate")):
         assert cli_main(argv) == 2
         err = capsys.readouterr().err
@@ -128,7 +142,7 @@ def test_run_command_errors_are_one_line(data_root, tmp_path, capsys):
         assert err.startswith("ukf-orientation: error:"), err
 
 
-def test_run_processes_console_scripts_over_dds(data_root, core_estimate, tmp_path,
+def test_run_processes_console_scripts_over_dds(sim_sets_root, core_estimate, tmp_path,
                                                monkeypatch, capfd):
     """player and ukf as separate processes (the venv's console scripts), recorder here."""
     bin_dir = Path(sys.executable).parent
@@ -136,7 +150,7 @@ def test_run_processes_console_scripts_over_dds(data_root, core_estimate, tmp_pa
         if not os.access(bin_dir / name, os.X_OK):
             pytest.skip(f"console script {bin_dir / name} not installed (make .venv)")
     monkeypatch.setenv("ROS_DOMAIN_ID", PRIVATE_DOMAIN)
-    args = run_parser().parse_args(["run", str(data_root), "--set", "1", "--out",
+    args = run_parser().parse_args(["run", str(sim_sets_root), "--set", "1", "--out",
                                     str(tmp_path / "out"), "--max-samples", "1500",
                                     "--processes", "--timeout", "60"])
     assert args.func(args) == 0
@@ -147,15 +161,15 @@ def test_run_processes_console_scripts_over_dds(data_root, core_estimate, tmp_pa
     assert "Traceback" not in text
 
 
-def _camera_set(data_root: Path, root: Path, frames: int = 20) -> Path:
-    """A data root with set 1's IMU and Vicon (symlinked) and synthetic 320×240 frames."""
+def _camera_set(src: Path, root: Path, frames: int = 20) -> Path:
+    """A data root with set 1's IMU and Vicon of ``src`` (symlinked) and synthetic 320×240 frames."""
     import scipy.io
 
     for sub, name in (("imu", "imuRaw1.mat"), ("vicon", "viconRot1.mat")):
         (root / sub).mkdir(parents=True)
-        (root / sub / name).symlink_to(data_root / sub / name)
+        (root / sub / name).symlink_to(src / sub / name)
     (root / "cam").mkdir()
-    ts = get_set(data_root, 1).imu().ts
+    ts = get_set(src, 1).imu().ts
     rng = np.random.default_rng(0)
     cam = rng.integers(0, 256, (240, 320, 3, frames), dtype=np.uint8)
     scipy.io.savemat(root / "cam" / "cam1.mat",
@@ -163,10 +177,10 @@ def _camera_set(data_root: Path, root: Path, frames: int = 20) -> Path:
     return root
 
 
-def test_run_processes_with_camera_writes_the_panorama(data_root, core_estimate, tmp_path,
+def test_run_processes_with_camera_writes_the_panorama(sim_sets_root, core_estimate, tmp_path,
                                                        monkeypatch, capfd):
     pytest.importorskip("ukf_orientation.nodes.stitcher_node")
-    root = _camera_set(data_root, tmp_path / "data")
+    root = _camera_set(sim_sets_root, tmp_path / "data")
     monkeypatch.setenv("ROS_DOMAIN_ID", PRIVATE_DOMAIN)
     args = run_parser().parse_args(["run", str(root), "--set", "1", "--out",
                                     str(tmp_path / "out"), "--max-samples", "1500",

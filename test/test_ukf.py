@@ -1,5 +1,6 @@
-"""The orientation UKF: synthetic truth, kernel = reference, stream robustness, bias and
-scale against simulated truth, rate independence, covariance honesty, real data."""
+"""The orientation UKF: synthetic truth, the quaternion mean, kernel = reference, stream
+robustness, bias and scale against simulated truth, rate independence, covariance honesty,
+peers and baselines computed here (simulated and real data)."""
 import math
 from dataclasses import replace
 
@@ -118,6 +119,31 @@ def test_noisy_wobble_with_gyro_bias_and_scale_error(use_kernel):
             q_int[-1], quat.from_rotvec((gyr[i] / (1 - scale) + bias) * 0.01))))
     drift = np.degrees(quat.angle_between(np.array(q_int), qs))
     assert drift[-1] > 10.0
+
+
+def test_quaternion_mean_is_the_intrinsic_mean():
+    """Kraft's iterative mean (reference.quaternion_mean; the kernel is held equal to the
+    reference below) of a wide, lopsided spread of attitudes: the rotation vectors from
+    the mean to the points average to zero — which the normalised arithmetic mean of the
+    quaternions misses by ~1° here — and flipping the sign of some points changes nothing."""
+    from ukf_orientation.core.filter import reference as ref
+
+    rng = np.random.default_rng(3)
+    center = quat.from_euler([0.4, -0.3, 1.0])
+    offsets = rng.normal(0.0, 0.5, (18, 3)) + [0.3, 0.0, 0.0] * (np.arange(18) % 3 == 0)[:, None]
+    qs = quat.multiply(center, quat.from_rotvec(offsets))
+
+    def residual(m):
+        return float(np.linalg.norm(quat.to_rotvec(quat.multiply(quat.conjugate(m), qs))
+                                    .mean(axis=0)))
+
+    exact = ref.quaternion_mean(qs, center, 50)
+    assert residual(exact) < 1e-9
+    assert residual(ref.quaternion_mean(qs, center, FilterParams().mean_iterations)) < 1e-5
+    plain = quat.normalize(qs.mean(axis=0))
+    assert residual(plain) > 1e-2 and math.degrees(quat.angle_between(plain, exact)) > 0.5
+    flipped = qs * np.where(np.arange(18) % 2, -1.0, 1.0)[:, None]
+    assert quat.angle_between(ref.quaternion_mean(flipped, center, 50), exact) < 1e-9
 
 
 # ---- the kernel is the reference ---------------------------------------------------------
@@ -395,6 +421,37 @@ def test_no_divergence_on_any_motion(model):
     for name in MOTIONS:
         r = sample_imu(motion(name, 20.0, seed=1), sensor(model), seed=1)
         assert incl_rms(estimate(r.ts, r.accel, r.gyro, None, p), r.orientation) < 10.0, name
+
+
+@needs_kernel
+@pytest.mark.parametrize("model", ["consumer", "calibrated"])
+def test_beats_vqf_and_gyro_integration_on_simulated_imus(model, repo_root):
+    """The peer comparison of benchmarks/bench_sim.py in small, computed here: every motion
+    class, 20 s, seed 4 (held out from the defaults' tuning), 100 Hz. VQF runs through the
+    benchmark's own adapter at its best of three ``tauAcc`` on these very runs (which
+    favours it); plain gyro integration is the floor any filter must clear."""
+    pytest.importorskip("vqf")
+    import sys
+
+    sys.path.insert(0, str(repo_root / "benchmarks"))
+    try:
+        import peers
+    finally:
+        sys.path.remove(str(repo_root / "benchmarks"))
+    from ukf_orientation.core.filter.ukf import initial_attitude
+    from ukf_orientation.core.sim.motions import MOTIONS
+
+    ours, gyro, vqf = [], [], {tau: [] for tau in (1.0, 3.0, 8.0)}
+    for name in MOTIONS:
+        r = sample_imu(motion(name, 20.0, seed=4), sensor(model, 100.0), seed=4)
+        q0 = initial_attitude(r.accel[0])
+        ours.append(incl_rms(estimate(r.ts, r.accel, r.gyro), r.orientation))
+        gyro.append(incl_rms(peers.run_gyro(r.ts, r.accel, r.gyro, q0), r.orientation))
+        for tau, errs in vqf.items():
+            errs.append(incl_rms(peers.run_vqf(r.ts, r.accel, r.gyro, q0, tauAcc=tau),
+                                 r.orientation))
+    best_vqf = min(np.mean(v) for v in vqf.values())
+    assert np.mean(ours) < best_vqf < np.mean(gyro), (np.mean(ours), best_vqf, np.mean(gyro))
 
 
 # ---- parameters ------------------------------------------------------------------------

@@ -35,17 +35,17 @@ PRIVATE_DOMAIN = str(100 + os.getpid() % 40)
 START, N = 8.4, 400          # a slice of set 1 with frozen-gyro samples
 
 
-def _camera_root(data_root: Path, root: Path, frames: int = 6) -> Path:
-    """Set 1 (IMU + Vicon linked) plus a synthetic camN.mat in the loaders' layout."""
+def _camera_root(src: Path, root: Path, frames: int = 6) -> Path:
+    """Set 1 of ``src`` (IMU + Vicon linked) plus a synthetic camN.mat in the loaders' layout."""
     import scipy.io
 
     from ukf_orientation.core.data.datasets import get_set
 
     for sub, name in (("imu", "imuRaw1.mat"), ("vicon", "viconRot1.mat")):
         (root / sub).mkdir(parents=True)
-        (root / sub / name).symlink_to(data_root / sub / name)
+        (root / sub / name).symlink_to(src / sub / name)
     (root / "cam").mkdir()
-    ts = get_set(data_root, 1).imu().ts
+    ts = get_set(src, 1).imu().ts
     i0 = int(np.searchsorted(ts, ts[0] + START))
     cam = np.random.default_rng(0).integers(0, 256, (12, 16, 3, frames), dtype=np.uint8)
     scipy.io.savemat(root / "cam" / "cam1.mat",
@@ -54,8 +54,8 @@ def _camera_root(data_root: Path, root: Path, frames: int = 6) -> Path:
 
 
 @pytest.fixture(scope="module")
-def camroot(data_root, tmp_path_factory):
-    return _camera_root(data_root, tmp_path_factory.mktemp("cam") / "data")
+def camroot(sim_sets_root, tmp_path_factory):
+    return _camera_root(sim_sets_root, tmp_path_factory.mktemp("cam") / "data")
 
 
 @pytest.fixture(scope="module")
@@ -144,12 +144,12 @@ def test_convert_sqlite3_reads_back_the_same_bytes(slice_bag, tmp_path, camroot)
                 == sorted((t, n, bytes(d)) for t, n, d in b.messages()))   # padding zeroed
 
 
-def test_convert_errors_are_one_line(data_root, tmp_path, capsys, slice_bag):
+def test_convert_errors_are_one_line(sim_sets_root, tmp_path, capsys, slice_bag):
     for argv, expect in (
-            ([str(data_root), "--set", "99", "-o", str(tmp_path / "x")], "sets available"),
-            ([str(data_root), "-o", str(slice_bag[0])], "exists already"),
-            ([str(data_root), "-o", str(tmp_path / "no" / "x")], "does not exist"),
-            ([str(data_root), "-o", str(tmp_path / "y"), "--calibration",
+            ([str(sim_sets_root), "--set", "99", "-o", str(tmp_path / "x")], "sets available"),
+            ([str(sim_sets_root), "-o", str(slice_bag[0])], "exists already"),
+            ([str(sim_sets_root), "-o", str(tmp_path / "no" / "x")], "does not exist"),
+            ([str(sim_sets_root), "-o", str(tmp_path / "y"), "--calibration",
               str(tmp_path / "c.yaml")], "no such calibration file")):
         assert cli_main(["convert", *argv]) == 2
         err = capsys.readouterr().err
@@ -235,8 +235,8 @@ def _ros2_bag_record_like(tmp_path: Path, storage: str, r) -> Path:
 
 
 @pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
-def test_a_bag_written_by_rosbags_replays_through_the_player(ros, tmp_path, data_root, storage):
-    r = load_replay(data_root=data_root, set=1, start=START, max_samples=200)
+def test_a_bag_written_by_rosbags_replays_through_the_player(ros, tmp_path, sim_sets_root, storage):
+    r = load_replay(data_root=sim_sets_root, set=1, start=START, max_samples=200)
     bag = _ros2_bag_record_like(tmp_path, storage, r)
     player, sink = _play(ros, bag=str(bag), rate=0.0)
     imu = sink.msgs["imu"]
@@ -272,7 +272,15 @@ def _ukf_stream(ros, **player_params):
             np.array([quaternion_from_msg(m.quaternion) for m in got]))
 
 
-def test_mat_to_bag_to_ukf_equals_mat_to_ukf(ros, data_root, tmp_path):
+@pytest.fixture(params=["simulated", "real"])
+def either_root(request):
+    """Simulated set 1 (sim_sets_root), and the real set 1 (skipped without ../shared)."""
+    return request.getfixturevalue("sim_sets_root" if request.param == "simulated"
+                                   else "data_root")
+
+
+def test_mat_to_bag_to_ukf_equals_mat_to_ukf(ros, either_root, tmp_path):
+    data_root = either_root
     out = tmp_path / "rt"
     assert cli_main(["convert", str(data_root), "--set", "1", "-o", str(out),
                      "--max-samples", "1500"]) == 0
@@ -312,11 +320,11 @@ def test_messages_in_equal_messages_recorded(ros, slice_bag, tmp_path, rate):
 
 
 @pytest.fixture(scope="module")
-def imu_vicon_bag(data_root, tmp_path_factory):
+def imu_vicon_bag(sim_sets_root, tmp_path_factory):
     out = tmp_path_factory.mktemp("bags") / "imu_vicon"
-    assert cli_main(["convert", str(data_root), "--set", "1", "-o", str(out), "--start",
+    assert cli_main(["convert", str(sim_sets_root), "--set", "1", "-o", str(out), "--start",
                      str(START), "--max-samples", str(N)]) == 0
-    return out, load_replay(data_root=data_root, set=1, start=START, max_samples=N)
+    return out, load_replay(data_root=sim_sets_root, set=1, start=START, max_samples=N)
 
 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
@@ -466,9 +474,9 @@ def test_bag_info_notices_a_changed_byte_in_a_chunk(repo_root, tmp_path, capsys)
     assert "Traceback" not in err and len(err.strip().splitlines()) == 1, err
 
 
-def test_player_refuses_bag_with_data_root(data_root, slice_bag, capfd):
+def test_player_refuses_bag_with_data_root(sim_sets_root, slice_bag, capfd):
     assert player_main(["player", "--ros-args", "-p", f"bag:={slice_bag[0]}", "-p",
-                        f"data_root:={data_root}"]) == 1
+                        f"data_root:={sim_sets_root}"]) == 1
     text = "".join(capfd.readouterr())
     assert "mutually exclusive" in text and "Traceback" not in text
 
@@ -479,11 +487,11 @@ def test_bag_info_command(slice_bag, capsys):
     assert "/imu/data_raw" in out and "sensor_msgs/msg/Imu" in out and "400" in out
 
 
-def test_run_record_writes_the_pipeline_outputs(data_root, tmp_path, monkeypatch, capsys):
+def test_run_record_writes_the_pipeline_outputs(sim_sets_root, tmp_path, monkeypatch, capsys):
     from ros_helpers import run_parser
 
     monkeypatch.setenv("ROS_DOMAIN_ID", PRIVATE_DOMAIN)
-    args = run_parser().parse_args(["run", str(data_root), "--set", "1", "--out",
+    args = run_parser().parse_args(["run", str(sim_sets_root), "--set", "1", "--out",
                                     str(tmp_path / "out"), "--max-samples", "300",
                                     "--record", str(tmp_path / "rec")])
     assert args.func(args) == 0
@@ -516,7 +524,7 @@ def test_run_record_writes_the_pipeline_outputs(data_root, tmp_path, monkeypatch
     csv = np.array([[float(v) for v in r.split(",")] for r in rows[1:]])
     assert len(q) == 300
     np.testing.assert_allclose(np.array(q), csv, rtol=0, atol=6e-7)
-    assert cli_main(["run", str(data_root), "--out", str(tmp_path / "o2"),
+    assert cli_main(["run", str(sim_sets_root), "--out", str(tmp_path / "o2"),
                      "--record", str(tmp_path / "rec")]) == 2
     assert "exists already" in capsys.readouterr().err
 
@@ -601,7 +609,7 @@ def test_docs_list_the_recorder_parameters(repo_root):
         assert f"| `{name}` |" in text, name
 
 
-def test_run_record_panorama_in_one_process(data_root, tmp_path, monkeypatch, capsys):
+def test_run_record_panorama_in_one_process(sim_sets_root, tmp_path, monkeypatch, capsys):
     pytest.importorskip("ukf_orientation.nodes.stitcher_node")
     import scipy.io
 
@@ -611,9 +619,9 @@ def test_run_record_panorama_in_one_process(data_root, tmp_path, monkeypatch, ca
     root = tmp_path / "data"
     for sub, name in (("imu", "imuRaw1.mat"), ("vicon", "viconRot1.mat")):
         (root / sub).mkdir(parents=True)
-        (root / sub / name).symlink_to(data_root / sub / name)
+        (root / sub / name).symlink_to(sim_sets_root / sub / name)
     (root / "cam").mkdir()
-    ts = get_set(data_root, 1).imu().ts
+    ts = get_set(sim_sets_root, 1).imu().ts
     cam = np.random.default_rng(0).integers(0, 256, (240, 320, 3, 5), dtype=np.uint8)
     scipy.io.savemat(root / "cam" / "cam1.mat",
                      {"cam": cam, "ts": ts[100 + 40 * np.arange(5)][None, :]})

@@ -33,10 +33,14 @@ def test_small_seconds_round_trip_within_half_a_nanosecond(t):
     assert abs(stamp_to_seconds(seconds_to_stamp(t)) - t) <= 0.5e-9 + 1e-16 * t
 
 
-def test_real_recording_stamps_round_trip_exactly(data_root):
+@pytest.mark.parametrize("source", ["simulated", "real"])
+def test_recording_stamps_round_trip_exactly(request, source):
+    """Set 1's stamps (simulated like the recordings' clock, and the real ones: skipped
+    without ../shared) survive seconds -> Time -> seconds bit for bit."""
     from ukf_orientation.core.data.datasets import get_set
 
-    ts = get_set(data_root, 1).imu().ts
+    root = request.getfixturevalue("sim_sets_root" if source == "simulated" else "data_root")
+    ts = get_set(root, 1).imu().ts
     back = np.array([stamp_to_seconds(seconds_to_stamp(t)) for t in ts])
     np.testing.assert_array_equal(back, ts)
     # Differences (the filter's dt) are therefore identical too.

@@ -53,6 +53,21 @@ def test_find_sets_and_get_set(data_root):
         ds.get_set(data_root, 99)
 
 
+def test_find_sets_and_get_set_on_a_simulated_root(sim_sets_root, tmp_path):
+    """The same on the simulated sets 1-6 plus an IMU-only set 11 (as the real 11-13)."""
+    import shutil
+
+    root = tmp_path / "root"
+    shutil.copytree(sim_sets_root, root)
+    shutil.copy(root / "imu" / "imuRaw3.mat", root / "imu" / "imuRaw11.mat")
+    assert [s.number for s in ds.find_sets(root)] == [1, 2, 3, 4, 5, 6, 11]
+    assert [s.number for s in ds.find_sets(root, with_vicon=True)] == [1, 2, 3, 4, 5, 6]
+    assert ds.get_set(root, 3).imu_path.name == "imuRaw3.mat"
+    assert not ds.get_set(root, 11).has_vicon
+    with pytest.raises(DatasetError, match=r"imuRaw99\.mat.*no such file"):
+        ds.get_set(root, 99)
+
+
 def test_find_sets_bad_roots(tmp_path):
     with pytest.raises(DatasetError, match="no such data directory"):
         ds.find_sets(tmp_path / "nope")
@@ -172,8 +187,12 @@ def test_random_binary_file(tmp_path, kind):
 @pytest.mark.parametrize("name,loader", [("imu/imuRaw1.mat", ds.load_imu),
                                          ("vicon/viconRot1.mat", ds.load_vicon)])
 @pytest.mark.parametrize("fraction", [0.5, 0.1])
-def test_truncated_real_file(data_root, tmp_path, name, loader, fraction):
-    data = (data_root / name).read_bytes()
+@pytest.mark.parametrize("source", ["simulated", "real"])
+def test_truncated_file(request, tmp_path, name, loader, fraction, source):
+    """A cut simulated file (what `simulate` writes), and a cut real one (MATLAB's own
+    writer; skipped without ../shared)."""
+    root = request.getfixturevalue("sim_sets_root" if source == "simulated" else "data_root")
+    data = (root / name).read_bytes()
     path = tmp_path / ("cut_" + name.split("/")[1])
     path.write_bytes(data[: int(len(data) * fraction)])
     assert_dataset_error(loader, path, "not a readable MATLAB|truncated")

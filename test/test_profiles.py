@@ -45,8 +45,8 @@ def test_bad_profiles_are_one_line_errors(tmp_path):
         profile_params(flat)
 
 
-def test_estimate_mat_applies_the_ese650_profile_by_default(data_root, tmp_path, capsys):
-    imu = data_root / "imu" / "imuRaw1.mat"
+def test_estimate_mat_applies_the_ese650_profile_by_default(sim_sets_root, tmp_path, capsys):
+    imu = sim_sets_root / "imu" / "imuRaw1.mat"        # a simulated ESE650 board's raw file
     outs = {}
     for label, extra in (("default", []), ("ese650", ["--profile", "ese650"]),
                          ("none", ["--profile", "none"])):

@@ -270,6 +270,32 @@ def test_fit_calibration_on_sets_1_to_6(fitted):
     assert all(-0.005 < lag[str(n)] < 0.015 for n in (3, 4, 5, 6))
 
 
+def test_fit_calibration_recovers_the_simulated_truth(sim_sets_root, tmp_path):
+    """The factory fit on a simulated set against the simulator's own calibration
+    (truth/calibN.yaml): the same IMU model with its sensitivity errors (-8..-9 %,
+    -5 %, +3 % on the gyro), so the fit must find them, not the datasheet. A second set
+    with Vicon 25 ms late: the fit finds the lag."""
+    from ukf_orientation.core.sim.simulate import SimulationConfig, simulate, write_set
+
+    dsheet = Calibration.datasheet()
+    for n in (1, 2, 3):
+        truth = Calibration.load(sim_sets_root / "truth" / f"calib{n}.yaml")
+        s = ds.get_set(sim_sets_root, n)
+        fit = fit_calibration_report([(s.imu(), s.vicon())])
+        cal = fit.calibration
+        off = np.array(truth.gyro_scale) / np.array(dsheet.gyro_scale) - 1.0
+        assert (np.abs(off) > 0.02).all()                      # the truth is not the datasheet
+        np.testing.assert_allclose(np.array(cal.gyro_scale) / truth.gyro_scale, 1.0, atol=0.005)
+        np.testing.assert_allclose(cal.gyro_bias, truth.gyro_bias, atol=0.15)    # counts
+        np.testing.assert_allclose(np.array(cal.accel_scale) / truth.accel_scale, 1.0, atol=0.03)
+        assert abs(fit.sets[0].time_offset) < 0.003
+    write_set(tmp_path, 1, simulate(SimulationConfig(duration=20.0, seed=9, camera=False,
+                                                     vicon_lag=0.025)))
+    s = ds.get_set(tmp_path, 1)
+    lag = fit_calibration_report([(s.imu(), s.vicon())]).sets[0].time_offset
+    assert lag == pytest.approx(0.025, abs=0.004), lag
+
+
 def test_fit_needs_vicon_sets():
     with pytest.raises(CalibrationError):
         fit_calibration([])

@@ -79,8 +79,14 @@ def test_estimate_writes_csv(capsys, short_imu, tmp_path):
     # formats: 9 decimals for the stamp (the nanosecond) and for the quaternion
     first = out_csv.read_text().splitlines()[1].split(",")
     assert all(len(f.split(".")[1]) == 9 for f in first)
-    # at rest at the start: nearly level (qw ≈ 1 in x, y, z, w order)
-    assert abs(rows[0, 4]) > 0.999
+    # At rest: rest biases make the mean reading level, so after the first second the
+    # estimate stays within 0.4° of level (tilt from the x, y, z, w columns; the old
+    # bound, qw > 0.999, allowed 5°).
+    from ukf_orientation.core.data.evaluation import tilt_angle
+
+    q = rows[:, [4, 1, 2, 3]]
+    level = np.degrees(tilt_angle(q, np.tile([1.0, 0.0, 0.0, 0.0], (len(q), 1))))
+    assert level[100:].max() < 0.4 and np.median(level) < 0.15, level
     assert "datasheet + rest biases" in out
 
 

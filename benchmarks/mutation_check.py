@@ -65,7 +65,7 @@ MUTANTS: dict[str, tuple[str, list[tuple[str, str, str]], list[str]]] = {
         "arithmetic mean) instead of Kraft's iterative mean",
         [(REF, "    qm = start\n",
           "    return quat.normalize((np.sign(qs @ start)[:, None] * qs).mean(axis=0))\n"),
-         (KER, "    for it in range(int(prm[P_ITERS])):\n",
+         (KER, "    for it in range(iterations):\n",
           "    m0 = m1 = m2 = m3 = 0.0\n"
           "    for j in range(m):\n"
           "        sg = 1.0 if qs[j, 0] * m0 + qs[j, 1] * m1 + qs[j, 2] * m2 + qs[j, 3] * m3"

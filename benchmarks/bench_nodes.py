@@ -135,7 +135,7 @@ def bench_pipeline(data_root: Path, number: int, listen_all: bool = False,
         n_imu = player.imu_ts.size
 
         def started():
-            return player._i > 0
+            return player.counts["imu/data_raw"] > 0
         _spin_until(ex, started, 20)
         t0 = time.perf_counter()
         _spin_until(ex, lambda: got[0] >= n_imu, 120)

@@ -117,8 +117,8 @@ def test_camera_frames_are_published_lazily_as_rgb8(ros, data_root, set1, tmp_pa
             np.frombuffer(bytes(m.data), np.uint8).reshape(4, 6, 3), frames[..., k])
     assert sink.msgs["gt"] == []                           # no vicon_file given
     # One schedule, merged in time order across the streams (IMU first at equal stamps).
-    assert np.all(np.diff(player._ns) >= 0)
-    assert sorted(set(player._kind)) == [0, 2] and player.total == 104
+    assert np.all(np.diff(player.replay.ns) >= 0)
+    assert sorted(set(player.replay.kind)) == [0, 2] and player.total == 104
 
 
 def test_rate_paces_against_the_wall_clock(ros, data_root):
@@ -264,8 +264,8 @@ def test_rate0_follows_the_consumers_output_and_ends_after_it(ros, sim_root):
     end = time.monotonic() + 60.0
     while not player.finished.done() and time.monotonic() < end:
         ros.executor.spin_once(timeout_sec=0.01)
-        if player._sent_ns is not None and answered is not None:
-            leads.append(player._sent_ns - answered)
+        if player.follow.sent_ns is not None and answered is not None:
+            leads.append(player.follow.sent_ns - answered)
         draining = getattr(player, "_drain_start", None) is not None
         if len(held) >= 30 or (held and (player._parked or draining)):   # in batches
             for st in held:
@@ -279,8 +279,8 @@ def test_rate0_follows_the_consumers_output_and_ends_after_it(ros, sim_root):
     assert player.follow_waits > 0                   # it did wait for the consumer
     # never more than follow_lead (0.2 s) + one batch of 30 samples ahead (100 Hz)
     assert max(leads) <= 0.2e9 + 0.31e9, max(leads) / 1e9
-    assert player._heard_ns == player._sent_ns       # it ended after the last answer
-    assert not player._follow_off                     # and never gave up following
+    assert player.follow.heard_ns == player.follow.sent_ns   # it ended after the last answer
+    assert not player.follow.off                     # and never gave up following
 
 
 def test_rate0_without_a_consumer_output_is_not_held_up(ros, sim_root):

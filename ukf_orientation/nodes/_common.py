@@ -20,7 +20,7 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from ..core.errors import UkfOrientationError
 
-__all__ = ["declare", "run_node", "NodeError", "parameter_error_text", "qos_profile",
+__all__ = ["declare", "declare_table", "descriptor", "run_node", "NodeError", "parameter_error_text", "qos_profile",
            "PUBLISHER_DEPTH", "warn_unknown_parameters"]
 
 
@@ -28,10 +28,9 @@ class NodeError(UkfOrientationError):
     """A node cannot start with the parameters it was given."""
 
 
-def declare(node: Node, name: str, default, description: str, *, lo=None, hi=None,
-            read_only: bool = False, constraints: str = ""):
-    """Declare one parameter with a description (and a range for numbers); returns its
-    value."""
+def descriptor(name: str, default, description: str, *, lo=None, hi=None,
+               read_only: bool = False, constraints: str = "") -> ParameterDescriptor:
+    """The descriptor of one parameter: its description, and a range for numbers."""
     d = ParameterDescriptor(description=description, read_only=read_only,
                             additional_constraints=constraints)
     if lo is not None:
@@ -42,13 +41,41 @@ def declare(node: Node, name: str, default, description: str, *, lo=None, hi=Non
         else:
             d.floating_point_range = [FloatingPointRange(from_value=float(lo),
                                                          to_value=float(hi), step=0.0)]
-    value = node.declare_parameter(name, default, d).value
+    return d
+
+
+def _value(value, default):
     if value is None and isinstance(default, (list, tuple)):
         # `-p name:=[]` gives a parameter without a type (rclpy cannot tell an empty
         # array's type) and the value None: it means an empty list here, which the node
         # then checks like any other length.
         return []
     return value
+
+
+def declare(node: Node, name: str, default, description: str, *, lo=None, hi=None,
+            read_only: bool = False, constraints: str = ""):
+    """Declare one parameter with a description (and a range for numbers); returns its
+    value."""
+    d = descriptor(name, default, description, lo=lo, hi=hi, read_only=read_only,
+                   constraints=constraints)
+    return _value(node.declare_parameter(name, default, d).value, default)
+
+
+def declare_table(node: Node, table: dict, *, read_only: bool = False) -> dict:
+    """Declare a node's parameters from its table in one ``declare_parameters`` call (the
+    ros2/examples idiom), each with its description and range; returns name → value.
+
+    ``table``: name → ``(default, description, (lo, hi) or None[, read_only])``; the
+    fourth field, when given, overrides ``read_only``."""
+    specs = []
+    for name, (default, text, rng, *ro) in table.items():
+        lo, hi = rng if rng else (None, None)
+        specs.append((name, default, descriptor(name, default, text, lo=lo, hi=hi,
+                                                read_only=ro[0] if ro else read_only)))
+    params = node.declare_parameters("", specs)
+    return {name: _value(prm.value, default)
+            for (name, default, _), prm in zip(specs, params)}
 
 
 def warn_unknown_parameters(node: Node) -> list[str]:

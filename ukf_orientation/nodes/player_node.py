@@ -42,7 +42,6 @@ executor turn, with the messages before it. A bad bag ends the node with one err
 """
 from __future__ import annotations
 
-import importlib
 import time
 
 import numpy as np
@@ -55,21 +54,24 @@ from rclpy.task import Future
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import Image, Imu
 
-from ..bags import BagError
 from ..conversions.cdr import header_stamp_ns
 from ..conversions.imu import diagonal_covariance
+from ..conversions.msgtypes import MessageTypeError, message_class
 from ..conversions.replay import ACCEL_VAR as _ACCEL_VAR
 from ..conversions.replay import GYRO_VAR as _GYRO_VAR
-from ..conversions.replay import TOPICS, ReplayMessages
+from ..conversions.replay import KIND_TOPIC, TOPICS, ReplayMessages
 from ..conversions.stamp import NS_PER_S, nanoseconds_to_stamp
+from ..core.data.playback import FOLLOW_STALL, FollowState, ScheduleCursor, ack_window, due_ns
+from ..core.data.replay import CAMERA as _CAMERA
 from ..core.data.replay import IMU as _IMU
 from ..core.data.replay import VICON as _VICON
 from ..core.data.replay import load_replay
 from ._common import (
-    NodeError, declare, frame_id_problem, qos_profile, run_node, use_packaged_dds_profile,
+    NodeError, declare_table, frame_id_problem, qos_profile, run_node,
+    use_packaged_dds_profile,
 )
 
-__all__ = ["PlayerNode", "main", "PLAYER_PARAMETERS", "TOPICS", "message_class"]
+__all__ = ["PlayerNode", "main", "PLAYER_PARAMETERS", "TOPICS"]
 
 #: name → (default, description, (lo, hi) or None). All read-only once the node runs.
 PLAYER_PARAMETERS = {
@@ -141,49 +143,30 @@ PLAYER_PARAMETERS = {
                     "replay runs ahead of the consumers' output", (0.0, 3600.0)),
 }
 
-_PERIOD = 0.002               # timer period (s) when rate > 0
-#: rate 0: most messages a publisher sends before it waits for their acknowledgement
-ACK_WINDOW = 5000
-#: follow_topic: seconds (steady) without progress after which it is no longer followed
-FOLLOW_STALL = 5.0
-_IMAGE_TYPE = "sensor_msgs/msg/Image"
-
-
-def message_class(msgtype: str):
-    """The installed Python class of a ROS 2 type name (``pkg/msg/Name``), or NodeError."""
-    parts = str(msgtype).split("/")
-    if len(parts) == 2:
-        parts = [parts[0], "msg", parts[1]]
-    if len(parts) != 3 or not all(p.isidentifier() for p in parts):
-        raise NodeError(f"not a ROS 2 message type name: {msgtype!r}")
-    try:
-        cls = getattr(importlib.import_module(f"{parts[0]}.{parts[1]}"), parts[2])
-    except (ImportError, AttributeError):
-        raise NodeError(f"message type {msgtype} is not installed here (cannot import "
-                        f"{parts[0]}.{parts[1]}.{parts[2]})") from None
-    return cls
+_PERIOD = 0.002               # timer period (s) when replaying at a speed > 0
 
 
 class PlayerNode(rclpy.node.Node):
     """Replays one recording or bag; ``finished`` completes when it is done (never with
-    loop)."""
+    loop). What to publish next comes from :class:`~ukf_orientation.core.data.playback.
+    ScheduleCursor` (a recording, messages from :class:`~ukf_orientation.conversions.replay.
+    ReplayMessages`) or :class:`~ukf_orientation.bags.playback.BagPlayback` (a bag)."""
 
     def __init__(self, **kwargs):
         super().__init__("player", **kwargs)
-        p = {name: declare(self, name, default, text, lo=rng[0] if rng else None,
-                           hi=rng[1] if rng else None, read_only=True)
-             for name, (default, text, rng) in PLAYER_PARAMETERS.items()}
-        self.params = p
+        p = self.params = declare_table(self, PLAYER_PARAMETERS, read_only=True)
         self.finished = Future()
         self.exit_code = 0
-        self.rate = float(p["rate"])
+        #: replay speed (the ``rate`` parameter, as ``ros2 bag play --rate``); 0: as fast
+        #: as the subscribers take it
+        self.speed = float(p["rate"])
         self.loops = 0
-        self._i = 0
         self._last_clock = -1
         self._clock_msg = ClockMsg()
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._pub_clock = None
-        self._bag = None
+        self.playback = self.cursor = None
+        self._warnings: list[str] = []
         if p["bag"]:
             self._setup_bag(p)
         else:
@@ -199,38 +182,37 @@ class PlayerNode(rclpy.node.Node):
         self._extra_wait = [t.strip("/") for t in p["wait_topics"] if t.strip("/")]
         self._t_created = time.monotonic()
         self._unacked: dict = {}
-        #: rate 0: turns spent waiting for acknowledgements (see _acked_enough)
+        #: speed 0: turns spent waiting for acknowledgements (see _acked_enough)
         self.ack_waits = 0
         self._timer = self.create_timer(0.01, self._wait_tick, clock=self._steady)
         self._setup_follow(p)
         self.get_logger().info(self._describe())
-        for w in getattr(self, "_warnings", []):
+        for w in self._warnings:
             self.get_logger().warning(f"player: {self.source}: {w}")
 
     # ---- following the consumers' output ------------------------------------------------
     def _setup_follow(self, p: dict) -> None:
-        """``follow_topic``: the newest stamp (ns) heard on it, the stamp of the last IMU
-        sample sent, and whether the fast tick is parked waiting for the consumers.
+        """``follow_topic``: :attr:`follow` (a :class:`~ukf_orientation.core.data.playback.
+        FollowState`, None when not followed) and whether the fast tick is parked waiting
+        for the consumers.
 
         The subscription lives on a hidden helper node that no executor spins: the newest
         estimate (KEEP_LAST 1) is taken only when the replay might be too far ahead, at the
         end and every 0.5 s. A callback for every estimate cost the one-process pipeline a
         fifth of its throughput."""
         self._follow_node = self._follow_sub = None
-        self._follow_lead_ns = int(float(p["follow_lead"]) * NS_PER_S)
-        self._heard_ns: int | None = None
-        self._heard_at = time.monotonic()
-        self._sent_ns: int | None = None
+        self.follow: FollowState | None = None
         self._parked = False
         self._park_timer = None
-        self._follow_off = False
-        #: rate 0: times the replay waited for the consumers (follow_topic)
+        #: speed 0: times the replay waited for the consumers (follow_topic)
         self.follow_waits = 0
         topic = str(p["follow_topic"]).strip()
         if not topic:
             return
-        if self._bag is not None and self._main_type() != "sensor_msgs/msg/Imu":
+        if self.playback is not None and self.playback.main_type != "sensor_msgs/msg/Imu":
             return                  # stamps are read from the replayed Imu headers
+        self.follow = FollowState(int(float(p["follow_lead"]) * NS_PER_S),
+                                  now=time.monotonic())
         self._follow_node = rclpy.create_node(
             f"_{self.get_name()}_follow", context=self.context,
             namespace=self.get_namespace(), enable_rosout=False,
@@ -239,11 +221,8 @@ class PlayerNode(rclpy.node.Node):
             QuaternionStamped, topic, lambda _msg: None, qos_profile(1))
         self._follow_timer = self.create_timer(0.5, self._follow_check, clock=self._steady)
 
-    def _main_type(self) -> str:
-        return next(t.msgtype for t in self._bag.topics if t.name == self._main)
-
     def _following(self) -> bool:
-        return (self._follow_sub is not None and not self._follow_off
+        return (self.follow is not None and not self.follow.off
                 and self._follow_sub.get_publisher_count() > 0)
 
     def _poll_follow(self) -> None:
@@ -253,31 +232,24 @@ class PlayerNode(rclpy.node.Node):
             taken = sub.handle.take_message(sub.msg_type, sub.raw)
         if taken is not None:
             st = taken[0].header.stamp
-            ns = st.sec * NS_PER_S + st.nanosec
-            if ns != self._heard_ns:
-                self._heard_at = time.monotonic()
-            self._heard_ns = ns
-
-    def _lead_ns(self) -> int:
-        return self._sent_ns - (self._start_ns if self._heard_ns is None else self._heard_ns)
+            self.follow.heard(st.sec * NS_PER_S + st.nanosec, time.monotonic())
 
     def _too_far_ahead(self, lead_ns: int) -> bool:
-        if self._sent_ns is None or self._follow_sub is None or self._follow_off:
-            return False
-        if self._lead_ns() <= lead_ns:
+        f = self.follow
+        if f is None or not f.ahead_by_more_than(lead_ns):
             return False            # what was heard already says enough: no take
         self._poll_follow()
-        return self._lead_ns() > lead_ns and self._following()
+        return f.ahead_by_more_than(lead_ns) and self._following()
 
     def _park(self) -> None:
-        """rate 0: stop the fast tick until the consumers catch up (polled every 2 ms)."""
+        """Speed 0: stop the fast tick until the consumers catch up (polled every 2 ms)."""
         self._parked = True
         self.follow_waits += 1
         self._timer.cancel()
         self._park_timer = self.create_timer(0.002, self._park_tick, clock=self._steady)
 
     def _park_tick(self) -> None:
-        if not self._too_far_ahead(self._follow_lead_ns // 2):
+        if not self._too_far_ahead(self.follow.lead_ns // 2):
             self._unpark()          # caught up, or the consumer's publisher went away
 
     def _unpark(self) -> None:
@@ -292,24 +264,24 @@ class PlayerNode(rclpy.node.Node):
         """Every 0.5 s: give up following a topic that made no progress for FOLLOW_STALL s
         while the replay waits for it."""
         self._poll_follow()
+        f = self.follow
         waiting = self._parked or getattr(self, "_drain_start", None) is not None
-        if (waiting and self._following() and self._heard_ns != self._sent_ns
-                and time.monotonic() - self._heard_at > FOLLOW_STALL):
-            heard = ("nothing" if self._heard_ns is None
-                     else f"stamp {self._heard_ns / NS_PER_S:.6f}")
+        if self._following() and f.stalled(time.monotonic(), waiting):
+            heard = ("nothing" if f.heard_ns is None
+                     else f"stamp {f.heard_ns / NS_PER_S:.6f}")
             self.get_logger().warning(
                 f"{self._follow_sub.topic_name}: no progress for {FOLLOW_STALL:g} s (heard "
-                f"{heard}, sent {self._sent_ns / NS_PER_S:.6f}): not followed any more")
-            self._follow_off = True
+                f"{heard}, sent {f.sent_ns / NS_PER_S:.6f}): not followed any more")
+            f.off = True
             if self._parked:
                 self._unpark()
 
     def _follow_done(self) -> bool:
         """At the end: the consumers' output has reached the last IMU sample sent."""
-        if not self._following() or self._sent_ns is None:
+        if not self._following() or self.follow.sent_ns is None:
             return True
         self._poll_follow()
-        return self._heard_ns is not None and self._heard_ns >= self._sent_ns
+        return self.follow.caught_up()
 
     # ---- .mat recordings ----------------------------------------------------------------
     def _setup_mat(self, p: dict) -> None:
@@ -330,9 +302,8 @@ class PlayerNode(rclpy.node.Node):
         self.source = r.source
         self.imu_ts, self.gyro_valid = r.imu_ts, r.gyro_valid
         self._warnings = r.warnings
-        self._gt, self._cam = r.gt, r.cam
-        self._ns, self._kind, self._index = r.ns, r.kind, r.index
         self.total = r.total
+        self.cursor = ScheduleCursor(r.ns, r.kind)
         self._messages = ReplayMessages(
             r, imu_frame=p["imu_frame"], camera_frame=p["camera_frame"],
             ground_truth_frame=p["ground_truth_frame"], gyro_cov=gyro_cov,
@@ -340,12 +311,14 @@ class PlayerNode(rclpy.node.Node):
         qos = qos_profile(int(p["qos_depth"]))
         self._pub_imu = self.create_publisher(Imu, TOPICS["imu"], qos)
         self._pub_cam = self._pub_gt = None
-        if self._cam is not None:
+        if r.cam is not None:
             self._pub_cam = self.create_publisher(
                 Image, TOPICS["camera"], qos_profile(int(p["image_qos_depth"])))
-        if self._gt is not None:
+        if r.gt is not None:
             self._pub_gt = self.create_publisher(QuaternionStamped, TOPICS["ground_truth"],
                                                  qos)
+        #: event kind → its publisher
+        self._kind_pub = {_IMU: self._pub_imu, _VICON: self._pub_gt, _CAMERA: self._pub_cam}
         self.counts = {TOPICS[k]: 0 for k in ("imu", "camera", "ground_truth", "clock")}
         self._main_pub = self._pub_imu
 
@@ -364,82 +337,64 @@ class PlayerNode(rclpy.node.Node):
     # ---- bags ---------------------------------------------------------------------------
     def _setup_bag(self, p: dict) -> None:
         from ..bags import open_bag
+        from ..bags.playback import BagPlayback
 
         others = [k for k in ("data_root", "imu_file") if p[k]]
         if others:
             raise NodeError(f"player: 'bag' and {' and '.join(repr(k) for k in others)} "
                             f"are mutually exclusive: give one source")
-        self._bag = bag = open_bag(p["bag"])
+        bag = open_bag(p["bag"])
+        self.playback = pb = BagPlayback(bag)
         self.source = str(bag.path)
         self.calibration = None
-        self.total = bag.message_count
+        self.total = pb.total
         self._pubs = {}
         self.counts = {}
         try:
-            for t in bag.topics:
-                cls = message_class(t.msgtype)
-                name = t.name if t.name == TOPICS["clock"] else t.name.lstrip("/")
-                depth = int(p["image_qos_depth"] if t.msgtype == _IMAGE_TYPE
-                            else p["qos_depth"])
-                qos = qos_profile(depth)
-                if t.qos:      # keep what the recording's publisher offered where it matters
-                    q = t.qos[0]
-                    if q.reliability.name == "BEST_EFFORT":
-                        qos.reliability = ReliabilityPolicy.BEST_EFFORT
-                    if q.durability.name == "TRANSIENT_LOCAL":
-                        qos.durability = DurabilityPolicy.TRANSIENT_LOCAL
-                self._pubs[t.name] = self.create_publisher(cls, name, qos)
-                self.counts[name] = 0
-        except NodeError as exc:
-            bag.close()
+            for t in pb.topics:
+                qos = qos_profile(int(p["image_qos_depth"] if t.image else p["qos_depth"]))
+                # keep what the recording's publisher offered where it matters
+                if t.best_effort:
+                    qos.reliability = ReliabilityPolicy.BEST_EFFORT
+                if t.transient_local:
+                    qos.durability = DurabilityPolicy.TRANSIENT_LOCAL
+                self._pubs[t.topic] = self.create_publisher(message_class(t.msgtype),
+                                                            t.name, qos)
+                self.counts[t.name] = 0
+        except MessageTypeError as exc:
+            pb.close()
             raise NodeError(f"player: {bag.path}: {exc}") from None
-        if TOPICS["clock"] in self._pubs:
-            self._pub_clock = None          # the bag's own /clock is replayed as it is
-            self._bag_clock = False
-        else:
-            self._bag_clock = True
-        busiest = max(bag.topics, key=lambda t: t.count)
-        self._main = next((t.name for t in bag.topics
-                           if t.name.lstrip("/") == TOPICS["imu"]), busiest.name)
-        self._main_pub = self._pubs[self._main]
-        self._names = {t.name: (t.name if t.name == TOPICS["clock"] else t.name.lstrip("/"))
-                       for t in bag.topics}
-        self._bag_iter = None
-        self._peek = None
+        # the bag's own /clock is replayed as it is; else /clock follows the log times
+        self._bag_clock = not pb.has_clock
+        self._main_pub = self._pubs[pb.main]
+        self._names = {t.topic: t.name for t in pb.topics}
 
-    def _bag_next(self):
-        """The next ``(topic, ns, bytes)`` of the bag (looking one ahead), or None."""
-        if self._peek is None and not self.finished.done():
-            if self._bag_iter is None:
-                self._bag_iter = self._bag.messages()
+    def _bag_failed(self) -> bool:
+        """A bag damaged in the middle: one error line, exit 1. True if it failed."""
+        exc = self.playback.error
+        if exc is None:
+            return False
+        if not self.finished.done():
+            self.get_logger().error(f"player: {exc}")
+            self.exit_code = 1
             try:
-                # (raises at the end when the storage holds less than metadata.yaml lists)
-                self._peek = next(self._bag_iter, None)
-            except BagError as exc:       # damaged in the middle: one error line, exit 1
-                self._peek = None
-                self.get_logger().error(f"player: {exc}")
-                self.exit_code = 1
-                try:
-                    self._timer.cancel()
-                except Exception:  # noqa: BLE001 - the timer may already be destroyed
-                    pass
-                self.finished.set_result(False)
-        return self._peek
-
-    def _bag_take(self):
-        m = self._bag_next()
-        self._peek = None
-        return m
+                self._timer.cancel()
+            except Exception:  # noqa: BLE001 - the timer may already be destroyed
+                pass
+            self.finished.set_result(False)
+        return True
 
     def _describe(self) -> str:
-        pace = "as fast as subscribers take it" if self.rate == 0 else f"rate {self.rate:g}"
+        pace = "as fast as subscribers take it" if self.speed == 0 else f"rate {self.speed:g}"
         loop = ", loop" if self.params["loop"] else ""
-        if self._bag is not None:
-            topics = ", ".join(f"{t.name} {t.count}" for t in self._bag.topics)
-            return (f"player: bag {self.source} ({self._bag.storage}): {self.total} messages "
+        if self.playback is not None:
+            bag = self.playback.bag
+            topics = ", ".join(f"{t.name} {t.count}" for t in bag.topics)
+            return (f"player: bag {self.source} ({bag.storage}): {self.total} messages "
                     f"({topics}); {pace}{loop}")
-        n_gt = 0 if self._gt is None else self._gt[0].size
-        n_cam = 0 if self._cam is None else self._cam[0].size
+        r = self.replay
+        n_gt = 0 if r.gt is None else r.gt[0].size
+        n_cam = 0 if r.cam is None else r.cam[0].size
         return (f"player: {self.source}: {self.imu_ts.size} IMU samples "
                 f"({int((~self.gyro_valid).sum())} frozen-gyro), {n_gt} Vicon, {n_cam} camera "
                 f"frames; {pace}{loop}; calibration: {self.calibration.source}")
@@ -449,7 +404,7 @@ class PlayerNode(rclpy.node.Node):
         """The publishers that must have ``wait_for`` subscribers before playing: the main
         one; in a bag, with an explicit ``wait_for_subscribers`` > 0, every topic's but
         /clock's."""
-        if self._bag is not None and int(self.params["wait_for_subscribers"]) > 0:
+        if self.playback is not None and int(self.params["wait_for_subscribers"]) > 0:
             pubs = [p for t, p in self._pubs.items() if t != TOPICS["clock"]]
         else:
             pubs = [self._main_pub]
@@ -472,67 +427,68 @@ class PlayerNode(rclpy.node.Node):
         self.destroy_timer(self._timer)
         self._start_wall = time.monotonic()
         self._t_play = time.monotonic()
-        if self._bag is not None:
-            first = self._bag_next()
-            if first is None:
+        if self.playback is not None:
+            if not self._restart_bag():
                 return
-            self._start_ns = first[1]
             fast, paced = self._tick_fast_bag, self._tick_paced_bag
         else:
-            self._start_ns = self._ns[0]
+            self._set_start(self.cursor.first_ns)
             fast, paced = self._tick_fast, self._tick_paced
-        if self.rate == 0:
+        if self.speed == 0:
             self._timer = self.create_timer(0.0, fast, clock=self._steady)
         else:
             self._timer = self.create_timer(_PERIOD, paced, clock=self._steady)
 
+    def _set_start(self, ns: int) -> None:
+        self._start_ns = ns
+        if self.follow is not None:
+            self.follow.start_ns = ns
+
+    def _restart_bag(self) -> bool:
+        """The bag from its first message; False if it cannot be read."""
+        first = self.playback.peek()
+        if first is None:
+            self._bag_failed()
+            return False
+        self._set_start(first[1])
+        return True
+
     def _acked_enough(self) -> bool:
-        """rate 0 across processes: a publisher may run at most half its history depth
+        """Speed 0 across processes: a publisher may run at most half its history depth
         ahead of what its slowest reliable subscriber has acknowledged, so that it never
         overwrites a message not yet delivered (KEEP_LAST). False: wait (the executor
         serves the other nodes meanwhile); the tick comes again."""
         for pub in self._all_publishers():
             sent = self._unacked.get(pub, 0)
-            depth = pub.qos_profile.depth
-            window = ACK_WINDOW if pub.qos_profile.history == HistoryPolicy.KEEP_ALL or \
-                depth <= 0 else max(1, min(ACK_WINDOW, depth // 2))
-            if sent and sent >= window:
+            q = pub.qos_profile
+            if sent and sent >= ack_window(q.depth, q.history == HistoryPolicy.KEEP_ALL):
                 if not pub.wait_for_all_acked(Duration(nanoseconds=1_000_000)):
                     self.ack_waits += 1
                     return False
                 self._unacked[pub] = 0
         return True
 
+    def _due(self) -> float:
+        return due_ns(self._start_ns, time.monotonic() - self._start_wall, self.speed)
+
     def _tick_fast(self) -> None:
-        """rate 0: one IMU sample per executor turn, with the other events before it."""
-        if self._i >= self.total:
+        """Speed 0: one IMU sample per executor turn, with the other events before it."""
+        if self.cursor.at_end:
             self._end_of_data()
             return
         if not self._acked_enough():
             return
-        if self._too_far_ahead(self._follow_lead_ns):
+        if self._too_far_ahead(self.follow.lead_ns if self.follow else 0):
             self._park()
             return
-        j = self._i
-        kind = self._kind
-        while j < self.total and kind[j] != _IMU:
-            j += 1
-        self._publish_range(self._i, min(j + 1, self.total))
+        self._publish_events(self.cursor.next_turn())
 
     def _tick_paced(self) -> None:
-        due = self._due()
-        ns = self._ns
-        j = self._i
-        while j < self.total and ns[j] <= due:
-            j += 1
-        if j > self._i:
-            self._publish_range(self._i, j)
-        if self._i >= self.total:
+        events = self.cursor.due(self._due())
+        if events:
+            self._publish_events(events)
+        if self.cursor.at_end:
             self._end_of_data()
-
-    def _due(self) -> float:
-        elapsed_ns = (time.monotonic() - self._start_wall) * self.rate * NS_PER_S
-        return self._start_ns + elapsed_ns
 
     def _publish_clock(self, ns: int) -> None:
         """One /clock at ``ns`` if it is newer than the last one and someone listens."""
@@ -543,83 +499,61 @@ class PlayerNode(rclpy.node.Node):
             self._last_clock = ns
             self.counts[TOPICS["clock"]] += 1
 
-    def _publish_range(self, i: int, j: int) -> None:
-        """Publish events ``i .. j-1``, preceded by one /clock at the newest stamp."""
-        self._publish_clock(self._ns[j - 1])
-        for k in range(i, j):
-            self._publish(k)
-        self._i = j
-
-    def _publish(self, i: int) -> None:
-        kind = self._kind[i]
-        if kind == _IMU:
-            pub, topic = self._pub_imu, TOPICS["imu"]
-        elif kind == _VICON:
-            pub, topic = self._pub_gt, TOPICS["ground_truth"]
-        else:
-            pub, topic = self._pub_cam, TOPICS["camera"]
-        if kind != _IMU and not pub.get_subscription_count():
-            return      # nobody listens: skip the conversion, do not even copy a frame
-        pub.publish(self._messages.event(i)[1])
-        if kind == _IMU:
-            self._sent_ns = self._ns[i]
-        self.counts[topic] += 1
-        self._unacked[pub] = self._unacked.get(pub, 0) + 1
+    def _publish_events(self, events: range) -> None:
+        """Publish schedule events ``events``, preceded by one /clock at the newest stamp."""
+        self._publish_clock(self.cursor.ns[events[-1]])
+        kinds, ns, follow = self.cursor.kind, self.cursor.ns, self.follow
+        for i in events:
+            kind = kinds[i]
+            pub = self._kind_pub[kind]
+            if kind != _IMU and not pub.get_subscription_count():
+                continue    # nobody listens: skip the conversion, do not even copy a frame
+            pub.publish(self._messages.event(i)[1])
+            if kind == _IMU and follow is not None:
+                follow.sent(ns[i])
+            self.counts[TOPICS[KIND_TOPIC[kind]]] += 1
+            self._unacked[pub] = self._unacked.get(pub, 0) + 1
 
     def _tick_fast_bag(self) -> None:
-        """rate 0: up to and including the next message of the main topic, per turn."""
+        """Speed 0: up to and including the next message of the main topic, per turn."""
         if not self._acked_enough():
             return
-        if self._too_far_ahead(self._follow_lead_ns):
+        if self._too_far_ahead(self.follow.lead_ns if self.follow else 0):
             self._park()
             return
-        batch = []
-        while True:
-            m = self._bag_take()
-            if m is None:
-                break
-            batch.append(m)
-            if m[0] == self._main:
-                break
-        if batch:
-            self._publish_bag(batch)
-        if self._bag_next() is None and not self.finished.done():
-            self._end_of_data()
+        self._publish_bag(self.playback.next_turn())
 
     def _tick_paced_bag(self) -> None:
-        due = self._due()
-        batch = []
-        while (m := self._bag_next()) is not None and m[1] <= due:
-            batch.append(self._bag_take())
-        if batch:
-            self._publish_bag(batch)
-        if self._bag_next() is None and not self.finished.done():
-            self._end_of_data()
+        self._publish_bag(self.playback.due(self._due()))
 
     def _publish_bag(self, batch) -> None:
-        if self._bag_clock:
-            self._publish_clock(max(ns for _, ns, _ in batch))
-        for topic, _, data in batch:
-            pub = self._pubs[topic]
-            pub.publish(bytes(data))     # the stored CDR bytes, as they are
-            if topic == self._main and self._follow_sub is not None:
-                self._sent_ns = header_stamp_ns(data)
-            self.counts[self._names[topic]] += 1
-            self._unacked[pub] = self._unacked.get(pub, 0) + 1
-            self._i += 1
+        if batch:
+            if self._bag_clock:
+                self._publish_clock(max(ns for _, ns, _ in batch))
+            main, follow = self.playback.main, self.follow
+            for topic, _, data in batch:
+                pub = self._pubs[topic]
+                pub.publish(bytes(data))     # the stored CDR bytes, as they are
+                if topic == main and follow is not None:
+                    follow.sent(header_stamp_ns(data))
+                self.counts[self._names[topic]] += 1
+                self._unacked[pub] = self._unacked.get(pub, 0) + 1
+        # (a damaged storage ends the reads: the error is reported instead of an end)
+        if self.playback.peek() is None and not self._bag_failed() \
+                and not self.finished.done():
+            self._end_of_data()
 
     def _end_of_data(self) -> None:
         if self.params["loop"]:
             self.loops += 1
-            self._i = 0
             self._last_clock = -1
             self._start_wall = time.monotonic()
-            if self._bag is not None:
-                self._bag_iter = self._peek = None
-                first = self._bag_next()
-                if first is None:
+            if self.playback is not None:
+                self.playback.rewind()
+                if not self._restart_bag():
                     return
-                self._start_ns = first[1]
+            else:
+                self.cursor.rewind()
             self.get_logger().info(f"end of recording: looping (loop {self.loops})")
             return
         self._timer.cancel()
@@ -645,7 +579,7 @@ class PlayerNode(rclpy.node.Node):
             self.finished.set_result(True)
 
     def _all_publishers(self) -> list:
-        if self._bag is not None:
+        if self.playback is not None:
             pubs = list(self._pubs.values())
         else:
             pubs = [self._pub_imu, self._pub_gt, self._pub_cam]
@@ -665,8 +599,8 @@ class PlayerNode(rclpy.node.Node):
                 + f", loops {self.loops}" + tail)
 
     def destroy_node(self) -> None:
-        if self._bag is not None:
-            self._bag.close()
+        if self.playback is not None:
+            self.playback.close()
         if getattr(self, "_follow_node", None) is not None:
             self._follow_node.destroy_node()
             self._follow_node = None

@@ -262,7 +262,7 @@ def _run_in_process(args, root: Path, with_camera: tuple[int, int] | None) -> in
     from ..core.errors import UkfOrientationError
     from ..nodes._common import spin_until as _spin_until
     from ..nodes.player_node import PlayerNode
-    from ..nodes.recorder_node import OrientationRecorder
+    from ..nodes.orientation_recorder_node import OrientationRecorder
     from ..nodes.ukf_node import UkfNode
     from ._common import CommandError
 
@@ -540,7 +540,7 @@ def _run_processes(args, root: Path, with_camera: tuple[int, int] | None, n_imu:
     import rclpy.context
     from rclpy.executors import SingleThreadedExecutor
 
-    from ..nodes.recorder_node import OrientationRecorder
+    from ..nodes.orientation_recorder_node import OrientationRecorder
 
     ctx = rclpy.context.Context()
     rclpy.init(args=["ukf-orientation"], context=ctx)

@@ -253,28 +253,58 @@ def stop_signals() -> Iterator[list[int]]:
             signal.signal(s, h)
 
 
-def run_node(factory: Callable[[], Node], args=None, *, name: str) -> int:
-    """The body of a node's ``main``: returns the process exit code.
+def run_node(factory: Callable[[], Node], args=None, *, name: str,
+             drain_on_stop: bool = False) -> int:
+    """The body of a node's ``main`` (init → node → spin → clean up): returns the process
+    exit code.
 
     The node may define ``finished`` (an ``rclpy.task.Future``: spin until it completes)
     and ``exit_code`` (int); ``summary()`` is logged at the end when present. Ctrl-C and
     SIGTERM end it quietly whenever they arrive (:func:`stop_signals`): exit 0 once the
-    node runs, 128 + signal number before ``rclpy.init`` had installed its handlers."""
+    node runs, 128 + signal number before ``rclpy.init`` had installed its handlers.
+
+    ``drain_on_stop``: rclpy installs no signal handlers, so a signal leaves the context
+    up; the node spins until a signal (or ``finished``), and then its ``drain(executor)``
+    runs (taking what is still queued: the recorder) before the node is destroyed."""
     with stop_signals() as stop:
-        return _run_node(factory, args, name, stop)
+        return _run_node(factory, args, name, stop, drain_on_stop)
 
 
-def _run_node(factory: Callable[[], Node], args, name: str, stop: list[int]) -> int:
+def _init(args, drain_on_stop: bool) -> None:
+    if drain_on_stop:
+        from rclpy.signals import SignalHandlerOptions
+
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    else:
+        rclpy.init(args=args)
+
+
+def _spin(executor, node: Node, stop: list[int], drain_on_stop: bool) -> None:
+    finished = getattr(node, "finished", None)
+    if drain_on_stop:
+        while not stop and not (finished is not None and finished.done()):
+            executor.spin_once(timeout_sec=0.1)
+        drain = getattr(node, "drain", None)
+        if drain is not None:
+            drain(executor)
+    elif finished is not None:
+        executor.spin_until_future_complete(finished)
+    else:
+        executor.spin()
+
+
+def _run_node(factory: Callable[[], Node], args, name: str, stop: list[int],
+              drain_on_stop: bool) -> int:
     logger = rclpy.logging.get_logger(name)
     try:
-        rclpy.init(args=args)
+        _init(args, drain_on_stop)
     except Exception as exc:  # bad --ros-args: rclpy raises RCLError
         print(f"[{name}] error: {parameter_error_text(exc)}", file=sys.stderr)
         return 2
     if stop:    # the signal came before rclpy's handlers could shut the context down
         rclpy.try_shutdown()
         return 128 + stop[0]
-    node = None
+    node = executor = None
     code = 0
     try:
         try:
@@ -287,11 +317,7 @@ def _run_node(factory: Callable[[], Node], args, name: str, stop: list[int]) -> 
         logger = rclpy.logging.get_logger(node.get_logger().name)
         executor = SingleThreadedExecutor()
         executor.add_node(node)
-        finished = getattr(node, "finished", None)
-        if finished is not None:
-            executor.spin_until_future_complete(finished)
-        else:
-            executor.spin()
+        _spin(executor, node, stop, drain_on_stop)
         code = int(getattr(node, "exit_code", 0))
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
@@ -306,6 +332,10 @@ def _run_node(factory: Callable[[], Node], args, name: str, stop: list[int]) -> 
             summary = getattr(node, "summary", None)
             text = summary() if summary is not None else None
             try:
+                # In order: the executor lets go of the node's entities, then the node
+                # (and its DDS endpoints) goes, then the context.
+                if executor is not None:
+                    executor.shutdown(timeout_sec=1.0)
                 node.destroy_node()
             except Exception:  # noqa: BLE001 - the same shutdown race, at teardown
                 if rclpy.ok():

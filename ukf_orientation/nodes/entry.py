@@ -4,8 +4,8 @@ Importing rclpy, the messages, numpy and numba takes about a second. A Ctrl-C (o
 SIGTERM) in that second used to end the process with a ``KeyboardInterrupt`` traceback
 from somewhere inside an import. Here the import and the start of the node's ``main``
 run under a handler that ends the process at once and quietly (exit 130 for SIGINT, 143
-for SIGTERM), until ``main`` installs its own (``run_node``'s ``stop_signals``, the
-recorder's): from then on a signal is recorded and the node ends in order, never with a
+for SIGTERM), until ``main`` installs its own (``run_node``'s ``stop_signals``, every
+node's): from then on a signal is recorded and the node ends in order, never with a
 ``KeyboardInterrupt`` raised wherever the interpreter happened to be.
 """
 from __future__ import annotations

@@ -1,0 +1,84 @@
+"""``OrientationRecorder``: the ``orientation`` topic → CSV, the recorder of
+``ukf-orientation run`` (an in-process node; no console script of its own).
+
+Columns ``stamp,qx,qy,qz,qw`` (stamp in seconds with nine decimals, exact, quaternion
+``%.9f``, ROS order, body→world), the same as the ``estimate`` command writes. The file is
+written under a partial name as messages come (memory stays bounded) and gets its name only
+from :meth:`OrientationRecorder.finish`, so an interrupted run never leaves a CSV that
+looks whole.
+"""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import rclpy.node
+from geometry_msgs.msg import QuaternionStamped
+
+from ..conversions.stamp import stamp_to_nanoseconds
+from ..core.atomic import partial_name
+from ..core.timestamps import format_nanoseconds
+from ._common import declare_table, qos_profile
+
+__all__ = ["OrientationRecorder", "CSV_HEADER", "csv_row", "ORIENTATION_RECORDER_PARAMETERS"]
+
+CSV_HEADER = "stamp,qx,qy,qz,qw\n"
+
+#: name → (default, description, (lo, hi) or None). All read-only.
+ORIENTATION_RECORDER_PARAMETERS = {
+    "path": ("orientation.csv", "CSV file to write", None),
+    "qos_depth": (0, "history depth of the subscription (RELIABLE); 0: KEEP_ALL",
+                  (0, 100000)),
+}
+
+
+def csv_row(ns: int, x: float, y: float, z: float, w: float) -> str:
+    """One CSV line (with newline) in the ``estimate`` format; ``ns``: the stamp in integer
+    nanoseconds, written exactly."""
+    return f"{format_nanoseconds(ns)},{x:.9f},{y:.9f},{z:.9f},{w:.9f}\n"
+
+
+class OrientationRecorder(rclpy.node.Node):
+    """Appends every received ``orientation`` message to ``path`` (written as it comes, so
+    memory stays bounded); ``count`` messages so far; ``close()`` flushes the file.
+    ``path`` given here is the default of the ``path`` parameter."""
+
+    def __init__(self, path: str | Path | None = None, **kwargs):
+        super().__init__("orientation_recorder", **kwargs)
+        table = dict(ORIENTATION_RECORDER_PARAMETERS)
+        if path is not None:
+            table["path"] = (str(path), *table["path"][1:])
+        p = declare_table(self, table, read_only=True)
+        self.path = Path(p["path"])
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.partial_path = partial_name(self.path)
+        self._file = self.partial_path.open("w", encoding="utf-8", newline="")
+        self._file.write(CSV_HEADER)
+        self.count = 0
+        self.sub = self.create_subscription(
+            QuaternionStamped, "orientation", self._on_orientation,
+            qos_profile(int(p["qos_depth"])))
+
+    def _on_orientation(self, msg: QuaternionStamped) -> None:
+        q = msg.quaternion
+        self._file.write(csv_row(stamp_to_nanoseconds(msg.header.stamp), q.x, q.y, q.z, q.w))
+        self.count += 1
+
+    def close(self) -> None:
+        """Close the file, leaving it under its partial name (the run did not complete)."""
+        if not self._file.closed:
+            self._file.close()
+
+    def finish(self) -> Path:
+        """Close the file and give it its name: the recording is complete."""
+        self.close()
+        if self.partial_path.exists():
+            os.replace(self.partial_path, self.path)
+        return self.path
+
+    def summary(self) -> str:
+        return f"recorder: {self.count} orientations written to {self.path}"
+
+    def destroy_node(self) -> None:
+        self.close()
+        super().destroy_node()

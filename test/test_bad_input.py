@@ -348,7 +348,6 @@ def _node_main(name):
      "angular_velocity_covariance"),
     ("player", ["imu_file:={imu}", "wait_topics:=[]", "rate:=5000.0"], "rate"),
     ("stitcher", ["camera_rpy:=[]"], "camera_rpy"),
-    ("stitcher", ["camera_offset:=[]"], "camera_offset"),
 ])
 def test_node_parameters_out_of_range(capfd, sim_root, tmp_path, node, params, fragment):
     imu = sim_root / "imu" / "imuRaw1.mat"

@@ -117,7 +117,6 @@ class StitcherNode(Node):
                 self.camera = PinholeCamera.from_fov(p["image_width"], p["image_height"],
                                                      p["fov_deg"])
             rpy = self._vector(p["camera_rpy"], "camera_rpy")
-            self._vector(p["camera_offset"], "camera_offset")
             self.panorama = Panorama(self.camera, p["canvas_width"], p["canvas_height"],
                                      camera_rotation=quat.from_euler(rpy),
                                      feather=p["feather"])
@@ -256,10 +255,6 @@ class StitcherNode(Node):
                                   "link (x forward) in the body frame; 0 = camera looks "
                                   "along body x.", read_only=True,
                                   constraints="three finite numbers"),
-            "camera_offset": declare(n, "camera_offset", [0.0, 0.0, 0.1], "Camera position "
-                                     "in the body frame (m). Ignored: for a distant scene "
-                                     "the parallax is far below a pixel.", read_only=True,
-                                     constraints="three finite numbers"),
             "camera_qos": declare(n, "camera_qos", "reliable", "Reliability of the camera "
                                   "subscription: reliable or best_effort (for sensor-data "
                                   "publishers).", read_only=True,

@@ -118,15 +118,21 @@ def imu_message(ns: int, frame_id: str, accel, gyro, *, accel_cov, gyro_cov,
                     gyro_cov=gyro_cov, gyro_valid=gyro_valid)
 
 
+_new_tuple = tuple.__new__
+
+
 def parse_imu(msg: Imu) -> ImuSample:
     """``sensor_msgs/Imu`` → :class:`ImuSample` (stamp in float seconds, exact for stamps
     made from float seconds; ``gyro_valid`` is False when angular_velocity_covariance[0]
     is -1)."""
+    # (the ukf node's callback runs this for every sample: the tuple is made directly,
+    # without the NamedTuple's keyword handling, a third faster)
     a = msg.linear_acceleration
     g = msg.angular_velocity
-    return ImuSample(stamp_to_seconds(msg.header.stamp), (a.x, a.y, a.z), (g.x, g.y, g.z),
-                     bool(msg.angular_velocity_covariance[0] != NO_DATA),
-                     bool(msg.linear_acceleration_covariance[0] != NO_DATA))
+    return _new_tuple(ImuSample, (stamp_to_seconds(msg.header.stamp), (a.x, a.y, a.z),
+                                  (g.x, g.y, g.z),
+                                  bool(msg.angular_velocity_covariance[0] != NO_DATA),
+                                  bool(msg.linear_acceleration_covariance[0] != NO_DATA)))
 
 
 def set_orientation(msg: Imu, q_wxyz, covariance: np.ndarray) -> Imu:

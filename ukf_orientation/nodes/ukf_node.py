@@ -26,16 +26,17 @@ from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
 from sensor_msgs.msg import Imu
 from std_srvs.srv import Trigger
 
-from ..conversions.imu import NO_DATA, quaternion_to_msg, set_orientation
-from ..conversions.stamp import NS_PER_S, stamp_to_seconds
+from ..conversions.imu import parse_imu, quaternion_to_msg, set_orientation
+from ..conversions.stamp import NS_PER_S
 from ..conversions.diagnostics import diagnostic_array, diagnostic_status
 from ..core.filter.health import filter_health
 from ..core.filter.input_checks import UnitsCheck
+from ..core.filter.stamp_resets import StampResetPolicy
 from ..core.filter.ukf import OrientationUKF, StepResult
 from ..core.filter.params import PARAMETER_SPECS, FilterParamError, FilterParams
 from ._common import (
-    PUBLISHER_DEPTH, FallbackSubscription, NodeError, declare, frame_id_problem, qos_profile,
-    run_node, warn_unknown_parameters,
+    PUBLISHER_DEPTH, FallbackSubscription, NodeError, declare_table, frame_id_problem,
+    qos_profile, run_node, warn_unknown_parameters,
 )
 
 __all__ = ["UkfNode", "main", "NODE_PARAMETERS"]
@@ -79,24 +80,19 @@ class UkfNode(rclpy.node.Node):
 
     def __init__(self, **kwargs):
         super().__init__("ukf", **kwargs)
-        values = {}
-        for name, (default, lo, hi, unit, text) in PARAMETER_SPECS.items():
-            default = int(default) if name == "mean_iterations" else float(default)
-            values[name] = declare(self, name, default, f"{text} [{unit}]", lo=lo, hi=hi)
-        self._filter_params = FilterParams(**values)
-        node_values = {}
-        for name, (default, text, rng, read_only) in NODE_PARAMETERS.items():
-            lo, hi = rng if rng else (None, None)
-            node_values[name] = declare(self, name, default, text, lo=lo, hi=hi,
-                                        read_only=read_only)
+        filter_table = {
+            name: (int(default) if name == "mean_iterations" else float(default),
+                   f"{text} [{unit}]", (lo, hi) if lo is not None else None)
+            for name, (default, lo, hi, unit, text) in PARAMETER_SPECS.items()}
+        self._filter_params = FilterParams(**declare_table(self, filter_table))
+        node_values = declare_table(self, NODE_PARAMETERS)
         problem = frame_id_problem("world_frame", node_values["world_frame"])
         if problem:
             raise NodeError(f"ukf: {problem}")
         self._apply_calibration(str(node_values["calibration_file"]))
         self._world_frame = str(node_values["world_frame"])
-        self._reset_jump = float(node_values["reset_on_time_jump"])
-        self._reset_after = int(node_values["reset_after_rejected"])
-        self._rejected_in_a_row = 0
+        self._stamp_resets = StampResetPolicy(float(node_values["reset_on_time_jump"]),
+                                              int(node_values["reset_after_rejected"]))
         self._warn_period = float(node_values["warn_period"])
 
         self.ukf = OrientationUKF(self._filter_params)
@@ -182,14 +178,9 @@ class UkfNode(rclpy.node.Node):
                 f"{stamp.nanosec}: nanosec must be < 1e9, sec >= 0; "
                 f"{self.rejected_stamp} so far)", throttle_duration_sec=self._warn_period)
             return
-        t = stamp_to_seconds(stamp)
-        a = msg.linear_acceleration
-        g = msg.angular_velocity
-        gyro_valid = msg.angular_velocity_covariance[0] != NO_DATA
-        accel_valid = msg.linear_acceleration_covariance[0] != NO_DATA
+        t, accel, gyro, gyro_valid, accel_valid = parse_imu(msg)
         if not self._units.done:
-            for text in self._units.observe((a.x, a.y, a.z), (g.x, g.y, g.z), gyro_valid,
-                                            accel_valid):
+            for text in self._units.observe(accel, gyro, gyro_valid, accel_valid):
                 self.get_logger().warning(f"{self._sub.topic_name}: {text}")
         if msg.header.frame_id != self._frame_id:
             if self._frame_id is not None:
@@ -200,20 +191,14 @@ class UkfNode(rclpy.node.Node):
             self._frame_id = msg.header.frame_id
         ukf = self.ukf
         last = ukf.stamp
-        if last is not None and t < last - self._reset_jump:
-            self._time_jump_reset(f"time jumped back by {last - t:.3f} s (> reset_on_time_jump "
-                                  f"{self._reset_jump:g} s)")
-        elif (self._reset_after and self._rejected_in_a_row >= self._reset_after
-              and t <= last):
-            self._time_jump_reset(f"{self._rejected_in_a_row} samples in a row did not advance "
-                                  f"past {last:.6f} (reset_after_rejected)")
-        result = ukf.update(t, (a.x, a.y, a.z), (g.x, g.y, g.z), gyro_valid, accel_valid)
+        why = self._stamp_resets.check(t, last)
+        if why is not None:
+            self._time_jump_reset(why)
+        result = ukf.update(t, accel, gyro, gyro_valid, accel_valid)
+        self._stamp_resets.record(result)
         if result in _REJECTED:
-            if result is StepResult.REJECTED_DT:
-                self._rejected_in_a_row += 1
             self._warn_rejected(result, t, last)
             return
-        self._rejected_in_a_row = 0
         if result is StepResult.GAP:
             self.get_logger().warning(
                 f"gap of {t - last:.3f} s in imu/data_raw (> max_dt "
@@ -240,7 +225,7 @@ class UkfNode(rclpy.node.Node):
         """``~/reset`` (std_srvs/Trigger): start over from the next sample (tilt from its
         accelerometer, heading 0), as robot_localization's and imu_tools' users expect."""
         self.manual_resets += 1
-        self._rejected_in_a_row = 0
+        self._stamp_resets.reset()
         self.ukf.reset()
         response.success = True
         response.message = (f"filter reset: re-initialised from the next imu/data_raw "
@@ -250,7 +235,6 @@ class UkfNode(rclpy.node.Node):
 
     def _time_jump_reset(self, why: str) -> None:
         self.time_jump_resets += 1
-        self._rejected_in_a_row = 0
         self.get_logger().warning(f"{why}: filter reset ({self.time_jump_resets} so far)",
                                   throttle_duration_sec=self._warn_period)
         self.ukf.reset()
@@ -291,9 +275,9 @@ class UkfNode(rclpy.node.Node):
             if p.name == "world_frame":
                 self._world_frame = str(p.value)
             elif p.name == "reset_on_time_jump":
-                self._reset_jump = float(p.value)
+                self._stamp_resets.time_jump = float(p.value)
             elif p.name == "reset_after_rejected":
-                self._reset_after = int(p.value)
+                self._stamp_resets.after_rejected = int(p.value)
             elif p.name == "warn_period":
                 self._warn_period = self._sub.warn_period = float(p.value)
         if not changes:

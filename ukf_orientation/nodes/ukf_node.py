@@ -292,7 +292,7 @@ class UkfNode(rclpy.node.Node):
     def _publish_diagnostics(self) -> None:
         now, t = self.counters(), time.monotonic()
         dt = max(t - self._diag_t, 1e-9)
-        rate = (now["received"] - self._diag_before["received"]) / dt
+        input_hz = (now["received"] - self._diag_before["received"]) / dt
         initialised = self.ukf.stamp is not None
         std = np.degrees(np.sqrt(np.maximum(np.diag(self.ukf.orientation_covariance()), 0.0))
                          ) if initialised else np.full(3, np.nan)
@@ -300,7 +300,7 @@ class UkfNode(rclpy.node.Node):
                                        tilt_std_deg=float(np.hypot(std[0], std[1]))
                                        if initialised else 0.0)
         bias = np.degrees(self.ukf.gyro_bias)
-        values = {"input rate (Hz)": f"{rate:.1f}",
+        values = {"input rate (Hz)": f"{input_hz:.1f}",
                   **{k: str(v) for k, v in now.items()},
                   "gyro bias x, y, z (deg/s)": ", ".join(f"{b:.3f}" for b in bias),
                   "attitude 1 sigma about world x, y, z (deg)": ", ".join(

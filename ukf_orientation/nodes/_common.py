@@ -264,8 +264,9 @@ def run_node(factory: Callable[[], Node], args=None, *, name: str,
     node runs, 128 + signal number before ``rclpy.init`` had installed its handlers.
 
     ``drain_on_stop``: rclpy installs no signal handlers, so a signal leaves the context
-    up; the node spins until a signal (or ``finished``), and then its ``drain(executor)``
-    runs (taking what is still queued: the recorder) before the node is destroyed."""
+    up; the node spins until a signal (or until its ``failed`` is set), and then its
+    ``drain(executor)`` runs (taking what is still queued: the recorder) before the node
+    is destroyed."""
     with stop_signals() as stop:
         return _run_node(factory, args, name, stop, drain_on_stop)
 
@@ -282,7 +283,7 @@ def _init(args, drain_on_stop: bool) -> None:
 def _spin(executor, node: Node, stop: list[int], drain_on_stop: bool) -> None:
     finished = getattr(node, "finished", None)
     if drain_on_stop:
-        while not stop and not (finished is not None and finished.done()):
+        while not stop and getattr(node, "failed", None) is None:
             executor.spin_once(timeout_sec=0.1)
         drain = getattr(node, "drain", None)
         if drain is not None:

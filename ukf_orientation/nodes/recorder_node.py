@@ -21,7 +21,6 @@ import time
 import rclpy.clock
 import rclpy.node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.task import Future
 
 from ..conversions.msgtypes import MessageTypeError, message_class
 from ..core.errors import UkfOrientationError
@@ -80,8 +79,6 @@ class BagRecorder(rclpy.node.Node):
     def __init__(self, **kwargs):
         super().__init__("recorder", **kwargs)
         p = self.params = declare_table(self, RECORDER_PARAMETERS, read_only=True)
-        #: completes (False) when writing failed (a full disk): the node stops recording
-        self.finished = Future()
         topics = [t for t in p["topics"] if t]
         if not topics:
             raise NodeError("recorder: set 'topics' (e.g. -p topics:=\"[orientation, imu/data]\")")
@@ -188,8 +185,6 @@ class BagRecorder(rclpy.node.Node):
             self.failed = exc
             self.get_logger().error(f"recorder: {exc}; stopped recording "
                                     f"({self.received} messages written)")
-            if not self.finished.done():
-                self.finished.set_result(False)
 
     @property
     def exit_code(self) -> int:

@@ -20,7 +20,7 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from ..core.errors import UkfOrientationError
 
-__all__ = ["declare", "run_node", "NodeError", "parameter_error_text", "qos_profile",
+__all__ = ["declare", "declare_table", "descriptor", "run_node", "NodeError", "parameter_error_text", "qos_profile",
            "PUBLISHER_DEPTH", "warn_unknown_parameters"]
 
 
@@ -28,10 +28,9 @@ class NodeError(UkfOrientationError):
     """A node cannot start with the parameters it was given."""
 
 
-def declare(node: Node, name: str, default, description: str, *, lo=None, hi=None,
-            read_only: bool = False, constraints: str = ""):
-    """Declare one parameter with a description (and a range for numbers); returns its
-    value."""
+def descriptor(name: str, default, description: str, *, lo=None, hi=None,
+               read_only: bool = False, constraints: str = "") -> ParameterDescriptor:
+    """The descriptor of one parameter: its description, and a range for numbers."""
     d = ParameterDescriptor(description=description, read_only=read_only,
                             additional_constraints=constraints)
     if lo is not None:
@@ -42,13 +41,41 @@ def declare(node: Node, name: str, default, description: str, *, lo=None, hi=Non
         else:
             d.floating_point_range = [FloatingPointRange(from_value=float(lo),
                                                          to_value=float(hi), step=0.0)]
-    value = node.declare_parameter(name, default, d).value
+    return d
+
+
+def _value(value, default):
     if value is None and isinstance(default, (list, tuple)):
         # `-p name:=[]` gives a parameter without a type (rclpy cannot tell an empty
         # array's type) and the value None: it means an empty list here, which the node
         # then checks like any other length.
         return []
     return value
+
+
+def declare(node: Node, name: str, default, description: str, *, lo=None, hi=None,
+            read_only: bool = False, constraints: str = ""):
+    """Declare one parameter with a description (and a range for numbers); returns its
+    value."""
+    d = descriptor(name, default, description, lo=lo, hi=hi, read_only=read_only,
+                   constraints=constraints)
+    return _value(node.declare_parameter(name, default, d).value, default)
+
+
+def declare_table(node: Node, table: dict, *, read_only: bool = False) -> dict:
+    """Declare a node's parameters from its table in one ``declare_parameters`` call (the
+    ros2/examples idiom), each with its description and range; returns name → value.
+
+    ``table``: name → ``(default, description, (lo, hi) or None[, read_only])``; the
+    fourth field, when given, overrides ``read_only``."""
+    specs = []
+    for name, (default, text, rng, *ro) in table.items():
+        lo, hi = rng if rng else (None, None)
+        specs.append((name, default, descriptor(name, default, text, lo=lo, hi=hi,
+                                                read_only=ro[0] if ro else read_only)))
+    params = node.declare_parameters("", specs)
+    return {name: _value(prm.value, default)
+            for (name, default, _), prm in zip(specs, params)}
 
 
 def warn_unknown_parameters(node: Node) -> list[str]:
@@ -226,28 +253,59 @@ def stop_signals() -> Iterator[list[int]]:
             signal.signal(s, h)
 
 
-def run_node(factory: Callable[[], Node], args=None, *, name: str) -> int:
-    """The body of a node's ``main``: returns the process exit code.
+def run_node(factory: Callable[[], Node], args=None, *, name: str,
+             drain_on_stop: bool = False) -> int:
+    """The body of a node's ``main`` (init → node → spin → clean up): returns the process
+    exit code.
 
     The node may define ``finished`` (an ``rclpy.task.Future``: spin until it completes)
     and ``exit_code`` (int); ``summary()`` is logged at the end when present. Ctrl-C and
     SIGTERM end it quietly whenever they arrive (:func:`stop_signals`): exit 0 once the
-    node runs, 128 + signal number before ``rclpy.init`` had installed its handlers."""
+    node runs, 128 + signal number before ``rclpy.init`` had installed its handlers.
+
+    ``drain_on_stop``: rclpy installs no signal handlers, so a signal leaves the context
+    up; the node spins until a signal (or until its ``failed`` is set), and then its
+    ``drain(executor)`` runs (taking what is still queued: the recorder) before the node
+    is destroyed."""
     with stop_signals() as stop:
-        return _run_node(factory, args, name, stop)
+        return _run_node(factory, args, name, stop, drain_on_stop)
 
 
-def _run_node(factory: Callable[[], Node], args, name: str, stop: list[int]) -> int:
+def _init(args, drain_on_stop: bool) -> None:
+    if drain_on_stop:
+        from rclpy.signals import SignalHandlerOptions
+
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    else:
+        rclpy.init(args=args)
+
+
+def _spin(executor, node: Node, stop: list[int], drain_on_stop: bool) -> None:
+    finished = getattr(node, "finished", None)
+    if drain_on_stop:
+        while not stop and getattr(node, "failed", None) is None:
+            executor.spin_once(timeout_sec=0.1)
+        drain = getattr(node, "drain", None)
+        if drain is not None:
+            drain(executor)
+    elif finished is not None:
+        executor.spin_until_future_complete(finished)
+    else:
+        executor.spin()
+
+
+def _run_node(factory: Callable[[], Node], args, name: str, stop: list[int],
+              drain_on_stop: bool) -> int:
     logger = rclpy.logging.get_logger(name)
     try:
-        rclpy.init(args=args)
+        _init(args, drain_on_stop)
     except Exception as exc:  # bad --ros-args: rclpy raises RCLError
         print(f"[{name}] error: {parameter_error_text(exc)}", file=sys.stderr)
         return 2
     if stop:    # the signal came before rclpy's handlers could shut the context down
         rclpy.try_shutdown()
         return 128 + stop[0]
-    node = None
+    node = executor = None
     code = 0
     try:
         try:
@@ -260,11 +318,7 @@ def _run_node(factory: Callable[[], Node], args, name: str, stop: list[int]) -> 
         logger = rclpy.logging.get_logger(node.get_logger().name)
         executor = SingleThreadedExecutor()
         executor.add_node(node)
-        finished = getattr(node, "finished", None)
-        if finished is not None:
-            executor.spin_until_future_complete(finished)
-        else:
-            executor.spin()
+        _spin(executor, node, stop, drain_on_stop)
         code = int(getattr(node, "exit_code", 0))
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
@@ -279,6 +333,10 @@ def _run_node(factory: Callable[[], Node], args, name: str, stop: list[int]) -> 
             summary = getattr(node, "summary", None)
             text = summary() if summary is not None else None
             try:
+                # In order: the executor lets go of the node's entities, then the node
+                # (and its DDS endpoints) goes, then the context.
+                if executor is not None:
+                    executor.shutdown(timeout_sec=1.0)
                 node.destroy_node()
             except Exception:  # noqa: BLE001 - the same shutdown race, at teardown
                 if rclpy.ok():

@@ -22,7 +22,7 @@ from numpy.typing import ArrayLike, NDArray
 __all__ = [
     "identity", "normalize", "conjugate", "multiply", "rotate", "rotate_inverse",
     "from_rotvec", "to_rotvec", "to_matrix", "from_matrix", "to_euler", "from_euler",
-    "angle_between", "slerp", "canonical", "to_xyzw", "from_xyzw",
+    "angle_between", "slerp", "interpolate", "canonical", "to_xyzw", "from_xyzw",
 ]
 
 Array = NDArray[np.float64]

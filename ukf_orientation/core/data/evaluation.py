@@ -21,7 +21,7 @@ from numpy.typing import NDArray
 
 from .. import quaternion as quat
 
-__all__ = ["Metrics", "interpolate", "align_heading", "evaluate", "tilt_angle", "attitude_nees"]
+__all__ = ["Metrics", "align_heading", "evaluate", "tilt_angle", "attitude_nees"]
 
 
 @dataclass(frozen=True)

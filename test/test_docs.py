@@ -166,3 +166,19 @@ def test_the_readme_is_the_front_door():
     for doc in ("nodes", "filter", "calibration", "panorama", "simulator", "bags",
                 "reliability", "benchmarks"):
         assert f"(docs/{doc}.md)" in text, doc
+
+
+def test_every_modules_all_names_what_it_defines():
+    """``__all__`` is the module's public list: each name in it exists (a moved function
+    left its name behind once)."""
+    import importlib
+    import pkgutil
+
+    import ukf_orientation
+
+    missing = []
+    for info in pkgutil.walk_packages(ukf_orientation.__path__, "ukf_orientation."):
+        mod = importlib.import_module(info.name)
+        missing += [f"{info.name}.{n}" for n in getattr(mod, "__all__", [])
+                    if not hasattr(mod, n)]
+    assert not missing, missing

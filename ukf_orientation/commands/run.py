@@ -252,6 +252,51 @@ def _report(out: Path, recorder, with_camera: tuple[int, int] | None, bag=None,
 
 
 # ---- one process, one executor -----------------------------------------------------------
+def _consumer_nodes(args, ctx, with_camera: tuple[int, int] | None, nodes: list):
+    """The recorder, ukf, optional bag recorder and (with a camera) stitcher on ``ctx``,
+    each appended to ``nodes`` as it is made (so that a failure destroys those made)."""
+    from rclpy.parameter import Parameter
+
+    from ..nodes.orientation_recorder_node import OrientationRecorder
+    from ..nodes.ukf_node import UkfNode
+
+    recorder = OrientationRecorder(args.out / "orientation.csv", context=ctx)
+    nodes.append(recorder)
+    ukf = UkfNode(context=ctx, parameter_overrides=[
+        Parameter(k, value=v) for k, v in _ukf_parameters(args).items()])
+    nodes.append(ukf)
+    bag = _bag_recorder(args, ctx)
+    if bag is not None:
+        nodes.append(bag)
+    stitcher = None
+    if with_camera:
+        stitcher = _stitcher_class()(context=ctx, parameter_overrides=[
+            Parameter("output_path", value=str(_partial_png(args.out))),
+            Parameter("image_width", value=with_camera[0]),
+            Parameter("image_height", value=with_camera[1])])
+        nodes.append(stitcher)
+    return recorder, ukf, bag, stitcher
+
+
+def _drain_in_process(args, executor, n_imu: int, recorder, ukf, bag, stitcher,
+                      deadline: float) -> bool:
+    """After the player: until every sample's estimate is recorded (False if not in
+    time); the last frames stitched, and with a recorded panorama the final one."""
+    from ..nodes._common import spin_until
+
+    ok = spin_until(
+        executor, lambda: ukf.received >= n_imu and recorder.count >= ukf.published
+        and _bag_done(bag, ukf.published),
+        max(1.0, min(30.0, deadline - time.monotonic())))
+    for _ in range(10):      # let the last frames reach the stitcher
+        executor.spin_once(timeout_sec=0.01)
+    if bag is not None and args.record_panorama and stitcher is not None:
+        n_pan = bag.counts["/panorama"]
+        if stitcher.publish_panorama():      # the final one, whatever publish_rate says
+            spin_until(executor, lambda: bag.counts["/panorama"] > n_pan, 5.0)
+    return ok
+
+
 def _run_in_process(args, root: Path, with_camera: tuple[int, int] | None) -> int:
     import rclpy
     import rclpy.context
@@ -262,8 +307,6 @@ def _run_in_process(args, root: Path, with_camera: tuple[int, int] | None) -> in
     from ..core.errors import UkfOrientationError
     from ..nodes._common import spin_until as _spin_until
     from ..nodes.player_node import PlayerNode
-    from ..nodes.orientation_recorder_node import OrientationRecorder
-    from ..nodes.ukf_node import UkfNode
     from ._common import CommandError
 
     ros_args = ["--ros-args"] + [a for f in args.params_files for a in ("--params-file", str(f))]
@@ -278,19 +321,7 @@ def _run_in_process(args, root: Path, with_camera: tuple[int, int] | None) -> in
     executor = SingleThreadedExecutor(context=ctx)
     deadline = time.monotonic() + args.timeout
     try:
-        recorder = OrientationRecorder(args.out / "orientation.csv", context=ctx)
-        ukf = UkfNode(context=ctx, parameter_overrides=[
-            Parameter(k, value=v) for k, v in _ukf_parameters(args).items()])
-        nodes += [recorder, ukf]
-        bag = _bag_recorder(args, ctx)
-        if bag is not None:
-            nodes.append(bag)
-        if with_camera:
-            stitcher = _stitcher_class()(context=ctx, parameter_overrides=[
-                Parameter("output_path", value=str(_partial_png(args.out))),
-                Parameter("image_width", value=with_camera[0]),
-                Parameter("image_height", value=with_camera[1])])
-            nodes.append(stitcher)
+        recorder, ukf, bag, stitcher = _consumer_nodes(args, ctx, with_camera, nodes)
         for n in nodes:
             executor.add_node(n)
         if not _spin_until(executor, lambda: recorder.sub.get_publisher_count() > 0
@@ -304,16 +335,7 @@ def _run_in_process(args, root: Path, with_camera: tuple[int, int] | None) -> in
         if not player.finished.done():
             return _error(f"timed out after {args.timeout:g} s")
         n_imu = player.counts["imu/data_raw"]
-        ok = _spin_until(
-            executor, lambda: ukf.received >= n_imu and recorder.count >= ukf.published
-            and _bag_done(bag, ukf.published),
-            max(1.0, min(30.0, deadline - time.monotonic())))
-        for _ in range(10):      # let the last frames reach the stitcher
-            executor.spin_once(timeout_sec=0.01)
-        if bag is not None and args.record_panorama and with_camera:
-            n_pan = bag.counts["/panorama"]
-            if stitcher.publish_panorama():      # the final one, whatever publish_rate says
-                _spin_until(executor, lambda: bag.counts["/panorama"] > n_pan, 5.0)
+        ok = _drain_in_process(args, executor, n_imu, recorder, ukf, bag, stitcher, deadline)
         for n in nodes:
             n.get_logger().info(n.summary())
         if not ok:

@@ -20,7 +20,8 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from ..core.errors import UkfOrientationError
 
-__all__ = ["declare", "declare_table", "descriptor", "run_node", "NodeError", "parameter_error_text", "qos_profile",
+__all__ = ["declare", "declare_table", "descriptor", "run_node", "NodeError",
+           "parameter_error_text", "qos_profile",
            "PUBLISHER_DEPTH", "warn_unknown_parameters"]
 
 

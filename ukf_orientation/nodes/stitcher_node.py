@@ -106,6 +106,27 @@ class StitcherNode(Node):
         super().__init__(node_name, **kwargs)
         self.counters: dict[str, int] = {k: 0 for k in COUNTERS}
         p = self._declare_parameters()
+        self._configure(p)
+        self._warned: dict[str, float] = {}     # warning kind -> steady time of the last
+        self._last_stitched_stamp = None  # builtin_interfaces/Time of the latest stitched frame
+        self._world_frame = "world"
+        self._dirty = False
+        self._destroyed = False
+        # Before subscribing: a publisher that waits for the subscriptions (the player)
+        # then never sends into a node still loading its kernels.
+        self.panorama.warm_up()
+        self._create_endpoints(p["camera_qos"] == "reliable")
+        self._create_timers(p)
+        c = self.camera
+        self.get_logger().info(
+            f"stitching {c.width}x{c.height} frames (fx={c.fx:.1f} fy={c.fy:.1f} "
+            f"cx={c.cx:.1f} cy={c.cy:.1f}, {c.horizontal_fov_deg:.1f}x"
+            f"{c.vertical_fov_deg:.1f} deg) into a {self.panorama.width}x"
+            f"{self.panorama.height} panorama; output {self.output_path or '(none)'}")
+
+    def _configure(self, p: dict) -> None:
+        """Camera model, panorama and frame pairing from the parameters (NodeError for a
+        value that cannot work); the run-time parameter callbacks."""
         try:
             if p["fx"] > 0.0:
                 fy = p["fy"] if p["fy"] > 0.0 else p["fx"]
@@ -135,17 +156,13 @@ class StitcherNode(Node):
         self.add_on_set_parameters_callback(self._validate_parameters)
         self.add_post_set_parameters_callback(self._on_parameters_set)
 
-        self._warned: dict[str, float] = {}     # warning kind -> steady time of the last
-        self._last_stitched_stamp = None  # builtin_interfaces/Time of the latest stitched frame
-        self._world_frame = "world"
-        self._dirty = False
-        self._destroyed = False
-
+    def _create_endpoints(self, reliable: bool) -> None:
+        """The panorama publisher, the orientation subscription, the camera subscription's
+        QoS (subscribed later, :meth:`_subscribe_camera`) and the ``~/save`` service."""
         # RELIABLE: KEEP_ALL, so that a burst of frames (a replay at rate 0) waits in the
         # queue instead of overwriting itself (KEEP_LAST 10 kept 11 of 200); BEST_EFFORT
         # (a live camera driver) keeps the newest. Frames that never arrive either way are
         # counted from the gaps in the publisher's sequence numbers (frames_lost).
-        reliable = p["camera_qos"] == "reliable"
         camera_qos = (QoSProfile(history=HistoryPolicy.KEEP_ALL,
                                  reliability=ReliabilityPolicy.RELIABLE) if reliable else
                       QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
@@ -162,9 +179,6 @@ class StitcherNode(Node):
         panorama_qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                                   reliability=ReliabilityPolicy.RELIABLE,
                                   durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        # Before subscribing: a publisher that waits for the subscriptions (the player)
-        # then never sends into a node still loading its kernels.
-        self.panorama.warm_up()
         self._pub = self.create_publisher(Image, "panorama", panorama_qos)
         self._orientation_sub = FallbackSubscription(
             self, QuaternionStamped, "orientation", self._on_orientation, orientation_qos,
@@ -181,9 +195,13 @@ class StitcherNode(Node):
         self._camera_qos = camera_qos
         self._camera_sub = None
         self._matched_at: float | None = None
+        self.create_service(Trigger, "~/save", self._on_save)
+
+    def _create_timers(self, p: dict) -> None:
+        """Steady-clock timers: the camera subscription's check, /diagnostics and the
+        panorama's publishing."""
         self._camera_timer = self.create_timer(0.05, self._subscribe_camera,
                                                clock=Clock(clock_type=ClockType.STEADY_TIME))
-        self.create_service(Trigger, "~/save", self._on_save)
         self._diag_pub = None
         if p["diagnostics_period"] > 0.0:
             self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
@@ -196,12 +214,6 @@ class StitcherNode(Node):
             # replay with use_sim_time runs many times faster than real time.
             self._timer = self.create_timer(1.0 / p["publish_rate"], self.publish_panorama,
                                             clock=Clock(clock_type=ClockType.STEADY_TIME))
-        c = self.camera
-        self.get_logger().info(
-            f"stitching {c.width}x{c.height} frames (fx={c.fx:.1f} fy={c.fy:.1f} "
-            f"cx={c.cx:.1f} cy={c.cy:.1f}, {c.horizontal_fov_deg:.1f}x"
-            f"{c.vertical_fov_deg:.1f} deg) into a {self.panorama.width}x"
-            f"{self.panorama.height} panorama; output {self.output_path or '(none)'}")
 
     def _subscribe_camera(self) -> None:
         """Every 50 ms until done: subscribe the camera once an orientation publisher is

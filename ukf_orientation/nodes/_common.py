@@ -229,15 +229,15 @@ def use_packaged_dds_profile(env=None) -> str | None:
 @contextlib.contextmanager
 def stop_signals() -> Iterator[list[int]]:
     """SIGINT / SIGTERM recorded, never raised, while the block runs; yields the list the
-    signal numbers are appended to.
+    signal numbers are appended to. Outside the main thread (where Python cannot install
+    handlers) the block runs with the handlers as they are.
 
     A ``KeyboardInterrupt`` raised at whatever bytecode the main thread happens to be on
-    can land inside rclpy's own Python (a ``Task`` half-built in ``__init__`` then prints
-    "Exception ignored in Future.__del__ ... Traceback" when it is collected). Installed
-    before ``rclpy.init``, these handlers are the ones rclpy's signal handler chains to:
-    rclpy still shuts the context down and wakes the executor, and nothing is raised
-    anywhere. Outside the main thread (where Python cannot install handlers) the block
-    runs with the handlers as they are."""
+    can land inside rclpy's own Python, and so can rclpy's own signal handler shutting the
+    context down from outside: an object half-built in its ``__init__`` (a ``Task``, an
+    ``Executor`` whose guard condition met the dead context) then prints "Exception
+    ignored in ... __del__ ... Traceback" when it is collected. So :func:`run_node` lets
+    rclpy install no handler at all, and these record the signal for its spin loop."""
     stop: list[int] = []
     if threading.current_thread() is not threading.main_thread():
         yield stop
@@ -254,56 +254,49 @@ def stop_signals() -> Iterator[list[int]]:
             signal.signal(s, h)
 
 
-def run_node(factory: Callable[[], Node], args=None, *, name: str,
-             drain_on_stop: bool = False) -> int:
+#: How often (s) an idle node's spin loop looks whether a signal has asked it to stop.
+STOP_POLL = 0.1
+
+
+def run_node(factory: Callable[[], Node], args=None, *, name: str) -> int:
     """The body of a node's ``main`` (init → node → spin → clean up): returns the process
     exit code.
 
-    The node may define ``finished`` (an ``rclpy.task.Future``: spin until it completes)
-    and ``exit_code`` (int); ``summary()`` is logged at the end when present. Ctrl-C and
-    SIGTERM end it quietly whenever they arrive (:func:`stop_signals`): exit 0 once the
-    node runs, 128 + signal number before ``rclpy.init`` had installed its handlers.
+    The node may define ``finished`` (an ``rclpy.task.Future``: spin until it completes),
+    ``failed`` (spin until it is not None), ``drain(executor)`` (run once the spinning
+    ends: the recorder takes what is still queued), ``exit_code`` (int) and ``summary()``
+    (logged at the end).
 
-    ``drain_on_stop``: rclpy installs no signal handlers, so a signal leaves the context
-    up; the node spins until a signal (or until its ``failed`` is set), and then its
-    ``drain(executor)`` runs (taking what is still queued: the recorder) before the node
-    is destroyed."""
+    Ctrl-C and SIGTERM end it quietly whenever they arrive: rclpy installs no signal
+    handler (``SignalHandlerOptions.NO``), :func:`stop_signals` records the signal, and
+    the spin loop, which wakes at least every :data:`STOP_POLL` seconds, ends; then the
+    executor, the node and the context are shut down in that order, by this code and
+    nothing else (exit 0; 128 + the signal number when it came before the node was
+    made)."""
     with stop_signals() as stop:
-        return _run_node(factory, args, name, stop, drain_on_stop)
+        return _run_node(factory, args, name, stop)
 
 
-def _init(args, drain_on_stop: bool) -> None:
-    if drain_on_stop:
-        from rclpy.signals import SignalHandlerOptions
-
-        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    else:
-        rclpy.init(args=args)
-
-
-def _spin(executor, node: Node, stop: list[int], drain_on_stop: bool) -> None:
+def _spin(executor, node: Node, stop: list[int]) -> None:
     finished = getattr(node, "finished", None)
-    if drain_on_stop:
-        while not stop and getattr(node, "failed", None) is None:
-            executor.spin_once(timeout_sec=0.1)
-        drain = getattr(node, "drain", None)
-        if drain is not None:
-            drain(executor)
-    elif finished is not None:
-        executor.spin_until_future_complete(finished)
-    else:
-        executor.spin()
+    while (not stop and getattr(node, "failed", None) is None
+           and (finished is None or not finished.done()) and executor.context.ok()):
+        executor.spin_once(timeout_sec=STOP_POLL)
+    drain = getattr(node, "drain", None)
+    if drain is not None:
+        drain(executor)
 
 
-def _run_node(factory: Callable[[], Node], args, name: str, stop: list[int],
-              drain_on_stop: bool) -> int:
+def _run_node(factory: Callable[[], Node], args, name: str, stop: list[int]) -> int:
+    from rclpy.signals import SignalHandlerOptions
+
     logger = rclpy.logging.get_logger(name)
     try:
-        _init(args, drain_on_stop)
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     except Exception as exc:  # bad --ros-args: rclpy raises RCLError
         print(f"[{name}] error: {parameter_error_text(exc)}", file=sys.stderr)
         return 2
-    if stop:    # the signal came before rclpy's handlers could shut the context down
+    if stop:    # the signal came while rclpy started
         rclpy.try_shutdown()
         return 128 + stop[0]
     node = executor = None
@@ -319,13 +312,13 @@ def _run_node(factory: Callable[[], Node], args, name: str, stop: list[int],
         logger = rclpy.logging.get_logger(node.get_logger().name)
         executor = SingleThreadedExecutor()
         executor.add_node(node)
-        _spin(executor, node, stop, drain_on_stop)
+        _spin(executor, node, stop)
         code = int(getattr(node, "exit_code", 0))
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except Exception:  # noqa: BLE001
-        # Ctrl-C / SIGTERM shut the context down while rclpy was mid-call (a wait set, a
-        # publisher's subscription count, an acknowledgement wait): that is the shutdown
+        # Another owner of the context shut it down while rclpy was mid-call (a wait set,
+        # a publisher's subscription count, an acknowledgement wait): that is the shutdown
         # asked for, not an error. Anything else is a bug and goes on.
         if rclpy.ok():
             raise

@@ -236,7 +236,7 @@ class BagRecorder(rclpy.node.Node):
 def main(args=None) -> int:
     """``recorder``: record until SIGINT / SIGTERM, then drain the queues and close the bag
     (exit 0; 1 when writing failed); bad parameters: one logged error line, exit 1."""
-    return run_node(BagRecorder, args, name="recorder", drain_on_stop=True)
+    return run_node(BagRecorder, args, name="recorder")
 
 
 if __name__ == "__main__":

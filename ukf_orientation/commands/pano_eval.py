@@ -10,6 +10,14 @@ The covered area is ``--mask FILE`` (non-zero = covered); by default ``PANO_mask
 next to the panorama when it exists (``stitch`` writes it: blending weight > 0), else the
 pixels that are not pure black (``--no-mask`` forces that rule). The output says which.
 The texture is resized to the panorama's size with ``cv2.INTER_AREA`` first.
+
+Also after the best global **rotation** (3 degrees of freedom: features of both canvases,
+a rotation RANSAC on their directions; :func:`~ukf_orientation.core.panorama.image_metrics.best_rotation`),
+which separates a panorama's sharpness from its global orientation. With
+``--orientations FILE`` (``stamp,qx,qy,qz,qw``, e.g. ``stitch --refined-orientations``)
+and ``--truth`` (a ``viconRotN.mat`` or another such CSV), the RMS angle between those
+orientations and the truth (interpolated at their stamps) after the best global rotation
+of the orientations.
 """
 from __future__ import annotations
 
@@ -38,8 +46,47 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                         "next to the panorama if it exists")
     m.add_argument("--no-mask", action="store_true",
                    help="ignore any mask file: pure-black pixels count as uncovered")
+    p.add_argument("--orientations", metavar="FILE", type=Path,
+                   help="per-frame orientations (stamp,qx,qy,qz,qw) to score against --truth")
+    p.add_argument("--truth", metavar="FILE", type=Path,
+                   help="ground truth for --orientations: viconRotN.mat or a stamp,qx,qy,qz,qw CSV")
     p.add_argument("--json", metavar="FILE", type=Path, help="write the figures as JSON")
     return p
+
+
+def _orientation_score(args):
+    """RMS angle (deg) of --orientations against --truth after the best global rotation:
+    a dict, or None without those options."""
+    import numpy as np
+
+    from ..core import quaternion as quat
+    from ..core.data.datasets import DatasetError, load_vicon
+    from ..core.panorama.registration import rms_angle_after_alignment
+    from .stitch import read_orientation_csv
+
+    if args.orientations is None and args.truth is None:
+        return None
+    if args.orientations is None or args.truth is None:
+        raise CommandError("--orientations and --truth go together")
+    ts, q = read_orientation_csv(args.orientations)
+    if args.truth.suffix.lower() == ".mat":
+        try:
+            vic = load_vicon(args.truth)
+        except DatasetError as exc:
+            raise CommandError(str(exc)) from None
+        tt, qt = vic.ts, vic.quats
+    else:
+        tt, qt = read_orientation_csv(args.truth)
+    inside = (ts >= tt[0]) & (ts <= tt[-1])
+    if inside.sum() < 2:
+        raise CommandError(f"{args.truth}: its stamps ({tt[0]:.3f}-{tt[-1]:.3f} s) cover "
+                           f"{int(inside.sum())} of the {ts.size} orientations")
+    truth = quat.interpolate(tt, qt, ts[inside])
+    rms, g, ang = rms_angle_after_alignment(q[inside], truth)
+    return {"orientations": str(args.orientations), "truth": str(args.truth),
+            "compared": int(inside.sum()), "rms_deg": rms, "max_deg": float(ang.max()),
+            "median_deg": float(np.median(ang)), "global_rotation_q": [float(x) for x in g],
+            "global_rotation_deg": float(np.degrees(quat.angle_between(g, quat.identity())))}
 
 
 def _read(path: Path, what: str, grey: bool = False):
@@ -55,11 +102,13 @@ def _read(path: Path, what: str, grey: bool = False):
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..core.panorama.image_metrics import ImageMetricsError, compare_panorama
+    from ..core.panorama.image_metrics import ImageMetricsError, best_rotation, compare_panorama
     from .stitch import mask_path
 
     check_output(args.json, "JSON file",
-                 reads=[args.panorama, args.texture, getattr(args, "mask", None)])
+                 reads=[args.panorama, args.texture, getattr(args, "mask", None),
+                        args.orientations, args.truth])
+    score = _orientation_score(args)
     pano = _read(args.panorama, "panorama")
     texture = _read(args.texture, "texture")
     mask = None
@@ -77,6 +126,7 @@ def run(args: argparse.Namespace) -> int:
         source = f"{mfile} (non-zero)"
     try:
         c = compare_panorama(pano, texture, mask, mask_source=source)
+        rot = best_rotation(pano, texture, mask)
     except ImageMetricsError as exc:
         raise CommandError(f"{args.panorama}: {exc}") from None
     th, tw = texture.shape[:2]
@@ -89,8 +139,19 @@ def run(args: argparse.Namespace) -> int:
     print(f"{'yaw-aligned':12} {c.psnr_aligned:8.2f} {c.ssim_aligned:7.4f}   shift "
           f"{c.shift_columns:+d} columns = {c.shift_deg:+.2f} deg (sub-pixel "
           f"{c.shift_subpixel_deg:+.3f} deg)")
+    print(f"{'rot-aligned':12} {rot.psnr:8.2f} {rot.ssim:7.4f}   rotation {rot.angle_deg:.2f} deg "
+          f"(w, x, y, z) = ({', '.join(f'{x:+.5f}' for x in rot.q)}); {rot.inliers} of "
+          f"{rot.matches} feature matches")
+    if score is not None:
+        print(f"orientations {score['orientations']} vs {score['truth']}: {score['compared']} "
+              f"compared, after the best global rotation ({score['global_rotation_deg']:.2f} "
+              f"deg) RMS {score['rms_deg']:.3f} deg, median {score['median_deg']:.3f}, "
+              f"max {score['max_deg']:.3f}")
     if args.json is not None:
         out = c.as_dict()
+        out["rotation_aligned"] = rot.as_dict()
+        if score is not None:
+            out["orientation_error"] = score
         out.update(panorama=str(args.panorama), texture=str(args.texture),
                    texture_size=[tw, th], ssim_on="grey (BT.601 luma)",
                    ssim_sigma=1.5)

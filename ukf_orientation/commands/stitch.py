@@ -13,6 +13,19 @@ stamp interpolated by slerp from
 Frames stamped outside the orientations' time span are skipped and counted. Writes the
 panorama PNG and, next to it, ``<name>_mask.png``: 255 where the canvas is covered
 (blending weight > 0), 0 elsewhere, which ``pano-eval`` picks up.
+
+Image registration (:mod:`ukf_orientation.core.panorama.registration`):
+
+* ``--register``: each frame is aligned to the panorama composed so far, seeded by the
+  orientation above with the correction of the last registered frame carried forward;
+  a correction is used only when the registration is confident, else the seed;
+* ``--refine``: ``--register``, then a rotation-only bundle adjustment over all frames
+  (pairwise matches of overlapping frames, loop closure), and the panorama is stitched
+  again with the adjusted orientations;
+* ``--refined-orientations FILE``: the per-frame orientations used, one row per stitched
+  frame (``stamp,qx,qy,qz,qw``, ROS order).
+
+The summary says how many frames were refined, rejected or left to the IMU.
 """
 from __future__ import annotations
 
@@ -28,7 +41,8 @@ from ._common import (
 
 CSV_HEADER = "stamp,qx,qy,qz,qw"
 
-__all__ = ["add_parser", "run", "read_orientation_csv", "mask_path", "canvas_size"]
+__all__ = ["add_parser", "run", "read_orientation_csv", "write_orientation_csv", "mask_path",
+           "canvas_size"]
 
 
 def canvas_size(text: str) -> tuple[int, int]:
@@ -77,6 +91,15 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                         "the simulator and the stitcher node)")
     p.add_argument("--no-feather", dest="feather", action="store_false",
                    help="plain mean of the frames instead of the centre-weighted blend")
+    p.add_argument("--register", action="store_true",
+                   help="align each frame to the panorama composed so far (seeded by the "
+                        "orientations, correction carried forward; used only when confident)")
+    p.add_argument("--refine", action="store_true",
+                   help="--register, then a rotation-only bundle adjustment over all frames "
+                        "(loop closure), and stitch again")
+    p.add_argument("--refined-orientations", metavar="FILE", type=Path,
+                   help="write the orientation used for each stitched frame as CSV "
+                        "(stamp,qx,qy,qz,qw)")
     add_filter_args(p)
     p.add_argument("-o", "--output", metavar="pano.png", type=Path, required=True,
                    help="panorama PNG to write (the mask goes next to it as *_mask.png)")
@@ -167,6 +190,9 @@ def run(args: argparse.Namespace) -> int:
         raise CommandError(f"--fov must be in [1, 170] degrees, got {args.fov:g}")
     check_output(args.output, "panorama PNG",
                  reads=[args.data_root, args.orientation, args.calibration, args.params])
+    check_output(args.refined_orientations, "orientation CSV",
+                 reads=[args.data_root, args.orientation, args.calibration, args.params,
+                        args.output])
     if args.output.suffix.lower() != ".png":
         raise CommandError(f"{args.output}: the panorama is written as PNG; name it *.png")
     if not args.data_root.is_dir():
@@ -195,9 +221,26 @@ def run(args: argparse.Namespace) -> int:
     except ProjectionError as exc:
         raise CommandError(str(exc)) from None
     t0 = time.perf_counter()
-    for i, qi in zip(use, q_frames):
-        pano.add(np.ascontiguousarray(cam.frames[i]), qi)
-    elapsed = time.perf_counter() - t0
+    report = ""
+    if args.register or args.refine:
+        from ..core.panorama.registration import IncrementalRegistration, Status
+
+        inc = IncrementalRegistration(pano)
+        q_used = np.empty_like(q_frames)
+        for k, (i, qi) in enumerate(zip(use, q_frames)):
+            q_used[k] = inc.step(np.ascontiguousarray(cam.frames[i]), qi).q
+        elapsed = time.perf_counter() - t0
+        c = inc.counts
+        report = (f"; registration: {c[Status.REFINED]} frames refined, {c[Status.REJECTED]} "
+                  f"rejected, {c[Status.IMU]} left to the IMU")
+        if args.refine:
+            q_used, text = _refine(cam, use, q_used, camera, pano)
+            report += text
+        q_frames = q_used
+    else:
+        for i, qi in zip(use, q_frames):
+            pano.add(np.ascontiguousarray(cam.frames[i]), qi)
+        elapsed = time.perf_counter() - t0
     bgr = cv2.cvtColor(np.ascontiguousarray(pano.image), cv2.COLOR_RGB2BGR)
     mask = np.where(pano.weight > 0, 255, 0).astype(np.uint8)
     mpath = mask_path(args.output)
@@ -207,6 +250,8 @@ def run(args: argparse.Namespace) -> int:
         with atomic_path(path) as tmp:
             if not cv2.imwrite(str(tmp), img):
                 raise CommandError(f"{path}: OpenCV could not write the PNG")
+    if args.refined_orientations is not None:
+        write_orientation_csv(args.refined_orientations, cam.ts[use], q_frames)
     skipped_every = n - picked.size
     outside = int((~inside).sum())
     print(f"{args.output}: {width}x{height} frames -> {pano.width}x{pano.height} panorama, "
@@ -214,5 +259,42 @@ def run(args: argparse.Namespace) -> int:
           + (f" (--every {args.every}: {skipped_every} left out)" if args.every > 1 else "")
           + (f", {outside} outside the orientations' time span skipped" if outside else "")
           + f"; orientations from {source}; {100.0 * pano.coverage:.1f}% covered; "
-          f"{1e3 * elapsed / use.size:.2f} ms per frame; mask {mpath}")
+          f"{1e3 * elapsed / use.size:.2f} ms per frame; mask {mpath}" + report
+          + (f"; orientations used: {args.refined_orientations}"
+             if args.refined_orientations is not None else ""))
     return 0
+
+
+def write_orientation_csv(path: Path, stamps, q_wxyz) -> None:
+    """``stamp,qx,qy,qz,qw`` rows (body→world, ROS order), written atomically."""
+    import numpy as np
+
+    from ..core import quaternion as quat
+    from ..core.atomic import atomic_open
+
+    rows = np.column_stack([np.asarray(stamps, float), quat.to_xyzw(np.asarray(q_wxyz, float))])
+    with atomic_open(path, "w") as fh:
+        fh.write(CSV_HEADER + "\n")
+        np.savetxt(fh, rows, fmt=["%.6f", "%.9f", "%.9f", "%.9f", "%.9f"], delimiter=",")
+
+
+def _refine(cam, use, q_used, camera, pano):
+    """The global adjustment of ``--refine``: adjusts ``q_used``, stitches ``pano`` again
+    (reset) with the result; returns the adjusted orientations and the summary's part."""
+    import time
+
+    import numpy as np
+
+    from ..core.panorama.registration import global_adjustment
+
+    t0 = time.perf_counter()
+    frames = [np.ascontiguousarray(cam.frames[i]) for i in use]
+    g = global_adjustment(frames, q_used, camera)
+    seconds = time.perf_counter() - t0
+    pano.reset()
+    for f, qi in zip(frames, g.q):
+        pano.add(f, qi)
+    return g.q, (f"; global adjustment: {g.pairs_used} of {g.pairs_tried} frame pairs, "
+            f"{g.correspondences} correspondences, {g.iterations} iterations, ray residual "
+            f"{g.rms_before_deg:.3f} -> {g.rms_after_deg:.3f} deg RMS, {g.unconstrained} "
+            f"frames without matches, {seconds:.2f} s")

@@ -38,7 +38,8 @@ from ..errors import UkfOrientationError
 
 __all__ = [
     "ImageMetricsError", "PanoramaComparison", "to_grey", "mask_from_black", "psnr", "ssim",
-    "best_yaw_shift", "compare_panorama", "resize_texture", "SSIM_SIGMA",
+    "best_yaw_shift", "compare_panorama", "resize_texture", "SSIM_SIGMA", "RotationAlignment",
+    "rotate_panorama", "best_rotation",
 ]
 
 #: Gaussian window of SSIM (pixels), as in Wang et al. 2004.
@@ -226,3 +227,92 @@ def compare_panorama(pano: NDArray, texture: NDArray, mask: NDArray | None = Non
         shift_columns=int(shift), shift_subpixel_columns=float(sub),
         shift_deg=_wrap_deg(shift * 360.0 / w), shift_subpixel_deg=_wrap_deg(sub * 360.0 / w),
         mask_source=mask_source)
+
+
+# --------------------------------------------------------------------------- 3-DoF alignment
+
+@dataclass(frozen=True)
+class RotationAlignment:
+    """The best global rotation of a panorama onto its texture (:func:`best_rotation`):
+    ``q`` (scalar first, world rotation taking the panorama's directions to the
+    texture's), its angle (degrees), the feature matches and RANSAC inliers it rests on,
+    and PSNR / SSIM of the panorama after that rotation (NaN when no rotation was found)."""
+
+    q: tuple[float, float, float, float]
+    angle_deg: float
+    matches: int
+    inliers: int
+    psnr: float
+    ssim: float
+
+    def as_dict(self) -> dict:
+        d = asdict(self)
+        d["q"] = list(self.q)
+        for k, v in d.items():
+            if isinstance(v, float) and not math.isfinite(v):
+                d[k] = None
+        return d
+
+
+def rotate_panorama(pano: NDArray, q, mask: NDArray | None = None):
+    """The panorama turned by the world rotation ``q`` (scalar first): output pixel with
+    direction ``d`` takes the panorama at ``R(q)ᵀ d``. Returns ``(image, mask)`` (the mask
+    turned with it, nearest neighbour; all covered without a mask)."""
+    from .. import quaternion as quat
+    from .projection import direction_to_pixel, pixel_to_direction
+
+    a = np.asarray(pano)
+    h, w = a.shape[:2]
+    vv, uu = np.mgrid[0:h, 0:w]
+    d = pixel_to_direction(uu, vv, w, h) @ quat.to_matrix(quat.normalize(np.asarray(q, float)))
+    u, v = direction_to_pixel(d, w, h)
+    u, v = u.astype(np.float32), np.clip(v, 0, h - 1).astype(np.float32)
+    out = cv2.remap(np.ascontiguousarray(a), u, v, cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP)
+    m = np.ones((h, w), np.uint8) if mask is None else np.asarray(mask).astype(np.uint8)
+    m = cv2.remap(m, u, v, cv2.INTER_NEAREST, borderMode=cv2.BORDER_WRAP) > 0
+    return out, m
+
+
+def best_rotation(pano: NDArray, texture: NDArray, mask: NDArray | None = None,
+                  features: int = 4000) -> RotationAlignment:
+    """The world rotation (3 degrees of freedom) that best maps a panorama onto its
+    texture: ORB features of both canvases (the panorama's inside its covered area),
+    mutual Hamming matches, a rotation RANSAC on their directions (2-point Kabsch,
+    inliers within 2 canvas pixels) refitted on the inliers; then PSNR and SSIM of the
+    panorama turned by it (:func:`rotate_panorama`)."""
+    from .projection import pixel_to_direction
+    from .registration import fit_rotation
+
+    pano = np.asarray(pano)
+    h, w = pano.shape[:2]
+    tex = resize_texture(np.asarray(texture), w, h)
+    _check_pair(pano, tex)
+    m = _mask(mask, pano.shape) if mask is not None else mask_from_black(pano)
+    inner = cv2.erode(m.astype(np.uint8), np.ones((9, 9), np.uint8))
+    orb = cv2.ORB_create(nfeatures=features, nlevels=3, scaleFactor=1.3, fastThreshold=10)
+    grey = lambda x: np.clip(to_grey(x), 0, 255).astype(np.uint8)  # noqa: E731
+    kp_p, des_p = orb.detectAndCompute(grey(pano), inner)
+    kp_t, des_t = orb.detectAndCompute(grey(tex), None)
+    nan = RotationAlignment((1.0, 0.0, 0.0, 0.0), math.nan, 0, 0, math.nan, math.nan)
+    if des_p is None or des_t is None or len(kp_p) < 3 or len(kp_t) < 3:
+        return nan
+    matches = cv2.BFMatcher(cv2.NORM_HAMMING, crossCheck=True).match(des_p, des_t)
+    if len(matches) < 3:
+        return nan
+    pp = np.array([kp_p[x.queryIdx].pt for x in matches])
+    pt = np.array([kp_t[x.trainIdx].pt for x in matches])
+    src = pixel_to_direction(pp[:, 0], pp[:, 1], w, h)
+    dst = pixel_to_direction(pt[:, 0], pt[:, 1], w, h)
+    r, inl = fit_rotation(src, dst, 2.0 * 2.0 * math.pi / w, hypotheses=512,
+                          rng=np.random.default_rng(0))
+    if r is None or inl.sum() < 8:
+        return RotationAlignment(nan.q, math.nan, len(matches), int(inl.sum()), math.nan, math.nan)
+    from .. import quaternion as quat
+
+    q = quat.from_matrix(r)
+    rotated, rm = rotate_panorama(pano, q, m)
+    if not rm.any():
+        return RotationAlignment(nan.q, math.nan, len(matches), int(inl.sum()), math.nan, math.nan)
+    angle = math.degrees(float(quat.angle_between(q, np.array([1.0, 0.0, 0.0, 0.0]))))
+    return RotationAlignment(tuple(float(x) for x in q), angle, len(matches), int(inl.sum()),
+                             psnr(rotated, tex, rm), ssim(rotated, tex, rm))

@@ -60,9 +60,11 @@ class Status:
 
     #: The registration was confident: the corrected orientation is used.
     REFINED = "refined"
-    #: An estimate was found but failed a check (inliers, step, photometric error).
+    #: Both images have features but the registration failed a check (matches, inliers,
+    #: step from the seed, photometric error): the seed is used.
     REJECTED = "rejected"
-    #: Nothing to register against (empty canvas, no overlap, no features): the seed.
+    #: Nothing to register (empty canvas, too little overlap, too few features in the
+    #: frame or the view, e.g. a textureless scene): the seed is used.
     IMU = "imu"
 
 
@@ -334,8 +336,13 @@ def register_to_panorama(panorama: Panorama, frame: NDArray, q_seed: ArrayLike,
     # fx·tan(step) (more towards the edges of the image), so it is matched only with the
     # view's features that near.
     lim = 1.5 * cam.fx * math.tan(math.radians(config.max_step_deg)) + 3.0
+    if len(pts_f) < config.min_inliers or len(pts_v) < config.min_inliers:
+        res.reason = (f"too few features ({len(pts_f)} in the frame, {len(pts_v)} in the "
+                      f"panorama's view)")
+        return res
     ia, ib = _guided_match(pts_f, des_f, pts_v, des_v, lim)
     res.matches = int(ia.size)
+    res.status = Status.REJECTED
     if ia.size < config.min_inliers:
         res.reason = f"{ia.size} matches < {config.min_inliers}"
         return res
@@ -344,7 +351,6 @@ def register_to_panorama(panorama: Panorama, frame: NDArray, q_seed: ArrayLike,
     c, inl = fit_rotation(b_f, b_v, config.inlier_px / cam.fx, config.hypotheses,
                           rng or np.random.default_rng(config.seed))
     res.inliers = int(inl.sum())
-    res.status = Status.REJECTED
     if c is None or res.inliers < config.min_inliers \
             or res.inliers < config.min_inlier_ratio * ia.size:
         res.reason = f"{res.inliers} inliers of {ia.size} matches"

@@ -86,7 +86,9 @@ class RegistrationConfig:
     #: RANSAC hypotheses.
     hypotheses: int = 64
     #: The corrected photometric error may exceed the seed's by this factor at most.
-    photometric_tolerance: float = 1.0
+    #: (A correct sub-pixel step can leave the error as it was, within the noise; a wrong
+    #: registration raises it far more.)
+    photometric_tolerance: float = 1.03
     #: Random seed of RANSAC (deterministic results).
     seed: int = 0
 
@@ -437,6 +439,7 @@ class GlobalResult:
     rms_after_deg: float = math.nan
     unconstrained: int = 0
     seconds: dict = field(default_factory=dict)
+    cg_iterations: int = 0
 
 
 def _candidate_pairs(axes: NDArray, max_angle_deg: float, temporal: tuple[int, ...],
@@ -469,9 +472,9 @@ def _candidate_pairs(axes: NDArray, max_angle_deg: float, temporal: tuple[int, .
 
 def global_adjustment(frames, q_init: ArrayLike, camera: PinholeCamera,
                       camera_rotation: ArrayLike | None = None, *,
-                      temporal: tuple[int, ...] = (1, 2, 4), loops_per_frame: int = 2,
+                      temporal: tuple[int, ...] = (1, 3), loops_per_frame: int = 2,
                       min_gap: int = 15, max_pair_angle_deg: float | None = None,
-                      features: int = 250, min_inliers: int = 15, inlier_px: float = 1.5,
+                      features: int = 150, min_inliers: int = 12, inlier_px: float = 1.5,
                       search_deg: float = 3.0, per_pair: int = 40, imu_sigma_deg: float = 0.5,
                       iterations: int = 8, huber_px: float = 1.0,
                       seed: int = 0) -> GlobalResult:
@@ -529,7 +532,7 @@ def global_adjustment(frames, q_init: ArrayLike, camera: PinholeCamera,
         if a.size < min_inliers:
             continue
         src, dst = bi[a], bj[b]
-        rel, inl = fit_rotation(src, dst, thr, 32, rng)
+        rel, inl = fit_rotation(src, dst, thr, 16, rng)
         if rel is None or inl.sum() < min_inliers:
             continue
         k_idx = np.flatnonzero(inl)
@@ -582,7 +585,7 @@ def global_adjustment(frames, q_init: ArrayLike, camera: PinholeCamera,
     blk_r = np.arange(3)[:, None].repeat(3, 1).reshape(-1)
     blk_c = np.arange(3)[None, :].repeat(3, 0).reshape(-1)
     k_imu = np.arange(n - 1)
-    it = 0
+    it = cg_total = 0
     for it in range(1, iterations + 1):
         wi, wj, e = residuals(r_cur)
         norm = np.linalg.norm(e, axis=1)
@@ -626,17 +629,28 @@ def global_adjustment(frames, q_init: ArrayLike, camera: PinholeCamera,
                            (np.concatenate([r.reshape(-1) for r in rows]),
                             np.concatenate([c.reshape(-1) for c in cols]))),
                           shape=(3 * n, 3 * n))
-        # Gauge: the mean correction stays where it is: residual w_g (mean rotvec + Σδ/N).
+        # Gauge: the mean correction stays where it is: residual w_g (mean rotvec + Σδ/N),
+        # a rank-3 term Gᵀ G (dense: applied as such, never stored).
         mean_rv = quat.to_rotvec(quat.from_matrix(corr)).mean(0)
         w_g = 10.0
-        gauge = sp.csr_matrix((np.full(3 * n, w_g / n),
-                               (np.tile(np.arange(3), n), np.arange(3 * n))), shape=(3, 3 * n))
-        A = A + gauge.T @ gauge
-        rhs = -(grad.reshape(-1) + gauge.T @ (w_g * mean_rv))
-        # Symmetric positive definite: a fill-reducing ordering of A + Aᵀ.
-        delta = spla.splu(A.tocsc(), permc_spec="MMD_AT_PLUS_A").solve(rhs).reshape(n, 3)
+        cg2 = (w_g / n) ** 2
+        rhs = -(grad.reshape(-1) + np.tile((w_g / n) * w_g * mean_rv, n))
+        a_sparse = A.tocsr()
+
+        def matvec(x, a_sparse=a_sparse, cg2=cg2):
+            x = np.asarray(x).reshape(-1)
+            return a_sparse @ x + cg2 * np.tile(x.reshape(n, 3).sum(0), n)
+
+        A = spla.LinearOperator((3 * n, 3 * n), matvec=matvec, dtype=np.float64)
+        blocks = np.zeros((n, 3, 3))
+        np.add.at(blocks, pi, a_ii)
+        np.add.at(blocks, pj, a_jj)
+        blocks[:, d3, d3] += diag + 1e-12 + cg2
+        delta, cg_its = _solve_spd(A, rhs, blocks)
+        cg_total += cg_its
+        delta = delta.reshape(n, 3)
         r_cur = np.matmul(quat.to_matrix(quat.from_rotvec(delta)), r_cur)
-        if np.abs(delta).max() < 1e-7:
+        if np.abs(delta).max() < 1e-6:    # 0.2 milli-degrees
             break
     result.iterations = it
     _, _, e = residuals(r_cur)
@@ -646,7 +660,30 @@ def global_adjustment(frames, q_init: ArrayLike, camera: PinholeCamera,
     q_out[flip] *= -1
     result.q = q_out
     result.seconds["adjustment"] = time.perf_counter() - t2
+    result.cg_iterations = cg_total
     return result
+
+
+def _solve_spd(a, b: NDArray, blocks: NDArray) -> tuple[NDArray, int]:
+    """``a x = b`` for the symmetric positive definite normal matrix ``a`` whose 3×3
+    diagonal blocks are ``blocks`` ``(N, 3, 3)``: conjugate gradients preconditioned by
+    the inverses of those blocks (a direct sparse solve fills in badly once loop
+    closures tie far-apart frames). Returns ``(x, iterations)``."""
+    import scipy.sparse as sp
+    import scipy.sparse.linalg as spla
+
+    n = blocks.shape[0]
+    inv = np.linalg.inv(blocks)
+    rows = (3 * np.arange(n)[:, None, None] + np.arange(3)[None, :, None]).repeat(3, 2)
+    cols = (3 * np.arange(n)[:, None, None] + np.arange(3)[None, None, :]).repeat(3, 1)
+    m = sp.csr_matrix((inv.ravel(), (rows.ravel(), cols.ravel())), shape=(3 * n, 3 * n))
+    count = [0]
+
+    def cb(_):
+        count[0] += 1
+
+    x, _ = spla.cg(a, b, rtol=1e-10, atol=0.0, maxiter=20 * n, M=m, callback=cb)
+    return x, count[0]
 
 
 # --------------------------------------------------------------------------- evaluation

@@ -275,7 +275,7 @@ def write_orientation_csv(path: Path, stamps, q_wxyz) -> None:
     rows = np.column_stack([np.asarray(stamps, float), quat.to_xyzw(np.asarray(q_wxyz, float))])
     with atomic_open(path, "w") as fh:
         fh.write(CSV_HEADER + "\n")
-        np.savetxt(fh, rows, fmt=["%.6f", "%.9f", "%.9f", "%.9f", "%.9f"], delimiter=",")
+        np.savetxt(fh, rows, fmt=["%.9f", "%.9f", "%.9f", "%.9f", "%.9f"], delimiter=",")
 
 
 def _refine(cam, use, q_used, camera, pano):

@@ -236,7 +236,8 @@ class RotationAlignment:
     """The best global rotation of a panorama onto its texture (:func:`best_rotation`):
     ``q`` (scalar first, world rotation taking the panorama's directions to the
     texture's), its angle (degrees), the feature matches and RANSAC inliers it rests on,
-    and PSNR / SSIM of the panorama after that rotation (NaN when no rotation was found)."""
+    and PSNR / SSIM of the panorama against the texture turned by it (NaN when no
+    rotation was found)."""
 
     q: tuple[float, float, float, float]
     angle_deg: float
@@ -279,7 +280,8 @@ def best_rotation(pano: NDArray, texture: NDArray, mask: NDArray | None = None,
     texture: ORB features of both canvases (the panorama's inside its covered area),
     mutual Hamming matches, a rotation RANSAC on their directions (2-point Kabsch,
     inliers within 2 canvas pixels) refitted on the inliers; then PSNR and SSIM of the
-    panorama turned by it (:func:`rotate_panorama`)."""
+    panorama against the texture turned back by it (:func:`rotate_panorama` at up to
+    twice the canvas resolution, then :data:`cv2.INTER_AREA` to the canvas)."""
     from .projection import pixel_to_direction
     from .registration import fit_rotation
 
@@ -310,9 +312,13 @@ def best_rotation(pano: NDArray, texture: NDArray, mask: NDArray | None = None,
     from .. import quaternion as quat
 
     q = quat.from_matrix(r)
-    rotated, rm = rotate_panorama(pano, q, m)
-    if not rm.any():
-        return RotationAlignment(nan.q, math.nan, len(matches), int(inl.sum()), math.nan, math.nan)
+    # Compare with the texture turned the other way, sampled at up to twice the canvas
+    # resolution and then area-averaged to it (turning the panorama instead would blur it
+    # by a second bilinear resampling and cost it dB it does not owe).
+    src = np.asarray(texture)
+    sw, sh = min(src.shape[1], 2 * w), min(src.shape[0], 2 * h)
+    turned, _ = rotate_panorama(resize_texture(src, sw, sh), quat.conjugate(q))
+    tex_r = resize_texture(turned, w, h)
     angle = math.degrees(float(quat.angle_between(q, np.array([1.0, 0.0, 0.0, 0.0]))))
     return RotationAlignment(tuple(float(x) for x in q), angle, len(matches), int(inl.sum()),
-                             psnr(rotated, tex, rm), ssim(rotated, tex, rm))
+                             psnr(pano, tex_r, m), ssim(pano, tex_r, m))

@@ -232,7 +232,9 @@ def run(args: argparse.Namespace) -> int:
         elapsed = time.perf_counter() - t0
         c = inc.counts
         report = (f"; registration: {c[Status.REFINED]} frames refined, {c[Status.REJECTED]} "
-                  f"rejected, {c[Status.IMU]} left to the IMU")
+                  f"rejected, {c[Status.IMU]} left to the IMU"
+                  + (f" ({inc.reseeded} of the refined seeded by the image motion where the "
+                     f"IMU's was rejected)" if inc.reseeded else ""))
         if args.refine:
             q_used, text = _refine(cam, use, q_used, camera, pano)
             report += text

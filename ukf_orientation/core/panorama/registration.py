@@ -398,12 +398,18 @@ class IncrementalRegistration:
         self._rng = np.random.default_rng(config.seed)
         self.correction = np.array([1.0, 0.0, 0.0, 0.0])
         self.counts = {Status.REFINED: 0, Status.REJECTED: 0, Status.IMU: 0}
+        #: Frames whose IMU seed was rejected but a seed from the image motion since the
+        #: previous frame registered (see :meth:`step`).
+        self.reseeded = 0
+        self._prev: tuple[NDArray, NDArray] | None = None     # (grey frame, q used)
 
     def reset(self) -> None:
         """Forget the carried correction and the counts (the panorama is not touched)."""
         self.correction = np.array([1.0, 0.0, 0.0, 0.0])
         for k in self.counts:
             self.counts[k] = 0
+        self.reseeded = 0
+        self._prev = None
 
     def seed(self, q_imu: ArrayLike) -> NDArray[np.float64]:
         """The seed of a frame at IMU orientation ``q_imu``: ``correction ⊗ q_imu``."""
@@ -413,12 +419,52 @@ class IncrementalRegistration:
         q_imu = quat.normalize(np.asarray(q_imu, dtype=np.float64))
         res = register_to_panorama(self.panorama, frame, self.seed(q_imu), self.config,
                                    self._rng)
+        grey = _to_grey(frame)
+        if res.status == Status.REJECTED and self._prev is not None:
+            # The IMU's motion since the last frame may be wrong by more than the step
+            # bound (a saturated gyro, a clock offset in a fast turn): seed again from the
+            # image motion between the previous frame and this one, then register that
+            # seed to the panorama under the same checks.
+            q_vo = _image_motion_seed(self.panorama, self._prev[0], grey, self._prev[1],
+                                      self.config, self._rng)
+            if q_vo is not None:
+                again = register_to_panorama(self.panorama, frame, q_vo, self.config, self._rng)
+                if again.status == Status.REFINED:
+                    again.q_seed = res.q_seed
+                    again.reason = "seeded by the image motion since the previous frame"
+                    res = again
+                    self.reseeded += 1
+        self._prev = (grey, res.q)
         if res.status == Status.REFINED:
             self.correction = quat.normalize(quat.multiply(res.q, quat.conjugate(q_imu)))
         self.counts[res.status] += 1
         if add:
             self.panorama.add(np.ascontiguousarray(frame), res.q)
         return res
+
+
+def _image_motion_seed(panorama: Panorama, prev_grey: NDArray, grey: NDArray,
+                       q_prev: NDArray, config: RegistrationConfig,
+                       rng: np.random.Generator) -> NDArray[np.float64] | None:
+    """Body→world orientation of ``grey`` from the rotation between the previous frame
+    (at ``q_prev``) and it: ORB features, cross-checked Hamming matches (no search bound),
+    rotation RANSAC; ``None`` unless at least twice ``min_inliers`` and half the matches
+    are inliers."""
+    cam = panorama.camera
+    pts_p, des_p = _features(prev_grey, config.features)
+    pts_c, des_c = _features(grey, config.features)
+    ia, ib = _match(des_c, des_p)
+    if ia.size < 2 * config.min_inliers:
+        return None
+    # Same world ray: R_p b_p = R_c b_c, so b_p = (R_pᵀ R_c) b_c.
+    c, inl = fit_rotation(_bearings(cam, pts_c[ia]), _bearings(cam, pts_p[ib]),
+                          config.inlier_px / cam.fx, config.hypotheses, rng)
+    if c is None or inl.sum() < 2 * config.min_inliers or inl.sum() < 0.5 * ia.size:
+        return None
+    r_bo = panorama._r_body_optical
+    r_c = quat.to_matrix(quat.normalize(q_prev)) @ r_bo @ c @ r_bo.T
+    q = quat.normalize(quat.from_matrix(r_c))
+    return q if np.dot(q, q_prev) >= 0 else -q
 
 
 # --------------------------------------------------------------------------- global

@@ -92,6 +92,21 @@ def test_registration_removes_an_injected_heading_drift(scene, incremental):
     assert p_after > p_before + 3.0, (p_before, p_after)
 
 
+def test_a_jump_of_the_imu_beyond_the_step_bound_is_carried_by_the_image_motion(scene):
+    """The IMU's heading jumps by 10° (a saturated gyro in a fast turn) and stays off:
+    its seeds are rejected, the image motion since the previous frame seeds again."""
+    n = len(scene["frames"])
+    jump = np.where(np.arange(n) >= n // 2, 10.0, 0.0)
+    imu = quat.multiply(yaw(jump), scene["drifted"])
+    pano = Panorama(scene["camera"], *CANVAS)
+    reg = IncrementalRegistration(pano)
+    used = np.array([reg.step(f, q).q for f, q in zip(scene["frames"], imu)])
+    assert reg.reseeded >= 1 and reg.counts[Status.REJECTED] == 0
+    before, _, _ = rms_angle_after_alignment(imu, scene["truth"])
+    after, _, _ = rms_angle_after_alignment(used, scene["truth"])
+    assert before > 4.0 and after < 0.3, (before, after)
+
+
 def test_global_adjustment_removes_the_drift_and_keeps_the_mean(scene):
     g = global_adjustment(scene["frames"], scene["drifted"], scene["camera"])
     before, _, _ = rms_angle_after_alignment(scene["drifted"], scene["truth"])

@@ -521,7 +521,7 @@ def global_adjustment(frames, q_init: ArrayLike, camera: PinholeCamera,
                       temporal: tuple[int, ...] = (1, 3), loops_per_frame: int = 2,
                       min_gap: int = 15, max_pair_angle_deg: float | None = None,
                       features: int = 150, min_inliers: int = 12, inlier_px: float = 1.5,
-                      search_deg: float = 3.0, per_pair: int = 40, imu_sigma_deg: float = 0.5,
+                      search_deg: float = 3.0, per_pair: int = 80, imu_sigma_deg: float = 0.5,
                       iterations: int = 8, huber_px: float = 1.0,
                       seed: int = 0) -> GlobalResult:
     """Rotation-only bundle adjustment of body→world orientations ``q_init`` ``(N, 4)``

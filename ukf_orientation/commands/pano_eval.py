@@ -12,7 +12,8 @@ pixels that are not pure black (``--no-mask`` forces that rule). The output says
 The texture is resized to the panorama's size with ``cv2.INTER_AREA`` first.
 
 Also after the best global **rotation** (3 degrees of freedom: features of both canvases,
-a rotation RANSAC on their directions; :func:`~ukf_orientation.core.panorama.image_metrics.best_rotation`),
+a rotation RANSAC on their directions;
+:func:`~ukf_orientation.core.panorama.image_metrics.best_rotation`),
 which separates a panorama's sharpness from its global orientation. With
 ``--orientations FILE`` (``stamp,qx,qy,qz,qw``, e.g. ``stitch --refined-orientations``)
 and ``--truth`` (a ``viconRotN.mat`` or another such CSV), the RMS angle between those

@@ -506,7 +506,8 @@ def _candidate_pairs(axes: NDArray, max_angle_deg: float, temporal: tuple[int, .
             gap = np.abs(idx[:, None] - np.arange(n)[None, :]) <= min_gap
             blk[gap] = -2.0
             blk[np.arange(n)[None, :] < idx[:, None]] = -2.0       # each pair once (i < j)
-            top = np.argpartition(-blk, min(loops_per_frame, n - 1) - 1, axis=1)[:, :loops_per_frame]
+            k = min(loops_per_frame, n - 1)
+            top = np.argpartition(-blk, k - 1, axis=1)[:, :k]
             for r, js in zip(idx, top):
                 for j in js:
                     if blk[r - s, j] > cos_max:

@@ -179,7 +179,6 @@ def _orientations(args, dataset):
 
 
 def run(args: argparse.Namespace) -> int:
-    import cv2
     import numpy as np
 
     from ..core import quaternion as quat
@@ -220,38 +219,8 @@ def run(args: argparse.Namespace) -> int:
         pano = Panorama(camera, *args.canvas, feather=args.feather)
     except ProjectionError as exc:
         raise CommandError(str(exc)) from None
-    t0 = time.perf_counter()
-    report = ""
-    if args.register or args.refine:
-        from ..core.panorama.registration import IncrementalRegistration, Status
-
-        inc = IncrementalRegistration(pano)
-        q_used = np.empty_like(q_frames)
-        for k, (i, qi) in enumerate(zip(use, q_frames)):
-            q_used[k] = inc.step(np.ascontiguousarray(cam.frames[i]), qi).q
-        elapsed = time.perf_counter() - t0
-        c = inc.counts
-        report = (f"; registration: {c[Status.REFINED]} frames refined, {c[Status.REJECTED]} "
-                  f"rejected, {c[Status.IMU]} left to the IMU"
-                  + (f" ({inc.reseeded} of the refined seeded by the image motion where the "
-                     f"IMU's was rejected)" if inc.reseeded else ""))
-        if args.refine:
-            q_used, text = _refine(cam, use, q_used, camera, pano)
-            report += text
-        q_frames = q_used
-    else:
-        for i, qi in zip(use, q_frames):
-            pano.add(np.ascontiguousarray(cam.frames[i]), qi)
-        elapsed = time.perf_counter() - t0
-    bgr = cv2.cvtColor(np.ascontiguousarray(pano.image), cv2.COLOR_RGB2BGR)
-    mask = np.where(pano.weight > 0, 255, 0).astype(np.uint8)
-    mpath = mask_path(args.output)
-    from ..core.atomic import atomic_path
-
-    for path, img in ((args.output, bgr), (mpath, mask)):
-        with atomic_path(path) as tmp:
-            if not cv2.imwrite(str(tmp), img):
-                raise CommandError(f"{path}: OpenCV could not write the PNG")
+    q_frames, elapsed, report = _compose(args, cam, use, q_frames, camera, pano)
+    mpath = _write_panorama(args.output, pano)
     if args.refined_orientations is not None:
         write_orientation_csv(args.refined_orientations, cam.ts[use], q_frames)
     skipped_every = n - picked.size
@@ -265,6 +234,53 @@ def run(args: argparse.Namespace) -> int:
           + (f"; orientations used: {args.refined_orientations}"
              if args.refined_orientations is not None else ""))
     return 0
+
+
+def _compose(args, cam, use, q_frames, camera, pano):
+    """The frames ``use`` into ``pano`` at ``q_frames`` (registered to the panorama and,
+    with ``--refine``, adjusted as a whole): the orientations used, the seconds taken by
+    the composition (without the adjustment) and what the registration did, as text."""
+    import numpy as np
+
+    t0 = time.perf_counter()
+    if not (args.register or args.refine):
+        for i, qi in zip(use, q_frames):
+            pano.add(np.ascontiguousarray(cam.frames[i]), qi)
+        return q_frames, time.perf_counter() - t0, ""
+    from ..core.panorama.registration import IncrementalRegistration, Status
+
+    inc = IncrementalRegistration(pano)
+    q_used = np.empty_like(q_frames)
+    for k, (i, qi) in enumerate(zip(use, q_frames)):
+        q_used[k] = inc.step(np.ascontiguousarray(cam.frames[i]), qi).q
+    elapsed = time.perf_counter() - t0
+    c = inc.counts
+    report = (f"; registration: {c[Status.REFINED]} frames refined, {c[Status.REJECTED]} "
+              f"rejected, {c[Status.IMU]} left to the IMU"
+              + (f" ({inc.reseeded} of the refined seeded by the image motion where the "
+                 f"IMU's was rejected)" if inc.reseeded else ""))
+    if args.refine:
+        q_used, text = _refine(cam, use, q_used, camera, pano)
+        report += text
+    return q_used, elapsed, report
+
+
+def _write_panorama(output: Path, pano) -> Path:
+    """The panorama PNG and its coverage mask beside it, each written atomically; the
+    mask's path."""
+    import cv2
+    import numpy as np
+
+    from ..core.atomic import atomic_path
+
+    bgr = cv2.cvtColor(np.ascontiguousarray(pano.image), cv2.COLOR_RGB2BGR)
+    mask = np.where(pano.weight > 0, 255, 0).astype(np.uint8)
+    mpath = mask_path(output)
+    for path, img in ((output, bgr), (mpath, mask)):
+        with atomic_path(path) as tmp:
+            if not cv2.imwrite(str(tmp), img):
+                raise CommandError(f"{path}: OpenCV could not write the PNG")
+    return mpath
 
 
 def write_orientation_csv(path: Path, stamps, q_wxyz) -> None:

@@ -540,9 +540,6 @@ def global_adjustment(frames, q_init: ArrayLike, camera: PinholeCamera,
     """
     import time
 
-    import scipy.sparse as sp
-    import scipy.sparse.linalg as spla
-
     t0 = time.perf_counter()
     q0 = quat.normalize(np.asarray(q_init, dtype=np.float64))
     n = q0.shape[0]
@@ -556,18 +553,83 @@ def global_adjustment(frames, q_init: ArrayLike, camera: PinholeCamera,
     pairs = _candidate_pairs(r_wo[:, :, 2], max_pair_angle_deg, temporal, loops_per_frame,
                              min_gap)
     result.pairs_tried = len(pairs)
-    # Features of the frames that take part.
+    feats = _pair_features(frames, pairs, camera, features)
+    t1 = time.perf_counter()
+    c = _match_pairs(feats, pairs, r_wo, camera, min_inliers, inlier_px, search_deg,
+                     per_pair, np.random.default_rng(seed))
+    result.pairs_used = 0 if c is None else c.pi.size
+    t2 = time.perf_counter()
+    result.seconds = {"features": t1 - t0, "matching": t2 - t1}
+    if c is None:
+        result.unconstrained = n
+        result.seconds["adjustment"] = 0.0
+        return result
+    result.correspondences = int(c.ii.size)
+    seen = np.zeros(n, bool)
+    seen[c.ii] = True
+    seen[c.jj] = True
+    result.unconstrained = int((~seen).sum())
+    w_imu = (1.0 / camera.fx) / math.radians(imu_sigma_deg)   # in units of a ray residual
+    result.rms_before_deg = c.rms_deg(r_wo)
+    r_cur, result.iterations, result.cg_iterations = _gauss_newton(
+        r_wo, c, w_imu, huber_px / camera.fx, iterations)
+    result.rms_after_deg = c.rms_deg(r_cur)
+    q_out = quat.normalize(quat.from_matrix(np.matmul(r_cur, r_bo.T)))
+    flip = (q_out * q0).sum(1) < 0
+    q_out[flip] *= -1
+    result.q = q_out
+    result.seconds["adjustment"] = time.perf_counter() - t2
+    return result
+
+
+def _pair_features(frames, pairs: NDArray, camera: PinholeCamera, features: int) -> dict:
+    """ORB features of the frames that take part in a pair: frame → (bearings, pixel
+    points, descriptors)."""
     need = np.unique(pairs) if len(pairs) else np.empty(0, np.intp)
-    feats: dict[int, tuple[NDArray, object]] = {}
+    feats: dict[int, tuple[NDArray, object, object]] = {}
     for k in need.tolist():
         pts, des = _features(_to_grey(frames[k]), features)
         feats[k] = (_bearings(camera, pts) if len(pts) else np.empty((0, 3)), pts, des)
-    t1 = time.perf_counter()
-    rng = np.random.default_rng(seed)
+    return feats
+
+
+@dataclass
+class _Correspondences:
+    """Bearing pairs ``b_i`` (frame ``ii``) ≈ ``b_j`` (frame ``jj``) in the frames'
+    optical axes, grouped by frame pair: pair ``p`` holds frames ``(pi[p], pj[p])`` and
+    starts at row ``starts[p]``."""
+
+    b_i: NDArray
+    b_j: NDArray
+    ii: NDArray
+    jj: NDArray
+    pi: NDArray
+    pj: NDArray
+    starts: NDArray
+
+    def rays(self, r_now: NDArray):
+        """World rays of both sides and their difference (the residual)."""
+        wi = np.matmul(r_now[self.ii], self.b_i[:, :, None])[:, :, 0]
+        wj = np.matmul(r_now[self.jj], self.b_j[:, :, None])[:, :, 0]
+        return wi, wj, wi - wj
+
+    def rms_deg(self, r_now: NDArray) -> float:
+        """RMS ray residual (degrees) at the optical→world rotations ``r_now``."""
+        e = self.rays(r_now)[2]
+        return math.degrees(math.sqrt(float((e * e).sum(1).mean())))
+
+    def sum_by_pair(self, x: NDArray) -> NDArray:
+        return np.add.reduceat(x, self.starts, axis=0)
+
+
+def _match_pairs(feats: dict, pairs: NDArray, r_wo: NDArray, camera: PinholeCamera,
+                 min_inliers: int, inlier_px: float, search_deg: float, per_pair: int,
+                 rng) -> _Correspondences | None:
+    """The inlier correspondences of every pair whose rotation RANSAC holds (at most
+    ``per_pair`` each, spread evenly); None when no pair does."""
     thr = inlier_px / camera.fx
     radius = camera.fx * math.tan(math.radians(search_deg))
     bi_list, bj_list, ii_list, jj_list = [], [], [], []
-    used = 0
     for i, j in pairs.tolist():
         (bi, pti, di), (bj, ptj, dj) = feats[i], feats[j]
         if di is None or dj is None:
@@ -589,126 +651,109 @@ def global_adjustment(frames, q_init: ArrayLike, camera: PinholeCamera,
         bj_list.append(dst[k_idx])
         ii_list.append(np.full(k_idx.size, i, np.intp))
         jj_list.append(np.full(k_idx.size, j, np.intp))
-        used += 1
-    result.pairs_used = used
-    t2 = time.perf_counter()
-    result.seconds = {"features": t1 - t0, "matching": t2 - t1}
-    if not used:
-        result.unconstrained = n
-        result.seconds["adjustment"] = 0.0
-        return result
-    b_i = np.concatenate(bi_list)
-    b_j = np.concatenate(bj_list)
-    ii = np.concatenate(ii_list)
-    jj = np.concatenate(jj_list)
-    m = ii.size
-    result.correspondences = int(m)
-    seen = np.zeros(n, bool)
-    seen[ii] = True
-    seen[jj] = True
-    result.unconstrained = int((~seen).sum())
-
-    r_cur = r_wo.copy()
-    w_imu = (1.0 / camera.fx) / math.radians(imu_sigma_deg)   # in units of a ray residual
-    huber = huber_px / camera.fx
-    # Correspondences grouped by pair: pair p holds frames (pi[p], pj[p]).
-    pi = np.array([x[0] for x in ii_list], np.intp)
-    pj = np.array([x[0] for x in jj_list], np.intp)
-    npair = pi.size
-
-    def residuals(r_now):
-        wi = np.matmul(r_now[ii], b_i[:, :, None])[:, :, 0]
-        wj = np.matmul(r_now[jj], b_j[:, :, None])[:, :, 0]
-        return wi, wj, wi - wj
-
+    if not bi_list:
+        return None
     starts = np.concatenate([[0], np.cumsum([len(x) for x in ii_list])[:-1]]).astype(np.intp)
+    return _Correspondences(
+        b_i=np.concatenate(bi_list), b_j=np.concatenate(bj_list),
+        ii=np.concatenate(ii_list), jj=np.concatenate(jj_list),
+        pi=np.array([x[0] for x in ii_list], np.intp),
+        pj=np.array([x[0] for x in jj_list], np.intp), starts=starts)
 
-    def sum_by_pair(x: NDArray) -> NDArray:
-        return np.add.reduceat(x, starts, axis=0)
 
-    _, _, e = residuals(r_cur)
-    result.rms_before_deg = math.degrees(math.sqrt(float((e * e).sum(1).mean())))
-    # Block layout of the 3N×3N normal matrix: 3×3 blocks at (frame, frame).
-    blk_r = np.arange(3)[:, None].repeat(3, 1).reshape(-1)
-    blk_c = np.arange(3)[None, :].repeat(3, 0).reshape(-1)
-    k_imu = np.arange(n - 1)
+def _gauss_newton(r_wo: NDArray, c: _Correspondences, w_imu: float, huber: float,
+                  iterations: int) -> tuple[NDArray, int, int]:
+    """Gauss-Newton from the optical→world rotations ``r_wo``: returns the adjusted ones,
+    the iterations and the conjugate-gradient steps taken."""
+    n = r_wo.shape[0]
+    r_cur = r_wo.copy()
     it = cg_total = 0
     for it in range(1, iterations + 1):
-        wi, wj, e = residuals(r_cur)
-        norm = np.linalg.norm(e, axis=1)
-        wgt = np.where(norm <= huber, 1.0, huber / np.maximum(norm, 1e-15))
-        # e(δ) ≈ e − [wi]× δ_i + [wj]× δ_j  (d/dδ of exp(δ) R b is −[R b]×), so with
-        # S(v) = [v]× (Sᵀ = −S): J_i = −S(wi), J_j = S(wj) and
-        # J_iᵀJ_i = −S(wi)², J_iᵀJ_j = S(wi) S(wj), J_jᵀJ_j = −S(wj)²,
-        # J_iᵀe = S(wi) e = wi × e, J_jᵀe = −wj × e.
-        si, sj = _skew(wi), _skew(wj)
-        wv = wgt[:, None, None]
-        a_ii = sum_by_pair(-(si @ si) * wv)
-        a_jj = sum_by_pair(-(sj @ sj) * wv)
-        a_ij = sum_by_pair((si @ sj) * wv)
-        g_i = sum_by_pair(np.cross(wi, e) * wgt[:, None])
-        g_j = sum_by_pair(-np.cross(wj, e) * wgt[:, None])
-        grad = np.stack([np.bincount(pi, g_i[:, c], n) + np.bincount(pj, g_j[:, c], n)
-                         for c in range(3)], 1)
-        rows = [3 * pi[:, None] + blk_r, 3 * pj[:, None] + blk_r,
-                3 * pi[:, None] + blk_r, 3 * pj[:, None] + blk_r]
-        cols = [3 * pi[:, None] + blk_c, 3 * pj[:, None] + blk_c,
-                3 * pj[:, None] + blk_c, 3 * pi[:, None] + blk_c]
-        vals = [a_ii.reshape(npair, 9), a_jj.reshape(npair, 9), a_ij.reshape(npair, 9),
-                np.swapaxes(a_ij, 1, 2).reshape(npair, 9)]
-        # IMU factor: r_k = log(c_{k+1} c_kᵀ) ≈ current + δ_{k+1} − δ_k, weight w_imu².
-        corr = np.matmul(r_cur, np.swapaxes(r_wo, 1, 2))              # R_cur R_woᵀ
-        rel = np.matmul(corr[1:], np.swapaxes(corr[:-1], 1, 2))
-        r_imu = quat.to_rotvec(quat.from_matrix(rel))
-        w2 = w_imu * w_imu
-        diag = np.zeros((n, 3))
-        diag[1:] += w2
-        diag[:-1] += w2
-        grad[1:] += w2 * r_imu
-        grad[:-1] -= w2 * r_imu
-        d3 = np.arange(3)
-        rows += [3 * np.arange(n)[:, None] + d3, 3 * (k_imu + 1)[:, None] + d3,
-                 3 * k_imu[:, None] + d3]
-        cols += [3 * np.arange(n)[:, None] + d3, 3 * k_imu[:, None] + d3,
-                 3 * (k_imu + 1)[:, None] + d3]
-        vals += [diag + 1e-12, np.full((n - 1, 3), -w2), np.full((n - 1, 3), -w2)]
-        A = sp.csr_matrix((np.concatenate([v.reshape(-1) for v in vals]),
-                           (np.concatenate([r.reshape(-1) for r in rows]),
-                            np.concatenate([c.reshape(-1) for c in cols]))),
-                          shape=(3 * n, 3 * n))
-        # Gauge: the mean correction stays where it is: residual w_g (mean rotvec + Σδ/N),
-        # a rank-3 term Gᵀ G (dense: applied as such, never stored).
-        mean_rv = quat.to_rotvec(quat.from_matrix(corr)).mean(0)
-        w_g = 10.0
-        cg2 = (w_g / n) ** 2
-        rhs = -(grad.reshape(-1) + np.tile((w_g / n) * w_g * mean_rv, n))
-        a_sparse = A.tocsr()
-
-        def matvec(x, a_sparse=a_sparse, cg2=cg2):
-            x = np.asarray(x).reshape(-1)
-            return a_sparse @ x + cg2 * np.tile(x.reshape(n, 3).sum(0), n)
-
-        A = spla.LinearOperator((3 * n, 3 * n), matvec=matvec, dtype=np.float64)
-        blocks = np.zeros((n, 3, 3))
-        np.add.at(blocks, pi, a_ii)
-        np.add.at(blocks, pj, a_jj)
-        blocks[:, d3, d3] += diag + 1e-12 + cg2
+        A, rhs, blocks = _normal_system(r_cur, r_wo, c, w_imu, huber)
         delta, cg_its = _solve_spd(A, rhs, blocks)
         cg_total += cg_its
         delta = delta.reshape(n, 3)
         r_cur = np.matmul(quat.to_matrix(quat.from_rotvec(delta)), r_cur)
         if np.abs(delta).max() < 1e-6:    # 0.2 milli-degrees
             break
-    result.iterations = it
-    _, _, e = residuals(r_cur)
-    result.rms_after_deg = math.degrees(math.sqrt(float((e * e).sum(1).mean())))
-    q_out = quat.normalize(quat.from_matrix(np.matmul(r_cur, r_bo.T)))
-    flip = (q_out * q0).sum(1) < 0
-    q_out[flip] *= -1
-    result.q = q_out
-    result.seconds["adjustment"] = time.perf_counter() - t2
-    result.cg_iterations = cg_total
-    return result
+    return r_cur, it, cg_total
+
+
+def _normal_system(r_cur: NDArray, r_wo: NDArray, c: _Correspondences, w_imu: float,
+                   huber: float):
+    """The Huber-weighted normal equations of one Gauss-Newton step in the rotation
+    corrections δ (3N): the ray residuals, the IMU factor between consecutive frames and
+    the gauge (mean correction held). Returns the operator, the right-hand side and the
+    3×3 diagonal blocks (the preconditioner)."""
+    import scipy.sparse as sp
+    import scipy.sparse.linalg as spla
+
+    n = r_wo.shape[0]
+    pi, pj = c.pi, c.pj
+    npair = pi.size
+    # Block layout of the 3N×3N normal matrix: 3×3 blocks at (frame, frame).
+    blk_r = np.arange(3)[:, None].repeat(3, 1).reshape(-1)
+    blk_c = np.arange(3)[None, :].repeat(3, 0).reshape(-1)
+    k_imu = np.arange(n - 1)
+    wi, wj, e = c.rays(r_cur)
+    norm = np.linalg.norm(e, axis=1)
+    wgt = np.where(norm <= huber, 1.0, huber / np.maximum(norm, 1e-15))
+    # e(δ) ≈ e − [wi]× δ_i + [wj]× δ_j  (d/dδ of exp(δ) R b is −[R b]×), so with
+    # S(v) = [v]× (Sᵀ = −S): J_i = −S(wi), J_j = S(wj) and
+    # J_iᵀJ_i = −S(wi)², J_iᵀJ_j = S(wi) S(wj), J_jᵀJ_j = −S(wj)²,
+    # J_iᵀe = S(wi) e = wi × e, J_jᵀe = −wj × e.
+    si, sj = _skew(wi), _skew(wj)
+    wv = wgt[:, None, None]
+    a_ii = c.sum_by_pair(-(si @ si) * wv)
+    a_jj = c.sum_by_pair(-(sj @ sj) * wv)
+    a_ij = c.sum_by_pair((si @ sj) * wv)
+    g_i = c.sum_by_pair(np.cross(wi, e) * wgt[:, None])
+    g_j = c.sum_by_pair(-np.cross(wj, e) * wgt[:, None])
+    grad = np.stack([np.bincount(pi, g_i[:, k], n) + np.bincount(pj, g_j[:, k], n)
+                     for k in range(3)], 1)
+    rows = [3 * pi[:, None] + blk_r, 3 * pj[:, None] + blk_r,
+            3 * pi[:, None] + blk_r, 3 * pj[:, None] + blk_r]
+    cols = [3 * pi[:, None] + blk_c, 3 * pj[:, None] + blk_c,
+            3 * pj[:, None] + blk_c, 3 * pi[:, None] + blk_c]
+    vals = [a_ii.reshape(npair, 9), a_jj.reshape(npair, 9), a_ij.reshape(npair, 9),
+            np.swapaxes(a_ij, 1, 2).reshape(npair, 9)]
+    # IMU factor: r_k = log(c_{k+1} c_kᵀ) ≈ current + δ_{k+1} − δ_k, weight w_imu².
+    corr = np.matmul(r_cur, np.swapaxes(r_wo, 1, 2))              # R_cur R_woᵀ
+    rel = np.matmul(corr[1:], np.swapaxes(corr[:-1], 1, 2))
+    r_imu = quat.to_rotvec(quat.from_matrix(rel))
+    w2 = w_imu * w_imu
+    diag = np.zeros((n, 3))
+    diag[1:] += w2
+    diag[:-1] += w2
+    grad[1:] += w2 * r_imu
+    grad[:-1] -= w2 * r_imu
+    d3 = np.arange(3)
+    rows += [3 * np.arange(n)[:, None] + d3, 3 * (k_imu + 1)[:, None] + d3,
+             3 * k_imu[:, None] + d3]
+    cols += [3 * np.arange(n)[:, None] + d3, 3 * k_imu[:, None] + d3,
+             3 * (k_imu + 1)[:, None] + d3]
+    vals += [diag + 1e-12, np.full((n - 1, 3), -w2), np.full((n - 1, 3), -w2)]
+    a_sparse = sp.csr_matrix((np.concatenate([v.reshape(-1) for v in vals]),
+                              (np.concatenate([r.reshape(-1) for r in rows]),
+                               np.concatenate([k.reshape(-1) for k in cols]))),
+                             shape=(3 * n, 3 * n)).tocsr()
+    # Gauge: the mean correction stays where it is: residual w_g (mean rotvec + Σδ/N),
+    # a rank-3 term Gᵀ G (dense: applied as such, never stored).
+    mean_rv = quat.to_rotvec(quat.from_matrix(corr)).mean(0)
+    w_g = 10.0
+    cg2 = (w_g / n) ** 2
+    rhs = -(grad.reshape(-1) + np.tile((w_g / n) * w_g * mean_rv, n))
+
+    def matvec(x):
+        x = np.asarray(x).reshape(-1)
+        return a_sparse @ x + cg2 * np.tile(x.reshape(n, 3).sum(0), n)
+
+    A = spla.LinearOperator((3 * n, 3 * n), matvec=matvec, dtype=np.float64)
+    blocks = np.zeros((n, 3, 3))
+    np.add.at(blocks, pi, a_ii)
+    np.add.at(blocks, pj, a_jj)
+    blocks[:, d3, d3] += diag + 1e-12 + cg2
+    return A, rhs, blocks
 
 
 def _solve_spd(a, b: NDArray, blocks: NDArray) -> tuple[NDArray, int]:

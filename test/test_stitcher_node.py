@@ -475,3 +475,83 @@ def test_console_script_writes_the_png_and_exits_quietly_on_ctrl_c(ros_context, 
     png = cv2.imread(str(out))
     assert png is not None and png.shape == (H, W, 3)
     np.testing.assert_array_equal(png[..., ::-1], image_to_rgb(feeder.panoramas[-1]))
+
+
+def test_refine_registers_frames_and_publishes_the_orientations_used(ros_context, ns,
+                                                                     tmp_path, sim_root):
+    """refine: frames of the simulated set with their true orientations turned by a
+    heading drift (0 → 4° over the run) come out on camera/orientation much closer to the
+    truth (after the best global rotation: heading is unobservable) than they went in; the
+    counters say how many frames were refined. Without refine the same topic carries the
+    orientations as given (checked first, so that the test fails if refine did nothing)."""
+    from conftest import SIM_SET
+    from ukf_orientation.core.data.datasets import DataSet
+    from ukf_orientation.core.panorama.registration import rms_angle_after_alignment
+
+    ds = DataSet(sim_root, SIM_SET)
+    cam, vic = ds.camera(), ds.vicon()
+    idx = np.arange(0, len(cam), 2)
+    idx = idx[(cam.ts[idx] > vic.ts[0] + 0.1) & (cam.ts[idx] < vic.ts[-1] - 0.1)]
+    t_imu = np.arange(vic.ts[0], vic.ts[-1], 0.01)
+    drift = np.radians(4.0) * (t_imu - t_imu[0]) / (t_imu[-1] - t_imu[0])
+    q_imu = quat.multiply(quat.from_rotvec(np.stack([0 * drift, 0 * drift, drift], -1)),
+                          quat.interpolate(vic.ts, vic.quats, t_imu))
+
+    def run(refine: bool):
+        stitcher = make_stitcher(ros_context, ns + ("/r" if refine else "/p"), tmp_path,
+                                 canvas_width=1024, canvas_height=512, refine=refine,
+                                 output_path="", publish_rate=0.0)
+        feeder = Feeder(ros_context, ns + ("/r" if refine else "/p"),
+                        DurabilityPolicy.TRANSIENT_LOCAL)
+        got = []
+        feeder.node.create_subscription(QuaternionStamped, "camera/orientation", got.append,
+                                        QoSProfile(depth=1000,
+                                                   reliability=ReliabilityPolicy.RELIABLE))
+        ex = SingleThreadedExecutor(context=ros_context)
+        ex.add_node(stitcher)
+        ex.add_node(feeder.node)
+        c = stitcher.counters
+        try:
+            spin_until(ex, lambda: feeder.img.get_subscription_count()
+                       and feeder.ori.get_subscription_count()
+                       and stitcher._camera_orientation_pub.get_subscription_count(),
+                       what="discovery")
+            for t, q in zip(t_imu, q_imu):
+                m = QuaternionStamped()
+                m.header.stamp = seconds_to_stamp(float(t))
+                m.header.frame_id = "map"
+                m.quaternion.w, m.quaternion.x, m.quaternion.y, m.quaternion.z = map(float, q)
+                feeder.ori.publish(m)
+                ex.spin_once(timeout_sec=0.0)
+            spin_until(ex, lambda: c["orientations_received"] == len(t_imu),
+                       what="orientations")
+            for i in idx:
+                n = c["frames_stitched"]
+                feeder.img.publish(rgb_to_image(np.ascontiguousarray(cam.frames[i]),
+                                                seconds_to_stamp(float(cam.ts[i])), "cam"))
+                spin_until(ex, lambda: c["frames_stitched"] == n + 1, what="a frame")
+            spin_until(ex, lambda: len(got) == idx.size, what="camera/orientation")
+            stamps = np.array([m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec for m in got])
+            q_out = np.array([[m.quaternion.w, m.quaternion.x, m.quaternion.y, m.quaternion.z]
+                              for m in got])
+            assert {m.header.frame_id for m in got} == {"map"}
+            return stamps, q_out, dict(c), stitcher.summary()
+        finally:
+            ex.shutdown()
+            feeder.node.destroy_node()
+            stitcher.destroy_node()
+
+    stamps, q_plain, c_plain, _ = run(False)
+    truth = quat.interpolate(vic.ts, vic.quats, stamps)
+    err_in = rms_angle_after_alignment(q_plain, truth)[0]
+    assert err_in > 0.8 and c_plain["registration_refined"] == 0
+    np.testing.assert_allclose(np.abs((q_plain * quat.interpolate(t_imu, q_imu, stamps))
+                                      .sum(1)), 1.0, atol=1e-9)
+    stamps, q_ref, c_ref, summary = run(True)
+    err_out = rms_angle_after_alignment(q_ref,
+                                        quat.interpolate(vic.ts, vic.quats, stamps))[0]
+    assert err_out < 0.25 * err_in, (err_in, err_out)
+    assert c_ref["registration_refined"] > 0.8 * idx.size
+    assert (c_ref["registration_refined"] + c_ref["registration_rejected"]
+            + c_ref["registration_imu"]) == idx.size
+    assert f"{c_ref['registration_refined']} refined" in summary

@@ -45,11 +45,13 @@ from std_srvs.srv import Trigger
 
 from ..conversions.diagnostics import diagnostic_array, diagnostic_status
 from ..conversions.image import ImageConversionError, image_to_rgb, rgb_to_image
+from ..conversions.imu import quaternion_to_msg
 from ..conversions.stamp import stamp_to_seconds
 from ..core import quaternion as quat
 from ..core.filter.health import stitcher_health
 from ..core.panorama.frame_pairing import OVERFLOW, FramePairing
 from ..core.panorama.projection import Panorama, PinholeCamera, ProjectionError
+from ..core.panorama.registration import IncrementalRegistration
 from ._common import FallbackSubscription, NodeError, declare, run_node
 
 __all__ = ["StitcherNode", "main"]
@@ -77,6 +79,9 @@ COUNTERS = (
     "orientation_resets",     # jump back in time: buffer cleared
     "panoramas_published",
     "panoramas_saved",
+    "registration_refined",   # refine: the frame's orientation corrected from the image
+    "registration_rejected",  # refine: a correction found but not trusted (IMU's kept)
+    "registration_imu",       # refine: too little texture or overlap to register
 )
 
 
@@ -143,6 +148,8 @@ class StitcherNode(Node):
                                      feather=p["feather"])
             self.pairing = FramePairing(p["orientation_buffer_size"], p["max_pending"],
                                         RESET_JUMP)
+            self.registration = (IncrementalRegistration(self.panorama) if p["refine"]
+                                 else None)
         except ProjectionError as exc:
             raise NodeError(str(exc)) from None
         if p["camera_qos"] not in ("reliable", "best_effort"):
@@ -180,6 +187,13 @@ class StitcherNode(Node):
                                   reliability=ReliabilityPolicy.RELIABLE,
                                   durability=DurabilityPolicy.TRANSIENT_LOCAL)
         self._pub = self.create_publisher(Image, "panorama", panorama_qos)
+        # The orientation each stitched frame was composed at (after registration with
+        # refine): the camera's view of the body's orientation, for a consumer that fuses
+        # it (visual-inertial heading) or records it.
+        self._camera_orientation_pub = self.create_publisher(
+            QuaternionStamped, "camera/orientation",
+            QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+                       reliability=ReliabilityPolicy.RELIABLE))
         self._orientation_sub = FallbackSubscription(
             self, QuaternionStamped, "orientation", self._on_orientation, orientation_qos,
             fallback=QoSProfile(history=HistoryPolicy.KEEP_ALL,
@@ -290,6 +304,12 @@ class StitcherNode(Node):
                                           "counters, coverage, frames dropped since the "
                                           "last one as WARN); 0: none.", lo=0.0, hi=3600.0,
                                           read_only=True),
+            "refine": declare(n, "refine", False, "Register each frame to the panorama "
+                              "composed so far (seeded by the orientation; a correction "
+                              "is used only when confident, and carried to the next "
+                              "frames): a sharp panorama from a drifting IMU. The "
+                              "orientations used go out on camera/orientation either "
+                              "way.", read_only=True),
             "orientation_buffer_size": declare(n, "orientation_buffer_size", 2000,
                                                "Orientation estimates kept for lookup "
                                                "(20 s at 100 Hz).", lo=2, hi=10_000_000,
@@ -421,12 +441,22 @@ class StitcherNode(Node):
 
     def _stitch(self, frame: np.ndarray, q: np.ndarray, stamp) -> None:
         try:
-            self.panorama.add(frame, q)
+            if self.registration is not None:
+                result = self.registration.step(frame, q)
+                q = result.q
+                self.counters[f"registration_{result.status}"] += 1
+            else:
+                self.panorama.add(frame, q)
         except ProjectionError as exc:  # not expected: sizes and q are checked before
             self.counters["frames_bad_message"] += 1
             self._warn("stitch", f"could not stitch a frame: {exc}")
             return
         self.counters["frames_stitched"] += 1
+        msg = QuaternionStamped()
+        msg.header.stamp = stamp
+        msg.header.frame_id = self._world_frame
+        quaternion_to_msg(q, msg.quaternion)
+        self._camera_orientation_pub.publish(msg)
         self._last_stitched_stamp = stamp
         self._dirty = True
 
@@ -512,6 +542,9 @@ class StitcherNode(Node):
                    and k not in ("frames_received", "frames_stitched")}
         return (f"stitched {c['frames_stitched']} of {c['frames_received']} frames "
                 f"({100.0 * self.panorama.coverage:.1f}% of the panorama covered)"
+                + (f"; registration: {c['registration_refined']} refined, "
+                   f"{c['registration_rejected']} rejected, {c['registration_imu']} left to "
+                   f"the IMU" if self.registration is not None else "")
                 + (f"; not stitched: {dropped}" if dropped else ""))
 
     def destroy_node(self) -> None:

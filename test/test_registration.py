@@ -205,3 +205,30 @@ def test_stitch_refine_writes_the_orientations_and_pano_eval_scores_them(
     assert r["orientation_error"]["rms_deg"] < 0.3 and r["orientation_error"]["compared"] == n
     assert r["rotation_aligned"]["psnr"] > 25.0
     assert r["rotation_aligned"]["psnr"] > r["psnr_aligned"] - 0.5
+
+
+@pytest.mark.parametrize("case", ["seam", "pole"])
+def test_across_the_seam_and_at_a_pole_registration_never_makes_it_worse(scene, case):
+    """Frames rendered from the texture while the camera pans across the ±180° seam of
+    the canvas, or looks 75° up so that the pole is in view (issue 13, robustness), with a
+    3° heading drift injected: the registration runs without error and brings the
+    per-frame error down, never up."""
+    from ukf_orientation.core.panorama.projection import render_view
+
+    n = 50
+    if case == "seam":
+        yaw_deg = np.linspace(150.0, 210.0, n)
+        pitch = np.full(n, np.radians(-5.0))
+    else:
+        yaw_deg = np.linspace(0.0, 60.0, n)
+        pitch = np.full(n, np.radians(-75.0))        # nose up (ZYX, REP 103: +pitch down)
+    truth = quat.from_euler(np.stack([np.zeros(n), pitch, np.radians(yaw_deg)], -1))
+    frames = [render_view(scene["texture"], scene["camera"], q) for q in truth]
+    drifted = quat.multiply(yaw(np.linspace(0.0, 3.0, n)), truth)
+    pano = Panorama(scene["camera"], *CANVAS)
+    reg = IncrementalRegistration(pano)
+    used = np.array([reg.step(f, q).q for f, q in zip(frames, drifted)])
+    before, _, _ = rms_angle_after_alignment(drifted, truth)
+    after, _, _ = rms_angle_after_alignment(used, truth)
+    assert before > 0.5
+    assert after < 0.5 * before, (case, before, after, reg.counts)

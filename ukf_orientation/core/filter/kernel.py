@@ -822,10 +822,8 @@ def step(q, x, P, mem, flags, dt, a, g, gyro_valid, accel_valid, prm):
         mem[MEM_REST_TIME] = 0.0
     flags[FLAG_REST] = rest
     w0, w1, w2, c0, c1, c2 = _nominal_rate(mem, flags, x, dt, g, gyro_valid, prm)
-    w = np.empty(3)
-    w[0], w[1], w[2] = w0, w1, w2
-    c = np.empty(3)
-    c[0], c[1], c[2] = c0, c1, c2
+    w = (w0, w1, w2)                 # tuples: no heap allocation in the per-sample path
+    c = (c0, c1, c2)
 
     # ---- prediction: unscented transform on u = [δθ, δb, δs]
     L = np.empty((nu, nu))

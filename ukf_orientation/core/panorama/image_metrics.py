@@ -179,11 +179,16 @@ class PanoramaComparison:
     mask_source: str
 
     def as_dict(self) -> dict:
-        d = asdict(self)
-        for k, v in d.items():  # JSON has no inf: an identical image is "inf"
-            if isinstance(v, float) and not math.isfinite(v):
-                d[k] = None
-        return d
+        return _json_numbers(asdict(self))
+
+
+def _json_numbers(d: dict) -> dict:
+    """``d`` with non-finite floats as None (JSON has no inf: an identical image's PSNR is
+    inf; no rotation found is NaN)."""
+    for k, v in d.items():
+        if isinstance(v, float) and not math.isfinite(v):
+            d[k] = None
+    return d
 
 
 def _wrap_deg(d: float) -> float:
@@ -249,10 +254,7 @@ class RotationAlignment:
     def as_dict(self) -> dict:
         d = asdict(self)
         d["q"] = list(self.q)
-        for k, v in d.items():
-            if isinstance(v, float) and not math.isfinite(v):
-                d[k] = None
-        return d
+        return _json_numbers(d)
 
 
 def rotate_panorama(pano: NDArray, q, mask: NDArray | None = None):
@@ -283,7 +285,7 @@ def best_rotation(pano: NDArray, texture: NDArray, mask: NDArray | None = None,
     panorama against the texture turned back by it (:func:`rotate_panorama` at up to
     twice the canvas resolution, then :data:`cv2.INTER_AREA` to the canvas)."""
     from .projection import pixel_to_direction
-    from .registration import fit_rotation
+    from .registration import _match, fit_rotation
 
     pano = np.asarray(pano)
     h, w = pano.shape[:2]
@@ -298,17 +300,18 @@ def best_rotation(pano: NDArray, texture: NDArray, mask: NDArray | None = None,
     nan = RotationAlignment((1.0, 0.0, 0.0, 0.0), math.nan, 0, 0, math.nan, math.nan)
     if des_p is None or des_t is None or len(kp_p) < 3 or len(kp_t) < 3:
         return nan
-    matches = cv2.BFMatcher(cv2.NORM_HAMMING, crossCheck=True).match(des_p, des_t)
-    if len(matches) < 3:
+    ip, it = _match(des_p, des_t)            # mutual Hamming matches
+    if ip.size < 3:
         return nan
-    pp = np.array([kp_p[x.queryIdx].pt for x in matches])
-    pt = np.array([kp_t[x.trainIdx].pt for x in matches])
+    pp = np.array([kp_p[i].pt for i in ip])
+    pt = np.array([kp_t[i].pt for i in it])
     src = pixel_to_direction(pp[:, 0], pp[:, 1], w, h)
     dst = pixel_to_direction(pt[:, 0], pt[:, 1], w, h)
     r, inl = fit_rotation(src, dst, 2.0 * 2.0 * math.pi / w, hypotheses=512,
                           rng=np.random.default_rng(0))
     if r is None or inl.sum() < 8:
-        return RotationAlignment(nan.q, math.nan, len(matches), int(inl.sum()), math.nan, math.nan)
+        return RotationAlignment(nan.q, math.nan, int(ip.size), int(inl.sum()), math.nan,
+                                 math.nan)
     from .. import quaternion as quat
 
     q = quat.from_matrix(r)
@@ -320,5 +323,5 @@ def best_rotation(pano: NDArray, texture: NDArray, mask: NDArray | None = None,
     turned, _ = rotate_panorama(resize_texture(src, sw, sh), quat.conjugate(q))
     tex_r = resize_texture(turned, w, h)
     angle = math.degrees(float(quat.angle_between(q, np.array([1.0, 0.0, 0.0, 0.0]))))
-    return RotationAlignment(tuple(float(x) for x in q), angle, len(matches), int(inl.sum()),
+    return RotationAlignment(tuple(float(x) for x in q), angle, int(ip.size), int(inl.sum()),
                              psnr(pano, tex_r, m), ssim(pano, tex_r, m))

@@ -168,6 +168,12 @@ def _quaternion_matrix(q: ArrayLike) -> NDArray[np.float64]:
     return quat.to_matrix(qa / math.sqrt(n2))
 
 
+def body_optical_rotation(camera_rotation: ArrayLike | None = None) -> NDArray[np.float64]:
+    """``R_body_optical = R_body_camera @ OPTICAL_TO_CAMERA``: the optical frame's axes in
+    the body frame (``camera_rotation``: the camera link in the body, ``None`` = identity)."""
+    return _rotation_matrix(camera_rotation) @ OPTICAL_TO_CAMERA
+
+
 def optical_to_world(q: ArrayLike, camera_rotation: ArrayLike | None = None) -> NDArray[np.float64]:
     """``R_world_optical = R(q) @ R_body_camera @ OPTICAL_TO_CAMERA`` for body→world ``q``."""
     qa = np.asarray(q, dtype=np.float64)
@@ -571,7 +577,7 @@ class Panorama:
         self.width, self.height = int(width), int(height)
         self.camera_rotation = (np.array([1.0, 0.0, 0.0, 0.0]) if camera_rotation is None
                                 else quat.normalize(np.asarray(camera_rotation, dtype=np.float64)))
-        self._r_body_optical = _rotation_matrix(self.camera_rotation) @ OPTICAL_TO_CAMERA
+        self._r_body_optical = body_optical_rotation(self.camera_rotation)
         self.feather = bool(feather)
         kernel = _kernel_module() if use_kernel in (None, True) else None
         if use_kernel and kernel is None:

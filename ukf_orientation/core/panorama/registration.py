@@ -46,7 +46,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .. import quaternion as quat
-from .projection import OPTICAL_TO_CAMERA, Panorama, PinholeCamera, _rotation_matrix
+from .projection import Panorama, PinholeCamera, body_optical_rotation
 
 __all__ = [
     "RegistrationConfig", "RegistrationResult", "Status", "IncrementalRegistration",
@@ -112,10 +112,6 @@ class RegistrationResult:
 
 
 # --------------------------------------------------------------------------- geometry
-
-def _r_body_optical(camera_rotation: ArrayLike | None) -> NDArray[np.float64]:
-    return _rotation_matrix(camera_rotation) @ OPTICAL_TO_CAMERA
-
 
 def _bearings(camera: PinholeCamera, pts: NDArray) -> NDArray[np.float64]:
     """Unit optical-frame rays ``(n, 3)`` of image points ``(n, 2)`` (x, y)."""
@@ -292,11 +288,9 @@ def _guided_match(pts_a: NDArray, des_a, pts_b: NDArray, des_b, radius: float,
 
 def _project(camera: PinholeCamera, b: NDArray) -> NDArray[np.float64]:
     """Image points ``(n, 2)`` of optical rays ``(n, 3)`` (behind the camera: far off)."""
-    z = b[:, 2]
-    front = z > 1e-6
-    zs = np.where(front, z, 1.0)
-    out = np.stack([camera.fx * b[:, 0] / zs + camera.cx, camera.fy * b[:, 1] / zs + camera.cy], 1)
-    out[~front] = -1e6
+    x, y, _ = camera.project(b)
+    out = np.stack([x, y], 1)
+    out[~(b[:, 2] > 1e-6)] = -1e6
     return out
 
 
@@ -543,7 +537,7 @@ def global_adjustment(frames, q_init: ArrayLike, camera: PinholeCamera,
     t0 = time.perf_counter()
     q0 = quat.normalize(np.asarray(q_init, dtype=np.float64))
     n = q0.shape[0]
-    r_bo = _r_body_optical(camera_rotation)
+    r_bo = body_optical_rotation(camera_rotation)
     r_wo = quat.to_matrix(q0) @ r_bo                                  # (N, 3, 3)
     result = GlobalResult(q=q0.copy())
     if n < 2:

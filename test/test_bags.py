@@ -543,8 +543,26 @@ def test_the_sample_bag_is_what_convert_makes_today(repo_root, tmp_path):
     assert cli_main(["simulate", str(data), "--set", "1", "--seed", "1", "--duration", "10",
                      "--fps", "1", "--texture-size", "1024x512", "-q"]) == 0
     assert cli_main(["convert", str(data), "--set", "1", "-o", str(tmp_path / "sample")]) == 0
-    assert ((tmp_path / "sample" / "sample.mcap").read_bytes()
-            == (sample / "sample.mcap").read_bytes()), "run `make sample-bag`"
+    # The IMU and ground-truth messages byte for byte; the rendered frames to one grey
+    # level on a few pixels (a CPU with other float rounding in the renderer's bilinear
+    # sampling changes 3-9 of the 76,800 pixels of a frame by one).
+    from rosbags.highlevel import AnyReader
+
+    def messages(path):
+        with AnyReader([path]) as r:
+            out = []
+            for c, t, raw in r.messages():
+                img = (np.asarray(r.deserialize(raw, c.msgtype).data, np.int16)
+                       if c.topic == "/camera/image_raw" else None)
+                out.append((c.topic, t, None if img is not None else bytes(raw), img))
+            return out
+
+    made, kept = messages(tmp_path / "sample"), messages(sample)
+    assert [m[:3] for m in made] == [m[:3] for m in kept], "run `make sample-bag`"
+    for (_, _, _, a), (_, _, _, b) in zip(made, kept):
+        if a is not None:
+            assert a.shape == b.shape and np.abs(a - b).max() <= 1, "run `make sample-bag`"
+            assert np.count_nonzero(a != b) <= 0.001 * a.size, "run `make sample-bag`"
 
 
 def test_recorder_stopped_mid_stream_writes_everything_it_received(repo_root, tmp_path):

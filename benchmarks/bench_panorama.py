@@ -97,13 +97,14 @@ def frames_of(cam: np.ndarray) -> list[np.ndarray]:
 
 
 def filter_orientations(ts, counts):
-    """Our filter with the datasheet + rest biases (what ``estimate`` does by default)."""
+    """Our filter as ``estimate`` runs it on a ``.mat`` recording by default: the
+    datasheet calibration with rest biases and the ESE650 profile."""
+    from ukf_orientation.core.filter.profiles import MAT_PROFILE, profile_params
     from ukf_orientation.core.filter.ukf import estimate, params_for
-    from ukf_orientation.core.filter.params import FilterParams
 
     cal = Calibration.from_rest(counts, ts)
     accel, gyro, frozen = cal.apply(counts)
-    return estimate(ts, accel, gyro, ~frozen, params_for(FilterParams(), cal))
+    return estimate(ts, accel, gyro, ~frozen, params_for(profile_params(MAT_PROFILE), cal))
 
 
 def gyro_orientations(ts, counts):

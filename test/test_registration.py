@@ -232,3 +232,40 @@ def test_across_the_seam_and_at_a_pole_registration_never_makes_it_worse(scene, 
     after, _, _ = rms_angle_after_alignment(used, truth)
     assert before > 0.5
     assert after < 0.5 * before, (case, before, after, reg.counts)
+
+
+def test_a_seed_from_the_image_motion_is_held_to_the_imus_photometric_error(scene):
+    """``q_reference`` (the IMU's seed, passed by the reseed path): a registration from an
+    exact seed is accepted when it is no worse than the IMU, even under a photometric
+    bar its own seed would fail; without the reference the same bar rejects it."""
+    n = 60
+    pano = stitch(dict(scene, frames=scene["frames"][:n]), scene["truth"][:n])
+    frame, truth = scene["frames"][n], scene["truth"][n]
+    exact = quat.multiply(yaw(0.05)[0], truth)
+    imu = quat.multiply(yaw(6.0)[0], truth)
+    strict = RegistrationConfig(photometric_tolerance=0.5)
+    alone = register_to_panorama(pano, frame, exact, strict)
+    assert alone.status == Status.REJECTED and "photometric" in alone.reason, alone
+    held = register_to_panorama(pano, frame, exact, strict, q_reference=imu)
+    assert held.status == Status.REFINED, held
+    assert np.degrees(quat.angle_between(held.q, truth)) < 0.1
+    # A reference better than the seed does not lower the bar.
+    worse = register_to_panorama(pano, frame, exact, strict, q_reference=truth)
+    assert worse.status == Status.REJECTED
+
+
+def test_the_incremental_reseed_passes_the_imus_seed_as_the_photometric_reference(scene):
+    """Under a photometric bar no registration passes against its own seed, the IMU's
+    10° jump is still caught: the image-motion reseed is held to the error at the IMU's
+    (jumped) seed, and the correction it finds carries the frames after it (fails if the
+    reseed path does not pass the IMU's seed)."""
+    n = len(scene["frames"])
+    imu = quat.multiply(yaw(np.where(np.arange(n) >= n // 2, 10.0, 0.0)), scene["drifted"])
+    pano = Panorama(scene["camera"], *CANVAS)
+    reg = IncrementalRegistration(pano, RegistrationConfig(photometric_tolerance=0.5))
+    results = [reg.step(f, q) for f, q in zip(scene["frames"], imu)]
+    jump = results[n // 2]
+    assert jump.status == Status.REFINED and "image motion" in jump.reason, jump
+    err = np.degrees(quat.angle_between(np.array([r.q for r in results]), scene["truth"]))
+    # After the jump no frame is off by the IMU's 10° (only by the uncorrected drift).
+    assert err[n // 2:].max() < 3.0, err[n // 2:].max()

@@ -24,6 +24,14 @@ frame and a given seed):
    (mean absolute grey difference to the panorama over the overlap) at the corrected
    orientation not above that at the seed. Otherwise the seed is used (the IMU with the
    carried correction): the result is never a registration that was not confident.
+6. **Reseed from the images** when the IMU's seed is rejected: the rotation between the
+   previous frame and this one gives a second seed, registered under the same checks
+   except that the photometric bar is the larger of its own seed's error and the IMU
+   seed's (no worse than the IMU).
+
+The view of the panorama is rendered through a coarse map (every 4 image pixels,
+enlarged bilinearly; within 0.03 canvas pixels of the exact map) away from the poles,
+and per pixel near them.
 
 Orientations are body→world, scalar first ``(w, x, y, z)``; the camera looks along body
 +x (see :mod:`.projection`).
@@ -175,19 +183,93 @@ def _angle_deg(r: NDArray) -> float:
 # --------------------------------------------------------------------------- rendering
 
 class _ViewRays:
-    """Unit optical rays of a camera's pixel centres (every ``stride``-th row and column),
-    ``(3, h·w)`` float32, cached."""
+    """Unit optical rays ``(3, n)`` float32 of a camera's pixel centres, cached: every
+    ``stride``-th row and column (``coarse=False``), or the coarse grid of
+    :func:`_coarse_positions` (``coarse=True``)."""
 
-    _cache: dict[tuple[PinholeCamera, int], NDArray[np.float32]] = {}
+    _cache: dict[tuple[PinholeCamera, int, bool], NDArray[np.float32]] = {}
 
     @classmethod
-    def get(cls, camera: PinholeCamera, stride: int) -> NDArray[np.float32]:
-        r = cls._cache.get((camera, stride))
+    def get(cls, camera: PinholeCamera, stride: int, coarse: bool = False,
+            ) -> NDArray[np.float32]:
+        key = (camera, stride, coarse)
+        r = cls._cache.get(key)
         if r is None:
-            rays = camera.rays()[::stride, ::stride].reshape(-1, 3)
-            rays /= np.linalg.norm(rays, axis=1, keepdims=True)
-            r = cls._cache[(camera, stride)] = np.ascontiguousarray(rays.T.astype(np.float32))
+            if coarse:
+                xs = _coarse_positions(camera.width, stride)
+                ys = _coarse_positions(camera.height, stride)
+                x, y = np.meshgrid(xs, ys)
+                rays = np.stack([(x - camera.cx) / camera.fx, (y - camera.cy) / camera.fy,
+                                 np.ones_like(x)], -1).reshape(-1, 3)
+            else:
+                rays = camera.rays()[::stride, ::stride].reshape(-1, 3)
+            rays = rays / np.linalg.norm(rays, axis=1, keepdims=True)
+            r = cls._cache[key] = np.ascontiguousarray(rays.T.astype(np.float32))
         return r
+
+
+#: Spacing of the coarse map grid, in image pixels, and the most the world z of a ray on
+#: it may reach (about 64° latitude) for the coarse map to be used: bilinear
+#: interpolation of the map is then within 0.03 canvas pixels of the exact one (more
+#: towards the poles, where the canvas stretches; there the map is computed per pixel).
+_COARSE_STEP = 4
+_COARSE_MAX_Z = 0.9
+
+
+def _coarse_factor(stride: int) -> int:
+    """The coarse grid's spacing in output pixels for a view rendered at ``stride``."""
+    return max(2, _COARSE_STEP // stride)
+
+
+def _coarse_positions(n_pixels: int, stride: int) -> NDArray[np.float64]:
+    """Image coordinates of the coarse grid along one axis for an output of
+    ``ceil(n_pixels / stride)`` samples (output ``i`` at image coordinate ``stride·i``):
+    output positions ``k·j − k/2 − 1/2`` (``k`` = :func:`_coarse_factor`), so that a
+    :func:`cv2.resize` by ``k`` cropped by ``k`` puts coarse sample ``j`` exactly where
+    bilinear interpolation needs it (``dst x ↔ src (x + ½)/k − ½``)."""
+    k = _coarse_factor(stride)
+    n_out = (n_pixels + stride - 1) // stride
+    count = (n_out + 2 * k) // k + 2
+    return stride * (k * np.arange(count) - k / 2.0 - 0.5)
+
+
+def _canvas_coordinates(d: NDArray[np.float32], width: int, height: int,
+                        ) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
+    """Canvas ``(u, v)`` (float32, pixels; ``u`` not wrapped) of world rays ``(3, n)``."""
+    lam = np.arctan2(d[1], d[0])
+    phi = np.arcsin(np.clip(d[2], -1.0, 1.0))
+    u = ((np.float32(np.pi) - lam) * np.float32(width / (2.0 * np.pi)) - np.float32(0.5))
+    v = ((np.float32(np.pi / 2.0) - phi) * np.float32(height / np.pi) - np.float32(0.5))
+    return u, v
+
+
+def _view_map(panorama: Panorama, r_wo: NDArray, stride: int,
+              ) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
+    """The canvas coordinates ``(u, v)`` of the view's output pixels, ``(h, w)`` float32
+    each, for the optical→world rotation ``r_wo``. Away from the poles from a coarse grid
+    (every :data:`_COARSE_STEP` image pixels, ``u`` unwrapped around the seam) enlarged
+    bilinearly by :func:`cv2.resize`; near a pole, per pixel."""
+    cam = panorama.camera
+    w, h = panorama.width, panorama.height
+    shape = ((cam.height + stride - 1) // stride, (cam.width + stride - 1) // stride)
+    r = r_wo.astype(np.float32)
+    dc = r @ _ViewRays.get(cam, stride, coarse=True)
+    if float(np.abs(dc[2]).max()) <= _COARSE_MAX_Z:
+        k = _coarse_factor(stride)
+        gy = _coarse_positions(cam.height, stride).size
+        uc, vc = _canvas_coordinates(dc, w, h)
+        uc = uc.reshape(gy, -1)
+        u0 = uc[gy // 2, uc.shape[1] // 2]
+        uc = u0 + np.mod(uc - u0 + np.float32(w / 2.0), np.float32(w)) - np.float32(w / 2.0)
+        size = (uc.shape[1] * k, gy * k)
+        u = cv2.resize(uc, size, interpolation=cv2.INTER_LINEAR)[k:k + shape[0], k:k + shape[1]]
+        v = cv2.resize(vc.reshape(gy, -1), size,
+                       interpolation=cv2.INTER_LINEAR)[k:k + shape[0], k:k + shape[1]]
+        return np.ascontiguousarray(u), np.clip(v, 0.0, h - 1.0)
+    d = r @ _ViewRays.get(cam, stride)                         # (3, h·w) world
+    u, v = _canvas_coordinates(d, w, h)
+    np.clip(v, 0.0, h - 1.0, out=v)
+    return u.reshape(shape), v.reshape(shape)
 
 
 def render_panorama_view(panorama: Panorama, q: ArrayLike, stride: int = 1,
@@ -196,18 +278,8 @@ def render_panorama_view(panorama: Panorama, q: ArrayLike, stride: int = 1,
     covered mask (H, W))``; a pixel is covered when the canvas weight under it is > 0.
     Bilinear, wraps at the ±180° seam, clamps at the poles. ``stride`` > 1 renders only
     every ``stride``-th row and column (the same pixel centres as ``view[::s, ::s]``)."""
-    cam = panorama.camera
     r_wo = quat.to_matrix(quat.normalize(np.asarray(q, float))) @ panorama._r_body_optical
-    d = r_wo.astype(np.float32) @ _ViewRays.get(cam, stride)  # (3, h·w) world
-    w, h = panorama.width, panorama.height
-    lam = np.arctan2(d[1], d[0])
-    phi = np.arcsin(np.clip(d[2], -1.0, 1.0))
-    u = ((np.float32(np.pi) - lam) * np.float32(w / (2.0 * np.pi)) - np.float32(0.5))
-    v = ((np.float32(np.pi / 2.0) - phi) * np.float32(h / np.pi) - np.float32(0.5))
-    np.clip(v, 0.0, h - 1.0, out=v)
-    shape = ((cam.height + stride - 1) // stride, (cam.width + stride - 1) // stride)
-    u = u.reshape(shape)
-    v = v.reshape(shape)
+    u, v = _view_map(panorama, r_wo, stride)
     rgb = cv2.remap(panorama.image, u, v, cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP)
     view = cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY)
     wt = cv2.remap(panorama.weight, u, v, cv2.INTER_NEAREST, borderMode=cv2.BORDER_WRAP)
@@ -250,9 +322,6 @@ def _match(des_a, des_b) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
     return ia, ib
 
 
-_POPCOUNT = np.array([bin(i).count("1") for i in range(256)], np.uint8)
-
-
 def _guided_match(pts_a: NDArray, des_a, pts_b: NDArray, des_b, radius: float,
                   max_hamming: int = 64) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
     """Mutual best Hamming matches between features ``a`` (positions already predicted
@@ -260,15 +329,20 @@ def _guided_match(pts_a: NDArray, des_a, pts_b: NDArray, des_b, radius: float,
     empty = np.empty(0, np.intp), np.empty(0, np.intp)
     if des_a is None or des_b is None or len(pts_a) == 0 or len(pts_b) == 0:
         return empty
-    dx = pts_a[:, 0, None].astype(np.float32) - pts_b[None, :, 0].astype(np.float32)
-    dy = pts_a[:, 1, None].astype(np.float32) - pts_b[None, :, 1].astype(np.float32)
+    a = pts_a.astype(np.float32)
+    b = pts_b.astype(np.float32)
+    dx = np.subtract.outer(a[:, 0], b[:, 0])
+    dy = np.subtract.outer(a[:, 1], b[:, 1])
     dx *= dx
     dy *= dy
     dx += dy
     ca, cb = np.nonzero(dx <= np.float32(radius * radius))
     if ca.size == 0:
         return empty
-    ham = _POPCOUNT[np.bitwise_xor(des_a[ca], des_b[cb])].sum(1, dtype=np.int32)
+    # Hamming distances of the candidate pairs, 64 bits at a time (ORB: 32-byte rows).
+    words_a = np.ascontiguousarray(des_a).view(np.uint64)
+    words_b = np.ascontiguousarray(des_b).view(np.uint64)
+    ham = np.bitwise_count(words_a[ca] ^ words_b[cb]).sum(1, dtype=np.int32)
     keep = ham <= max_hamming
     ca, cb, ham = ca[keep], cb[keep], ham[keep]
     if ca.size == 0:
@@ -309,10 +383,16 @@ def _photometric(a: NDArray, b: NDArray, mask: NDArray) -> float:
 
 def register_to_panorama(panorama: Panorama, frame: NDArray, q_seed: ArrayLike,
                          config: RegistrationConfig = RegistrationConfig(),
-                         rng: np.random.Generator | None = None) -> RegistrationResult:
+                         rng: np.random.Generator | None = None, *,
+                         grey: NDArray | None = None,
+                         q_reference: ArrayLike | None = None) -> RegistrationResult:
     """Align an RGB (or grey) frame to what ``panorama`` holds, starting at body→world
     ``q_seed``; the result's ``q`` is the corrected orientation when the registration is
-    confident, else ``q_seed`` (see the module docstring). The panorama is not changed."""
+    confident, else ``q_seed`` (see the module docstring). The panorama is not changed.
+    ``grey``: the frame's grey image when the caller has it already. ``q_reference``:
+    the orientation the result must not be photometrically worse than when that is a
+    lower bar than the seed (the IMU's when the seed came from the image motion: the
+    photometric check then compares with the larger of the two errors)."""
     q_seed = quat.normalize(np.asarray(q_seed, dtype=np.float64))
     res = RegistrationResult(q=q_seed.copy(), q_seed=q_seed.copy(), status=Status.IMU)
     cam = panorama.camera
@@ -324,7 +404,7 @@ def register_to_panorama(panorama: Panorama, frame: NDArray, q_seed: ArrayLike,
     if overlap < config.min_overlap:
         res.reason = f"overlap {overlap:.2f} < {config.min_overlap:g}"
         return res
-    grey = _to_grey(frame)
+    grey = _to_grey(frame) if grey is None else grey
     inner = cv2.erode(covered.astype(np.uint8), np.ones((7, 7), np.uint8))
     pts_f, des_f = _features(grey, config.features)
     pts_v, des_v = _features(view, config.features, inner)
@@ -367,9 +447,14 @@ def register_to_panorama(panorama: Panorama, frame: NDArray, q_seed: ArrayLike,
     g2 = np.ascontiguousarray(grey[::2, ::2])
     res.error_seed = _photometric(g2, np.ascontiguousarray(view[::2, ::2]), both)
     res.error_refined = _photometric(g2, view2, both)
-    if not res.error_refined <= config.photometric_tolerance * res.error_seed + 1e-9:
-        res.reason = (f"photometric error {res.error_refined:.2f} > {res.error_seed:.2f} "
-                      f"at the seed")
+    bar, where = res.error_seed, "the seed"
+    if q_reference is not None:
+        view3, covered3 = render_panorama_view(panorama, q_reference, stride=2)
+        error_reference = _photometric(g2, view3, both & covered3)
+        if error_reference > bar:
+            bar, where = error_reference, "the IMU's orientation"
+    if not res.error_refined <= config.photometric_tolerance * bar + 1e-9:
+        res.reason = f"photometric error {res.error_refined:.2f} > {bar:.2f} at {where}"
         return res
     res.q = q_new
     res.status = Status.REFINED
@@ -411,9 +496,10 @@ class IncrementalRegistration:
 
     def step(self, frame: NDArray, q_imu: ArrayLike, add: bool = True) -> RegistrationResult:
         q_imu = quat.normalize(np.asarray(q_imu, dtype=np.float64))
-        res = register_to_panorama(self.panorama, frame, self.seed(q_imu), self.config,
-                                   self._rng)
+        frame = np.ascontiguousarray(frame)
         grey = _to_grey(frame)
+        res = register_to_panorama(self.panorama, frame, self.seed(q_imu), self.config,
+                                   self._rng, grey=grey)
         if res.status == Status.REJECTED and self._prev is not None:
             # The IMU's motion since the last frame may be wrong by more than the step
             # bound (a saturated gyro, a clock offset in a fast turn): seed again from the
@@ -422,7 +508,8 @@ class IncrementalRegistration:
             q_vo = _image_motion_seed(self.panorama, self._prev[0], grey, self._prev[1],
                                       self.config, self._rng)
             if q_vo is not None:
-                again = register_to_panorama(self.panorama, frame, q_vo, self.config, self._rng)
+                again = register_to_panorama(self.panorama, frame, q_vo, self.config,
+                                             self._rng, grey=grey, q_reference=res.q_seed)
                 if again.status == Status.REFINED:
                     again.q_seed = res.q_seed
                     again.reason = "seeded by the image motion since the previous frame"
@@ -433,7 +520,7 @@ class IncrementalRegistration:
             self.correction = quat.normalize(quat.multiply(res.q, quat.conjugate(q_imu)))
         self.counts[res.status] += 1
         if add:
-            self.panorama.add(np.ascontiguousarray(frame), res.q)
+            self.panorama.add(frame, res.q)
         return res
 
 

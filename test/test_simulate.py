@@ -1,8 +1,10 @@
 """The simulator (core/sim/simulate.py and `ukf-orientation simulate`): the raw IMU is the
 inverse of the foundation's calibration, the files load with the foundation's loaders,
 stamps, fault, camera and determinism. No rclpy."""
+import json
 from dataclasses import replace
 
+import cv2
 import numpy as np
 import pytest
 import scipy.io
@@ -191,6 +193,119 @@ def test_camera_frames_are_render_view():
     assert (nearest > 1e-6).all()
 
 
+def gradient_energy(frame):
+    """Mean squared Sobel gradient of the frame's grey image (grey levels² per pixel)."""
+    g = cv2.cvtColor(np.ascontiguousarray(frame), cv2.COLOR_RGB2GRAY).astype(np.float32)
+    return float(np.mean(cv2.Sobel(g, cv2.CV_32F, 1, 0) ** 2 + cv2.Sobel(g, cv2.CV_32F, 0, 1) ** 2))
+
+
+@pytest.fixture(scope="module")
+def exposure_sims():
+    """The same 8-s set (5 fps) plain, with a 40-ms exposure (motion blur) and with
+    exposure changes within ±1 stop."""
+    tex = procedural_texture(512, 256, seed=2)
+    cfg = SimulationConfig(duration=8.0, seed=6, rest=2.0, fps=5.0)
+    return (simulate(cfg, texture=tex), simulate(replace(cfg, blur=0.04), texture=tex),
+            simulate(replace(cfg, exposure_stops=1.0), texture=tex))
+
+
+def test_motion_blur_blurs_during_motion_and_not_at_rest(exposure_sims):
+    plain, blurred, _ = exposure_sims
+    # Blur changes only the frames: the IMU, the stamps and the (mid-exposure) truth stay.
+    for name in ("vals", "imu_ts", "vicon_rots", "cam_ts", "cam_orientation"):
+        assert np.array_equal(getattr(plain, name), getattr(blurred, name)), name
+    rate = np.linalg.norm(plain.trajectory.body_rate(plain.cam_ts - plain.imu_ts[0]), axis=1)
+    ratio = np.array([gradient_energy(blurred.cam[..., i]) / gradient_energy(plain.cam[..., i])
+                      for i in range(plain.cam.shape[3])])
+    rest = rate == 0.0
+    assert rest.sum() >= 5 and (ratio[rest] == 1.0).all()          # at rest: the same frame
+    assert np.array_equal(blurred.cam[..., rest], plain.cam[..., rest])
+    fast = rate > 0.5                                               # rad/s: ≥ 1.1° in 40 ms
+    assert fast.sum() >= 5 and (ratio[fast] < 0.8).all(), ratio[fast]
+    assert ratio[fast].mean() < 0.6
+    # A blurred frame is close to the sharp one in brightness (the same scene, averaged).
+    i = int(np.flatnonzero(fast)[0])
+    assert abs(blurred.cam[..., i].mean() - plain.cam[..., i].mean()) < 2.0
+    assert blurred.summary()["camera"]["exposure_time_s"] == 0.04
+    assert "exposure_time_s" not in plain.summary()["camera"]
+    assert "blur" not in plain.summary()["config"]                  # off: the file as before
+
+
+def test_exposure_changes_show_in_the_mean_brightness(exposure_sims):
+    plain, _, exposed = exposure_sims
+    for name in ("vals", "cam_ts", "cam_orientation"):
+        assert np.array_equal(getattr(plain, name), getattr(exposed, name)), name
+    g = exposed.cam_gain
+    assert np.array_equal(plain.cam_gain, np.ones_like(g))
+    assert (g >= 0.5).all() and (g <= 2.0).all() and g.min() < 0.9 and g.max() > 1.1
+    steps = np.flatnonzero(np.diff(g))
+    assert 2 <= steps.size <= exposed.cam_ts.size // 2               # held 0.5-2 s at 5 fps
+    mean_plain = plain.cam.reshape(-1, plain.cam.shape[3]).mean(0)
+    mean_exposed = exposed.cam.reshape(-1, exposed.cam.shape[3]).mean(0)
+    dark = g <= 1.0                                  # no clipping: the mean scales by the gain
+    assert np.allclose(mean_exposed[dark], g[dark] * mean_plain[dark], rtol=0.01)
+    bright = g > 1.2                                 # clipped at 255: less than the gain
+    assert (mean_exposed[bright] > mean_plain[bright] * 1.1).all()
+    assert (mean_exposed[bright] <= g[bright] * mean_plain[bright] + 0.5).all()
+    info = exposed.summary()["camera"]
+    assert info["exposure_stops"] == 1.0 and info["gain_steps"] == steps.size
+    # Deterministic per seed, and another seed draws other gains.
+    cfg = exposed.config
+    again = simulate(replace(cfg, duration=4.0), texture=exposed.texture)
+    assert np.array_equal(again.cam_gain, g[:again.cam_gain.size])
+    other = simulate(replace(cfg, duration=4.0, seed=7), texture=exposed.texture)
+    assert not np.array_equal(other.cam_gain, again.cam_gain)
+
+
+def test_exposure_helpers():
+    from ukf_orientation.core.sim.simulate import (
+        MAX_BLUR_SAMPLES, FrameRenderer, exposure_gains, exposure_orientations,
+    )
+
+    tex = procedural_texture(256, 128, seed=1)
+    r = FrameRenderer(tex)
+    q = quat.from_rotvec(np.array([[0.0, 0.1, 0.4]]))
+    assert np.array_equal(r.render_exposed(q), r.render(q[0]))      # one render, gain 1
+    dark = r.render_exposed(q, 0.5)
+    assert np.abs(dark.astype(int) - np.rint(r.render(q[0]) * 0.5)).max() <= 1
+    # Samples: centred on the stamp, spaced by < 1 pixel, 1 at rest, capped.
+    def spin(t):                                        # yaw at 2 rad/s after t = 1 s
+        return quat.from_rotvec(np.stack([0 * t, 0 * t, 2.0 * np.clip(t - 1.0, 0, None)], -1))
+    ts = np.array([0.5, 2.0, 3.0])
+    s = exposure_orientations(spin, ts, 0.02, r.camera)
+    assert s[0].shape == (1, 4) and np.array_equal(s[0][0], spin(ts[:1])[0])
+    n = s[1].shape[0]
+    assert n == int(np.ceil(1.5 * r.camera.fx * 0.04))
+    step = np.degrees(quat.angle_between(s[1][:-1], s[1][1:]))
+    assert np.allclose(step, np.degrees(0.04 / n))
+    assert np.radians(step.max()) * r.camera.fx <= 1.0 / 1.5 + 1e-9          # pixels apart
+    assert np.degrees(quat.angle_between(s[1].mean(0, keepdims=True) / np.linalg.norm(
+        s[1].mean(0)), spin(ts[1:2]))) < 1e-6                        # centred on the stamp
+    assert exposure_orientations(spin, ts, 0.2, r.camera)[2].shape[0] == MAX_BLUR_SAMPLES
+    assert all(x.shape == (1, 4) for x in exposure_orientations(spin, ts, 0.0, r.camera))
+    rng = np.random.default_rng(0)
+    g = exposure_gains(np.arange(0, 30, 1 / 15), 0.5, rng)
+    assert g.min() >= 2 ** -0.5 and g.max() <= 2 ** 0.5
+    holds = np.diff(np.flatnonzero(np.diff(g))) / 15
+    assert holds.min() >= 0.5 - 0.07 and holds.max() <= 2.0 + 0.07
+    assert np.array_equal(exposure_gains(np.arange(5.0), 0.0, rng), np.ones(5))
+
+
+@pytest.mark.parametrize("kwargs, fragment", [
+    (dict(blur=-0.01), "blur"), (dict(blur=0.1), "frame period"),
+    (dict(blur=float("nan")), "blur"), (dict(exposure_stops=3.5), "stops"),
+    (dict(exposure_stops=-1.0), "stops"),
+])
+def test_bad_exposure_options(kwargs, fragment, tmp_path):
+    with pytest.raises(SimulationError, match=fragment):
+        SimulationConfig(fps=15.0, **kwargs)
+    from ukf_orientation.core.sim.simulate import camera_for_recording
+
+    with pytest.raises(SimulationError, match=fragment):
+        camera_for_recording(tmp_path / "viconRot1.mat", procedural_texture(64, 32), fps=15.0,
+                             **kwargs)
+
+
 # ---- the files ----------------------------------------------------------------------
 def test_sim_root_files_load(sim_root):
     s = datasets.get_set(sim_root, SIM_SET)
@@ -327,6 +442,12 @@ def test_cli_writes_the_layout(capsys, tmp_path):
     (["--duration", "5", "--fault-at", "1"], "within the motion"),
     (["--duration", "3", "--rest", "4", "--no-camera"], "must exceed the rest"),
     (["--fault-length", "100", "--fault"], "fault_length"),
+    (["--blur", "-0.01"], "--blur"),
+    (["--blur", "0.1"], "1/fps"),                       # longer than the frame period
+    (["--blur", "nan"], "--blur"),
+    (["--exposure", "4"], "--exposure"),
+    (["--exposure", "-1"], "--exposure"),
+    (["--no-camera", "--blur", "0.01"], "--no-camera"),
 ])
 def test_cli_bad_arguments(capsys, tmp_path, argv, fragment):
     code, out, err = run_main(capsys, "simulate", tmp_path / "root", *argv)
@@ -335,6 +456,19 @@ def test_cli_bad_arguments(capsys, tmp_path, argv, fragment):
     assert len(lines) == 1 and lines[0].startswith("ukf-orientation: error: "), err
     assert fragment in lines[0], err
     assert not (tmp_path / "root" / "imu").exists()
+
+
+def test_cli_blur_and_exposure(capsys, tmp_path):
+    root = tmp_path / "sim"
+    code, out, err = run_main(capsys, "simulate", root, "--duration", 5, "--rest", 2,
+                              "--texture-size", "256x128", "--fps", 4, "--blur", 0.03,
+                              "--exposure", 0.5)
+    assert code == 0, err
+    assert "motion blur 30 ms, exposure changes within ±0.5 stops" in out
+    info = json.loads((root / "truth" / "sim1.json").read_text())
+    assert info["config"]["blur"] == 0.03 and info["config"]["exposure_stops"] == 0.5
+    lo, hi = info["camera"]["gain_range"]
+    assert 2 ** -0.5 <= lo <= hi <= 2 ** 0.5 and info["camera"]["exposure_time_s"] == 0.03
 
 
 def test_cli_bad_files(capsys, tmp_path):

@@ -85,6 +85,14 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="length of the gyro freeze (default: random, 1-3 s)")
     p.add_argument("--fps", type=float, default=15.0, metavar="F",
                    help="camera frame rate (default 15)")
+    p.add_argument("--blur", type=float, default=0.0, metavar="SEC",
+                   help="motion blur: each frame is exposed for SEC seconds centred on its "
+                        "stamp (the mean of renders along the true motion; at most 1/fps; "
+                        "default 0, sharp frames)")
+    p.add_argument("--exposure", type=float, default=0.0, metavar="STOPS",
+                   help="exposure changes: a per-frame gain within 2^-STOPS..2^STOPS that "
+                        "steps to a new random level every 0.5-2 s, like an auto-exposure "
+                        "(0-3; default 0, gain 1; drawn from --seed)")
     p.add_argument("--force", action="store_true",
                    help="replace set S when OUT_ROOT already holds a *simulated* set S "
                         "(a recorded set is never replaced)")
@@ -134,6 +142,16 @@ def _check(args: argparse.Namespace) -> None:
             raise CommandError(f"--{name.replace('_', '-')} must be >= 0, got {v}")
     if not (0.1 <= args.fps <= 120.0):
         raise CommandError(f"--fps must be in [0.1, 120], got {args.fps:g}")
+    if not (0.0 <= args.blur <= 1.0 / args.fps):
+        raise CommandError(f"--blur (exposure time) must be in [0, 1/fps = {1.0 / args.fps:.4g}] "
+                           f"s, got {args.blur:g}")
+    from ..core.sim.simulate import MAX_EXPOSURE_STOPS
+
+    if not (0.0 <= args.exposure <= MAX_EXPOSURE_STOPS):
+        raise CommandError(f"--exposure must be in [0, {MAX_EXPOSURE_STOPS:g}] stops, got "
+                           f"{args.exposure:g}")
+    if args.no_camera and (args.blur or args.exposure):
+        raise CommandError("--blur/--exposure have no effect with --no-camera")
     if args.duration is not None and not (1.0 <= args.duration <= 3600.0):
         raise CommandError(f"--duration must be in [1, 3600] s, got {args.duration:g}")
     if args.out_root.exists() and not args.out_root.is_dir():
@@ -172,7 +190,8 @@ def run(args: argparse.Namespace) -> int:
         config = sim_core.SimulationConfig(
             duration=duration, seed=seed, rest=args.rest,
             fault=args.fault or args.fault_at is not None, fault_start=args.fault_at,
-            fault_length=args.fault_length, camera=not args.no_camera, fps=args.fps)
+            fault_length=args.fault_length, camera=not args.no_camera, fps=args.fps,
+            blur=args.blur, exposure_stops=args.exposure)
         sim_core.check_config(config, trajectory)
 
     texture = None
@@ -201,7 +220,8 @@ def run(args: argparse.Namespace) -> int:
 
     if args.camera_only:
         paths = sim_core.write_camera_only(args.out_root, number, args.from_vicon, texture,
-                                           fps=args.fps, seed=seed, progress=say)
+                                           fps=args.fps, seed=seed, blur=args.blur,
+                                           exposure_stops=args.exposure, progress=say)
     else:
         sim = sim_core.simulate(config, trajectory=trajectory, texture=texture, progress=say)
         paths = sim_core.write_set(args.out_root, number, sim, progress=say)

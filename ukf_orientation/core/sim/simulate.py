@@ -29,7 +29,12 @@ from an equirectangular texture (:mod:`.texture`) at ~15 fps with bilinear sampl
 (:class:`FrameRenderer`, equal to :func:`.projection.render_view`), stamped on their own
 clock (offset, drift and jitter against the IMU's). The camera sits ~10 cm above the IMU;
 the scene is treated as infinitely far away (pure rotation), so that offset causes no
-parallax and is not modelled.
+parallax and is not modelled. Optionally (both off by default, and then the frames are
+exactly those renders): **motion blur**, a global shutter open ``blur`` seconds centred on
+each stamp, the frame being the mean of renders along the true motion over that interval
+(:func:`exposure_orientations`); and **exposure changes**, a per-frame gain like an
+auto-exposure that adjusts in steps (:func:`exposure_gains`) applied to the 8-bit values
+(taken as linear), rounded and clipped to 0..255.
 
 Everything is deterministic for a given ``seed``: each part draws from its own
 ``numpy.random.Generator`` (spawned from one ``SeedSequence``), so switching the camera or
@@ -60,13 +65,18 @@ __all__ = [
     "SimulationConfig", "SimulatedSet", "FrameRenderer", "imu_stamps", "simulate",
     "camera_stamps", "render_camera", "camera_for_recording", "write_set", "write_camera",
     "write_texture", "write_camera_only", "check_config", "set_number_of", "FREEZE_COUNTS",
-    "DEFAULT_T0",
+    "DEFAULT_T0", "exposure_orientations", "exposure_gains", "MAX_BLUR_SAMPLES",
+    "MAX_EXPOSURE_STOPS",
 ]
 
 #: Where the three gyro channels (wx, wy, wz) stick during the frozen-gyro fault.
 FREEZE_COUNTS = (382.6, 383.7, 382.0)
 #: First IMU stamp of a simulated set with seed 0 (Unix-like seconds; + seed).
 DEFAULT_T0 = 1.3e9
+#: Most renders averaged into one motion-blurred frame.
+MAX_BLUR_SAMPLES = 48
+#: Largest exposure change (stops, log2 of the gain) the simulator models.
+MAX_EXPOSURE_STOPS = 3.0
 
 ProgressFn = Callable[[str], None]
 
@@ -76,7 +86,9 @@ class SimulationError(UkfOrientationError):
 
 
 def _rngs(seed: int) -> dict[str, np.random.Generator]:
-    names = ("trajectory", "sensor", "imu", "fault", "vicon", "camera")
+    # New parts go at the end: the earlier ones keep their streams (SeedSequence children
+    # are numbered).
+    names = ("trajectory", "sensor", "imu", "fault", "vicon", "camera", "exposure")
     try:
         ss = np.random.SeedSequence(int(seed))
     except (TypeError, ValueError):
@@ -442,6 +454,19 @@ class FrameRenderer:
         return cv2.remap(self._padded, (u + p).astype(np.float32), (v + p).astype(np.float32),
                          cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
 
+    def render_exposed(self, quats: NDArray, gain: float = 1.0) -> NDArray[np.uint8]:
+        """The ``(H, W, 3)`` frame exposed over body→world orientations ``quats``
+        ``(n, 4)``: the mean of their renders (a box shutter: motion blur when they
+        differ) times ``gain``, rounded and clipped to 0..255. One orientation with gain 1
+        is exactly :meth:`render`."""
+        quats = np.asarray(quats, dtype=np.float64).reshape(-1, 4)
+        acc = self.render(quats[0]).astype(np.float32)
+        for q in quats[1:]:
+            acc += self.render(q)
+        acc *= np.float32(gain / quats.shape[0])
+        np.rint(acc, out=acc)
+        return np.clip(acc, 0.0, 255.0).astype(np.uint8)
+
 
 def camera_stamps(t_start: float, t_end: float, fps: float,
                   rng: np.random.Generator) -> NDArray[np.float64]:
@@ -457,16 +482,80 @@ def camera_stamps(t_start: float, t_end: float, fps: float,
     return ts[(ts >= t_start) & (ts <= t_end)]
 
 
+def exposure_orientations(orientation: Callable[[NDArray], NDArray], ts: NDArray,
+                          blur: float, camera) -> list[NDArray[np.float64]]:
+    """Where the camera looks while its shutter is open: for each stamp of ``ts`` (s, on
+    the clock of ``orientation``, a function of time returning ``(N, 4)`` body→world
+    quaternions) an ``(n, 4)`` array of orientations at the midpoints of ``n`` equal parts
+    of ``[t − blur/2, t + blur/2]`` (``blur`` in seconds). ``n`` is the rotation over the
+    interval (through its middle) times 1.5 ``fx`` (rad → pixels of ``camera``), rounded
+    up, so consecutive renders are at most ~2/3 pixel apart at the image centre; 1 (the
+    stamp itself) at rest or with ``blur`` 0; at most :data:`MAX_BLUR_SAMPLES`."""
+    ts = np.asarray(ts, dtype=np.float64)
+    half = 0.5 * float(blur)
+    if half <= 0.0:
+        return [q[None] for q in orientation(ts)]
+    qa, qm, qb = orientation(ts - half), orientation(ts), orientation(ts + half)
+    sweep = quat.angle_between(qa, qm) + quat.angle_between(qm, qb)        # rad
+    n = np.clip(np.ceil(1.5 * camera.fx * sweep - 1e-9), 1, MAX_BLUR_SAMPLES).astype(int)
+    frac = np.concatenate([(np.arange(k) + 0.5) / k - 0.5 for k in n.tolist()])
+    q_all = orientation(np.repeat(ts, n) + 2.0 * half * frac)
+    return np.split(q_all, np.cumsum(n)[:-1])
+
+
+def exposure_gains(ts: NDArray, stops: float, rng: np.random.Generator) -> NDArray[np.float64]:
+    """Per-frame gains at stamps ``ts`` (s) of an auto-exposure that adjusts in steps:
+    ``log2(gain)`` holds for 0.5–2 s (uniform), then steps to a new value drawn uniformly
+    in ``[−stops, +stops]`` (the first one too), so the gain stays in
+    ``[2^−stops, 2^stops]``. ``stops`` 0: all ones (and nothing drawn from ``rng``)."""
+    ts = np.asarray(ts, dtype=np.float64)
+    if stops <= 0.0 or ts.size == 0:
+        return np.ones(ts.shape)
+    k = int(float(ts[-1] - ts[0]) / 0.5) + 2               # enough holds to cover the span
+    # One (level, hold) row per step, drawn in order: a shorter set gets the same first gains.
+    u = rng.uniform(size=(k, 2))
+    levels = stops * (2.0 * u[:, 0] - 1.0)
+    changes = ts[0] + np.cumsum(0.5 + 1.5 * u[:, 1])
+    return np.exp2(levels[np.searchsorted(changes, ts, side="right")])
+
+
+def _check_exposure_options(blur: float, stops: float, fps: float) -> None:
+    """:class:`SimulationError` unless ``0 <= blur <= 1/fps`` s and
+    ``0 <= stops <= MAX_EXPOSURE_STOPS``."""
+    if not (isinstance(blur, (int, float)) and math.isfinite(blur) and 0.0 <= blur):
+        raise SimulationError(f"blur (the exposure time) must be a number of seconds >= 0, "
+                              f"got {blur!r}")
+    if blur > 1.0 / fps + 1e-12:
+        raise SimulationError(f"blur ({blur:g} s) cannot exceed the frame period "
+                              f"(1/fps = {1.0 / fps:.4g} s)")
+    if not (isinstance(stops, (int, float)) and math.isfinite(stops)
+            and 0.0 <= stops <= MAX_EXPOSURE_STOPS):
+        raise SimulationError(f"exposure changes must be in [0, {MAX_EXPOSURE_STOPS:g}] stops "
+                              f"(a gain within 2^-stops..2^stops), got {stops!r}")
+
+
 def render_camera(renderer: FrameRenderer, quats: NDArray,
-                  progress: ProgressFn | None = None) -> NDArray[np.uint8]:
+                  progress: ProgressFn | None = None, *,
+                  samples: list[NDArray] | None = None,
+                  gains: NDArray | None = None) -> NDArray[np.uint8]:
     """Frames for ``(K, 4)`` orientations, as the file stores them: one preallocated
-    ``H × W × 3 × K`` uint8 array (Fortran order, so each frame is contiguous)."""
+    ``H × W × 3 × K`` uint8 array (Fortran order, so each frame is contiguous).
+
+    ``samples`` (K arrays ``(n, 4)``, :func:`exposure_orientations`): each frame is the
+    mean of the renders at its ``n`` orientations instead (motion blur); ``gains``
+    ``(K,)``: each frame times its gain (:meth:`FrameRenderer.render_exposed`)."""
     cam = renderer.camera
     k = int(quats.shape[0])
     out = np.empty((cam.height, cam.width, 3, k), np.uint8, order="F")
     step = max(1, k // 10)
+    plain = samples is None and gains is None
     for i in range(k):
-        out[:, :, :, i] = renderer.render(quats[i])
+        if plain:
+            out[:, :, :, i] = renderer.render(quats[i])
+        else:
+            out[:, :, :, i] = renderer.render_exposed(
+                quats[i:i + 1] if samples is None else samples[i],
+                1.0 if gains is None else float(gains[i]))
         if progress is not None and (i + 1) % step == 0 and i + 1 < k:
             progress(f"camera: {i + 1}/{k} frames")
     return out
@@ -495,6 +584,12 @@ class SimulationConfig:
     vicon_lag: float = 0.0
     t0: float | None = None
     perturb_sensor: bool = True
+    #: Exposure time of each camera frame (s, centred on its stamp; at most 1/fps): the
+    #: frame is the mean of renders along the motion over it. 0: no motion blur.
+    blur: float = 0.0
+    #: Exposure changes (stops): a per-frame gain within 2^±stops that steps every
+    #: 0.5–2 s (:func:`exposure_gains`). 0: gain 1.
+    exposure_stops: float = 0.0
 
     def __post_init__(self) -> None:
         def bad(msg):
@@ -511,6 +606,7 @@ class SimulationConfig:
                 bad(f"{name} must be a number in [{lo:g}, {hi:g}], got {v!r}")
         if self.fault_length is not None and not (0.05 <= self.fault_length <= 30.0):
             bad(f"fault_length must be in [0.05, 30] s, got {self.fault_length!r}")
+        _check_exposure_options(self.blur, self.exposure_stops, self.fps)
 
 
 @dataclass
@@ -537,8 +633,11 @@ class SimulatedSet:
     #: Absolute (start, end) of the frozen-gyro fault, or None.
     fault: tuple[float, float] | None = None
     #: True orientation at each camera stamp (K, 4) (exact; the stamps themselves are
-    #: absolute seconds, which cannot give back the simulation time to the last ns).
+    #: absolute seconds, which cannot give back the simulation time to the last ns). With
+    #: motion blur it is the orientation at the middle of the exposure.
     cam_orientation: NDArray[np.float64] | None = field(repr=False, default=None)
+    #: Gain of each camera frame (K,) (all ones without exposure changes).
+    cam_gain: NDArray[np.float64] | None = field(repr=False, default=None)
 
     @property
     def calibration(self) -> Calibration:
@@ -553,7 +652,11 @@ class SimulatedSet:
     def summary(self) -> dict:
         """A JSON-able description (written next to the files as ``truth/simN.json``)."""
         cfg = asdict(self.config)
-        return {
+        # The camera options that are off are not listed (a default set's file is as it was).
+        for name in ("blur", "exposure_stops"):
+            if not cfg[name]:
+                del cfg[name]
+        out = {
             "trajectory": self.trajectory.description,
             "config": cfg,
             "imu_model": asdict(self.model),
@@ -572,6 +675,22 @@ class SimulatedSet:
                        "offset_m": [0.0, 0.0, 0.1],
                        "parallax": "ignored (scene at infinity, pure rotation)"},
         }
+        out["camera"].update(_exposure_summary(self.config.blur, self.config.exposure_stops,
+                                               self.cam_gain))
+        return out
+
+
+def _exposure_summary(blur: float, stops: float, gains: NDArray | None) -> dict:
+    """The camera's motion blur and exposure changes for the truth file (empty when off)."""
+    out: dict = {}
+    if blur:
+        out["exposure_time_s"] = float(blur)
+    if stops:
+        out["exposure_stops"] = float(stops)
+        if gains is not None and gains.size:
+            out["gain_range"] = [float(gains.min()), float(gains.max())]
+            out["gain_steps"] = int((np.diff(gains) != 0).sum())
+    return out
 
 
 def _place_fault(traj: Trajectory, length: float, rng: np.random.Generator,
@@ -712,18 +831,29 @@ def _simulate_vicon(cfg: SimulationConfig, trajectory: Trajectory, t0: float,
 
 
 def _simulate_camera(cfg: SimulationConfig, trajectory: Trajectory,
-                     texture: NDArray[np.uint8], t0: float, rng, say: ProgressFn,
+                     texture: NDArray[np.uint8], t0: float, rng, exposure_rng, say: ProgressFn,
                      progress: ProgressFn | None):
-    """Camera stamps (absolute s), frames (H, W, 3, K) and the true orientation of each."""
+    """Camera stamps (absolute s), frames (H, W, 3, K), the true orientation of each and
+    its gain (with ``cfg.blur`` and ``cfg.exposure_stops``, see :func:`render_camera`)."""
     from ..panorama.projection import PinholeCamera
 
     camera = PinholeCamera.from_fov(cfg.image_width, cfg.image_height, cfg.fov_deg)
     renderer = FrameRenderer(texture, camera)
     ct = camera_stamps(0.0, trajectory.duration, cfg.fps, rng)
     say(f"camera: rendering {ct.size} frames {camera.width}x{camera.height} at "
-        f"{cfg.fps:g} fps")
+        f"{cfg.fps:g} fps" + _exposure_note(cfg.blur, cfg.exposure_stops))
     cam_q = trajectory.orientation(ct)
-    return t0 + ct, render_camera(renderer, cam_q, progress), cam_q
+    samples = (exposure_orientations(trajectory.orientation, ct, cfg.blur, camera)
+               if cfg.blur > 0 else None)
+    gains = exposure_gains(ct, cfg.exposure_stops, exposure_rng)
+    frames = render_camera(renderer, cam_q, progress, samples=samples,
+                           gains=gains if cfg.exposure_stops > 0 else None)
+    return t0 + ct, frames, cam_q, gains
+
+
+def _exposure_note(blur: float, stops: float) -> str:
+    return ((f", motion blur {1e3 * blur:g} ms" if blur else "")
+            + (f", exposure changes within ±{stops:g} stops" if stops else ""))
 
 
 def simulate(config: SimulationConfig | None = None, *, trajectory: Trajectory | None = None,
@@ -749,29 +879,33 @@ def simulate(config: SimulationConfig | None = None, *, trajectory: Trajectory |
     say(f"motion: {trajectory.description}")
     imu = _simulate_imu(cfg, trajectory, model, t0, rngs, say)
     vicon_ts, vicon_rots = _simulate_vicon(cfg, trajectory, t0, rngs["vicon"])
-    cam_ts = cam = cam_q = None
+    cam_ts = cam = cam_q = gains = None
     if cfg.camera and texture is not None:
-        cam_ts, cam, cam_q = _simulate_camera(cfg, trajectory, texture, t0, rngs["camera"],
-                                              say, progress)
+        cam_ts, cam, cam_q, gains = _simulate_camera(cfg, trajectory, texture, t0,
+                                                     rngs["camera"], rngs["exposure"], say,
+                                                     progress)
     return SimulatedSet(imu_ts=imu.ts, vals=imu.vals, vicon_ts=vicon_ts, vicon_rots=vicon_rots,
                         cam_ts=cam_ts, cam=cam, texture=texture, model=model, config=cfg,
                         trajectory=trajectory, orientation=imu.orientation,
                         body_rate=imu.body_rate, specific_force=imu.specific_force,
                         gyro_bias=imu.gyro_bias, accel_bias=imu.accel_bias, fault=imu.fault,
-                        cam_orientation=cam_q)
+                        cam_orientation=cam_q, cam_gain=gains)
 
 
 def camera_for_recording(vicon_path: str | Path, texture: NDArray[np.uint8], *,
                          imu_path: str | Path | None = None, fps: float = 15.0, seed: int = 0,
-                         camera=None, max_gap: float = 0.1,
+                         camera=None, max_gap: float = 0.1, blur: float = 0.0,
+                         exposure_stops: float = 0.0,
                          progress: ProgressFn | None = None) -> tuple[NDArray, NDArray]:
     """Camera stamps and frames (``H × W × 3 × K``) for a real recording, rendered from its
     Vicon track (NaN frames and marker glitches removed, slerp between frames).
 
     The camera clock covers the recording's span: the overlap of the IMU's and Vicon's
     when ``imu_path`` is given, else Vicon's. Frames whose stamp falls in a Vicon gap
-    longer than ``max_gap`` seconds are skipped (no truth there).
+    longer than ``max_gap`` seconds are skipped (no truth there). ``blur`` (exposure time,
+    s) and ``exposure_stops`` as in :class:`SimulationConfig` (0: off).
     """
+    _check_exposure_options(blur, exposure_stops, fps)
     vic = load_vicon(vicon_path)
     ts, qs = _deglitch(vic.ts, vic.quats)
     lo, hi = float(ts[0]), float(ts[-1])
@@ -790,8 +924,15 @@ def camera_for_recording(vicon_path: str | Path, texture: NDArray[np.uint8], *,
     renderer = FrameRenderer(texture, camera)
     if progress is not None:
         progress(f"camera: rendering {ct.size} frames from {Path(vicon_path).name} "
-                 f"({hi - lo:.1f} s, {int((~ok).sum())} skipped in Vicon gaps)")
-    return ct, render_camera(renderer, quat.interpolate(ts, qs, ct), progress)
+                 f"({hi - lo:.1f} s, {int((~ok).sum())} skipped in Vicon gaps)"
+                 + _exposure_note(blur, exposure_stops))
+
+    def track(t):
+        return quat.interpolate(ts, qs, t)
+    samples = (exposure_orientations(track, ct, blur, renderer.camera) if blur > 0 else None)
+    gains = (exposure_gains(ct, exposure_stops, rngs["exposure"]) if exposure_stops > 0
+             else None)
+    return ct, render_camera(renderer, track(ct), progress, samples=samples, gains=gains)
 
 
 # --------------------------------------------------------------------------- files
@@ -892,11 +1033,13 @@ def set_number_of(path: str | Path) -> int | None:
 
 def write_camera_only(root: str | Path, number: int, vicon_path: str | Path,
                       texture: NDArray[np.uint8], *, fps: float = 15.0, seed: int = 0,
+                      blur: float = 0.0, exposure_stops: float = 0.0,
                       progress: ProgressFn | None = None) -> list[Path]:
     """Give a real recording a camera stream: ``root/cam/camN.mat`` rendered from its
     Vicon track, with copies of its ``imuRawN.mat`` (when found next to it, in
     ``../imu/``) and ``viconRotN.mat`` under ``root`` so that ``root`` is a complete set
-    (``run``, ``stitch``). ``root`` must not be the recording's own data root."""
+    (``run``, ``stitch``). ``root`` must not be the recording's own data root. ``blur``
+    and ``exposure_stops``: see :func:`camera_for_recording`."""
     root = Path(root)
     vicon_path = Path(vicon_path)
     src_root = vicon_path.resolve().parent.parent
@@ -907,8 +1050,10 @@ def write_camera_only(root: str | Path, number: int, vicon_path: str | Path,
     have_imu = imu_path.is_file()
     if not have_imu and progress is not None:
         progress(f"note: no {imu_path}; the camera covers the Vicon span only")
+    _check_exposure_options(blur, exposure_stops, fps)
     ts, cam = camera_for_recording(vicon_path, texture, imu_path=imu_path if have_imu else None,
-                                   fps=fps, seed=seed, progress=progress)
+                                   fps=fps, seed=seed, blur=blur, exposure_stops=exposure_stops,
+                                   progress=progress)
     paths = [write_texture(root, texture)]
     for src, sub, name in ((imu_path, "imu", f"imuRaw{number}.mat"),
                            (vicon_path, "vicon", f"viconRot{number}.mat")):
@@ -924,5 +1069,6 @@ def write_camera_only(root: str | Path, number: int, vicon_path: str | Path,
                "camera": {"width": cam.shape[1], "height": cam.shape[0], "fov_deg": 60.0,
                           "looks_along": "body +x",
                           "parallax": "ignored (scene at infinity, pure rotation)"}}
+    summary["camera"].update(_exposure_summary(blur, exposure_stops, None))
     paths += _truth(root, number, summary, None)
     return paths

@@ -20,7 +20,9 @@ frame and a given seed):
    to ``H = K C K⁻¹``); hypotheses from 2-point Kabsch fits, evaluated all at once, the
    best refitted on its inliers.
 5. **Accept** only when confident: at least ``min_inliers`` inliers and ``min_inlier_ratio``
-   of the matches, the step ``|C|`` at most ``max_step_deg``, and the photometric error
+   of the matches, the step ``|C|`` at most ``max_step_deg``, no second rotation among
+   the left-out matches with ``ambiguity_ratio`` of the inliers (a repeated pattern,
+   whose copy one period away would pass every other check), and the photometric error
    (mean absolute grey difference to the panorama over the overlap) at the corrected
    orientation not above that at the seed. Otherwise the seed is used (the IMU with the
    carried correction): the result is never a registration that was not confident.
@@ -61,7 +63,7 @@ class Status:
     #: The registration was confident: the corrected orientation is used.
     REFINED = "refined"
     #: Both images have features but the registration failed a check (matches, inliers,
-    #: step from the seed, photometric error): the seed is used.
+    #: step from the seed, ambiguity, photometric error): the seed is used.
     REJECTED = "rejected"
     #: Nothing to register (empty canvas, too little overlap, too few features in the
     #: frame or the view, e.g. a textureless scene): the seed is used.
@@ -91,6 +93,13 @@ class RegistrationConfig:
     photometric_tolerance: float = 1.03
     #: Random seed of RANSAC (deterministic results).
     seed: int = 0
+    #: Reject as ambiguous when the matches the best rotation left out hold a second
+    #: rotation, more than two inlier thresholds from it, with at least this fraction of
+    #: its inliers: in a repeated pattern (a fence, tiles) the copy one period away
+    #: explains the frame about as well and would pass every other check. (Measured: such
+    #: a rival holds 0.4-0.5 of the inliers in a repeated pattern, at most 0.043 of them on
+    #: the simulated and real sets.) None: no such test.
+    ambiguity_ratio: float | None = 0.25
 
 
 @dataclass
@@ -355,6 +364,11 @@ def register_to_panorama(panorama: Panorama, frame: NDArray, q_seed: ArrayLike,
     if res.step_deg > config.max_step_deg:
         res.reason = f"step {res.step_deg:.2f} deg > {config.max_step_deg:g}"
         return res
+    rival = _rival_inliers(b_f[~inl], b_v[~inl], c, config, cam.fx)
+    if config.ambiguity_ratio is not None and rival >= config.ambiguity_ratio * res.inliers:
+        res.reason = (f"ambiguous: a second rotation holds {rival} of the matches against "
+                      f"{res.inliers} (a repeated pattern?)")
+        return res
     # R_wo(q) = R_wo(seed) C  →  R(q) = R(seed) R_bo C R_boᵀ
     r_bo = panorama._r_body_optical
     r_new = quat.to_matrix(q_seed) @ (r_bo @ c @ r_bo.T)
@@ -374,6 +388,21 @@ def register_to_panorama(panorama: Panorama, frame: NDArray, q_seed: ArrayLike,
     res.q = q_new
     res.status = Status.REFINED
     return res
+
+
+def _rival_inliers(src: NDArray, dst: NDArray, best: NDArray, config: RegistrationConfig,
+                   fx: float) -> int:
+    """Inliers of the best rotation RANSAC finds among the matches ``src → dst`` that
+    ``best`` left out, counted only when that rotation is more than two inlier thresholds
+    (in angle) from ``best``; 0 when there is none. Its own random stream (seeded by
+    ``config.seed``), so the registration's RANSAC draws are the same with or without it."""
+    if config.ambiguity_ratio is None or src.shape[0] < 3:
+        return 0
+    r, inl = fit_rotation(src, dst, config.inlier_px / fx, config.hypotheses,
+                          np.random.default_rng(config.seed))
+    if r is None or math.radians(_angle_deg(r @ best.T)) <= 2.0 * config.inlier_px / fx:
+        return 0
+    return int(inl.sum())
 
 
 class IncrementalRegistration:

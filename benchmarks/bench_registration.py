@@ -101,7 +101,9 @@ def register(frames, q_seed, times: list | None = None):
 def counts_text(inc: IncrementalRegistration) -> str:
     c = inc.counts
     return (f"{c[Status.REFINED]} / {c[Status.REJECTED]} / {c[Status.IMU]}"
-            + (f" ({inc.reseeded})" if inc.reseeded else ""))
+            + (f" ({inc.reseeded - inc.searched}"
+               + (f" + {inc.searched} searched" if inc.searched else "") + ")"
+               if inc.reseeded else ""))
 
 
 # --------------------------------------------------------------------------- sections

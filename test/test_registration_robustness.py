@@ -209,3 +209,24 @@ def test_a_gap_in_the_frames_while_the_imu_keeps_turning(scene_texture, jump_deg
     assert e_reg[25:].max() < 0.15, e_reg[25:]                   # picked up after the gap
     assert rms(e_reg) < 0.1 * rms(e_imu), (rms(e_imu), rms(e_reg))
     assert reg.counts[Status.REFINED] == truth.shape[0] - 1
+
+
+def test_back_after_a_gap_with_the_imu_off_the_panorama_is_searched(scene_texture):
+    """A pan from 0° to 60°, no frame for 1 s while the camera swings back to 0°, then the
+    pan again, with the IMU's motion over the gap 8° off. Neither seed registers (the IMU's
+    is beyond the step bound, the last frame before the gap looks 60° away), so the
+    panorama's view around the IMU's seed is searched (``search_deg``): the frames after
+    the gap are as good as those before it (fails without the search)."""
+    renderer = FrameRenderer(scene_texture, CAMERA)
+    before = np.linspace(0.0, 60.0, 30)
+    after = np.linspace(0.0, 20.0, 12)
+    heading = np.concatenate([before, after])
+    truth = pan(lambda h: h)(heading)
+    frames = [renderer.render(q) for q in truth]
+    n0 = before.size
+    imu = quat.multiply(yaw(np.where(np.arange(heading.size) >= n0, 8.0, 0.0)), truth)
+    reg, used = register(frames, imu)
+    e_imu, e_reg = check(used, imu, truth, "back after a gap")
+    assert reg.searched >= 1, reg.counts
+    assert e_reg[n0:].max() < 0.15, e_reg[n0:]
+    assert rms(e_reg[n0:]) < 0.05 * rms(e_imu[n0:]), (rms(e_imu[n0:]), rms(e_reg[n0:]))

@@ -257,8 +257,9 @@ def _compose(args, cam, use, q_frames, camera, pano):
     c = inc.counts
     report = (f"; registration: {c[Status.REFINED]} frames refined, {c[Status.REJECTED]} "
               f"rejected, {c[Status.IMU]} left to the IMU"
-              + (f" ({inc.reseeded} of the refined seeded by the image motion where the "
-                 f"IMU's was rejected)" if inc.reseeded else ""))
+              + (f" ({inc.reseeded} of the refined seeded again where the IMU's was "
+                 f"rejected: {inc.reseeded - inc.searched} by the image motion, "
+                 f"{inc.searched} found around the IMU's seed)" if inc.reseeded else ""))
     if args.refine:
         q_used, text = _refine(cam, use, q_used, camera, pano)
         report += text

@@ -29,7 +29,8 @@ frame and a given seed):
 6. **Reseed from the images** when the IMU's seed is rejected: the rotation between the
    previous frame and this one gives a second seed, registered under the same checks
    except that the photometric bar is the larger of its own seed's error and the IMU
-   seed's (no worse than the IMU).
+   seed's (no worse than the IMU); failing that, the panorama's view at the IMU's seed is
+   searched with a wider step bound (``search_deg``) under stricter inlier counts.
 
 The view of the panorama is rendered through a coarse map (every 4 image pixels,
 enlarged bilinearly; within 0.03 canvas pixels of the exact map) away from the poles,
@@ -49,7 +50,7 @@ Huber weight, on left rotation-vector increments ``R_k ← exp(δ_k) R_k``.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import cv2
 import numpy as np
@@ -108,6 +109,14 @@ class RegistrationConfig:
     #: a rival holds 0.4-0.5 of the inliers in a repeated pattern, at most 0.043 of them on
     #: the simulated and real sets.) None: no such test.
     ambiguity_ratio: float | None = 0.25
+    #: When neither the IMU's seed nor the image motion since the previous frame
+    #: registers (frames far apart while the IMU is off: a gap, a frozen gyro), search the
+    #: panorama's view at the IMU's seed for a correction of up to this many degrees,
+    #: under the stricter :attr:`search_inliers` and :attr:`search_inlier_ratio` and the
+    #: photometric bar of the IMU's seed. 0: no search.
+    search_deg: float = 20.0
+    search_inliers: int = 40
+    search_inlier_ratio: float = 0.5
 
 
 @dataclass
@@ -455,7 +464,20 @@ def register_to_panorama(panorama: Panorama, frame: NDArray, q_seed: ArrayLike,
     q_new = quat.normalize(quat.from_matrix(r_new))
     if np.dot(q_new, q_seed) < 0:
         q_new = -q_new
-    # Photometric check on every other row and column (a quarter of the pixels).
+    if _photometric_check(panorama, grey, view, covered, q_new, q_reference, config, res):
+        res.q = q_new
+        res.status = Status.REFINED
+    return res
+
+
+def _photometric_check(panorama: Panorama, grey: NDArray, view: NDArray, covered: NDArray,
+                       q_new: NDArray, q_reference: ArrayLike | None,
+                       config: RegistrationConfig, res: RegistrationResult) -> bool:
+    """Whether the frame fits the panorama at ``q_new`` no worse than at the seed (whose
+    view and covered area are given) or, when larger, at ``q_reference``: the mean
+    absolute grey difference over the pixels covered in both views, on every other row
+    and column (a quarter of the pixels). Fills in ``res``'s errors, and its reason when
+    the check fails."""
     view2, covered2 = render_panorama_view(panorama, q_new, stride=2)
     both = covered[::2, ::2] & covered2
     g2 = np.ascontiguousarray(grey[::2, ::2])
@@ -467,12 +489,10 @@ def register_to_panorama(panorama: Panorama, frame: NDArray, q_seed: ArrayLike,
         error_reference = _photometric(g2, view3, both & covered3)
         if error_reference > bar:
             bar, where = error_reference, "the IMU's orientation"
-    if not res.error_refined <= config.photometric_tolerance * bar + 1e-9:
-        res.reason = f"photometric error {res.error_refined:.2f} > {bar:.2f} at {where}"
-        return res
-    res.q = q_new
-    res.status = Status.REFINED
-    return res
+    if res.error_refined <= config.photometric_tolerance * bar + 1e-9:
+        return True
+    res.reason = f"photometric error {res.error_refined:.2f} > {bar:.2f} at {where}"
+    return False
 
 
 def _rival_inliers(src: NDArray, dst: NDArray, best: NDArray, config: RegistrationConfig,
@@ -509,6 +529,9 @@ class IncrementalRegistration:
         #: Frames whose IMU seed was rejected but a seed from the image motion since the
         #: previous frame registered (see :meth:`step`).
         self.reseeded = 0
+        #: Frames found by the search around the IMU's seed (``search_deg``) after both
+        #: seeds were rejected (counted in ``reseeded`` too).
+        self.searched = 0
         self._prev: tuple[NDArray, NDArray] | None = None     # (grey frame, q used)
 
     def reset(self) -> None:
@@ -516,7 +539,7 @@ class IncrementalRegistration:
         self.correction = np.array([1.0, 0.0, 0.0, 0.0])
         for k in self.counts:
             self.counts[k] = 0
-        self.reseeded = 0
+        self.reseeded = self.searched = 0
         self._prev = None
 
     def seed(self, q_imu: ArrayLike) -> NDArray[np.float64]:
@@ -529,21 +552,8 @@ class IncrementalRegistration:
         grey = _to_grey(frame)
         res = register_to_panorama(self.panorama, frame, self.seed(q_imu), self.config,
                                    self._rng, grey=grey)
-        if res.status == Status.REJECTED and self._prev is not None:
-            # The IMU's motion since the last frame may be wrong by more than the step
-            # bound (a saturated gyro, a clock offset in a fast turn): seed again from the
-            # image motion between the previous frame and this one, then register that
-            # seed to the panorama under the same checks.
-            q_vo = _image_motion_seed(self.panorama, self._prev[0], grey, self._prev[1],
-                                      self.config, self._rng)
-            if q_vo is not None:
-                again = register_to_panorama(self.panorama, frame, q_vo, self.config,
-                                             self._rng, grey=grey, q_reference=res.q_seed)
-                if again.status == Status.REFINED:
-                    again.q_seed = res.q_seed
-                    again.reason = "seeded by the image motion since the previous frame"
-                    res = again
-                    self.reseeded += 1
+        if res.status == Status.REJECTED:
+            res = self._reseed(frame, grey, res)
         self._prev = (grey, res.q)
         if res.status == Status.REFINED:
             self.correction = quat.normalize(quat.multiply(res.q, quat.conjugate(q_imu)))
@@ -551,6 +561,38 @@ class IncrementalRegistration:
         if add:
             self.panorama.add(frame, res.q)
         return res
+
+    def _reseed(self, frame: NDArray, grey: NDArray,
+                rejected: RegistrationResult) -> RegistrationResult:
+        """A frame whose IMU seed was rejected: the IMU's motion since the last frame may
+        be wrong by more than the step bound (a saturated gyro, a clock offset in a fast
+        turn). Seed again from the image motion between the previous frame and this one,
+        else search around the IMU's seed (``search_deg``); either is registered to the
+        panorama and held to the photometric error at the IMU's seed."""
+        tries = []
+        if self._prev is not None:
+            q_vo = _image_motion_seed(self.panorama, self._prev[0], grey, self._prev[1],
+                                      self.config, self._rng)
+            if q_vo is not None:
+                tries.append((q_vo, self.config,
+                              "seeded by the image motion since the previous frame"))
+        c = self.config
+        if c.search_deg > c.max_step_deg:
+            wide = replace(c, max_step_deg=c.search_deg,
+                           min_inliers=max(c.min_inliers, c.search_inliers),
+                           min_inlier_ratio=max(c.min_inlier_ratio, c.search_inlier_ratio))
+            tries.append((rejected.q_seed, wide,
+                          f"found within {c.search_deg:g} deg of the IMU's seed"))
+        for q_try, config, reason in tries:
+            again = register_to_panorama(self.panorama, frame, q_try, config, self._rng,
+                                         grey=grey, q_reference=rejected.q_seed)
+            if again.status == Status.REFINED:
+                again.q_seed = rejected.q_seed
+                again.reason = reason
+                self.reseeded += 1
+                self.searched += config is not self.config
+                return again
+        return rejected
 
 
 def _image_motion_seed(panorama: Panorama, prev_grey: NDArray, grey: NDArray,

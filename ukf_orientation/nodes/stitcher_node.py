@@ -85,6 +85,10 @@ COUNTERS = (
 )
 
 
+#: Most seconds the stitcher spends, once stopped, on the messages still queued.
+DRAIN_LIMIT = 10.0
+
+
 def output_path_problem(value) -> str | None:
     """Why ``value`` cannot be the panorama's ``output_path`` (None: it can). Empty means
     "no file"; otherwise a ``.png`` path whose folder exists (never created here, as the
@@ -175,6 +179,8 @@ class StitcherNode(Node):
                       QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                                  reliability=ReliabilityPolicy.BEST_EFFORT))
         self._last_camera_seq: int | None = None
+        #: Publisher-side wall-clock stamp (ns) of the last frame received (drain).
+        self._last_frame_sent_ns = 0
         self._reliable = reliable
         # KEEP_ALL: estimates are small and every one is needed to pair frames; a bounded
         # queue dropped most of them while a frame was being stitched (run --processes).
@@ -304,12 +310,13 @@ class StitcherNode(Node):
                                           "counters, coverage, frames dropped since the "
                                           "last one as WARN); 0: none.", lo=0.0, hi=3600.0,
                                           read_only=True),
-            "refine": declare(n, "refine", False, "Register each frame to the panorama "
+            "refine": declare(n, "refine", True, "Register each frame to the panorama "
                               "composed so far (seeded by the orientation; a correction "
                               "is used only when confident, and carried to the next "
-                              "frames): a sharp panorama from a drifting IMU. The "
-                              "orientations used go out on camera/orientation either "
-                              "way.", read_only=True),
+                              "frames): a sharp panorama from a drifting IMU, about 8 ms "
+                              "per 320x240 frame. false: every frame at its interpolated "
+                              "orientation. The orientations used go out on "
+                              "camera/orientation either way.", read_only=True),
             "orientation_buffer_size": declare(n, "orientation_buffer_size", 2000,
                                                "Orientation estimates kept for lookup "
                                                "(20 s at 100 Hz).", lo=2, hi=10_000_000,
@@ -379,6 +386,9 @@ class StitcherNode(Node):
 
     def _on_image(self, msg: Image, info: dict) -> None:
         self.counters["frames_received"] += 1
+        sent = (info or {}).get("source_timestamp")
+        if isinstance(sent, int):
+            self._last_frame_sent_ns = sent
         self._count_lost_frames(info)
         if (self.counters["frames_received"] - 1) % self.every_nth:
             self.counters["frames_skipped"] += 1
@@ -546,6 +556,24 @@ class StitcherNode(Node):
                    f"{c['registration_rejected']} rejected, {c['registration_imu']} left to "
                    f"the IMU" if self.registration is not None else "")
                 + (f"; not stitched: {dropped}" if dropped else ""))
+
+    def drain(self, executor) -> None:
+        """Stopped (SIGINT / SIGTERM): stitch the frames and orientations still queued
+        (a replay at rate 0 can send them faster than registering takes), until a frame
+        published after the stop arrives (the node has caught up with a live stream), two
+        turns of the executor in a row take no message (the queue is empty) or
+        :data:`DRAIN_LIMIT` seconds have passed. Frames still waiting for their
+        orientation then count as pending at exit."""
+        stopped_ns = time.time_ns()
+        end = time.monotonic() + DRAIN_LIMIT
+        idle = 0
+        while idle < 2 and time.monotonic() < end and executor.context.ok():
+            before = (self.counters["frames_received"], self.counters["orientations_received"])
+            executor.spin_once(timeout_sec=0.05)
+            if self._last_frame_sent_ns >= stopped_ns:
+                break
+            idle = idle + 1 if before == (self.counters["frames_received"],
+                                          self.counters["orientations_received"]) else 0
 
     def destroy_node(self) -> None:
         """Write the PNG (if a frame was stitched and ``output_path`` is set), then destroy.

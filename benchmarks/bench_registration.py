@@ -42,6 +42,7 @@ frames, sets 1–2, 20 peer frames). The machine is shared: the load is printed.
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import os
 import sys
@@ -135,15 +136,27 @@ def section_cost(quick: bool, results: dict) -> str:
                   "RMS refine °", "refined / rejected / IMU (image-motion seeds)"], rows)
 
 
-def real_set(n: int, texture):
-    """Frames, stamps, filter and Vicon orientations at the frames of real set ``n``."""
+@functools.lru_cache(maxsize=None)
+def world_texture():
+    """The one texture every real set's camera is rendered from (4096×2048, seed 0)."""
+    from ukf_orientation.core.sim.texture import procedural_texture
+
+    return procedural_texture(4096, 2048, seed=0)
+
+
+@functools.lru_cache(maxsize=None)
+def real_set(n: int):
+    """Frames, stamps, filter and Vicon orientations at the frames of real set ``n``
+    (rendered from :func:`world_texture`; once per run, shared by the sections); None
+    when the set is missing."""
     from ukf_orientation.core.sim.simulate import camera_for_recording
 
     imu_path = DATA_ROOT / "imu" / f"imuRaw{n}.mat"
     vic_path = DATA_ROOT / "vicon" / f"viconRot{n}.mat"
     if not (imu_path.is_file() and vic_path.is_file()):
         return None
-    ct, cam = camera_for_recording(vic_path, texture, imu_path=imu_path, fps=15.0, seed=n)
+    ct, cam = camera_for_recording(vic_path, world_texture(), imu_path=imu_path, fps=15.0,
+                                   seed=n)
     frames = frames_of(cam)
     del cam
     imu, vic = load_imu(imu_path), load_vicon(vic_path)
@@ -159,7 +172,7 @@ def section_real(sets: list[int], texture, results: dict) -> str:
     rows = []
     for n in sets:
         t0 = time.perf_counter()
-        data = real_set(n, texture)
+        data = real_set(n)
         if data is None:
             note(f"set {n}: missing under {DATA_ROOT}, skipped")
             continue
@@ -234,7 +247,7 @@ def section_peer(sets: list[int], texture, count: int, every: int, timeout_s: fl
                  results: dict) -> str:
     rows = []
     for n in sets:
-        data = real_set(n, texture)
+        data = real_set(n)
         if data is None:
             continue
         frames, _, q_f, q_v = data
@@ -287,7 +300,7 @@ def section_tilt(sets: list[int], texture, results: dict) -> str:
     from ukf_orientation.core.panorama.registration import best_global_rotation
 
     out = []
-    data = real_set(sets[0], texture)
+    data = real_set(sets[0])
     if data is not None:
         frames, _, _, q_v = data
         rows = []
@@ -300,7 +313,7 @@ def section_tilt(sets: list[int], texture, results: dict) -> str:
                    + table(["global tilt °", "yaw-aligned PSNR", "rot-aligned PSNR"], rows))
     rows = []
     for n in sets:
-        data = real_set(n, texture)
+        data = real_set(n)
         if data is None:
             continue
         _, _, q_f, q_v = data
@@ -353,9 +366,7 @@ def main(argv=None) -> int:
         if c["adjust_s"] > TARGET_ADJUST_S:
             misses.append(f"adjustment {c['adjust_s']:.1f} s (target {TARGET_ADJUST_S:g})")
     if {"real", "peer", "tilt"} & set(sections):
-        from ukf_orientation.core.sim.texture import procedural_texture
-
-        texture = procedural_texture(4096, 2048, seed=0)
+        texture = world_texture()
     if "real" in sections:
         emit("### real IMU sets, camera rendered from their Vicon\n\n"
              + section_real(sets, texture, results))

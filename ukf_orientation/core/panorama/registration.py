@@ -402,12 +402,13 @@ def _photometric(a: NDArray, b: NDArray, mask: NDArray) -> float:
 def register_to_panorama(panorama: Panorama, frame: NDArray, q_seed: ArrayLike,
                          config: RegistrationConfig = RegistrationConfig(),
                          rng: np.random.Generator | None = None, *,
-                         grey: NDArray | None = None,
+                         grey: NDArray | None = None, frame_features=None,
                          q_reference: ArrayLike | None = None) -> RegistrationResult:
     """Align an RGB (or grey) frame to what ``panorama`` holds, starting at body→world
     ``q_seed``; the result's ``q`` is the corrected orientation when the registration is
     confident, else ``q_seed`` (see the module docstring). The panorama is not changed.
-    ``grey``: the frame's grey image when the caller has it already. ``q_reference``:
+    ``grey``, ``frame_features``: the frame's grey image and its ORB features
+    (:func:`_features` with ``config.features``) when the caller has them. ``q_reference``:
     the orientation the result must not be photometrically worse than when that is a
     lower bar than the seed (the IMU's when the seed came from the image motion: the
     photometric check then compares with the larger of the two errors)."""
@@ -424,7 +425,8 @@ def register_to_panorama(panorama: Panorama, frame: NDArray, q_seed: ArrayLike,
         return res
     grey = _to_grey(frame) if grey is None else grey
     inner = cv2.erode(covered.astype(np.uint8), np.ones((7, 7), np.uint8))
-    pts_f, des_f = _features(grey, config.features)
+    pts_f, des_f = (_features(grey, config.features) if frame_features is None
+                    else frame_features)
     pts_v, des_v = _features(view, config.features, inner)
     # Pure rotation by at most the step bound: a feature moves at most about
     # fx·tan(step) (more towards the edges of the image), so it is matched only with the
@@ -532,7 +534,14 @@ class IncrementalRegistration:
         #: Frames found by the search around the IMU's seed (``search_deg``) after both
         #: seeds were rejected (counted in ``reseeded`` too).
         self.searched = 0
-        self._prev: tuple[NDArray, NDArray] | None = None     # (grey frame, q used)
+        #: The previous frame's ORB features and the orientation it was stitched at.
+        self._prev: tuple[tuple, NDArray] | None = None
+        #: The checks of the search around the IMU's seed (None: no search).
+        self._search = (replace(config, max_step_deg=config.search_deg,
+                                min_inliers=max(config.min_inliers, config.search_inliers),
+                                min_inlier_ratio=max(config.min_inlier_ratio,
+                                                     config.search_inlier_ratio))
+                        if config.search_deg > config.max_step_deg else None)
 
     def reset(self) -> None:
         """Forget the carried correction and the counts (the panorama is not touched)."""
@@ -550,11 +559,12 @@ class IncrementalRegistration:
         q_imu = quat.normalize(np.asarray(q_imu, dtype=np.float64))
         frame = np.ascontiguousarray(frame)
         grey = _to_grey(frame)
+        feats = _features(grey, self.config.features)      # once, for every try below
         res = register_to_panorama(self.panorama, frame, self.seed(q_imu), self.config,
-                                   self._rng, grey=grey)
+                                   self._rng, grey=grey, frame_features=feats)
         if res.status == Status.REJECTED:
-            res = self._reseed(frame, grey, res)
-        self._prev = (grey, res.q)
+            res = self._reseed(frame, grey, feats, res)
+        self._prev = (feats, res.q)
         if res.status == Status.REFINED:
             self.correction = quat.normalize(quat.multiply(res.q, quat.conjugate(q_imu)))
         self.counts[res.status] += 1
@@ -562,7 +572,7 @@ class IncrementalRegistration:
             self.panorama.add(frame, res.q)
         return res
 
-    def _reseed(self, frame: NDArray, grey: NDArray,
+    def _reseed(self, frame: NDArray, grey: NDArray, feats,
                 rejected: RegistrationResult) -> RegistrationResult:
         """A frame whose IMU seed was rejected: the IMU's motion since the last frame may
         be wrong by more than the step bound (a saturated gyro, a clock offset in a fast
@@ -571,40 +581,37 @@ class IncrementalRegistration:
         panorama and held to the photometric error at the IMU's seed."""
         tries = []
         if self._prev is not None:
-            q_vo = _image_motion_seed(self.panorama, self._prev[0], grey, self._prev[1],
+            q_vo = _image_motion_seed(self.panorama, self._prev[0], feats, self._prev[1],
                                       self.config, self._rng)
             if q_vo is not None:
                 tries.append((q_vo, self.config,
                               "seeded by the image motion since the previous frame"))
-        c = self.config
-        if c.search_deg > c.max_step_deg:
-            wide = replace(c, max_step_deg=c.search_deg,
-                           min_inliers=max(c.min_inliers, c.search_inliers),
-                           min_inlier_ratio=max(c.min_inlier_ratio, c.search_inlier_ratio))
-            tries.append((rejected.q_seed, wide,
-                          f"found within {c.search_deg:g} deg of the IMU's seed"))
+        if self._search is not None:
+            tries.append((rejected.q_seed, self._search,
+                          f"found within {self.config.search_deg:g} deg of the IMU's seed"))
         for q_try, config, reason in tries:
             again = register_to_panorama(self.panorama, frame, q_try, config, self._rng,
-                                         grey=grey, q_reference=rejected.q_seed)
+                                         grey=grey, frame_features=feats,
+                                         q_reference=rejected.q_seed)
             if again.status == Status.REFINED:
                 again.q_seed = rejected.q_seed
                 again.reason = reason
                 self.reseeded += 1
-                self.searched += config is not self.config
+                self.searched += config is self._search
                 return again
         return rejected
 
 
-def _image_motion_seed(panorama: Panorama, prev_grey: NDArray, grey: NDArray,
-                       q_prev: NDArray, config: RegistrationConfig,
+def _image_motion_seed(panorama: Panorama, prev_features, features, q_prev: NDArray,
+                       config: RegistrationConfig,
                        rng: np.random.Generator) -> NDArray[np.float64] | None:
-    """Body→world orientation of ``grey`` from the rotation between the previous frame
-    (at ``q_prev``) and it: ORB features, cross-checked Hamming matches (no search bound),
-    rotation RANSAC; ``None`` unless at least twice ``min_inliers`` and half the matches
-    are inliers."""
+    """Body→world orientation of a frame from the rotation between the previous frame
+    (at ``q_prev``) and it, given both frames' ORB features (:func:`_features`):
+    cross-checked Hamming matches (no search bound), rotation RANSAC; ``None`` unless at
+    least twice ``min_inliers`` and half the matches are inliers."""
     cam = panorama.camera
-    pts_p, des_p = _features(prev_grey, config.features)
-    pts_c, des_c = _features(grey, config.features)
+    pts_p, des_p = prev_features
+    pts_c, des_c = features
     ia, ib = _match(des_c, des_p)
     if ia.size < 2 * config.min_inliers:
         return None

@@ -1050,7 +1050,6 @@ def write_camera_only(root: str | Path, number: int, vicon_path: str | Path,
     have_imu = imu_path.is_file()
     if not have_imu and progress is not None:
         progress(f"note: no {imu_path}; the camera covers the Vicon span only")
-    _check_exposure_options(blur, exposure_stops, fps)
     ts, cam = camera_for_recording(vicon_path, texture, imu_path=imu_path if have_imu else None,
                                    fps=fps, seed=seed, blur=blur, exposure_stops=exposure_stops,
                                    progress=progress)

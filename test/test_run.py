@@ -257,7 +257,7 @@ def test_sigterm_to_run_processes_stops_the_node_processes(sim_root, tmp_path):
     assert "Traceback" not in text, text
     # An interrupted run leaves no orientation.csv that looks complete.
     assert not (tmp_path / "out" / "orientation.csv").exists()
-    assert (tmp_path / "out" / ".orientation.partial.csv").exists()
+    assert list((tmp_path / "out").glob(".orientation.*.partial.csv"))
     assert not (tmp_path / "out" / "panorama.png").exists()
     time.sleep(1.0)
     alive = []

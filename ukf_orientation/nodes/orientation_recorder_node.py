@@ -3,7 +3,8 @@
 
 Columns ``stamp,qx,qy,qz,qw`` (stamp in seconds with nine decimals, exact, quaternion
 ``%.9f``, ROS order, body→world), the same as the ``estimate`` command writes. The file is
-written under a partial name as messages come (memory stays bounded) and gets its name only
+written under a partial name of its own (``.orientation.XXXXXXXX.partial.csv``) as messages
+come (memory stays bounded) and gets its name only
 from :meth:`OrientationRecorder.finish`, so an interrupted run never leaves a CSV that
 looks whole.
 """
@@ -16,7 +17,7 @@ import rclpy.node
 from geometry_msgs.msg import QuaternionStamped
 
 from ..conversions.stamp import stamp_to_nanoseconds
-from ..core.atomic import partial_name
+from ..core.atomic import partial_path
 from ..core.timestamps import format_nanoseconds
 from ._common import declare_table, qos_profile
 
@@ -51,7 +52,7 @@ class OrientationRecorder(rclpy.node.Node):
         p = declare_table(self, table, read_only=True)
         self.path = Path(p["path"])
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self.partial_path = partial_name(self.path)
+        self.partial_path = partial_path(self.path)    # this recorder's own
         self._file = self.partial_path.open("w", encoding="utf-8", newline="")
         self._file.write(CSV_HEADER)
         self.count = 0

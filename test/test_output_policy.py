@@ -43,3 +43,238 @@ def test_two_writers_of_one_path_both_finish(tmp_path):
             raise RuntimeError("the first writer fails")
     assert target.read_bytes() == b"whole"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["panorama.png"]
+
+
+# ---- the command line: outputs of one run, inputs, links, files it did not write ----------
+
+def run_cli(capsys, *argv):
+    from ukf_orientation.cli import main as cli_main
+
+    code = cli_main([str(a) for a in argv])
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+@pytest.fixture
+def root(sim_root, tmp_path) -> Path:
+    """A copy of the simulated root (texture, camera, Vicon) that a broken check may
+    destroy; never ../shared."""
+    import shutil
+
+    dst = tmp_path / "root"
+    shutil.copytree(sim_root, dst)
+    return dst
+
+
+def refused(capsys, argv, *fragments, untouched=()):
+    """The command stops with one line naming the problem, exit 2, and every file in
+    ``untouched`` is as it was (or still absent)."""
+    before = {p: (digest(p) if p.exists() else None) for p in untouched}
+    code, out, err = run_cli(capsys, *argv)
+    assert code == 2, (out, err)
+    assert "Traceback" not in err and len(err.strip().splitlines()) == 1, err
+    for f in fragments:
+        assert f in err, err
+    for p, d in before.items():
+        assert (digest(p) if p.exists() else None) == d, p
+    return err
+
+
+STITCH = ["stitch", None, "--set", "1", "--vicon", "--every", "30", "--canvas", "256x128"]
+
+
+def stitch_argv(root, *more):
+    return [STITCH[0], root, *STITCH[2:], *more]
+
+
+def test_stitch_outputs_never_clobber_each_other_or_inputs(root, tmp_path, capsys):
+    """``--refined-orientations X.png -o X.png``: the CSV replaced the panorama and the
+    summary still named the PNG; ``--refined-orientations Y_mask.png -o Y.png`` replaced
+    the mask; ``--orientation Z_mask.png -o Z.png``: the mask overwrote the input CSV. The
+    derived mask was never checked."""
+    x = tmp_path / "X.png"
+    refused(capsys, stitch_argv(root, "--refined-orientations", x, "-o", x),
+            "is also the panorama PNG", untouched=[x])
+    y, y_mask = tmp_path / "Y.png", tmp_path / "Y_mask.png"
+    refused(capsys, stitch_argv(root, "--refined-orientations", y_mask, "-o", y),
+            "is also the coverage mask", untouched=[y, y_mask])
+    # An estimate CSV that happens to be called Z_mask.png is an input: never the mask.
+    z_mask = tmp_path / "Z_mask.png"
+    code, _, err = run_cli(capsys, "estimate", root / "imu" / "imuRaw1.mat", "-o",
+                           tmp_path / "est.csv")
+    assert code == 0, err
+    z_mask.write_bytes((tmp_path / "est.csv").read_bytes())
+    z = tmp_path / "Z.png"
+    refused(capsys, ["stitch", root, "--set", "1", "--orientation", z_mask, "--every", "30",
+                     "--canvas", "256x128", "-o", z], "is an input", untouched=[z_mask, z])
+    # The same outputs under their own names are fine, and they can be written again.
+    for _ in range(2):
+        code, out, err = run_cli(capsys, *stitch_argv(
+            root, "--refined-orientations", tmp_path / "used.csv", "-o", tmp_path / "ok.png"))
+        assert code == 0, err
+    assert (tmp_path / "ok_mask.png").is_file() and (tmp_path / "used.csv").is_file()
+
+
+def test_pano_eval_never_writes_over_the_mask_it_reads(root, tmp_path, capsys):
+    pano = tmp_path / "P.png"
+    code, _, err = run_cli(capsys, *stitch_argv(root, "-o", pano))
+    assert code == 0, err
+    mask = tmp_path / "P_mask.png"
+    refused(capsys, ["pano-eval", pano, root / "texture.png", "--json", mask],
+            "is an input", untouched=[mask])
+    refused(capsys, ["pano-eval", pano, root / "texture.png", "--mask", mask, "--json", mask],
+            "is an input", untouched=[mask])
+
+
+def test_no_command_replaces_a_file_it_did_not_write_without_force(root, tmp_path, capsys):
+    """Nothing replaces a file the package did not write unless the user says so; what the
+    package wrote (the same kind of output) is replaced as before."""
+    imu = root / "imu" / "imuRaw1.mat"
+    theirs = tmp_path / "theirs.csv"
+    theirs.write_text("somebody's numbers\n1,2,3\n")
+    refused(capsys, ["estimate", imu, "-o", theirs], "not written by ukf_orientation",
+            "--force", untouched=[theirs])
+    code, _, err = run_cli(capsys, "estimate", imu, "-o", theirs, "--force")
+    assert code == 0, err
+    assert theirs.read_text().startswith("stamp,qx,qy,qz,qw")
+    code, _, err = run_cli(capsys, "estimate", imu, "-o", theirs)     # ours now: replaced
+    assert code == 0, err
+    # A PNG of someone else's (here: a copy of the simulator's texture) is not a panorama.
+    other = tmp_path / "holiday.png"
+    other.write_bytes((root / "texture.png").read_bytes())
+    refused(capsys, stitch_argv(root, "-o", other), "not written by ukf_orientation",
+            untouched=[other, tmp_path / "holiday_mask.png"])
+    # JSON and calibration YAML alike.
+    notes = tmp_path / "notes.json"
+    notes.write_text('{"mine": 1}\n')
+    refused(capsys, ["evaluate", root, "--json", notes], "not written by ukf_orientation",
+            untouched=[notes])
+    code, _, err = run_cli(capsys, "evaluate", root, "--json", tmp_path / "m.json")
+    assert code == 0, err
+    code, _, err = run_cli(capsys, "evaluate", root, "--json", tmp_path / "m.json")
+    assert code == 0, err
+    cal = tmp_path / "cal.yaml"
+    cal.write_text("my: settings\n")
+    refused(capsys, ["calibrate", root, "-o", cal], "not written by ukf_orientation",
+            untouched=[cal])
+
+
+def test_no_output_is_replaced_through_a_symbolic_link(root, tmp_path, capsys):
+    """A link at the output's path: writing would replace the link, and the file the user
+    linked (here the simulator's texture) would silently stop being what it points to."""
+    link = tmp_path / "pano.png"
+    link.symlink_to(root / "texture.png")
+    refused(capsys, stitch_argv(root, "-o", link, "--force"), "symbolic link",
+            untouched=[root / "texture.png"])
+    assert link.is_symlink()
+    est = tmp_path / "est.csv"
+    est.symlink_to(tmp_path / "elsewhere.csv")
+    refused(capsys, ["estimate", root / "imu" / "imuRaw1.mat", "-o", est, "--force"],
+            "symbolic link")
+    assert est.is_symlink() and not (tmp_path / "elsewhere.csv").exists()
+
+
+# ---- the stitcher node ----------------------------------------------------------------------
+
+def stitcher(ctx, **params):
+    from rclpy.parameter import Parameter
+
+    from ukf_orientation.nodes.stitcher_node import StitcherNode
+
+    values = dict(canvas_width=128, canvas_height=64, publish_rate=0.0, refine=False,
+                  diagnostics_period=0.0)
+    values.update(params)
+    return StitcherNode(context=ctx, namespace=f"/t_out_{id(values)}",
+                        parameter_overrides=[Parameter(k, value=v) for k, v in values.items()])
+
+
+def test_the_stitcher_never_replaces_a_file_it_did_not_write(ros_context, root, tmp_path):
+    """``ros2 param set /stitcher output_path <data root>/texture.png`` + ``~/save``
+    replaced the simulator's texture, through a symbolic link too, while the stitch command
+    refused the same path."""
+    from rclpy.parameter import Parameter
+
+    from ukf_orientation.nodes._common import NodeError
+
+    texture = root / "texture.png"
+    before = digest(texture)
+    with pytest.raises(NodeError, match="overwrite"):
+        stitcher(ros_context, output_path=str(texture))
+    link = tmp_path / "link.png"
+    link.symlink_to(texture)
+    node = stitcher(ros_context, output_path=str(tmp_path / "pano.png"))
+    try:
+        for value in (texture, link):
+            r = node.set_parameters([Parameter("output_path", value=str(value))])[0]
+            assert not r.successful and ("overwrite" in r.reason or "link" in r.reason), r
+        # overwrite: a file somebody else wrote may go, a link never does.
+        r = node.set_parameters([Parameter("overwrite", value=True),
+                                 Parameter("output_path", value=str(link))])
+        assert not all(x.successful for x in r) and "symbolic link" in r[-1].reason, r
+        assert node.output_path == str(tmp_path / "pano.png")
+        # Its own panorama is replaced as often as it likes.
+        assert node.save() and node.save()
+        # A file put at output_path after it was set: ~/save says so, writes nothing.
+        (tmp_path / "pano.png").write_bytes(b"a file of somebody else")
+        node.set_parameters([Parameter("overwrite", value=False)])
+        with pytest.raises(NodeError, match="overwrite"):
+            node.save()
+        assert (tmp_path / "pano.png").read_bytes() == b"a file of somebody else"
+        r = node.set_parameters([Parameter("overwrite", value=True)])[0]
+        assert r.successful and node.save()
+        assert (tmp_path / "pano.png").read_bytes()[:4] == b"\x89PNG"
+    finally:
+        node.destroy_node()
+    assert digest(texture) == before and link.is_symlink()
+
+
+# ---- run: its files under the policy, the panorama logged under its final name -----------
+
+def _camera_root(src: Path, root: Path, frames: int = 20) -> Path:
+    """Set 1's IMU and Vicon of ``src`` (symlinked) with synthetic 320x240 frames."""
+    import numpy as np
+    import scipy.io
+
+    from ukf_orientation.core.data.datasets import get_set
+
+    for sub, name in (("imu", "imuRaw1.mat"), ("vicon", "viconRot1.mat")):
+        (root / sub).mkdir(parents=True)
+        (root / sub / name).symlink_to(src / sub / name)
+    (root / "cam").mkdir()
+    ts = get_set(src, 1).imu().ts
+    cam = np.random.default_rng(0).integers(0, 256, (240, 320, 3, frames), dtype=np.uint8)
+    scipy.io.savemat(root / "cam" / "cam1.mat",
+                     {"cam": cam, "ts": ts[200 + 50 * np.arange(frames)][None, :]})
+    return root
+
+
+def test_run_keeps_foreign_files_and_logs_the_panorama_it_wrote(sim_sets_root, tmp_path,
+                                                                monkeypatch, capfd):
+    """``run`` replaced any orientation.csv / panorama.png in --out, and its stitcher logged
+    "wrote …/.panorama.partial.png" (the name it had before run renamed it)."""
+    import os
+
+    from ukf_orientation.cli import main as cli_main
+    from ukf_orientation.core.outputs import png_text
+
+    pytest.importorskip("ukf_orientation.nodes.stitcher_node")
+    monkeypatch.setenv("ROS_DOMAIN_ID", str(150 + os.getpid() % 80))   # as test_run
+    root = _camera_root(sim_sets_root, tmp_path / "data")
+    out = tmp_path / "out"
+    out.mkdir()
+    png = out / "panorama.png"
+    png.write_bytes(b"somebody's picture")
+    argv = ["run", str(root), "--set", "1", "--out", str(out), "--max-samples", "1500",
+            "--timeout", "60"]
+    assert cli_main(argv) == 2
+    err = capfd.readouterr().err
+    assert "not written by ukf_orientation" in err and "--force" in err, err
+    assert png.read_bytes() == b"somebody's picture"
+    assert not (out / "orientation.csv").exists()
+    assert cli_main(argv + ["--force"]) == 0
+    text = "".join(capfd.readouterr())
+    assert f"wrote {png.resolve()}" in text and "partial" not in text, text
+    assert f"panorama: {png}" in text, text
+    assert png_text(png).get("ukf_orientation") == "panorama"
+    # Its own files are replaced by the next run without --force.
+    assert cli_main(argv) == 0

@@ -193,6 +193,8 @@ def test_run_processes_with_camera_writes_the_panorama(sim_sets_root, core_estim
     assert "camera/image_raw 20" in text and "Traceback" not in text
     # run's own summary accounts for the frames (the stitcher runs in another process)
     assert "(stitched 20 of 20 frames" in text, text
+    # The stitcher process logs the file under its final name (it said .panorama.partial.png)
+    assert f"wrote {png.resolve()}" in text and "partial" not in text, text
 
 
 def test_run_processes_rate0_is_lossless_on_a_long_recording(sim_root, tmp_path, monkeypatch,

@@ -194,56 +194,40 @@ def filter_notes(counters, params: "FilterParams") -> str:
 
 
 # ---- output files --------------------------------------------------------------------
-def check_output(path: Path | None, what: str = "output file", reads=()) -> None:
-    """Fail early (before minutes of work) when ``path`` cannot be created, or when writing
-    it would destroy what the command reads: ``reads`` are its input files and folders (a
-    data root, a bag). Refused: the output being one of the input files, and any path
-    inside an input folder that is (or would pass for) a recording — in a bag anything, in
-    a data root ``imu/``, ``vicon/``, ``cam/``, ``truth/``, ``texture.png`` and ``*.mat``."""
-    if path is None:
-        return
-    path = Path(path)
-    if path.is_dir():
-        raise CommandError(f"{path}: is a directory, expected a path for the {what}")
-    parent = path.parent if str(path.parent) else Path(".")
-    if not parent.is_dir():
-        raise CommandError(f"{path}: cannot write the {what}: folder {parent} does not exist")
-    refuse_overwriting_inputs(path, what, reads)
+def add_force_arg(p: argparse.ArgumentParser) -> None:
+    """``--force``: replace existing output files that ukf_orientation did not write."""
+    p.add_argument("--force", action="store_true",
+                   help="replace output files that exist and were not written by "
+                        "ukf_orientation (never an input, another output of this run, or "
+                        "a file through a symbolic link)")
 
 
-#: What a data root holds that the commands read (relative to the root).
-_RECORDING_FOLDERS = ("imu", "vicon", "cam", "truth")
+def check_outputs(args: argparse.Namespace, outputs, reads=()) -> None:
+    """The output policy (:func:`ukf_orientation.core.outputs.check_outputs`) for a
+    command's ``outputs`` (:class:`~ukf_orientation.core.outputs.Output`, None entries
+    skipped) and its inputs ``reads``, before any work: one line (exit 2) for an output
+    that would replace an input, another output, a file through a link, or (without
+    ``--force``) a file the package did not write."""
+    from ..core.outputs import check_outputs as policy
+
+    policy(outputs, reads=reads, force=bool(getattr(args, "force", False)))
 
 
-def refuse_overwriting_inputs(path: Path, what: str, reads) -> None:
-    """Raise :class:`CommandError` when writing ``path`` would replace an input (see
-    :func:`check_output`)."""
-    import os
+def output(path: Path | None, what: str, kind: str | None):
+    """An :class:`~ukf_orientation.core.outputs.Output` (None when ``path`` is None: an
+    option not given)."""
+    from ..core.outputs import Output
 
-    out = Path(os.path.abspath(path))
-    out_real = Path(os.path.realpath(path))
-    for r in reads:
-        if r is None:
-            continue
-        r = Path(r)
-        if r.is_file():
-            same = out_real == Path(os.path.realpath(r)) or (
-                path.exists() and os.path.samefile(path, r))
-            if same:
-                raise CommandError(f"{path}: is an input of this command; write the {what} "
-                                   f"under another name")
-        elif r.is_dir():
-            root = Path(os.path.realpath(r))
-            if out_real != root and root not in out_real.parents:
-                continue
-            rel = out_real.relative_to(root)
-            if (root / "metadata.yaml").is_file():
-                raise CommandError(f"{path}: is inside the bag {r}, an input of this "
-                                   f"command; write the {what} elsewhere")
-            if (rel.parts[:1] and rel.parts[0] in _RECORDING_FOLDERS) or rel == Path(
-                    "texture.png") or out.suffix.lower() == ".mat":
-                raise CommandError(f"{path}: would overwrite or pose as a recording in the "
-                                   f"data root {r}; write the {what} elsewhere")
+    return None if path is None else Output(Path(path), what, kind)
+
+
+def check_output(path: Path | None, what: str = "output file", reads=(),
+                 kind: str | None = None) -> None:
+    """:func:`check_outputs` for one output of ``kind`` (None: a file that is never
+    replaced, e.g. a bag); replacing a file the package did not write is refused."""
+    from ..core.outputs import check_outputs as policy
+
+    policy([output(path, what, kind)], reads=reads)
 
 
 # ---- data sets -----------------------------------------------------------------------

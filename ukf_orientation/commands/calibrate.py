@@ -11,7 +11,7 @@ import argparse
 import math
 from pathlib import Path
 
-from ._common import check_output, set_list, vicon_sets
+from ._common import add_force_arg, check_outputs, output, set_list, vicon_sets
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -25,6 +25,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="calibration YAML to write")
     p.add_argument("--sets", type=set_list, metavar="N,N,...",
                    help="fit on these sets only (default: every set with Vicon)")
+    add_force_arg(p)
     return p
 
 
@@ -65,7 +66,8 @@ def format_report(fit) -> str:
 def run(args: argparse.Namespace) -> int:
     from ..core.data.calibration_fit import fit_calibration_report
 
-    check_output(args.output, "calibration YAML", reads=[args.data_root])
+    check_outputs(args, [output(args.output, "calibration YAML", "calibration")],
+                  reads=[args.data_root])
     sets = vicon_sets(args.data_root, args.sets)
     fit = fit_calibration_report([(s.imu(), s.vicon()) for s in sets])
     fit.calibration.save(args.output)

@@ -15,8 +15,8 @@ import argparse
 from pathlib import Path
 
 from ._common import (
-    CommandError, add_filter_args, calibration_for, check_output, filter_notes,
-    load_calibration, load_params, profile_for, run_filter,
+    CommandError, add_filter_args, add_force_arg, calibration_for, check_outputs, filter_notes,
+    load_calibration, load_params, output, profile_for, run_filter,
 )
 
 CSV_HEADER = "stamp,qx,qy,qz,qw"
@@ -36,6 +36,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     add_filter_args(p)
     p.add_argument("-o", "--output", metavar="est.csv", type=Path, required=True,
                    help="CSV file to write")
+    add_force_arg(p)
     return p
 
 
@@ -84,8 +85,8 @@ def estimate_bag(bag: Path, args: argparse.Namespace):
 def run(args: argparse.Namespace) -> int:
     from ..core.data.datasets import load_imu
 
-    check_output(args.output, "CSV file",
-                 reads=[args.input, args.calibration, args.params])
+    check_outputs(args, [output(args.output, "CSV file", "orientations")],
+                  reads=[args.input, args.calibration, args.params])
     if is_bag(args.input):
         stream, q, counters, params = estimate_bag(args.input, args)
         write_csv(args.output, q_wxyz=q, ns=stream.ns.tolist())

@@ -31,8 +31,8 @@ from pathlib import Path
 
 from ..core.atomic import atomic_open
 from ._common import (
-    CommandError, add_filter_args, calibration_for, check_output, load_calibration, load_params,
-    run_filter, set_list, vicon_sets,
+    CommandError, add_filter_args, add_force_arg, calibration_for, check_outputs,
+    load_calibration, load_params, output, run_filter, set_list, vicon_sets,
 )
 
 METRICS = ("roll", "pitch", "yaw", "total", "tilt")
@@ -65,6 +65,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--plots", metavar="DIR", type=Path,
                    help="write one PNG per set (roll/pitch/yaw vs time, estimate and Vicon)")
     p.add_argument("--json", metavar="FILE", type=Path, help="write the metrics as JSON")
+    add_force_arg(p)
     return p
 
 
@@ -86,8 +87,14 @@ def mean_metrics(per_set: list[dict]) -> dict:
 
 
 def write_plot(path: Path, title: str, series: dict) -> None:
-    """Three stacked subplots (roll, pitch, yaw in degrees vs time), estimate and Vicon."""
+    """Three stacked subplots (roll, pitch, yaw in degrees vs time), estimate and Vicon;
+    a PNG written atomically and marked as the package's plot."""
+    import io
+
     import numpy as np
+
+    from ..core.atomic import atomic_write_bytes
+    from ..core.outputs import mark_png
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
@@ -105,7 +112,9 @@ def write_plot(path: Path, title: str, series: dict) -> None:
     axes[0].legend(loc="upper right")
     axes[0].set_title(title)
     axes[-1].set_xlabel("time [s]")
-    fig.savefig(path, dpi=100)
+    buf = io.BytesIO()
+    fig.savefig(buf, dpi=100, format="png")
+    atomic_write_bytes(path, mark_png(buf.getvalue(), "plot"))
 
 
 def read_estimate_csv(path: Path):
@@ -140,8 +149,8 @@ def run_bag(args: argparse.Namespace) -> int:
     if args.leave_one_out or args.sets is not None or args.plots is not None:
         raise CommandError("--sets, --leave-one-out and --plots apply to a data root, not "
                            "to a bag")
-    check_output(args.json, "JSON file",
-                 reads=[args.data_root, args.estimate, args.calibration, args.params])
+    check_outputs(args, [output(args.json, "JSON file", "metrics")],
+                  reads=[args.data_root, args.estimate, args.calibration, args.params])
     truth_topic, t_ns, t_q = read_orientations(args.data_root, args.truth_topic)
     if args.estimate is not None:
         ts, q = read_estimate_csv(args.estimate)
@@ -159,12 +168,32 @@ def run_bag(args: argparse.Namespace) -> int:
     print(f"inclination RMSE (tilt): {m['tilt']:.2f}°")
     m["inclination"] = m["tilt"]
     if args.json is not None:
-        doc = {"bag": str(args.data_root), "estimate": source, "truth_topic": truth_topic,
+        doc = {"written_by": "ukf-orientation evaluate", "bag": str(args.data_root), "estimate": source, "truth_topic": truth_topic,
                "metrics": m, "params": params.as_dict() if params else None}
         with atomic_open(args.json, "w") as fh:
             json.dump(doc, fh, indent=2)
             fh.write("\n")
     return 0
+
+
+def _check_outputs(args, sets) -> None:
+    """The JSON and the plots (``DIR/setN.png`` per set) against the output policy before
+    any set is scored; ``DIR`` is created (with its parents) once nothing is refused."""
+    from ..core.outputs import refuse_inputs
+
+    reads = [args.data_root, args.estimate, args.calibration, args.params]
+    outputs = [output(args.json, "JSON file", "metrics")]
+    check_outputs(args, outputs, reads)
+    if args.plots is None:
+        return
+    if args.plots.exists() and not args.plots.is_dir():
+        raise CommandError(f"{args.plots}: is a file, expected a folder for the plots")
+    outputs += [output(args.plots / f"set{s.number}.png", f"plot of set {s.number}", "plot")
+                for s in sets]
+    for o in outputs[1:]:                 # before the folder is made: never among the inputs
+        refuse_inputs(o.path, o.what, [Path(r) for r in reads if r is not None])
+    args.plots.mkdir(parents=True, exist_ok=True)
+    check_outputs(args, outputs, reads)
 
 
 def _in_sample(args, sets, cal_file) -> list[int]:
@@ -246,14 +275,11 @@ def run(args: argparse.Namespace) -> int:
                            f"{args.data_root} is not one (no metadata.yaml)")
     if args.leave_one_out and args.calibration is not None:
         raise CommandError("--leave-one-out fits its own calibrations; drop --calibration")
-    check_output(args.json, "JSON file",
-                 reads=[args.data_root, args.estimate, args.calibration, args.params])
     profile = args.profile if args.profile is not None else MAT_PROFILE
     params = load_params(args.params, profile)
     cal_file = load_calibration(args.calibration)
     sets = vicon_sets(args.data_root, args.sets)
-    if args.plots is not None:
-        args.plots.mkdir(parents=True, exist_ok=True)
+    _check_outputs(args, sets)
     in_sample = _in_sample(args, sets, cal_file)
     rows, per_set, sources = _score_sets(args, sets, cal_file, params, in_sample)
     mean = mean_metrics(list(per_set.values()))
@@ -267,6 +293,7 @@ def run(args: argparse.Namespace) -> int:
         print("* in-sample: the calibration was fitted on this set")
     if args.json is not None:
         doc = {
+            "written_by": "ukf-orientation evaluate",
             "sets": {str(n): m for n, m in per_set.items()},
             "mean": mean,
             "calibration": description,

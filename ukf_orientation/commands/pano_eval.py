@@ -26,7 +26,7 @@ import argparse
 import json
 from pathlib import Path
 
-from ._common import CommandError, check_output
+from ._common import CommandError, add_force_arg, check_outputs, output
 
 __all__ = ["add_parser", "run"]
 
@@ -52,6 +52,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--truth", metavar="FILE", type=Path,
                    help="ground truth for --orientations: viconRotN.mat or a stamp,qx,qy,qz,qw CSV")
     p.add_argument("--json", metavar="FILE", type=Path, help="write the figures as JSON")
+    add_force_arg(p)
     return p
 
 
@@ -106,9 +107,11 @@ def run(args: argparse.Namespace) -> int:
     from ..core.panorama.image_metrics import ImageMetricsError, best_rotation, compare_panorama
     from .stitch import mask_path
 
-    check_output(args.json, "JSON file",
-                 reads=[args.panorama, args.texture, getattr(args, "mask", None),
-                        args.orientations, args.truth])
+    default_mask = (mask_path(args.panorama) if args.mask is None and not args.no_mask
+                    else None)
+    check_outputs(args, [output(args.json, "JSON file", "metrics")],
+                  reads=[args.panorama, args.texture, args.mask, default_mask,
+                         args.orientations, args.truth])
     score = _orientation_score(args)
     pano = _read(args.panorama, "panorama")
     texture = _read(args.texture, "texture")
@@ -153,7 +156,8 @@ def run(args: argparse.Namespace) -> int:
         out["rotation_aligned"] = rot.as_dict()
         if score is not None:
             out["orientation_error"] = score
-        out.update(panorama=str(args.panorama), texture=str(args.texture),
+        out.update(written_by="ukf-orientation pano-eval",
+                   panorama=str(args.panorama), texture=str(args.texture),
                    texture_size=[tw, th], ssim_on="grey (BT.601 luma)",
                    ssim_sigma=1.5)
         from ..core.atomic import atomic_open

@@ -67,6 +67,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="with --record: record the stitcher's panorama topic too")
     p.add_argument("--record-storage", choices=("mcap", "sqlite3"), default="mcap",
                    help="storage of the --record bag (default mcap)")
+    from ._common import add_force_arg
+
+    add_force_arg(p)
     p.set_defaults(func=run)
     return p
 
@@ -103,22 +106,66 @@ def run(args: argparse.Namespace) -> int:
     if args.record is not None and args.record.exists():
         raise CommandError(f"{args.record}: exists already (a bag is never overwritten)")
     dataset = get_set(args.data_root, args.set)
+    # (width, height) of the set's frames, or None: the stitcher expects that size (its
+    # default, 320x240, would count and skip every frame of another size).
+    with_camera = (_camera_size(dataset.cam_path)
+                   if dataset.has_camera and _stitcher_class() is not None else None)
+    _check_outputs(args, with_camera)
     try:
         args.out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise CommandError(
             f"{args.out}: cannot create the output folder ({exc.strerror})") from None
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"   # hard rule, also for children
-    # (width, height) of the set's frames, or None: the stitcher expects that size (its
-    # default, 320x240, would count and skip every frame of another size).
-    with_camera = (_camera_size(dataset.cam_path)
-                   if dataset.has_camera and _stitcher_class() is not None else None)
     if args.processes:
         n_imu = len(dataset.imu().ts)
         if args.max_samples:
             n_imu = min(n_imu, args.max_samples)
         return _run_processes(args, dataset.root.resolve(), with_camera, n_imu)
     return _run_in_process(args, dataset.root.resolve(), with_camera)
+
+
+def _outputs(args, with_camera) -> list:
+    """What the run writes: ``orientation.csv``, ``panorama.png`` (with a camera), the
+    ``--record`` bag."""
+    from ._common import output
+
+    return [output(args.out / "orientation.csv", "orientation CSV", "orientations"),
+            output(_panorama_png(args.out), "panorama PNG", "panorama") if with_camera
+            else None,
+            output(args.record, "bag", None)]
+
+
+def _check_outputs(args, with_camera) -> None:
+    """The output policy for the run's files before any node starts (the folder ``--out``
+    may not exist yet: then only the inputs are checked)."""
+    from ..core.outputs import refuse_inputs
+    from ._common import check_outputs
+
+    reads = [args.data_root, args.params_file, args.calibration]
+    outputs = [o for o in _outputs(args, with_camera) if o is not None]
+    if args.out.exists() and not args.out.is_dir():
+        from ._common import CommandError
+
+        raise CommandError(f"{args.out}: is a file, expected a folder for the outputs")
+    if args.out.is_dir():
+        check_outputs(args, outputs, reads)
+    else:
+        for o in outputs:
+            refuse_inputs(o.path, o.what, [Path(r) for r in reads if r is not None])
+
+
+def _panorama_png(out: Path) -> Path:
+    return out / "panorama.png"
+
+
+def _file_id(path: Path):
+    """``(inode, mtime ns)`` of ``path``, or None: whether a file there was written since."""
+    try:
+        st = path.stat()
+    except OSError:
+        return None
+    return (st.st_ino, st.st_mtime_ns)
 
 
 def _params_files(args) -> list[Path]:
@@ -236,19 +283,31 @@ def _bag_done(bag, n: int) -> bool:
 
 
 def _report(out: Path, recorder, with_camera: tuple[int, int] | None, bag=None,
-            frames: str | None = None) -> None:
+            frames: str | None = None, png_before=None) -> None:
     """The run's summary; ``frames``: the stitcher's account of the camera frames
-    (``stitched X of Y frames ...; not stitched: {...}``), when known."""
+    (``stitched X of Y frames ...; not stitched: {...}``), when known; ``png_before``:
+    :func:`_file_id` of ``panorama.png`` before the run (a file left by an earlier run is
+    not this run's panorama)."""
     print(f"wrote {recorder.count} orientations to {recorder.path}")
     if bag is not None:
         print(f"recorded {bag.received} messages into {bag.path} ("
               + ", ".join(f"{t} {n}" for t, n in bag.counts.items()) + ")")
-    png = out / "panorama.png"
-    if _partial_png(out).exists():          # the run completed: the panorama gets its name
-        os.replace(_partial_png(out), png)
+    png = _panorama_png(out)
     if with_camera:
-        text = f"panorama: {png}" if png.is_file() else "no panorama written"
+        now = _file_id(png)
+        text = (f"panorama: {png}" if now is not None and now != png_before
+                else "no panorama written")
         print(text + (f" ({frames})" if frames else ""))
+
+
+def _name_panorama(stitcher, png: Path) -> str | None:
+    """The run completed: the in-process stitcher gets ``output_path`` (it had none, so
+    that an interrupted run leaves no panorama that looks finished) and writes it when
+    destroyed, logging that name. What went wrong, if anything."""
+    from rclpy.parameter import Parameter
+
+    result = stitcher.set_parameters([Parameter("output_path", value=str(png.resolve()))])[0]
+    return None if result.successful else result.reason
 
 
 # ---- one process, one executor -----------------------------------------------------------
@@ -270,8 +329,10 @@ def _consumer_nodes(args, ctx, with_camera: tuple[int, int] | None, nodes: list)
         nodes.append(bag)
     stitcher = None
     if with_camera:
+        # No output_path until the run has completed (_name_panorama).
         stitcher = _stitcher_class()(context=ctx, parameter_overrides=[
-            Parameter("output_path", value=str(_partial_png(args.out))),
+            Parameter("output_path", value=""),
+            Parameter("overwrite", value=bool(args.force)),
             Parameter("image_width", value=with_camera[0]),
             Parameter("image_height", value=with_camera[1])])
         nodes.append(stitcher)
@@ -342,12 +403,16 @@ def _run_in_process(args, root: Path, with_camera: tuple[int, int] | None) -> in
             return _error(f"only {recorder.count} of {n_imu} orientations arrived (what "
                           f"arrived is in {recorder.partial_path})")
         recorder.finish()
+        png_before = _file_id(_panorama_png(args.out))
+        problem = _name_panorama(stitcher, _panorama_png(args.out)) if stitcher else None
         while nodes:                # the stitcher writes its PNG when destroyed
             nodes.pop().destroy_node()
         if bag is not None:
             bag.close()
+        if problem:
+            return _error(f"the panorama was not written: {problem}")
         _report(args.out, recorder, with_camera, bag,
-                stitcher.summary() if with_camera else None)
+                stitcher.summary() if with_camera else None, png_before)
         return 0
     except (UkfOrientationError, ParameterException) as exc:   # a bad file or parameter
         raise CommandError(" ".join(str(exc).split())) from None
@@ -383,14 +448,6 @@ def _ros_args(params: dict, params_files: list[Path]) -> list[str]:
             v = "true" if v else "false"
         out += ["-p", f"{k}:={v!r}" if isinstance(v, float) else f"{k}:={v}"]
     return out
-
-
-def _partial_png(out: Path) -> Path:
-    """Where the stitcher writes during the run; renamed ``panorama.png`` when the run
-    completes, so an interrupted run leaves no panorama that looks finished."""
-    from ..core.atomic import partial_name
-
-    return partial_name(out / "panorama.png")
 
 
 #: The stitcher's summary line (stitcher_node.StitcherNode.summary).
@@ -476,7 +533,9 @@ class _ProcessRun:
             _command("ukf") + _ros_args(_ukf_parameters(args), args.params_files),
             env=self.env, preexec_fn=_die_with_parent)
         if self.with_camera:
-            stitcher = {"output_path": str(_partial_png(args.out).resolve()),
+            # No output_path until the run has completed (name_panorama): an interrupted
+            # run leaves no panorama that looks finished.
+            stitcher = {"output_path": "", "overwrite": bool(args.force),
                         "image_width": self.with_camera[0],
                         "image_height": self.with_camera[1]}
             self.procs["stitcher"] = proc = subprocess.Popen(
@@ -534,6 +593,31 @@ class _ProcessRun:
             end = time.monotonic() + 1.5
             self.spin_until(lambda: time.monotonic() > end, 3.0)
 
+    def name_panorama(self, n_imu: int) -> str | None:
+        """Every estimate came back: tell the stitcher process where the panorama goes
+        (its ``output_path``, through its parameter service), so that it writes
+        ``panorama.png`` when stopped and logs that name. What went wrong, if anything."""
+        if "stitcher" not in self.procs or self.recorder.count != n_imu:
+            return None
+        from rcl_interfaces.srv import SetParameters
+        from rclpy.parameter import Parameter
+
+        client = self.recorder.create_client(SetParameters, "/stitcher/set_parameters")
+        try:
+            if not self.spin_until(client.service_is_ready, 10.0):
+                return "the stitcher's parameter service did not answer within 10 s"
+            request = SetParameters.Request(parameters=[Parameter(
+                "output_path", value=str(_panorama_png(self.args.out).resolve())
+            ).to_parameter_msg()])
+            future = client.call_async(request)
+            self.executor.spin_until_future_complete(future, timeout_sec=10.0)
+            if not future.done() or future.result() is None:
+                return "the stitcher did not take its output_path within 10 s"
+            result = future.result().results[0]
+            return None if result.successful else result.reason
+        finally:
+            self.recorder.destroy_client(client)
+
     def stop(self, n_imu: int) -> str | None:
         """Stop the consumers, close the recorders; what went wrong, if anything (a node
         that failed, an orientation missing for any of the ``n_imu`` samples sent)."""
@@ -586,15 +670,19 @@ def _run_processes(args, root: Path, with_camera: tuple[int, int] | None, n_imu:
     try:
         run.start_consumers()
         problem = run.wait_ready() or run.play(deadline)
+        png_before = _file_id(_panorama_png(args.out))
         if problem is None:
             run.drain()
+            named = run.name_panorama(n_imu)
             problem = run.stop(n_imu)
+            if problem is None and named is not None:
+                problem = f"the panorama was not written: {named}"
         if problem is not None:
             return _error(problem)
         recorder.finish()
         if "thread" in run.stitched:
             run.stitched["thread"].join(5.0)   # the stitcher's last line, logged as it ended
-        _report(args.out, recorder, with_camera, bag, run.stitched.get("line"))
+        _report(args.out, recorder, with_camera, bag, run.stitched.get("line"), png_before)
         return 0
     except KeyboardInterrupt:
         return 130

@@ -34,9 +34,8 @@ import time
 from pathlib import Path
 
 from ._common import (
-    CommandError, add_filter_args, calibration_for, check_output, load_calibration, load_params,
-    profile_for,
-    run_filter,
+    CommandError, add_filter_args, add_force_arg, calibration_for, check_outputs,
+    load_calibration, load_params, output, profile_for, run_filter,
 )
 
 CSV_HEADER = "stamp,qx,qy,qz,qw"
@@ -103,6 +102,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     add_filter_args(p)
     p.add_argument("-o", "--output", metavar="pano.png", type=Path, required=True,
                    help="panorama PNG to write (the mask goes next to it as *_mask.png)")
+    add_force_arg(p)
     return p
 
 
@@ -187,13 +187,13 @@ def run(args: argparse.Namespace) -> int:
 
     if not (1.0 <= args.fov <= 170.0):      # also NaN; before any file is read
         raise CommandError(f"--fov must be in [1, 170] degrees, got {args.fov:g}")
-    check_output(args.output, "panorama PNG",
-                 reads=[args.data_root, args.orientation, args.calibration, args.params])
-    check_output(args.refined_orientations, "orientation CSV",
-                 reads=[args.data_root, args.orientation, args.calibration, args.params,
-                        args.output])
     if args.output.suffix.lower() != ".png":
         raise CommandError(f"{args.output}: the panorama is written as PNG; name it *.png")
+    # Every file this run writes, the derived mask too, against each other and the inputs.
+    check_outputs(args, [output(args.output, "panorama PNG", "panorama"),
+                         output(mask_path(args.output), "coverage mask", "coverage mask"),
+                         output(args.refined_orientations, "orientation CSV", "orientations")],
+                  reads=[args.data_root, args.orientation, args.calibration, args.params])
     if not args.data_root.is_dir():
         raise CommandError(f"{args.data_root}: no such data directory")
     dataset = DataSet(args.data_root, args.set)
@@ -267,20 +267,20 @@ def _compose(args, cam, use, q_frames, camera, pano):
 
 
 def _write_panorama(output: Path, pano) -> Path:
-    """The panorama PNG and its coverage mask beside it, each written atomically; the
-    mask's path."""
+    """The panorama PNG and its coverage mask beside it, each written atomically and
+    marked as the package's (:func:`~ukf_orientation.core.outputs.encode_png`); the mask's
+    path."""
     import cv2
     import numpy as np
 
-    from ..core.atomic import atomic_path
+    from ..core.atomic import atomic_write_bytes
+    from ..core.outputs import encode_png
 
     bgr = cv2.cvtColor(np.ascontiguousarray(pano.image), cv2.COLOR_RGB2BGR)
     mask = np.where(pano.weight > 0, 255, 0).astype(np.uint8)
     mpath = mask_path(output)
-    for path, img in ((output, bgr), (mpath, mask)):
-        with atomic_path(path) as tmp:
-            if not cv2.imwrite(str(tmp), img):
-                raise CommandError(f"{path}: OpenCV could not write the PNG")
+    for path, img, kind in ((output, bgr, "panorama"), (mpath, mask, "coverage mask")):
+        atomic_write_bytes(path, encode_png(img, kind))
     return mpath
 
 

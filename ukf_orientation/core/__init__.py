@@ -12,6 +12,7 @@ Domains, one sub-package each (the arrows a test holds):
   camera, the world texture (may use the other three).
 
 Shared basics sit here: :mod:`.quaternion` (scalar first ``(w, x, y, z)``, body→world),
-:mod:`.errors`, :mod:`.atomic`, :mod:`.yaml_numbers`, :mod:`.timestamps`.
+:mod:`.errors`, :mod:`.atomic`, :mod:`.outputs` (the output policy of every command and node),
+:mod:`.yaml_numbers`, :mod:`.timestamps`.
 Nothing in this package imports rclpy.
 """

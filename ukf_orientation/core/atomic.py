@@ -21,14 +21,7 @@ import secrets
 from pathlib import Path
 from typing import Iterator
 
-__all__ = ["atomic_path", "atomic_open", "atomic_write_bytes", "partial_name", "partial_path"]
-
-
-def partial_name(path: str | os.PathLike) -> Path:
-    """``DIR/.NAME.partial.EXT`` for ``DIR/NAME.EXT``: the fixed name ``run`` gives an
-    output that is complete only when the run is."""
-    p = Path(path)
-    return p.with_name(f".{p.stem}.partial{p.suffix}")
+__all__ = ["atomic_path", "atomic_open", "atomic_write_bytes", "partial_path"]
 
 
 def partial_path(path: str | os.PathLike) -> Path:

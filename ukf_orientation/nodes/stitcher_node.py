@@ -89,10 +89,14 @@ COUNTERS = (
 DRAIN_LIMIT = 10.0
 
 
-def output_path_problem(value) -> str | None:
+def output_path_problem(value, overwrite: bool = False) -> str | None:
     """Why ``value`` cannot be the panorama's ``output_path`` (None: it can). Empty means
     "no file"; otherwise a ``.png`` path whose folder exists (never created here, as the
-    command line's ``-o``: a typo must not make folders anywhere)."""
+    command line's ``-o``: a typo must not make folders anywhere), that is not a symbolic
+    link, and where no file stands that ukf_orientation did not write as a panorama unless
+    ``overwrite`` (the package's output policy, :mod:`ukf_orientation.core.outputs`)."""
+    from ..core.outputs import output_problem
+
     text = str(value)
     if not text:
         return None
@@ -104,7 +108,9 @@ def output_path_problem(value) -> str | None:
     parent = path.parent if str(path.parent) else Path(".")
     if not parent.is_dir():
         return f"output_path {text!r}: folder {parent} does not exist"
-    return None
+    problem = output_problem(path, "panorama", "panorama", force=overwrite,
+                             hint="set overwrite:=true to replace it")
+    return f"output_path {problem}" if problem else None
 
 
 class StitcherNode(Node):
@@ -160,7 +166,8 @@ class StitcherNode(Node):
             raise NodeError(f"camera_qos must be 'reliable' or 'best_effort', got "
                             f"{p['camera_qos']!r}")
         self.every_nth = p["every_nth_frame"]
-        problem = output_path_problem(p["output_path"])
+        self.overwrite = bool(p["overwrite"])
+        problem = output_path_problem(p["output_path"], self.overwrite)
         if problem:
             raise NodeError(problem)
         self.output_path = p["output_path"]
@@ -297,6 +304,9 @@ class StitcherNode(Node):
                                        "frame (1 = all).", lo=1, hi=10000),
             "output_path": declare(n, "output_path", "panorama.png", "PNG written by ~/save "
                                    "and at shutdown; empty = none."),
+            "overwrite": declare(n, "overwrite", False, "Replace a file at output_path that "
+                                 "ukf_orientation did not write as a panorama (a panorama "
+                                 "it wrote is always replaced; a symbolic link never)."),
             "publish_rate": declare(n, "publish_rate", 1.0, "Rate (Hz of wall-clock time, "
                                     "even with use_sim_time) of publishing the panorama "
                                     "when it changed; 0 = never.",
@@ -331,11 +341,12 @@ class StitcherNode(Node):
         return v
 
     def _validate_parameters(self, params) -> SetParametersResult:
-        for prm in params:
-            if prm.name == "output_path":
-                problem = output_path_problem(prm.value)
-                if problem:
-                    return SetParametersResult(successful=False, reason=problem)
+        new = {prm.name: prm.value for prm in params}
+        if "output_path" in new:       # (overwrite alone: ~/save checks it at the next write)
+            problem = output_path_problem(new.get("output_path", self.output_path),
+                                          bool(new.get("overwrite", self.overwrite)))
+            if problem:
+                return SetParametersResult(successful=False, reason=problem)
         return SetParametersResult(successful=True)
 
     def _on_parameters_set(self, params) -> None:
@@ -347,6 +358,8 @@ class StitcherNode(Node):
                 self._dropped(self.pairing.trim())
             elif prm.name == "output_path":
                 self.output_path = prm.value
+            elif prm.name == "overwrite":
+                self.overwrite = bool(prm.value)
 
     # ------------------------------------------------------------------ callbacks
 
@@ -487,21 +500,20 @@ class StitcherNode(Node):
         text = str(path if path is not None else self.output_path)
         if not text:
             raise NodeError("output_path is empty: no file to write")
-        problem = output_path_problem(text)
-        if problem:                       # e.g. its folder was removed since it was set
+        problem = output_path_problem(text, self.overwrite)
+        if problem:       # e.g. its folder was removed, or another file put there since
             raise NodeError(problem)
         target = Path(text).expanduser()
         bgr = cv2.cvtColor(np.ascontiguousarray(self.panorama.image), cv2.COLOR_RGB2BGR)
-        from ..core.atomic import atomic_path
+        from ..core.atomic import atomic_write_bytes
+        from ..core.outputs import OutputError, encode_png
 
-        with atomic_path(target) as tmp:      # a PNG appears whole or not at all
-            try:
-                ok = cv2.imwrite(str(tmp), bgr)
-            except cv2.error as exc:
-                raise NodeError(f"{target}: OpenCV could not write the PNG "
-                                f"({str(exc).strip().splitlines()[-1]})") from None
-            if not ok:
-                raise NodeError(f"{target}: OpenCV could not write the PNG")
+        try:
+            data = encode_png(bgr, "panorama")      # marked: the package's panorama
+        except (cv2.error, OutputError) as exc:
+            raise NodeError(f"{target}: OpenCV could not write the PNG "
+                            f"({str(exc).strip().splitlines()[-1]})") from None
+        atomic_write_bytes(target, data)            # a PNG appears whole or not at all
         self.counters["panoramas_saved"] += 1
         return target.resolve()
 

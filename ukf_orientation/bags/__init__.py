@@ -5,7 +5,9 @@
   every way a bag can be broken (not a bag, no ``metadata.yaml``, a truncated or corrupt
   storage file, no messages) into one :class:`BagError` line;
 * :class:`BagWriter`: a new bag, one topic per :meth:`~BagWriter.add_topic` with its
-  offered QoS (:func:`offered_qos`) and the message definition from the Jazzy typestore.
+  offered QoS (:func:`offered_qos`) and the message definition from the Jazzy typestore;
+  it holds the writers' lock on its storage file until closed (:mod:`.locking`: a bag
+  being written is never re-indexed).
 
 Log times are integer nanoseconds.
 """
@@ -218,6 +220,12 @@ class BagWriter:
             self._writer.open()
         except (WriterError, OSError) as exc:
             raise BagError(f"{self.path}: cannot create the bag ({_one_line(exc)})") from None
+        from .locking import lock_exclusive
+
+        # Held until close (the kernel drops it if this process dies): bag-reindex refuses
+        # a storage file that is being written.
+        self._locks = [lock_exclusive(p) for p in sorted(self.path.iterdir())
+                       if p.suffix in (".mcap", ".db3")]
         self.storage = storage
         self.counts: dict[str, int] = {}
         self.closed = False
@@ -272,6 +280,8 @@ class BagWriter:
 
         if not self.closed:
             self.closed = True
+            from .locking import unlock
+
             try:
                 self._writer.close()
                 if self.storage == "mcap":        # rosbags leaves the chunk CRCs at 0
@@ -281,6 +291,10 @@ class BagWriter:
                         write_chunk_crcs(f)
             except (sqlite3.Error, OSError) as exc:
                 raise self._failed(exc) from None
+            finally:
+                for fd in self._locks:
+                    unlock(fd)
+                self._locks = []
 
     def __enter__(self) -> "BagWriter":
         return self

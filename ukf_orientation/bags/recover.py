@@ -6,8 +6,10 @@ footer, so no reader opens it.
 of the file, messages inside complete chunks (the recorder closes a chunk at least once a
 second); sqlite3: every committed row (the recorder commits at least once a second) — and
 writes it as a new, complete bag in place of the old storage file, which is kept beside it
-as ``<name>.orig``. The topics keep their types; the offered QoS of each topic is kept when
-it can be read back.
+as ``<name>.orig`` (``<name>.orig.2``, ``.3``, … when an earlier re-index kept one: every
+original is kept). The topics keep their types; the offered QoS of each topic is kept when
+it can be read back. A storage file that is being written now is refused
+(:mod:`.locking`), and so is one from which not a single message can be recovered.
 """
 from __future__ import annotations
 
@@ -21,7 +23,8 @@ from typing import NamedTuple
 from . import BagError, BagWriter, jazzy_typestore
 from .integrity import MAGIC, chunk_records, read_chunk, records
 
-__all__ = ["RecoveredTopic", "recover", "scan_mcap", "scan_sqlite3"]
+__all__ = ["RecoveredTopic", "Recovery", "recover", "kept_name", "refuse_live_bag",
+           "scan_mcap", "scan_sqlite3"]
 
 _OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE, _OP_CHUNK = 0x03, 0x04, 0x05, 0x06
 
@@ -144,10 +147,74 @@ def _qos_list(text: str) -> list:
         return []
 
 
-def recover(bag: str | Path) -> tuple[Path, dict[str, int]]:
-    """Rebuild ``bag`` (a folder whose writer died) from its storage file; returns the new
-    storage file and the messages per topic. Raises :class:`BagError` when there is nothing
-    to recover from."""
+class Recovery(NamedTuple):
+    """What :func:`recover` did: the rebuilt storage file (under the damaged file's own
+    name), where the damaged file and the old ``metadata.yaml`` were kept, the messages
+    written per topic, the complete messages found in the damaged file, the messages the
+    old ``metadata.yaml`` listed (None without one) and the topics left out (type not in
+    the Jazzy typestore)."""
+
+    storage: Path
+    kept: Path
+    kept_metadata: Path | None
+    counts: dict
+    found: int
+    listed: int | None
+    skipped_topics: list
+
+
+def kept_name(path: Path) -> Path:
+    """Where a damaged file is kept: ``NAME.orig``, or ``NAME.orig.2``, ``.3``, … when an
+    earlier re-index kept one already (never replaced: it may hold more than today's)."""
+    first = path.with_name(path.name + ".orig")
+    if not first.exists() and not first.is_symlink():
+        return first
+    n = 2
+    while True:
+        p = path.with_name(f"{path.name}.orig.{n}")
+        if not p.exists() and not p.is_symlink():
+            return p
+        n += 1
+
+
+def refuse_live_bag(bag: Path, src: Path) -> None:
+    """:class:`BagError` when ``src`` is being written now (see :mod:`.locking`)."""
+    from .locking import locked_by_a_writer, processes_writing
+
+    writers = processes_writing(src)
+    if writers:
+        who = "; ".join(f"process {pid} ({cmd})" for pid, cmd in writers[:3])
+        raise BagError(f"{bag}: {src.name} is being written ({who} has it open for "
+                       f"writing): stop the recorder first, it writes metadata.yaml itself; "
+                       f"bag-reindex is for a bag whose recorder died")
+    if locked_by_a_writer(src):
+        raise BagError(f"{bag}: {src.name} is being written (a recorder holds its lock): "
+                       f"stop the recorder first, it writes metadata.yaml itself; "
+                       f"bag-reindex is for a bag whose recorder died")
+
+
+def _listed(bag: Path) -> int | None:
+    """The message count an existing ``metadata.yaml`` states (None: none readable)."""
+    try:
+        import yaml
+
+        info = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+        return int(info["message_count"])
+    except Exception:  # noqa: BLE001 - informative only
+        return None
+
+
+def recover(bag: str | Path) -> Recovery:
+    """Rebuild ``bag`` (a folder whose writer died) from its storage file. The damaged
+    file is kept under :func:`kept_name` (an earlier one is never replaced), an existing
+    ``metadata.yaml`` likewise, and the rebuilt file takes the damaged one's name. Raises
+    :class:`BagError`, leaving the bag as it was, when there is nothing to recover from,
+    when not a single message can be recovered, or when the storage file is being written
+    right now (:func:`refuse_live_bag`)."""
+    import tempfile
+
+    from .locking import lock_exclusive, unlock
+
     bag = Path(bag)
     if not bag.is_dir():
         raise BagError(f"{bag}: no such bag folder")
@@ -157,29 +224,56 @@ def recover(bag: str | Path) -> tuple[Path, dict[str, int]]:
                        f"{len(files) or 'none'}")
     src = files[0]
     storage = "mcap" if src.suffix == ".mcap" else "sqlite3"
-    topics, messages = scan_mcap(src) if storage == "mcap" else scan_sqlite3(src)
-    known = jazzy_typestore().fielddefs
-    usable = {k: t for k, t in topics.items() if t.msgtype in known}
-    tmp = bag.parent / f".{bag.name}.reindex"
-    if tmp.exists():
-        shutil.rmtree(tmp)
-    counts: dict[str, int] = {}
-    writer = BagWriter(tmp, storage)
+    refuse_live_bag(bag, src)
+    lock = lock_exclusive(src)          # no writer may start on it while it is rebuilt
+    if lock is None:
+        refuse_live_bag(bag, src)
+        raise BagError(f"{bag}: {src.name} is locked by another program")
+    tmp = None
     try:
-        conns = {k: writer.add_topic(t.name, t.msgtype, _qos_list(t.qos))
-                 for k, t in usable.items()}
-        for cid, ns, data in messages:
-            conn = conns.get(cid)
-            if conn is not None:
-                writer.write(conn, ns, data)
-        counts = dict(writer.counts)
+        topics, messages = scan_mcap(src) if storage == "mcap" else scan_sqlite3(src)
+        known = jazzy_typestore().fielddefs
+        usable = {k: t for k, t in topics.items() if t.msgtype in known}
+        skipped = sorted({f"{t.name} ({t.msgtype or 'no type'})" for k, t in topics.items()
+                          if k not in usable})
+        n_usable = sum(1 for cid, _, _ in messages if cid in usable)
+        if n_usable == 0:
+            raise BagError(
+                f"{bag}: nothing could be recovered from {src.name}: "
+                + (f"{len(messages)} complete messages, none of a known type (topics "
+                   f"{', '.join(skipped)})" if messages else
+                   "it holds no complete message (its recorder died before it wrote the "
+                   "first chunk)")
+                + "; the bag is left as it was")
+        tmp = Path(tempfile.mkdtemp(dir=bag.parent, prefix=f".{bag.name}.reindex-"))
+        counts: dict[str, int] = {}
+        writer = BagWriter(tmp / "rebuilt", storage)
+        try:
+            conns = {k: writer.add_topic(t.name, t.msgtype, _qos_list(t.qos))
+                     for k, t in usable.items()}
+            for cid, ns, data in messages:
+                conn = conns.get(cid)
+                if conn is not None:
+                    writer.write(conn, ns, data)
+            counts = dict(writer.counts)
+        finally:
+            writer.close()
+        new = tmp / "rebuilt" / f"rebuilt{src.suffix}"
+        meta = (tmp / "rebuilt" / "metadata.yaml").read_text().replace(new.name, src.name)
+        listed = _listed(bag)
+        kept = kept_name(src)
+        kept_meta = None
+        if (bag / "metadata.yaml").exists():
+            kept_meta = kept_name(bag / "metadata.yaml")
+            os.replace(bag / "metadata.yaml", kept_meta)
+        os.replace(src, kept)
+        os.replace(new, src)
+        from ..core.atomic import atomic_open
+
+        with atomic_open(bag / "metadata.yaml", "w") as fh:
+            fh.write(meta)
     finally:
-        writer.close()
-    new = tmp / f"{tmp.name}{src.suffix}"
-    final = bag / f"{bag.name}{src.suffix}"
-    os.replace(src, src.with_name(src.name + ".orig"))
-    os.replace(new, final)
-    meta = (tmp / "metadata.yaml").read_text()
-    (bag / "metadata.yaml").write_text(meta.replace(new.name, final.name))
-    shutil.rmtree(tmp)
-    return final, counts
+        unlock(lock)
+        if tmp is not None:
+            shutil.rmtree(tmp, ignore_errors=True)
+    return Recovery(src, kept, kept_meta, counts, len(messages), listed, skipped)

@@ -78,3 +78,33 @@ def test_the_policy_lets_a_filter_follow_a_short_looping_stream():
     assert results[0] == (0, 30)                      # only the first loop
     resets, taken = results[10]
     assert resets == 3 and taken == 30 + 3 * (30 - 10), results
+
+
+def test_reset_points_are_where_the_node_resets():
+    """The offline commands' view of a stream (reset_points) is what the node does with it
+    sample by sample: the same policy object deciding before each update, the filter's own
+    stamp rule after it (random stamps with jumps back, repeats, non-finite samples)."""
+    import numpy as np
+
+    from ukf_orientation.core.filter.stamp_resets import reset_points
+    from ukf_orientation.core.filter.ukf import OrientationUKF
+
+    rng = np.random.default_rng(3)
+    for trial in range(12):
+        n = 250
+        steps = rng.choice([0.01, 0.0, -0.005, -2.0, -0.5], size=n, p=[0.8, 0.07, 0.07, 0.03, 0.03])
+        ts = 100.0 + np.cumsum(steps)
+        usable = rng.random(n) > 0.05
+        policy = StampResetPolicy(time_jump=1.0, after_rejected=4)
+        f = OrientationUKF()
+        node = []
+        for i, t in enumerate(ts):
+            why = policy.check(float(t), f.stamp)
+            if why is not None:
+                node.append((i, why))
+                f.reset()
+            accel = (0.0, 0.0, 9.81) if usable[i] else (np.nan, 0.0, 9.81)
+            policy.record(f.update(float(t), accel, (0.0, 0.0, 0.0)))
+        offline = reset_points(ts, usable, StampResetPolicy(time_jump=1.0, after_rejected=4))
+        assert offline == node, trial
+    assert reset_points(np.arange(10.0)) == []

@@ -157,11 +157,80 @@ def profile_for(args: argparse.Namespace, mat: bool) -> str | None:
     return MAT_PROFILE if mat else None
 
 
+def add_stamp_args(p: argparse.ArgumentParser) -> None:
+    """``--reset-on-time-jump`` and ``--reset-after-rejected``: the ukf node's stamp policy
+    (:mod:`ukf_orientation.core.filter.stamp_resets`), offline."""
+    p.add_argument("--reset-on-time-jump", type=float, default=None, metavar="S",
+                   help="start the filter over where a stamp goes back by more than S "
+                        "seconds, as the ukf node's parameter of that name (default: the "
+                        "profile's, else 1); smaller steps back are rejected")
+    p.add_argument("--reset-after-rejected", type=int, default=None, metavar="N",
+                   help="start over after N samples in a row whose stamps did not advance, "
+                        "as the ukf node's reset_after_rejected (default: the profile's, "
+                        "else 100; 0: never)")
+
+
+def stamp_policy(args: argparse.Namespace, profile: str | None):
+    """The :class:`~ukf_orientation.core.filter.stamp_resets.StampResetPolicy` of a
+    command: the options, else the ``ukf`` section of ``profile`` (the node's parameters
+    ``reset_on_time_jump`` / ``reset_after_rejected``, as the node reads the same file),
+    else the node's defaults."""
+    from ..core.filter.profiles import NO_PROFILE, load_profile
+    from ..core.filter.stamp_resets import AFTER_REJECTED, TIME_JUMP, StampResetPolicy
+
+    section = load_profile(profile) if profile not in (None, NO_PROFILE) else {}
+    jump = getattr(args, "reset_on_time_jump", None)
+    after = getattr(args, "reset_after_rejected", None)
+    jump = section.get("reset_on_time_jump", TIME_JUMP) if jump is None else jump
+    after = section.get("reset_after_rejected", AFTER_REJECTED) if after is None else after
+    if isinstance(jump, bool) or not isinstance(jump, (int, float)) or not (
+            0.0 <= float(jump) <= 1e9):
+        raise CommandError(f"reset_on_time_jump must be in [0, 1e9] s, got {jump!r}")
+    if isinstance(after, bool) or not isinstance(after, int) or not 0 <= after <= 1_000_000:
+        raise CommandError(f"reset_after_rejected must be a whole number in [0, 1000000], "
+                           f"got {after!r}")
+    return StampResetPolicy(float(jump), int(after))
+
+
+def estimate_stream(ts, accel, gyro, gyro_valid, params: "FilterParams", *,
+                    accel_valid=None, policy=None):
+    """The filter over one stream as the ukf node runs it: where the stamp policy
+    (``policy``, default the node's) says the node would reset, a fresh filter starts
+    (:func:`~ukf_orientation.core.filter.stamp_resets.reset_points`). ``(orientations,
+    counters summed over the parts, [(index, why), ...] of the resets)``."""
+    from dataclasses import fields
+
+    import numpy as np
+
+    from ..core.filter.stamp_resets import reset_points
+    from ..core.filter.ukf import FilterCounters, estimate
+
+    n = len(ts)
+    ts = np.asarray(ts, dtype=np.float64)
+    accel = np.asarray(accel, dtype=np.float64).reshape(n, 3)
+    gyro = np.asarray(gyro, dtype=np.float64).reshape(n, 3)
+    gv = np.ones(n, bool) if gyro_valid is None else np.asarray(gyro_valid, bool)
+    av = np.ones(n, bool) if accel_valid is None else np.asarray(accel_valid, bool)
+    usable = (np.isfinite(ts) & (~av | np.isfinite(accel).all(axis=1))
+              & (~gv | np.isfinite(gyro).all(axis=1)))
+    resets = reset_points(ts, usable, policy)
+    bounds = [0] + [i for i, _ in resets] + [n]
+    q = np.empty((n, 4))
+    total = FilterCounters()
+    for a, b in zip(bounds[:-1], bounds[1:]):
+        q[a:b], c = estimate(ts[a:b], accel[a:b], gyro[a:b], gv[a:b], params,
+                             accel_valid=av[a:b], return_counters=True)
+        for f in fields(total):
+            setattr(total, f.name, getattr(total, f.name) + getattr(c, f.name))
+    return q, total, resets
+
+
 def run_filter(imu: "ImuRecording", cal: "Calibration",
-               params: "FilterParams", *, return_counters: bool = False):
+               params: "FilterParams", *, return_counters: bool = False, policy=None):
     """``(N, 4)`` body→world quaternions (w, x, y, z), one per IMU sample (with
-    ``return_counters``: and the filter's counters)."""
-    from ..core.filter.ukf import estimate, params_for
+    ``return_counters``: and the filter's counters). The stamp policy as everywhere
+    (:func:`estimate_stream`; a ``.mat`` recording's stamps increase, so it never resets)."""
+    from ..core.filter.ukf import params_for
 
     import sys
 
@@ -170,27 +239,48 @@ def run_filter(imu: "ImuRecording", cal: "Calibration",
     accel, gyro, frozen = cal.apply(imu.counts)
     for w in sensor_warnings(imu.counts, frozen):
         print(f"ukf-orientation: warning: {imu.path.name}: {w}", file=sys.stderr)
-    return estimate(imu.ts, accel, gyro, ~frozen, params_for(params, cal),
-                    return_counters=return_counters)
+    q, counters, _ = estimate_stream(imu.ts, accel, gyro, ~frozen, params_for(params, cal),
+                                     policy=policy)
+    return (q, counters) if return_counters else q
 
 
-def filter_notes(counters, params: "FilterParams") -> str:
+def reset_notes(resets, ts=None) -> list[str]:
+    """The stamp policy's resets as phrases (the first three with their reason)."""
+    if not resets:
+        return []
+    where = [f"{why} at sample {i}" + (f" (stamp {ts[i]:.6f})" if ts is not None else "")
+             for i, why in resets[:3]]
+    more = f" and {len(resets) - 3} more" if len(resets) > 3 else ""
+    return [f"{len(resets)} reset(s) where the stamps went back ({'; '.join(where)}{more}): "
+            f"a fresh filter from there on, as the ukf node does"]
+
+
+def filter_notes(counters, params: "FilterParams", resets=(), ts=None) -> str:
     """What the filter had to do besides plain updates, as a clause for a summary line
     (empty when nothing): gaps longer than ``max_dt``, rejected samples, resets."""
+    parts = filter_note_list(counters, params, resets, ts)
+    return ("; filter: " + ", ".join(parts)) if parts else ""
+
+
+def filter_note_list(counters, params: "FilterParams", resets=(), ts=None) -> list[str]:
+    """:func:`filter_notes` as a list of phrases."""
     parts = []
     if counters.gaps:
         parts.append(f"{counters.gaps} gap(s) longer than max_dt {params.max_dt:g} s "
                      f"(integrated as max_dt, covariance inflated)")
-    if counters.rejected_dt or counters.rejected_nonfinite:
-        parts.append(f"{counters.rejected_dt + counters.rejected_nonfinite} sample(s) "
-                     f"rejected")
+    if counters.rejected_dt:
+        parts.append(f"{counters.rejected_dt} sample(s) rejected: stamps that did not "
+                     f"advance (each repeats the previous orientation)")
+    if counters.rejected_nonfinite:
+        parts.append(f"{counters.rejected_nonfinite} sample(s) rejected: non-finite values")
+    parts += reset_notes(resets, ts)
     if counters.resets:
         parts.append(f"{counters.resets} health reset(s)")
     if getattr(counters, "gyro_missing", 0):
         parts.append(f"gyro treated as missing (frozen) in {counters.gyro_missing} sample(s)")
     if getattr(counters, "accel_missing", 0):
         parts.append(f"accelerometer marked missing in {counters.accel_missing} sample(s)")
-    return ("; filter: " + ", ".join(parts)) if parts else ""
+    return parts
 
 
 # ---- output files --------------------------------------------------------------------

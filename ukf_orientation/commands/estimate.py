@@ -15,8 +15,9 @@ import argparse
 from pathlib import Path
 
 from ._common import (
-    CommandError, add_filter_args, add_force_arg, calibration_for, check_outputs, filter_notes,
-    load_calibration, load_params, output, profile_for, run_filter,
+    CommandError, add_filter_args, add_force_arg, add_stamp_args, calibration_for,
+    check_outputs, estimate_stream, filter_notes, load_calibration, load_params, output,
+    profile_for, run_filter, stamp_policy,
 )
 
 CSV_HEADER = "stamp,qx,qy,qz,qw"
@@ -34,6 +35,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="with a bag: the sensor_msgs/msg/Imu topic (default: the bag's only "
                         "or first Imu topic)")
     add_filter_args(p)
+    add_stamp_args(p)
     p.add_argument("-o", "--output", metavar="est.csv", type=Path, required=True,
                    help="CSV file to write")
     add_force_arg(p)
@@ -66,20 +68,23 @@ def is_bag(path: Path) -> bool:
 
 
 def estimate_bag(bag: Path, args: argparse.Namespace):
-    """``(stream, orientations, counters, params)`` for a bag input. The filter sees the
-    header stamps relative to the first one, from integer nanoseconds (float seconds at the
-    ROS epoch have only 0.24 µs steps)."""
+    """``(stream, orientations, counters, params, resets)`` for a bag input. The filter
+    sees the header stamps relative to the first one, from integer nanoseconds (float
+    seconds at the ROS epoch have only 0.24 µs steps), and starts over where the ukf node
+    would (``resets``: ``[(index, why), ...]``, :func:`estimate_stream`)."""
     from ..bags.streams import read_imu
-    from ..core.filter.ukf import estimate
 
     if args.calibration is not None:
         raise CommandError("--calibration applies to raw .mat recordings; a bag's "
                            "sensor_msgs/Imu is already in SI units")
-    params = load_params(args.params, profile_for(args, mat=False))
+    profile = profile_for(args, mat=False)
+    params = load_params(args.params, profile)
+    policy = stamp_policy(args, profile)
     stream = read_imu(bag, args.topic)
-    q, counters = estimate(stream.relative_ts, stream.accel, stream.gyro, stream.gyro_valid,
-                           params, accel_valid=stream.accel_valid, return_counters=True)
-    return stream, q, counters, params
+    q, counters, resets = estimate_stream(stream.relative_ts, stream.accel, stream.gyro,
+                                          stream.gyro_valid, params,
+                                          accel_valid=stream.accel_valid, policy=policy)
+    return stream, q, counters, params, resets
 
 
 def run(args: argparse.Namespace) -> int:
@@ -88,22 +93,24 @@ def run(args: argparse.Namespace) -> int:
     check_outputs(args, [output(args.output, "CSV file", "orientations")],
                   reads=[args.input, args.calibration, args.params])
     if is_bag(args.input):
-        stream, q, counters, params = estimate_bag(args.input, args)
+        stream, q, counters, params, resets = estimate_bag(args.input, args)
         write_csv(args.output, q_wxyz=q, ns=stream.ns.tolist())
         print(f"{args.output}: {len(stream)} orientations "
               f"({(stream.ns[-1] - stream.ns[0]) / 1e9:.1f} s) from {args.input.name} "
-              f"{stream.topic}{filter_notes(counters, params)}")
+              f"{stream.topic}{filter_notes(counters, params, resets, stream.ts)}")
         return 0
     if args.input.suffix in (".mcap", ".db3"):
         raise CommandError(f"{args.input}: is a bag's storage file; give the bag's folder "
                            f"(the one with metadata.yaml)")
     if args.topic is not None:
         raise CommandError("--topic applies to bags; an imuRawN.mat has one IMU stream")
-    params = load_params(args.params, profile_for(args, mat=True))
+    profile = profile_for(args, mat=True)
+    params = load_params(args.params, profile)
+    policy = stamp_policy(args, profile)
     cal_file = load_calibration(args.calibration)
     imu = load_imu(args.input)
     cal = calibration_for(imu, cal_file, args.rest_bias)
-    q, counters = run_filter(imu, cal, params, return_counters=True)
+    q, counters = run_filter(imu, cal, params, return_counters=True, policy=policy)
     write_csv(args.output, imu.ts, q)
     print(f"{args.output}: {len(imu)} orientations ({imu.ts[-1] - imu.ts[0]:.1f} s) "
           f"from {args.input.name}; calibration: {cal.source}{filter_notes(counters, params)}")

@@ -31,8 +31,9 @@ from pathlib import Path
 
 from ..core.atomic import atomic_open
 from ._common import (
-    CommandError, add_filter_args, add_force_arg, calibration_for, check_outputs,
-    load_calibration, load_params, output, run_filter, set_list, vicon_sets,
+    CommandError, add_filter_args, add_force_arg, add_stamp_args, calibration_for,
+    check_outputs, filter_note_list, load_calibration, load_params, output, profile_for,
+    run_filter, set_list, stamp_policy, vicon_sets,
 )
 
 METRICS = ("roll", "pitch", "yaw", "total", "tilt")
@@ -59,6 +60,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--sets", type=set_list, metavar="N,N,...",
                    help="only these sets (default: every set with Vicon)")
     add_filter_args(p)
+    add_stamp_args(p)
     p.add_argument("--leave-one-out", action="store_true",
                    help="score each set with a factory calibration fitted on the other "
                         "Vicon sets under DATA_ROOT (not with --calibration)")
@@ -140,10 +142,50 @@ def read_estimate_csv(path: Path):
     return data[:, 0], quat.normalize(quat.from_xyzw(data[:, 1:]))
 
 
+def score_parts(ts, q, true_ts, true_q, resets):
+    """Metrics of an estimate in stream order against the ground truth, scored in the
+    parts between the stamp policy's ``resets`` (``[(index, why), ...]``: a fresh filter
+    starts there, so each part gets its own heading alignment) and pooled; rows whose
+    stamps do not advance within a part (samples the filter rejected: they repeat the
+    previous orientation) are left out. ``(metrics dict, notes)``: what was left out, in
+    words."""
+    import numpy as np
+
+    from ..core.data.evaluation import evaluate, pooled
+
+    ts = np.asarray(ts, dtype=np.float64)
+    bounds = [0] + [i for i, _ in resets] + [len(ts)]
+    parts, not_advancing, unscored = [], 0, 0
+    for a, b in zip(bounds[:-1], bounds[1:]):
+        t = ts[a:b]
+        keep = np.ones(t.size, bool)
+        keep[1:] = t[1:] > np.maximum.accumulate(t)[:-1]
+        not_advancing += int((~keep).sum())
+        try:
+            parts.append(evaluate(t[keep], np.asarray(q)[a:b][keep], true_ts, true_q)[0])
+        except ValueError:               # this part does not overlap the ground truth
+            unscored += b - a
+    if not parts:
+        raise ValueError("the estimate and the ground truth do not overlap in time")
+    notes = []
+    if len(bounds) > 2:
+        notes.append(f"scored in {len(bounds) - 1} parts (the filter starts over at each "
+                     f"of the {len(bounds) - 2} reset(s)), the heading aligned in each, "
+                     f"pooled")
+    if not_advancing:
+        notes.append(f"{not_advancing} row(s) whose stamps did not advance left out "
+                     f"(rejected samples)")
+    if unscored:
+        notes.append(f"{unscored} sample(s) in parts outside the ground truth's time span "
+                     f"not scored")
+    return pooled(parts).as_dict(), notes
+
+
 def run_bag(args: argparse.Namespace) -> int:
-    """One row: the filter (or ``--estimate``) over the bag against its ground truth."""
+    """One row: the filter (or ``--estimate``) over the bag against its ground truth,
+    under the ukf node's stamp policy (it says what it dropped)."""
     from ..bags.streams import read_orientations
-    from ..core.data.evaluation import evaluate
+    from ..core.filter.stamp_resets import reset_points
     from .estimate import estimate_bag
 
     if args.leave_one_out or args.sets is not None or args.plots is not None:
@@ -155,15 +197,23 @@ def run_bag(args: argparse.Namespace) -> int:
     if args.estimate is not None:
         ts, q = read_estimate_csv(args.estimate)
         source, params = str(args.estimate), None
+        resets = reset_points(ts, None, stamp_policy(args, profile_for(args, mat=False)))
+        notes = []
     else:
-        stream, q, _, params = estimate_bag(args.data_root, args)
+        stream, q, counters, params, resets = estimate_bag(args.data_root, args)
         ts, source = stream.ts, f"{stream.topic} (filter)"
+        notes = [f"filter: {n}" for n in filter_note_list(counters, params, resets, ts)]
     try:
-        metrics, _ = evaluate(ts, q, t_ns / 1e9, t_q)
+        m, scored = score_parts(ts, q, t_ns / 1e9, t_q, resets)
     except ValueError as exc:
         raise CommandError(f"{args.data_root}: {exc}") from None
-    m = metrics.as_dict()
+    if args.estimate is not None and resets:
+        from ._common import reset_notes
+
+        notes += reset_notes(resets, ts)
     print(f"estimate: {source}; ground truth: {truth_topic}")
+    for note in notes + scored:
+        print(f"note: {note}")
     print(format_table([(args.data_root.name[-6:] or "bag", m)]))
     print(f"inclination RMSE (tilt): {m['tilt']:.2f}°")
     m["inclination"] = m["tilt"]

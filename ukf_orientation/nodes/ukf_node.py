@@ -31,7 +31,7 @@ from ..conversions.stamp import NS_PER_S
 from ..conversions.diagnostics import diagnostic_array, diagnostic_status
 from ..core.filter.health import filter_health
 from ..core.filter.input_checks import UnitsCheck
-from ..core.filter.stamp_resets import StampResetPolicy
+from ..core.filter.stamp_resets import AFTER_REJECTED, TIME_JUMP, StampResetPolicy
 from ..core.filter.ukf import OrientationUKF, StepResult
 from ..core.filter.params import PARAMETER_SPECS, FilterParamError, FilterParams
 from ._common import (
@@ -59,10 +59,10 @@ NODE_PARAMETERS = {
                          "sets gyro_scale_std (and raises max_gyro_scale_error to it), as "
                          "`ukf-orientation estimate --calibration` does; empty: none",
                          None, True),
-    "reset_on_time_jump": (1.0, "reset the filter when a stamp goes back by more than this "
+    "reset_on_time_jump": (TIME_JUMP, "reset the filter when a stamp goes back by more than this "
                            "many seconds (a bag that loops); smaller steps back are rejected",
                            (0.0, 1.0e9), False),
-    "reset_after_rejected": (100, "reset the filter after this many consecutive samples "
+    "reset_after_rejected": (AFTER_REJECTED, "reset the filter after this many consecutive samples "
                              "whose stamps do not advance (e.g. a bag shorter than "
                              "reset_on_time_jump that loops); 0: never", (0, 1000000), False),
     "warn_period": (5.0, "minimum seconds between two warnings of the same kind (throttle)",

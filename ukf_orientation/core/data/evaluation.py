@@ -21,7 +21,7 @@ from numpy.typing import NDArray
 
 from .. import quaternion as quat
 
-__all__ = ["Metrics", "align_heading", "evaluate", "tilt_angle", "attitude_nees"]
+__all__ = ["Metrics", "align_heading", "evaluate", "pooled", "tilt_angle", "attitude_nees"]
 
 
 @dataclass(frozen=True)
@@ -37,6 +37,21 @@ class Metrics:
 
     def as_dict(self) -> dict[str, float]:
         return asdict(self)
+
+
+def pooled(parts: list[Metrics]) -> Metrics:
+    """One :class:`Metrics` for several parts scored on their own (a stream whose filter
+    started over, each part with its own heading alignment): every RMS over all the
+    compared samples together, ``samples`` their sum."""
+    n = sum(p.samples for p in parts)
+    if n == 0:
+        raise ValueError("nothing was compared")
+
+    def rms(name: str) -> float:
+        return float(np.sqrt(sum(p.samples * getattr(p, name) ** 2 for p in parts) / n))
+
+    return Metrics(roll=rms("roll"), pitch=rms("pitch"), yaw=rms("yaw"), total=rms("total"),
+                   tilt=rms("tilt"), samples=int(n))
 
 
 def _yaw_quat(psi: NDArray | float) -> NDArray:

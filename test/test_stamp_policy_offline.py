@@ -76,11 +76,16 @@ def test_estimate_and_evaluate_start_over_where_the_node_would(bags, tmp_path, c
     # As good as the clean bag (before: tilt 13.8 deg where the clean bag gives 2.2).
     assert rms(out) < max(2.0 * reference, reference + 1.0), (reference, out)
     assert rms(out, "tilt") < reference_tilt + 1.0, (reference_tilt, out)
+    jumped_yaw = rms(out)
     code, out, err = run_cli(capsys, "estimate", jumped, "-o", tmp_path / "est.csv")
     assert code == 0, err
     assert "1 reset(s) where the stamps went back" in out and "rejected" not in out, out
     rows = np.loadtxt(tmp_path / "est.csv", delimiter=",", skiprows=1)
     assert len(rows) == n
+    # The estimate scored as a file says the same (its stamps jump where the filter reset).
+    code, out2, err = run_cli(capsys, "evaluate", jumped, "--estimate", tmp_path / "est.csv")
+    assert code == 0, err
+    assert "scored in 2 parts" in out2 and abs(rms(out2) - jumped_yaw) < 0.01, out2
     # Without the policy (reset_on_time_jump larger than the jump) the filter rejects the
     # 5 s that do not advance, and says so in both commands.
     code, out, err = run_cli(capsys, "evaluate", jumped, "--reset-on-time-jump", "10")

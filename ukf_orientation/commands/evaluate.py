@@ -120,26 +120,13 @@ def write_plot(path: Path, title: str, series: dict) -> None:
 
 
 def read_estimate_csv(path: Path):
-    """``(stamps s, (N, 4) w, x, y, z)`` of a ``stamp,qx,qy,qz,qw`` CSV (``estimate``)."""
-    import numpy as np
+    """``(stamps s, (N, 4) w, x, y, z)`` of a ``stamp,qx,qy,qz,qw`` CSV (``estimate``), in
+    file order: the reader every command uses (a zero quaternion, a header without rows
+    are refused as ``stitch`` and ``pano-eval`` refuse them); stamps may go back (scored
+    part by part, :func:`score_parts`)."""
+    from ._orientation_csv import read_orientation_csv
 
-    from ..core import quaternion as quat
-
-    if not path.is_file():
-        raise CommandError(f"{path}: no such estimate file")
-    try:
-        with open(path) as fh:
-            head = fh.readline().strip()
-            data = np.loadtxt(fh, delimiter=",", ndmin=2)
-    except (ValueError, UnicodeDecodeError) as exc:
-        raise CommandError(f"{path}: not a stamp,qx,qy,qz,qw CSV ({str(exc).splitlines()[0]})"
-                           ) from None
-    if head.replace(" ", "") != "stamp,qx,qy,qz,qw" or data.shape[1] != 5 or len(data) < 2:
-        raise CommandError(f"{path}: expected the header stamp,qx,qy,qz,qw and at least two "
-                           f"rows of 5 numbers")
-    if not np.isfinite(data).all() or not (np.diff(data[:, 0]) >= 0).all():
-        raise CommandError(f"{path}: non-finite values or stamps that go backwards")
-    return data[:, 0], quat.normalize(quat.from_xyzw(data[:, 1:]))
+    return read_orientation_csv(path, increasing=False)
 
 
 def score_parts(ts, q, true_ts, true_q, resets):

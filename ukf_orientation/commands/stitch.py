@@ -38,7 +38,7 @@ from ._common import (
     load_calibration, load_params, output, profile_for, run_filter,
 )
 
-CSV_HEADER = "stamp,qx,qy,qz,qw"
+from ._orientation_csv import CSV_HEADER, read_orientation_csv  # noqa: F401 (re-exported)
 
 __all__ = ["add_parser", "run", "read_orientation_csv", "write_orientation_csv", "mask_path",
            "canvas_size"]
@@ -110,50 +110,6 @@ def mask_path(pano: Path) -> Path:
     """``dir/name.png`` → ``dir/name_mask.png``."""
     pano = Path(pano)
     return pano.with_name(pano.stem + "_mask" + (pano.suffix or ".png"))
-
-
-def read_orientation_csv(path: Path):
-    """``(ts, q_wxyz)`` from a ``stamp,qx,qy,qz,qw`` file; :class:`CommandError` naming
-    the file and the problem otherwise."""
-    import numpy as np
-
-    from ..core import quaternion as quat
-
-    path = Path(path)
-    if not path.is_file():
-        raise CommandError(f"{path}: no such orientation file")
-    try:
-        with open(path, encoding="utf-8") as fh:
-            header = fh.readline().strip()
-    except (OSError, UnicodeDecodeError) as exc:
-        raise CommandError(f"{path}: cannot read the orientation file ({exc})") from None
-    if header.replace(" ", "") != CSV_HEADER:
-        raise CommandError(
-            f"{path}: expected the header '{CSV_HEADER}' (as `ukf-orientation estimate` "
-            f"writes), got {header[:60]!r}")
-    try:
-        rows = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
-    except ValueError as exc:
-        raise CommandError(f"{path}: not a numeric CSV ({str(exc).splitlines()[0]})") from None
-    if rows.size == 0 or rows.shape[1] != 5:
-        raise CommandError(f"{path}: expected rows of 5 numbers (stamp,qx,qy,qz,qw), got "
-                           f"{rows.shape[0]} rows of {rows.shape[1] if rows.ndim == 2 else 0}")
-    if rows.shape[0] < 2:
-        raise CommandError(f"{path}: need at least 2 orientations to interpolate, got {rows.shape[0]}")
-    if not np.isfinite(rows).all():
-        i = int(np.argmax(~np.isfinite(rows).all(axis=1)))
-        raise CommandError(f"{path}: non-finite value in data row {i + 1}")
-    ts = rows[:, 0]
-    d = np.diff(ts)
-    if (d <= 0).any():
-        i = int(np.argmax(d <= 0))
-        raise CommandError(f"{path}: stamps must increase strictly; data row {i + 2} "
-                           f"({ts[i + 1]:.6f}) follows {ts[i]:.6f}")
-    norm = np.linalg.norm(rows[:, 1:], axis=1)
-    if (norm < 1e-6).any():
-        i = int(np.argmax(norm < 1e-6))
-        raise CommandError(f"{path}: zero quaternion in data row {i + 1}")
-    return ts, quat.normalize(quat.from_xyzw(rows[:, 1:]))
 
 
 def _orientations(args, dataset):

@@ -1,0 +1,61 @@
+"""One reader for every orientation CSV a command takes (``evaluate BAG --estimate``,
+``stitch --orientation``, ``pano-eval --orientations/--truth``): what one refuses, all
+refuse, in one line, with no numpy warning before it (issue 19: ``evaluate BAG --estimate``
+with all-zero quaternions printed a numpy warning and a table of ``nan``, exit 0, where
+``stitch`` and ``pano-eval`` refused the file; a header-only CSV printed a numpy
+UserWarning before the error). Real files, the command line in-process."""
+from __future__ import annotations
+
+import warnings
+
+import pytest
+
+from ukf_orientation.cli import main as cli_main
+
+
+@pytest.fixture(scope="module")
+def bag(sim_sets_root, tmp_path_factory):
+    out = tmp_path_factory.mktemp("csv") / "bag"
+    assert cli_main(["convert", str(sim_sets_root), "--set", "1", "-o", str(out),
+                     "--no-camera", "--duration", "5"]) == 0
+    return out
+
+
+def run_quietly(capsys, *argv):
+    """The command's exit code, output and error, and every Python warning it raised."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        code = cli_main([str(a) for a in argv])
+    out, err = capsys.readouterr()
+    return code, out, err, [str(w.message) for w in caught]
+
+
+@pytest.fixture(scope="module")
+def zeroed(bag, tmp_path_factory):
+    """The bag's own estimate (its stamps overlap the ground truth) with every quaternion
+    written as 0,0,0,0."""
+    d = tmp_path_factory.mktemp("zeroed")
+    assert cli_main(["estimate", str(bag), "-o", str(d / "est.csv")]) == 0
+    lines = (d / "est.csv").read_text().splitlines()
+    return "".join(ln.split(",")[0] + ",0,0,0,0\n" for ln in lines[1:])
+
+
+@pytest.mark.parametrize("body, fragment", [
+    ("zeroed", "zero quaternion"),
+    ("", "holds no orientations"),
+    ("\n\n", "holds no orientations"),
+], ids=["all-zero quaternions", "header only", "blank lines"])
+def test_every_command_refuses_the_same_bad_csv(bag, zeroed, sim_root, tmp_path, capsys,
+                                                body, fragment):
+    csv = tmp_path / "bad.csv"
+    csv.write_text("stamp,qx,qy,qz,qw\n" + (zeroed if body == "zeroed" else body))
+    commands = [["evaluate", bag, "--estimate", csv],
+                ["stitch", sim_root, "--set", "1", "--orientation", csv, "-o",
+                 tmp_path / "p.png"],
+                ["pano-eval", sim_root / "texture.png", sim_root / "texture.png",
+                 "--orientations", csv, "--truth", csv]]
+    for argv in commands:
+        code, out, err, caught = run_quietly(capsys, *argv)
+        assert code == 2, (argv[0], out, err)
+        assert fragment in err and str(csv) in err and len(err.strip().splitlines()) == 1, err
+        assert "nan" not in out and not caught, (argv[0], out, caught)

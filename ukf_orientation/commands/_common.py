@@ -193,11 +193,14 @@ def stamp_policy(args: argparse.Namespace, profile: str | None):
 
 
 def estimate_stream(ts, accel, gyro, gyro_valid, params: "FilterParams", *,
-                    accel_valid=None, policy=None):
+                    accel_valid=None, policy=None, source: str | None = None):
     """The filter over one stream as the ukf node runs it: where the stamp policy
     (``policy``, default the node's) says the node would reset, a fresh filter starts
     (:func:`~ukf_orientation.core.filter.stamp_resets.reset_points`). ``(orientations,
-    counters summed over the parts, [(index, why), ...] of the resets)``."""
+    counters summed over the parts, [(index, why), ...] of the resets)``. With ``source``
+    (a name for the messages), units that cannot be right (an accelerometer in g, a gyro
+    in deg/s: the node's detector, :mod:`ukf_orientation.core.filter.input_checks`) are
+    said on stderr, one warning line each."""
     from dataclasses import fields
 
     import numpy as np
@@ -213,6 +216,14 @@ def estimate_stream(ts, accel, gyro, gyro_valid, params: "FilterParams", *,
     av = np.ones(n, bool) if accel_valid is None else np.asarray(accel_valid, bool)
     usable = (np.isfinite(ts) & (~av | np.isfinite(accel).all(axis=1))
               & (~gv | np.isfinite(gyro).all(axis=1)))
+    if source is not None:
+        import sys
+
+        from ..core.filter.input_checks import check_stream
+
+        for w in check_stream(ts, accel, gyro, gv & usable, av & usable,
+                              gravity=params.gravity):
+            print(f"ukf-orientation: warning: {source}: {w}", file=sys.stderr)
     resets = reset_points(ts, usable, policy)
     bounds = [0] + [i for i, _ in resets] + [n]
     q = np.empty((n, 4))
@@ -240,7 +251,7 @@ def run_filter(imu: "ImuRecording", cal: "Calibration",
     for w in sensor_warnings(imu.counts, frozen):
         print(f"ukf-orientation: warning: {imu.path.name}: {w}", file=sys.stderr)
     q, counters, _ = estimate_stream(imu.ts, accel, gyro, ~frozen, params_for(params, cal),
-                                     policy=policy)
+                                     policy=policy, source=imu.path.name)
     return (q, counters) if return_counters else q
 
 

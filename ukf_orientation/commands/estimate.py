@@ -83,7 +83,8 @@ def estimate_bag(bag: Path, args: argparse.Namespace):
     stream = read_imu(bag, args.topic)
     q, counters, resets = estimate_stream(stream.relative_ts, stream.accel, stream.gyro,
                                           stream.gyro_valid, params,
-                                          accel_valid=stream.accel_valid, policy=policy)
+                                          accel_valid=stream.accel_valid, policy=policy,
+                                          source=f"{Path(bag).name} {stream.topic}")
     return stream, q, counters, params, resets
 
 

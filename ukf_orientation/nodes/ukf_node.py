@@ -132,7 +132,7 @@ class UkfNode(rclpy.node.Node):
             self._diag_t = time.monotonic()
             self.create_timer(period, self._publish_diagnostics,
                               clock=Clock(clock_type=ClockType.STEADY_TIME))
-        self._units = UnitsCheck(gravity=self._filter_params.gravity)
+        self._units = UnitsCheck(gravity=self._filter_params.gravity, expect="this node")
         self._frame_id: str | None = None
         self.create_service(Trigger, "~/reset", self._on_reset)
         warn_unknown_parameters(self)
@@ -180,7 +180,7 @@ class UkfNode(rclpy.node.Node):
             return
         t, accel, gyro, gyro_valid, accel_valid = parse_imu(msg)
         if not self._units.done:
-            for text in self._units.observe(accel, gyro, gyro_valid, accel_valid):
+            for text in self._units.observe(accel, gyro, gyro_valid, accel_valid, t):
                 self.get_logger().warning(f"{self._sub.topic_name}: {text}")
         if msg.header.frame_id != self._frame_id:
             if self._frame_id is not None:

@@ -278,3 +278,30 @@ def test_run_keeps_foreign_files_and_logs_the_panorama_it_wrote(sim_sets_root, t
     assert png_text(png).get("ukf_orientation") == "panorama"
     # Its own files are replaced by the next run without --force.
     assert cli_main(argv) == 0
+
+
+# ---- memory: refused up front with the figure -------------------------------------------
+
+def test_stitch_refuses_a_canvas_it_has_no_memory_for(sim_root, tmp_path):
+    """``stitch --canvas 16384x8192 --refine`` under a memory limit ended in an
+    ``_ArrayMemoryError`` (or OpenCV "Insufficient memory") traceback after loading
+    everything; now the memory is estimated first and the canvas refused with the figure.
+    A real address-space limit (RLIMIT_AS) on a real process."""
+    import os
+    import subprocess
+    import sys
+
+    out = tmp_path / "pano.png"
+    code = ("import resource, sys\n"
+            "resource.setrlimit(resource.RLIMIT_AS, (3_500_000_000, 3_500_000_000))\n"
+            "from ukf_orientation.cli import main\n"
+            f"sys.exit(main(['stitch', {str(sim_root)!r}, '--set', '1', '--vicon', "
+            f"'--canvas', '16384x8192', '--refine', '-o', {str(out)!r}]))\n")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=300, env=dict(os.environ))
+    assert proc.returncode == 2, proc.stderr[-2000:]
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in proc.stderr, proc.stderr[-2000:]
+    assert "--canvas 16384x8192 with --refine needs about" in lines[0], lines
+    assert "address-space limit (ulimit -v) of 3.5 GB" in lines[0] and "fits" in lines[0]
+    assert not out.exists()

@@ -70,6 +70,10 @@ def _fail(message: str) -> int:
     return EXIT_USAGE
 
 
+_OUT_OF_MEMORY = ("out of memory (the job does not fit in what this process may take; make "
+                  "it smaller, e.g. stitch --canvas)")
+
+
 def _sigterm(signum, frame) -> None:
     raise KeyboardInterrupt      # SIGTERM cleans up like Ctrl-C (partial outputs removed)
 
@@ -102,6 +106,12 @@ def _main(argv: Sequence[str] | None) -> int:
     except OSError as exc:
         where = f"{exc.filename}: " if getattr(exc, "filename", None) else ""
         return _fail(f"{where}{exc.strerror or exc}")
+    except MemoryError:        # what an estimate up front (stitch's canvas) did not foresee
+        return _fail(_OUT_OF_MEMORY)
+    except Exception as exc:   # noqa: BLE001 - OpenCV's own out-of-memory error, else raise
+        if type(exc).__module__ == "cv2" and "Insufficient memory" in str(exc):
+            return _fail(_OUT_OF_MEMORY)
+        raise
     except KeyboardInterrupt:
         sys.stderr.write(f"{PROG}: interrupted\n")
         return 130

@@ -170,6 +170,7 @@ def run(args: argparse.Namespace) -> int:
     use = picked[inside]
     q_frames = quat.interpolate(ts, q, cam.ts[use])
     height, width = cam.frames.shape[1:3]
+    check_memory(args.canvas, refine=args.refine)
     try:
         camera = PinholeCamera.from_fov(width, height, args.fov)
         pano = Panorama(camera, *args.canvas, feather=args.feather)
@@ -190,6 +191,38 @@ def run(args: argparse.Namespace) -> int:
           + (f"; orientations used: {args.refined_orientations}"
              if args.refined_orientations is not None else ""))
     return 0
+
+
+#: Bytes one canvas pixel takes at the peak: the panorama's sums, weight and image (19) and
+#: writing the PNG and its mask (the address space grew by 4.22 - 0.54 GB = 27.5 bytes a
+#: pixel stitching --canvas 16384x8192 --refine, that fixed part included).
+PANORAMA_BYTES_PER_PIXEL = 26
+#: What a stitch takes besides the canvas (the registration's views and kernels, the
+#: adjustment's matches, the encoder's tables: 0.33 GB of the figure above).
+OVERHEAD_BYTES = 384 << 20
+
+
+def check_memory(canvas: tuple[int, int], *, refine: bool = False) -> None:
+    """Refuse, with the figures, a canvas this process has no memory for (it ended in an
+    ``_ArrayMemoryError`` traceback: ``--canvas 16384x8192 --refine`` under a 4 GB limit),
+    before the panorama is allocated. Nothing is refused where the limits cannot be read."""
+    import math
+
+    from ..core.memory import available, gigabytes
+
+    w, h = canvas
+    need = w * h * PANORAMA_BYTES_PER_PIXEL + OVERHEAD_BYTES
+    have = available()
+    if have is None or need <= have.bytes:
+        return
+    fit = max(0, have.bytes - OVERHEAD_BYTES) / PANORAMA_BYTES_PER_PIXEL
+    side = int(math.sqrt(fit / 2.0)) // 64 * 64       # a 2:1 canvas that would fit
+    hint = (f"; a 2:1 canvas up to about {2 * side}x{side} fits" if side >= 64 else "")
+    raise CommandError(
+        f"--canvas {w}x{h}{' with --refine' if refine else ''} needs about "
+        f"{gigabytes(need)} ({PANORAMA_BYTES_PER_PIXEL} bytes a canvas pixel for the "
+        f"panorama and its PNG), and this process has {gigabytes(have.bytes)} left "
+        f"({have.limit}){hint}")
 
 
 def _compose(args, cam, use, q_frames, camera, pano):
@@ -233,7 +266,8 @@ def _write_panorama(output: Path, pano) -> Path:
     from ..core.outputs import encode_png
 
     bgr = cv2.cvtColor(np.ascontiguousarray(pano.image), cv2.COLOR_RGB2BGR)
-    mask = np.where(pano.weight > 0, 255, 0).astype(np.uint8)
+    mask = np.zeros(pano.weight.shape, np.uint8)     # 2 bytes a pixel (np.where took 9)
+    mask[pano.weight > 0] = 255
     mpath = mask_path(output)
     for path, img, kind in ((output, bgr, "panorama"), (mpath, mask, "coverage mask")):
         atomic_write_bytes(path, encode_png(img, kind))

@@ -59,3 +59,20 @@ def test_every_command_refuses_the_same_bad_csv(bag, zeroed, sim_root, tmp_path,
         assert code == 2, (argv[0], out, err)
         assert fragment in err and str(csv) in err and len(err.strip().splitlines()) == 1, err
         assert "nan" not in out and not caught, (argv[0], out, caught)
+
+
+def test_evaluate_names_a_bag_in_full(bag, tmp_path, capsys):
+    """The table's first column cut a bag's name to its last 6 characters ("onmono",
+    "ckjump": two bags that could not be told apart)."""
+    import shutil
+
+    names = ["imu_recorded_on_the_bench_in_mono", "imu_recorded_on_the_bench_timejump"]
+    for name in names:
+        shutil.copytree(bag, tmp_path / name)
+        code, out, err, _ = run_quietly(capsys, "evaluate", tmp_path / name)
+        assert code == 0, err
+        lines = out.splitlines()
+        head = next(i for i, ln in enumerate(lines) if "roll" in ln.split())
+        assert lines[head].split()[0] == "bag" and lines[head + 1].split()[0] == name, out
+        # the columns stay aligned under their headings
+        assert lines[head].index("samples") + len("samples") == len(lines[head + 1].rstrip())

@@ -71,11 +71,14 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     return p
 
 
-def format_table(rows: list[tuple[str, dict]]) -> str:
-    head = f"{'set':>6} " + " ".join(f"{m:>7}" for m in METRICS) + f" {'samples':>8}"
+def format_table(rows: list[tuple[str, dict]], first: str = "set") -> str:
+    """The metrics table; the first column as wide as its longest label (a bag's name is
+    never cut: "onmono" and "ckjump" were two bags)."""
+    width = max([6, len(first)] + [len(label) for label, _ in rows])
+    head = f"{first:>{width}} " + " ".join(f"{m:>7}" for m in METRICS) + f" {'samples':>8}"
     lines = [head]
     for label, m in rows:
-        lines.append(f"{label:>6} " + " ".join(f"{m[k]:7.2f}" for k in METRICS)
+        lines.append(f"{label:>{width}} " + " ".join(f"{m[k]:7.2f}" for k in METRICS)
                      + f" {int(m['samples']):8d}")
     return "\n".join(lines)
 
@@ -201,7 +204,7 @@ def run_bag(args: argparse.Namespace) -> int:
     print(f"estimate: {source}; ground truth: {truth_topic}")
     for note in notes + scored:
         print(f"note: {note}")
-    print(format_table([(args.data_root.name[-6:] or "bag", m)]))
+    print(format_table([(args.data_root.resolve().name or "bag", m)], first="bag"))
     print(f"inclination RMSE (tilt): {m['tilt']:.2f}°")
     m["inclination"] = m["tilt"]
     if args.json is not None:

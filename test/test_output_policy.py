@@ -305,3 +305,28 @@ def test_stitch_refuses_a_canvas_it_has_no_memory_for(sim_root, tmp_path):
     assert "--canvas 16384x8192 with --refine needs about" in lines[0], lines
     assert "address-space limit (ulimit -v) of 3.5 GB" in lines[0] and "fits" in lines[0]
     assert not out.exists()
+
+
+# ---- no "nan" in what a user reads -----------------------------------------------------------
+
+def test_textureless_frames_say_no_features_not_nan(root, tmp_path, capsys):
+    """Textureless frames: stitch --refine said "ray residual nan -> nan deg RMS" and
+    pano-eval "rot-aligned nan nan rotation nan deg"; both now say there were no features.
+    The simulated set with its camera frames replaced by flat grey ones (a real camN.mat)."""
+    import cv2
+    import numpy as np
+    import scipy.io
+
+    cam = root / "cam" / "cam1.mat"
+    m = scipy.io.loadmat(cam)
+    scipy.io.savemat(cam, {"cam": np.full_like(m["cam"], 128), "ts": m["ts"]})
+    grey = tmp_path / "grey.png"
+    cv2.imwrite(str(grey), np.full((256, 512, 3), 128, np.uint8))
+    pano = tmp_path / "flat.png"
+    code, out, err = run_cli(capsys, *stitch_argv(root, "--refine", "-o", pano))
+    assert code == 0, err
+    assert "ray residual: no features" in out and "nan" not in out, out
+    code, out, err = run_cli(capsys, "pano-eval", pano, grey, "--json", tmp_path / "m.json")
+    assert code == 0, err
+    assert "rot-aligned  no features" in out and "nan" not in out, out
+    assert "NaN" not in (tmp_path / "m.json").read_text()

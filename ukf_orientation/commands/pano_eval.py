@@ -143,9 +143,16 @@ def run(args: argparse.Namespace) -> int:
     print(f"{'yaw-aligned':12} {c.psnr_aligned:8.2f} {c.ssim_aligned:7.4f}   shift "
           f"{c.shift_columns:+d} columns = {c.shift_deg:+.2f} deg (sub-pixel "
           f"{c.shift_subpixel_deg:+.3f} deg)")
-    print(f"{'rot-aligned':12} {rot.psnr:8.2f} {rot.ssim:7.4f}   rotation {rot.angle_deg:.2f} deg "
-          f"(w, x, y, z) = ({', '.join(f'{x:+.5f}' for x in rot.q)}); {rot.inliers} of "
-          f"{rot.matches} feature matches")
+    import math
+
+    if math.isfinite(rot.angle_deg):
+        print(f"{'rot-aligned':12} {rot.psnr:8.2f} {rot.ssim:7.4f}   rotation "
+              f"{rot.angle_deg:.2f} deg (w, x, y, z) = "
+              f"({', '.join(f'{x:+.5f}' for x in rot.q)}); {rot.inliers} of {rot.matches} "
+              f"feature matches")
+    else:                 # a textureless panorama or texture: nothing to align on
+        print(f"{'rot-aligned':12} no features: {rot.matches} feature matches, "
+              f"{rot.inliers} agreeing on one rotation (8 needed); no global rotation found")
     if score is not None:
         print(f"orientations {score['orientations']} vs {score['truth']}: {score['compared']} "
               f"compared, after the best global rotation ({score['global_rotation_deg']:.2f} "

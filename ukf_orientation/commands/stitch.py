@@ -303,7 +303,12 @@ def _refine(cam, use, q_used, camera, pano):
     pano.reset()
     for f, qi in zip(frames, g.q):
         pano.add(f, qi)
+    import math
+
+    residual = (f"ray residual {g.rms_before_deg:.3f} -> {g.rms_after_deg:.3f} deg RMS"
+                if math.isfinite(g.rms_before_deg) and math.isfinite(g.rms_after_deg)
+                else "ray residual: no features (no frame pair matched; the orientations "
+                     "kept as registered)")
     return g.q, (f"; global adjustment: {g.pairs_used} of {g.pairs_tried} frame pairs, "
-            f"{g.correspondences} correspondences, {g.iterations} iterations, ray residual "
-            f"{g.rms_before_deg:.3f} -> {g.rms_after_deg:.3f} deg RMS, {g.unconstrained} "
-            f"frames without matches, {seconds:.2f} s")
+                 f"{g.correspondences} correspondences, {g.iterations} iterations, "
+                 f"{residual}, {g.unconstrained} frames without matches, {seconds:.2f} s")

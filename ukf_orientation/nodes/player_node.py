@@ -67,7 +67,7 @@ from ..core.data.replay import IMU as _IMU
 from ..core.data.replay import VICON as _VICON
 from ..core.data.replay import load_replay
 from ._common import (
-    NodeError, declare_table, frame_id_problem, qos_profile, run_node,
+    NodeError, declare_table, frame_id_problem, qos_profile, run_node, warn_unknown_parameters,
     use_packaged_dds_profile,
 )
 
@@ -155,6 +155,7 @@ class PlayerNode(rclpy.node.Node):
     def __init__(self, **kwargs):
         super().__init__("player", **kwargs)
         p = self.params = declare_table(self, PLAYER_PARAMETERS, read_only=True)
+        warn_unknown_parameters(self)     # a misspelt one would just not take effect
         self.finished = Future()
         self.exit_code = 0
         #: replay speed (the ``rate`` parameter, as ``ros2 bag play --rate``); 0: as fast

@@ -58,7 +58,8 @@ def bags(sim_sets_root, tmp_path_factory):
 def rms(out: str, column: str = "yaw") -> float:
     """One RMS column of evaluate's table (its one row)."""
     lines = out.splitlines()
-    head = next(i for i, ln in enumerate(lines) if ln.split()[:2] in (["set", "roll"], ["bag", "roll"]))
+    head = next(i for i, ln in enumerate(lines)
+                if ln.split()[:2] in (["set", "roll"], ["bag", "roll"]))
     names = lines[head].split()
     return float(lines[head + 1].split()[names.index(column)])
 

@@ -208,7 +208,8 @@ def run_bag(args: argparse.Namespace) -> int:
     print(f"inclination RMSE (tilt): {m['tilt']:.2f}°")
     m["inclination"] = m["tilt"]
     if args.json is not None:
-        doc = {"written_by": "ukf-orientation evaluate", "bag": str(args.data_root), "estimate": source, "truth_topic": truth_topic,
+        doc = {"written_by": "ukf-orientation evaluate", "bag": str(args.data_root),
+               "estimate": source, "truth_topic": truth_topic, "notes": notes + scored,
                "metrics": m, "params": params.as_dict() if params else None}
         with atomic_open(args.json, "w") as fh:
             json.dump(doc, fh, indent=2)

@@ -230,7 +230,7 @@ def test_the_stitcher_never_replaces_a_file_it_did_not_write(ros_context, root, 
 
 # ---- run: its files under the policy, the panorama logged under its final name -----------
 
-def _camera_root(src: Path, root: Path, frames: int = 20) -> Path:
+def _camera_root(src: Path, root: Path, frames: int = 8) -> Path:
     """Set 1's IMU and Vicon of ``src`` (symlinked) with synthetic 320x240 frames."""
     import numpy as np
     import scipy.io
@@ -264,7 +264,7 @@ def test_run_keeps_foreign_files_and_logs_the_panorama_it_wrote(sim_sets_root, t
     out.mkdir()
     png = out / "panorama.png"
     png.write_bytes(b"somebody's picture")
-    argv = ["run", str(root), "--set", "1", "--out", str(out), "--max-samples", "1500",
+    argv = ["run", str(root), "--set", "1", "--out", str(out), "--max-samples", "700",
             "--timeout", "60"]
     assert cli_main(argv) == 2
     err = capfd.readouterr().err

@@ -621,6 +621,15 @@ class Panorama:
         frame = np.full((self.camera.height, self.camera.width, 3), 128, np.uint8)
         scratch.add(frame, np.array([1.0, 0.0, 0.0, 0.0]))
 
+    def use_compiled_kernels(self) -> None:
+        """From now on the numba loops (a panorama built with ``use_kernel=False`` while a
+        child process compiled them: the stitcher node); the frames stitched so far stay.
+        The two paths share every array, so nothing else changes."""
+        kernel = _kernel_module()
+        if kernel is None:
+            raise ProjectionError("the numba kernels need numba, which is not installed")
+        self._kernel = kernel
+
     # ------------------------------------------------------------------ state
 
     def reset(self) -> None:

@@ -24,6 +24,25 @@ REPO_ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_DATA_ROOT = REPO_ROOT.parent / 'shared' / 'data' / 'ese650'
 
 
+@pytest.fixture(scope='session', autouse=True)
+def compiled_kernels():
+    """The filter's and the panorama's numba kernels compiled in the test process (or
+    loaded from numba's disk cache, which the console scripts started by the tests then
+    load too) before the first test. A node finds no compiled cache only on the first
+    start after an install: it then filters on the numpy reference (equal to 1e-9) and
+    stitches on the OpenCV path while a child process compiles, and the tests that
+    compare a node with the core to 1e-12 would see that on a fresh clone.
+    ``test_startup`` tests that first start with a private ``NUMBA_CACHE_DIR``."""
+    try:
+        from ukf_orientation.core.filter.ukf import OrientationUKF, kernel_available
+        from ukf_orientation.core.panorama.projection import Panorama, PinholeCamera
+    except ImportError:
+        return
+    if kernel_available():
+        OrientationUKF().warm_up()
+        Panorama(PinholeCamera.from_fov(32, 24, 60.0), 64, 32).warm_up()
+
+
 @pytest.fixture(scope='session')
 def repo_root() -> Path:
     """Path of the repository root (the directory holding package.xml)."""

@@ -31,6 +31,91 @@ def kill_leftovers(*procs) -> None:
             p.wait()
 
 
+class LineReader:
+    """A subprocess's text output (``stdout=PIPE``, text mode) read line by line in a
+    thread, so that its pipe never fills; :meth:`wait_for` waits for a line."""
+
+    def __init__(self, proc) -> None:
+        import threading
+
+        self.lines: list[str] = []
+        self._cond = threading.Condition()
+        self._done = False
+        self._thread = threading.Thread(target=self._pump, args=(proc.stdout,), daemon=True)
+        self._thread.start()
+
+    def _pump(self, stream) -> None:
+        for line in stream:
+            with self._cond:
+                self.lines.append(line)
+                self._cond.notify_all()
+        with self._cond:
+            self._done = True
+            self._cond.notify_all()
+
+    def wait_for(self, pattern: str, timeout: float, accept=lambda m: True):
+        """The first ``re.search(pattern, line)`` match (of a line so far or to come) that
+        ``accept`` takes; None after ``timeout`` seconds or when the output ended."""
+        import re
+
+        regex = re.compile(pattern)
+        end = time.monotonic() + timeout
+        seen = 0
+        with self._cond:
+            while True:
+                for line in self.lines[seen:]:
+                    m = regex.search(line)
+                    if m and accept(m):
+                        return m
+                seen = len(self.lines)
+                left = end - time.monotonic()
+                if self._done or left <= 0:
+                    return None
+                self._cond.wait(left)
+
+    def text(self, timeout: float = 10.0) -> str:
+        """Everything, once the output has ended (the process exited)."""
+        self._thread.join(timeout)
+        with self._cond:
+            return "".join(self.lines)
+
+
+def catches(pid: int, signum: int) -> bool:
+    """Whether process ``pid`` has a handler for ``signum`` installed (Linux
+    ``/proc/PID/status`` SigCgt). Python installs none for SIGTERM, so for SIGTERM this
+    says that the node's own code runs (its console script's first statement)."""
+    try:
+        with open(f"/proc/{pid}/status") as f:
+            for line in f:
+                if line.startswith("SigCgt:"):
+                    return bool(int(line.split()[1], 16) >> (signum - 1) & 1)
+    except OSError:
+        pass
+    return False
+
+
+def children(pid: int) -> list[int]:
+    """The child processes of ``pid`` (Linux ``/proc``)."""
+    import glob
+
+    out = []
+    for f in glob.glob(f"/proc/{pid}/task/*/children"):
+        try:
+            out += [int(x) for x in open(f).read().split()]
+        except OSError:
+            pass
+    return out
+
+
+def alive(pid: int) -> bool:
+    """Whether ``pid`` is a running (not zombie) process."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
 def stamp_s(stamp) -> float:
     return stamp.sec + stamp.nanosec / 1e9
 

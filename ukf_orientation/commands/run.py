@@ -113,12 +113,29 @@ def run(args: argparse.Namespace) -> int:
     # default, 320x240, would count and skip every frame of another size).
     with_camera = (_camera_size(dataset.cam_path)
                    if dataset.has_camera and _stitcher_class() is not None else None)
+    # The kernels compiled here first, as `estimate` does (once after an install, from
+    # numba's disk cache after that), so that the ukf node filters on the kernel from the
+    # first sample and the CSV equals `estimate`'s bit for bit: on its own the node would
+    # start on the numpy reference (equal to 1e-9) while a child process compiles them.
+    _warm_kernels(with_camera is not None)
     if args.processes:
         n_imu = len(dataset.imu().ts)
         if args.max_samples:
             n_imu = min(n_imu, args.max_samples)
         return _run_processes(args, dataset.root.resolve(), with_camera, n_imu)
     return _run_in_process(args, dataset.root.resolve(), with_camera)
+
+
+def _warm_kernels(camera: bool) -> None:
+    """The filter's (and with ``camera`` the panorama's) numba kernels, compiled in this
+    process or loaded from numba's disk cache, which the node processes then load."""
+    from ..core.filter.ukf import OrientationUKF
+
+    OrientationUKF().warm_up()
+    if camera:
+        from ..core.panorama.projection import Panorama, PinholeCamera
+
+        Panorama(PinholeCamera.from_fov(32, 24, 60.0), 64, 32).warm_up()
 
 
 def _params_files(args) -> list[Path]:

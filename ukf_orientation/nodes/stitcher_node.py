@@ -50,6 +50,7 @@ from ..conversions.stamp import stamp_to_seconds
 from ..core import quaternion as quat
 from ..core.filter.health import stitcher_health
 from ..core.panorama.frame_pairing import OVERFLOW, FramePairing
+from ..core.panorama.kernel_loader import KernelLoader
 from ..core.panorama.projection import Panorama, PinholeCamera, ProjectionError
 from ..core.panorama.registration import IncrementalRegistration
 from ._common import FallbackSubscription, NodeError, declare, run_node
@@ -115,23 +116,56 @@ class StitcherNode(Node):
         super().__init__(node_name, **kwargs)
         self.counters: dict[str, int] = {k: 0 for k in COUNTERS}
         p = self._declare_parameters()
+        self._kernels = None
         self._configure(p)
+        # The numba loops from numba's disk cache; without one (the first start after an
+        # install or a build) a child process compiles them (a few seconds, which held
+        # this node up and kept it from stopping) while the panorama uses its OpenCV path,
+        # and it switches once they are there (_check_kernels).
+        self._kernels = KernelLoader()
+        if self._kernels.ready:
+            self.panorama.use_compiled_kernels()
         self._warned: dict[str, float] = {}     # warning kind -> steady time of the last
         self._last_stitched_stamp = None  # builtin_interfaces/Time of the latest stitched frame
         self._world_frame = "world"
         self._dirty = False
         self._destroyed = False
-        # Before subscribing: a publisher that waits for the subscriptions (the player)
-        # then never sends into a node still loading its kernels.
-        self.panorama.warm_up()
         self._create_endpoints(p["camera_qos"] == "reliable")
         self._create_timers(p)
         c = self.camera
+        self._t_start = time.monotonic()
+        self._kernel_timer = None
+        if self._kernels.compiling:
+            self._kernel_timer = self.create_timer(
+                0.1, self._check_kernels, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(
             f"stitching {c.width}x{c.height} frames (fx={c.fx:.1f} fy={c.fy:.1f} "
             f"cx={c.cx:.1f} cy={c.cy:.1f}, {c.horizontal_fov_deg:.1f}x"
             f"{c.vertical_fov_deg:.1f} deg) into a {self.panorama.width}x"
-            f"{self.panorama.height} panorama; output {self.output_path or '(none)'}")
+            f"{self.panorama.height} panorama; output {self.output_path or '(none)'}"
+            + ("; OpenCV path while a child process compiles the numba loops (no compiled "
+               "cache yet)" if self._kernels.compiling else ""))
+
+    def _check_kernels(self) -> None:
+        """Every 0.1 s while the numba loops compile: once they are ready the panorama
+        uses them (the frames stitched so far stay); if they cannot be had, it keeps the
+        OpenCV path."""
+        state = self._kernels.poll()
+        if state is None:
+            return
+        self._kernel_timer.cancel()
+        self.destroy_timer(self._kernel_timer)
+        self._kernel_timer = None
+        if state:
+            self.panorama.use_compiled_kernels()
+            self.get_logger().info(
+                f"numba loops ready {time.monotonic() - self._t_start:.1f} s after the start "
+                f"(compiled in {self._kernels.compile_seconds:.1f} s by a child process): "
+                f"switched from the OpenCV path after {self.counters['frames_stitched']} "
+                f"frame(s)")
+        else:
+            self.get_logger().warning(f"numba loops not available ({self._kernels.error}): "
+                                      f"staying on the OpenCV path")
 
     def _configure(self, p: dict) -> None:
         """Camera model, panorama and frame pairing from the parameters (NodeError for a
@@ -147,9 +181,10 @@ class StitcherNode(Node):
                 self.camera = PinholeCamera.from_fov(p["image_width"], p["image_height"],
                                                      p["fov_deg"])
             rpy = self._vector(p["camera_rpy"], "camera_rpy")
+            # The OpenCV path until the numba loops are loaded (__init__).
             self.panorama = Panorama(self.camera, p["canvas_width"], p["canvas_height"],
                                      camera_rotation=quat.from_euler(rpy),
-                                     feather=p["feather"])
+                                     feather=p["feather"], use_kernel=False)
             self.pairing = FramePairing(p["orientation_buffer_size"], p["max_pending"],
                                         RESET_JUMP)
             self.registration = (IncrementalRegistration(self.panorama) if p["refine"]
@@ -581,6 +616,8 @@ class StitcherNode(Node):
         The outcome is logged after the node is gone: after Ctrl-C the context is already
         shut down and a live node's logger would fail to publish to ``/rosout``."""
         note = None
+        if self._kernels is not None:
+            self._kernels.close()      # a child still compiling is killed
         if not self._destroyed:
             self._destroyed = True
             self.counters["frames_pending_at_exit"] += self.pairing.clear_pending()

@@ -31,6 +31,7 @@ from ..conversions.stamp import NS_PER_S
 from ..conversions.diagnostics import diagnostic_array, diagnostic_status
 from ..core.filter.health import filter_health
 from ..core.filter.input_checks import UnitsCheck
+from ..core.filter.kernel_loader import KernelLoader, switch_backend
 from ..core.filter.stamp_resets import StampResetPolicy
 from ..core.filter.ukf import OrientationUKF, StepResult
 from ..core.filter.params import PARAMETER_SPECS, FilterParamError, FilterParams
@@ -95,10 +96,16 @@ class UkfNode(rclpy.node.Node):
                                               int(node_values["reset_after_rejected"]))
         self._warn_period = float(node_values["warn_period"])
 
-        self.ukf = OrientationUKF(self._filter_params)
-        # Before subscribing: a publisher that waits for this node's subscription (the
-        # player) then never sends into a node still loading its kernel.
-        self.ukf.warm_up()
+        # The numba kernel from numba's disk cache; without one (the first start after an
+        # install or a build) a child process compiles it (10-25 s) while this node filters
+        # with the numpy reference, and the filter moves onto the kernel, state and all,
+        # once it is there (_check_kernel). Never compiled here: that held the GIL, so the
+        # node answered nothing and did not stop on Ctrl-C for as long.
+        self._t_start = time.monotonic()
+        self._kernel = KernelLoader(self._filter_params)
+        self.ukf = OrientationUKF(self._filter_params, use_kernel=self._kernel.ready)
+        #: samples filtered on the numpy reference before the kernel was ready
+        self.reference_samples = 0
         self.received = 0
         self.published = 0
         self.time_jump_resets = 0
@@ -138,10 +145,41 @@ class UkfNode(rclpy.node.Node):
         warn_unknown_parameters(self)
         self.add_on_set_parameters_callback(self._validate_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
+        self._kernel_timer = None
+        if self._kernel.compiling:
+            backend = ("numpy reference backend while a child process compiles the numba "
+                       "kernel (no compiled cache yet)")
+            self._kernel_timer = self.create_timer(
+                0.1, self._check_kernel, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        elif self.ukf.use_kernel:
+            backend = "kernel backend"
+        else:
+            backend = f"numpy reference backend ({self._kernel.error})"
         self.get_logger().info(
             f"ukf: {self._sub.topic_name} -> {self._pub_orientation.topic_name} "
-            f"(frame '{self._world_frame}'), {self._pub_imu.topic_name}; "
-            f"{'kernel' if self.ukf.use_kernel else 'numpy reference'} backend")
+            f"(frame '{self._world_frame}'), {self._pub_imu.topic_name}; {backend}")
+
+    def _check_kernel(self) -> None:
+        """Every 0.1 s while the kernel compiles: once it is ready, the filter continues
+        on it from its current state (:func:`~ukf_orientation.core.filter.kernel_loader.
+        switch_backend`); if it cannot be had, the node stays on the reference."""
+        state = self._kernel.poll()
+        if state is None:
+            return
+        self._kernel_timer.cancel()
+        self.destroy_timer(self._kernel_timer)
+        self._kernel_timer = None
+        if state:
+            self.ukf = switch_backend(self.ukf, use_kernel=True)
+            self.get_logger().info(
+                f"numba kernel ready {time.monotonic() - self._t_start:.1f} s after the "
+                f"start (compiled in {self._kernel.compile_seconds:.1f} s by a child "
+                f"process): switched from the numpy reference after "
+                f"{self.reference_samples} sample(s), state kept")
+        else:
+            self.get_logger().warning(
+                f"numba kernel not available ({self._kernel.error}): staying on the numpy "
+                f"reference (about 1 ms per sample)")
 
     def _apply_calibration(self, path: str) -> None:
         """What a calibration file says about the filter (its ``gyro_scale_std``: see
@@ -195,6 +233,8 @@ class UkfNode(rclpy.node.Node):
         if why is not None:
             self._time_jump_reset(why)
         result = ukf.update(t, accel, gyro, gyro_valid, accel_valid)
+        if not ukf.use_kernel:
+            self.reference_samples += 1
         self._stamp_resets.record(result)
         if result in _REJECTED:
             self._warn_rejected(result, t, last)
@@ -321,6 +361,12 @@ class UkfNode(rclpy.node.Node):
 
     def summary(self) -> str:
         return "ukf summary: " + ", ".join(f"{k} {v}" for k, v in self.counters().items())
+
+    def destroy_node(self) -> None:
+        kernel = getattr(self, "_kernel", None)
+        if kernel is not None:
+            kernel.close()            # a child still compiling is killed
+        super().destroy_node()
 
 
 def main(args=None) -> int:

@@ -162,6 +162,41 @@ def test_wait_for_subscribers_times_out_and_starts(ros, sim_sets_root):
     assert len(sink.msgs["imu"]) == 10
 
 
+def test_at_rate_0_the_player_waits_for_its_consumers_as_long_as_they_start(
+        ros, sim_sets_root, capfd):
+    """At rate 0 it waited 10 s for a ukf that was still compiling its kernel (12-23 s)
+    and replayed into nothing. Now wait_timeout's default (-1) is 600 s at rate 0 (10 s at
+    a rate above 0), and it says whom it waits for and whom it starts with."""
+    rate1 = ros.add(PlayerNode, parameter_overrides=[
+        Parameter("data_root", value=str(sim_sets_root)), Parameter("rate", value=1.0),
+        Parameter("max_samples", value=5)])
+    assert rate1.wait_timeout == 10.0
+    ros.executor.remove_node(rate1)
+    ros.nodes.remove(rate1)
+    rate1.destroy_node()
+    player = ros.add(PlayerNode, parameter_overrides=[
+        Parameter("data_root", value=str(sim_sets_root)), Parameter("rate", value=0.0),
+        Parameter("max_samples", value=30), Parameter("ground_truth", value=False)])
+    assert player.wait_timeout == 600.0
+    end = time.monotonic() + 1.0
+    while time.monotonic() < end:                  # no consumer yet: nothing is sent
+        ros.executor.spin_once(timeout_sec=0.02)
+    assert player.counts["imu/data_raw"] == 0
+    topic = f"{ros.ns}/imu/data_raw"
+    waiting = capfd.readouterr()
+    assert (f"waiting for 1 subscriber(s) on {topic} (0 now) before replaying"
+            in waiting.out + waiting.err), waiting
+    late = ros.node("late_filter")                 # the consumer comes up
+    got = []
+    late.create_subscription(Imu, "imu/data_raw", got.append, qos_profile(0))
+    ros.executor.spin_until_future_complete(player.finished, timeout_sec=30)
+    assert ros.spin_until(lambda: len(got) == 30, 10.0)
+    started = capfd.readouterr()
+    text = started.out + started.err
+    assert "starting the replay after" in text, text
+    assert f"{topic} 1 subscriber(s) ({ros.ns}/late_filter)" in text, text
+
+
 @pytest.mark.parametrize("params, expect", [
     ([], "data_root"),
     (["-p", "data_root:=/nonexistent/ese650"], "/nonexistent/ese650"),

@@ -73,6 +73,14 @@ from ._common import (
 
 __all__ = ["PlayerNode", "main", "PLAYER_PARAMETERS", "TOPICS"]
 
+#: wait_timeout -1: seconds the player waits for its subscribers at rate 0 (a consumer it
+#: paces to may take long to start: without a compiled kernel the ukf node took 12-23 s,
+#: and the player had started into nothing after 10 s) and at a rate above 0.
+RATE0_WAIT_TIMEOUT = 600.0
+WAIT_TIMEOUT = 10.0
+#: Seconds between two "waiting for subscribers" lines.
+WAIT_LOG_PERIOD = 10.0
+
 #: name → (default, description, (lo, hi) or None). All read-only once the node runs.
 PLAYER_PARAMETERS = {
     "bag": ("", "rosbag2 bag (folder) to replay instead of .mat files (exclusive with "
@@ -129,8 +137,11 @@ PLAYER_PARAMETERS = {
     "wait_topics": ([""], "more topics (names as published, e.g. camera/image_raw) that must "
                     "each have wait_for_subscribers subscribers before starting, so that "
                     "their first messages are not missed", None),
-    "wait_timeout": (10.0, "give up waiting for subscribers after this many seconds and "
-                     "start anyway (with a warning)", (0.0, 3600.0)),
+    "wait_timeout": (-1.0, "give up waiting for subscribers after this many seconds and "
+                     "start anyway (with a warning); -1: 600 s at rate 0 (the consumers the "
+                     "replay paces to are waited for as long as they take to start: a "
+                     "filter whose kernel is not compiled yet, a machine under load), 10 s "
+                     "at a rate above 0", (-1.0, 86400.0)),
     "follow_topic": ("orientation", "a geometry_msgs/QuaternionStamped output of the "
                      "consumers (the ukf node's orientation). While it has a publisher: at "
                      "rate 0 the player stays at most follow_lead seconds of stamp time ahead "
@@ -178,7 +189,11 @@ class PlayerNode(rclpy.node.Node):
 
         wait = int(p["wait_for_subscribers"])
         self._wait_for = 1 if wait < 0 else wait
-        self._wait_timeout = float(p["wait_timeout"])
+        timeout = float(p["wait_timeout"])
+        #: seconds the player waits for its subscribers at most (wait_timeout; -1 resolved)
+        self.wait_timeout = (timeout if timeout >= 0.0
+                             else RATE0_WAIT_TIMEOUT if self.speed == 0 else WAIT_TIMEOUT)
+        self._wait_logged = None        # steady time of the last "waiting for" line
         self._extra_wait = [t.strip("/") for t in p["wait_topics"] if t.strip("/")]
         self._t_created = time.monotonic()
         self._unacked: dict = {}
@@ -414,15 +429,29 @@ class PlayerNode(rclpy.node.Node):
         return pubs
 
     def _wait_tick(self) -> None:
-        have = min(p.get_subscription_count() for p in self._waiting_on())
-        waited = time.monotonic() - self._t_created
+        pubs = self._waiting_on()
+        have = min(p.get_subscription_count() for p in pubs)
+        now = time.monotonic()
+        waited = now - self._t_created
         if have < self._wait_for:
-            if waited < self._wait_timeout:
+            if waited < self.wait_timeout:
+                if self._wait_logged is None or now - self._wait_logged >= WAIT_LOG_PERIOD:
+                    self._wait_logged = now
+                    again = "still " if waited >= WAIT_LOG_PERIOD else ""
+                    self.get_logger().info(
+                        f"player: {again}waiting for {self._wait_for} subscriber(s) on "
+                        + ", ".join(f"{p.topic_name} ({p.get_subscription_count()} now)"
+                                    for p in pubs)
+                        + f" before replaying ({waited:.0f} s so far, at most "
+                          f"{self.wait_timeout:g} s: wait_timeout)")
                 return
             self.get_logger().warning(
                 f"only {have} of {self._wait_for} subscriber(s) on "
-                f"{', '.join(p.topic_name for p in self._waiting_on())} "
-                f"after {self._wait_timeout:g} s: starting anyway")
+                f"{', '.join(p.topic_name for p in pubs)} "
+                f"after {self.wait_timeout:g} s: starting anyway")
+        self.get_logger().info(f"player: starting the replay after {waited:.1f} s"
+                               + (": " + ", ".join(self._subscribers(p) for p in pubs)
+                                  if self._wait_for else " (not waiting for subscribers)"))
         self._timer.cancel()
         self.destroy_timer(self._timer)
         self._start_wall = time.monotonic()
@@ -438,6 +467,17 @@ class PlayerNode(rclpy.node.Node):
             self._timer = self.create_timer(0.0, fast, clock=self._steady)
         else:
             self._timer = self.create_timer(_PERIOD, paced, clock=self._steady)
+
+    def _subscribers(self, pub) -> str:
+        """``topic n subscriber(s) (/node, ...)``: who is there."""
+        try:
+            infos = self.get_subscriptions_info_by_topic(pub.topic_name)
+        except Exception:  # noqa: BLE001 - the graph query failed: the count only
+            infos = []
+        names = sorted({f"{i.node_namespace.rstrip('/')}/{i.node_name}" for i in infos
+                        if not i.node_name.startswith("_")})
+        return (f"{pub.topic_name} {pub.get_subscription_count()} subscriber(s)"
+                + (f" ({', '.join(names)})" if names else ""))
 
     def _set_start(self, ns: int) -> None:
         self._start_ns = ns

@@ -12,17 +12,50 @@ set: the player follows the ukf's ``orientation`` (its ``follow_topic``) and exi
 once the filter has processed the last sample, also at ``rate:=0.0``. Unlike ``run``, nothing records ``orientation`` to CSV here: record the topic with
 ``ros2 bag record /orientation`` or use ``ukf-orientation run``. Numbers must be written as
 YAML numbers of the right type (``rate:=1.0``, not ``rate:=1``).
+
+``out`` is created when it does not exist. A node that exits while the replay runs (a bad
+parameter or file: its own error line says which) ends the whole launch, with one line
+naming the node and its exit code, instead of leaving half a pipeline running.
 """
 import os
 
 from ament_index_python.packages import get_package_share_directory
 from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument, EmitEvent, RegisterEventHandler
+from launch.actions import (DeclareLaunchArgument, EmitEvent, LogInfo, OpaqueFunction,
+                            RegisterEventHandler)
 from launch.conditions import IfCondition, UnlessCondition
 from launch.event_handlers import OnProcessExit
 from launch.events import Shutdown
 from launch.substitutions import LaunchConfiguration, PathJoinSubstitution
 from launch_ros.actions import Node
+
+
+def _make_out_folder(context):
+    """``out``, created if missing (the stitcher refuses an output_path whose folder does
+    not exist, and ended at start with the launch going on without it)."""
+    out = LaunchConfiguration('out').perform(context)
+    try:
+        os.makedirs(out, exist_ok=True)
+    except OSError as exc:
+        # launch ends with one line: "Caught exception in launch ...: <this>"
+        raise RuntimeError(f"pipeline: cannot create the out folder {out!r}: "
+                           f"{exc.strerror}") from None
+    return []
+
+
+def _on_exit(who: str):
+    """When ``who`` exits: the player's normal end stops the others; any other exit before
+    the launch is shutting down (a node that died at start or on the way) stops everything,
+    with one line saying which node and why."""
+    def handle(event, context):
+        if context.is_shutdown:
+            return None                 # stopped by the launch itself
+        if who == 'player' and event.returncode == 0:
+            return [EmitEvent(event=Shutdown(reason='player finished'))]
+        why = (f'pipeline stopped: {who} exited with code {event.returncode} before the '
+               f'replay had finished (its error line is above)')
+        return [LogInfo(msg=why), EmitEvent(event=Shutdown(reason=why))]
+    return handle
 
 
 def generate_launch_description():
@@ -83,11 +116,15 @@ def generate_launch_description():
         DeclareLaunchArgument('stitcher', default_value='true', description='start the stitcher'),
         DeclareLaunchArgument('use_sim_time', default_value='false',
                               description="ukf and stitcher follow the player's /clock"),
-        # The consumers first, so they are matched when the player starts (it also waits).
+        OpaqueFunction(function=_make_out_folder),
+        # The consumers first, so they are matched when the player starts (it also waits,
+        # at rate 0 for as long as they take to start: its wait_timeout).
         ukf,
         stitcher,
         *players,
-        *[RegisterEventHandler(OnProcessExit(
-            target_action=p, on_exit=[EmitEvent(event=Shutdown(reason='player finished'))]))
+        *[RegisterEventHandler(OnProcessExit(target_action=p, on_exit=_on_exit('player')))
           for p in players],
+        RegisterEventHandler(OnProcessExit(target_action=ukf, on_exit=_on_exit('ukf'))),
+        RegisterEventHandler(OnProcessExit(target_action=stitcher,
+                                           on_exit=_on_exit('stitcher'))),
     ])

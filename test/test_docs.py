@@ -55,6 +55,25 @@ def test_launch_file_gives_the_profile_to_player_and_ukf():
     assert (ROOT / "config" / "ese650.yaml").is_file()
 
 
+def test_launch_file_creates_out_and_ends_when_a_node_dies():
+    """`launch` is not installed here (test_launch runs it where it is): the launch file
+    makes its `out` folder before the nodes start, and every node's exit is handled (a
+    consumer that dies ends the launch with one line instead of leaving half a
+    pipeline)."""
+    src = (ROOT / "launch" / "pipeline.launch.py").read_text()
+    tree = ast.parse(src)
+    funcs = {n.name: n for n in tree.body if isinstance(n, ast.FunctionDef)}
+    assert "os.makedirs(" in ast.unparse(funcs["_make_out_folder"])
+    desc = ast.unparse(funcs["generate_launch_description"])
+    # the folder is made before any node is started
+    assert "OpaqueFunction(function=_make_out_folder), ukf, stitcher, *players" in desc
+    for target, who in (("p", "player"), ("ukf", "ukf"), ("stitcher", "stitcher")):
+        assert f"OnProcessExit(target_action={target}, on_exit=_on_exit('{who}'))" in \
+            " ".join(desc.split()), who
+    handler = ast.unparse(funcs["_on_exit"])
+    assert "context.is_shutdown" in handler and "LogInfo" in handler and "Shutdown" in handler
+
+
 def test_readme_starts_with_the_two_commands():
     head = "\n".join((ROOT / "README.md").read_text().splitlines()[:6])
     assert "make demo" in head and "make test" in head

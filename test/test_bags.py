@@ -576,19 +576,29 @@ def test_recorder_stopped_mid_stream_writes_everything_it_received(repo_root, tm
     bag = repo_root / "bags" / "sample"    # 10 s at rate 1: stopped in the middle
     env = dict(os.environ, ROS_DOMAIN_ID=PRIVATE_DOMAIN, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     out = tmp_path / "rec"
+    from ros_helpers import LineReader
+
+    # Stopped once messages flow (its debug line at a commit says how many it has): it
+    # used to be stopped 2.5 s after its start, which under load came before the recorder
+    # had subscribed or the player had started.
     rec = subprocess.Popen([str(bin_dir / "recorder"), "--ros-args", "-p",
                             "topics:=[imu/data_raw, ground_truth/orientation, camera/image_raw]",
                             "-p", "types:=[sensor_msgs/msg/Imu, "
                             "geometry_msgs/msg/QuaternionStamped, sensor_msgs/msg/Image]",
-                            "-p", f"output:={out}", "-p", "storage:=sqlite3"], env=env,
+                            "-p", f"output:={out}", "-p", "storage:=sqlite3",
+                            "--log-level", "recorder:=debug"], env=env,
                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    rec_log = LineReader(rec)
     player = subprocess.Popen([str(bin_dir / "player"), "--ros-args", "-p", f"bag:={bag}",
-                               "-p", "rate:=1.0", "-p", "wait_for_subscribers:=1"],
+                               "-p", "rate:=1.0", "-p", "wait_for_subscribers:=1",
+                               "-p", "wait_timeout:=120.0"],
                               env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
-        time.sleep(2.5)
+        assert rec_log.wait_for(r"committed \d+ messages \(.*/imu/data_raw (\d+)", 120.0,
+                                accept=lambda m: int(m.group(1)) >= 100), rec_log.text(0.1)
         rec.send_signal(signal.SIGTERM)
-        text, _ = rec.communicate(timeout=20)
+        rec.wait(20)
+        text = rec_log.text()
     finally:
         kill_leftovers(rec, player)
     assert rec.returncode == 0 and "Traceback" not in text, text

@@ -29,7 +29,7 @@ from geometry_msgs.msg import QuaternionStamped
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import Imu
 
-from ros_helpers import kill_leftovers, ros, stamp_s  # noqa: F401 (a fixture)
+from ros_helpers import LineReader, catches, kill_leftovers, ros, stamp_s  # noqa: F401 (a fixture)
 from ukf_orientation.core.data.calibration import Calibration
 from ukf_orientation.core.data.datasets import get_set
 from ukf_orientation.core.filter.ukf import OrientationUKF
@@ -289,22 +289,21 @@ def test_recorder_killed_keeps_all_but_the_last_second_and_bag_reindex_recovers_
     bag = repo_root / "bags" / "sample"
     out = tmp_path / "rec"
     env = _env()
-    rec = _recorder(out, env, "-p", f"storage:={storage}", stdout=subprocess.DEVNULL,
-                    stderr=subprocess.DEVNULL)
+    # The recorder logs each commit at debug level: killed once 300 IMU messages (3 s of
+    # the stream) are committed, whatever the load (it used to be killed 4 s after the
+    # player had logged its start, which under load was before the replay began).
+    rec = _recorder(out, env, "-p", f"storage:={storage}", "--log-level", "recorder:=debug",
+                    stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    rec_log = LineReader(rec)
     player = subprocess.Popen([str(BIN / "player"), "--ros-args", "-p", f"bag:={bag}",
                                "-p", "rate:=1.0", "-p", "wait_for_subscribers:=1",
-                               "-p", "wait_timeout:=30.0"],
-                              env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+                               "-p", "wait_timeout:=120.0"],
+                              env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
-        # Killed 4 s after the replay started (the player logs when it starts).
-        deadline = time.monotonic() + 30.0
-        lines = []
-        while time.monotonic() < deadline:
-            line = player.stdout.readline()
-            lines.append(line)
-            if "player:" in line and "bag" in line:
-                break
-        time.sleep(4.0)
+        m = rec_log.wait_for(r"committed \d+ messages \(.*/imu/data_raw (\d+)", 120.0,
+                             accept=lambda m: int(m.group(1)) >= 300)
+        assert m, rec_log.text(0.1)
+        committed = int(m.group(1))
         rec.send_signal(signal.SIGKILL)
         rec.wait(10)
     finally:
@@ -322,8 +321,9 @@ def test_recorder_killed_keeps_all_but_the_last_second_and_bag_reindex_recovers_
     assert topics["/imu/data_raw"] == "sensor_msgs/msg/Imu"
     with Reader(bag) as r:
         sent = [bytes(d) for c, _, d in r.messages() if c.topic == "/imu/data_raw"]
-    # ~4 s of a 100 Hz stream were received; at most the last second may be missing.
-    assert 250 <= len(imu) <= 450, len(imu)
+    # Everything committed before the kill is back (the recorder commits every second:
+    # what a SIGKILL takes is at most the last second), and nothing else.
+    assert committed <= len(imu) < len(sent), (committed, len(imu))
     assert imu == sent[:len(imu)]
     # Running it again on the now readable bag changes nothing.
     again = subprocess.run([str(BIN / "ukf-orientation"), "bag-reindex", str(out)], env=env,
@@ -362,7 +362,14 @@ def test_ctrl_c_at_random_moments_ends_every_node_quietly(repo_root, node, tmp_p
         for _ in range(10):
             p = subprocess.Popen(cmds[node], env=env, stdout=subprocess.PIPE,
                                  stderr=subprocess.STDOUT, text=True)
-            time.sleep(rnd.uniform(0.05, 2.5))     # while importing, starting or running
+            # From the moment the node's own code runs (its console script's handler is
+            # in place: before that, while the interpreter starts, a signal has Python's
+            # default effect, and under load a fixed 50 ms often fell there).
+            end = time.monotonic() + 60.0
+            while not catches(p.pid, signal.SIGTERM) and p.poll() is None:
+                assert time.monotonic() < end, "the node's code never started"
+                time.sleep(0.002)
+            time.sleep(rnd.uniform(0.0, 2.5))      # while importing, starting or running
             p.send_signal(signal.SIGINT)
             text, _ = p.communicate(timeout=30)
             assert "Traceback" not in text and "RCLError" not in text, text

@@ -10,9 +10,14 @@ node's): from then on a signal is recorded and the node ends in order, never wit
 """
 from __future__ import annotations
 
+# Built-in and already loaded modules only, so that the handler below is in place within
+# microseconds of the console script's start: importing `signal` takes milliseconds (its
+# enums), and a Ctrl-C under load landed in it as a KeyboardInterrupt traceback. (Before
+# the interpreter gets here, while it starts and reads its .pth files, a signal has
+# Python's default effect.)
+import _signal
 import importlib
 import os
-import signal
 import sys
 
 __all__ = ["player", "ukf", "stitcher", "recorder"]
@@ -25,8 +30,8 @@ def _quiet(signum, frame):
 
 
 def _main(module: str) -> int:
-    for s in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(s, _quiet)
+    for s in (_signal.SIGINT, _signal.SIGTERM):
+        _signal.signal(s, _quiet)
     main = importlib.import_module(f"ukf_orientation.nodes.{module}").main
     return main()
 

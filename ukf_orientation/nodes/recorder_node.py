@@ -197,6 +197,11 @@ class BagRecorder(rclpy.node.Node):
                 self.writer.flush()
             except UkfOrientationError as exc:
                 self._fail(exc)
+                return
+            # What a SIGKILL from now on cannot take (--log-level recorder:=debug).
+            self.get_logger().debug(
+                f"recorder: committed {self.received} messages ("
+                + ", ".join(f"{t} {n}" for t, n in self.counts.items()) + ")")
 
     def matched(self) -> bool:
         """Every topic subscribed and matched with at least one publisher."""

@@ -8,8 +8,15 @@
    both outputs published; (b) end to end, source publish → sink receives ``orientation``
    (includes two DDS hops and the executor).
 
-Usage: ``.venv/bin/python benchmarks/bench_nodes.py [DATA_ROOT] [--set N] [--repeat R]``.
-DDS discovery stays on this machine (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST).
+3. Start-up (``--sections startup``): the ``ukf`` console script started with no compiled
+   numba cache (a fresh ``NUMBA_CACHE_DIR``, as after an install or a build) and again
+   with the cache its first start filled: seconds from the start of the process to the
+   first ``orientation`` (Imu fed at 100 Hz from the start), to the kernel being in use,
+   and from SIGINT to the process's end; and the ``stitcher``'s seconds to its start line.
+
+Usage: ``.venv/bin/python benchmarks/bench_nodes.py [DATA_ROOT] [--set N] [--repeat R]
+[--sections throughput,latency,startup]`` (default: throughput,latency). DDS discovery
+stays on this machine (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST).
 """
 from __future__ import annotations
 
@@ -192,6 +199,112 @@ def bench_latency(msgs: list[Imu], seconds: float = 10.0) -> tuple[np.ndarray, n
         _close(ctx, locals())
 
 
+def _lines(proc) -> list:
+    """``[(monotonic time, line), ...]`` of a child's output, filled by a thread."""
+    import threading
+
+    out: list = []
+
+    def pump():
+        for line in proc.stdout:
+            out.append((time.monotonic(), line))
+    threading.Thread(target=pump, daemon=True).start()
+    return out
+
+
+def _first(lines: list, text: str, t0: float) -> float | None:
+    return next((t - t0 for t, line in list(lines) if text in line), None)
+
+
+def bench_startup(cache: Path, run: int) -> dict:
+    """One start of the ukf and of the stitcher console scripts with ``NUMBA_CACHE_DIR``
+    ``cache``: seconds to the first orientation, to the kernel in use, SIGINT to exit;
+    seconds to the stitcher's start line, and its numba loops in use."""
+    import signal
+    import subprocess
+    import sys
+
+    bin_dir = Path(sys.executable).parent
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(cache), PYTHONUNBUFFERED="1")
+    ns = f"/startup_{os.getpid()}_{run}"
+    ctx = rclpy.context.Context()
+    rclpy.init(context=ctx)
+    scope: dict = {}
+    try:
+        feeder = scope["feeder"] = rclpy.create_node("bench_feeder", namespace=ns, context=ctx)
+        ex = scope["ex"] = SingleThreadedExecutor(context=ctx)
+        ex.add_node(feeder)
+        pub = feeder.create_publisher(Imu, "imu/data_raw", QOS)
+        got: list = []
+        feeder.create_subscription(QuaternionStamped, "orientation", got.append, QOS)
+        cov = diagonal_covariance([1e-4] * 3)
+        t0 = time.monotonic()
+        proc = subprocess.Popen([str(bin_dir / "ukf"), "--ros-args", "-r", f"__ns:={ns}"],
+                                env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                text=True)
+        lines = _lines(proc)
+        first = ready = None
+        i = 0
+        while time.monotonic() - t0 < 300.0:
+            pub.publish(imu_message(seconds_to_nanoseconds(100.0 + 0.01 * i), "imu_link",
+                                    [0.0, 0.0, 9.81], [0.01, 0.0, 0.0], accel_cov=cov,
+                                    gyro_cov=cov))
+            i += 1
+            ex.spin_once(timeout_sec=0.01)
+            if first is None and got:
+                first = time.monotonic() - t0
+            if ready is None:
+                ready = _first(lines, "numba kernel ready", t0)
+                if ready is None and _first(lines, "; kernel backend", t0) is not None:
+                    ready = first        # loaded from the cache: on the kernel from the start
+            if first is not None and ready is not None:
+                break
+        t1 = time.monotonic()
+        proc.send_signal(signal.SIGINT)
+        proc.wait(60)
+        stop = time.monotonic() - t1
+        t0 = time.monotonic()
+        st = subprocess.Popen([str(bin_dir / "stitcher"), "--ros-args", "-r",
+                               f"__ns:={ns}_st", "-p", "output_path:=''"],
+                              env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                              text=True)
+        st_lines = _lines(st)
+        st_up = st_ready = None
+        while time.monotonic() - t0 < 120.0 and (st_up is None or st_ready is None):
+            time.sleep(0.01)
+            st_up = _first(st_lines, "stitching ", t0)
+            st_ready = _first(st_lines, "numba loops ready", t0)
+            if st_up is not None and st_ready is None and not any(
+                    "OpenCV path while" in line for _, line in st_lines):
+                st_ready = st_up
+        if st.poll() is not None:
+            raise SystemExit("the stitcher exited: " + "".join(x for _, x in st_lines))
+        st.send_signal(signal.SIGINT)
+        st.wait(60)
+        return {"first": first, "ready": ready, "stop": stop, "stitcher": st_up,
+                "stitcher_ready": st_ready}
+    finally:
+        _close(ctx, scope)
+
+
+def startup(repeat: int) -> None:
+    import tempfile
+
+    print(f"start-up of the console scripts (ukf fed at 100 Hz from its start), {repeat} "
+          f"run(s); cold: a fresh NUMBA_CACHE_DIR, warm: the one the cold start filled")
+
+    def fmt(v):
+        return "   -  " if v is None else f"{v:6.2f}"
+    for r in range(repeat):
+        with tempfile.TemporaryDirectory(prefix="bench_numba_") as cache:
+            for kind in ("cold", "warm"):
+                f = bench_startup(Path(cache), 2 * r + (kind == "warm"))
+                print(f"  {kind}: ukf first orientation {fmt(f['first'])} s, kernel in use "
+                      f"{fmt(f['ready'])} s, SIGINT -> exit {fmt(f['stop'])} s; stitcher up "
+                      f"{fmt(f['stitcher'])} s, its numba loops in use "
+                      f"{fmt(f['stitcher_ready'])} s")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("data_root", nargs="?", type=Path,
@@ -199,10 +312,27 @@ def main() -> None:
     ap.add_argument("--set", type=int, default=1)
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--latency-seconds", type=float, default=20.0)
+    ap.add_argument("--sections", default="throughput,latency",
+                    help="comma-separated: throughput, latency, startup")
     a = ap.parse_args()
+    sections = {x.strip() for x in a.sections.split(",") if x.strip()}
+    unknown = sections - {"throughput", "latency", "startup"}
+    if unknown:
+        ap.error(f"unknown section(s): {', '.join(sorted(unknown))}")
+    if "startup" in sections:
+        startup(a.repeat)
+    if not sections & {"throughput", "latency"}:
+        return
     msgs = _messages(a.data_root, a.set)
     # Warm up (numba JIT, type support imports).
     bench_pipeline(a.data_root, a.set, max_samples=300)
+    if "throughput" in sections:
+        throughput(a, msgs)
+    if "latency" in sections:
+        latency(a, msgs)
+
+
+def throughput(a, msgs) -> None:
     print(f"set {a.set}: {len(msgs)} Imu messages, rate 0, one process, "
           f"SingleThreadedExecutor; best of {a.repeat}")
     relay, plain, full, full_all = [], [], [], []
@@ -218,6 +348,9 @@ def main() -> None:
           f"= {max(plain) / b:.2f}× relay")
     print(f"  player→ukf→sink, /clock + ground truth heard: {max(full):7.0f} Imu msgs/s "
           f"= {max(full) / b:.2f}× relay  ({max(full_all):.0f} player msgs/s in all)")
+
+
+def latency(a, msgs) -> None:
     inner, e2e = bench_latency(msgs, a.latency_seconds)
     print(f"ukf node latency at 100 Hz over {inner.size} samples:")
     print(f"  in node (callback entry → outputs published): p50 {np.percentile(inner, 50):6.1f}"

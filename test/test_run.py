@@ -218,7 +218,9 @@ def test_run_processes_rate0_is_lossless_on_a_long_recording(sim_root, tmp_path,
     monkeypatch.setenv("ROS_DOMAIN_ID", PRIVATE_DOMAIN)
     out = tmp_path / "out"
     args = run_parser().parse_args(["run", str(tmp_path / "long"), "--set", "1", "--out",
-                                    str(out), "--processes", "--timeout", "120"])
+                                    str(out), "--processes", "--timeout", "900"])
+    # (--timeout: a bound for a hang, not a speed: 54 s on a quiet machine, and 120 s
+    # were not enough for 27,678 of the samples with both cores busy)
     assert args.func(args) == 0
     rows = np.loadtxt(out / "orientation.csv", delimiter=",", skiprows=1)
     assert len(rows) == len(ts) == 30000

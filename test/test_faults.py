@@ -248,18 +248,24 @@ def test_player_killed_mid_run_leaves_a_readable_bag(repo_root, tmp_path):
     env = _env()
     # Every topic of the bag, so that the player (wait_for_subscribers 1: all of them)
     # starts once the recorder is matched and the bag holds the stream from its start.
-    rec = _recorder(out, env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    # Killed once the recorder has committed 100 IMU messages (its DEBUG line at a commit):
+    # 4 s after the start, under load, came before the replay had begun (0 messages).
+    rec = _recorder(out, env, "--log-level", "recorder:=debug", stdout=subprocess.PIPE,
+                    stderr=subprocess.STDOUT, text=True)
+    rec_log = LineReader(rec)
     player = subprocess.Popen([str(BIN / "player"), "--ros-args", "-p", f"bag:={bag}",
                                "-p", "rate:=1.0", "-p", "wait_for_subscribers:=1",
-                               "-p", "wait_timeout:=30.0"],
+                               "-p", "wait_timeout:=120.0"],
                               env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
-        time.sleep(4.0)
+        assert rec_log.wait_for(r"committed \d+ messages \(.*/imu/data_raw (\d+)", 120.0,
+                                accept=lambda m: int(m.group(1)) >= 100), rec_log.text(0.1)
         player.send_signal(signal.SIGKILL)
         player.wait(10)
         time.sleep(0.5)
         rec.send_signal(signal.SIGINT)
-        text, _ = rec.communicate(timeout=20)
+        rec.wait(20)
+        text = rec_log.text()
     finally:
         kill_leftovers(rec, player)
     assert player.returncode == -signal.SIGKILL

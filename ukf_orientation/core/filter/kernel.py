@@ -32,7 +32,8 @@ __all__ = ["PARAM_LAYOUT", "pack_params", "update", "run"]
 PARAM_LAYOUT = (
     "gravity", "gyro_noise_density", "accel_noise_density", "gyro_bias_walk",
     "gyro_scale_walk", "accel_bias_walk", "velocity_std", "velocity_time",
-    "velocity_decay_time", "lever_arm", "accel_timing",
+    "velocity_decay_time", "velocity_adapt_time", "lever_arm", "accel_timing",
+    "gyro_rate_noise",
     "gravity_direction_noise", "accel_norm_tolerance", "accel_rate_tolerance",
     "initial_tilt_std", "initial_gyro_bias_std", "gyro_scale_std", "max_gyro_scale_error",
     "initial_accel_bias_std", "max_accel_bias", "max_heading_std", "missing_gyro_noise",
@@ -40,9 +41,9 @@ PARAM_LAYOUT = (
     "rest_accel_threshold", "rest_detect_time", "rest_average_time", "rest_rate_noise",
     "rest_velocity_std", "max_dt", "mean_iterations",
     # derived
-    "velocity_density", "rest_velocity_density", "rest_gyro_density",
+    "rest_velocity_density", "rest_gyro_density",
 )
-_DERIVED = PARAM_LAYOUT[PARAM_LAYOUT.index("velocity_density"):]
+_DERIVED = PARAM_LAYOUT[PARAM_LAYOUT.index("rest_velocity_density"):]
 
 # Named indices into the packed vector (compile-time constants for numba).
 P_GRAVITY = PARAM_LAYOUT.index("gravity")
@@ -56,6 +57,8 @@ P_VEL_TIME = PARAM_LAYOUT.index("velocity_time")
 P_LEVER = PARAM_LAYOUT.index("lever_arm")
 P_VEL_DECAY = PARAM_LAYOUT.index("velocity_decay_time")
 P_ACC_TIMING = PARAM_LAYOUT.index("accel_timing")
+P_VEL_ADAPT = PARAM_LAYOUT.index("velocity_adapt_time")
+P_RATE_NOISE = PARAM_LAYOUT.index("gyro_rate_noise")
 P_DIR_ND = PARAM_LAYOUT.index("gravity_direction_noise")
 P_NORM_TOL = PARAM_LAYOUT.index("accel_norm_tolerance")
 P_RATE_TOL = PARAM_LAYOUT.index("accel_rate_tolerance")
@@ -75,7 +78,6 @@ P_REST_FAST = PARAM_LAYOUT.index("rest_detect_time")
 P_REST_SLOW = PARAM_LAYOUT.index("rest_average_time")
 P_MAX_DT = PARAM_LAYOUT.index("max_dt")
 P_ITERS = PARAM_LAYOUT.index("mean_iterations")
-P_VEL_DENS = PARAM_LAYOUT.index("velocity_density")
 P_REST_VEL_DENS = PARAM_LAYOUT.index("rest_velocity_density")
 P_REST_GYRO_DENS = PARAM_LAYOUT.index("rest_gyro_density")
 
@@ -83,7 +85,6 @@ P_REST_GYRO_DENS = PARAM_LAYOUT.index("rest_gyro_density")
 def pack_params(p: FilterParams) -> np.ndarray:
     """The float64 vector of :data:`PARAM_LAYOUT` for ``p``."""
     derived = {
-        "velocity_density": 2.0 * p.velocity_std ** 2 * p.velocity_time,
         "rest_velocity_density": 2.0 * p.rest_velocity_std ** 2 * p.velocity_time,
         "rest_gyro_density": (p.gyro_noise_density ** 2
                               + 2.0 * p.rest_rate_noise ** 2 * p.rest_average_time),
@@ -105,6 +106,7 @@ FLAG_INIT, FLAG_REST, FLAG_CONING = ref.FLAG_INIT, ref.FLAG_REST, ref.FLAG_CONIN
 MEM_RATE_FAST, MEM_ACCEL_FAST = ref.MEM_RATE_FAST, ref.MEM_ACCEL_FAST
 MEM_GYRO_SLOW, MEM_ACCEL_SLOW = ref.MEM_GYRO_SLOW, ref.MEM_ACCEL_SLOW
 MEM_RATE, MEM_INCREMENT = ref.MEM_RATE, ref.MEM_INCREMENT
+MEM_VEL_VAR = ref.MEM_VEL_VAR
 UNKNOWN_TILT_STD = ref.UNKNOWN_TILT_STD
 
 
@@ -340,15 +342,17 @@ def _detect_rest(mem, x, P, dt, a, g, prm):
 
 # ---------------------------------------------------------------- updates
 @_jit
-def _linear_update(dx, P, i0, n0, n1, n2, r):
-    """Kalman update with ``z = state[i0:i0+3] + N(0, r I)``; ``(n0, n1, n2)`` is the
-    innovation before ``dx`` (see reference). False if the innovation covariance is
-    singular."""
+def _linear_update(dx, P, i0, n0, n1, n2, r, r1=-1.0, r2=-1.0):
+    """Kalman update with ``z = state[i0:i0+3] + N(0, diag(r, r1, r2))`` (``r1``, ``r2``
+    negative: ``r`` on every axis); ``(n0, n1, n2)`` is the innovation before ``dx`` (see
+    reference). False if the innovation covariance is singular."""
     S = np.empty((3, 3))
     for i in range(3):
         for j in range(3):
             S[i, j] = P[i0 + i, i0 + j]
-        S[i, i] += r
+    S[0, 0] += r
+    S[1, 1] += r if r1 < 0.0 else r1
+    S[2, 2] += r if r2 < 0.0 else r2
     Si = np.empty((3, 3))
     if not _inv3(S, Si):
         return False
@@ -749,9 +753,10 @@ def _propagate_covariance(P, A, Res, Rm, leak):
 
 
 @_jit
-def _add_process_noise(P, dt, gyro_valid, accel_valid, prm):
-    """The process noise of one step of ``dt`` seconds on the diagonal of ``P``."""
-    qa = prm[P_GYRO_ND] ** 2
+def _add_process_noise(P, dt, gyro_valid, accel_valid, prm, w2):
+    """The process noise of one step of ``dt`` seconds on the diagonal of ``P``; ``w2`` is
+    the squared rotation rate (rad²/s²) that scales the gyro's rate-proportional error."""
+    qa = prm[P_GYRO_ND] ** 2 + prm[P_RATE_NOISE] ** 2 * w2
     if not gyro_valid:
         qa += prm[P_MISS_ND] ** 2
     if accel_valid:
@@ -768,17 +773,30 @@ def _add_process_noise(P, dt, gyro_valid, accel_valid, prm):
 
 
 @_jit
+def _velocity_noise(mem, dt, w, rest, prm):
+    """Variances (m²/s², per world axis) of this step's velocity pseudo-measurement: at
+    rest ``rest_velocity_std``; in motion the larger of ``velocity_std²`` and the running
+    mean square of the velocity on the axis, widened by the lever arm's ω×r."""
+    if rest:
+        r = prm[P_REST_VEL_DENS] / dt
+        return r, r, r
+    vv = prm[P_VEL_STD] ** 2
+    lev = (w[0] * w[0] + w[1] * w[1] + w[2] * w[2]) * prm[P_LEVER] ** 2
+    k = 2.0 * prm[P_VEL_TIME] / dt
+    if prm[P_VEL_ADAPT] > 0.0:
+        return (k * (max(vv, mem[MEM_VEL_VAR]) + lev), k * (max(vv, mem[MEM_VEL_VAR + 1]) + lev),
+                k * (max(vv, mem[MEM_VEL_VAR + 2]) + lev))
+    return k * (vv + lev), k * (vv + lev), k * (vv + lev)
+
+
+@_jit
 def _measurement_updates(qm, xm, dx, P, mem, dt, a, w, rest, accel_valid, prm):
     """The updates of one step into the error ``dx``: the velocity pseudo-measurement
     (zero velocity, looser in motion), at rest the gyro bias from the slow gyro average,
     and the gravity direction. False when a covariance is not positive definite."""
     if accel_valid:
-        if rest:
-            dens = prm[P_REST_VEL_DENS]
-        else:
-            dens = prm[P_VEL_DENS] + 2.0 * (w[0] * w[0] + w[1] * w[1] + w[2] * w[2]) \
-                * prm[P_LEVER] ** 2 * prm[P_VEL_TIME]
-        if not _linear_update(dx, P, _IV, -xm[6], -xm[7], -xm[8], dens / dt):
+        r0, r1, r2 = _velocity_noise(mem, dt, w, rest, prm)
+        if not _linear_update(dx, P, _IV, -xm[6], -xm[7], -xm[8], r0, r1, r2):
             return False
     if rest:
         r = prm[P_REST_GYRO_DENS] / dt
@@ -807,6 +825,15 @@ def _inject(q, x, qm, xm, dx, mem, P, prm):
         x[3 + i] = min(max(x[3 + i], -smax), smax)
         x[9 + i] = min(max(x[9 + i], -cmax), cmax)
     mem[MEM_HEADING_EXTRA] += _cap_heading(q, P, prm[P_HEAD_MAX])
+
+
+@_jit
+def _follow_speed(mem, x, dt, tau):
+    """The running mean square of the velocity on each world axis (m²/s², time constant
+    ``tau``): the spread the velocity pseudo-measurement allows beyond ``velocity_std``."""
+    k = 1.0 - math.exp(-dt / tau)
+    for i in range(3):
+        mem[MEM_VEL_VAR + i] += k * (x[6 + i] * x[6 + i] - mem[MEM_VEL_VAR + i])
 
 
 # ---------------------------------------------------------------- the step
@@ -843,7 +870,7 @@ def step(q, x, P, mem, flags, dt, a, g, gyro_valid, accel_valid, prm):
     _accel_rotation(q, dt, w, c, accel_valid, prm[P_ACC_TIMING], Rm)
     leak = math.exp(-dt / prm[P_VEL_DECAY])
     _propagate_covariance(P, A, Res, Rm, leak)
-    _add_process_noise(P, dt, gyro_valid, accel_valid, prm)
+    _add_process_noise(P, dt, gyro_valid, accel_valid, prm, w0 * w0 + w1 * w1 + w2 * w2)
     xm = np.empty(12)
     for k in range(12):
         xm[k] = x[k]
@@ -856,6 +883,8 @@ def step(q, x, P, mem, flags, dt, a, g, gyro_valid, accel_valid, prm):
     if not _measurement_updates(qm, xm, dx, P, mem, dt, a, w, rest, accel_valid, prm):
         return False
     _inject(q, x, qm, xm, dx, mem, P, prm)
+    if prm[P_VEL_ADAPT] > 0.0 and accel_valid:
+        _follow_speed(mem, x, dt, prm[P_VEL_ADAPT])
     return True
 
 

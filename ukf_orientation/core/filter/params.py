@@ -45,12 +45,12 @@ PARAMETER_SPECS: dict[str, tuple[float, float, float, str, str]] = {
     "accel_noise_density": (0.005, 1e-6, 10.0, "m/s²/√Hz",
                             "accelerometer white-noise density (velocity random walk)"),
     "gyro_bias_walk": (2e-05, 0.0, 0.1, "rad/s/√s", "random-walk density of the gyro bias"),
-    "gyro_scale_walk": (1e-05, 0.0, 0.1, "1/√s",
+    "gyro_scale_walk": (0.0, 0.0, 0.1, "1/√s",
                         "random-walk density of the gyro scale error"),
     "accel_bias_walk": (0.001, 0.0, 1.0, "m/s²/√s",
                         "random-walk density of the accelerometer bias"),
     # --- motion: the accelerometer's gravity information
-    "velocity_std": (0.3, 1e-3, 100.0, "m/s",
+    "velocity_std": (0.2, 1e-3, 100.0, "m/s",
                      "typical speed of the body: the integrated accelerometer (velocity in "
                      "the world frame) is held near zero with this spread, which turns the "
                      "accelerometer into a tilt reference that linear, centripetal and "
@@ -58,15 +58,26 @@ PARAMETER_SPECS: dict[str, tuple[float, float, float, str, str]] = {
     "velocity_time": (0.5, 1e-2, 100.0, "s",
                       "correlation time of the body's velocity (with velocity_std: the "
                       "pseudo-measurement density 2·velocity_std²·velocity_time)"),
-    "velocity_decay_time": (2.0, 0.1, 1e6, "s",
+    "velocity_decay_time": (5.0, 0.1, 1e6, "s",
                             "time constant with which the velocity state forgets: a constant "
                             "velocity (a vehicle cruising) held longer than this is not read "
                             "as a tilt"),
+    "gyro_rate_noise": (0.002, 0.0, 0.1, "1/√Hz",
+                        "attitude noise per rad/s of rotation rate: the white part of the "
+                        "gyro's residual scale, axis-misalignment and non-linearity errors "
+                        "(the attitude noise density is √(gyro_noise_density² + "
+                        "(gyro_rate_noise·|ω|)²))"),
     "accel_timing": (0.5, 0.0, 1.0, "1 (fraction of dt)",
                      "where in the sample interval an accelerometer reading belongs: 0.5 its "
                      "middle (a sensor that averages over the interval), 1 the stamp itself "
                      "(a point sample); the reading is rotated into the world with the "
                      "attitude there"),
+    "velocity_adapt_time": (2.0, 0.0, 1e3, "s",
+                            "time constant of the running mean square of the estimated "
+                            "velocity on each world axis: the velocity spread on that axis "
+                            "follows it wherever it exceeds velocity_std (a body that moves "
+                            "faster, or a vehicle along its path, is held less tightly near "
+                            "zero velocity); 0: a fixed spread of velocity_std"),
     "lever_arm": (0.1, 0.0, 10.0, "m",
                   "typical distance of the IMU from the body's centre of rotation: its velocity "
                   "ω×r (rotation with a lever arm) widens the velocity spread to "
@@ -88,11 +99,11 @@ PARAMETER_SPECS: dict[str, tuple[float, float, float, str, str]] = {
     "initial_gyro_bias_std": (0.03, 1e-8, 1.0, "rad/s",
                               "gyro bias standard deviation before any rest or motion "
                               "(0.03 rad/s ≈ 1.7 °/s: a bias that was never removed)"),
-    "gyro_scale_std": (0.01, 1e-8, 0.5, "1",
+    "gyro_scale_std": (0.015, 1e-8, 0.5, "1",
                        "prior standard deviation of the gyro scale error per axis"),
     "max_gyro_scale_error": (0.15, 1e-6, 0.5, "1",
                              "bound on the estimated gyro scale error per axis"),
-    "initial_accel_bias_std": (0.1, 1e-8, 10.0, "m/s²",
+    "initial_accel_bias_std": (0.05, 1e-8, 10.0, "m/s²",
                                "prior standard deviation of the accelerometer bias per axis"),
     "max_accel_bias": (1.0, 1e-6, 10.0, "m/s²",
                        "bound on the estimated accelerometer bias per axis"),
@@ -121,7 +132,7 @@ PARAMETER_SPECS: dict[str, tuple[float, float, float, str, str]] = {
     "rest_rate_noise": (0.002, 0.0, 1.0, "rad/s",
                         "residual rotation allowed at rest (limits how fast a rest teaches "
                         "the bias)"),
-    "rest_velocity_std": (0.001, 1e-6, 10.0, "m/s", "velocity spread at rest (zero-velocity "
+    "rest_velocity_std": (0.01, 1e-6, 10.0, "m/s", "velocity spread at rest (zero-velocity "
                           "update)"),
     # --- numerics and streams
     "max_dt": (0.1, 1e-3, 10.0, "s",

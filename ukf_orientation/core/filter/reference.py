@@ -33,14 +33,23 @@ Step for one sample (``dt`` seconds after the previous one)
    a tilt). The rest of the state (``v``, ``c``) enters linearly; its covariance with the sigma-point outputs follows exactly from Gaussian
    conditioning (``cov(f(u), l) = cov(f(u), u) P_uu⁻¹ P_ul``), so the new covariance is
    ``M P Mᵀ + (UT residual) + Q`` with ``M`` the statistical linearisation. ``Q`` holds
-   the densities × dt: gyro noise on the attitude, accelerometer noise on the velocity,
-   the random walks of the biases and the scale.
+   the densities × dt: gyro noise on the attitude — white noise plus a part that grows
+   with the rotation rate, ``(gyro_rate_noise·|ω|)²``: a real gyro's residual scale,
+   cross-axis and non-linearity errors, which make the attitude less certain the faster
+   the body turns —, accelerometer noise on the velocity, the random walks of the biases
+   (the gyro scale error does not walk by default: a sensitivity is a constant of the
+   part, and where the motion cannot observe it the state keeps its prior).
 3. **Updates** (each after the process noise is in, so every measurement sees it):
 
-   * velocity ``0 = v + n`` with density ``2·(velocity_std² + |ω|²·lever_arm²)·velocity_time``
+   * velocity ``0 = v + n`` with density ``2·(σ_v² + |ω|²·lever_arm²)·velocity_time``
      (at rest ``rest_velocity_std``): the accelerometer's gravity information, from which linear,
      centripetal and vibration accelerations average out because they integrate to a
-     small velocity — a low-pass in an inertial frame, done the Kalman way;
+     small velocity — a low-pass in an inertial frame, done the Kalman way. The spread
+     ``σ_v²`` is, on each world axis, the larger of ``velocity_std²`` and the running
+     mean square of the estimated velocity on that axis (time constant
+     ``velocity_adapt_time``, :data:`MEM_VEL_VAR`): a body moving at metres per second
+     (fast hand-held translation, a vehicle along its path) is not held to the spread of
+     one that barely moves, and a vehicle's still vertical keeps its tight constraint;
    * at rest, zero rate: the averaged gyro reads the bias (``rest_average_time``);
    * optionally (``gravity_direction_noise > 0``) the direction of ``accel − c`` against
      ``Rᵀ ẑ``, an unscented update on ``[δθ, δc]`` with sigma points redrawn from the
@@ -81,7 +90,8 @@ MEM_GYRO_SLOW = 9       # 3: slow average of the gyro while still (rad/s)
 MEM_ACCEL_SLOW = 12     # 3: slow average of the specific force while still (m/s²)
 MEM_RATE = 15           # 3: the last nominal body rate (rad/s)
 MEM_INCREMENT = 18      # 3: the last rotation increment (rad)
-MEM_SIZE = 21
+MEM_VEL_VAR = 21       # 3: running mean square of the velocity per world axis (m²/s²)
+MEM_SIZE = 24
 FLAG_INIT = 0           # initialised
 FLAG_REST = 1           # at rest
 FLAG_CONING = 2         # MEM_INCREMENT holds the previous sample's rotation
@@ -171,19 +181,24 @@ def quaternion_mean(qs, start, iterations: int):
     return qm
 
 
-def process_noise_per_second(p: FilterParams, gyro_valid: bool = True) -> np.ndarray:
-    """Diagonal of the process noise added per second of prediction (variance / s)."""
-    att = p.gyro_noise_density ** 2 + (0.0 if gyro_valid else p.missing_gyro_noise ** 2)
+def process_noise_per_second(p: FilterParams, gyro_valid: bool = True,
+                             rate2: float = 0.0) -> np.ndarray:
+    """Diagonal of the process noise added per second of prediction (variance / s);
+    ``rate2`` is the squared rotation rate (rad²/s²) that scales the gyro's
+    rate-proportional error (``gyro_rate_noise``)."""
+    att = (p.gyro_noise_density ** 2 + p.gyro_rate_noise ** 2 * rate2
+           + (0.0 if gyro_valid else p.missing_gyro_noise ** 2))
     return np.concatenate([np.full(3, att), np.full(3, p.gyro_bias_walk ** 2),
                            np.full(3, p.gyro_scale_walk ** 2),
                            np.full(3, p.accel_noise_density ** 2),
                            np.full(3, p.accel_bias_walk ** 2)])
 
 
-def _linear_update(dx, P, i0: int, innovation, r: float) -> None:
-    """Kalman update with ``z = state[i0:i0+3] + n``, ``n ~ N(0, r I)`` (in place);
-    ``innovation`` is ``z`` minus the prediction before ``dx``."""
-    S = P[i0:i0 + 3, i0:i0 + 3] + r * np.eye(3)
+def _linear_update(dx, P, i0: int, innovation, r) -> None:
+    """Kalman update with ``z = state[i0:i0+3] + n``, ``n ~ N(0, diag(r))`` (in place; ``r``
+    a scalar or one variance per axis); ``innovation`` is ``z`` minus the prediction
+    before ``dx``."""
+    S = P[i0:i0 + 3, i0:i0 + 3] + np.diag(np.broadcast_to(np.asarray(r, dtype=float), 3))
     K = np.linalg.solve(S, P[i0:i0 + 3, :]).T
     dx += K @ (innovation - dx[i0:i0 + 3])
     P -= K @ P[i0:i0 + 3, :]
@@ -234,6 +249,9 @@ def step(q, x, P, mem, flags, dt: float, a, g, gyro_valid: bool, accel_valid: bo
     np.clip(x[3:6], -p.max_gyro_scale_error, p.max_gyro_scale_error, out=x[3:6])
     np.clip(x[9:12], -p.max_accel_bias, p.max_accel_bias, out=x[9:12])
     mem[MEM_HEADING_EXTRA] += cap_heading(q, P, p.max_heading_std)
+    if p.velocity_adapt_time > 0.0 and accel_valid:
+        k = 1.0 - math.exp(-dt / p.velocity_adapt_time)
+        mem[MEM_VEL_VAR:MEM_VEL_VAR + 3] += k * (x[6:9] ** 2 - mem[MEM_VEL_VAR:MEM_VEL_VAR + 3])
 
 
 def _nominal_rate(mem, flags, x, dt: float, g, gyro_valid: bool, p: FilterParams):
@@ -305,7 +323,7 @@ def _predict(q, x, P, dt: float, a, g, w, coning, gyro_valid: bool, accel_valid:
     Pn = M @ P @ M.T
     idx = np.r_[0:3, _I_V:_I_V + 3]
     Pn[np.ix_(idx, idx)] += Cyy - A @ Cyu.T                     # what M cannot carry
-    Qd = process_noise_per_second(p, gyro_valid) * dt
+    Qd = process_noise_per_second(p, gyro_valid, float(w @ w)) * dt
     if not accel_valid:
         Qd[_I_V:_I_V + 3] = 2.0 * p.velocity_std ** 2 / p.velocity_time * dt
     Pn[np.diag_indices(n)] += Qd
@@ -325,7 +343,10 @@ def _updates(qm, xm, P, mem, dt: float, a, w, rest: bool, accel_valid: bool,
         if rest:
             var = p.rest_velocity_std ** 2
         else:
-            var = p.velocity_std ** 2 + float(w @ w) * p.lever_arm ** 2
+            spread = np.full(3, p.velocity_std ** 2)
+            if p.velocity_adapt_time > 0.0:
+                spread = np.maximum(spread, mem[MEM_VEL_VAR:MEM_VEL_VAR + 3])
+            var = spread + float(w @ w) * p.lever_arm ** 2
         _linear_update(dx, P, _I_V, -xm[6:9], 2.0 * var * p.velocity_time / dt)
     if rest:
         r = (p.gyro_noise_density ** 2 + 2.0 * p.rest_rate_noise ** 2 * p.rest_average_time) / dt

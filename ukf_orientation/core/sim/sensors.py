@@ -6,16 +6,22 @@ numbers; :func:`sample_imu` turns a :class:`~.simulate.Trajectory` into a record
 
 Sensor model, per axis of the body frame (x forward, y left, z up)::
 
-    gyro  = (1 + s_g) ∘ ω̄ + b_g(t) + n_g        rad/s
-    accel = (1 + s_a) ∘ f̄ + b_a(t) + n_a        m/s²  (specific force, +g up at rest)
+    gyro  = (I + diag(s_g) + M_g) ω̄ + b_g(t) + n_g        rad/s
+    accel = (I + diag(s_a) + M_a) f̄ + b_a(t) + n_a        m/s²  (specific force, +g up at rest)
 
 * ``ω̄``, ``f̄``: the true body rate and the specific force at the IMU (mounted
   ``lever_arm`` metres from the rotation centre, so centripetal and tangential
   acceleration are in it) **averaged over the sample interval**, as a sensor with an
   integrating decimation filter reports them;
 * ``s``: per-axis scale errors drawn once per recording, N(0, ``*_scale_std``²);
+* ``M``: cross-axis sensitivity (the sensing axes out of square and the chip turned on the
+  board), the off-diagonal elements drawn once, N(0, ``*_misalignment_std``²), zero on the
+  diagonal: what a real unit keeps after a per-axis calibration (a few 0.1 % on a
+  calibrated part, ~1–2 % on a consumer one);
 * ``b(t)``: a bias drawn once, N(0, ``*_bias_std``²), plus a random walk of density
-  ``*_bias_walk``;
+  ``*_bias_walk``, plus bias instability: a first-order Gauss–Markov process of standard
+  deviation ``*_bias_instability`` and correlation time ``bias_correlation_time`` (what
+  the flat part of an Allan deviation shows);
 * ``n``: white noise of density ``*_noise_density`` (per-sample σ = density / √dt);
 * then quantisation to ``*_resolution`` and clipping to ``±*_range``.
 
@@ -67,6 +73,11 @@ class SensorSpec:
     jitter: float = 0.01                 # stamp jitter, fraction of the period
     #: fixed per-axis scale errors on top of the random ones (the ESE650 board's)
     gyro_scale_offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    gyro_misalignment_std: float = 0.0        # 1 (rad), per off-diagonal element
+    accel_misalignment_std: float = 0.0       # 1 (rad), per off-diagonal element
+    gyro_bias_instability: float = 0.0        # rad/s, Gauss–Markov standard deviation
+    accel_bias_instability: float = 0.0       # m/s², Gauss–Markov standard deviation
+    bias_correlation_time: float = 100.0      # s, of both Gauss–Markov bias processes
 
     def __post_init__(self) -> None:
         for f in ("rate_hz", "gyro_range", "accel_range"):
@@ -75,10 +86,16 @@ class SensorSpec:
                 raise SensorError(f"sensor '{self.name}': {f} must be > 0, got {v!r}")
         for f in ("gyro_noise_density", "gyro_bias_std", "gyro_bias_walk", "gyro_scale_std",
                   "gyro_resolution", "accel_noise_density", "accel_bias_std",
-                  "accel_bias_walk", "accel_scale_std", "accel_resolution", "jitter"):
+                  "accel_bias_walk", "accel_scale_std", "accel_resolution", "jitter",
+                  "gyro_misalignment_std", "accel_misalignment_std",
+                  "gyro_bias_instability", "accel_bias_instability"):
             v = getattr(self, f)
             if not (math.isfinite(v) and v >= 0):
                 raise SensorError(f"sensor '{self.name}': {f} must be >= 0, got {v!r}")
+        v = self.bias_correlation_time
+        if not (math.isfinite(v) and v > 0):
+            raise SensorError(f"sensor '{self.name}': bias_correlation_time must be > 0, "
+                              f"got {v!r}")
 
     def at_rate(self, rate_hz: float) -> "SensorSpec":
         """The same sensor configured for another output rate (Hz)."""
@@ -99,7 +116,9 @@ SENSORS: dict[str, SensorSpec] = {
         gyro_resolution=2000 * _DPS / 32768, accel_noise_density=150e-6 * GRAVITY,
         accel_bias_std=4 * _MG, accel_bias_walk=1e-4, accel_scale_std=0.005,
         accel_range=16 * GRAVITY, accel_resolution=16 * GRAVITY / 32768,
-        lever_arm=(0.04, 0.01, 0.02), jitter=0.02),
+        lever_arm=(0.04, 0.01, 0.02), jitter=0.02,
+        gyro_misalignment_std=0.01, accel_misalignment_std=0.005,
+        gyro_bias_instability=1e-4, accel_bias_instability=2e-3),
     # A calibrated industrial MEMS unit (Xsens / BMI088 class), biases calibrated.
     "calibrated": SensorSpec(
         "calibrated", "calibrated industrial MEMS (bias σ 0.1 °/s, scale σ 0.3 %)", 286.0,
@@ -107,7 +126,9 @@ SENSORS: dict[str, SensorSpec] = {
         gyro_scale_std=0.003, gyro_range=2000 * _DPS, gyro_resolution=0.0,
         accel_noise_density=80e-6 * GRAVITY, accel_bias_std=2 * _MG, accel_bias_walk=5e-5,
         accel_scale_std=0.002, accel_range=16 * GRAVITY, accel_resolution=0.0,
-        lever_arm=(0.03, 0.0, 0.02), jitter=0.005),
+        lever_arm=(0.03, 0.0, 0.02), jitter=0.005,
+        gyro_misalignment_std=0.002, accel_misalignment_std=0.002,
+        gyro_bias_instability=5e-5, accel_bias_instability=1.5e-3),
     # The ESE650 board in SI units: 10-bit counts (≈1 °/s and 0.1 m/s² steps), the
     # datasheet sensitivities off by −8 / −5 / +3.5 %, biases removed at rest.
     "ese650": SensorSpec(
@@ -116,7 +137,9 @@ SENSORS: dict[str, SensorSpec] = {
         gyro_scale_std=0.003, gyro_range=8.6, gyro_resolution=0.9687 * _DPS,
         accel_noise_density=2.9e-3, accel_bias_std=0.1, accel_bias_walk=3e-4,
         accel_scale_std=0.01, accel_range=3.3 * GRAVITY, accel_resolution=GRAVITY / 102.3,
-        lever_arm=(0.05, 0.0, 0.03), jitter=0.05, gyro_scale_offset=(-0.082, -0.052, 0.035)),
+        lever_arm=(0.05, 0.0, 0.03), jitter=0.05, gyro_scale_offset=(-0.082, -0.052, 0.035),
+        gyro_misalignment_std=0.01, accel_misalignment_std=0.01,
+        gyro_bias_instability=2e-4, accel_bias_instability=5e-3),
     # A tactical-grade unit (ADIS16495 / STIM300 class).
     "tactical": SensorSpec(
         "tactical", "tactical grade (ARW 0.15 °/√h, bias 10 °/h)", 1000.0,
@@ -124,7 +147,9 @@ SENSORS: dict[str, SensorSpec] = {
         gyro_scale_std=0.0005, gyro_range=2000 * _DPS, gyro_resolution=0.0,
         accel_noise_density=20e-6 * GRAVITY, accel_bias_std=0.5 * _MG, accel_bias_walk=1e-5,
         accel_scale_std=0.0005, accel_range=40 * GRAVITY, accel_resolution=0.0,
-        lever_arm=(0.03, 0.0, 0.02), jitter=0.001),
+        lever_arm=(0.03, 0.0, 0.02), jitter=0.001,
+        gyro_misalignment_std=0.0005, accel_misalignment_std=0.0005,
+        gyro_bias_instability=5e-6, accel_bias_instability=1e-4),
 }
 
 
@@ -179,12 +204,28 @@ def _interval_mean(t_fine: NDArray, y_fine: NDArray, ts: NDArray) -> NDArray:
     return np.diff(ci, axis=0) / np.diff(edges)[:, None]
 
 
+def _ar1(phi: NDArray, e: NDArray) -> NDArray:
+    """``x[k] = phi[k] x[k-1] + e[k]`` (x[0] = e[0]) for (N, 3) innovations, by blocks of
+    exact products so that no Python loop runs per sample."""
+    x = np.empty_like(e)
+    x[0] = e[0]
+    # blocks short enough that the products of phi stay far from underflow
+    decay = float(np.max(-np.log(np.clip(phi, 1e-300, 1.0)), initial=0.0))
+    block = int(max(1, min(256, 200.0 / decay if decay > 0 else 256)))
+    for k0 in range(1, e.shape[0], block):
+        k1 = min(k0 + block, e.shape[0])
+        c = np.cumprod(phi[k0:k1])                         # phi products from k0
+        # x[k] = c_k x[k0-1] + Σ_{j ≤ k} (c_k / c_j) e[j]
+        x[k0:k1] = c[:, None] * (x[k0 - 1] + np.cumsum(e[k0:k1] / c[:, None], axis=0))
+    return x
+
+
 def sample_imu(trajectory: Trajectory, spec: SensorSpec, seed: int = 0) -> SiRecording:
     """Record ``trajectory`` with the IMU ``spec`` at ``spec.rate_hz`` (see the module text)."""
     # Separate streams: the sensor's constants (bias, scale) do not depend on the rate, so
     # one seed is the same sensor at 100 Hz and at 1 kHz.
-    r_const, r_stamp, r_walk, r_noise = (np.random.default_rng(s) for s in
-                                        np.random.SeedSequence([int(seed), 7919]).spawn(4))
+    r_const, r_stamp, r_walk, r_noise, r_gm = (
+        np.random.default_rng(s) for s in np.random.SeedSequence([int(seed), 7919]).spawn(5))
     duration = trajectory.duration
     ts = _stamps(duration, spec.rate_hz, spec.jitter, r_stamp)
     n = ts.size
@@ -216,17 +257,35 @@ def sample_imu(trajectory: Trajectory, spec: SensorSpec, seed: int = 0) -> SiRec
     s_g = u[0] * spec.gyro_scale_std + np.asarray(spec.gyro_scale_offset)
     s_a = u[1] * spec.accel_scale_std
 
+    # drawn after the scales and biases, so a sensor without cross-axis terms gives the
+    # same recording as before they existed
+    off = 1.0 - np.eye(3)
+    m_g = r_const.normal(0.0, 1.0, (3, 3)) * off * spec.gyro_misalignment_std
+    m_a = r_const.normal(0.0, 1.0, (3, 3)) * off * spec.accel_misalignment_std
+
     def bias(b0, walk):
         steps = r_walk.normal(0.0, 1.0, (n, 3)) * (walk * np.sqrt(dt))[:, None]
         steps[0] = 0.0
         return b0 + np.cumsum(steps, axis=0)
 
-    b_g = bias(u[2] * spec.gyro_bias_std, spec.gyro_bias_walk)
-    b_a = bias(u[3] * spec.accel_bias_std, spec.accel_bias_walk)
+    def instability(sigma):
+        if sigma <= 0.0:
+            return 0.0
+        phi = np.exp(-dt / spec.bias_correlation_time)
+        e = r_gm.normal(0.0, 1.0, (n, 3)) * (sigma * np.sqrt(1.0 - phi * phi))[:, None]
+        e[0] = r_gm.normal(0.0, sigma, 3)
+        return _ar1(phi, e)
+
+    b_g = bias(u[2] * spec.gyro_bias_std, spec.gyro_bias_walk) \
+        + instability(spec.gyro_bias_instability)
+    b_a = bias(u[3] * spec.accel_bias_std, spec.accel_bias_walk) \
+        + instability(spec.accel_bias_instability)
     sd_g = spec.gyro_noise_density / np.sqrt(dt)
     sd_a = spec.accel_noise_density / np.sqrt(dt)
-    gyro = (1.0 + s_g) * w_bar + b_g + r_noise.normal(0.0, 1.0, (n, 3)) * sd_g[:, None]
-    accel = (1.0 + s_a) * f_bar + b_a + r_noise.normal(0.0, 1.0, (n, 3)) * sd_a[:, None]
+    gyro = (1.0 + s_g) * w_bar + w_bar @ m_g.T + b_g \
+        + r_noise.normal(0.0, 1.0, (n, 3)) * sd_g[:, None]
+    accel = (1.0 + s_a) * f_bar + f_bar @ m_a.T + b_a \
+        + r_noise.normal(0.0, 1.0, (n, 3)) * sd_a[:, None]
 
     def digitise(x, res, rng_):
         if res > 0:
@@ -256,11 +315,19 @@ def filter_params_for(spec: SensorSpec, **overrides):
                                       spec.gyro_resolution * math.sqrt(dt / 12.0)),
         accel_noise_density=math.hypot(spec.accel_noise_density,
                                        spec.accel_resolution * math.sqrt(dt / 12.0)),
-        initial_gyro_bias_std=max(spec.gyro_bias_std, 1e-6),
-        gyro_bias_walk=spec.gyro_bias_walk,
+        initial_gyro_bias_std=max(math.hypot(spec.gyro_bias_std,
+                                             spec.gyro_bias_instability), 1e-6),
+        # a Gauss–Markov instability read as the random walk that reaches its σ in its
+        # correlation time
+        gyro_bias_walk=math.hypot(spec.gyro_bias_walk, spec.gyro_bias_instability
+                                  / math.sqrt(spec.bias_correlation_time)),
         gyro_scale_std=max(scale, 1e-6),
-        initial_accel_bias_std=max(spec.accel_bias_std, 1e-6),
+        initial_accel_bias_std=max(math.hypot(spec.accel_bias_std,
+                                              spec.accel_bias_instability), 1e-6),
         accel_bias_walk=spec.accel_bias_walk,
+        # the cross-axis terms as a rate-proportional attitude noise (correlated over
+        # about the half-second a hand or a vehicle holds a turn: density ≈ fraction · 1 √s)
+        gyro_rate_noise=spec.gyro_misalignment_std,
         lever_arm=float(np.linalg.norm(spec.lever_arm)))
     values.update(overrides)
     return FilterParams(**values)

@@ -1,0 +1,95 @@
+"""The parts of the filter's model that real IMUs asked for (issue 18), each on synthetic
+data built to show its effect, each compared with the same filter without that part (so
+the test fails if the part stops working):
+
+* the rate-proportional attitude noise (``gyro_rate_noise``): a gyro whose axes are 0.5 %
+  out of square, turned fast — the filter that knows its error grows with the rate is more
+  accurate and its covariance stays honest; without it the covariance claims too much;
+* the velocity spread that follows the body's speed (``velocity_adapt_time``): a vehicle
+  cruising at metres per second is not read as a tilt;
+* the gyro-scale state without a random walk: where the scale cannot be observed (a
+  level body turning about the vertical only) it keeps its prior — neither a variance
+  that grows nor an estimate that moves — in the generic defaults and in the ESE650
+  profile.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from ukf_orientation.core import quaternion as quat
+from ukf_orientation.core.data.evaluation import tilt_angle
+from ukf_orientation.core.filter.params import FilterParams
+from ukf_orientation.core.filter.profiles import profile_params
+from ukf_orientation.core.filter.ukf import OrientationUKF, estimate
+from ukf_orientation.core.sim.motions import motion
+from ukf_orientation.core.sim.sensors import sample_imu, sensor
+
+SEEDS = (1, 2, 3)
+
+
+def _tilt_rms(q, q_true) -> float:
+    return float(np.degrees(np.sqrt(np.mean(tilt_angle(q, q_true) ** 2))))
+
+
+def _inclination_nees(q, cov, q_true) -> np.ndarray:
+    """NEES / 2 of the inclination (the world x, y part of the error rotation vector
+    against the x, y block of the published covariance), per sample."""
+    e = quat.to_rotvec(quat.multiply(q_true, quat.conjugate(q)))[:, :2]
+    return np.einsum("ni,nij,nj->n", e, np.linalg.inv(cov[:, :2, :2]), e) / 2.0
+
+
+def test_rate_proportional_noise_keeps_a_misaligned_gyro_honest():
+    tilt = {True: [], False: []}
+    nees = {True: [], False: []}
+    for seed in SEEDS:
+        rec = sample_imu(motion("fast", 30.0, seed=seed), sensor("calibrated"), seed=seed)
+        rng = np.random.default_rng(seed)
+        misaligned = np.eye(3) + rng.normal(0.0, 0.005, (3, 3)) * (1.0 - np.eye(3))
+        gyro = rec.gyro @ misaligned.T
+        for on in (True, False):
+            params = FilterParams() if on else FilterParams(gyro_rate_noise=0.0)
+            q, cov = estimate(rec.ts, rec.accel, gyro, params=params, covariance=True)
+            tilt[on].append(_tilt_rms(q, rec.orientation))
+            nees[on].append(float(_inclination_nees(q, cov, rec.orientation)[
+                len(q) // 4:].mean()))
+    assert np.mean(tilt[True]) < 0.93 * np.mean(tilt[False]), tilt
+    assert max(nees[True]) < 1.5, nees
+    assert max(nees[False]) > 2.0, nees       # what the part is for
+
+
+def test_velocity_spread_follows_a_cruising_vehicle():
+    err = {True: [], False: []}
+    for seed in SEEDS:
+        rec = sample_imu(motion("drive", 40.0, seed=seed), sensor("calibrated"), seed=seed)
+        for on in (True, False):
+            params = FilterParams() if on else FilterParams(velocity_adapt_time=0.0)
+            err[on].append(_tilt_rms(estimate(rec.ts, rec.accel, rec.gyro, params=params),
+                                     rec.orientation))
+    assert np.mean(err[True]) < 0.9 * np.mean(err[False]), err
+
+
+def _yaw_only(duration: float = 60.0, rate_hz: float = 100.0, scale_error: float = 0.02):
+    """A level body turning about the vertical (±120 °/s, 0.2 Hz) with a gyro whose z axis
+    reads ``scale_error`` too much: the z scale cannot be observed (gravity never moves in
+    the body)."""
+    ts = np.arange(0.0, duration, 1.0 / rate_hz)
+    wz = np.radians(120.0) * np.sin(2.0 * np.pi * 0.2 * ts)
+    gyro = np.zeros((ts.size, 3))
+    gyro[:, 2] = (1.0 + scale_error) * wz
+    accel = np.tile([0.0, 0.0, 9.80665], (ts.size, 1))
+    return ts, accel, gyro
+
+
+@pytest.mark.parametrize("profile", [None, "ese650"])
+def test_gyro_scale_holds_its_prior_where_it_cannot_be_observed(profile):
+    params = profile_params(profile) if profile else FilterParams()
+    f = OrientationUKF(params)
+    ts, accel, gyro = _yaw_only()
+    for t, a, g in zip(ts, accel, gyro):
+        f.update(t, a, g)
+    prior = params.gyro_scale_std ** 2
+    # the z scale: no information, so neither the variance nor the estimate moves
+    assert f.P[8, 8] <= prior * (1.0 + 1e-9)
+    assert f.P[8, 8] >= 0.98 * prior
+    assert abs(f.gyro_scale_error[2]) < 0.05 * params.gyro_scale_std

@@ -16,21 +16,23 @@ ukf:
     gyro_noise_density: 0.0005  # rad/s/√Hz
     accel_noise_density: 0.04  # m/s²/√Hz
     gyro_bias_walk: 2.0e-05  # rad/s/√s
-    gyro_scale_walk: 0.003  # 1/√s
+    gyro_scale_walk: 0.0  # 1/√s
     accel_bias_walk: 0.0001  # m/s²/√s
-    velocity_std: 0.3  # m/s
+    velocity_std: 0.2  # m/s
     velocity_time: 0.3  # s
     velocity_decay_time: 2.0  # s
+    gyro_rate_noise: 0.003  # 1/√Hz
     accel_timing: 1.0  # 1 (fraction of dt)
+    velocity_adapt_time: 2.0  # s
     lever_arm: 0.03  # m
-    gravity_direction_noise: 0.05  # rad/√Hz
+    gravity_direction_noise: 0.08  # rad/√Hz
     accel_norm_tolerance: 0.4  # 1 (fraction of g)
     accel_rate_tolerance: 30.0  # rad/s
     initial_tilt_std: 0.1  # rad
     initial_gyro_bias_std: 0.002  # rad/s
     gyro_scale_std: 0.08  # 1
     max_gyro_scale_error: 0.15  # 1
-    initial_accel_bias_std: 0.05  # m/s²
+    initial_accel_bias_std: 0.02  # m/s²
     max_accel_bias: 1.0  # m/s²
     max_heading_std: 0.1  # rad
     missing_gyro_noise: 2.0  # rad/√s

@@ -62,7 +62,7 @@ PARAMETER_SPECS: dict[str, tuple[float, float, float, str, str]] = {
                             "time constant with which the velocity state forgets: a constant "
                             "velocity (a vehicle cruising) held longer than this is not read "
                             "as a tilt"),
-    "gyro_rate_noise": (0.002, 0.0, 0.1, "1/√Hz",
+    "gyro_rate_noise": (0.001, 0.0, 0.1, "1/√Hz",
                         "attitude noise per rad/s of rotation rate: the white part of the "
                         "gyro's residual scale, axis-misalignment and non-linearity errors "
                         "(the attitude noise density is √(gyro_noise_density² + "
@@ -99,7 +99,7 @@ PARAMETER_SPECS: dict[str, tuple[float, float, float, str, str]] = {
     "initial_gyro_bias_std": (0.03, 1e-8, 1.0, "rad/s",
                               "gyro bias standard deviation before any rest or motion "
                               "(0.03 rad/s ≈ 1.7 °/s: a bias that was never removed)"),
-    "gyro_scale_std": (0.015, 1e-8, 0.5, "1",
+    "gyro_scale_std": (0.012, 1e-8, 0.5, "1",
                        "prior standard deviation of the gyro scale error per axis"),
     "max_gyro_scale_error": (0.15, 1e-6, 0.5, "1",
                              "bound on the estimated gyro scale error per axis"),

@@ -11,6 +11,13 @@ Errors reported (RMS over the overlap, degrees):
 * ``total``: the geodesic angle between the two rotations;
 * ``tilt``: the angle between the true and the estimated gravity direction in the body
   frame (independent of heading).
+
+The BROAD dataset's own metrics (Laidig et al., Data 6(7), 2021; :func:`broad_errors`,
+:func:`broad_metrics`) compare sample by sample, with no interpolation and no heading
+alignment: with the world-frame error quaternion ``e = q_est ⊗ q_trueᶜ`` (scalar-first),
+inclination ``2·acos(√(e_w² + e_z²))``, heading ``2·atan(|e_z / e_w|)``, total
+``2·acos(|e_w|)``; NaN truth rows are skipped. :func:`inclination_nees` is the attitude
+NEES with heading excluded, for a 6-D estimate whose heading is arbitrary.
 """
 from __future__ import annotations
 
@@ -21,7 +28,8 @@ from numpy.typing import NDArray
 
 from .. import quaternion as quat
 
-__all__ = ["Metrics", "align_heading", "evaluate", "tilt_angle", "attitude_nees"]
+__all__ = ["Metrics", "align_heading", "evaluate", "tilt_angle", "attitude_nees",
+           "BroadMetrics", "broad_errors", "broad_metrics", "inclination_nees"]
 
 
 @dataclass(frozen=True)
@@ -100,3 +108,84 @@ def evaluate(est_ts: NDArray, est_q: NDArray, true_ts: NDArray, true_q: NDArray,
     m = Metrics(roll=rms(d[:, 0]), pitch=rms(d[:, 1]), yaw=rms(d[:, 2]), total=rms(total),
                 tilt=rms(tilt), samples=int(t.size))
     return m, {"t": t, "rpy_est": rpy_e, "rpy_true": rpy_t, "total": total, "tilt": tilt}
+
+
+# ---- the BROAD dataset's metrics -------------------------------------------------------------
+@dataclass(frozen=True)
+class BroadMetrics:
+    """RMS errors in degrees over the scored samples (BROAD's definitions, see the module
+    text) and their number. Without a magnetometer only ``inclination`` is comparable:
+    the heading of a 6-D estimate is arbitrary."""
+
+    inclination: float
+    heading: float
+    total: float
+    samples: int
+
+    def as_dict(self) -> dict[str, float]:
+        return asdict(self)
+
+
+def _error_quat(q_est: NDArray, q_true: NDArray) -> NDArray:
+    q_est = np.asarray(q_est, dtype=np.float64)
+    q_true = np.asarray(q_true, dtype=np.float64)
+    if q_est.shape != q_true.shape or q_est.shape[-1:] != (4,):
+        raise ValueError(f"q_est and q_true must both be (N, 4) scalar-first quaternions, "
+                         f"got shapes {q_est.shape} and {q_true.shape}")
+    return quat.multiply(quat.normalize(q_est), quat.conjugate(q_true))
+
+
+def broad_errors(q_est: NDArray, q_true: NDArray) -> tuple[NDArray, NDArray, NDArray]:
+    """Per-sample ``(inclination, heading, total)`` errors in radians of body→world
+    scalar-first orientations against the truth, by BROAD's definitions with
+    ``e = q_est ⊗ q_trueᶜ``: ``2·acos(√(e_w² + e_z²))``, ``2·atan(|e_z / e_w|)``,
+    ``2·acos(|e_w|)``. NaN where the truth is NaN (lost)."""
+    e = _error_quat(q_est, q_true)
+    w, z = e[..., 0], e[..., 3]
+    incl = 2.0 * np.arccos(np.clip(np.sqrt(w * w + z * z), 0.0, 1.0))
+    heading = 2.0 * np.arctan2(np.abs(z), np.abs(w))
+    total = 2.0 * np.arccos(np.clip(np.abs(w), 0.0, 1.0))
+    return incl, heading, total
+
+
+def broad_metrics(q_est: NDArray, q_true: NDArray,
+                  mask: NDArray | None = None) -> BroadMetrics:
+    """RMS of :func:`broad_errors` in degrees over ``mask`` (BROAD: the ``movement``
+    samples; default all), skipping samples whose truth is NaN."""
+    incl, heading, total = broad_errors(q_est, q_true)
+    use = np.isfinite(incl)
+    if mask is not None:
+        mask = np.asarray(mask, dtype=bool)
+        if mask.shape != use.shape:
+            raise ValueError(f"mask must have shape {use.shape}, got {mask.shape}")
+        use &= mask
+    if not use.any():
+        raise ValueError("no sample to score: the mask is empty or the truth is NaN there")
+    rms = lambda x: float(np.degrees(np.sqrt(np.mean(np.square(x[use])))))  # noqa: E731
+    return BroadMetrics(inclination=rms(incl), heading=rms(heading), total=rms(total),
+                        samples=int(use.sum()))
+
+
+def inclination_nees(q_est: NDArray, cov: NDArray, q_true: NDArray) -> NDArray:
+    """Normalised estimation error squared of the inclination alone, per sample: a χ²
+    with 2 degrees of freedom (mean 2 when the covariance is honest; divide by 2 for the
+    per-dimension figure, the counterpart of :func:`attitude_nees` / 3).
+
+    The heading is excluded sample by sample: the truth is turned about world z into the
+    estimate's world frame by the twist of ``e = q_est ⊗ q_trueᶜ`` about z (the smallest
+    heading correction), which leaves the error a horizontal rotation ``δ`` whose angle is
+    BROAD's inclination error; the NEES is ``δ_xyᵀ C_xy⁻¹ δ_xy`` with ``C_xy`` the
+    horizontal 2×2 block of the published world-axis orientation covariance ``cov``
+    ``(N, 3, 3)`` (the inclination part: the heading's variance and its correlations drop
+    out by marginalisation). NaN where the truth is NaN."""
+    e = _error_quat(q_est, q_true)
+    cov = np.asarray(cov, dtype=np.float64)
+    if cov.shape != e.shape[:-1] + (3, 3):
+        raise ValueError(f"cov must have shape {e.shape[:-1] + (3, 3)}, got {cov.shape}")
+    twist = e * np.array([1.0, 0.0, 0.0, 1.0])
+    norm = np.linalg.norm(twist, axis=-1, keepdims=True)
+    twist = np.where(norm > 0, twist / np.where(norm > 0, norm, 1.0), quat.identity())
+    swing = quat.multiply(e, quat.conjugate(twist))        # e = swing ⊗ twist; swing_z = 0
+    d = quat.to_rotvec(swing)[..., :2]
+    c = cov[..., :2, :2]
+    return np.einsum("...i,...ij,...j->...", d, np.linalg.inv(c), d)

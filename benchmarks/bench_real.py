@@ -541,8 +541,9 @@ def section_ese650(args, out: dict) -> list | None:
                       [[t] + [_fmt(v[OURS])] + [_fmt(v[k]) for k in PEER_KEYS if k in v]
                        for t, v, _ in rows]),
              "", "Tilt (inclination) RMS in degrees, initial heading removed, mean over sets "
-             "1–6; peers at their best grid point on these sets"
-             + (" (quick grids)" if args.quick else "") + f". _{ESE650_SOURCE}._", "",
+             "1–6; the peers at the grid point with the best mean total on these sets "
+             "(bench_filter's choice; the factory rows keep the datasheet rows' points)"
+             + (", quick grids" if args.quick else "") + f". _{ESE650_SOURCE}._", "",
              f"_{wall:.0f} s wall, {cpu:.0f} s CPU._"]
     text = "\n".join(lines)
     print(text + "\n")

@@ -451,9 +451,11 @@ def section_broad(args, out: dict) -> dict | None:
         f"`2·acos(√(e_w² + e_z²))` of `e = q_est ⊗ q_trueᶜ`, no heading alignment, lost "
         f"truth skipped), a myon aktos-t at 285.7 Hz against OptiTrack. Ours at "
         f"{ours_txt}; each peer at its best grid point over the twelve trials "
-        f"(in-sample for the peers, out-of-sample for ours, whose defaults were chosen on the "
-        f"simulator). NEES/2: the inclination NEES of our published covariance with heading "
-        f"excluded, per degree of freedom (1 = honest).",
+        f"(in-sample for the peers; ours in-sample too: the defaults were chosen on these "
+        f"trials and the simulator together, benchmarks/tune_defaults.py, whose "
+        f"leave-one-trial-out figure is the out-of-sample one). NEES/2: the inclination NEES "
+        f"of our published covariance with heading excluded, per degree of freedom "
+        f"(1 = honest).",
         "",
         trial_table, "",
         "Per motion class (mean over its trials):", "",

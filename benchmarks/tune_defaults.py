@@ -1,81 +1,124 @@
 #!/usr/bin/env python3
-"""How the generic defaults (``PARAMETER_SPECS``) were chosen: a coordinate search on the
-simulator, seeds 1–3 (the benchmarks score seeds 4–6).
+"""How the generic defaults (``PARAMETER_SPECS``) were chosen: real recordings and the
+simulator together, judged by a cross-validation that leaves whole BROAD trials out.
 
-Models: consumer MEMS at 100 Hz, the calibrated industrial unit at 286 Hz, the tactical
-unit at 1 kHz (the rates are interchangeable: the tuning is continuous-time). Objective,
-lower is better: the worst model's mean inclination RMSE relative to VQF at its best
-``tauAcc`` for that model, + 0.1 × the mean of those ratios, + a penalty when a single run
-is above 1.8× VQF, + a penalty when the gyro-scale state costs more than 4 % on the
-consumer and calibrated models with their scale error set to zero.
+Data: the BROAD trials in ``../shared/data/broad`` (a real calibrated IMU against optical
+truth; ``--broad DIR``) and the simulator's consumer MEMS at 100 Hz, calibrated industrial
+unit at 286 Hz and tactical unit at 1 kHz, all seven motion classes, seeds 1–3, 20 s runs
+(the benchmarks score seeds 4–6). Every grid point is run on all of them once; VQF is
+scored on the same data (its best ``tauAcc`` per simulated model, its library default on
+BROAD, which is also its best grid point there: benchmarks/bench_real.py).
 
-    .venv/bin/python benchmarks/tune_defaults.py [--rounds 2]
+Objective — the issue's targets as margins, larger is better: the smaller of
+``0.9 − BROAD ratio`` (our mean inclination RMSE over the trials against VQF's) and
+``0.8 − the worst simulated model's ratio``; a grid point is refused when the inclination
+NEES/2 of our published covariance averages outside [0.5, 2] on BROAD or a trial is above
+2× VQF. Only physically meaningful values are on the grid (a residual rate error of
+0.1–0.2 %, scale priors of 1–1.5 %, accelerometer-bias priors of 3–5 mg).
 
-Prints the best parameter set (the defaults are then written into core/filter/params.py by
-hand, and config/ukf.yaml by benchmarks/write_defaults.py). About 5 minutes a round.
+Leave-one-trial-out: for each BROAD trial, the grid point that is best on the other eleven
+(and the simulator) is scored on the held-out trial; the held-out ratio over the twelve is
+the figure docs/filter.md reports beside the in-sample one.
+
+    .venv/bin/python benchmarks/tune_defaults.py [--broad DIR] [--jobs 2] [--grid JSON]
+
+Prints every grid point, the in-sample best and the leave-one-out figures. The defaults
+are then written into core/filter/params.py by hand and config/ukf.yaml by
+benchmarks/write_defaults.py. About 15 s a grid point on one core.
 """
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
-from dataclasses import replace
+import multiprocessing as mp
+import sys
+from pathlib import Path
 
 import numpy as np
 
-from _tuning import SimSet, coordinate_search
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
 
-from ukf_orientation.core.sim.sensors import sensor
-from ukf_orientation.core.filter.params import FilterParams
+import peers as peerlib  # noqa: E402
+from _tuning import SimSet  # noqa: E402
+
+from ukf_orientation.core.data.broad import load_trials  # noqa: E402
+from ukf_orientation.core.data.evaluation import broad_metrics, inclination_nees  # noqa: E402
+from ukf_orientation.core.filter.params import FilterParams  # noqa: E402
+from ukf_orientation.core.filter.ukf import estimate  # noqa: E402
 
 GRID = {
-    "velocity_decay_time": [1.0, 2.0, 3.0, 5.0],
-    "velocity_time": [0.3, 0.5, 1.0],
-    "velocity_std": [0.15, 0.2, 0.3, 0.45],
-    "gyro_scale_std": [0.007, 0.01, 0.015],
-    "gyro_noise_density": [2e-4, 5e-4, 1e-3],
-    "accel_noise_density": [5e-3, 1e-2, 2e-2],
-    "initial_accel_bias_std": [0.03, 0.05, 0.1, 0.2],
-    "accel_bias_walk": [1e-5, 1e-4, 1e-3],
-    "initial_gyro_bias_std": [0.01, 0.02, 0.03],
-    "gyro_bias_walk": [2e-5, 1e-4, 3e-4],
-    "lever_arm": [0.05, 0.1, 0.2],
-    "rest_velocity_std": [0.0003, 0.001, 0.003],
-    "rest_min_time": [1.0, 1.5, 2.0],
-    "rest_gyro_threshold": [0.002, 0.005, 0.01],
-    "rest_accel_threshold": [0.2, 0.5, 1.0],
+    "gyro_rate_noise": [0.001, 0.0015, 0.002],
+    "gyro_scale_std": [0.01, 0.012, 0.015],
+    "initial_accel_bias_std": [0.03, 0.05],
+    "velocity_std": [0.2, 0.3],
 }
 SEEDS = (1, 2, 3)
+MODELS = (("consumer", 100.0), ("calibrated", 286.0), ("tactical", 1000.0))
+
+_TRIALS: list = []
+_SIMS: list = []
+
+
+def _broad_scores(trial, params: FilterParams) -> tuple[float, float]:
+    """Inclination RMSE over ``movement`` (degrees) and the mean inclination NEES/2."""
+    q, cov = estimate(trial.ts, trial.accel, trial.gyro, params=params, covariance=True)
+    m = trial.scored
+    rmse = broad_metrics(q, trial.quat, m).inclination
+    nees = inclination_nees(q[m], cov[m], trial.quat[m])
+    return rmse, float(np.nanmean(nees) / 2.0)
+
+
+def _point(kw: dict) -> dict:
+    p = FilterParams(**kw)
+    scores = [_broad_scores(t, p) for t in _TRIALS]
+    sim = [s.ours(p) for s in _SIMS]
+    return {"kw": kw, "broad": [s[0] for s in scores], "nees": [s[1] for s in scores],
+            "sim_ratio": [float(o.mean() / s.vqf.mean()) for o, s in zip(sim, _SIMS)],
+            "sim_worst": float(max((o / s.vqf).max() for o, s in zip(sim, _SIMS)))}
+
+
+def _margin(r: dict, vqf: np.ndarray, idx: np.ndarray) -> float:
+    b = np.asarray(r["broad"])[idx]
+    ratio = b.sum() / vqf[idx].sum()
+    nees = float(np.mean(np.asarray(r["nees"])[idx]))
+    if not 0.5 <= nees <= 2.0 or (b / vqf[idx]).max() > 2.0:
+        return -np.inf
+    return min(0.9 - ratio, 0.8 - max(r["sim_ratio"]))
 
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--rounds", type=int, default=2)
+    ap.add_argument("--broad", type=Path, default=HERE.parents[1] / "shared/data/broad")
+    ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--grid", type=json.loads, default=GRID, help="the grid, as JSON")
     args = ap.parse_args()
-    sets = [SimSet("consumer", 100.0, SEEDS), SimSet("calibrated", 286.0, SEEDS),
-            SimSet("tactical", 1000.0, SEEDS)]
-    no_scale = [SimSet(m, r, SEEDS[:2], spec=replace(sensor(m, r), gyro_scale_std=0.0,
-                                                     gyro_scale_offset=(0.0, 0.0, 0.0)))
-                for m, r in (("consumer", 100.0), ("calibrated", 286.0))]
-
-    def objective(kw):
-        p = FilterParams(**kw)
-        ratios, worst = [], 0.0
-        for s in sets:
-            o = s.ours(p)
-            ratios.append(o.mean() / s.vqf.mean())
-            worst = max(worst, float((o / s.vqf).max()))
-        off = replace(p, gyro_scale_std=1e-8, gyro_scale_walk=0.0)
-        cost = [s.ours(p).mean() / s.ours(off).mean() - 1.0 for s in no_scale]
-        return (max(ratios) + 0.1 * np.mean(ratios) + 0.2 * max(0.0, worst - 1.8)
-                + sum(3.0 * max(0.0, c - 0.04) for c in cost), ratios, worst, cost)
-
-    start = {k: v for k, v in FilterParams().as_dict().items() if k in GRID}
-    best = coordinate_search(start, GRID, objective, args.rounds)
-    o, ratios, worst, cost = objective(best)
-    print(json.dumps(best, indent=1))
-    print("ratio to VQF per model:", dict(zip((s.name for s in sets), np.round(ratios, 3))),
-          f"worst run {worst:.2f}; scale-state cost on scale-free sensors",
-          [f"{100 * c:+.1f} %" for c in cost])
+    _TRIALS.extend(load_trials(args.broad))
+    _SIMS.extend(SimSet(m, r, SEEDS, 20.0) for m, r in MODELS)
+    vqf = np.array([broad_metrics(peerlib.run_vqf(t.ts, t.accel, t.gyro, None), t.quat,
+                                  t.scored).inclination for t in _TRIALS])
+    keys = list(args.grid)
+    points = [dict(zip(keys, v)) for v in itertools.product(*args.grid.values())]
+    with mp.Pool(args.jobs) as pool:
+        rows = pool.map(_point, points)
+    everything = np.arange(len(_TRIALS))
+    for r in sorted(rows, key=lambda r: -_margin(r, vqf, everything)):
+        b = np.asarray(r["broad"])
+        print(f"margin {_margin(r, vqf, everything):+.3f}  BROAD {b.sum() / vqf.sum():.3f}× VQF "
+              f"(worst trial {(b / vqf).max():.2f}×), NEES/2 {np.mean(r['nees']):.2f}, "
+              f"simulator {', '.join(f'{x:.2f}' for x in r['sim_ratio'])}× VQF "
+              f"(worst run {r['sim_worst']:.2f}×)  {json.dumps(r['kw'])}")
+    held, picks = [], []
+    for t in everything:
+        rest = everything[everything != t]
+        best = max(rows, key=lambda r: _margin(r, vqf, rest))
+        picks.append(json.dumps(best["kw"]))
+        held.append(best["broad"][t])
+    held = np.array(held)
+    print(f"\nleave one trial out: held-out BROAD {held.sum() / vqf.sum():.3f}× VQF, per trial "
+          + " ".join(f"{t.number:02d} {h / v:.2f}" for t, h, v in zip(_TRIALS, held, vqf))
+          + f"; {len(set(picks))} distinct grid point(s) chosen")
     return 0
 
 

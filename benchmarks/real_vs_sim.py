@@ -416,6 +416,7 @@ def section_gyro(trials, out) -> str:
     sim = ", ".join(f"`{k}` σ {100 * s.gyro_scale_std:.2g} %"
                     + (" + " + "/".join(f"{100 * o:+.1f}" for o in s.gyro_scale_offset) + " %"
                        if any(s.gyro_scale_offset) else "")
+                    + f" (cross-axis σ {100 * s.gyro_misalignment_std:.2g} % per element)"
                     for k, s in SENSORS.items())
     text = "\n".join([
         "### The gyro during motion against the optical truth (BROAD)", "",
@@ -433,8 +434,9 @@ def section_gyro(trials, out) -> str:
                   "cross xz %", "cross yz %", "ρ x/y/z °", "bias (motion) °/s",
                   "bias (rest) °/s", "truth offset ms", "residual °/s", "windows used"], rows,
                  "lr" + "r" * 12),
-        "", f"The simulator's gyro scale errors: {sim}; no cross-axis coupling and no "
-        "misalignment are modelled.",
+        "", f"The simulator's gyro scale errors: {sim}: independent off-diagonal elements, "
+        "so half of each element's variance is the symmetric cross-axis part and half the "
+        "rotation ρ.",
     ])
     out["gyro"] = res
     return text
@@ -548,7 +550,8 @@ def section_accel(trials, out) -> str:
                          float(math.degrees(math.acos(ups[:, 2].min()))),
                      "quasi_static_fit": fit_all}
     sim = ", ".join(f"`{k}` bias σ {s.accel_bias_std:.3g} m/s², scale σ "
-                    f"{100 * s.accel_scale_std:.2g} %" for k, s in SENSORS.items())
+                    f"{100 * s.accel_scale_std:.2g} %, cross-axis σ "
+                    f"{100 * s.accel_misalignment_std:.2g} %" for k, s in SENSORS.items())
     text = "\n".join([
         "### The accelerometer against the truth (BROAD)", "",
         f"Per rest phase (≥ 2 s after trimming 1 s at each end, half a second at the "
@@ -567,7 +570,8 @@ def section_accel(trials, out) -> str:
         "shown as `s / b (m/s²)` where the axis spans at least 1 g:", "",
         md_table(["trial", "samples", "x", "y", "z"], qs_rows, "lrlll"),
         "", f"The simulator's accelerometers: {sim}; it uses standard gravity "
-        f"({G_STD} m/s²), {1e3 * (G_BERLIN - G_STD):.2f} mm/s² below Berlin's.",
+        f"({G_STD} m/s², {1e3 * (G_BERLIN - G_STD):.2f} mm/s² below Berlin's) unless "
+        f"`sample_imu` is given another (`gravity=`, as `sim_vs_real.py` does).",
     ])
     out["accel"] = res
     return text

@@ -140,6 +140,23 @@ SENSORS: dict[str, SensorSpec] = {
         lever_arm=(0.05, 0.0, 0.03), jitter=0.05, gyro_scale_offset=(-0.082, -0.052, 0.035),
         gyro_misalignment_std=0.01, accel_misalignment_std=0.01,
         gyro_bias_instability=2e-4, accel_bias_instability=5e-3),
+    # BROAD's myon aktos-t (a factory-calibrated 16-bit unit at 285.7 Hz), from
+    # benchmarks/real_vs_sim.py on its 12 trials: white noise over the quiet stretches of
+    # the initial rests (gyro 0.87–1.05e-4 rad/s/√Hz; accelerometer 2.5 / 2.7 / 4.1e-3
+    # m/s²/√Hz on x / y / z, one density here: their RMS), the flat part of the Allan
+    # deviation as bias instability, the rest biases (gyro 0.02–0.5 °/s per axis, RMS 0.23;
+    # accelerometer 0.004–0.07 m/s²), scale and cross-axis 0.1–0.3 % (gyro against the
+    # optical truth), its ±2000 °/s and ±16 g ranges and output steps (0.061 °/s, 0.4 mg).
+    # The samples are evenly spaced (t = k / fs): no stamp jitter.
+    "aktos": SensorSpec(
+        "aktos", "BROAD's myon aktos-t (calibrated, bias σ 0.25 °/s, scale σ 0.2 %)", 285.714,
+        gyro_noise_density=1.0e-4, gyro_bias_std=0.25 * _DPS, gyro_bias_walk=2e-5,
+        gyro_scale_std=0.002, gyro_range=2000 * _DPS, gyro_resolution=2000 * _DPS / 32768,
+        accel_noise_density=3.2e-3, accel_bias_std=0.03, accel_bias_walk=5e-5,
+        accel_scale_std=0.003, accel_range=16 * GRAVITY, accel_resolution=0.4 * _MG,
+        lever_arm=(0.03, 0.0, 0.02), jitter=0.0,
+        gyro_misalignment_std=0.002, accel_misalignment_std=0.002,
+        gyro_bias_instability=8e-5, accel_bias_instability=2e-3),
     # A tactical-grade unit (ADIS16495 / STIM300 class).
     "tactical": SensorSpec(
         "tactical", "tactical grade (ARW 0.15 °/√h, bias 10 °/h)", 1000.0,
@@ -220,8 +237,15 @@ def _ar1(phi: NDArray, e: NDArray) -> NDArray:
     return x
 
 
-def sample_imu(trajectory: Trajectory, spec: SensorSpec, seed: int = 0) -> SiRecording:
-    """Record ``trajectory`` with the IMU ``spec`` at ``spec.rate_hz`` (see the module text)."""
+def sample_imu(trajectory: Trajectory, spec: SensorSpec, seed: int = 0, *,
+               gravity: float = GRAVITY) -> SiRecording:
+    """Record ``trajectory`` with the IMU ``spec`` at ``spec.rate_hz`` (see the module text).
+
+    ``gravity`` (m/s², along world −z) is the local gravity of the simulated place: the
+    standard 9.80665 unless a replayed recording was made where it differs (Berlin's
+    9.8128 for BROAD)."""
+    if not (math.isfinite(gravity) and gravity > 0):
+        raise SensorError(f"gravity must be > 0 m/s², got {gravity!r}")
     # Separate streams: the sensor's constants (bias, scale) do not depend on the rate, so
     # one seed is the same sensor at 100 Hz and at 1 kHz.
     r_const, r_stamp, r_walk, r_noise, r_gm = (
@@ -246,7 +270,7 @@ def sample_imu(trajectory: Trajectory, spec: SensorSpec, seed: int = 0) -> SiRec
     acc = np.empty_like(p)
     acc[1:-1] = (p[2:] - 2.0 * p[1:-1] + p[:-2]) / (h * h)
     acc[0], acc[-1] = acc[1], acc[-2]
-    acc[:, 2] += GRAVITY
+    acc[:, 2] += gravity
     f_f = quat.rotate_inverse(qf, acc)
     w_bar = _interval_mean(tf, w_f, ts)
     f_bar = _interval_mean(tf, f_f, ts)

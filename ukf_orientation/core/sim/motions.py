@@ -6,16 +6,23 @@ attitude (roll and pitch within ±``tilt_deg``, any heading), then fades in its 
 movement over 1.5 s. The classes (:data:`MOTIONS`):
 
 ==================  ===================================================================
-``slow``            smooth rotation about all axes, 0.02–0.3 Hz, up to ~150 °/s
-``fast``            fast shaking rotation, 0.6–2.5 Hz, up to ~800 °/s
-``translation``     moderate rotation while the rig moves ±0.25 m (up to ~6 m/s²)
-``tapping``         slow rotation; every 0.4–1.5 s a tap: a 10–25 ms jolt of 10–40 m/s²
-                    with a small angular kick
+``slow``            hand-held smooth rotation about all axes, 0.03–0.5 Hz (~100–115 °/s
+                    RMS, up to ~250 °/s), the hand drifting (~0.11 m/s RMS) and its
+                    tremor (2–10 Hz)
+``fast``            fast shaking rotation, 1–4.5 Hz (~430–510 °/s RMS, up to ~1100 °/s)
+``translation``     gentle rotation (~35–50 °/s RMS) while the rig moves ±0.2 m (up to
+                    ~4 m/s²)
+``tapping``         hand-held rotation (~130–200 °/s RMS) with tremor; every 1–7 s a tap:
+                    a 6–20 ms jolt of 10–160 m/s² with an angular kick of ~1°
 ``vibration``       slow rotation with a 12–35 Hz vibration of 2–8 m/s² and ~0.3°
 ``rests``           moderate motion interrupted by rests of 2–6 s at new attitudes
 ``drive``           a ground vehicle: speeds up at 0.5–2 m/s² to 1–5 m/s, cruises, turns,
                     brakes, stops; slopes of a few degrees and a little ride vibration
 ==================  ===================================================================
+
+``slow``, ``fast``, ``translation`` and ``tapping`` follow BROAD's trials of the same kind
+(``benchmarks/real_vs_sim.py``: rate, velocity and acceleration RMS within the real
+trials' spread).
 
 Everything is deterministic for a given ``seed``. Angles in radians inside, degrees in
 the arguments named ``*_deg``; positions in metres in the world frame (z up).
@@ -83,8 +90,11 @@ class _Bumps:
 
 
 def _taps(rng: np.random.Generator, t_start: float, duration: float, *, period=(0.4, 1.5),
-          width=(0.010, 0.025), accel=(10.0, 40.0)) -> tuple[_Bumps, _Bumps]:
-    """Tap displacements (m) and the small angular kicks (rad, roll/pitch/yaw) with them."""
+          width=(0.010, 0.025), accel=(10.0, 40.0),
+          kick_deg: float = 0.5) -> tuple[_Bumps, _Bumps]:
+    """Tap displacements (m) and the small angular kicks (rad, roll/pitch/yaw) with them:
+    every ``period`` s (uniform) a raised-cosine jolt ``width`` s long peaking at ``accel``
+    m/s², turning the body by N(0, ``kick_deg``²) degrees per axis and back."""
     starts, widths, disp, kick = [], [], [], []
     t = t_start + rng.uniform(*period)
     while t < duration - 0.1:
@@ -94,7 +104,7 @@ def _taps(rng: np.random.Generator, t_start: float, duration: float, *, period=(
         d /= np.linalg.norm(d)
         # peak acceleration of the raised cosine: d (2π/w)² / 2
         disp.append(d * a / (0.5 * (2.0 * np.pi / w) ** 2))
-        kick.append(rng.normal(0.0, math.radians(0.5), 3))
+        kick.append(rng.normal(0.0, math.radians(kick_deg), 3))
         starts.append(t)
         widths.append(w * 1.5)
         t += w * 1.5 + rng.uniform(*period)
@@ -146,10 +156,10 @@ def _rpy_trajectory(rpy: Callable[[NDArray], NDArray], duration: float, rest: fl
 
 #: Motion class name → one-line description.
 MOTIONS: dict[str, str] = {
-    "slow": "smooth rotation about all axes, up to ~150 °/s",
-    "fast": "fast shaking rotation, up to ~800 °/s",
-    "translation": "moderate rotation while the rig moves ±0.25 m",
-    "tapping": "slow rotation with taps of 10–40 m/s² every 0.4–1.5 s",
+    "slow": "hand-held smooth rotation about all axes, up to ~250 °/s",
+    "fast": "fast shaking rotation, up to ~1100 °/s",
+    "translation": "gentle rotation while the rig moves ±0.2 m",
+    "tapping": "hand-held rotation with taps of 10–160 m/s² every 1–7 s",
     "vibration": "slow rotation with a 12–35 Hz vibration of 2–8 m/s²",
     "rests": "moderate motion interrupted by rests of 2–6 s",
     "drive": "a ground vehicle: accelerates to 1–5 m/s, cruises, turns, brakes, stops",
@@ -227,14 +237,34 @@ class _Setting:
         """The base attitude plus the faded sines ``r`` (roll, pitch, yaw)."""
         return self.base + self.fade(t)[..., None] * np.stack([f(t) for f in r], -1)
 
+    def hand(self, rate_dps: float = 15.0, accel: float = 0.3, band=(2.0, 10.0)):
+        """A hand's tremor: ``(rpy(t) rad, position(t) m)``, sums of sines in ``band`` Hz
+        of about ``rate_dps`` °/s RMS per axis and ``accel`` m/s² RMS in all. BROAD's slow
+        hand-held trials show 20–35 °/s (all axes) and 0.7–1.1 m/s² between 2 and 20 Hz;
+        with what the lever arm makes of the tremor's rotation, the defaults put the
+        classes' totals within the trials' spread."""
+        f_mid = math.sqrt(band[0] * band[1])
+        # a sum of n sines of total amplitude A has an RMS of ~0.54 A
+        ang = math.radians(rate_dps) / (2.0 * np.pi * f_mid) / 0.54
+        disp = accel / math.sqrt(3.0) / (2.0 * np.pi * f_mid) ** 2 / 0.54
+        r = [_Sines(self.rng, ang, band, n=4) for _ in range(3)]
+        p = [_Sines(self.rng, disp, band, n=4) for _ in range(3)]
+        return (lambda t: np.stack([f(t) for f in r], -1)), \
+            (lambda t: np.stack([f(t) for f in p], -1))
+
 
 def _slow(m: _Setting):
-    r = m.rotation((50.0, 40.0), (0.03, 0.3)) + m.rotation((150.0,), (0.02, 0.12))
-    return (lambda t: m.moving(r, t)), None
+    r = m.rotation((60.0, 50.0), (0.05, 0.5)) + m.rotation((150.0,), (0.03, 0.15))
+    rh, ph = m.hand()
+    p = [_Sines(m.rng, 0.025, (0.2, 1.0)) for _ in range(3)]
+
+    def position(t):
+        return m.fade(t)[..., None] * (np.stack([f(t) for f in p], -1) + ph(t))
+    return (lambda t: m.moving(r, t) + m.fade(t)[..., None] * rh(t)), position
 
 
 def _fast(m: _Setting):
-    r = m.rotation((35.0, 30.0, 50.0), (0.6, 2.5), n=4)
+    r = m.rotation((25.0, 23.0, 35.0), (1.0, 4.5), n=4)
     slow = m.rotation((20.0, 20.0, 90.0), (0.05, 0.2))
 
     def rpy(t):
@@ -244,8 +274,8 @@ def _fast(m: _Setting):
 
 
 def _translation(m: _Setting):
-    r = m.rotation((30.0, 25.0, 90.0), (0.05, 0.4))
-    p = [_Sines(m.rng, 0.25, (0.2, 0.8)) for _ in range(3)]
+    r = m.rotation((15.0, 12.0, 45.0), (0.05, 0.4))
+    p = [_Sines(m.rng, 0.2, (0.2, 0.8)) for _ in range(3)]
 
     def position(t):
         return m.fade(t)[..., None] * np.stack([f(t) for f in p], -1)
@@ -253,9 +283,16 @@ def _translation(m: _Setting):
 
 
 def _tapping(m: _Setting):
-    r = m.rotation((20.0, 20.0, 60.0), (0.03, 0.3))
-    disp, kick = _taps(m.rng, m.rest + 1.5, m.duration)
-    return (lambda t: m.moving(r, t) + kick(t)), disp
+    r = m.rotation((110.0, 100.0), (0.05, 0.5)) + m.rotation((270.0,), (0.03, 0.15))
+    rh, ph = m.hand()
+    p = [_Sines(m.rng, 0.035, (0.2, 1.0)) for _ in range(3)]
+    disp, kick = _taps(m.rng, m.rest + 1.5, m.duration, period=(1.0, 7.0),
+                       width=(0.006, 0.02), accel=(10.0, 160.0), kick_deg=1.0)
+
+    def position(t):
+        e = m.fade(t)[..., None]
+        return e * (np.stack([f(t) for f in p], -1) + ph(t)) + disp(t)
+    return (lambda t: m.moving(r, t) + m.fade(t)[..., None] * rh(t) + kick(t)), position
 
 
 def _vibration(m: _Setting):

@@ -129,9 +129,9 @@ def _check_inputs(ts, quats, positions):
     off = np.abs(norm - 1.0)
     if off.max() > 1e-3:
         i = int(np.flatnonzero(q_ok)[np.argmax(off)])
-        raise TrackError(f"quats row {i} is not a unit quaternion (norm {norm[np.argmax(off)]:.4g});"
-                         f" give unit scalar-first (w, x, y, z) body→world quaternions, NaN "
-                         f"rows where the tracking was lost")
+        raise TrackError(f"quats row {i} is not a unit quaternion (norm "
+                         f"{norm[np.argmax(off)]:.4g}); give unit scalar-first (w, x, y, z) "
+                         f"body→world quaternions, NaN rows where the tracking was lost")
     p_ok = None
     if p is not None:
         p_ok = np.isfinite(p).all(axis=1)

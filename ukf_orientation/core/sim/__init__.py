@@ -1,2 +1,2 @@
-"""The simulator: trajectories and motion classes, IMU models, the rendered camera and the
-world texture."""
+"""The simulator: trajectories, motion classes and motion replayed from recorded tracks, IMU
+models, the rendered camera and the world texture."""

@@ -14,7 +14,8 @@ Objective — the issue's targets as margins, larger is better: the smaller of
 ``0.8 − the worst simulated model's ratio``; a grid point is refused when the inclination
 NEES/2 of our published covariance averages outside [0.5, 2] on BROAD or a trial is above
 2× VQF. Only physically meaningful values are on the grid (a residual rate error of
-0.1–0.2 %, scale priors of 1–1.5 %, accelerometer-bias priors of 3–5 mg).
+0.1–0.15 %, scale priors of 1.2–2 %, accelerometer-bias priors of 3–5 mg, velocity
+spreads of 0.2–0.3 m/s, the IMU 0–10 cm from the centre of rotation).
 
 Leave-one-trial-out: for each BROAD trial, the grid point that is best on the other eleven
 (and the simulator) is scored on the held-out trial; the held-out ratio over the twelve is
@@ -49,10 +50,11 @@ from ukf_orientation.core.filter.params import FilterParams  # noqa: E402
 from ukf_orientation.core.filter.ukf import estimate  # noqa: E402
 
 GRID = {
-    "gyro_rate_noise": [0.001, 0.0015, 0.002],
-    "gyro_scale_std": [0.01, 0.012, 0.015],
+    "gyro_rate_noise": [0.001, 0.0015],
+    "gyro_scale_std": [0.012, 0.015, 0.02],
     "initial_accel_bias_std": [0.03, 0.05],
     "velocity_std": [0.2, 0.3],
+    "lever_arm": [0.0, 0.05, 0.1],
 }
 SEEDS = (1, 2, 3)
 MODELS = (("consumer", 100.0), ("calibrated", 286.0), ("tactical", 1000.0))

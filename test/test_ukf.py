@@ -541,11 +541,15 @@ def test_every_parameter_has_an_effect():
     q_s = quat.from_euler([0.1, -0.2, 0.0])
     lin = np.stack([0.8 * np.sin(2 * np.pi * 0.5 * tt), 0 * tt, 0 * tt], -1) * (tt > 3)[:, None]
     a_s = quat.rotate_inverse(q_s, lin + [0.0, 0.0, GRAVITY])
+    a_v = quat.rotate_inverse(q_s, 2.5 * lin + [0.0, 0.0, GRAVITY])
 
     def changes(name, p):
         if name == "rest_accel_threshold":
             return np.abs(estimate(tt, a_s, np.zeros((1000, 3)), None, p)
                           - estimate(tt, a_s, np.zeros((1000, 3)), None, base)).max() > 1e-12
+        if name == "velocity_adapt_time":               # sliding at 0.6 m/s: above the floor
+            return np.abs(estimate(tt, a_v, np.zeros((1000, 3)), None, p)
+                          - estimate(tt, a_v, np.zeros((1000, 3)), None, base)).max() > 1e-12
         if name == "max_gyro_scale_error":              # fast, a gyro 10 % off: it binds
             tf, af, gf, _, _ = _stream("fast")
             return np.abs(estimate(tf, af, 1.1 * gf, None, p)
@@ -557,7 +561,7 @@ def test_every_parameter_has_an_effect():
         if name == "mean_iterations":
             tries = [1]
         elif name == "max_gyro_scale_error":
-            tries = [0.011]
+            tries = [base.gyro_scale_std]                # far below the 10 % error: it binds
         else:
             tries = [min(hi, max(lo, x)) for x in (v * 3.0, v / 3.0, 0.1 * (hi - lo) + lo,
                                                    10.0 * lo)]

@@ -78,7 +78,7 @@ PARAMETER_SPECS: dict[str, tuple[float, float, float, str, str]] = {
                             "follows it wherever it exceeds velocity_std (a body that moves "
                             "faster, or a vehicle along its path, is held less tightly near "
                             "zero velocity); 0: a fixed spread of velocity_std"),
-    "lever_arm": (0.1, 0.0, 10.0, "m",
+    "lever_arm": (0.0, 0.0, 10.0, "m",
                   "typical distance of the IMU from the body's centre of rotation: its velocity "
                   "ω×r (rotation with a lever arm) widens the velocity spread to "
                   "√(velocity_std² + (|ω|·lever_arm)²)"),

@@ -349,9 +349,11 @@ def filter_params_for(spec: SensorSpec, **overrides):
         initial_accel_bias_std=max(math.hypot(spec.accel_bias_std,
                                               spec.accel_bias_instability), 1e-6),
         accel_bias_walk=spec.accel_bias_walk,
-        # the cross-axis terms as a rate-proportional attitude noise (correlated over
-        # about the half-second a hand or a vehicle holds a turn: density ≈ fraction · 1 √s)
-        gyro_rate_noise=spec.gyro_misalignment_std,
+        # the cross-axis terms as a rate-proportional attitude noise: a constant coupling
+        # ε of a motion that keeps turning back is white noise of density ≈ 0.2 ε √s (the
+        # factor that makes the covariance honest on the simulator's seven motion classes;
+        # benchmarks/bench_sim.py --sections honesty)
+        gyro_rate_noise=0.2 * spec.gyro_misalignment_std,
         lever_arm=float(np.linalg.norm(spec.lever_arm)))
     values.update(overrides)
     return FilterParams(**values)

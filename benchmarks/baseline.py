@@ -1,7 +1,7 @@
 """Run the filter of an earlier commit on arrays, for comparisons (development only).
 
 ``git archive`` extracts the package at ``commit`` into a temporary folder once; a child
-Python process imports it from there and runs its ``core.filter.ukf.estimate`` on arrays handed
+Python process imports it from there and runs its ``core.filter.ukf.estimate`` (``core.ukf`` before) on arrays handed
 over as ``.npz`` (so both versions can be measured in one benchmark run).
 """
 from __future__ import annotations
@@ -19,7 +19,10 @@ REPO = Path(__file__).resolve().parents[1]
 _CHILD = r"""
 import sys, numpy as np
 sys.path.insert(0, sys.argv[1])
-from ukf_orientation.core.filter.ukf import estimate
+try:
+    from ukf_orientation.core.filter.ukf import estimate
+except ModuleNotFoundError:  # before the filter package (issue 10)
+    from ukf_orientation.core.ukf import estimate
 d = np.load(sys.argv[2], allow_pickle=False)
 out = {}
 for k in d.files:

@@ -40,6 +40,11 @@ PARAM_LAYOUT = (
     "missing_gyro_decay_time", "rest_min_time", "rest_gyro_threshold",
     "rest_accel_threshold", "rest_detect_time", "rest_average_time", "rest_rate_noise",
     "rest_velocity_std", "max_dt", "mean_iterations",
+    # the magnetometer's (read by :mod:`.magnetometer` from its own packed vector)
+    "mag_heading_noise", "mag_norm_tolerance", "mag_dip_tolerance", "mag_learn_time",
+    "mag_reference_time", "mag_relearn_time", "mag_max_heading_rate", "mag_max_age",
+    "initial_mag_heading_std", "mag_bias_time", "mag_bias_min_spread",
+    "mag_bias_max_residual", "max_mag_bias",
     # derived
     "rest_velocity_density", "rest_gyro_density",
 )

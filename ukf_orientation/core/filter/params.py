@@ -15,8 +15,8 @@ from dataclasses import dataclass, fields, make_dataclass
 
 from ..errors import UkfOrientationError
 
-__all__ = ["FilterParams", "FilterParamError", "PARAMETER_SPECS", "N_STATE", "STATE_LAYOUT",
-           "markdown_table"]
+__all__ = ["FilterParams", "FilterParamError", "PARAMETER_SPECS", "MAG_PARAMETERS", "N_STATE",
+           "STATE_LAYOUT", "markdown_table"]
 
 #: Dimension of the error state: attitude (3), gyro bias (3), gyro scale error (3),
 #: velocity (3), accelerometer bias (3).
@@ -134,6 +134,50 @@ PARAMETER_SPECS: dict[str, tuple[float, float, float, str, str]] = {
                         "the bias)"),
     "rest_velocity_std": (0.01, 1e-6, 10.0, "m/s", "velocity spread at rest (zero-velocity "
                           "update)"),
+    # --- magnetometer (used only when magnetometer samples are given; see
+    # :mod:`ukf_orientation.core.filter.magnetometer`)
+    "mag_heading_noise": (0.04, 1e-4, 10.0, "rad/√Hz",
+                          "density of the magnetometer's heading error (the white-noise "
+                          "equivalent of a calibrated magnetometer indoors: ~2° correlated "
+                          "over ~1 s); the per-sample variance is this² / the sample period"),
+    "mag_norm_tolerance": (0.04, 1e-3, 10.0, "1 (fraction of the field)",
+                           "departure of the field's norm from the learnt one that doubles "
+                           "the heading variance; beyond 3× (with the dip: a combined "
+                           "deviation of 3) the sample is rejected"),
+    "mag_dip_tolerance": (0.05, 1e-3, 1.6, "rad",
+                          "departure of the field's dip from the learnt one that doubles the "
+                          "heading variance; beyond 3× the sample is rejected"),
+    "mag_learn_time": (1.0, 0.0, 100.0, "s",
+                       "averaging time of the reference field (norm and dip) learnt from the "
+                       "first samples, or after a relearn; its samples are not checked"),
+    "mag_reference_time": (30.0, 1.0, 1e5, "s",
+                           "time constant with which the learnt norm and dip follow the "
+                           "accepted samples (a field that changes slowly)"),
+    "mag_relearn_time": (20.0, 1.0, 1e5, "s",
+                         "continuous rejection after which the field is taken to have "
+                         "changed for good (a new place): norm and dip are learnt anew"),
+    "mag_max_heading_rate": (0.2, 1e-3, 100.0, "rad/s",
+                             "fastest heading correction the magnetometer may make: a "
+                             "heading re-acquired after a disturbance turns back smoothly"),
+    "mag_max_age": (0.1, 1e-4, 10.0, "s",
+                    "largest time between a magnetometer sample and the filter's last IMU "
+                    "sample for it to be used (rotated by the rate over that time)"),
+    "initial_mag_heading_std": (0.1, 1e-4, 3.2, "rad",
+                                "standard deviation of the heading taken from the first "
+                                "magnetometer sample"),
+    "mag_bias_time": (60.0, 1.0, 1e5, "s",
+                      "memory (time constant) of the hard-iron sphere fit's statistics"),
+    "mag_bias_min_spread": (0.3, 0.0, 0.58, "1 (fraction of the field)",
+                            "smallest standard deviation of the field samples along any "
+                            "axis, relative to the field's norm, for the hard-iron fit to be "
+                            "used (a sphere covered evenly gives 0.58; a turn about one axis "
+                            "0 along it: not observable); 0: never use it"),
+    "mag_bias_max_residual": (0.03, 1e-4, 1.0, "1 (fraction of the field)",
+                              "largest RMS misfit of the hard-iron sphere, relative to its "
+                              "radius, for the fit to be used (soft iron and disturbances "
+                              "make it larger)"),
+    "max_mag_bias": (1e-3, 0.0, 0.01, "T",
+                     "bound on the hard-iron (magnetometer bias) estimate"),
     # --- numerics and streams
     "max_dt": (0.1, 1e-3, 10.0, "s",
                "longest step integrated as is; a longer gap is integrated as max_dt and the "
@@ -142,6 +186,10 @@ PARAMETER_SPECS: dict[str, tuple[float, float, float, str, str]] = {
 }
 
 _INTEGER = {"mean_iterations"}
+
+#: The parameters that act only on magnetometer samples (a 6-axis run ignores them).
+MAG_PARAMETERS = tuple(n for n in PARAMETER_SPECS if n.startswith("mag_")
+                       or n in ("initial_mag_heading_std", "max_mag_bias"))
 
 
 def _cls():

@@ -10,22 +10,28 @@ recording, with the kernel in one compiled loop.
 
 Orientation: body→world, scalar-first ``(w, x, y, z)``. Inputs: specific force in m/s² and
 angular velocity in rad/s, both in the body frame (x forward, y left, z up).
+
+Magnetometer (optional, :mod:`.magnetometer`): :meth:`OrientationUKF.update_mag` takes one
+sample (tesla, body frame, REP 145) at its own stamp and rate; the heading is then
+absolute, in ENU with magnetic north along world +y. Without magnetometer samples the
+filter is the 6-axis one, bit for bit.
 """
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from enum import Enum
 
 import numpy as np
 from numpy.typing import NDArray
 
 from .. import quaternion as quat
+from . import magnetometer as magm
 from . import reference as ref
 from .params import N_STATE, FilterParams
 
-__all__ = ["OrientationUKF", "StepResult", "FilterCounters", "estimate", "healthy",
-           "initial_attitude", "kernel_available", "params_for"]
+__all__ = ["OrientationUKF", "StepResult", "MagStepResult", "FilterCounters", "estimate",
+           "healthy", "initial_attitude", "kernel_available", "params_for"]
 
 
 class StepResult(Enum):
@@ -42,6 +48,23 @@ class StepResult(Enum):
 #: Result codes shared with the kernel (index = code).
 CODES = (StepResult.UPDATED, StepResult.INITIALIZED, StepResult.REJECTED_NONFINITE,
          StepResult.REJECTED_DT, StepResult.GAP, StepResult.RESET)
+
+
+class MagStepResult(Enum):
+    """What :meth:`OrientationUKF.update_mag` did with a magnetometer sample (the codes of
+    :mod:`.magnetometer`, same order)."""
+
+    USED = "used"                        # heading update at full weight
+    ALIGNED = "aligned"                  # the heading was set from the field
+    WEAKENED = "weakened"                # norm or dip off the learnt field: less weight
+    REJECTED = "rejected"                # a disturbed field: skipped, the gyro carries on
+    STALE = "stale"                      # no IMU sample yet, or too far from the last one
+    REJECTED_NONFINITE = "rejected_nonfinite"
+    REJECTED_STAMP = "rejected_stamp"    # not after the previous magnetometer sample
+    LEARNING = "learning"                # heading update while the field is being learnt
+
+
+MAG_CODES = tuple(MagStepResult)
 
 
 def params_for(params: FilterParams, calibration) -> FilterParams:
@@ -85,6 +108,8 @@ class FilterCounters:
     resets: int = 0
     gyro_missing: int = 0
     accel_missing: int = 0
+    #: magnetometer samples by what was done with them (:class:`MagStepResult` values)
+    mag: dict = field(default_factory=dict)
 
 
 def gap_noise(p: FilterParams) -> np.ndarray:
@@ -118,6 +143,10 @@ class OrientationUKF:
         self.P = np.eye(N_STATE)
         self.mem = np.zeros(ref.MEM_SIZE)             # carried quantities (float64)
         self.flags = np.zeros(ref.FLAG_SIZE, bool)    # initialised, at rest, coning
+        self.magmem = np.zeros(magm.MAG_MEM_SIZE)     # the magnetometer's memory
+        self._mpvec = magm.pack_mag_params(self.params)
+        self._buf_m = np.zeros(3)
+        self._buf_w = np.zeros(3)
         self._buf_a = np.zeros(3)
         self._buf_g = np.zeros(3)
 
@@ -129,6 +158,7 @@ class OrientationUKF:
         self.P[:] = np.eye(N_STATE)
         self.mem[:] = 0.0
         self.flags[:] = False
+        self.magmem[:] = 0.0
 
     @property
     def initialized(self) -> bool:
@@ -169,6 +199,30 @@ class OrientationUKF:
         """Estimated accelerometer bias, m/s², body axes."""
         return self.x[9:12].copy()
 
+    @property
+    def mag_bias(self) -> NDArray[np.float64]:
+        """Estimated hard iron (magnetometer bias), T, body axes (0 until the sphere fit
+        could be used)."""
+        return self.magmem[magm.MM_BIAS:magm.MM_BIAS + 3].copy()
+
+    @property
+    def mag_reference(self) -> tuple[float, float] | None:
+        """The learnt field: ``(norm in T, dip in rad, positive down)``, or None before the
+        first magnetometer sample was used."""
+        if self.magmem[magm.MM_PHASE] == 0.0:
+            return None
+        return float(self.magmem[magm.MM_NORM]), float(self.magmem[magm.MM_DIP])
+
+    @property
+    def heading_absolute(self) -> bool:
+        """True once the heading has been set from the magnetic field (ENU, magnetic north
+        along +y) since the filter last (re)started."""
+        return bool(self.magmem[magm.MM_ALIGNED])
+
+    def heading_std(self) -> float:
+        """Standard deviation (rad) of the published heading (about world z)."""
+        return math.sqrt(max(float(self.orientation_covariance()[2, 2]), 0.0))
+
     def orientation_covariance(self) -> NDArray[np.float64]:
         """3×3 covariance (rad²) of the orientation error as a rotation vector about the
         fixed world axes (``q_true ≈ exp(e) ⊗ q``), as ``sensor_msgs/Imu`` carries it."""
@@ -187,6 +241,7 @@ class OrientationUKF:
         new.P[:] = self.P
         new.mem[:] = self.mem
         new.flags[:] = self.flags
+        new.magmem[:] = self.magmem
         new.counters = self.counters
         return new
 
@@ -227,7 +282,27 @@ class OrientationUKF:
                 float(stamp), np.asarray(accel, dtype=np.float64) if accel_valid else np.zeros(3),
                 np.asarray(gyro, dtype=np.float64) if gyro_valid else np.zeros(3),
                 bool(gyro_valid), bool(accel_valid))
+        if result is StepResult.INITIALIZED or result is StepResult.RESET:
+            magm.mag_on_reset(self.magmem)
         self._count(result, gyro_valid, accel_valid)
+        return result
+
+    def update_mag(self, stamp: float, mag) -> MagStepResult:
+        """Feed one magnetometer sample taken at ``stamp`` seconds: the field in tesla in the
+        body frame (``sensor_msgs/MagneticField``). It is used against the filter's state
+        at its last IMU sample, turned into the body there with the last rate when the two
+        stamps differ (by at most ``mag_max_age``), so the magnetometer may come at its own
+        rate, before or after the IMU sample of the same time. Returns what was done with
+        it (see :mod:`.magnetometer`)."""
+        m = self._buf_m
+        m[0], m[1], m[2] = mag[0], mag[1], mag[2]
+        w = self._buf_w
+        w[:] = self.mem[ref.MEM_RATE:ref.MEM_RATE + 3]
+        code = magm.mag_update(self.q, self.x, self.P, self.mem, self.magmem,
+                               bool(self.flags[ref.FLAG_INIT]), float(self.mem[ref.MEM_STAMP]),
+                               w, float(stamp), m, ref.MEM_HEADING_EXTRA, self._mpvec)
+        result = MAG_CODES[code]
+        self.counters.mag[result.value] = self.counters.mag.get(result.value, 0) + 1
         return result
 
     def _count(self, result: StepResult, gyro_valid: bool, accel_valid: bool) -> None:
@@ -321,14 +396,24 @@ def healthy(q: NDArray[np.float64], x: NDArray[np.float64], P: NDArray[np.float6
 def estimate(ts: NDArray[np.float64], accel: NDArray[np.float64], gyro: NDArray[np.float64],
              gyro_valid: NDArray[np.bool_] | None = None, params: FilterParams | None = None,
              *, accel_valid: NDArray[np.bool_] | None = None, use_kernel: bool | None = None,
-             return_counters: bool = False, covariance: bool = False):
+             return_counters: bool = False, covariance: bool = False,
+             mag: NDArray[np.float64] | None = None, mag_ts: NDArray[np.float64] | None = None):
     """Run the streaming filter over a whole recording; ``(N, 4)`` orientations, one per
     sample (body→world, scalar-first). Rejected samples repeat the previous estimate.
 
     With the kernel the whole loop runs compiled (no Python call per sample). With
     ``covariance`` also the ``(N, 3, 3)`` published orientation covariances (world axes);
     with ``return_counters`` also the :class:`FilterCounters`: the return value is then a
-    tuple ``(orientations[, covariances][, counters])``."""
+    tuple ``(orientations[, covariances][, counters])``.
+
+    ``mag`` ``(M, 3)``: magnetometer samples, tesla, body frame, at ``mag_ts`` ``(M,)``
+    seconds (non-decreasing; default: the IMU's stamps, ``M = N``). After IMU sample ``i``
+    the magnetometer samples stamped up to ``ts[i]`` are used (:meth:`OrientationUKF.
+    update_mag`), so ``orientations[i]`` includes them. Without ``mag`` this is the
+    6-axis filter, bit for bit."""
+    if mag is not None:
+        return _estimate_with_mag(ts, accel, gyro, gyro_valid, params, accel_valid,
+                                  use_kernel, return_counters, covariance, mag, mag_ts)
     n = len(ts)
     ts = np.ascontiguousarray(ts, dtype=np.float64)
     accel = np.ascontiguousarray(accel, dtype=np.float64).reshape(n, 3)
@@ -364,6 +449,74 @@ def estimate(ts: NDArray[np.float64], accel: NDArray[np.float64], gyro: NDArray[
     else:
         for i in range(n):
             f.update(float(ts[i]), accel[i], gyro[i], bool(gv[i]), bool(av[i]))
+            out[i] = f.q
+            if covariance:
+                cov[i] = f.orientation_covariance()
+    result = (out,)
+    if covariance:
+        result += (cov,)
+    if return_counters:
+        result += (f.counters,)
+    return result[0] if len(result) == 1 else result
+
+
+def _estimate_with_mag(ts, accel, gyro, gyro_valid, params, accel_valid, use_kernel,
+                       return_counters, covariance, mag, mag_ts):
+    """:func:`estimate` with magnetometer samples (see there)."""
+    n = len(ts)
+    ts = np.ascontiguousarray(ts, dtype=np.float64)
+    accel = np.ascontiguousarray(accel, dtype=np.float64).reshape(n, 3)
+    gyro = np.ascontiguousarray(gyro, dtype=np.float64).reshape(n, 3)
+    gv = (np.ones(n, dtype=np.bool_) if gyro_valid is None
+          else np.ascontiguousarray(gyro_valid, dtype=np.bool_))
+    av = (np.ones(n, dtype=np.bool_) if accel_valid is None
+          else np.ascontiguousarray(accel_valid, dtype=np.bool_))
+    mag = np.ascontiguousarray(mag, dtype=np.float64)
+    if mag.ndim != 2 or mag.shape[1] != 3:
+        raise ValueError(f"mag must be (M, 3) tesla, got shape {mag.shape}")
+    mts = ts if mag_ts is None else np.ascontiguousarray(mag_ts, dtype=np.float64)
+    if mts.shape != (mag.shape[0],):
+        raise ValueError(f"mag_ts must have one stamp per magnetometer sample "
+                         f"({mag.shape[0]}), got shape {mts.shape}")
+    if mts.size > 1 and not bool(np.all(np.diff(mts) >= 0)):
+        raise ValueError("mag_ts must be non-decreasing")
+    f = OrientationUKF(params, use_kernel=use_kernel)
+    out = np.empty((n, 4))
+    cov = np.empty((n, 3, 3)) if covariance else np.empty((0, 3, 3))
+    mag_codes = np.empty(mts.size, dtype=np.int64)
+    if f.use_kernel:
+        from . import kernel_mag
+        codes = np.empty(n, dtype=np.int8)
+        kernel_mag.run_with_mag(f.q, f.x, f.P, f.mem, f.flags, f.magmem, ts, accel, gyro, gv,
+                                av, f._pvec, f._gap_q, mts, mag, f._mpvec, out, codes,
+                                mag_codes, cov, covariance)
+        c = f.counters
+        for code, result in enumerate(CODES):
+            k = int((codes == code).sum())
+            if result in (StepResult.UPDATED, StepResult.GAP):
+                c.updates += k
+            if result is StepResult.GAP:
+                c.gaps += k
+            elif result is StepResult.REJECTED_DT:
+                c.rejected_dt += k
+            elif result is StepResult.REJECTED_NONFINITE:
+                c.rejected_nonfinite += k
+            elif result is StepResult.RESET:
+                c.resets += k
+        used = (codes == 0) | (codes == 4)
+        c.gyro_missing = int((used & ~gv).sum())
+        c.accel_missing = int((used & ~av).sum())
+        for code, result in enumerate(MAG_CODES):
+            k = int((mag_codes == code).sum())
+            if k:
+                c.mag[result.value] = k
+    else:
+        j = 0
+        for i in range(n):
+            f.update(float(ts[i]), accel[i], gyro[i], bool(gv[i]), bool(av[i]))
+            while j < mts.size and not mts[j] > ts[i]:
+                f.update_mag(float(mts[j]), mag[j])
+                j += 1
             out[i] = f.q
             if covariance:
                 cov[i] = f.orientation_covariance()

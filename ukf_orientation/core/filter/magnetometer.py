@@ -75,7 +75,9 @@ spread gate measures, and it needs neither the attitude nor the gyro, so its err
 the attitude only through the (gated) heading measurement; three more UKF states would make
 every 6-axis step pay for them and change its numbers, and a hard iron that moves with the
 heading states would let a disturbance be read as a bias. When the accepted offset moves
-the field's norm by more than the tolerance, norm and dip are learnt anew.
+the field's norm by more than the tolerance, norm and dip are learnt anew and the heading's
+variance is widened to ``initial_mag_heading_std²`` (the heading so far was read with the
+old offset), so the heading follows the corrected field quickly but at the limited rate.
 
 One implementation
 ------------------
@@ -140,7 +142,8 @@ MM_SMY = 23          # 3: Σ w m y
 MM_SYY = 26          # Σ w y²
 MM_DEVIATION = 27    # deviation d of the last sample checked (tolerances)
 MM_RADIUS = 28       # radius of the last accepted fit (T)
-MAG_MEM_SIZE = 29
+MM_INFLATE = 29      # 1: the hard iron moved, widen the heading's σ at the next update
+MAG_MEM_SIZE = 30
 
 # --- result codes of :func:`mag_update`
 USED, ALIGNED, WEAKENED, REJECTED, STALE, NONFINITE, REJECTED_STAMP, LEARNING = range(8)
@@ -254,6 +257,16 @@ def _scale_heading(P, u0, u1, u2, f):
 
 # ---------------------------------------------------------------- the heading
 @_jit
+def _unstash(P, mem, heading_extra_index, u0, u1, u2):
+    """The heading variance the cap kept aside, back into ``P``."""
+    extra = mem[heading_extra_index]
+    if extra > 0.0:
+        v = _heading_var(P, u0, u1, u2)
+        _scale_heading(P, u0, u1, u2, math.sqrt((v + extra) / v))
+        mem[heading_extra_index] = 0.0
+
+
+@_jit
 def _align(q, P, mem, heading_extra_index, phi, var0):
     """Turn ``q`` about the world vertical by ``phi`` (rad) and make the heading
     independent of the rest of the state with variance ``var0`` (rad²)."""
@@ -274,11 +287,7 @@ def _heading_update(q, x, P, mem, heading_extra_index, nu, r, max_step, max_std)
     correction made (rad)."""
     n = P.shape[0]
     u0, u1, u2 = _up(q)
-    extra = mem[heading_extra_index]
-    if extra > 0.0:                      # the variance the cap kept aside, back in P
-        v = _heading_var(P, u0, u1, u2)
-        _scale_heading(P, u0, u1, u2, math.sqrt((v + extra) / v))
-        mem[heading_extra_index] = 0.0
+    _unstash(P, mem, heading_extra_index, u0, u1, u2)
     h = np.empty(n)                      # P Hᵀ
     for i in range(n):
         h[i] = P[i, 0] * u0 + P[i, 1] * u1 + P[i, 2] * u2
@@ -458,6 +467,7 @@ def mag_update(q, x, P, mem, magmem, initialized, filter_stamp, rate, stamp, m,
                 magmem[MM_PHASE] = 1.0           # the field seen anew: learn norm and dip
                 magmem[MM_LEARN_TIME] = 0.0
                 magmem[MM_REJECT_TIME] = 0.0
+                magmem[MM_INFLATE] = 1.0         # and the heading taken from it is doubtful
 
     age = filter_stamp - stamp
     if not initialized or not (abs(age) <= mp[M_MAX_AGE]):
@@ -528,6 +538,13 @@ def mag_update(q, x, P, mem, magmem, initialized, filter_stamp, rate, stamp, m,
         return ALIGNED
     if dt <= 0.0:
         return code
+    if magmem[MM_INFLATE] > 0.0:         # a heading read with the old hard iron: as unsure
+        magmem[MM_INFLATE] = 0.0         # as a first one
+        u0, u1, u2 = _up(q)
+        _unstash(P, mem, heading_extra_index, u0, u1, u2)
+        v = _heading_var(P, u0, u1, u2)
+        if v < var0:
+            _scale_heading(P, u0, u1, u2, math.sqrt(var0 / v))
     r = mp[M_NOISE] * mp[M_NOISE] / dt * (1.0 + d2)
     _heading_update(q, x, P, mem, heading_extra_index, nu, r, mp[M_MAX_RATE] * dt,
                     mp[M_HEAD_MAX])

@@ -136,10 +136,11 @@ PARAMETER_SPECS: dict[str, tuple[float, float, float, str, str]] = {
                           "update)"),
     # --- magnetometer (used only when magnetometer samples are given; see
     # :mod:`ukf_orientation.core.filter.magnetometer`)
-    "mag_heading_noise": (0.04, 1e-4, 10.0, "rad/√Hz",
-                          "density of the magnetometer's heading error (the white-noise "
-                          "equivalent of a calibrated magnetometer indoors: ~2° correlated "
-                          "over ~1 s); the per-sample variance is this² / the sample period"),
+    "mag_heading_noise": (0.15, 1e-4, 10.0, "rad/√Hz",
+                          "density of the magnetometer's heading error: the white-noise "
+                          "equivalent of an indoor field whose direction varies by ~5° RMS "
+                          "along the path, correlated over ~1.5 s (0.087 rad·√(2·1.5 s)); "
+                          "the per-sample variance is this² / the sample period"),
     "mag_norm_tolerance": (0.04, 1e-3, 10.0, "1 (fraction of the field)",
                            "departure of the field's norm from the learnt one that doubles "
                            "the heading variance; beyond 3× (with the dip: a combined "
@@ -167,11 +168,12 @@ PARAMETER_SPECS: dict[str, tuple[float, float, float, str, str]] = {
                                 "magnetometer sample"),
     "mag_bias_time": (60.0, 1.0, 1e5, "s",
                       "memory (time constant) of the hard-iron sphere fit's statistics"),
-    "mag_bias_min_spread": (0.3, 0.0, 0.58, "1 (fraction of the field)",
+    "mag_bias_min_spread": (0.15, 0.0, 0.58, "1 (fraction of the field)",
                             "smallest standard deviation of the field samples along any "
                             "axis, relative to the field's norm, for the hard-iron fit to be "
-                            "used (a sphere covered evenly gives 0.58; a turn about one axis "
-                            "0 along it: not observable); 0: never use it"),
+                            "used (a sphere covered evenly gives 0.58, hand-held motion "
+                            "0.2–0.35 over 20 s; a turn about one axis 0 along it: not "
+                            "observable); 0: never use it"),
     "mag_bias_max_residual": (0.03, 1e-4, 1.0, "1 (fraction of the field)",
                               "largest RMS misfit of the hard-iron sphere, relative to its "
                               "radius, for the fit to be used (soft iron and disturbances "

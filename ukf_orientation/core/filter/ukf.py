@@ -30,7 +30,8 @@ from . import magnetometer as magm
 from . import reference as ref
 from .params import N_STATE, FilterParams
 
-__all__ = ["OrientationUKF", "StepResult", "MagStepResult", "FilterCounters", "estimate",
+__all__ = ["OrientationUKF", "StepResult", "MagStepResult", "FilterCounters",
+           "MagFilterCounters", "estimate",
            "healthy", "initial_attitude", "kernel_available", "params_for"]
 
 
@@ -108,7 +109,14 @@ class FilterCounters:
     resets: int = 0
     gyro_missing: int = 0
     accel_missing: int = 0
-    #: magnetometer samples by what was done with them (:class:`MagStepResult` values)
+
+
+@dataclass
+class MagFilterCounters(FilterCounters):
+    """:class:`FilterCounters` of a run with a magnetometer (what :func:`estimate` returns
+    then), with ``mag``: the magnetometer samples by what was done with them
+    (:class:`MagStepResult` values)."""
+
     mag: dict = field(default_factory=dict)
 
 
@@ -147,6 +155,8 @@ class OrientationUKF:
         self._mpvec = magm.pack_mag_params(self.params)
         self._buf_m = np.zeros(3)
         self._buf_w = np.zeros(3)
+        #: magnetometer samples by what was done with them (:class:`MagStepResult` values)
+        self.mag_counters: dict[str, int] = {}
         self._buf_a = np.zeros(3)
         self._buf_g = np.zeros(3)
 
@@ -243,6 +253,7 @@ class OrientationUKF:
         new.flags[:] = self.flags
         new.magmem[:] = self.magmem
         new.counters = self.counters
+        new.mag_counters = self.mag_counters
         return new
 
     def warm_up(self) -> None:
@@ -283,7 +294,7 @@ class OrientationUKF:
                 np.asarray(gyro, dtype=np.float64) if gyro_valid else np.zeros(3),
                 bool(gyro_valid), bool(accel_valid))
         if result is StepResult.INITIALIZED or result is StepResult.RESET:
-            magm.mag_on_reset(self.magmem)
+            self.magmem[magm.MM_ALIGNED] = 0.0       # magm.mag_on_reset, without a jit call
         self._count(result, gyro_valid, accel_valid)
         return result
 
@@ -302,7 +313,7 @@ class OrientationUKF:
                                bool(self.flags[ref.FLAG_INIT]), float(self.mem[ref.MEM_STAMP]),
                                w, float(stamp), m, ref.MEM_HEADING_EXTRA, self._mpvec)
         result = MAG_CODES[code]
-        self.counters.mag[result.value] = self.counters.mag.get(result.value, 0) + 1
+        self.mag_counters[result.value] = self.mag_counters.get(result.value, 0) + 1
         return result
 
     def _count(self, result: StepResult, gyro_valid: bool, accel_valid: bool) -> None:
@@ -481,6 +492,7 @@ def _estimate_with_mag(ts, accel, gyro, gyro_valid, params, accel_valid, use_ker
     if mts.size > 1 and not bool(np.all(np.diff(mts) >= 0)):
         raise ValueError("mag_ts must be non-decreasing")
     f = OrientationUKF(params, use_kernel=use_kernel)
+    f.counters = MagFilterCounters()
     out = np.empty((n, 4))
     cov = np.empty((n, 3, 3)) if covariance else np.empty((0, 3, 3))
     mag_codes = np.empty(mts.size, dtype=np.int64)
@@ -520,6 +532,7 @@ def _estimate_with_mag(ts, accel, gyro, gyro_valid, params, accel_valid, use_ker
             out[i] = f.q
             if covariance:
                 cov[i] = f.orientation_covariance()
+        f.counters.mag = dict(f.mag_counters)
     result = (out,)
     if covariance:
         result += (cov,)

@@ -52,7 +52,14 @@ ukf:
     max_mag_bias: 0.001  # T, [0, 0.01]
     max_dt: 0.1  # s, [0.001, 10]
     mean_iterations: 5  # 1, [1, 50]
-    world_frame: 'odom'
+    fixed_frame: 'odom'
+    world_frame: 'enu'
+    use_mag: true
+    declination: 0.0  # [-3.14159, 3.14159]
+    yaw_offset: 0.0  # [-3.14159, 3.14159]
+    mag_bias_x: 0.0  # [-0.01, 0.01]
+    mag_bias_y: 0.0  # [-0.01, 0.01]
+    mag_bias_z: 0.0  # [-0.01, 0.01]
     reliable: true
     qos_depth: 0  # [0, 100000]
     calibration_file: ''

@@ -39,7 +39,10 @@ def compiled_kernels():
     except ImportError:
         return
     if kernel_available():
+        from ukf_orientation.core.filter.kernel_loader import compile_kernel
+
         OrientationUKF().warm_up()
+        compile_kernel()          # the magnetometer's step too, as the ukf node loads it
         Panorama(PinholeCamera.from_fov(32, 24, 60.0), 64, 32).warm_up()
 
 

@@ -275,7 +275,7 @@ def test_empty_frame_ids_are_refused_and_unchanged_values_not_logged(ros, capfd)
     assert not r[0].successful and "must not be empty" in r[0].reason
     r = node.set_parameters([Parameter("world_frame", value="my frame")])
     assert not r[0].successful and "no spaces" in r[0].reason
-    assert node._world_frame == "odom"
+    assert node._fixed_frame == "odom"
     capfd.readouterr()
     same = [Parameter(k, value=node.get_parameter(k).value) for k in PARAMETER_SPECS]
     assert all(x.successful for x in node.set_parameters(same))

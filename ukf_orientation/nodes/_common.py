@@ -79,12 +79,19 @@ def declare_table(node: Node, table: dict, *, read_only: bool = False) -> dict:
             for (name, default, _), prm in zip(specs, params)}
 
 
-def warn_unknown_parameters(node: Node) -> list[str]:
+def warn_unknown_parameters(node: Node, foreign: dict[str, str] | None = None) -> list[str]:
     """Log one WARNING naming the parameters given to ``node`` (``-p``, a parameters file)
     that it never declared — rclpy ignores them silently, so a misspelt or renamed one
-    would otherwise just not take effect. Returns their names."""
+    would otherwise just not take effect. Returns their names.
+
+    ``foreign``: parameters of another package's node that this one stands in for (name →
+    why it is not taken); each given one is named in one WARNING with its reason instead."""
     given = getattr(node, "_parameter_overrides", {}) or {}
-    unknown = sorted(n for n in given if n != "use_sim_time" and not node.has_parameter(n))
+    foreign = foreign or {}
+    for name in sorted(n for n in given if n in foreign and not node.has_parameter(n)):
+        node.get_logger().warning(f"ignoring parameter {name}: {foreign[name]}")
+    unknown = sorted(n for n in given if n != "use_sim_time" and n not in foreign
+                     and not node.has_parameter(n))
     if unknown:
         node.get_logger().warning(
             f"ignoring parameter(s) this node does not have: {', '.join(unknown)} "

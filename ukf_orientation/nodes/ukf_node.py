@@ -1,7 +1,12 @@
 """The ``ukf`` node: orientation from ``sensor_msgs/Imu`` with the core's quaternion UKF.
 
-Subscribes ``imu/data_raw``; for every accepted input publishes ``orientation``
-(``geometry_msgs/QuaternionStamped``, body→world in ``world_frame``; always, RELIABLE and
+Subscribes ``imu/data_raw`` and, with ``use_mag`` (default), ``imu/mag``
+(``sensor_msgs/MagneticField``, tesla, REP 145: used once messages arrive, fed by their
+stamps at their own rate, :class:`~ukf_orientation.core.filter.mag_stream.MagStream`;
+the heading is then absolute). For every accepted IMU input it publishes ``orientation``
+(``geometry_msgs/QuaternionStamped``, body→world, frame_id ``fixed_frame``, axes
+``world_frame`` enu/ned/nwu with ``yaw_offset`` and ``declination`` applied, see
+:mod:`ukf_orientation.core.filter.world_frame`; always, RELIABLE and
 TRANSIENT_LOCAL so that a late subscriber gets the recent estimates) and ``imu/data`` (the
 input with ``orientation`` and its 3×3 covariance filled in; only while it has a
 subscriber), both stamped with the input's stamp. dt comes from the stamps only, never
@@ -23,31 +28,59 @@ from geometry_msgs.msg import QuaternionStamped
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
-from sensor_msgs.msg import Imu
+from sensor_msgs.msg import Imu, MagneticField
 from std_srvs.srv import Trigger
 
 from ..conversions.imu import parse_imu, quaternion_to_msg, set_orientation
+from ..conversions.mag import parse_magnetic_field
 from ..conversions.stamp import NS_PER_S
 from ..conversions.diagnostics import diagnostic_array, diagnostic_status
 from ..core.filter.health import filter_health
-from ..core.filter.input_checks import UnitsCheck
+from ..core.filter.input_checks import MagUnitsCheck, UnitsCheck
+from ..core.filter.mag_stream import MagStream
+from ..core.filter.world_frame import WORLD_FRAMES, apply_rotation, output_rotation
 from ..core.filter.kernel_loader import KernelLoader, switch_backend
 from ..core.filter.stamp_resets import AFTER_REJECTED, TIME_JUMP, StampResetPolicy
-from ..core.filter.ukf import OrientationUKF, StepResult
+from ..core.filter.ukf import MagStepResult, OrientationUKF, StepResult
 from ..core.filter.params import PARAMETER_SPECS, FilterParamError, FilterParams
 from ._common import (
     PUBLISHER_DEPTH, FallbackSubscription, NodeError, declare_table, frame_id_problem,
     qos_profile, run_node, warn_unknown_parameters,
 )
 
-__all__ = ["UkfNode", "main", "NODE_PARAMETERS"]
+__all__ = ["UkfNode", "main", "NODE_PARAMETERS", "MADGWICK_IGNORED"]
+
+_PI = 3.141592653589793
 
 #: The node's own parameters (besides every FilterParams field):
 #: name → (default, description, (lo, hi) or None, read_only).
 NODE_PARAMETERS = {
-    "world_frame": ("odom", "frame_id of the published orientation: the fixed world frame, z "
-                    "up (REP 103); heading is relative (no magnetometer), hence 'odom' "
-                    "(REP 105) by default", None, False),
+    "fixed_frame": ("odom", "frame_id of the published orientation (imu_filter_madgwick's "
+                    "fixed_frame): the fixed world frame; 'odom' (REP 105) by default, as "
+                    "the heading is relative without a magnetometer", None, False),
+    "world_frame": ("enu", "axes of the world the orientation is expressed in, as "
+                    "imu_filter_madgwick: 'enu' (REP 103: x east, y north, z up), 'ned' (x "
+                    "north, y east, z down) or 'nwu'; the body frame is the IMU's in all "
+                    "three. Any other value is its old meaning, the frame_id: taken as "
+                    "fixed_frame, with a deprecation warning", None, False),
+    "use_mag": (True, "subscribe imu/mag (sensor_msgs/MagneticField, tesla, REP 145) and use "
+                "it once messages arrive: absolute heading, magnetic north along +y in "
+                "ENU (without messages the 6-axis filter, as with false); false: imu/mag "
+                "is not subscribed", None, True),
+    "declination": (0.0, "magnetic declination (rad, east positive): the published heading "
+                    "is turned to true north by it while the heading is absolute "
+                    "(magnetometer used); ENU yaw = magnetic yaw - declination", (-_PI, _PI),
+                    False),
+    "yaw_offset": (0.0, "rotation (rad) about the ENU up axis applied to the published "
+                   "orientation (imu_filter_madgwick's yaw_offset): ENU yaw = filter yaw + "
+                   "yaw_offset - declination", (-_PI, _PI), False),
+    "mag_bias_x": (0.0, "hard iron (T, body x) subtracted from every imu/mag sample before "
+                   "the filter (imu_filter_madgwick's mag_bias_x); the filter learns what is "
+                   "left of it on rotation", (-0.01, 0.01), False),
+    "mag_bias_y": (0.0, "hard iron (T, body y) subtracted from every imu/mag sample",
+                   (-0.01, 0.01), False),
+    "mag_bias_z": (0.0, "hard iron (T, body z) subtracted from every imu/mag sample",
+                   (-0.01, 0.01), False),
     "reliable": (True, "subscribe imu/data_raw with RELIABLE QoS (keeps a rate-0 replay "
                  "lossless); a BEST_EFFORT publisher (the sensor-data QoS of most IMU "
                  "drivers) is noticed and the node re-subscribes BEST_EFFORT by itself; "
@@ -75,6 +108,30 @@ NODE_PARAMETERS = {
 
 _REJECTED = (StepResult.REJECTED_NONFINITE, StepResult.REJECTED_DT)
 
+#: imu_filter_madgwick's parameters this node does not take → why (one warning each when
+#: given; docs/nodes.md has the whole mapping).
+MADGWICK_IGNORED = {
+    "gain": "Madgwick's gradient gain has no counterpart: the UKF weighs each sensor by "
+            "its noise density (gyro_noise_density, mag_heading_noise, ...)",
+    "zeta": "Madgwick's gyro-drift gain: the UKF estimates the gyro bias as a state "
+            "(gyro_bias_walk)",
+    "orientation_stddev": "the published orientation covariance is the filter's own "
+                          "(heading sigma from the magnetometer), not a constant",
+    "publish_tf": "this node publishes no tf (orientation and imu/data only)",
+    "reverse_tf": "this node publishes no tf",
+    "constant_dt": "dt always comes from the stamps",
+    "publish_debug_topics": "no debug topics; /diagnostics carries the filter's state",
+    "stateless": "no stateless mode (the filter is the point)",
+    "remove_gravity_vector": "imu/data keeps the input's linear_acceleration",
+    "use_magnetic_field_msg": "imu/mag is always sensor_msgs/MagneticField",
+}
+
+_MAG_WARN = {MagStepResult.REJECTED_STAMP: "is not after the previous imu/mag sample "
+                                           "(out of order): dropped",
+             MagStepResult.STALE: "is more than mag_max_age from the last imu/data_raw "
+                                  "stamp (or came before any): dropped",
+             MagStepResult.REJECTED_NONFINITE: "is not finite: dropped"}
+
 
 class UkfNode(rclpy.node.Node):
     """Thin wrapper of :class:`~ukf_orientation.core.filter.ukf.OrientationUKF`."""
@@ -87,11 +144,19 @@ class UkfNode(rclpy.node.Node):
             for name, (default, lo, hi, unit, text) in PARAMETER_SPECS.items()}
         self._filter_params = FilterParams(**declare_table(self, filter_table))
         node_values = declare_table(self, NODE_PARAMETERS)
-        problem = frame_id_problem("world_frame", node_values["world_frame"])
-        if problem:
-            raise NodeError(f"ukf: {problem}")
+        for name in ("fixed_frame", "world_frame"):
+            value = node_values[name]
+            problem = (None if name == "world_frame" and value in WORLD_FRAMES
+                       else frame_id_problem(name, value))
+            if problem:
+                raise NodeError(f"ukf: {problem}")
         self._apply_calibration(str(node_values["calibration_file"]))
-        self._world_frame = str(node_values["world_frame"])
+        self._fixed_frame = str(node_values["fixed_frame"])
+        self._world_axes = "enu"
+        self._set_world_frame(str(node_values["world_frame"]))
+        self._yaw_offset = float(node_values["yaw_offset"])
+        self._declination = float(node_values["declination"])
+        self._mag_bias = [float(node_values[f"mag_bias_{a}"]) for a in "xyz"]
         self._stamp_resets = StampResetPolicy(float(node_values["reset_on_time_jump"]),
                                               int(node_values["reset_after_rejected"]))
         self._warn_period = float(node_values["warn_period"])
@@ -110,6 +175,11 @@ class UkfNode(rclpy.node.Node):
         self.published = 0
         self.time_jump_resets = 0
         self.rejected_stamp = 0
+        #: imu/mag messages received, and those with an invalid header stamp
+        self.mag_received = 0
+        self.mag_rejected_header = 0
+        self._mag_stream = MagStream()
+        self._mag_units = MagUnitsCheck()
 
         depth = int(node_values["qos_depth"])
         sub_qos = qos_profile(depth, reliable=bool(node_values["reliable"]))
@@ -130,6 +200,14 @@ class UkfNode(rclpy.node.Node):
                  "RELIABLE: re-subscribing BEST_EFFORT so that it is heard (set "
                  "reliable:=false to start so)",
             offers_enough=lambda q: q.reliability == ReliabilityPolicy.RELIABLE)
+        self._mag_sub = None
+        if bool(node_values["use_mag"]):
+            self._mag_sub = FallbackSubscription(
+                self, MagneticField, "imu/mag", self._on_mag, sub_qos,
+                fallback=qos_profile(depth, reliable=False), warn_period=self._warn_period,
+                what="a publisher offers BEST_EFFORT (sensor-data QoS) and this node "
+                     "subscribed RELIABLE: re-subscribing BEST_EFFORT so that it is heard",
+                offers_enough=lambda q: q.reliability == ReliabilityPolicy.RELIABLE)
         self.manual_resets = 0
         period = float(node_values["diagnostics_period"])
         self._diag_pub = None
@@ -142,7 +220,7 @@ class UkfNode(rclpy.node.Node):
         self._units = UnitsCheck(gravity=self._filter_params.gravity, expect="this node")
         self._frame_id: str | None = None
         self.create_service(Trigger, "~/reset", self._on_reset)
-        warn_unknown_parameters(self)
+        warn_unknown_parameters(self, MADGWICK_IGNORED)
         self.add_on_set_parameters_callback(self._validate_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
         self._kernel_timer = None
@@ -155,9 +233,25 @@ class UkfNode(rclpy.node.Node):
             backend = "kernel backend"
         else:
             backend = f"numpy reference backend ({self._kernel.error})"
+        mag = f" + {self._mag_sub.topic_name}" if self._mag_sub is not None else ""
         self.get_logger().info(
-            f"ukf: {self._sub.topic_name} -> {self._pub_orientation.topic_name} "
-            f"(frame '{self._world_frame}'), {self._pub_imu.topic_name}; {backend}")
+            f"ukf: {self._sub.topic_name}{mag} -> {self._pub_orientation.topic_name} "
+            f"(frame '{self._fixed_frame}', {self._world_axes.upper()}), "
+            f"{self._pub_imu.topic_name}; {backend}")
+
+    def _set_world_frame(self, value: str) -> None:
+        """``world_frame``: the axes (enu/ned/nwu), or — its meaning before issue 20 — the
+        frame_id, then taken as ``fixed_frame`` with a deprecation warning."""
+        if value in WORLD_FRAMES:
+            self._world_axes = value
+            return
+        self._fixed_frame = value
+        self.get_logger().warning(
+            f"world_frame '{value}' is a frame id: world_frame now names the axes of the "
+            f"orientation (enu, ned or nwu, as imu_filter_madgwick) and the frame id is "
+            f"fixed_frame; publishing in frame '{value}' with {self._world_axes.upper()} "
+            f"axes (set fixed_frame:={value} instead: this use of world_frame is "
+            f"deprecated)")
 
     def _check_kernel(self) -> None:
         """Every 0.1 s while the kernel compiles: once it is ready, the filter continues
@@ -248,18 +342,55 @@ class UkfNode(rclpy.node.Node):
             self.get_logger().warning(
                 "filter covariance became unhealthy: re-initialised from this sample",
                 throttle_duration_sec=self._warn_period)
+        if len(self._mag_stream):
+            for r in self._mag_stream.after_imu(ukf):
+                self._mag_result(r)
         # `orientation` always (its TRANSIENT_LOCAL history serves late subscribers);
         # imu/data only when someone listens (building it costs a message conversion).
-        q = ukf.q
+        # In ENU without offsets the filter's quaternion as it is (bit for bit as before).
+        turn = output_rotation(
+            self._world_axes,
+            self._yaw_offset - (self._declination if ukf.heading_absolute else 0.0))
+        q, _ = apply_rotation(turn, ukf.q)
         out = self._orientation
         out.header.stamp = msg.header.stamp
-        out.header.frame_id = self._world_frame
+        out.header.frame_id = self._fixed_frame
         quaternion_to_msg(q, out.quaternion)
         self._pub_orientation.publish(out)
         if self._pub_imu.get_subscription_count():
-            set_orientation(msg, q, ukf.orientation_covariance())
+            _, cov = apply_rotation(turn, ukf.q, ukf.orientation_covariance())
+            set_orientation(msg, q, cov)
             self._pub_imu.publish(msg)
         self.published += 1
+
+    def _on_mag(self, msg: MagneticField) -> None:
+        """One imu/mag sample: hard iron (mag_bias_*) removed, fed by its stamp
+        (:class:`~ukf_orientation.core.filter.mag_stream.MagStream`)."""
+        self.mag_received += 1
+        stamp = msg.header.stamp
+        if stamp.sec < 0 or stamp.nanosec >= NS_PER_S:
+            self.mag_rejected_header += 1
+            self.get_logger().warning(
+                f"rejected an imu/mag sample with an invalid stamp (sec {stamp.sec}, "
+                f"nanosec {stamp.nanosec}; {self.mag_rejected_header} so far)",
+                throttle_duration_sec=self._warn_period)
+            return
+        t, m = parse_magnetic_field(msg)
+        b = self._mag_bias
+        m = (m[0] - b[0], m[1] - b[1], m[2] - b[2])
+        if not self._mag_units.done:
+            for text in self._mag_units.observe(m):
+                self.get_logger().warning(f"{self._mag_sub.topic_name}: {text}")
+        result = self._mag_stream.offer(self.ukf, t, m)
+        if result is not None:
+            self._mag_result(result)
+
+    def _mag_result(self, result: MagStepResult) -> None:
+        why = _MAG_WARN.get(result)
+        if why is not None:
+            self.get_logger().warning(
+                f"an imu/mag sample {why} ({self.ukf.mag_counters.get(result.value, 0)} so "
+                f"far)", throttle_duration_sec=self._warn_period)
 
     def _on_reset(self, request, response):
         """``~/reset`` (std_srvs/Trigger): start over from the next sample (tilt from its
@@ -267,6 +398,7 @@ class UkfNode(rclpy.node.Node):
         self.manual_resets += 1
         self._stamp_resets.reset()
         self.ukf.reset()
+        self._mag_stream.clear()
         response.success = True
         response.message = (f"filter reset: re-initialised from the next imu/data_raw "
                             f"sample ({self.manual_resets} reset(s) asked for)")
@@ -278,6 +410,7 @@ class UkfNode(rclpy.node.Node):
         self.get_logger().warning(f"{why}: filter reset ({self.time_jump_resets} so far)",
                                   throttle_duration_sec=self._warn_period)
         self.ukf.reset()
+        self._mag_stream.clear()
 
     def _warn_rejected(self, result: StepResult, t: float, last: float | None) -> None:
         c = self.ukf.counters
@@ -293,7 +426,8 @@ class UkfNode(rclpy.node.Node):
     # ---- parameters at run time ---------------------------------------------------------
     def _validate_parameters(self, params) -> SetParametersResult:
         for p in params:
-            if p.name == "world_frame":
+            if p.name == "fixed_frame" or (p.name == "world_frame"
+                                           and p.value not in WORLD_FRAMES):
                 problem = frame_id_problem(p.name, p.value)
                 if problem:
                     return SetParametersResult(successful=False, reason=problem)
@@ -313,7 +447,15 @@ class UkfNode(rclpy.node.Node):
                    if p.name in PARAMETER_SPECS and p.value != current[p.name]}
         for p in params:
             if p.name == "world_frame":
-                self._world_frame = str(p.value)
+                self._set_world_frame(str(p.value))
+            elif p.name == "fixed_frame":
+                self._fixed_frame = str(p.value)
+            elif p.name == "yaw_offset":
+                self._yaw_offset = float(p.value)
+            elif p.name == "declination":
+                self._declination = float(p.value)
+            elif p.name.startswith("mag_bias_") and p.name[-1] in "xyz":
+                self._mag_bias["xyz".index(p.name[-1])] = float(p.value)
             elif p.name == "reset_on_time_jump":
                 self._stamp_resets.time_jump = float(p.value)
             elif p.name == "reset_after_rejected":
@@ -346,6 +488,10 @@ class UkfNode(rclpy.node.Node):
                   "attitude 1 sigma about world x, y, z (deg)": ", ".join(
                       f"{s:.2f}" for s in std),
                   "at rest": str(self.ukf.at_rest)}
+        if self._mag_sub is not None:
+            values.update({f"mag {k}": str(v) for k, v in self.mag_counters().items()})
+            values["heading"] = ("absolute (magnetometer)" if self.ukf.heading_absolute
+                                 else "relative (no magnetometer yet)")
         self._diag_pub.publish(diagnostic_array(
             self.get_clock().now().to_msg(), [diagnostic_status(
                 f"{self.get_fully_qualified_name()}: orientation filter",
@@ -359,8 +505,21 @@ class UkfNode(rclpy.node.Node):
                  manual_resets=self.manual_resets)
         return d
 
+    def mag_counters(self) -> dict[str, int]:
+        """imu/mag samples: received, invalid header stamps, dropped from the queue, and
+        what the filter did with the others (used, aligned, weakened, rejected, stale, ...:
+        :class:`~ukf_orientation.core.filter.ukf.MagStepResult`)."""
+        d = {"received": self.mag_received, "rejected_header": self.mag_rejected_header,
+             "dropped": self._mag_stream.dropped}
+        d.update({r.value: self.ukf.mag_counters.get(r.value, 0) for r in MagStepResult})
+        return d
+
     def summary(self) -> str:
-        return "ukf summary: " + ", ".join(f"{k} {v}" for k, v in self.counters().items())
+        text = "ukf summary: " + ", ".join(f"{k} {v}" for k, v in self.counters().items())
+        if self.mag_received:
+            text += "; imu/mag: " + ", ".join(f"{k} {v}" for k, v in
+                                             self.mag_counters().items() if v)
+        return text
 
     def destroy_node(self) -> None:
         kernel = getattr(self, "_kernel", None)

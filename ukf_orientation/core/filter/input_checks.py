@@ -21,6 +21,10 @@ bag in deg/s). :class:`UnitsCheck` watches the start of a stream:
 
 The node feeds it sample by sample (:meth:`UnitsCheck.observe`); the commands feed the same
 object the recording's first samples (:func:`check_stream`).
+
+A magnetometer (:class:`MagUnitsCheck`): the median norm of its first samples outside
+20–70 µT (the Earth's field is 25–65 µT) is a driver in µT or gauss, or an uncalibrated
+sensor (:func:`mag_norm_problem`).
 """
 from __future__ import annotations
 
@@ -28,7 +32,7 @@ import math
 
 import numpy as np
 
-__all__ = ["UnitsCheck", "check_stream", "MAX_PLAUSIBLE_RATE", "SPAN", "MIN_TURN",
+__all__ = ["UnitsCheck", "check_stream", "MagUnitsCheck", "mag_norm_problem", "MAG_NORM_RANGE", "MAX_PLAUSIBLE_RATE", "SPAN", "MIN_TURN",
            "MIN_WINDOWS", "DECISIVE", "MAX_SECONDS"]
 
 #: |ω| (rad/s) above which the gyro is taken to be in deg/s.
@@ -235,3 +239,47 @@ def check_stream(ts, accel, gyro, gyro_valid=None, accel_valid=None, *,
             break
         out += check.observe(a[i], g[i], bool(gv[i]), bool(av[i]), t)
     return out
+
+
+#: The Earth's field is 25–65 µT at the surface; a calibrated magnetometer in tesla reads
+#: a norm in this range (T) wherever people are, away from steel.
+MAG_NORM_RANGE = (20e-6, 70e-6)
+
+
+def mag_norm_problem(norm: float) -> str | None:
+    """Why a magnetometer whose field has the (median) norm ``norm`` (in what its driver
+    calls tesla) looks uncalibrated or not in tesla (REP 145); None when it looks right."""
+    lo, hi = MAG_NORM_RANGE
+    if not math.isfinite(norm) or lo <= norm <= hi:
+        return None
+    what = f"the magnetic field's norm is {norm:.3g} T, outside the Earth's {lo * 1e6:.0f}–" \
+           f"{hi * 1e6:.0f} µT"
+    for scale, unit in ((1e6, "µT"), (1e4, "gauss"), (1e7, "mG")):
+        if lo * scale <= norm <= hi * scale:
+            return (f"{what}: is it in {unit}? sensor_msgs/MagneticField is in tesla "
+                    f"(REP 145); the heading still works, the field's norm does not matter "
+                    f"to it, but the hard-iron limits are in T")
+    return (f"{what}: an uncalibrated magnetometer (hard/soft iron: `ukf-orientation "
+            f"calibrate-mag`), a field disturbed near steel or magnets, or not in tesla")
+
+
+class MagUnitsCheck:
+    """The magnetometer's norm over the first ``window`` finite samples, said once
+    (:func:`mag_norm_problem`): :meth:`observe` returns the sentences to log."""
+
+    def __init__(self, window: int = 10) -> None:
+        self._window = int(window)
+        self._norms: list[float] = []
+        self.done = False
+
+    def observe(self, field) -> list[str]:
+        if self.done:
+            return []
+        n = math.sqrt(float(field[0]) ** 2 + float(field[1]) ** 2 + float(field[2]) ** 2)
+        if math.isfinite(n):
+            self._norms.append(n)
+        if len(self._norms) < self._window:
+            return []
+        self.done = True
+        problem = mag_norm_problem(float(np.median(self._norms)))
+        return [problem] if problem else []

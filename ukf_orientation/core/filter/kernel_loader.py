@@ -8,6 +8,11 @@ filters with the numpy reference (``OrientationUKF(use_kernel=False)``, about 1 
 sample, the same numbers to 1e-9), and :func:`switch_backend` then moves the running
 filter onto the kernel with its whole state.
 
+The magnetometer's compiled step (:mod:`.magnetometer`, called by
+:meth:`OrientationUKF.update_mag`) is part of it: loaded from the cache or compiled by
+the same child, never in the caller's process; the reference filter runs the magnetometer
+step as plain Python meanwhile (:func:`.magnetometer.plain_python`).
+
 The ``estimate`` command and the benchmarks use the kernel directly (compiled in their own
 process on first use, as before).
 """
@@ -18,6 +23,8 @@ import numpy as np
 from ..jit_cache import CachedKernels
 from .params import FilterParams
 from .ukf import OrientationUKF
+
+from . import magnetometer as _mag
 
 try:    # numba's import (half a second) when this module is imported, not in a constructor
     from . import kernel as _kernel
@@ -31,14 +38,24 @@ _TARGET = f"{__name__}:compile_kernel"
 
 
 def _warm_up(params: FilterParams) -> None:
-    OrientationUKF(params, use_kernel=True).warm_up()
+    """Every compiled function a streaming filter calls: the IMU step and the magnetometer
+    step (:meth:`OrientationUKF.update_mag`, :mod:`.magnetometer`), on a throwaway filter."""
+    f = OrientationUKF(params, use_kernel=True)
+    f.warm_up()
+    for k in range(3):
+        f.update(0.01 * k, (0.0, 0.0, params.gravity), (0.0, 0.0, 0.0))
+        f.update_mag(0.01 * k, (0.0, 2.0e-5, -4.0e-5))
 
 
 def compile_kernel() -> list:
     """The child's work: every kernel function a streaming filter calls, compiled (and so
-    cached); returns the kernel module."""
+    cached); returns the kernel modules (the IMU step's and the magnetometer's)."""
     _warm_up(FilterParams())
-    return [_kernel]
+    return _modules()
+
+
+def _modules() -> list:
+    return [_kernel, _mag]
 
 
 class KernelLoader(CachedKernels):
@@ -54,7 +71,7 @@ class KernelLoader(CachedKernels):
         if _kernel is None:
             self.ready, self.error, self._child = False, "numba is not installed", None
             return
-        super().__init__(lambda: _warm_up(self.params), [_kernel], _TARGET,
+        super().__init__(lambda: _warm_up(self.params), _modules(), _TARGET,
                          compile=compile, env=env)
 
 

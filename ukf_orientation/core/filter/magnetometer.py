@@ -82,8 +82,10 @@ old offset), so the heading follows the corrected field quickly but at the limit
 One implementation
 ------------------
 The functions here are written as scalar loops over small arrays and compiled with numba
-when it is installed (the same function serves the numpy reference path and the kernel
-path of :class:`~.ukf.OrientationUKF`; without numba they run as plain Python). The state
+when it is installed for the kernel path of :class:`~.ukf.OrientationUKF`; its numpy
+reference path runs the same source as plain Python (:func:`plain_python`: never a
+compile in that process, as the ukf node needs while a child compiles its kernels), and
+without numba both do. The state
 of the magnetometer lives in its own float64 vector (:data:`MAG_MEM_SIZE`), so a run
 without magnetometer samples is the 6-axis filter, bit for bit.
 """
@@ -95,18 +97,46 @@ import numpy as np
 
 from .params import FilterParams
 
+def _plain(f):
+    return f
+
+
 try:
+    if globals().get("_PLAIN_PYTHON"):     # set by plain_python(): this copy never compiles
+        raise ImportError
     import numba
 
     _jit = numba.njit(cache=True, nogil=True)
     COMPILED = True
 except ImportError:      # plain Python: the same arithmetic, slower
-    def _jit(f):
-        return f
+    _jit = _plain
     COMPILED = False
 
 __all__ = ["MAG_LAYOUT", "MAG_MEM_SIZE", "MAG_CODES", "pack_mag_params", "mag_update",
-           "mag_on_reset", "COMPILED", "MAG_SCALE", "MagResult"]
+           "mag_on_reset", "COMPILED", "MAG_SCALE", "MagResult", "plain_python"]
+
+_PLAIN_MODULE = None
+
+
+def plain_python():
+    """This module once more, with every function left as plain Python (never compiled):
+    what the numpy reference path of :class:`~.ukf.OrientationUKF` uses, so that a process
+    that must not compile numba (the ukf node while a child compiles its kernels, see
+    :mod:`.kernel_loader`) never does so for the magnetometer either. The same arithmetic as
+    the compiled functions (to rounding, about 1e-12). Without numba: this module itself."""
+    global _PLAIN_MODULE
+    if not COMPILED or globals().get("_PLAIN_PYTHON"):
+        import sys
+        return sys.modules[__name__]
+    if _PLAIN_MODULE is None:
+        import importlib.util
+
+        spec = importlib.util.spec_from_file_location(__name__ + "_plain", __file__)
+        module = importlib.util.module_from_spec(spec)
+        module._PLAIN_PYTHON = True
+        spec.loader.exec_module(module)
+        _PLAIN_MODULE = module
+    return _PLAIN_MODULE
 
 #: Order of the parameters in the magnetometer's packed vector (:func:`pack_mag_params`).
 MAG_LAYOUT = (

@@ -153,6 +153,10 @@ class OrientationUKF:
         self.flags = np.zeros(ref.FLAG_SIZE, bool)    # initialised, at rest, coning
         self.magmem = np.zeros(magm.MAG_MEM_SIZE)     # the magnetometer's memory
         self._mpvec = magm.pack_mag_params(self.params)
+        # The compiled magnetometer step with the kernel; plain Python with the reference,
+        # which thus never compiles anything (the node relies on that, see kernel_loader).
+        self._mag_update = (magm.mag_update if self.use_kernel
+                            else magm.plain_python().mag_update)
         self._buf_m = np.zeros(3)
         self._buf_w = np.zeros(3)
         #: magnetometer samples by what was done with them (:class:`MagStepResult` values)
@@ -309,7 +313,7 @@ class OrientationUKF:
         m[0], m[1], m[2] = mag[0], mag[1], mag[2]
         w = self._buf_w
         w[:] = self.mem[ref.MEM_RATE:ref.MEM_RATE + 3]
-        code = magm.mag_update(self.q, self.x, self.P, self.mem, self.magmem,
+        code = self._mag_update(self.q, self.x, self.P, self.mem, self.magmem,
                                bool(self.flags[ref.FLAG_INIT]), float(self.mem[ref.MEM_STAMP]),
                                w, float(stamp), m, ref.MEM_HEADING_EXTRA, self._mpvec)
         result = MAG_CODES[code]

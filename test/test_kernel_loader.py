@@ -129,6 +129,37 @@ def test_the_filter_kernel_loader_in_a_process_that_has_the_kernel():
     k.close()
 
 
+def test_the_magnetometer_step_is_loaded_with_the_kernel_and_never_compiled_by_the_reference(
+        tmp_path):
+    """The loader's warm-up and its child cover the magnetometer's compiled step too, and
+    a filter on the reference (what the node runs while the child compiles) runs it as
+    plain Python: in a process with an empty numba cache, the loader is not ready and a
+    reference filter fed magnetometer samples compiles nothing."""
+    import subprocess
+
+    from ukf_orientation.core.filter import kernel_loader, magnetometer
+
+    assert magnetometer in kernel_loader._modules()
+    f = OrientationUKF(use_kernel=False)
+    assert not isinstance(f._mag_update, numba.core.dispatcher.Dispatcher)
+    code = (
+        "from ukf_orientation.core.filter.kernel_loader import KernelLoader\n"
+        "from ukf_orientation.core.filter import magnetometer as m\n"
+        "from ukf_orientation.core.filter.ukf import OrientationUKF\n"
+        "from ukf_orientation.core.jit_cache import dispatchers\n"
+        "k = KernelLoader(compile=False)\n"
+        "f = OrientationUKF(use_kernel=False)\n"
+        "for i in range(50):\n"
+        "    f.update(0.01 * i, (0.0, 0.0, 9.8), (0.0, 0.0, 0.1))\n"
+        "    r = f.update_mag(0.01 * i + 0.003, (0.0, 2e-5, -4e-5))\n"
+        "print(k.ready, sum(len(d.overloads) for d in dispatchers(m)), f.heading_absolute)\n")
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "empty"))
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
+                         text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split() == ["False", "0", "True"], out.stdout
+
+
 def _stream(n: int, seed: int = 3):
     rng = np.random.default_rng(seed)
     ts = np.cumsum(rng.uniform(0.008, 0.012, n))

@@ -7,6 +7,8 @@ arrays (``rosbags`` deserialisation, no rclpy).
   mark that sensor as missing in that message.
 * :func:`read_orientations`: ``geometry_msgs/msg/QuaternionStamped`` or ``PoseStamped`` →
   stamps and body→world quaternions (scalar-first, as the core uses them).
+* :func:`read_mag`: ``sensor_msgs/msg/MagneticField`` → :class:`MagStream` (tesla, the
+  sensor's frame, REP 145; stamps from the headers); :func:`mag_topic` finds the topic.
 
 The topic defaults to the bag's only (or first) topic of a suitable type.
 """
@@ -20,10 +22,11 @@ from numpy.typing import NDArray
 
 from . import BagError, BagReader, jazzy_typestore, open_bag
 
-__all__ = ["ImuStream", "read_imu", "read_orientations", "IMU_TYPE", "ORIENTATION_TYPES",
-           "pick_topic"]
+__all__ = ["ImuStream", "MagStream", "read_imu", "read_mag", "mag_topic",
+           "read_orientations", "IMU_TYPE", "MAG_TYPE", "ORIENTATION_TYPES", "pick_topic"]
 
 IMU_TYPE = "sensor_msgs/msg/Imu"
+MAG_TYPE = "sensor_msgs/msg/MagneticField"
 ORIENTATION_TYPES = ("geometry_msgs/msg/QuaternionStamped", "geometry_msgs/msg/PoseStamped")
 _NO_DATA = -1.0
 _NS = 1_000_000_000
@@ -140,3 +143,49 @@ def read_orientations(path: str | Path, topic: str | None = None
         raise BagError(f"{where}: fewer than two usable (finite, unit) orientations")
     order = np.argsort(ns_a[ok], kind="stable")
     return name, ns_a[ok][order], q_a[ok][order] / norm[ok][order, None]
+
+
+@dataclass
+class MagStream:
+    """``sensor_msgs/MagneticField`` messages of one topic, in bag order."""
+
+    topic: str
+    ns: NDArray[np.int64]               # header stamps, integer nanoseconds
+    field: NDArray[np.float64]          # (M, 3) T, the sensor's frame
+    frame_id: str
+
+    def __len__(self) -> int:
+        return int(self.ns.size)
+
+
+def mag_topic(path: str | Path, topic: str | None = None) -> str | None:
+    """``topic`` checked to be a MagneticField topic of the bag, or the bag's only/first
+    one; None when ``topic`` is None and the bag has none."""
+    with open_bag(path) as bag:
+        if topic is None and not any(t.msgtype == MAG_TYPE for t in bag.topics):
+            return None
+        return pick_topic(bag, (MAG_TYPE,), topic, "magnetometer")
+
+
+def read_mag(path: str | Path, topic: str | None = None) -> MagStream:
+    """The MagneticField messages of ``topic`` (default: the bag's only/first one)."""
+    store = jazzy_typestore()
+    with open_bag(path) as bag:
+        name = pick_topic(bag, (MAG_TYPE,), topic, "magnetometer")
+        where = f"{bag.path} {name}"
+        ns, field = [], []
+        frame = ""
+        for _, _, data in bag.messages([name]):
+            try:
+                m = store.deserialize_cdr(data, MAG_TYPE)
+            except Exception as exc:  # noqa: BLE001 - a damaged message
+                raise BagError(f"{where}: a message does not deserialize as {MAG_TYPE} "
+                               f"({' '.join(str(exc).split()) or type(exc).__name__})") from None
+            ns.append(_stamp_ns(m.header, where))
+            f = m.magnetic_field
+            field.append((f.x, f.y, f.z))
+            frame = frame or m.header.frame_id
+        if not ns:
+            raise BagError(f"{where}: no messages on the magnetometer topic")
+    return MagStream(name, np.asarray(ns, dtype=np.int64),
+                     np.asarray(field, dtype=np.float64).reshape(-1, 3), frame)

@@ -192,21 +192,78 @@ def stamp_policy(args: argparse.Namespace, profile: str | None):
     return StampResetPolicy(float(jump), int(after))
 
 
+def add_mag_args(p: argparse.ArgumentParser) -> None:
+    """``--mag-topic`` and ``--no-mag`` (a bag's sensor_msgs/msg/MagneticField topic)."""
+    p.add_argument("--mag-topic", metavar="TOPIC",
+                   help="with a bag: the sensor_msgs/msg/MagneticField topic (tesla, REP "
+                        "145; default: the bag's only or first one, if it has one): the "
+                        "heading is then absolute, ENU with magnetic north along +y")
+    p.add_argument("--no-mag", action="store_true",
+                   help="with a bag: ignore its magnetometer topic (the 6-axis filter, "
+                        "heading relative)")
+
+
+def bag_mag(bag: Path, args: argparse.Namespace, imu_ns0: int):
+    """The magnetometer of a bag for the filter: ``(stream, stamps in seconds relative to
+    the IMU's first stamp ``imu_ns0``)``, or None (``--no-mag``, or no MagneticField topic
+    and no ``--mag-topic``)."""
+    from ..bags.streams import mag_topic, read_mag
+
+    topic = getattr(args, "mag_topic", None)
+    if getattr(args, "no_mag", False):
+        if topic is not None:
+            raise CommandError("--mag-topic and --no-mag exclude each other")
+        return None
+    if mag_topic(bag, topic) is None:
+        return None
+    stream = read_mag(bag, topic)
+    return stream, (stream.ns - imu_ns0) / 1e9
+
+
+def mag_note(counters) -> str | None:
+    """What the filter did with the magnetometer samples, in words (None: none given)."""
+    mag = getattr(counters, "mag", None)
+    if mag is None:
+        return None
+    n = sum(mag.values())
+    done = ", ".join(f"{k} {v}" for k, v in sorted(mag.items()) if v)
+    return (f"magnetometer: {n} sample(s) ({done or 'none used'}); heading absolute (ENU, "
+            f"magnetic north along +y)")
+
+
+def _increasing(mts) -> "np.ndarray":
+    """Mask of the samples whose stamp is after every one before it (the filter needs them
+    in order; the others are what the node counts as out of order)."""
+    import numpy as np
+
+    keep = np.ones(mts.size, bool)
+    if mts.size > 1:
+        keep[1:] = mts[1:] > np.maximum.accumulate(mts)[:-1]
+    return keep
+
+
 def estimate_stream(ts, accel, gyro, gyro_valid, params: "FilterParams", *,
-                    accel_valid=None, policy=None, source: str | None = None):
+                    accel_valid=None, policy=None, source: str | None = None,
+                    mag_ts=None, mag=None):
     """The filter over one stream as the ukf node runs it: where the stamp policy
     (``policy``, default the node's) says the node would reset, a fresh filter starts
     (:func:`~ukf_orientation.core.filter.stamp_resets.reset_points`). ``(orientations,
     counters summed over the parts, [(index, why), ...] of the resets)``. With ``source``
     (a name for the messages), units that cannot be right (an accelerometer in g, a gyro
     in deg/s: the node's detector, :mod:`ukf_orientation.core.filter.input_checks`) are
-    said on stderr, one warning line each."""
+    said on stderr, one warning line each.
+
+    ``mag`` ``(M, 3)`` T at ``mag_ts`` ``(M,)`` s (the same time base as ``ts``): the
+    magnetometer (:func:`~ukf_orientation.core.filter.ukf.estimate`); each part gets the
+    samples stamped from ``mag_max_age`` before its first IMU stamp to its last, those not
+    after every earlier one dropped (counted as ``rejected_stamp``), and the counters are a
+    :class:`~ukf_orientation.core.filter.ukf.MagFilterCounters`."""
     from dataclasses import fields
 
     import numpy as np
 
     from ..core.filter.stamp_resets import reset_points
-    from ..core.filter.ukf import FilterCounters, estimate
+    from ..core.filter.ukf import FilterCounters, MagFilterCounters, estimate
 
     n = len(ts)
     ts = np.asarray(ts, dtype=np.float64)
@@ -224,15 +281,37 @@ def estimate_stream(ts, accel, gyro, gyro_valid, params: "FilterParams", *,
         for w in check_stream(ts, accel, gyro, gv & usable, av & usable,
                               gravity=params.gravity):
             print(f"ukf-orientation: warning: {source}: {w}", file=sys.stderr)
+    if mag is not None:
+        mag = np.asarray(mag, dtype=np.float64).reshape(-1, 3)
+        mag_ts = np.asarray(mag_ts, dtype=np.float64)
+        if source is not None and mag.shape[0]:
+            import sys
+
+            from ..core.filter.input_checks import mag_norm_problem
+
+            problem = mag_norm_problem(float(np.median(np.linalg.norm(mag[:10], axis=1))))
+            if problem:
+                print(f"ukf-orientation: warning: {source}: {problem}", file=sys.stderr)
     resets = reset_points(ts, usable, policy)
     bounds = [0] + [i for i, _ in resets] + [n]
     q = np.empty((n, 4))
-    total = FilterCounters()
+    total = FilterCounters() if mag is None else MagFilterCounters()
     for a, b in zip(bounds[:-1], bounds[1:]):
+        extra = {}
+        if mag is not None:
+            inside = (mag_ts >= ts[a] - params.mag_max_age) & (mag_ts <= ts[b - 1])
+            idx = np.flatnonzero(inside)
+            keep = _increasing(mag_ts[idx])
+            extra = dict(mag=mag[idx[keep]], mag_ts=mag_ts[idx[keep]])
+            if (~keep).any():
+                total.mag["rejected_stamp"] = (total.mag.get("rejected_stamp", 0)
+                                               + int((~keep).sum()))
         q[a:b], c = estimate(ts[a:b], accel[a:b], gyro[a:b], gv[a:b], params,
-                             accel_valid=av[a:b], return_counters=True)
-        for f in fields(total):
+                             accel_valid=av[a:b], return_counters=True, **extra)
+        for f in fields(FilterCounters):
             setattr(total, f.name, getattr(total, f.name) + getattr(c, f.name))
+        for k, v in getattr(c, "mag", {}).items():
+            total.mag[k] = total.mag.get(k, 0) + v
     return q, total, resets
 
 
@@ -291,6 +370,9 @@ def filter_note_list(counters, params: "FilterParams", resets=(), ts=None) -> li
         parts.append(f"gyro treated as missing (frozen) in {counters.gyro_missing} sample(s)")
     if getattr(counters, "accel_missing", 0):
         parts.append(f"accelerometer marked missing in {counters.accel_missing} sample(s)")
+    note = mag_note(counters)
+    if note:
+        parts.append(note)
     return parts
 
 

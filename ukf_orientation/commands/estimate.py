@@ -3,7 +3,10 @@
 ``INPUT`` is an ESE650 ``imuRawN.mat`` (raw counts, calibrated here; the ``ese650``
 profile by default) or a rosbag2 bag (mcap or sqlite3) holding ``sensor_msgs/msg/Imu``
 (SI units as REP 145 says, stamps from the message headers, the ``-1`` covariance markers
-honoured; the generic defaults unless ``--profile`` names one).
+honoured; the generic defaults unless ``--profile`` names one). A bag's
+``sensor_msgs/msg/MagneticField`` topic, when it has one (``--mag-topic``; ``--no-mag``
+ignores it), is used as the ukf node uses ``imu/mag``: the heading is then absolute (ENU,
+magnetic north along +y).
 
 Writes a CSV with the header ``stamp,qx,qy,qz,qw``: one row per IMU sample (message),
 ``stamp`` the recording's own seconds (nine decimals: exact to the nanosecond), the body→world orientation in ROS order
@@ -15,7 +18,8 @@ import argparse
 from pathlib import Path
 
 from ._common import (
-    CommandError, add_filter_args, add_force_arg, add_stamp_args, calibration_for,
+    CommandError, add_filter_args, add_force_arg, add_mag_args, add_stamp_args, bag_mag,
+    calibration_for,
     check_outputs, estimate_stream, filter_notes, load_calibration, load_params, output,
     profile_for, run_filter, stamp_policy,
 )
@@ -34,6 +38,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--topic", metavar="TOPIC",
                    help="with a bag: the sensor_msgs/msg/Imu topic (default: the bag's only "
                         "or first Imu topic)")
+    add_mag_args(p)
     add_filter_args(p)
     add_stamp_args(p)
     p.add_argument("-o", "--output", metavar="est.csv", type=Path, required=True,
@@ -68,7 +73,8 @@ def is_bag(path: Path) -> bool:
 
 
 def estimate_bag(bag: Path, args: argparse.Namespace):
-    """``(stream, orientations, counters, params, resets)`` for a bag input. The filter
+    """``(stream, orientations, counters, params, resets, mag)`` for a bag input (``mag``:
+    the :class:`~ukf_orientation.bags.streams.MagStream` used, or None). The filter
     sees the header stamps relative to the first one, from integer nanoseconds (float
     seconds at the ROS epoch have only 0.24 µs steps), and starts over where the ukf node
     would (``resets``: ``[(index, why), ...]``, :func:`estimate_stream`)."""
@@ -81,11 +87,16 @@ def estimate_bag(bag: Path, args: argparse.Namespace):
     params = load_params(args.params, profile)
     policy = stamp_policy(args, profile)
     stream = read_imu(bag, args.topic)
+    found = bag_mag(bag, args, int(stream.ns[0]))
+    mag, extra = None, {}
+    if found is not None:
+        mag, mag_ts = found
+        extra = dict(mag=mag.field, mag_ts=mag_ts)
     q, counters, resets = estimate_stream(stream.relative_ts, stream.accel, stream.gyro,
                                           stream.gyro_valid, params,
                                           accel_valid=stream.accel_valid, policy=policy,
-                                          source=f"{Path(bag).name} {stream.topic}")
-    return stream, q, counters, params, resets
+                                          source=f"{Path(bag).name} {stream.topic}", **extra)
+    return stream, q, counters, params, resets, mag
 
 
 def run(args: argparse.Namespace) -> int:
@@ -94,17 +105,21 @@ def run(args: argparse.Namespace) -> int:
     check_outputs(args, [output(args.output, "CSV file", "orientations")],
                   reads=[args.input, args.calibration, args.params])
     if is_bag(args.input):
-        stream, q, counters, params, resets = estimate_bag(args.input, args)
+        stream, q, counters, params, resets, mag = estimate_bag(args.input, args)
         write_csv(args.output, q_wxyz=q, ns=stream.ns.tolist())
+        with_mag = f" + {mag.topic}" if mag is not None else ""
         print(f"{args.output}: {len(stream)} orientations "
               f"({(stream.ns[-1] - stream.ns[0]) / 1e9:.1f} s) from {args.input.name} "
-              f"{stream.topic}{filter_notes(counters, params, resets, stream.ts)}")
+              f"{stream.topic}{with_mag}{filter_notes(counters, params, resets, stream.ts)}")
         return 0
     if args.input.suffix in (".mcap", ".db3"):
         raise CommandError(f"{args.input}: is a bag's storage file; give the bag's folder "
                            f"(the one with metadata.yaml)")
     if args.topic is not None:
         raise CommandError("--topic applies to bags; an imuRawN.mat has one IMU stream")
+    if args.mag_topic is not None or args.no_mag:
+        raise CommandError("--mag-topic and --no-mag apply to bags; an imuRawN.mat has no "
+                           "magnetometer")
     profile = profile_for(args, mat=True)
     params = load_params(args.params, profile)
     policy = stamp_policy(args, profile)

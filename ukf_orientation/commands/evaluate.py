@@ -9,6 +9,10 @@ With a rosbag2 ``BAG``: the filter runs over its ``sensor_msgs/msg/Imu`` topic
 (``--topic``; the generic defaults unless ``--profile``) — or ``--estimate est.csv`` (from
 ``estimate``) is scored instead — against a ``geometry_msgs/msg/QuaternionStamped`` or
 ``PoseStamped`` topic (``--truth-topic``; default the bag's only/first one), one row.
+When the bag has a ``sensor_msgs/msg/MagneticField`` topic (``--mag-topic``; ``--no-mag``
+ignores it) the filter uses it, its heading is absolute (ENU, magnetic north along +y: the
+truth must be in that frame), and the row is scored **without** heading alignment; the
+output says so and adds the heading (BROAD's definition) and total RMSE.
 
 Calibration, per set:
 
@@ -31,7 +35,8 @@ from pathlib import Path
 
 from ..core.atomic import atomic_open
 from ._common import (
-    CommandError, add_filter_args, add_force_arg, add_stamp_args, calibration_for,
+    CommandError, add_filter_args, add_force_arg, add_mag_args, add_stamp_args,
+    calibration_for,
     check_outputs, filter_note_list, load_calibration, load_params, output, profile_for,
     run_filter, set_list, stamp_policy, vicon_sets,
 )
@@ -57,6 +62,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--estimate", metavar="est.csv", type=Path,
                    help="with a bag: score this estimate (stamp,qx,qy,qz,qw) instead of "
                         "running the filter")
+    add_mag_args(p)
     p.add_argument("--sets", type=set_list, metavar="N,N,...",
                    help="only these sets (default: every set with Vicon)")
     add_filter_args(p)
@@ -132,27 +138,31 @@ def read_estimate_csv(path: Path):
     return read_orientation_csv(path, increasing=False)
 
 
-def score_parts(ts, q, true_ts, true_q, resets):
+def score_parts(ts, q, true_ts, true_q, resets, *, align: bool = True):
     """Metrics of an estimate in stream order against the ground truth, scored in the
     parts between the stamp policy's ``resets`` (``[(index, why), ...]``: a fresh filter
     starts there, so each part gets its own heading alignment) and pooled; rows whose
     stamps do not advance within a part (samples the filter rejected: they repeat the
     previous orientation) are left out. ``(metrics dict, notes)``: what was left out, in
-    words."""
+    words. ``align`` False: no heading alignment (an absolute heading), and the dict also
+    has ``heading``, BROAD's heading RMSE (degrees)."""
     import numpy as np
 
     from ..core.data.evaluation import evaluate, pooled
 
     ts = np.asarray(ts, dtype=np.float64)
     bounds = [0] + [i for i, _ in resets] + [len(ts)]
-    parts, not_advancing, unscored = [], 0, 0
+    parts, headings, not_advancing, unscored = [], [], 0, 0
     for a, b in zip(bounds[:-1], bounds[1:]):
         t = ts[a:b]
         keep = np.ones(t.size, bool)
         keep[1:] = t[1:] > np.maximum.accumulate(t)[:-1]
         not_advancing += int((~keep).sum())
         try:
-            parts.append(evaluate(t[keep], np.asarray(q)[a:b][keep], true_ts, true_q)[0])
+            m, series = evaluate(t[keep], np.asarray(q)[a:b][keep], true_ts, true_q,
+                                 align_seconds=1.0 if align else None)
+            parts.append(m)
+            headings.append(series["heading"])
         except ValueError:               # this part does not overlap the ground truth
             unscored += b - a
     if not parts:
@@ -160,15 +170,19 @@ def score_parts(ts, q, true_ts, true_q, resets):
     notes = []
     if len(bounds) > 2:
         notes.append(f"scored in {len(bounds) - 1} parts (the filter starts over at each "
-                     f"of the {len(bounds) - 2} reset(s)), the heading aligned in each, "
-                     f"pooled")
+                     f"of the {len(bounds) - 2} reset(s)), "
+                     f"{'the heading aligned in each, ' if align else ''}pooled")
     if not_advancing:
         notes.append(f"{not_advancing} row(s) whose stamps did not advance left out "
                      f"(rejected samples)")
     if unscored:
         notes.append(f"{unscored} sample(s) in parts outside the ground truth's time span "
                      f"not scored")
-    return pooled(parts).as_dict(), notes
+    out = pooled(parts).as_dict()
+    if not align:
+        h = np.concatenate(headings)
+        out["heading"] = float(np.degrees(np.sqrt(np.mean(np.square(h)))))
+    return out, notes
 
 
 def run_bag(args: argparse.Namespace) -> int:
@@ -184,32 +198,46 @@ def run_bag(args: argparse.Namespace) -> int:
     check_outputs(args, [output(args.json, "JSON file", "metrics")],
                   reads=[args.data_root, args.estimate, args.calibration, args.params])
     truth_topic, t_ns, t_q = read_orientations(args.data_root, args.truth_topic)
+    mag = None
     if args.estimate is not None:
+        if args.mag_topic is not None:
+            raise CommandError("--mag-topic applies when the filter runs, not to "
+                               "--estimate (an estimate is scored with its heading aligned)")
         ts, q = read_estimate_csv(args.estimate)
         source, params = str(args.estimate), None
         resets = reset_points(ts, None, stamp_policy(args, profile_for(args, mat=False)))
         notes = []
     else:
-        stream, q, counters, params, resets = estimate_bag(args.data_root, args)
+        stream, q, counters, params, resets, mag = estimate_bag(args.data_root, args)
         ts, source = stream.ts, f"{stream.topic} (filter)"
         notes = [f"filter: {n}" for n in filter_note_list(counters, params, resets, ts)]
     try:
-        m, scored = score_parts(ts, q, t_ns / 1e9, t_q, resets)
+        m, scored = score_parts(ts, q, t_ns / 1e9, t_q, resets, align=mag is None)
     except ValueError as exc:
         raise CommandError(f"{args.data_root}: {exc}") from None
     if args.estimate is not None and resets:
         from ._common import reset_notes
 
         notes += reset_notes(resets, ts)
+    if mag is not None:
+        source = f"{stream.topic} + {mag.topic} (filter with the magnetometer)"
+        scored.insert(0, "magnetometer used: heading absolute, scored WITHOUT heading "
+                         "alignment (the truth's frame must be ENU with magnetic north "
+                         "along +y)")
     print(f"estimate: {source}; ground truth: {truth_topic}")
     for note in notes + scored:
         print(f"note: {note}")
     print(format_table([(args.data_root.resolve().name or "bag", m)], first="bag"))
     print(f"inclination RMSE (tilt): {m['tilt']:.2f}°")
+    if mag is not None:
+        print(f"heading RMSE (no alignment): {m['heading']:.2f}°; total RMSE (no "
+              f"alignment): {m['total']:.2f}°")
     m["inclination"] = m["tilt"]
     if args.json is not None:
         doc = {"written_by": "ukf-orientation evaluate", "bag": str(args.data_root),
                "estimate": source, "truth_topic": truth_topic, "notes": notes + scored,
+               "magnetometer": mag.topic if mag is not None else None,
+               "heading_aligned": mag is None,
                "metrics": m, "params": params.as_dict() if params else None}
         with atomic_open(args.json, "w") as fh:
             json.dump(doc, fh, indent=2)
@@ -311,8 +339,10 @@ def run(args: argparse.Namespace) -> int:
 
     if (args.data_root / "metadata.yaml").is_file():
         return run_bag(args)
-    if args.topic is not None or args.truth_topic is not None or args.estimate is not None:
-        raise CommandError("--topic, --truth-topic and --estimate apply to a bag; "
+    if (args.topic is not None or args.truth_topic is not None or args.estimate is not None
+            or args.mag_topic is not None or args.no_mag):
+        raise CommandError("--topic, --truth-topic, --estimate, --mag-topic and --no-mag "
+                           "apply to a bag; "
                            f"{args.data_root} is not one (no metadata.yaml)")
     if args.leave_one_out and args.calibration is not None:
         raise CommandError("--leave-one-out fits its own calibrations; drop --calibration")

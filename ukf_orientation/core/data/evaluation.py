@@ -101,9 +101,12 @@ def tilt_angle(q_a: NDArray, q_b: NDArray) -> NDArray:
 
 
 def evaluate(est_ts: NDArray, est_q: NDArray, true_ts: NDArray, true_q: NDArray, *,
-             align_seconds: float = 1.0) -> tuple[Metrics, dict[str, NDArray]]:
+             align_seconds: float | None = 1.0) -> tuple[Metrics, dict[str, NDArray]]:
     """Metrics of an estimate against ground truth, and the aligned series for plotting
-    (``t``, ``rpy_est``, ``rpy_true`` in radians, ``total`` and ``tilt`` in radians)."""
+    (``t``, ``rpy_est``, ``rpy_true`` in radians, ``total``, ``tilt`` and ``heading`` —
+    BROAD's heading error, :func:`broad_errors` — in radians). ``align_seconds`` None: no
+    heading alignment (an estimate whose heading is absolute, from a magnetometer, in the
+    truth's frame)."""
     est_ts = np.asarray(est_ts, dtype=np.float64)
     true_ts = np.asarray(true_ts, dtype=np.float64)
     inside = (true_ts >= est_ts[0]) & (true_ts <= est_ts[-1])
@@ -112,8 +115,9 @@ def evaluate(est_ts: NDArray, est_q: NDArray, true_ts: NDArray, true_q: NDArray,
     t = true_ts[inside]
     qt = np.asarray(true_q)[inside]
     qe = quat.interpolate(est_ts, np.asarray(est_q), t)
-    n_align = max(1, int(np.searchsorted(t, t[0] + align_seconds)))
-    qe = align_heading(qe, qt, n_align)
+    if align_seconds is not None:
+        n_align = max(1, int(np.searchsorted(t, t[0] + align_seconds)))
+        qe = align_heading(qe, qt, n_align)
     rpy_e = quat.to_euler(qe)
     rpy_t = quat.to_euler(qt)
     d = np.angle(np.exp(1j * (rpy_e - rpy_t)))
@@ -122,7 +126,8 @@ def evaluate(est_ts: NDArray, est_q: NDArray, true_ts: NDArray, true_q: NDArray,
     rms = lambda x: float(np.degrees(np.sqrt(np.mean(np.square(x)))))  # noqa: E731
     m = Metrics(roll=rms(d[:, 0]), pitch=rms(d[:, 1]), yaw=rms(d[:, 2]), total=rms(total),
                 tilt=rms(tilt), samples=int(t.size))
-    return m, {"t": t, "rpy_est": rpy_e, "rpy_true": rpy_t, "total": total, "tilt": tilt}
+    return m, {"t": t, "rpy_est": rpy_e, "rpy_true": rpy_t, "total": total, "tilt": tilt,
+               "heading": broad_errors(qe, qt)[1]}
 
 
 # ---- the BROAD dataset's metrics -------------------------------------------------------------

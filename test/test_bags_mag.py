@@ -1,0 +1,161 @@
+"""A bag with a magnetometer (issue 20, offline): ``estimate`` and ``evaluate`` use its
+``sensor_msgs/msg/MagneticField`` topic (``--mag-topic``, ``--no-mag``), ``evaluate``
+scores it without heading alignment and says so, and the player replays it on
+``imu/mag``. The bags are written by rosbags' own Writer (as ``ros2 bag record`` writes
+them) from the simulator: a calibrated IMU on a slow hand-held motion, its magnetometer
+at 50 Hz on its own stamps, the true orientation (ENU, magnetic north +y)."""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import MagneticField
+
+from ros_helpers import ros  # noqa: F401 (a fixture)
+from ukf_orientation.bags import jazzy_typestore, offered_qos
+from ukf_orientation.cli import main as cli_main
+from ukf_orientation.commands.evaluate import read_estimate_csv
+from ukf_orientation.core.data.evaluation import broad_errors
+from ukf_orientation.core.filter.world_frame import yaw_rotation
+from ukf_orientation.core import quaternion as quat
+from ukf_orientation.core.sim.magnetometer import MagSpec, sample_mag
+from ukf_orientation.core.sim.motions import motion
+from ukf_orientation.core.sim.sensors import sample_imu, sensor
+from ukf_orientation.nodes._common import qos_profile
+from ukf_orientation.nodes.player_node import PlayerNode
+from test_player_node import Sink
+
+T0_NS = 1_700_000_000 * 10**9
+
+
+def write_sim_bag(path: Path, seconds: float = 30.0, *, with_mag: bool = True,
+                  seed: int = 5, mag_spec: MagSpec | None = None):
+    """The simulated bag (see the module text); returns the recording and the
+    magnetometer samples."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+
+    rec = sample_imu(motion("slow", seconds, seed=seed), sensor("calibrated"), seed=seed)
+    # The motion turned about the vertical by 1.7 rad (the body's readings do not change):
+    # a start far from heading 0, which a 6-axis filter keeps.
+    rec.orientation = quat.multiply(yaw_rotation(1.7), rec.orientation)
+    ms = sample_mag(rec.ts, rec.orientation, mag_spec or MagSpec(rate_hz=50.0), seed=seed)
+    ts = jazzy_typestore()
+    T = ts.types
+    Header, Time = T["std_msgs/msg/Header"], T["builtin_interfaces/msg/Time"]
+    V3, Q = T["geometry_msgs/msg/Vector3"], T["geometry_msgs/msg/Quaternion"]
+
+    def header(ns):
+        return Header(stamp=Time(sec=ns // 10**9, nanosec=ns % 10**9), frame_id="imu_link")
+
+    cov = np.diag([1e-4] * 3).ravel()
+    msgs = []
+    for j in range(rec.ts.size):
+        ns = T0_NS + int(round(rec.ts[j] * 1e9))
+        msgs.append((ns, "imu", T["sensor_msgs/msg/Imu"](
+            header=header(ns), orientation=Q(x=0.0, y=0.0, z=0.0, w=1.0),
+            orientation_covariance=np.array([-1.0] + [0.0] * 8),
+            angular_velocity=V3(*map(float, rec.gyro[j])), angular_velocity_covariance=cov,
+            linear_acceleration=V3(*map(float, rec.accel[j])),
+            linear_acceleration_covariance=cov)))
+        q = rec.orientation[j]
+        msgs.append((ns, "gt", T["geometry_msgs/msg/QuaternionStamped"](
+            header=Header(stamp=Time(sec=ns // 10**9, nanosec=ns % 10**9), frame_id="enu"),
+            quaternion=Q(x=float(q[1]), y=float(q[2]), z=float(q[3]), w=float(q[0])))))
+    if with_mag:
+        for j in range(ms.ts.size):
+            ns = T0_NS + int(round(ms.ts[j] * 1e9)) + 3_000_000        # 3 ms after
+            msgs.append((ns, "mag", T["sensor_msgs/msg/MagneticField"](
+                header=header(ns), magnetic_field=V3(*map(float, ms.mag[j])),
+                magnetic_field_covariance=np.zeros(9))))
+    msgs.sort(key=lambda m: m[0])
+    types = {"imu": ("/imu/data_raw", "sensor_msgs/msg/Imu"),
+             "gt": ("/ground_truth/orientation", "geometry_msgs/msg/QuaternionStamped"),
+             "mag": ("/imu/mag", "sensor_msgs/msg/MagneticField")}
+    with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as w:
+        conns = {k: w.add_connection(name, typ, typestore=ts,
+                                     offered_qos_profiles=[offered_qos(depth=10)])
+                 for k, (name, typ) in types.items() if with_mag or k != "mag"}
+        for ns, kind, m in msgs:
+            w.write(conns[kind], ns + 1000, ts.serialize_cdr(m, types[kind][1]))
+    return rec, ms
+
+
+@pytest.fixture(scope="module")
+def mag_bags(tmp_path_factory):
+    root = tmp_path_factory.mktemp("magbags")
+    rec, ms = write_sim_bag(root / "with_mag")
+    write_sim_bag(root / "without_mag", with_mag=False)
+    return root / "with_mag", root / "without_mag", rec, ms
+
+
+def _heading_rms_deg(q, q_true) -> float:
+    h = broad_errors(q, q_true)[1]
+    return float(np.degrees(np.sqrt(np.mean(h[200:] ** 2))))
+
+
+def test_estimate_uses_the_bags_magnetometer_and_no_mag_is_the_six_axis_csv(
+        mag_bags, tmp_path, capsys):
+    with_mag, without_mag, rec, _ = mag_bags
+    outs = {}
+    for name, bag, extra in (("mag", with_mag, []), ("no-mag", with_mag, ["--no-mag"]),
+                             ("6d", without_mag, [])):
+        outs[name] = tmp_path / f"{name}.csv"
+        assert cli_main(["estimate", str(bag), "-o", str(outs[name]), *extra]) == 0
+        text = capsys.readouterr().out
+        assert ("+ /imu/mag" in text and "heading absolute" in text) == (name == "mag"), text
+    assert outs["no-mag"].read_bytes() == outs["6d"].read_bytes()
+    _, q_mag = read_estimate_csv(outs["mag"])
+    _, q_6d = read_estimate_csv(outs["6d"])
+    # Without alignment: the magnetometer's heading is the truth's (ENU, magnetic north
+    # +y); the 6-axis one starts at 0 and is far off.
+    assert _heading_rms_deg(q_mag, rec.orientation) < 3.0
+    assert _heading_rms_deg(q_6d, rec.orientation) > 20.0
+
+
+def test_evaluate_scores_a_magnetometer_run_without_heading_alignment(mag_bags, tmp_path,
+                                                                      capsys):
+    with_mag, _, _, _ = mag_bags
+    js = tmp_path / "m.json"
+    assert cli_main(["evaluate", str(with_mag), "--json", str(js)]) == 0
+    text = capsys.readouterr().out
+    assert "WITHOUT heading alignment" in text and "heading RMSE (no alignment)" in text
+    doc = json.loads(js.read_text())
+    assert doc["magnetometer"] == "/imu/mag" and doc["heading_aligned"] is False
+    assert doc["metrics"]["heading"] < 3.0 and doc["metrics"]["total"] < 3.5
+    assert cli_main(["evaluate", str(with_mag), "--no-mag"]) == 0
+    text = capsys.readouterr().out
+    assert "WITHOUT heading alignment" not in text and "heading RMSE" not in text
+
+
+@pytest.mark.parametrize("args, expect", [
+    (["--mag-topic", "/nope"], "no topic /nope"),
+    (["--mag-topic", "/imu/data_raw"], "not sensor_msgs/msg/MagneticField"),
+    (["--mag-topic", "/imu/mag", "--no-mag"], "exclude each other")])
+def test_magnetometer_options_errors_are_one_line(mag_bags, tmp_path, capfd, args, expect):
+    with_mag, _, _, _ = mag_bags
+    code = cli_main(["estimate", str(with_mag), "-o", str(tmp_path / "x.csv"), *args])
+    err = capfd.readouterr().err
+    assert code != 0 and expect in err and "Traceback" not in err, err
+    assert len(err.strip().splitlines()) == 1, err
+
+
+def test_the_player_replays_the_magnetometer_on_imu_mag(ros, mag_bags):
+    with_mag, _, rec, ms = mag_bags
+    n_imu, n_mag = rec.ts.size, ms.ts.size
+    sink = Sink(ros)
+    got: list[MagneticField] = []
+    sink.node.create_subscription(MagneticField, "imu/mag", got.append, qos_profile(0))
+    player = ros.add(PlayerNode, parameter_overrides=[
+        Parameter("bag", value=str(with_mag)), Parameter("rate", value=0.0),
+        Parameter("wait_for_subscribers", value=1)])
+    ros.executor.spin_until_future_complete(player.finished, timeout_sec=120.0)
+    assert player.finished.done()
+    assert ros.spin_until(lambda: len(got) >= n_mag, 10.0), (len(got), n_mag)
+    np.testing.assert_array_equal(
+        [[m.magnetic_field.x, m.magnetic_field.y, m.magnetic_field.z] for m in got],
+        ms.mag[:n_mag])
+    assert got[0].header.frame_id == "imu_link"
+    assert player.counts["imu/mag"] == n_mag and player.counts["imu/data_raw"] == n_imu

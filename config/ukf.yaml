@@ -60,6 +60,7 @@ ukf:
     mag_bias_x: 0.0  # [-0.01, 0.01]
     mag_bias_y: 0.0  # [-0.01, 0.01]
     mag_bias_z: 0.0  # [-0.01, 0.01]
+    mag_calibration_file: ''
     reliable: true
     qos_depth: 0  # [0, 100000]
     calibration_file: ''

@@ -11,7 +11,8 @@ fast, and report user errors by raising a
 from ._common import CommandError
 
 #: Subcommand modules, in the order ``--help`` lists them.
-COMMANDS: tuple[str, ...] = ("estimate", "evaluate", "calibrate", "run", "simulate", "stitch",
-                             "pano_eval", "convert", "bag_info", "bag_reindex")
+COMMANDS: tuple[str, ...] = ("estimate", "evaluate", "calibrate", "calibrate_mag", "run",
+                             "simulate", "stitch", "pano_eval", "convert", "bag_info",
+                             "bag_reindex")
 
 __all__ = ["COMMANDS", "CommandError"]

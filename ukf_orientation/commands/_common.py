@@ -201,6 +201,10 @@ def add_mag_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-mag", action="store_true",
                    help="with a bag: ignore its magnetometer topic (the 6-axis filter, "
                         "heading relative)")
+    p.add_argument("--mag-calibration", metavar="FILE", type=Path,
+                   help="magnetometer calibration YAML (from `ukf-orientation "
+                        "calibrate-mag`: mag_bias T, mag_soft_iron 3x3) applied to the "
+                        "bag's magnetometer readings")
 
 
 def bag_mag(bag: Path, args: argparse.Namespace, imu_ns0: int):
@@ -210,13 +214,22 @@ def bag_mag(bag: Path, args: argparse.Namespace, imu_ns0: int):
     from ..bags.streams import mag_topic, read_mag
 
     topic = getattr(args, "mag_topic", None)
+    cal_file = getattr(args, "mag_calibration", None)
     if getattr(args, "no_mag", False):
-        if topic is not None:
-            raise CommandError("--mag-topic and --no-mag exclude each other")
+        if topic is not None or cal_file is not None:
+            raise CommandError("--mag-topic / --mag-calibration and --no-mag exclude each "
+                               "other")
         return None
     if mag_topic(bag, topic) is None:
+        if cal_file is not None:
+            raise CommandError(f"{bag}: --mag-calibration given, but the bag has no "
+                               f"sensor_msgs/msg/MagneticField topic")
         return None
     stream = read_mag(bag, topic)
+    if cal_file is not None:
+        from ..core.data.mag_calibration import MagCalibration
+
+        stream.field = MagCalibration.load(cal_file).apply(stream.field)
     return stream, (stream.ns - imu_ns0) / 1e9
 
 

@@ -103,7 +103,7 @@ def run(args: argparse.Namespace) -> int:
     from ..core.data.datasets import load_imu
 
     check_outputs(args, [output(args.output, "CSV file", "orientations")],
-                  reads=[args.input, args.calibration, args.params])
+                  reads=[args.input, args.calibration, args.params, args.mag_calibration])
     if is_bag(args.input):
         stream, q, counters, params, resets, mag = estimate_bag(args.input, args)
         write_csv(args.output, q_wxyz=q, ns=stream.ns.tolist())
@@ -117,8 +117,9 @@ def run(args: argparse.Namespace) -> int:
                            f"(the one with metadata.yaml)")
     if args.topic is not None:
         raise CommandError("--topic applies to bags; an imuRawN.mat has one IMU stream")
-    if args.mag_topic is not None or args.no_mag:
-        raise CommandError("--mag-topic and --no-mag apply to bags; an imuRawN.mat has no "
+    if args.mag_topic is not None or args.no_mag or args.mag_calibration is not None:
+        raise CommandError("--mag-topic, --no-mag and --mag-calibration apply to bags; an "
+                           "imuRawN.mat has no "
                            "magnetometer")
     profile = profile_for(args, mat=True)
     params = load_params(args.params, profile)

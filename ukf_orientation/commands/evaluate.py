@@ -196,7 +196,8 @@ def run_bag(args: argparse.Namespace) -> int:
         raise CommandError("--sets, --leave-one-out and --plots apply to a data root, not "
                            "to a bag")
     check_outputs(args, [output(args.json, "JSON file", "metrics")],
-                  reads=[args.data_root, args.estimate, args.calibration, args.params])
+                  reads=[args.data_root, args.estimate, args.calibration, args.params,
+                         args.mag_calibration])
     truth_topic, t_ns, t_q = read_orientations(args.data_root, args.truth_topic)
     mag = None
     if args.estimate is not None:
@@ -340,9 +341,9 @@ def run(args: argparse.Namespace) -> int:
     if (args.data_root / "metadata.yaml").is_file():
         return run_bag(args)
     if (args.topic is not None or args.truth_topic is not None or args.estimate is not None
-            or args.mag_topic is not None or args.no_mag):
-        raise CommandError("--topic, --truth-topic, --estimate, --mag-topic and --no-mag "
-                           "apply to a bag; "
+            or args.mag_topic is not None or args.no_mag or args.mag_calibration is not None):
+        raise CommandError("--topic, --truth-topic, --estimate, --mag-topic, --no-mag and "
+                           "--mag-calibration apply to a bag; "
                            f"{args.data_root} is not one (no metadata.yaml)")
     if args.leave_one_out and args.calibration is not None:
         raise CommandError("--leave-one-out fits its own calibrations; drop --calibration")

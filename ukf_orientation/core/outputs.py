@@ -46,7 +46,8 @@ class OutputError(UkfOrientationError):
 
 
 #: The kinds of file the package writes (what :func:`written_as` recognises).
-KINDS = ("panorama", "coverage mask", "orientations", "metrics", "calibration", "plot")
+KINDS = ("panorama", "coverage mask", "orientations", "metrics", "calibration", "plot",
+         "magnetometer calibration")
 #: The ``tEXt`` keyword of the package's PNGs; its text is the kind.
 PNG_KEYWORD = "ukf_orientation"
 #: ``written_by`` of the package's JSON documents starts with this.
@@ -57,6 +58,7 @@ RECORDING_FOLDERS = ("imu", "vicon", "cam", "truth")
 _PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 _ORIENTATION_HEADER = "stamp,qx,qy,qz,qw"
 _CALIBRATION_HEADER = "# ukf_orientation IMU calibration"
+_MAG_CALIBRATION_HEADER = "# ukf_orientation magnetometer calibration"
 
 
 @dataclass(frozen=True)
@@ -142,6 +144,8 @@ def written_as(path: str | os.PathLike, kind: str) -> bool:
         return _first_line(path).replace(" ", "") == _ORIENTATION_HEADER
     if kind == "calibration":
         return _first_line(path).startswith(_CALIBRATION_HEADER)
+    if kind == "magnetometer calibration":
+        return _first_line(path).startswith(_MAG_CALIBRATION_HEADER)
     if kind == "metrics":
         try:
             if path.stat().st_size > 64 << 20:

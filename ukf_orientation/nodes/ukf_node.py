@@ -81,6 +81,10 @@ NODE_PARAMETERS = {
                    (-0.01, 0.01), False),
     "mag_bias_z": (0.0, "hard iron (T, body z) subtracted from every imu/mag sample",
                    (-0.01, 0.01), False),
+    "mag_calibration_file": ("", "magnetometer calibration YAML (`ukf-orientation "
+                             "calibrate-mag`: mag_bias T, mag_soft_iron 3x3), applied to "
+                             "every imu/mag sample after mag_bias_x/y/z: soft_iron (m - "
+                             "mag_bias); empty: none", None, True),
     "reliable": (True, "subscribe imu/data_raw with RELIABLE QoS (keeps a rate-0 replay "
                  "lossless); a BEST_EFFORT publisher (the sensor-data QoS of most IMU "
                  "drivers) is noticed and the node re-subscribes BEST_EFFORT by itself; "
@@ -157,6 +161,12 @@ class UkfNode(rclpy.node.Node):
         self._yaw_offset = float(node_values["yaw_offset"])
         self._declination = float(node_values["declination"])
         self._mag_bias = [float(node_values[f"mag_bias_{a}"]) for a in "xyz"]
+        self._mag_cal = None
+        if str(node_values["mag_calibration_file"]):
+            from ..core.data.mag_calibration import MagCalibration
+
+            # MagCalibrationError: one line from run_node
+            self._mag_cal = MagCalibration.load(str(node_values["mag_calibration_file"]))
         self._stamp_resets = StampResetPolicy(float(node_values["reset_on_time_jump"]),
                                               int(node_values["reset_after_rejected"]))
         self._warn_period = float(node_values["warn_period"])
@@ -378,6 +388,8 @@ class UkfNode(rclpy.node.Node):
         t, m = parse_magnetic_field(msg)
         b = self._mag_bias
         m = (m[0] - b[0], m[1] - b[1], m[2] - b[2])
+        if self._mag_cal is not None:
+            m = tuple(self._mag_cal.apply(m).tolist())
         if not self._mag_units.done:
             for text in self._mag_units.observe(m):
                 self.get_logger().warning(f"{self._mag_sub.topic_name}: {text}")

@@ -20,6 +20,10 @@ factory
 cost
     Time per filter update on one core (median of repeats over 3000 samples of set 1
     after a warm-up; numba compile time reported separately as the first-call time).
+cost9d (also part of ``cost``)
+    The same with a magnetometer, on BROAD's first trial (``--broad DIR``, real field
+    samples at the IMU rate): ours' streaming ``update`` + ``update_mag`` per sample
+    against ahrs Madgwick ``updateMARG`` and imufusion ``update`` with the magnetometer.
 
 Run from anywhere: ``.venv/bin/python benchmarks/bench_filter.py [--quick]``.
 ``ahrs`` and ``imufusion`` are development-only extras used here, never by the package.
@@ -55,7 +59,7 @@ from ukf_orientation.core.filter.ukf import (  # noqa: E402
 from ukf_orientation.core.filter.profiles import profile_params  # noqa: E402
 from ukf_orientation.core.filter.params import FilterParams  # noqa: E402
 
-SECTIONS = ("accuracy", "factory", "cost")
+SECTIONS = ("accuracy", "factory", "cost", "cost9d")
 OURS = "ours"
 OURS_LABEL = "**ours** (UKF, `ese650` profile)"
 PROFILE = "ese650"
@@ -526,6 +530,100 @@ def section_cost(args, sets, tuned, out):
                    "wall_s": wall}
 
 
+def section_cost_9d(args, out):
+    """Cost per update with a magnetometer: ours (``update`` + ``update_mag``) against ahrs
+    Madgwick ``updateMARG`` and imufusion with the magnetometer, one core, the same
+    process, BROAD's first trial."""
+    from ukf_orientation.core.data import broad
+
+    try:
+        path = broad.trial_paths(args.broad)[0]
+    except Exception as exc:  # noqa: BLE001 - say why the rows are missing
+        print(f"## Cost per update with a magnetometer\n\n_skipped: {exc}_\n")
+        out["cost9d"] = {"skipped": str(exc)}
+        return
+    t = broad.load_trial(path)
+    ts = np.ascontiguousarray(t.ts, dtype=np.float64)
+    accel = np.ascontiguousarray(t.accel, dtype=np.float64)
+    gyro = np.ascontiguousarray(t.gyro, dtype=np.float64)
+    mag = np.ascontiguousarray(t.mag, dtype=np.float64) * 1e-6        # tesla
+    tsl = [float(v) for v in ts]
+    n = 1000 if args.quick else 3000
+    warm = 500
+    start = int(np.argmax(t.movement)) + 500          # moving
+    start = min(start, len(ts) - n - 1)
+    repeats = 3 if args.quick else 7
+    q0 = peerlib.initial_attitude_9d(accel[start - warm], mag[start - warm])
+
+    def ours_factory(use_kernel):
+        def make():
+            f = OrientationUKF(FilterParams(), use_kernel=use_kernel)
+
+            def step(i, f=f):
+                f.update(tsl[i], accel[i], gyro[i])
+                f.update_mag(tsl[i], mag[i])
+            return step
+        return make
+
+    def ours6_factory():
+        def make():
+            f = OrientationUKF(FilterParams())
+
+            def step(i, f=f):
+                f.update(tsl[i], accel[i], gyro[i])
+            return step
+        return make
+
+    def peer_factory(key):
+        def make():
+            return peerlib.make_steppers_9d(ts, accel, gyro, mag, q0, {})[key]
+        return make
+
+    rows = [("ours_mag", "**ours**, `OrientationUKF.update` + `update_mag` (numba kernels, "
+             "defaults)", ours_factory(True), n),
+            ("ours_6d", "ours, `update` alone (6-D, same samples)", ours6_factory(), n),
+            ("ours_mag_reference", "ours, reference path with the magnetometer "
+             "(`use_kernel=False`)", ours_factory(False), max(n // 10, 100))]
+    labels = {"madgwick_marg": "ahrs Madgwick `updateMARG`",
+              "imufusion9": "imufusion `update` with the magnetometer (C)"}
+    have = peerlib.make_steppers_9d(ts[:10], accel[:10], gyro[:10], mag[:10], q0, {})
+    rows += [(k, lab, peer_factory(k), n) for k, lab in labels.items() if k in have]
+    ours_factory(True)()(start)                                  # compile / load
+    results = {}
+    t0 = time.perf_counter()
+    for key, lab, make, count in rows:
+        per = []
+        for _ in range(repeats):
+            step = make()
+            for i in range(start - warm, start):
+                step(i)
+            tt = time.perf_counter_ns()
+            for i in range(start, start + count):
+                step(i)
+            per.append((time.perf_counter_ns() - tt) / 1e3 / count)
+        results[key] = {"label": lab, "us_per_update": statistics.median(per),
+                        "min_us": min(per), "max_us": max(per), "samples": count,
+                        "repeats": repeats}
+    wall = time.perf_counter() - t0
+    ref = results.get("madgwick_marg", {}).get("us_per_update")
+    body = [[r["label"], _us(r["us_per_update"]), f"{_us(r['min_us'])} – {_us(r['max_us'])}",
+             f"{r['us_per_update'] / ref:.2f}×" if ref else "—", str(r["samples"])]
+            for r in results.values()]
+    table = md_table(["filter update (9-D)", "µs / update (median)", "range over repeats",
+                      "vs Madgwick MARG", "samples timed"], body, "lrrrr")
+    print("## Cost per update with a magnetometer (one core)\n")
+    print(f"BROAD trial {t.label}, samples {start}–{start + n - 1} (moving; a field sample "
+          f"with every IMU sample, 285.7 Hz) after {warm} untimed warm-up updates on a fresh "
+          f"filter; median of {repeats} repeats; each figure includes the Python call of "
+          f"the loop.\n")
+    print(table + "\n")
+    print(f"_{wall:.0f} s._\n")
+    out["cost9d"] = {"trial": t.label, "start": start, "warmup": warm, "repeats": repeats,
+                     "results": results, "wall_s": wall,
+                     "ratio_vs_madgwick_marg": (results["ours_mag"]["us_per_update"] / ref
+                                                if ref else None)}
+
+
 # ---- main --------------------------------------------------------------------------------
 def _versions() -> dict:
     v = {"python": platform.python_version(), "numpy": np.__version__}
@@ -565,6 +663,8 @@ def main(argv=None) -> int:
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--data-root", default=str(REPO.parent / "shared" / "data" / "ese650"),
                     help="ESE650 data root (default: ../shared/data/ese650 from the repo root)")
+    ap.add_argument("--broad", default=str(REPO.parent / "shared" / "data" / "broad"),
+                    help="BROAD trials for the 9-D cost rows (default ../shared/data/broad)")
     ap.add_argument("--quick", action="store_true",
                     help="smaller grids and fewer repeats (smoke run)")
     ap.add_argument("--json", metavar="FILE", help="also write all results as JSON")
@@ -619,6 +719,8 @@ def main(argv=None) -> int:
         section_factory(args, sets, numbers, tuned, out)
     if "cost" in sections:
         section_cost(args, sets, tuned, out)
+    if "cost" in sections or "cost9d" in sections:
+        section_cost_9d(args, out)
 
     total = time.perf_counter() - t_start
     out["total_s"] = total

@@ -20,6 +20,25 @@ and UKF (default ``a_ref = [0, 0, 1]``) all propagate ``q ⊗ ω`` and predict t
 accelerometer as ``Rᵀ [0, 0, 1]``, i.e. they use our convention unchanged; imufusion's
 default NWU convention (z up) likewise.
 
+9-D adapters (``PEERS_9D`` / :func:`available_peers_9d`) have the signature ``run(ts, accel,
+gyro, mag, q0, **params) -> (N, 4)`` with ``mag`` ``(N, 3)`` in **tesla** (SI, REP 145; each
+adapter converts to what its library takes) and ``q0`` the body→ENU start attitude from the
+first accelerometer and magnetometer samples (:func:`initial_attitude_9d`: magnetic north
+along +y). Their outputs are body→ENU with magnetic north along +y, the frame our filter
+gives with a magnetometer. The libraries' world frames, checked on a synthetic rotation
+(roll 0.4, pitch −0.3, yaw 2.0 rad, a 50 µT field with 60° dip, gyro ~0: each filter run to
+convergence and its output compared with the truth through every candidate frame change):
+
+* VQF ``quat9D``: ENU (x east, y magnetic north, z up) unchanged (0.001°);
+* ahrs ``Madgwick.updateMARG``: NWU — its reference field is ``b = [b_x, 0, b_z]``
+  (magnetic north along x, z up, accelerometer predicted as ``Rᵀ [0, 0, 1]``), so
+  ``q_ENU = Rz(+90°) ⊗ q_NWU`` (0.06–0.4°, Madgwick's gradient-step limit cycle; every
+  other candidate 90–180° off). It normalises the magnetometer (any unit; the docstring says
+  nT) and returns ``q`` unchanged when the gyro is exactly zero;
+* imufusion ``Ahrs.update`` with ``convention = CONVENTION_ENU``: ENU unchanged (0.000°).
+  Note: ``AhrsSettings(convention=...)`` as a keyword is silently ignored by imufusion
+  1.3.3 (the setting stays NWU); the attribute must be assigned after construction.
+
 ``STEPPERS`` builds, for the cost measurement, a closure doing exactly one library update
 per call (the same call the adapters make).
 """
@@ -342,4 +361,194 @@ def make_steppers(ts, accel, gyro, q0, tuned: dict[str, dict]) -> dict[str, Call
             f.set_sample_period(float(dts[i]))
             f.update_no_magnetometer(g_dps[i], a_g[i])
         steppers["imufusion"] = fusion
+    return steppers
+
+
+# ---- 9-D (with a magnetometer) -------------------------------------------------------------
+#: body→ENU = Rz(+90°) ⊗ body→NWU (NWU's x, magnetic north, is ENU's +y).
+Q_NWU_TO_ENU = np.array([math.sqrt(0.5), 0.0, 0.0, math.sqrt(0.5)])
+
+
+def _qmul(a, b):
+    aw, ax, ay, az = a
+    bw, bx, by, bz = b[..., 0], b[..., 1], b[..., 2], b[..., 3]
+    return np.stack([aw * bw - ax * bx - ay * by - az * bz,
+                     aw * bx + ax * bw + ay * bz - az * by,
+                     aw * by - ax * bz + ay * bw + az * bx,
+                     aw * bz + ax * by - ay * bx + az * bw], axis=-1)
+
+
+def _qconj(q):
+    return np.asarray(q, dtype=float) * np.array([1.0, -1.0, -1.0, -1.0])
+
+
+def initial_attitude_9d(accel0, mag0) -> np.ndarray:
+    """Body→ENU start attitude (magnetic north along +y) from one accelerometer and one
+    magnetometer sample (TRIAD: up from the accelerometer, north from the field's
+    horizontal part)."""
+    up = np.asarray(accel0, dtype=float)
+    up = up / np.linalg.norm(up)
+    m = np.asarray(mag0, dtype=float)
+    east = np.cross(m, up)
+    east /= np.linalg.norm(east)
+    north = np.cross(up, east)
+    r = np.stack([east, north, up])          # rows: world axes in the body → R_world←body
+    t = np.trace(r)
+    if t > 0:
+        s = 2.0 * math.sqrt(1.0 + t)
+        q = np.array([0.25 * s, (r[2, 1] - r[1, 2]) / s, (r[0, 2] - r[2, 0]) / s,
+                      (r[1, 0] - r[0, 1]) / s])
+    else:
+        i = int(np.argmax(np.diag(r)))
+        j, k = (i + 1) % 3, (i + 2) % 3
+        s = 2.0 * math.sqrt(1.0 + r[i, i] - r[j, j] - r[k, k])
+        q = np.empty(4)
+        q[0] = (r[k, j] - r[j, k]) / s
+        q[1 + i] = 0.25 * s
+        q[1 + j] = (r[j, i] + r[i, j]) / s
+        q[1 + k] = (r[k, i] + r[i, k]) / s
+    q /= np.linalg.norm(q)
+    return q if q[0] >= 0 else -q
+
+
+def run_vqf9(ts, accel, gyro, mag, q0, tauAcc=3.0, tauMag=9.0, magDistRejectionEnabled=True):
+    """VQF 9D (``quat9D``, ENU), its C++ batch update at the median sample time; the field
+    in µT (it uses directions and relative norms only). It initialises itself, ``q0``
+    unused."""
+    from vqf import VQF
+
+    dts = np.diff(ts)
+    ts_ = float(np.median(dts)) if dts.size else 0.01
+    f = VQF(ts_, tauAcc=float(tauAcc), tauMag=float(tauMag),
+            magDistRejectionEnabled=bool(magDistRejectionEnabled))
+    out = f.updateBatch(np.ascontiguousarray(gyro, dtype=np.float64),
+                        np.ascontiguousarray(accel, dtype=np.float64),
+                        np.ascontiguousarray(np.asarray(mag, dtype=np.float64) * 1e6))
+    return np.asarray(out["quat9D"])
+
+
+def run_madgwick_marg(ts, accel, gyro, mag, q0, gain=0.041):
+    """ahrs ``Madgwick.updateMARG`` per sample with the real dt; its NWU output turned into
+    ENU (see the module text); the field in µT (it normalises it)."""
+    from ahrs.filters import Madgwick
+
+    f = Madgwick(gain=float(gain))
+    dts = _dts(ts)
+    m = np.ascontiguousarray(np.asarray(mag, dtype=np.float64) * 1e6)
+    out = np.empty((len(ts), 4))
+    q = _qmul(_qconj(Q_NWU_TO_ENU), np.asarray(q0, dtype=float))
+    out[0] = q
+    for i in range(1, len(ts)):
+        q = out[i] = f.updateMARG(q, gyro[i], accel[i], m[i], dt=dts[i])
+    return _qmul(Q_NWU_TO_ENU, out)
+
+
+def _fusion9(gain: float, accel_rejection: float, mag_rejection: float, dt0: float):
+    import imufusion
+
+    a = imufusion.Ahrs()
+    s = imufusion.AhrsSettings(
+        sample_rate=1.0 / dt0, gain=float(gain), gyroscope_range=0.0,
+        acceleration_rejection=float(accel_rejection), magnetic_rejection=float(mag_rejection),
+        rejection_timeout=5.0 if (accel_rejection > 0 or mag_rejection > 0) else 0.0)
+    s.convention = imufusion.CONVENTION_ENU       # the keyword is ignored (module text)
+    a.set_settings(s)
+    return a
+
+
+def run_imufusion9(ts, accel, gyro, mag, q0, gain=0.5, accel_rejection=0.0,
+                   mag_rejection=0.0):
+    """imufusion ``Ahrs.update`` with the magnetometer (gyro °/s, accel g, field µT),
+    ENU convention, per-sample period."""
+    dts = _dts(ts)
+    a = _fusion9(gain, accel_rejection, mag_rejection, float(np.median(dts[1:])))
+    a.skip_startup()
+    a.set_quaternion(np.asarray(q0, dtype=float))
+    g_dps = np.ascontiguousarray(np.degrees(gyro))
+    a_g = np.ascontiguousarray(accel / GRAVITY)
+    m = np.ascontiguousarray(np.asarray(mag, dtype=np.float64) * 1e6)
+    out = np.empty((len(ts), 4))
+    out[0] = q0
+    for i in range(1, len(ts)):
+        a.set_sample_period(float(dts[i]))
+        a.update(g_dps[i], a_g[i], m[i])
+        out[i] = a.get_quaternion()
+    return out
+
+
+def available_peers_9d() -> list["Peer"]:
+    """The 9-D peers whose libraries import."""
+    peers = []
+    try:
+        import vqf  # noqa: F401
+        d = {"tauAcc": 3.0, "tauMag": 9.0}
+        peers.append(Peer(
+            "vqf9", "VQF 9D", run_vqf9, d,
+            _with_default(_product(tauAcc=(1.0, 3.0, 8.0), tauMag=(3.0, 9.0, 20.0, 60.0)), d),
+            _product(tauAcc=(3.0,), tauMag=(9.0, 20.0)), weight=0.1,
+            note="magnetic disturbance rejection on (library default), fixed rate = "
+                 "median dt"))
+    except ImportError:
+        pass
+    try:
+        import ahrs.filters  # noqa: F401
+        d = {"gain": 0.041}
+        peers.append(Peer(
+            "madgwick_marg", "ahrs Madgwick MARG", run_madgwick_marg, d,
+            _with_default(_product(gain=(0.005, 0.01, 0.02, 0.041, 0.08, 0.15, 0.3)), d),
+            _product(gain=(0.01, 0.041)), weight=3.0,
+            note="`updateMARG`, NWU output turned into ENU"))
+    except ImportError:
+        pass
+    try:
+        import imufusion  # noqa: F401
+        d = {"gain": 0.5, "accel_rejection": 0.0, "mag_rejection": 0.0}
+        peers.append(Peer(
+            "imufusion9", "imufusion 9D", run_imufusion9, d,
+            _with_default(_product(gain=(0.1, 0.25, 0.5, 1.0, 2.0), accel_rejection=(0.0, 10.0),
+                                   mag_rejection=(0.0, 10.0, 20.0, 40.0)), d),
+            _product(gain=(0.5,), accel_rejection=(0.0, 10.0), mag_rejection=(0.0, 10.0)),
+            weight=0.3, floors=("accel_rejection", "mag_rejection"),
+            note="`update` with the magnetometer, convention ENU; rejections in degrees "
+                 "(0: off), rejection_timeout 5 s"))
+    except ImportError:
+        pass
+    return peers
+
+
+def make_steppers_9d(ts, accel, gyro, mag, q0, tuned: dict[str, dict]) -> dict[str, Callable[[int], None]]:
+    """``{key: step(i)}`` for the 9-D peers (one library update per call, as the adapters;
+    ``mag`` tesla)."""
+    dts = _dts(ts)
+    m = np.ascontiguousarray(np.asarray(mag, dtype=np.float64) * 1e6)
+    steppers: dict[str, Callable[[int], None]] = {}
+    try:
+        from ahrs.filters import Madgwick
+    except ImportError:
+        Madgwick = None
+    if Madgwick is not None:
+        f = Madgwick(**tuned.get("madgwick_marg", {"gain": 0.041}))
+        st = {"q": _qmul(_qconj(Q_NWU_TO_ENU), np.asarray(q0, dtype=float))}
+
+        def marg(i, f=f, s=st):
+            s["q"] = f.updateMARG(s["q"], gyro[i], accel[i], m[i], dt=dts[i])
+        steppers["madgwick_marg"] = marg
+    try:
+        import imufusion  # noqa: F401
+    except ImportError:
+        imufusion = None
+    if imufusion is not None:
+        p = {"gain": 0.5, "accel_rejection": 0.0, "mag_rejection": 0.0,
+             **tuned.get("imufusion9", {})}
+        a = _fusion9(p["gain"], p["accel_rejection"], p["mag_rejection"],
+                     float(np.median(dts[1:])))
+        a.skip_startup()
+        a.set_quaternion(np.asarray(q0, dtype=float))
+        g_dps = np.ascontiguousarray(np.degrees(gyro))
+        a_g = np.ascontiguousarray(accel / GRAVITY)
+
+        def fusion9(i, f=a):
+            f.set_sample_period(float(dts[i]))
+            f.update(g_dps[i], a_g[i], m[i])
+        steppers["imufusion9"] = fusion9
     return steppers

@@ -87,7 +87,7 @@ _LIBS = {"vqf9": "vqf", "madgwick_marg": "ahrs", "imufusion9": "imufusion"}
 
 #: ours' leave-one-trial-out grid: physical values a generic calibrated sensor could have.
 LOTO_GRID = {"mag_heading_noise": (0.05, 0.1, 0.15, 0.25, 0.4),
-             "mag_norm_tolerance": (0.02, 0.04, 0.08),
+             "mag_norm_tolerance": (0.02, 0.04, 0.08, 0.16),
              "mag_dip_tolerance": (0.025, 0.05, 0.1)}
 LOTO_GRID_QUICK = {"mag_heading_noise": (0.1, 0.15, 0.25)}
 

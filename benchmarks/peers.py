@@ -495,7 +495,7 @@ def available_peers_9d() -> list["Peer"]:
         d = {"gain": 0.041}
         peers.append(Peer(
             "madgwick_marg", "ahrs Madgwick MARG", run_madgwick_marg, d,
-            _with_default(_product(gain=(0.005, 0.01, 0.02, 0.041, 0.08, 0.15, 0.3)), d),
+            _with_default(_product(gain=(0.01, 0.02, 0.041, 0.08, 0.15)), d),
             _product(gain=(0.01, 0.041)), weight=3.0,
             note="`updateMARG`, NWU output turned into ENU"))
     except ImportError:

@@ -37,9 +37,30 @@ ukf:
     rest_average_time: 0.5  # s, [0.001, 100]
     rest_rate_noise: 0.002  # rad/s, [0, 1]
     rest_velocity_std: 0.01  # m/s, [1e-06, 10]
+    mag_heading_noise: 0.15  # rad/√Hz, [0.0001, 10]
+    mag_norm_tolerance: 0.04  # 1 (fraction of the field), [0.001, 10]
+    mag_dip_tolerance: 0.05  # rad, [0.001, 1.6]
+    mag_learn_time: 1.0  # s, [0, 100]
+    mag_reference_time: 30.0  # s, [1, 100000]
+    mag_relearn_time: 20.0  # s, [1, 100000]
+    mag_max_heading_rate: 0.2  # rad/s, [0.001, 100]
+    mag_max_age: 0.1  # s, [0.0001, 10]
+    initial_mag_heading_std: 0.1  # rad, [0.0001, 3.2]
+    mag_bias_time: 60.0  # s, [1, 100000]
+    mag_bias_min_spread: 0.15  # 1 (fraction of the field), [0, 0.58]
+    mag_bias_max_residual: 0.03  # 1 (fraction of the field), [0.0001, 1]
+    max_mag_bias: 0.001  # T, [0, 0.01]
     max_dt: 0.1  # s, [0.001, 10]
     mean_iterations: 5  # 1, [1, 50]
-    world_frame: 'odom'
+    fixed_frame: 'odom'
+    world_frame: 'enu'
+    use_mag: true
+    declination: 0.0  # [-3.14159, 3.14159]
+    yaw_offset: 0.0  # [-3.14159, 3.14159]
+    mag_bias_x: 0.0  # [-0.01, 0.01]
+    mag_bias_y: 0.0  # [-0.01, 0.01]
+    mag_bias_z: 0.0  # [-0.01, 0.01]
+    mag_calibration_file: ''
     reliable: true
     qos_depth: 0  # [0, 100000]
     calibration_file: ''

@@ -135,6 +135,21 @@ def _round_sig(v: float, sig: int = 2) -> float:
     return float(f"{v:.{sig}g}")
 
 
+def write_json(path: str | Path, data) -> None:
+    """``data`` as JSON at ``path`` (folders created, written atomically); numpy scalars
+    and arrays as numbers and lists."""
+    def default(o):
+        if isinstance(o, (np.floating, np.integer, np.bool_)):
+            return o.item()
+        if isinstance(o, np.ndarray):
+            return o.tolist()
+        raise TypeError(type(o).__name__)
+
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    with atomic_open(path, "w") as fh:
+        json.dump(data, fh, indent=1, default=default)
+
+
 def write_docs(path: str | Path, text: str, begin: str = BEGIN, end: str = END) -> None:
     """``text`` between ``begin`` and ``end`` in ``path``: replaced where the markers are,
     appended (with them) where they are not, the file created if missing."""
@@ -706,21 +721,11 @@ def main(argv=None) -> int:
         write_docs(args.write_docs, doc)
         print(f"\n(tables written to {args.write_docs} between {BEGIN} and {END})")
     if args.json:
-        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        with atomic_open(args.json, "w") as fh:
-            json.dump(out, fh, indent=1, default=_json_default)
+        write_json(args.json, out)
         print(f"(JSON written to {args.json})")
     return 0
 
 
-def _json_default(o):
-    if isinstance(o, (np.floating, np.integer)):
-        return o.item()
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, tuple):
-        return list(o)
-    raise TypeError(type(o).__name__)
 
 
 if __name__ == "__main__":

@@ -48,7 +48,6 @@ Orientation Estimation*, Data 6(7), 2021, doi:10.3390/data6070072, CC BY 4.0.
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import sys
 import time
@@ -60,10 +59,9 @@ HERE = Path(__file__).resolve().parent
 REPO = HERE.parent
 sys.path.insert(0, str(HERE))
 
-from bench_real import BROAD_SOURCE, md_table, write_docs  # noqa: E402
+from bench_real import BROAD_SOURCE, md_table, write_docs, write_json  # noqa: E402
 
 from ukf_orientation.core import quaternion as quat  # noqa: E402
-from ukf_orientation.core.atomic import atomic_open  # noqa: E402
 from ukf_orientation.core.data import broad  # noqa: E402
 from ukf_orientation.core.filter.params import FilterParams  # noqa: E402
 from ukf_orientation.core.sim.motions import MOTIONS, motion  # noqa: E402
@@ -865,19 +863,9 @@ def main(argv=None) -> int:
         write_docs(args.write_docs, doc, BEGIN, END)
         print(f"\n(written to {args.write_docs} between {BEGIN} and {END})")
     if args.json:
-        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        with atomic_open(args.json, "w") as fh:
-            json.dump(out, fh, indent=1, default=_json_default)
+        write_json(args.json, out)
         print(f"(JSON written to {args.json})")
     return 0
-
-
-def _json_default(o):
-    if isinstance(o, (np.floating, np.integer, np.bool_)):
-        return o.item()
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    raise TypeError(type(o).__name__)
 
 
 if __name__ == "__main__":

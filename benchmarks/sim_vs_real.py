@@ -53,7 +53,6 @@ scalar-first (BROAD's truth: IMU → ENU).
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import multiprocessing as mp
 import resource
@@ -70,11 +69,10 @@ sys.path.insert(0, str(HERE))
 
 import peers as peerlib  # noqa: E402
 from _tuning import VQF_TAUS  # noqa: E402
-from bench_real import BROAD_SOURCE, md_table, write_docs  # noqa: E402
+from bench_real import BROAD_SOURCE, md_table, write_docs, write_json  # noqa: E402
 from real_vs_sim import fit_gyro_errors  # noqa: E402
 
 from ukf_orientation.core import quaternion as quat  # noqa: E402
-from ukf_orientation.core.atomic import atomic_open  # noqa: E402
 from ukf_orientation.core.data import broad  # noqa: E402
 from ukf_orientation.core.data.evaluation import broad_metrics  # noqa: E402
 from ukf_orientation.core.filter.params import FilterParams  # noqa: E402
@@ -495,19 +493,9 @@ def main(argv=None) -> int:
             lab: r["vqf"] for lab, r in real_raw.items()}, "sim": sim, "sim_runs": {
             f"{lab}/{sd}": r for (lab, sd), r in sim_raw.items()},
             "geometry": _GEOM, "classes": classes, "timing_s": timing, "markdown": text}
-        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        with atomic_open(args.json, "w") as fh:
-            json.dump(out, fh, indent=1, default=_json_default)
+        write_json(args.json, out)
         print(f"(JSON written to {args.json})")
     return 0
-
-
-def _json_default(o):
-    if isinstance(o, (np.floating, np.integer, np.bool_)):
-        return o.item()
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    raise TypeError(type(o).__name__)
 
 
 if __name__ == "__main__":

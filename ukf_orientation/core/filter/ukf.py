@@ -429,14 +429,7 @@ def estimate(ts: NDArray[np.float64], accel: NDArray[np.float64], gyro: NDArray[
     if mag is not None:
         return _estimate_with_mag(ts, accel, gyro, gyro_valid, params, accel_valid,
                                   use_kernel, return_counters, covariance, mag, mag_ts)
-    n = len(ts)
-    ts = np.ascontiguousarray(ts, dtype=np.float64)
-    accel = np.ascontiguousarray(accel, dtype=np.float64).reshape(n, 3)
-    gyro = np.ascontiguousarray(gyro, dtype=np.float64).reshape(n, 3)
-    gv = (np.ones(n, dtype=np.bool_) if gyro_valid is None
-          else np.ascontiguousarray(gyro_valid, dtype=np.bool_))
-    av = (np.ones(n, dtype=np.bool_) if accel_valid is None
-          else np.ascontiguousarray(accel_valid, dtype=np.bool_))
+    n, ts, accel, gyro, gv, av = _input_arrays(ts, accel, gyro, gyro_valid, accel_valid)
     f = OrientationUKF(params, use_kernel=use_kernel)
     out = np.empty((n, 4))
     cov = np.empty((n, 3, 3)) if covariance else np.empty((0, 3, 3))
@@ -475,9 +468,9 @@ def estimate(ts: NDArray[np.float64], accel: NDArray[np.float64], gyro: NDArray[
     return result[0] if len(result) == 1 else result
 
 
-def _estimate_with_mag(ts, accel, gyro, gyro_valid, params, accel_valid, use_kernel,
-                       return_counters, covariance, mag, mag_ts):
-    """:func:`estimate` with magnetometer samples (see there)."""
+def _input_arrays(ts, accel, gyro, gyro_valid, accel_valid):
+    """:func:`estimate`'s inputs as the contiguous float64 / bool arrays the compiled loops
+    take (validity flags all True where not given): ``(n, ts, accel, gyro, gv, av)``."""
     n = len(ts)
     ts = np.ascontiguousarray(ts, dtype=np.float64)
     accel = np.ascontiguousarray(accel, dtype=np.float64).reshape(n, 3)
@@ -486,6 +479,13 @@ def _estimate_with_mag(ts, accel, gyro, gyro_valid, params, accel_valid, use_ker
           else np.ascontiguousarray(gyro_valid, dtype=np.bool_))
     av = (np.ones(n, dtype=np.bool_) if accel_valid is None
           else np.ascontiguousarray(accel_valid, dtype=np.bool_))
+    return n, ts, accel, gyro, gv, av
+
+
+def _estimate_with_mag(ts, accel, gyro, gyro_valid, params, accel_valid, use_kernel,
+                       return_counters, covariance, mag, mag_ts):
+    """:func:`estimate` with magnetometer samples (see there)."""
+    n, ts, accel, gyro, gv, av = _input_arrays(ts, accel, gyro, gyro_valid, accel_valid)
     mag = np.ascontiguousarray(mag, dtype=np.float64)
     if mag.ndim != 2 or mag.shape[1] != 3:
         raise ValueError(f"mag must be (M, 3) tesla, got shape {mag.shape}")

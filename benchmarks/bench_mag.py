@@ -26,7 +26,8 @@ broad
     magnetometer sample.
 loto
     Ours out of sample: a small physical grid of the magnetometer parameters
-    (``mag_heading_noise`` × ``mag_norm_tolerance`` × ``mag_dip_tolerance``); for each
+    (``mag_heading_noise`` × ``mag_norm_tolerance`` × ``mag_dip_tolerance`` ×
+    ``mag_innovation_tolerance`` × ``mag_disturbance_time``); for each
     trial the point with the lowest mean total on the other eleven is scored on it
     (leave-one-trial-out), next to the defaults and the grid's in-sample best.
 sim
@@ -86,10 +87,12 @@ END = "<!-- END 9D BENCHMARK -->"
 _LIBS = {"vqf9": "vqf", "madgwick_marg": "ahrs", "imufusion9": "imufusion"}
 
 #: ours' leave-one-trial-out grid: physical values a generic calibrated sensor could have.
-LOTO_GRID = {"mag_heading_noise": (0.05, 0.1, 0.15, 0.25, 0.4),
-             "mag_norm_tolerance": (0.02, 0.04, 0.08, 0.16),
-             "mag_dip_tolerance": (0.025, 0.05, 0.1)}
-LOTO_GRID_QUICK = {"mag_heading_noise": (0.1, 0.15, 0.25)}
+LOTO_GRID = {"mag_heading_noise": (0.07, 0.1, 0.15, 0.2),
+             "mag_norm_tolerance": (0.04, 0.08, 0.12),
+             "mag_dip_tolerance": (0.05, 0.1),
+             "mag_innovation_tolerance": (2.0, 3.0),
+             "mag_disturbance_time": (5.0, 10.0)}
+LOTO_GRID_QUICK = {"mag_heading_noise": (0.07, 0.1, 0.15)}
 
 SIM_MOTIONS = ("slow", "translation", "rests", "drive")
 SIM_SEEDS = (1, 2)

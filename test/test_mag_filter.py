@@ -152,7 +152,9 @@ def test_the_magnetometer_update_does_not_change_the_inclination():
             np.testing.assert_allclose(T @ f.P[:3, :3] @ T, T @ P0[:3, :3] @ T, atol=1e-15)
             np.testing.assert_array_equal(f.x[3:], x0[3:])       # scale, velocity, accel bias
             db = f.x[:3] - x0[:3]
-            np.testing.assert_allclose(db - up0 * (db @ up0), 0.0, atol=1e-18)
+            # only along the vertical (to rounding: relative to the change itself)
+            np.testing.assert_allclose(db - up0 * (db @ up0), 0.0,
+                                       atol=1e-10 * np.linalg.norm(db) + 1e-30)
     assert checked > 500
 
 
@@ -176,9 +178,54 @@ def test_a_disturbance_step_is_rejected_and_the_heading_recovers():
     assert sd[i29] > sd[i21] > sd[i19] and sd[i45] < sd[i29], (sd[i19], sd[i29], sd[i45])
     assert err[rec.ts > 30.0].max() < 3.0
     # the same stream believed blindly (no rejection): the heading goes far off
-    blind = FilterParams(mag_norm_tolerance=10.0, mag_dip_tolerance=1.6)
+    blind = FilterParams(mag_norm_tolerance=10.0, mag_dip_tolerance=1.6,
+                         mag_innovation_tolerance=100.0)
     qb = estimate(rec.ts, rec.accel, rec.gyro, params=blind, mag=ms.mag)
     assert _heading_error(qb, rec.orientation)[dist].max() > 10.0
+
+
+@needs_kernel
+def test_a_field_turned_without_changing_its_norm_or_dip_is_rejected():
+    """A disturbance that only turns the field about the vertical by 40° for 10 s (norm
+    and dip exactly the Earth's): the heading the gyro carried disagrees with it, the
+    samples are rejected and the heading stays right; without the check it follows."""
+    rec, ms = _recording("slow", 45.0, seed=11)
+    turned = (rec.ts > 20.0) & (rec.ts < 30.0)
+    field = np.tile(earth_field(), (rec.ts.size, 1))
+    field[turned] = quat.rotate(quat.from_euler([0.0, 0.0, math.radians(40.0)]), field[turned])
+    rng = np.random.default_rng(11)
+    mag = quat.rotate_inverse(rec.orientation, field) + rng.normal(0, 1e-7, field.shape)
+    q, counters = estimate(rec.ts, rec.accel, rec.gyro, mag=mag, return_counters=True)
+    err = _heading_error(q, rec.orientation)
+    assert counters.mag.get("rejected", 0) > 0.5 * turned.sum(), counters.mag
+    assert err[rec.ts > 5.0].max() < 3.0, err[rec.ts > 5.0].max()
+    blind = FilterParams(mag_innovation_tolerance=100.0)
+    qb = estimate(rec.ts, rec.accel, rec.gyro, params=blind, mag=mag)
+    assert _heading_error(qb, rec.orientation)[turned].max() > 10.0
+
+
+@needs_kernel
+def test_the_reference_follows_a_lasting_change_of_the_norm():
+    """The field's norm 9 % higher from 15 s on (another part of the room; beyond the
+    tolerance, within the rejection): the reference norm follows the samples used, so
+    after a while the field corrects the heading at full weight instead of weakened for
+    as long as the IMU stays there."""
+    rec, ms = _recording("slow", 120.0, seed=12)
+    gyro = rec.gyro + np.radians([0.1, -0.1, 0.3])        # a gyro bias to correct
+    mag = ms.mag * np.where(rec.ts > 15.0, 1.09, 1.0)[:, None]
+    f = OrientationUKF()
+    codes: dict[str, int] = {}
+    for i in range(rec.ts.size):
+        f.update(rec.ts[i], rec.accel[i], gyro[i])
+        r = f.update_mag(ms.ts[i], mag[i])
+        if rec.ts[i] > 60.0:
+            codes[r.value] = codes.get(r.value, 0) + 1
+    norm, _ = f.mag_reference
+    assert abs(norm / (1.09 * np.linalg.norm(earth_field())) - 1.0) < 0.01, norm
+    assert codes.get("used", 0) > 0.9 * sum(codes.values()), codes
+    q = estimate(rec.ts, rec.accel, gyro, mag=mag)
+    err = _heading_error(q, rec.orientation)
+    assert np.sqrt(np.mean(err[rec.ts > 60.0] ** 2)) < 1.0
 
 
 def test_the_field_learnt_anew_after_a_lasting_change():
@@ -212,6 +259,29 @@ def test_hard_iron_is_learnt_on_a_rotation():
     q = estimate(rec.ts, rec.accel, rec.gyro, mag=ms.mag)
     err = _heading_error(q, rec.orientation)
     assert np.sqrt(np.mean(err[rec.ts > 50.0] ** 2)) < 1.5
+
+
+@needs_kernel
+def test_an_offset_that_explains_little_of_the_misfit_is_not_used():
+    """A calibrated sensor whose field is not a sphere: its norm varies by 2 % over time
+    (the room) and by 2 % with the direction in the body along x (what an offset of ~0.9
+    µT would explain). The sphere fits within its residual bound, but the offset halves
+    nothing: it is not used (a spurious offset would turn the heading by up to ~3°); the
+    same reading with a real 5 µT offset added is fitted."""
+    rec, ms = _recording("slow", 80.0, seed=13)
+    b = np.linalg.norm(ms.mag, axis=1, keepdims=True)
+    mag = ms.mag * (1.0 + 0.02 * np.sin(0.7 * rec.ts)[:, None] + 0.02 * ms.mag[:, :1] / b)
+    f = OrientationUKF()
+    for i in range(rec.ts.size):
+        f.update(rec.ts[i], rec.accel[i], rec.gyro[i])
+        f.update_mag(ms.ts[i], mag[i])
+    np.testing.assert_array_equal(f.mag_bias, 0.0)
+    h = np.array([5e-6, -3e-6, 2e-6])
+    f = OrientationUKF()
+    for i in range(rec.ts.size):
+        f.update(rec.ts[i], rec.accel[i], rec.gyro[i])
+        f.update_mag(ms.ts[i], mag[i] + h)
+    assert np.linalg.norm(f.mag_bias - h) < 2.5e-6, f.mag_bias   # the x-term shifts it
 
 
 def test_hard_iron_is_not_fitted_where_it_is_unobservable():

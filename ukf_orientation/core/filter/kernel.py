@@ -44,7 +44,8 @@ PARAM_LAYOUT = (
     "mag_heading_noise", "mag_norm_tolerance", "mag_dip_tolerance", "mag_learn_time",
     "mag_reference_time", "mag_relearn_time", "mag_max_heading_rate", "mag_max_age",
     "initial_mag_heading_std", "mag_bias_time", "mag_bias_min_spread",
-    "mag_bias_max_residual", "max_mag_bias",
+    "mag_bias_max_residual", "max_mag_bias", "mag_innovation_tolerance",
+    "mag_disturbance_time",
     # derived
     "rest_velocity_density", "rest_gyro_density",
 )

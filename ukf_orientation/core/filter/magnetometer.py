@@ -48,16 +48,27 @@ The reference field and the first heading
 Nothing about the field is assumed. The first sample sets the heading (the filter is
 turned about the world vertical so that the field's horizontal part points north,
 heading σ ``initial_mag_heading_std``), and the norm and dip of the reference are the
-mean over the first ``mag_learn_time`` seconds (not checked). Afterwards, every sample's
-norm and dip (``atan2(−m_w,z, |m_w,xy|)``, positive downwards) are compared with the
-reference: ``d² = ((|m|/B − 1)/mag_norm_tolerance)² + ((dip − dip₀)/mag_dip_tolerance)²``;
-the heading variance is multiplied by ``1 + d²`` (weakened) and the sample is skipped for
-``d > 3`` (rejected: the gyro carries the heading meanwhile). Samples with ``d < 1`` let
-the reference follow a slowly changing field (``mag_reference_time``); after
-``mag_relearn_time`` seconds of continuous rejection the field is taken to have changed
-for good and norm and dip are learnt anew (the heading then follows the field at the
-limited rate). After a reset of the filter (heading 0 again) the next acceptable sample
-sets the heading.
+mean over the first ``mag_learn_time`` seconds (not checked). Afterwards every sample is
+checked on three counts, combined into one deviation ``d`` (in tolerances)::
+
+    d² = ((|m|/B − 1)/mag_norm_tolerance)² + ((dip − dip₀)/mag_dip_tolerance)²
+         + (ν̄ / (mag_innovation_tolerance · σ_ν))²
+
+with ``B``, ``dip₀`` the reference (dip ``atan2(−m_w,z, |m_w,xy|)``, positive downwards)
+and ``ν̄`` the heading innovation averaged over :data:`INNOVATION_TIME` (1.5 s, the
+correlation time of an indoor field's direction), against its predicted spread
+``σ_ν² = σ_heading² + mag_heading_noise² / (2 · 1.5 s)``: a field that turns without
+changing its norm or dip (steel or a magnet seen from the side) disagrees with the heading
+the gyro carried. The heading variance is multiplied by ``1 + d² + D``, ``D`` the mean of
+``min(d², 9)`` over about ``mag_disturbance_time`` (a field that was just disturbed is
+trusted less as it comes back), and the sample is skipped for ``d > 3`` (rejected: the gyro
+carries the heading meanwhile). Every sample used lets the reference follow the field
+(``mag_reference_time``): a norm that differs from place to place within the rejection
+bound, as across a room, becomes the reference instead of weakening every sample there.
+After ``mag_relearn_time`` seconds of continuous rejection the field is taken to have
+changed for good and norm and dip are learnt anew (the heading then follows the field at
+the limited rate). After a reset of the filter (heading 0 again) the next acceptable
+sample sets the heading.
 
 Hard iron
 ---------
@@ -74,10 +85,17 @@ estimator: the offset is observable only through rotation, which is exactly what
 spread gate measures, and it needs neither the attitude nor the gyro, so its errors reach
 the attitude only through the (gated) heading measurement; three more UKF states would make
 every 6-axis step pay for them and change its numbers, and a hard iron that moves with the
-heading states would let a disturbance be read as a bias. When the accepted offset moves
-the field's norm by more than the tolerance, norm and dip are learnt anew and the heading's
-variance is widened to ``initial_mag_heading_std²`` (the heading so far was read with the
-old offset), so the heading follows the corrected field quickly but at the limited rate.
+heading states would let a disturbance be read as a bias. A new offset must also be
+significant: the sphere about it must fit at least twice as well (RMS misfit,
+:data:`BIAS_SIGNIFICANCE`) as the sphere about the offset in use, or it is not taken — a
+field that varies over the room leaves a misfit of ~2 % that a spurious offset of ~1 µT
+would reduce only a little (on BROAD's calibrated sensor no window passes; a real offset of
+a few µT leaves only the noise). When the accepted offset moves the field's norm by more
+than the tolerance, norm and dip are learnt anew, the heading's variance is widened to
+``initial_mag_heading_std²`` or to the square of what the corrected field says is the
+heading error, whichever is larger (the heading so far was read with the old offset), and
+the disturbance memory is cleared, so the heading follows the corrected field quickly but
+at the limited rate.
 
 One implementation
 ------------------
@@ -144,14 +162,24 @@ MAG_LAYOUT = (
     "mag_reference_time", "mag_relearn_time", "mag_max_heading_rate", "mag_max_age",
     "initial_mag_heading_std", "mag_bias_time", "mag_bias_min_spread",
     "mag_bias_max_residual", "max_mag_bias", "max_heading_std", "max_dt",
+    "mag_innovation_tolerance", "mag_disturbance_time",
 )
 M_NOISE, M_NORM_TOL, M_DIP_TOL, M_LEARN, M_REF_T, M_RELEARN, M_MAX_RATE, M_MAX_AGE, \
-    M_HEAD0, M_BIAS_T, M_SPREAD, M_RESID, M_BIAS_MAX, M_HEAD_MAX, M_MAX_DT = range(len(MAG_LAYOUT))
+    M_HEAD0, M_BIAS_T, M_SPREAD, M_RESID, M_BIAS_MAX, M_HEAD_MAX, M_MAX_DT, M_INNOV_TOL, \
+    M_DIST_T = range(len(MAG_LAYOUT))
 
 #: Field unit of the hard-iron fit's sums (T): they are kept in multiples of 50 µT.
 MAG_SCALE = 50e-6
 #: Deviation ``d`` (in tolerances) beyond which a sample is rejected.
 REJECT_DEVIATION = 3.0
+#: Averaging time of the heading innovation the consistency check uses (s): the correlation
+#: time of an indoor field's direction along a path (see ``mag_heading_noise``).
+INNOVATION_TIME = 1.5
+#: A new hard-iron offset is used only if the sphere about it fits at least this much better
+#: (RMS misfit ratio) than the sphere about the offset in use: an offset must explain most
+#: of the misfit (a field that varies over the room leaves ~2 % that a spurious offset of
+#: ~1 µT would halve only partly; a real one of a few µT leaves the noise).
+BIAS_SIGNIFICANCE = 0.5
 
 # --- the magnetometer's memory (float64; each entry with its unit)
 MM_PHASE = 0         # 0: no field seen, 1: learning norm and dip, 2: learnt
@@ -173,7 +201,9 @@ MM_SYY = 26          # Σ w y²
 MM_DEVIATION = 27    # deviation d of the last sample checked (tolerances)
 MM_RADIUS = 28       # radius of the last accepted fit (T)
 MM_INFLATE = 29      # 1: the hard iron moved, widen the heading's σ at the next update
-MAG_MEM_SIZE = 30
+MM_INNOV = 30        # heading innovation averaged over INNOVATION_TIME (rad)
+MM_DIST = 31         # d² averaged over mag_disturbance_time (tolerances²)
+MAG_MEM_SIZE = 32
 
 # --- result codes of :func:`mag_update`
 USED, ALIGNED, WEAKENED, REJECTED, STALE, NONFINITE, REJECTED_STAMP, LEARNING = range(8)
@@ -433,6 +463,25 @@ def _fit_hard_iron(magmem, m0, m1, m2, dt, mp):
     resid = math.sqrt(max(ss, 0.0) / W) / (2.0 * rho2)
     if resid > mp[M_RESID]:
         return False, 0.0, 0.0, 0.0, 0.0
+    # significance: the misfit of the sphere about the offset in use, c (the variance of
+    # |m − c|² = y − 2 mᵀc + |c|² over the samples, from the same sums)
+    c0 = magmem[MM_BIAS] / MAG_SCALE
+    c1 = magmem[MM_BIAS + 1] / MAG_SCALE
+    c2 = magmem[MM_BIAS + 2] / MAG_SCALE
+    ybar = magmem[MM_SY] / W
+    vy = magmem[MM_SYY] / W - ybar * ybar
+    cy = (c0 * (magmem[MM_SMY] / W - mu0 * ybar) + c1 * (magmem[MM_SMY + 1] / W - mu1 * ybar)
+          + c2 * (magmem[MM_SMY + 2] / W - mu2 * ybar))
+    cc = (c0 * c0 * (magmem[MM_SMM] / W - mu0 * mu0)
+          + c1 * c1 * (magmem[MM_SMM + 3] / W - mu1 * mu1)
+          + c2 * c2 * (magmem[MM_SMM + 5] / W - mu2 * mu2)
+          + 2.0 * c0 * c1 * (magmem[MM_SMM + 1] / W - mu0 * mu1)
+          + 2.0 * c0 * c2 * (magmem[MM_SMM + 2] / W - mu0 * mu2)
+          + 2.0 * c1 * c2 * (magmem[MM_SMM + 4] / W - mu1 * mu2))
+    vc = max(vy - 4.0 * cy + 4.0 * cc, 0.0)
+    rc2 = ybar - 2.0 * (c0 * mu0 + c1 * mu1 + c2 * mu2) + c0 * c0 + c1 * c1 + c2 * c2
+    if rc2 > 0.0 and resid > BIAS_SIGNIFICANCE * math.sqrt(vc) / (2.0 * rc2):
+        return False, 0.0, 0.0, 0.0, 0.0
     # spread: the samples' covariance minus τ I positive definite (leading minors)
     tau = (mp[M_SPREAD] * mp[M_SPREAD]) * rho2
     c00 = magmem[MM_SMM] / W - mu0 * mu0 - tau
@@ -525,10 +574,14 @@ def mag_update(q, x, P, mem, magmem, initialized, filter_stamp, rate, stamp, m,
         magmem[MM_LEARN_TIME] = 0.0
         magmem[MM_REJECT_TIME] = 0.0
         magmem[MM_DEVIATION] = 0.0
+        magmem[MM_INNOV] = 0.0
         _align(q, P, mem, heading_extra_index, nu, var0)
         magmem[MM_ALIGNED] = 1.0
         return ALIGNED
 
+    aligned = magmem[MM_ALIGNED] > 0.0
+    if dt > 0.0:                         # the innovation, averaged
+        magmem[MM_INNOV] += (1.0 - math.exp(-dt / INNOVATION_TIME)) * (nu - magmem[MM_INNOV])
     d2 = 0.0
     code = LEARNING
     if phase == 1.0:                     # learning: the running mean, no check
@@ -543,6 +596,15 @@ def mag_update(q, x, P, mem, magmem, initialized, filter_stamp, rate, stamp, m,
         dn = (norm / magmem[MM_NORM] - 1.0) / mp[M_NORM_TOL]
         dd = (dip - magmem[MM_DIP]) / mp[M_DIP_TOL]
         d2 = dn * dn + dd * dd
+        if aligned:                      # the heading the gyro carried, against the field's
+            u0, u1, u2 = _up(q)
+            sv = math.sqrt(_heading_var(P, u0, u1, u2) + mem[heading_extra_index]
+                           + mp[M_NOISE] * mp[M_NOISE] / (2.0 * INNOVATION_TIME))
+            dh = magmem[MM_INNOV] / (mp[M_INNOV_TOL] * sv)
+            d2 += dh * dh
+        if dt > 0.0:                     # the memory of recent deviations
+            magmem[MM_DIST] += (1.0 - math.exp(-dt / mp[M_DIST_T])) * (
+                min(d2, REJECT_DEVIATION * REJECT_DEVIATION) - magmem[MM_DIST])
         if d2 > REJECT_DEVIATION * REJECT_DEVIATION:
             magmem[MM_DEVIATION] = math.sqrt(d2)
             magmem[MM_REJECT_TIME] += dt
@@ -554,28 +616,30 @@ def mag_update(q, x, P, mem, magmem, initialized, filter_stamp, rate, stamp, m,
                 magmem[MM_DIP] = dip
             return REJECTED
         magmem[MM_REJECT_TIME] = 0.0
-        code = USED
-        if d2 < 1.0:                     # follow a slowly changing field
-            k = 1.0 - math.exp(-dt / mp[M_REF_T])
-            magmem[MM_NORM] += k * (norm - magmem[MM_NORM])
-            magmem[MM_DIP] += k * (dip - magmem[MM_DIP])
-        else:
-            code = WEAKENED
+        code = USED if d2 < 1.0 else WEAKENED
+        # follow a field that changes slowly or from place to place (every sample used)
+        k = 1.0 - math.exp(-dt / mp[M_REF_T])
+        magmem[MM_NORM] += k * (norm - magmem[MM_NORM])
+        magmem[MM_DIP] += k * (dip - magmem[MM_DIP])
     magmem[MM_DEVIATION] = math.sqrt(d2)
-    if magmem[MM_ALIGNED] == 0.0:        # after a reset of the filter
+    if not aligned:                      # after a reset of the filter
+        magmem[MM_INNOV] = 0.0
         _align(q, P, mem, heading_extra_index, nu, var0)
         magmem[MM_ALIGNED] = 1.0
         return ALIGNED
     if dt <= 0.0:
         return code
     if magmem[MM_INFLATE] > 0.0:         # a heading read with the old hard iron: as unsure
-        magmem[MM_INFLATE] = 0.0         # as a first one
+        magmem[MM_INFLATE] = 0.0         # as a first one, or as far off as the corrected
+        magmem[MM_INNOV] = nu            # field says, and its disturbances forgotten
+        magmem[MM_DIST] = 0.0
         u0, u1, u2 = _up(q)
         _unstash(P, mem, heading_extra_index, u0, u1, u2)
         v = _heading_var(P, u0, u1, u2)
-        if v < var0:
-            _scale_heading(P, u0, u1, u2, math.sqrt(var0 / v))
-    r = mp[M_NOISE] * mp[M_NOISE] / dt * (1.0 + d2)
+        target = max(var0, nu * nu)
+        if v < target:
+            _scale_heading(P, u0, u1, u2, math.sqrt(target / v))
+    r = mp[M_NOISE] * mp[M_NOISE] / dt * (1.0 + d2 + magmem[MM_DIST])
     _heading_update(q, x, P, mem, heading_extra_index, nu, r, mp[M_MAX_RATE] * dt,
                     mp[M_HEAD_MAX])
     return code

@@ -136,24 +136,34 @@ PARAMETER_SPECS: dict[str, tuple[float, float, float, str, str]] = {
                           "update)"),
     # --- magnetometer (used only when magnetometer samples are given; see
     # :mod:`ukf_orientation.core.filter.magnetometer`)
-    "mag_heading_noise": (0.15, 1e-4, 10.0, "rad/√Hz",
+    "mag_heading_noise": (0.1, 1e-4, 10.0, "rad/√Hz",
                           "density of the magnetometer's heading error: the white-noise "
-                          "equivalent of an indoor field whose direction varies by ~5° RMS "
-                          "along the path, correlated over ~1.5 s (0.087 rad·√(2·1.5 s)); "
-                          "the per-sample variance is this² / the sample period"),
-    "mag_norm_tolerance": (0.04, 1e-3, 10.0, "1 (fraction of the field)",
+                          "equivalent of an indoor field whose direction varies by ~3.3° "
+                          "RMS along the path, correlated over ~1.5 s (0.058 rad·√(2·1.5 "
+                          "s)); the per-sample variance is this² / the sample period"),
+    "mag_norm_tolerance": (0.08, 1e-3, 10.0, "1 (fraction of the field)",
                            "departure of the field's norm from the learnt one that doubles "
-                           "the heading variance; beyond 3× (with the dip: a combined "
-                           "deviation of 3) the sample is rejected"),
+                           "the heading variance; beyond 3× (with the dip and the "
+                           "innovation: a combined deviation of 3) the sample is rejected"),
     "mag_dip_tolerance": (0.05, 1e-3, 1.6, "rad",
                           "departure of the field's dip from the learnt one that doubles the "
                           "heading variance; beyond 3× the sample is rejected"),
+    "mag_innovation_tolerance": (3.0, 0.1, 100.0, "1 (standard deviations)",
+                                 "departure of the field's heading, averaged over 1.5 s, from "
+                                 "the filter's, in its predicted standard deviations, that "
+                                 "doubles the heading variance (a disturbance that turns the "
+                                 "field without changing its norm or dip)"),
+    "mag_disturbance_time": (5.0, 0.01, 1e4, "s",
+                             "memory of recent disturbances: the heading variance is also "
+                             "multiplied by 1 + the combined deviation² averaged over about "
+                             "this time, so a field that was just disturbed is trusted less"),
     "mag_learn_time": (1.0, 0.0, 100.0, "s",
                        "averaging time of the reference field (norm and dip) learnt from the "
                        "first samples, or after a relearn; its samples are not checked"),
     "mag_reference_time": (30.0, 1.0, 1e5, "s",
                            "time constant with which the learnt norm and dip follow the "
-                           "accepted samples (a field that changes slowly)"),
+                           "samples used (a field that changes slowly, or from place to "
+                           "place)"),
     "mag_relearn_time": (20.0, 1.0, 1e5, "s",
                          "continuous rejection after which the field is taken to have "
                          "changed for good (a new place): norm and dip are learnt anew"),
@@ -177,7 +187,8 @@ PARAMETER_SPECS: dict[str, tuple[float, float, float, str, str]] = {
     "mag_bias_max_residual": (0.03, 1e-4, 1.0, "1 (fraction of the field)",
                               "largest RMS misfit of the hard-iron sphere, relative to its "
                               "radius, for the fit to be used (soft iron and disturbances "
-                              "make it larger)"),
+                              "make it larger); a new offset must also halve the misfit of "
+                              "the one in use"),
     "max_mag_bias": (1e-3, 0.0, 0.01, "T",
                      "bound on the hard-iron (magnetometer bias) estimate"),
     # --- numerics and streams

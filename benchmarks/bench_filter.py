@@ -407,6 +407,28 @@ def _us(v: float) -> str:
     return f"{v:.2f}" if v < 10 else f"{v:.1f}" if v < 1000 else f"{v:.0f}"
 
 
+
+def _time_steppers(rows, start: int, warm: int, repeats: int) -> dict:
+    """µs per call of each row's stepper: ``rows`` of ``(key, label, make, count)``, where
+    ``make()`` gives a fresh ``step(i)``; each repeat warms a fresh one up on the ``warm``
+    samples before ``start``, then times ``count`` calls from ``start``; the median of the
+    repeats, with their range."""
+    results = {}
+    for key, lab, make, count in rows:
+        per = []
+        for _ in range(repeats):
+            step = make()
+            for i in range(start - warm, start):
+                step(i)
+            tt = time.perf_counter_ns()
+            for i in range(start, start + count):
+                step(i)
+            per.append((time.perf_counter_ns() - tt) / 1e3 / count)
+        results[key] = {"label": lab, "us_per_update": statistics.median(per),
+                        "min_us": min(per), "max_us": max(per), "samples": count,
+                        "repeats": repeats}
+    return results
+
 def section_cost(args, sets, tuned, out):
     n_s, imu, _ = sets[0]
     cal = Calibration.from_rest(imu.counts, imu.ts)
@@ -478,20 +500,7 @@ def section_cost(args, sets, tuned, out):
     results = {"ours_batch": {"label": "ours, `estimate()` over the array (compiled loop)",
                               "us_per_update": statistics.median(batch), "min_us": min(batch),
                               "max_us": max(batch), "samples": n + warm, "repeats": repeats}}
-    for key, lab, make, count in rows:
-        per = []
-        for _ in range(repeats):
-            step = make()
-            for i in range(start - warm, start):
-                step(i)
-            idx = range(start, start + count)
-            tt = time.perf_counter_ns()
-            for i in idx:
-                step(i)
-            per.append((time.perf_counter_ns() - tt) / 1e3 / count)
-        results[key] = {"label": lab, "us_per_update": statistics.median(per),
-                        "min_us": min(per), "max_us": max(per), "samples": count,
-                        "repeats": repeats}
+    results.update(_time_steppers(rows, start, warm, repeats))
     wall = time.perf_counter() - t0
     ref = results.get("madgwick", {}).get("us_per_update")
     body = []
@@ -589,21 +598,8 @@ def section_cost_9d(args, out):
     have = peerlib.make_steppers_9d(ts[:10], accel[:10], gyro[:10], mag[:10], q0, {})
     rows += [(k, lab, peer_factory(k), n) for k, lab in labels.items() if k in have]
     ours_factory(True)()(start)                                  # compile / load
-    results = {}
     t0 = time.perf_counter()
-    for key, lab, make, count in rows:
-        per = []
-        for _ in range(repeats):
-            step = make()
-            for i in range(start - warm, start):
-                step(i)
-            tt = time.perf_counter_ns()
-            for i in range(start, start + count):
-                step(i)
-            per.append((time.perf_counter_ns() - tt) / 1e3 / count)
-        results[key] = {"label": lab, "us_per_update": statistics.median(per),
-                        "min_us": min(per), "max_us": max(per), "samples": count,
-                        "repeats": repeats}
+    results = _time_steppers(rows, start, warm, repeats)
     wall = time.perf_counter() - t0
     ref = results.get("madgwick_marg", {}).get("us_per_update")
     body = [[r["label"], _us(r["us_per_update"]), f"{_us(r['min_us'])} – {_us(r['max_us'])}",

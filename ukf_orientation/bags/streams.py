@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from . import BagError, BagReader, jazzy_typestore, open_bag
+from . import BagError, BagReader, _one_line, jazzy_typestore, open_bag
 
 __all__ = ["ImuStream", "MagStream", "read_imu", "read_mag", "mag_topic",
            "read_orientations", "IMU_TYPE", "MAG_TYPE", "ORIENTATION_TYPES", "pick_topic"]
@@ -85,6 +85,18 @@ def _stamp_ns(header, where: str) -> int:
     return sec * _NS + nsec
 
 
+def _deserialized(bag: BagReader, store, name: str, msgtype: str, where: str):
+    """The messages of topic ``name`` deserialized as ``msgtype``, in bag order; a damaged
+    one is a :class:`BagError` naming ``where``."""
+    for _, _, data in bag.messages([name]):
+        try:
+            m = store.deserialize_cdr(data, msgtype)
+        except Exception as exc:  # noqa: BLE001 - a damaged message
+            raise BagError(f"{where}: a message does not deserialize as {msgtype} "
+                           f"({_one_line(exc)})") from None
+        yield m
+
+
 def read_imu(path: str | Path, topic: str | None = None) -> ImuStream:
     """The Imu messages of ``topic`` (default: the bag's only/first Imu topic)."""
     store = jazzy_typestore()
@@ -93,12 +105,7 @@ def read_imu(path: str | Path, topic: str | None = None) -> ImuStream:
         ns, acc, gyr, gv, av = [], [], [], [], []
         frame = ""
         where = f"{bag.path} {name}"
-        for _, _, data in bag.messages([name]):
-            try:
-                m = store.deserialize_cdr(data, IMU_TYPE)
-            except Exception as exc:  # noqa: BLE001 - a damaged message
-                raise BagError(f"{where}: a message does not deserialize as {IMU_TYPE} "
-                               f"({' '.join(str(exc).split()) or type(exc).__name__})") from None
+        for m in _deserialized(bag, store, name, IMU_TYPE, where):
             ns.append(_stamp_ns(m.header, where))
             a, g = m.linear_acceleration, m.angular_velocity
             acc.append((a.x, a.y, a.z))
@@ -124,12 +131,7 @@ def read_orientations(path: str | Path, topic: str | None = None
         msgtype = next(t.msgtype for t in bag.topics if t.name == name)
         where = f"{bag.path} {name}"
         ns, qs = [], []
-        for _, _, data in bag.messages([name]):
-            try:
-                m = store.deserialize_cdr(data, msgtype)
-            except Exception as exc:  # noqa: BLE001
-                raise BagError(f"{where}: a message does not deserialize as {msgtype} "
-                               f"({' '.join(str(exc).split()) or type(exc).__name__})") from None
+        for m in _deserialized(bag, store, name, msgtype, where):
             q = m.quaternion if msgtype.endswith("QuaternionStamped") else m.pose.orientation
             ns.append(_stamp_ns(m.header, where))
             qs.append((q.w, q.x, q.y, q.z))
@@ -175,12 +177,7 @@ def read_mag(path: str | Path, topic: str | None = None) -> MagStream:
         where = f"{bag.path} {name}"
         ns, field = [], []
         frame = ""
-        for _, _, data in bag.messages([name]):
-            try:
-                m = store.deserialize_cdr(data, MAG_TYPE)
-            except Exception as exc:  # noqa: BLE001 - a damaged message
-                raise BagError(f"{where}: a message does not deserialize as {MAG_TYPE} "
-                               f"({' '.join(str(exc).split()) or type(exc).__name__})") from None
+        for m in _deserialized(bag, store, name, MAG_TYPE, where):
             ns.append(_stamp_ns(m.header, where))
             f = m.magnetic_field
             field.append((f.x, f.y, f.z))

@@ -463,6 +463,13 @@ def _fit_hard_iron(magmem, m0, m1, m2, dt, mp):
     resid = math.sqrt(max(ss, 0.0) / W) / (2.0 * rho2)
     if resid > mp[M_RESID]:
         return False, 0.0, 0.0, 0.0, 0.0
+    # the samples' covariance (MAG_SCALE² units), for both checks below
+    s00 = magmem[MM_SMM] / W - mu0 * mu0
+    s01 = magmem[MM_SMM + 1] / W - mu0 * mu1
+    s02 = magmem[MM_SMM + 2] / W - mu0 * mu2
+    s11 = magmem[MM_SMM + 3] / W - mu1 * mu1
+    s12 = magmem[MM_SMM + 4] / W - mu1 * mu2
+    s22 = magmem[MM_SMM + 5] / W - mu2 * mu2
     # significance: the misfit of the sphere about the offset in use, c (the variance of
     # |m − c|² = y − 2 mᵀc + |c|² over the samples, from the same sums)
     c0 = magmem[MM_BIAS] / MAG_SCALE
@@ -472,24 +479,16 @@ def _fit_hard_iron(magmem, m0, m1, m2, dt, mp):
     vy = magmem[MM_SYY] / W - ybar * ybar
     cy = (c0 * (magmem[MM_SMY] / W - mu0 * ybar) + c1 * (magmem[MM_SMY + 1] / W - mu1 * ybar)
           + c2 * (magmem[MM_SMY + 2] / W - mu2 * ybar))
-    cc = (c0 * c0 * (magmem[MM_SMM] / W - mu0 * mu0)
-          + c1 * c1 * (magmem[MM_SMM + 3] / W - mu1 * mu1)
-          + c2 * c2 * (magmem[MM_SMM + 5] / W - mu2 * mu2)
-          + 2.0 * c0 * c1 * (magmem[MM_SMM + 1] / W - mu0 * mu1)
-          + 2.0 * c0 * c2 * (magmem[MM_SMM + 2] / W - mu0 * mu2)
-          + 2.0 * c1 * c2 * (magmem[MM_SMM + 4] / W - mu1 * mu2))
+    cc = (c0 * c0 * s00 + c1 * c1 * s11 + c2 * c2 * s22
+          + 2.0 * c0 * c1 * s01 + 2.0 * c0 * c2 * s02 + 2.0 * c1 * c2 * s12)
     vc = max(vy - 4.0 * cy + 4.0 * cc, 0.0)
     rc2 = ybar - 2.0 * (c0 * mu0 + c1 * mu1 + c2 * mu2) + c0 * c0 + c1 * c1 + c2 * c2
     if rc2 > 0.0 and resid > BIAS_SIGNIFICANCE * math.sqrt(vc) / (2.0 * rc2):
         return False, 0.0, 0.0, 0.0, 0.0
     # spread: the samples' covariance minus τ I positive definite (leading minors)
     tau = (mp[M_SPREAD] * mp[M_SPREAD]) * rho2
-    c00 = magmem[MM_SMM] / W - mu0 * mu0 - tau
-    c01 = magmem[MM_SMM + 1] / W - mu0 * mu1
-    c02 = magmem[MM_SMM + 2] / W - mu0 * mu2
-    c11 = magmem[MM_SMM + 3] / W - mu1 * mu1 - tau
-    c12 = magmem[MM_SMM + 4] / W - mu1 * mu2
-    c22 = magmem[MM_SMM + 5] / W - mu2 * mu2 - tau
+    c00, c01, c02 = s00 - tau, s01, s02
+    c11, c12, c22 = s11 - tau, s12, s22 - tau
     det2 = c00 * c11 - c01 * c01
     det3 = c00 * (c11 * c22 - c12 * c12) - c01 * (c01 * c22 - c12 * c02) \
         + c02 * (c01 * c12 - c11 * c02)

@@ -460,11 +460,14 @@ def estimate(ts: NDArray[np.float64], accel: NDArray[np.float64], gyro: NDArray[
             out[i] = f.q
             if covariance:
                 cov[i] = f.orientation_covariance()
-    result = (out,)
-    if covariance:
-        result += (cov,)
-    if return_counters:
-        result += (f.counters,)
+    return _returned(out, cov if covariance else None,
+                     f.counters if return_counters else None)
+
+
+def _returned(out, cov, counters):
+    """What :func:`estimate` returns: ``out``, then ``cov`` and ``counters`` where asked
+    for (not None); a lone array when neither is."""
+    result = (out,) + tuple(r for r in (cov, counters) if r is not None)
     return result[0] if len(result) == 1 else result
 
 
@@ -537,9 +540,5 @@ def _estimate_with_mag(ts, accel, gyro, gyro_valid, params, accel_valid, use_ker
             if covariance:
                 cov[i] = f.orientation_covariance()
         f.counters.mag = dict(f.mag_counters)
-    result = (out,)
-    if covariance:
-        result += (cov,)
-    if return_counters:
-        result += (f.counters,)
-    return result[0] if len(result) == 1 else result
+    return _returned(out, cov if covariance else None,
+                     f.counters if return_counters else None)

@@ -43,7 +43,7 @@ from ..errors import UkfOrientationError
 from .simulate import Trajectory
 
 __all__ = ["SensorError", "SensorSpec", "SiRecording", "SENSORS", "sample_imu", "sensor",
-           "filter_params_for"]
+           "filter_params_for", "gyro_bias_drift"]
 
 
 class SensorError(UkfOrientationError):
@@ -323,6 +323,27 @@ def sample_imu(trajectory: Trajectory, spec: SensorSpec, seed: int = 0, *,
                        accel_scale=s_a, rate_true=w_bar, force_true=f_bar,
                        description=f"{spec.name} at {spec.rate_hz:g} Hz, "
                                    f"{trajectory.description}")
+
+
+def gyro_bias_drift(ts: NDArray, change_dps: float, *, start: float = 30.0,
+                    ramp: float = 60.0, axis=(0.3, -0.4, 0.866)) -> NDArray:
+    """``(N, 3)`` rad/s to add to a recording's gyro: its bias changing after ``start`` (s)
+    by ``change_dps`` °/s along ``axis`` (body frame, normalised), linearly over ``ramp``
+    seconds (0: a step) — a MEMS gyro warming up, or whose surroundings change temperature,
+    which no sensor model of :data:`SENSORS` includes (their biases walk slowly). The
+    default axis is mostly vertical for a body held level, with a horizontal part that a
+    6-axis filter sees as tilt."""
+    ts = np.asarray(ts, dtype=np.float64)
+    a = np.asarray(axis, dtype=np.float64)
+    n = float(np.linalg.norm(a))
+    if a.shape != (3,) or not n > 0.0:
+        raise SensorError(f"axis must be a non-zero 3-vector, got {axis!r}")
+    if not (math.isfinite(change_dps) and math.isfinite(start) and ramp >= 0.0):
+        raise SensorError("change_dps and start must be finite and ramp >= 0, got "
+                          f"{change_dps!r}, {start!r}, {ramp!r}")
+    frac = (np.clip((ts - start) / ramp, 0.0, 1.0) if ramp > 0.0
+            else (ts >= start).astype(np.float64))
+    return math.radians(change_dps) * frac[:, None] * (a / n)[None, :]
 
 
 def filter_params_for(spec: SensorSpec, **overrides):

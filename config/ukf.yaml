@@ -8,7 +8,7 @@ ukf:
     gravity: 9.80665  # m/s², [9, 10.5]
     gyro_noise_density: 0.0002  # rad/s/√Hz, [1e-07, 1]
     accel_noise_density: 0.005  # m/s²/√Hz, [1e-06, 10]
-    gyro_bias_walk: 2.0e-05  # rad/s/√s, [0, 0.1]
+    gyro_bias_walk: 0.0002  # rad/s/√s, [0, 0.1]
     gyro_scale_walk: 0.0  # 1/√s, [0, 0.1]
     accel_bias_walk: 0.001  # m/s²/√s, [0, 1]
     velocity_std: 0.2  # m/s, [0.001, 100]

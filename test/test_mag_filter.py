@@ -132,8 +132,9 @@ def test_a_tilted_motion_does_not_bend_heading():
 
 def test_the_magnetometer_update_does_not_change_the_inclination():
     """Each magnetometer update turns the attitude about the world vertical only, and
-    leaves the tilt block of the covariance and every state but the gyro bias as they
-    were (reference path: the same function as the kernel's)."""
+    leaves the tilt block of the covariance and every other state (the gyro bias too: the
+    field teaches the heading, not the bias) as they were (reference path: the same
+    function as the kernel's)."""
     traj = _tilt_swing(8.0)
     rec = sample_imu(traj, sensor("consumer"), seed=4)
     spec = MagSpec(disturbances=(Disturbance(4.0, 5.0, (10e-6, 0.0, 0.0)),))
@@ -150,11 +151,7 @@ def test_the_magnetometer_update_does_not_change_the_inclination():
             np.testing.assert_allclose(quat.rotate_inverse(f.q, [0, 0, 1.0]), up0, atol=1e-14)
             T = np.eye(3) - np.outer(up0, up0)
             np.testing.assert_allclose(T @ f.P[:3, :3] @ T, T @ P0[:3, :3] @ T, atol=1e-15)
-            np.testing.assert_array_equal(f.x[3:], x0[3:])       # scale, velocity, accel bias
-            db = f.x[:3] - x0[:3]
-            # only along the vertical (to rounding: relative to the change itself)
-            np.testing.assert_allclose(db - up0 * (db @ up0), 0.0,
-                                       atol=1e-10 * np.linalg.norm(db) + 1e-30)
+            np.testing.assert_array_equal(f.x, x0)     # bias, scale, velocity, accel bias
     assert checked > 500
 
 
@@ -322,7 +319,8 @@ def test_no_magnetometer_samples_change_nothing():
 @needs_kernel
 def test_no_magnetometer_is_byte_identical_to_mains_filter(tmp_path):
     """``estimate`` without a magnetometer gives the bytes the filter of the commit before
-    the magnetometer (dc0b946, main when this branch was made) gives on the same arrays."""
+    the magnetometer (dc0b946, main when this branch was made) gives on the same arrays
+    with the same parameters (its defaults)."""
     base = "dc0b946"
     try:
         blob = subprocess.run(["git", "-C", str(ROOT), "archive", base, "ukf_orientation"],
@@ -333,15 +331,18 @@ def test_no_magnetometer_is_byte_identical_to_mains_filter(tmp_path):
         tar.extractall(tmp_path / "old", filter="data")
     ts, a, g = _six_axis_arrays()
     np.savez(tmp_path / "in.npz", ts=ts, a=a, g=g)
+    # dc0b946's defaults (gyro_bias_walk was 2e-5 then), given explicitly to both
     code = ("import numpy as np, sys; from ukf_orientation.core.filter.ukf import estimate; "
+            "from ukf_orientation.core.filter.params import FilterParams; "
             "d = np.load(sys.argv[1]); q, c = estimate(d['ts'], d['a'], d['g'], "
-            "covariance=True); np.save(sys.argv[2], q); np.save(sys.argv[3], c)")
+            "params=FilterParams(gyro_bias_walk=2e-5), covariance=True); "
+            "np.save(sys.argv[2], q); np.save(sys.argv[3], c)")
     env = dict(os.environ, PYTHONPATH=str(tmp_path / "old"),
                NUMBA_CACHE_DIR=str(tmp_path / "numba"))
     subprocess.run([sys.executable, "-c", code, str(tmp_path / "in.npz"),
                     str(tmp_path / "q.npy"), str(tmp_path / "c.npy")], check=True, env=env,
                    timeout=600)
-    q, c = estimate(ts, a, g, covariance=True)
+    q, c = estimate(ts, a, g, params=FilterParams(gyro_bias_walk=2e-5), covariance=True)
     assert np.load(tmp_path / "q.npy").tobytes() == q.tobytes()
     assert np.load(tmp_path / "c.npy").tobytes() == c.tobytes()
 

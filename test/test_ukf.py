@@ -11,7 +11,8 @@ from ukf_orientation.core import quaternion as quat
 from ukf_orientation.core.data.calibration import GRAVITY, Calibration
 from ukf_orientation.core.data.evaluation import attitude_nees, evaluate, tilt_angle
 from ukf_orientation.core.sim.motions import motion
-from ukf_orientation.core.sim.sensors import SENSORS, filter_params_for, sample_imu, sensor
+from ukf_orientation.core.sim.sensors import (SENSORS, filter_params_for, gyro_bias_drift,
+                                              sample_imu, sensor)
 from ukf_orientation.core.filter.ukf import OrientationUKF, StepResult, estimate, kernel_available
 from ukf_orientation.core.filter.params import FilterParamError, FilterParams
 
@@ -363,6 +364,19 @@ def test_gyro_bias_converges_at_the_first_rest_and_at_later_ones(bias_dps):
     assert err[first] < 0.05, err[first]             # within seconds of the start
     assert rest[first:].sum() > 100                  # a later rest is detected too
     assert np.median(err[first:]) < 0.1
+
+
+@needs_kernel
+def test_a_gyro_bias_that_drifts_after_the_start_is_followed():
+    """A consumer gyro whose bias moves by 1 °/s over a minute after the first 30 s (a
+    MEMS part warming up; no sensor model of the simulator drifts like this): the tilt
+    stays within ~2° at the defaults (the bias walk of 2e-5 that was the default until
+    this test: 5.2° RMS and 11.6° at worst here)."""
+    r = sample_imu(motion("rests", 90.0, seed=1, rest=3.0), sensor("consumer"), seed=1)
+    gyro = r.gyro + gyro_bias_drift(r.ts, 1.0, start=30.0, ramp=60.0)
+    err = np.degrees(tilt_angle(estimate(r.ts, r.accel, gyro), r.orientation))[r.ts >= 30.0]
+    assert np.sqrt(np.mean(err ** 2)) < 2.0, np.sqrt(np.mean(err ** 2))
+    assert err.max() < 4.0, err.max()
 
 
 @needs_kernel

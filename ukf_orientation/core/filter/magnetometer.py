@@ -24,10 +24,15 @@ magnetometer's sample period) times the disturbance factor below. The Kalman gai
 
 * its attitude part is projected on ``u`` — the correction is a rotation about the world
   vertical, which leaves the inclination (``Rᵀẑ``) exactly as it was;
-* its gyro-bias part is projected on ``u`` too (the bias about the current vertical is
-  what the heading observes), and its scale, velocity and accelerometer-bias parts are
-  zero: nothing that later steers the tilt through the velocity model learns from the
-  field, so a disturbed field cannot bend the inclination even indirectly;
+* its gyro-bias, scale, velocity and accelerometer-bias parts are zero: nothing that later
+  steers the tilt through the velocity model learns from the field, so a disturbed field
+  cannot bend the inclination even indirectly. The gyro bias about the vertical is not
+  learnt from the field either: the field's direction errors follow the body's path
+  through the room (3–5° on BROAD's undisturbed trials, correlated over seconds), and a
+  bias learnt from them turns a place's field into a drift (on BROAD's twelve trials
+  1.48° → 1.46° total without it at the old bias walk, and 1.55° → 1.42° at today's
+  ``gyro_bias_walk``; the translation trials 10 and 15 most). The gyro and the rests
+  keep the bias, the field the heading;
 * it is scaled down wherever the heading correction would exceed
   ``mag_max_heading_rate · Δt``: a heading re-acquired after a long disturbance turns
   back smoothly instead of jumping.
@@ -342,7 +347,7 @@ def _align(q, P, mem, heading_extra_index, phi, var0):
 
 
 @_jit
-def _heading_update(q, x, P, mem, heading_extra_index, nu, r, max_step, max_std):
+def _heading_update(q, P, mem, heading_extra_index, nu, r, max_step, max_std):
     """The scalar heading update of the module text (in place); returns the heading
     correction made (rad)."""
     n = P.shape[0]
@@ -355,23 +360,16 @@ def _heading_update(q, x, P, mem, heading_extra_index, nu, r, max_step, max_std)
     s = s0 + r
     k = np.zeros(n)
     ka = (h[0] * u0 + h[1] * u1 + h[2] * u2) / s       # attitude gain along u
-    kb = (h[3] * u0 + h[4] * u1 + h[5] * u2) / s       # gyro-bias gain along u
     step = ka * nu
-    f = 1.0
     if abs(step) > max_step:
-        f = max_step / abs(step)
-    ka *= f
-    kb *= f
+        ka *= max_step / abs(step)
     k[0], k[1], k[2] = ka * u0, ka * u1, ka * u2
-    k[3], k[4], k[5] = kb * u0, kb * u1, kb * u2
     for i in range(n):                   # Joseph form, expanded
         for j in range(i, n):
             v = P[i, j] - k[i] * h[j] - h[i] * k[j] + s * k[i] * k[j]
             P[i, j] = v
             P[j, i] = v
     _rotate_q(q, k[0] * nu, k[1] * nu, k[2] * nu)
-    for i in range(3):
-        x[i] += k[3 + i] * nu
     u0, u1, u2 = _up(q)
     v = _heading_var(P, u0, u1, u2)
     if v > max_std * max_std:
@@ -509,10 +507,11 @@ def mag_on_reset(magmem):
 
 
 @_jit
-def mag_update(q, x, P, mem, magmem, initialized, filter_stamp, rate, stamp, m,
+def mag_update(q, P, mem, magmem, initialized, filter_stamp, rate, stamp, m,
                heading_extra_index, mp):
     """One magnetometer sample ``m`` (T, body frame) taken at ``stamp`` (s) into the filter
-    state (``q``, ``x``, ``P``, ``mem`` of :mod:`.reference`, in place) whose last IMU
+    state (``q``, ``P``, ``mem`` of :mod:`.reference`, in place; the vector states are not
+    touched: the field teaches only the heading) whose last IMU
     sample was at ``filter_stamp`` with body rate ``rate`` (rad/s); ``magmem``
     (:data:`MAG_MEM_SIZE`,) the magnetometer's memory, ``mp`` :func:`pack_mag_params`.
     Returns a result code (:class:`MagResult`)."""
@@ -639,6 +638,6 @@ def mag_update(q, x, P, mem, magmem, initialized, filter_stamp, rate, stamp, m,
         if v < target:
             _scale_heading(P, u0, u1, u2, math.sqrt(target / v))
     r = mp[M_NOISE] * mp[M_NOISE] / dt * (1.0 + d2 + magmem[MM_DIST])
-    _heading_update(q, x, P, mem, heading_extra_index, nu, r, mp[M_MAX_RATE] * dt,
+    _heading_update(q, P, mem, heading_extra_index, nu, r, mp[M_MAX_RATE] * dt,
                     mp[M_HEAD_MAX])
     return code

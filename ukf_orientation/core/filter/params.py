@@ -44,7 +44,10 @@ PARAMETER_SPECS: dict[str, tuple[float, float, float, str, str]] = {
                            "standard deviation is this / √dt"),
     "accel_noise_density": (0.005, 1e-6, 10.0, "m/s²/√Hz",
                             "accelerometer white-noise density (velocity random walk)"),
-    "gyro_bias_walk": (2e-05, 0.0, 0.1, "rad/s/√s", "random-walk density of the gyro bias"),
+    "gyro_bias_walk": (2e-04, 0.0, 0.1, "rad/s/√s",
+                       "random-walk density of the gyro bias (2e-4: a MEMS gyro whose bias "
+                       "follows its temperature, σ ≈ 0.3 °/s after 10 min; a bias held "
+                       "constant in a lab gains a little from less)"),
     "gyro_scale_walk": (0.0, 0.0, 0.1, "1/√s",
                         "random-walk density of the gyro scale error"),
     "accel_bias_walk": (0.001, 0.0, 1.0, "m/s²/√s",

@@ -30,7 +30,7 @@ magnetometer's sample period) times the disturbance factor below. The Kalman gai
   learnt from the field either: the field's direction errors follow the body's path
   through the room (3–5° on BROAD's undisturbed trials, correlated over seconds), and a
   bias learnt from them turns a place's field into a drift (on BROAD's twelve trials
-  1.48° → 1.46° total without it at the old bias walk, and 1.55° → 1.42° at today's
+  1.48° → 1.46° total without it at the old bias walk 2e-5, and 1.55° → 1.42° at the default
   ``gyro_bias_walk``; the translation trials 10 and 15 most). The gyro and the rests
   keep the bias, the field the heading;
 * it is scaled down wherever the heading correction would exceed

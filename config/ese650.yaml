@@ -24,6 +24,7 @@ ukf:
     gyro_rate_noise: 0.003  # 1/√Hz
     accel_timing: 1.0  # 1 (fraction of dt)
     velocity_adapt_time: 2.0  # s
+    velocity_persistent_max: 1.0  # m/s
     lever_arm: 0.03  # m
     gravity_direction_noise: 0.08  # rad/√Hz
     accel_norm_tolerance: 0.4  # 1 (fraction of g)

@@ -17,6 +17,7 @@ ukf:
     gyro_rate_noise: 0.001  # 1/√Hz, [0, 0.1]
     accel_timing: 0.5  # 1 (fraction of dt), [0, 1]
     velocity_adapt_time: 2.0  # s, [0, 1000]
+    velocity_persistent_max: 1.0  # m/s, [0, 1000]
     lever_arm: 0.0  # m, [0, 10]
     gravity_direction_noise: 0.0  # rad/√Hz, [0, 10]
     accel_norm_tolerance: 0.1  # 1 (fraction of g), [0.001, 10]

@@ -7,6 +7,9 @@ the test fails if the part stops working):
   accurate and its covariance stays honest; without it the covariance claims too much;
 * the velocity spread that follows the body's speed (``velocity_adapt_time``): a vehicle
   cruising at metres per second is not read as a tilt;
+* ...but not the velocity a tilt error builds (``velocity_persistent_max``): a filter
+  started in a vehicle that is already moving (its first tilt 13–24° off) recovers
+  instead of letting the widened spread hold the error;
 * the gyro-scale state without a random walk: where the scale cannot be observed (a
   level body turning about the vertical only) it keeps its prior — neither a variance
   that grows nor an estimate that moves — in the generic defaults and in the ESE650
@@ -67,6 +70,26 @@ def test_velocity_spread_follows_a_cruising_vehicle():
             err[on].append(_tilt_rms(estimate(rec.ts, rec.accel, rec.gyro, params=params),
                                      rec.orientation))
     assert np.mean(err[True]) < 0.9 * np.mean(err[False]), err
+
+
+def test_a_filter_started_in_a_moving_vehicle_recovers_its_tilt():
+    """The first accelerometer sample of a vehicle pulling away sets a tilt 13–24° off;
+    the velocity that error builds holds its direction. Counted in full in the spread
+    (``velocity_persistent_max`` 1000: the adaptation before it), it loosens the
+    constraint that would correct the error, and the tilt ran away to 40°."""
+    err = {True: [], False: []}
+    for name in ("consumer", "calibrated"):
+        for seed in SEEDS:
+            rec = sample_imu(motion("drive", 60.0, seed=seed, rest=0.0), sensor(name),
+                             seed=seed)
+            late = rec.ts >= 30.0
+            for on in (True, False):
+                params = FilterParams() if on else FilterParams(velocity_persistent_max=1e3)
+                q = estimate(rec.ts, rec.accel, rec.gyro, params=params)
+                err[on].append(_tilt_rms(q[late], rec.orientation[late]))
+    assert max(err[True]) < 6.0, err
+    assert np.mean(err[True]) < 3.0, err
+    assert np.mean(err[True]) < 0.3 * np.mean(err[False]), err
 
 
 def _yaw_only(duration: float = 60.0, rate_hz: float = 100.0, scale_error: float = 0.02):

@@ -561,7 +561,8 @@ def test_every_parameter_has_an_effect():
         if name == "rest_accel_threshold":
             return np.abs(estimate(tt, a_s, np.zeros((1000, 3)), None, p)
                           - estimate(tt, a_s, np.zeros((1000, 3)), None, base)).max() > 1e-12
-        if name == "velocity_adapt_time":               # sliding at 0.6 m/s: above the floor
+        if name in ("velocity_adapt_time", "velocity_persistent_max"):
+            # sliding at 0.6 m/s: above the floor, and its running mean off zero
             return np.abs(estimate(tt, a_v, np.zeros((1000, 3)), None, p)
                           - estimate(tt, a_v, np.zeros((1000, 3)), None, base)).max() > 1e-12
         if name == "max_gyro_scale_error":              # fast, a gyro 10 % off: it binds

@@ -32,7 +32,8 @@ __all__ = ["PARAM_LAYOUT", "pack_params", "update", "run"]
 PARAM_LAYOUT = (
     "gravity", "gyro_noise_density", "accel_noise_density", "gyro_bias_walk",
     "gyro_scale_walk", "accel_bias_walk", "velocity_std", "velocity_time",
-    "velocity_decay_time", "velocity_adapt_time", "lever_arm", "accel_timing",
+    "velocity_decay_time", "velocity_adapt_time", "velocity_persistent_max", "lever_arm",
+    "accel_timing",
     "gyro_rate_noise",
     "gravity_direction_noise", "accel_norm_tolerance", "accel_rate_tolerance",
     "initial_tilt_std", "initial_gyro_bias_std", "gyro_scale_std", "max_gyro_scale_error",
@@ -64,6 +65,7 @@ P_LEVER = PARAM_LAYOUT.index("lever_arm")
 P_VEL_DECAY = PARAM_LAYOUT.index("velocity_decay_time")
 P_ACC_TIMING = PARAM_LAYOUT.index("accel_timing")
 P_VEL_ADAPT = PARAM_LAYOUT.index("velocity_adapt_time")
+P_VEL_PERSIST = PARAM_LAYOUT.index("velocity_persistent_max")
 P_RATE_NOISE = PARAM_LAYOUT.index("gyro_rate_noise")
 P_DIR_ND = PARAM_LAYOUT.index("gravity_direction_noise")
 P_NORM_TOL = PARAM_LAYOUT.index("accel_norm_tolerance")
@@ -113,6 +115,7 @@ MEM_RATE_FAST, MEM_ACCEL_FAST = ref.MEM_RATE_FAST, ref.MEM_ACCEL_FAST
 MEM_GYRO_SLOW, MEM_ACCEL_SLOW = ref.MEM_GYRO_SLOW, ref.MEM_ACCEL_SLOW
 MEM_RATE, MEM_INCREMENT = ref.MEM_RATE, ref.MEM_INCREMENT
 MEM_VEL_VAR = ref.MEM_VEL_VAR
+MEM_VEL_MEAN = ref.MEM_VEL_MEAN
 UNKNOWN_TILT_STD = ref.UNKNOWN_TILT_STD
 
 
@@ -779,10 +782,19 @@ def _add_process_noise(P, dt, gyro_valid, accel_valid, prm, w2):
 
 
 @_jit
+def _adapted(ms, mean, c2):
+    """One axis of :func:`.reference.adapted_spread`: variance plus the mean squared, the
+    mean's square counted up to ``c2``."""
+    m2 = mean * mean
+    return ms - m2 + min(m2, c2)
+
+
+@_jit
 def _velocity_noise(mem, dt, w, rest, prm):
     """Variances (m²/s², per world axis) of this step's velocity pseudo-measurement: at
-    rest ``rest_velocity_std``; in motion the larger of ``velocity_std²`` and the running
-    mean square of the velocity on the axis, widened by the lever arm's ω×r."""
+    rest ``rest_velocity_std``; in motion the larger of ``velocity_std²`` and the spread
+    the motion asks for on the axis (:func:`.reference.adapted_spread`), widened by the
+    lever arm's ω×r."""
     if rest:
         r = prm[P_REST_VEL_DENS] / dt
         return r, r, r
@@ -790,8 +802,11 @@ def _velocity_noise(mem, dt, w, rest, prm):
     lev = (w[0] * w[0] + w[1] * w[1] + w[2] * w[2]) * prm[P_LEVER] ** 2
     k = 2.0 * prm[P_VEL_TIME] / dt
     if prm[P_VEL_ADAPT] > 0.0:
-        return (k * (max(vv, mem[MEM_VEL_VAR]) + lev), k * (max(vv, mem[MEM_VEL_VAR + 1]) + lev),
-                k * (max(vv, mem[MEM_VEL_VAR + 2]) + lev))
+        c2 = prm[P_VEL_PERSIST] * prm[P_VEL_PERSIST]
+        s0 = _adapted(mem[MEM_VEL_VAR], mem[MEM_VEL_MEAN], c2)
+        s1 = _adapted(mem[MEM_VEL_VAR + 1], mem[MEM_VEL_MEAN + 1], c2)
+        s2 = _adapted(mem[MEM_VEL_VAR + 2], mem[MEM_VEL_MEAN + 2], c2)
+        return k * (max(vv, s0) + lev), k * (max(vv, s1) + lev), k * (max(vv, s2) + lev)
     return k * (vv + lev), k * (vv + lev), k * (vv + lev)
 
 
@@ -835,11 +850,13 @@ def _inject(q, x, qm, xm, dx, mem, P, prm):
 
 @_jit
 def _follow_speed(mem, x, dt, tau):
-    """The running mean square of the velocity on each world axis (m²/s², time constant
-    ``tau``): the spread the velocity pseudo-measurement allows beyond ``velocity_std``."""
+    """The running mean square and mean of the velocity on each world axis (m²/s², m/s;
+    time constant ``tau``): what the spread of the velocity pseudo-measurement follows
+    beyond ``velocity_std``."""
     k = 1.0 - math.exp(-dt / tau)
     for i in range(3):
         mem[MEM_VEL_VAR + i] += k * (x[6 + i] * x[6 + i] - mem[MEM_VEL_VAR + i])
+        mem[MEM_VEL_MEAN + i] += k * (x[6 + i] - mem[MEM_VEL_MEAN + i])
 
 
 # ---------------------------------------------------------------- the step

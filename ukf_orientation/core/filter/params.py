@@ -81,6 +81,15 @@ PARAMETER_SPECS: dict[str, tuple[float, float, float, str, str]] = {
                             "follows it wherever it exceeds velocity_std (a body that moves "
                             "faster, or a vehicle along its path, is held less tightly near "
                             "zero velocity); 0: a fixed spread of velocity_std"),
+    "velocity_persistent_max": (1.0, 0.0, 1e3, "m/s",
+                                "largest persistent velocity (on each world axis, the running "
+                                "mean of the estimated velocity over velocity_adapt_time) that "
+                                "widens the velocity spread; beyond it only the velocity's "
+                                "variation does: a velocity held in one direction is what a "
+                                "tilt error builds (g·sin ε·velocity_decay_time, 1 m/s for "
+                                "1.2°), and a spread widened for it weakens the correction of "
+                                "that error (a filter started in a moving vehicle, a gyro bias "
+                                "that jumps); 1000: any velocity widens it"),
     "lever_arm": (0.0, 0.0, 10.0, "m",
                   "typical distance of the IMU from the body's centre of rotation: its velocity "
                   "ω×r (rotation with a lever arm) widens the velocity spread to "

@@ -45,11 +45,14 @@ Step for one sample (``dt`` seconds after the previous one)
      (at rest ``rest_velocity_std``): the accelerometer's gravity information, from which linear,
      centripetal and vibration accelerations average out because they integrate to a
      small velocity — a low-pass in an inertial frame, done the Kalman way. The spread
-     ``σ_v²`` is, on each world axis, the larger of ``velocity_std²`` and the running
-     mean square of the estimated velocity on that axis (time constant
-     ``velocity_adapt_time``, :data:`MEM_VEL_VAR`): a body moving at metres per second
-     (fast hand-held translation, a vehicle along its path) is not held to the spread of
-     one that barely moves, and a vehicle's still vertical keeps its tight constraint;
+     ``σ_v²`` is, on each world axis, the larger of ``velocity_std²`` and what the
+     estimated velocity asks for there (:func:`adapted_spread`: its running variance
+     plus its running mean squared, the mean counted up to ``velocity_persistent_max``;
+     time constant ``velocity_adapt_time``, :data:`MEM_VEL_VAR`, :data:`MEM_VEL_MEAN`): a
+     body moving at metres per second (fast hand-held translation, a vehicle along its
+     path) is not held to the spread of one that barely moves, a vehicle's still vertical
+     keeps its tight constraint, and the velocity a tilt error builds — one that holds its
+     direction and grows — does not loosen the constraint that corrects it;
    * at rest, zero rate: the averaged gyro reads the bias (``rest_average_time``);
    * optionally (``gravity_direction_noise > 0``) the direction of ``accel − c`` against
      ``Rᵀ ẑ``, an unscented update on ``[δθ, δc]`` with sigma points redrawn from the
@@ -91,7 +94,8 @@ MEM_ACCEL_SLOW = 12     # 3: slow average of the specific force while still (m/s
 MEM_RATE = 15           # 3: the last nominal body rate (rad/s)
 MEM_INCREMENT = 18      # 3: the last rotation increment (rad)
 MEM_VEL_VAR = 21       # 3: running mean square of the velocity per world axis (m²/s²)
-MEM_SIZE = 24
+MEM_VEL_MEAN = 24      # 3: running mean of the velocity per world axis (m/s)
+MEM_SIZE = 27
 FLAG_INIT = 0           # initialised
 FLAG_REST = 1           # at rest
 FLAG_CONING = 2         # MEM_INCREMENT holds the previous sample's rotation
@@ -252,6 +256,7 @@ def step(q, x, P, mem, flags, dt: float, a, g, gyro_valid: bool, accel_valid: bo
     if p.velocity_adapt_time > 0.0 and accel_valid:
         k = 1.0 - math.exp(-dt / p.velocity_adapt_time)
         mem[MEM_VEL_VAR:MEM_VEL_VAR + 3] += k * (x[6:9] ** 2 - mem[MEM_VEL_VAR:MEM_VEL_VAR + 3])
+        mem[MEM_VEL_MEAN:MEM_VEL_MEAN + 3] += k * (x[6:9] - mem[MEM_VEL_MEAN:MEM_VEL_MEAN + 3])
 
 
 def _nominal_rate(mem, flags, x, dt: float, g, gyro_valid: bool, p: FilterParams):
@@ -345,7 +350,7 @@ def _updates(qm, xm, P, mem, dt: float, a, w, rest: bool, accel_valid: bool,
         else:
             spread = np.full(3, p.velocity_std ** 2)
             if p.velocity_adapt_time > 0.0:
-                spread = np.maximum(spread, mem[MEM_VEL_VAR:MEM_VEL_VAR + 3])
+                spread = np.maximum(spread, adapted_spread(mem, p.velocity_persistent_max))
             var = spread + float(w @ w) * p.lever_arm ** 2
         _linear_update(dx, P, _I_V, -xm[6:9], 2.0 * var * p.velocity_time / dt)
     if rest:
@@ -354,6 +359,18 @@ def _updates(qm, xm, P, mem, dt: float, a, w, rest: bool, accel_valid: bool,
     if accel_valid and p.gravity_direction_noise > 0.0:
         _gravity_update(qm, xm, dx, P, dt, a, w, p)
     return dx
+
+
+def adapted_spread(mem, persistent_max: float) -> np.ndarray:
+    """The velocity spread the motion asks for, per world axis (m²/s²): the running
+    variance of the estimated velocity plus its running mean squared, the mean counted up
+    to ``persistent_max`` (m/s). A body that moves back and forth, or a vehicle that
+    speeds up and brakes, varies its velocity; a tilt error builds one that holds its
+    direction, and a spread widened for that would weaken the correction of the error that
+    made it (the loop that let a filter started in a moving vehicle tilt by 25°)."""
+    ms = mem[MEM_VEL_VAR:MEM_VEL_VAR + 3]
+    m2 = mem[MEM_VEL_MEAN:MEM_VEL_MEAN + 3] ** 2
+    return ms - m2 + np.minimum(m2, persistent_max * persistent_max)
 
 
 def cap_heading(q, P, max_std: float) -> float:

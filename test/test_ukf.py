@@ -371,7 +371,8 @@ def test_a_gyro_bias_that_drifts_after_the_start_is_followed():
     """A consumer gyro whose bias moves by 1 °/s over a minute after the first 30 s (a
     MEMS part warming up; no sensor model of the simulator drifts like this): the tilt
     stays within ~2° at the defaults (the bias walk of 2e-5 that was the default until
-    this test: 5.2° RMS and 11.6° at worst here)."""
+    this test: 4.3° RMS and 8.4° at worst here; 5.2 / 11.6 with the velocity spread of
+    that time too, ``velocity_persistent_max`` 1000)."""
     r = sample_imu(motion("rests", 90.0, seed=1, rest=3.0), sensor("consumer"), seed=1)
     gyro = r.gyro + gyro_bias_drift(r.ts, 1.0, start=30.0, ramp=60.0)
     err = np.degrees(tilt_angle(estimate(r.ts, r.accel, gyro), r.orientation))[r.ts >= 30.0]

@@ -155,12 +155,49 @@ def test_the_magnetometer_update_does_not_change_the_inclination():
     assert checked > 500
 
 
+def test_with_a_magnetometer_the_velocity_model_does_not_turn_the_heading():
+    """Once the field has set the heading, the 6-axis step's velocity pseudo-measurement
+    (zero mean velocity: true for a hand-held body, not for a vehicle) corrects the tilt
+    but never the heading (its gain along the world vertical is zero); its covariance
+    update stays consistent (Joseph form: symmetric, positive definite). Without a
+    magnetometer the same update turns the heading, as it always did."""
+    from ukf_orientation.core.filter import reference as ref
+
+    rec = sample_imu(motion("drive", 20.0, seed=2, rest=0.0), sensor("consumer"), seed=2)
+    ms = sample_mag(rec.ts, rec.orientation, MagSpec(), seed=2)
+    f = OrientationUKF(use_kernel=False)
+    assert not f.flags[ref.FLAG_FIELD_HEADING]
+    turned = []
+    for i in range(len(rec.ts)):
+        f.update(rec.ts[i], rec.accel[i], rec.gyro[i])
+        f.update_mag(ms.ts[i], ms.mag[i])
+        if i % 50 or f.at_rest or i < 100:
+            continue
+        assert f.flags[ref.FLAG_FIELD_HEADING]
+        u = quat.rotate_inverse(f.q, [0.0, 0.0, 1.0])
+        for field_heading in (True, False):
+            P = f.P.copy()
+            dx = ref._updates(f.q, f.x, P, f.mem.copy(), 0.01, rec.accel[i], rec.gyro[i],
+                              False, True, f.params, field_heading)
+            if field_heading:
+                assert abs(u @ dx[0:3]) < 1e-15, u @ dx[0:3]
+                assert np.linalg.norm(dx[0:3]) > 0.0          # the tilt is still corrected
+                np.testing.assert_array_equal(P, P.T)
+                assert np.linalg.eigvalsh(P).min() > 0.0
+            else:
+                turned.append(abs(u @ dx[0:3]))
+    assert len(turned) > 20 and max(turned) > 1e-5, max(turned)
+    f.reset()
+    assert not f.flags[ref.FLAG_FIELD_HEADING]        # a reset: the next field sets it again
+
+
 # ---------------------------------------------------------------- disturbances
 @needs_kernel
 def test_a_disturbance_step_is_rejected_and_the_heading_recovers():
     """Steel near the path from 20 to 30 s (25 µT east, a step: 45° off in azimuth, the
     norm +12 %, the dip −9°): rejected, the gyro carries the heading, its σ grows; after
-    it the heading σ shrinks again and the heading stays right."""
+    it (once the memory of the disturbance has faded) the heading σ shrinks again and the
+    heading stays right."""
     spec = MagSpec(disturbances=(Disturbance(20.0, 30.0, (25e-6, 0.0, 0.0)),))
     rec, ms = _recording("slow", 50.0, seed=5, spec=spec)
     q, cov, counters = estimate(rec.ts, rec.accel, rec.gyro, mag=ms.mag, covariance=True,
@@ -170,9 +207,12 @@ def test_a_disturbance_step_is_rejected_and_the_heading_recovers():
     dist = (rec.ts > 20.0) & (rec.ts < 30.0)
     assert counters.mag.get("rejected", 0) > 0.8 * dist.sum(), counters.mag
     assert err[dist].max() < 3.0, err[dist].max()
-    i19, i29, i45 = (np.searchsorted(rec.ts, t) for t in (19.9, 29.9, 45.0))
+    i19, i29, i49 = (np.searchsorted(rec.ts, t) for t in (19.9, 29.9, 49.9))
     i21 = np.searchsorted(rec.ts, 21.0)
-    assert sd[i29] > sd[i21] > sd[i19] and sd[i45] < sd[i29], (sd[i19], sd[i29], sd[i45])
+    assert sd[i29] > sd[i21] > sd[i19], (sd[i19], sd[i21], sd[i29])
+    # it keeps growing while the disturbance memory still weakens the field, then shrinks
+    peak = sd[(rec.ts > 29.0) & (rec.ts < 45.0)].max()
+    assert sd[i49] < 0.95 * peak, (peak, sd[i49])
     assert err[rec.ts > 30.0].max() < 3.0
     # the same stream believed blindly (no rejection): the heading goes far off
     blind = FilterParams(mag_norm_tolerance=10.0, mag_dip_tolerance=1.6,

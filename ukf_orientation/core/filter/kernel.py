@@ -110,6 +110,7 @@ _IC = 12           # error index of the accelerometer bias
 
 MEM_STAMP, MEM_REST_TIME, MEM_HEADING_EXTRA = ref.MEM_STAMP, ref.MEM_REST_TIME, ref.MEM_HEADING_EXTRA
 FLAG_INIT, FLAG_REST, FLAG_CONING = ref.FLAG_INIT, ref.FLAG_REST, ref.FLAG_CONING
+FLAG_FIELD_HEADING = ref.FLAG_FIELD_HEADING
 MEM_RATE_FAST, MEM_ACCEL_FAST = ref.MEM_RATE_FAST, ref.MEM_ACCEL_FAST
 MEM_GYRO_SLOW, MEM_ACCEL_SLOW = ref.MEM_GYRO_SLOW, ref.MEM_ACCEL_SLOW
 MEM_RATE, MEM_INCREMENT = ref.MEM_RATE, ref.MEM_INCREMENT
@@ -350,10 +351,13 @@ def _detect_rest(mem, x, P, dt, a, g, prm):
 
 # ---------------------------------------------------------------- updates
 @_jit
-def _linear_update(dx, P, i0, n0, n1, n2, r, r1=-1.0, r2=-1.0):
+def _linear_update(dx, P, i0, n0, n1, n2, r, r1=-1.0, r2=-1.0, keep=False, u0=0.0, u1=0.0,
+                   u2=0.0):
     """Kalman update with ``z = state[i0:i0+3] + N(0, diag(r, r1, r2))`` (``r1``, ``r2``
     negative: ``r`` on every axis); ``(n0, n1, n2)`` is the innovation before ``dx`` (see
-    reference). False if the innovation covariance is singular."""
+    reference). With ``keep`` the gain's attitude part along ``u`` (the world vertical in
+    body axes) is removed and the covariance follows in Joseph form. False if the
+    innovation covariance is singular."""
     S = np.empty((3, 3))
     for i in range(3):
         for j in range(3):
@@ -369,6 +373,12 @@ def _linear_update(dx, P, i0, n0, n1, n2, r, r1=-1.0, r2=-1.0):
         p0, p1, p2 = P[rr, i0], P[rr, i0 + 1], P[rr, i0 + 2]
         for j in range(3):
             K[rr, j] = p0 * Si[0, j] + p1 * Si[1, j] + p2 * Si[2, j]
+    if keep:
+        for j in range(3):
+            t = u0 * K[0, j] + u1 * K[1, j] + u2 * K[2, j]
+            K[0, j] -= t * u0
+            K[1, j] -= t * u1
+            K[2, j] -= t * u2
     v0 = n0 - dx[i0]
     v1 = n1 - dx[i0 + 1]
     v2 = n2 - dx[i0 + 2]
@@ -378,6 +388,20 @@ def _linear_update(dx, P, i0, n0, n1, n2, r, r1=-1.0, r2=-1.0):
     for j in range(3):
         for c in range(_N):
             H[j, c] = P[i0 + j, c]
+    if keep:                             # Joseph form: P - K H - Hᵀ Kᵀ + K S Kᵀ
+        KS = np.empty((_N, 3))
+        for rr in range(_N):
+            for j in range(3):
+                KS[rr, j] = K[rr, 0] * S[0, j] + K[rr, 1] * S[1, j] + K[rr, 2] * S[2, j]
+        for rr in range(_N):
+            k0, k1, k2 = K[rr, 0], K[rr, 1], K[rr, 2]
+            for c in range(rr, _N):
+                v = (P[rr, c] - (k0 * H[0, c] + k1 * H[1, c] + k2 * H[2, c])
+                     - (H[0, rr] * K[c, 0] + H[1, rr] * K[c, 1] + H[2, rr] * K[c, 2])
+                     + (KS[rr, 0] * K[c, 0] + KS[rr, 1] * K[c, 1] + KS[rr, 2] * K[c, 2]))
+                P[rr, c] = v
+                P[c, rr] = v
+        return True
     for rr in range(_N):
         k0, k1, k2 = K[rr, 0], K[rr, 1], K[rr, 2]
         for c in range(rr, _N):
@@ -810,13 +834,19 @@ def _velocity_noise(mem, dt, w, rest, prm):
 
 
 @_jit
-def _measurement_updates(qm, xm, dx, P, mem, dt, a, w, rest, accel_valid, prm):
+def _measurement_updates(qm, xm, dx, P, mem, dt, a, w, rest, accel_valid, prm,
+                         field_heading):
     """The updates of one step into the error ``dx``: the velocity pseudo-measurement
-    (zero velocity, looser in motion), at rest the gyro bias from the slow gyro average,
-    and the gravity direction. False when a covariance is not positive definite."""
+    (zero velocity, looser in motion; with ``field_heading`` in motion it does not turn
+    the heading), at rest the gyro bias from the slow gyro average, and the gravity
+    direction. False when a covariance is not positive definite."""
     if accel_valid:
         r0, r1, r2 = _velocity_noise(mem, dt, w, rest, prm)
-        if not _linear_update(dx, P, _IV, -xm[6], -xm[7], -xm[8], r0, r1, r2):
+        keep = field_heading and not rest
+        w_, x_, y_, z_ = qm[0], qm[1], qm[2], qm[3]      # the world vertical in body axes
+        if not _linear_update(dx, P, _IV, -xm[6], -xm[7], -xm[8], r0, r1, r2, keep,
+                              2.0 * (x_ * z_ - w_ * y_), 2.0 * (y_ * z_ + w_ * x_),
+                              1.0 - 2.0 * (x_ * x_ + y_ * y_)):
             return False
     if rest:
         r = prm[P_REST_GYRO_DENS] / dt
@@ -902,7 +932,8 @@ def step(q, x, P, mem, flags, dt, a, g, gyro_valid, accel_valid, prm):
 
     # ---- updates, then the error folded into the state
     dx = np.zeros(_N)
-    if not _measurement_updates(qm, xm, dx, P, mem, dt, a, w, rest, accel_valid, prm):
+    if not _measurement_updates(qm, xm, dx, P, mem, dt, a, w, rest, accel_valid, prm,
+                                flags[FLAG_FIELD_HEADING]):
         return False
     _inject(q, x, qm, xm, dx, mem, P, prm)
     if prm[P_VEL_ADAPT] > 0.0 and accel_valid:

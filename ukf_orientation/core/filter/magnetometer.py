@@ -33,6 +33,13 @@ magnetometer's sample period) times the disturbance factor below. The Kalman gai
   1.48° → 1.46° total without it at the old bias walk 2e-5, and 1.55° → 1.42° at the default
   ``gyro_bias_walk``; the translation trials 10 and 15 most). The gyro and the rests
   keep the bias, the field the heading;
+* the other way round, the 6-axis step leaves the heading to the field: once the field
+  has set it (``FLAG_FIELD_HEADING`` of :mod:`.reference`, cleared by a reset), the
+  velocity pseudo-measurement in motion corrects the tilt only (its gain along the world
+  vertical is zero, its covariance in Joseph form). That pseudo-measurement assumes a
+  zero mean velocity; read as a heading it turns a vehicle's accelerations, or a hand's,
+  into heading errors the field then has to undo (on BROAD's twelve trials 1.42° → 1.31°
+  total, the magnet trials 30, 32, 34 from 2.21 / 2.35 / 2.63° to 1.78 / 1.91 / 1.88°);
 * it is scaled down wherever the heading correction would exceed
   ``mag_max_heading_rate · Δt``: a heading re-acquired after a long disturbance turns
   back smoothly instead of jumping.
@@ -119,6 +126,7 @@ import math
 import numpy as np
 
 from .params import FilterParams
+from .reference import FLAG_FIELD_HEADING, FLAG_INIT
 
 def _plain(f):
     return f
@@ -507,14 +515,16 @@ def mag_on_reset(magmem):
 
 
 @_jit
-def mag_update(q, P, mem, magmem, initialized, filter_stamp, rate, stamp, m,
+def mag_update(q, P, mem, magmem, flags, filter_stamp, rate, stamp, m,
                heading_extra_index, mp):
     """One magnetometer sample ``m`` (T, body frame) taken at ``stamp`` (s) into the filter
-    state (``q``, ``P``, ``mem`` of :mod:`.reference`, in place; the vector states are not
-    touched: the field teaches only the heading) whose last IMU
+    state (``q``, ``P``, ``mem``, ``flags`` of :mod:`.reference`, in place; the vector
+    states are not touched: the field teaches only the heading) whose last IMU
     sample was at ``filter_stamp`` with body rate ``rate`` (rad/s); ``magmem``
     (:data:`MAG_MEM_SIZE`,) the magnetometer's memory, ``mp`` :func:`pack_mag_params`.
-    Returns a result code (:class:`MagResult`)."""
+    Once the field has set the heading, ``flags[FLAG_FIELD_HEADING]`` tells the 6-axis
+    step that the heading is the field's (its velocity model then leaves it alone; a reset
+    of the filter clears the flag). Returns a result code (:class:`MagResult`)."""
     m0, m1, m2 = m[0], m[1], m[2]
     if not (math.isfinite(stamp) and math.isfinite(m0) and math.isfinite(m1)
             and math.isfinite(m2)):
@@ -547,7 +557,7 @@ def mag_update(q, P, mem, magmem, initialized, filter_stamp, rate, stamp, m,
                 magmem[MM_INFLATE] = 1.0         # and the heading taken from it is doubtful
 
     age = filter_stamp - stamp
-    if not initialized or not (abs(age) <= mp[M_MAX_AGE]):
+    if not flags[FLAG_INIT] or not (abs(age) <= mp[M_MAX_AGE]):
         return STALE
 
     # ---- the reading in the body at the filter's stamp, then in the world
@@ -575,6 +585,7 @@ def mag_update(q, P, mem, magmem, initialized, filter_stamp, rate, stamp, m,
         magmem[MM_INNOV] = 0.0
         _align(q, P, mem, heading_extra_index, nu, var0)
         magmem[MM_ALIGNED] = 1.0
+        flags[FLAG_FIELD_HEADING] = True
         return ALIGNED
 
     aligned = magmem[MM_ALIGNED] > 0.0
@@ -624,6 +635,7 @@ def mag_update(q, P, mem, magmem, initialized, filter_stamp, rate, stamp, m,
         magmem[MM_INNOV] = 0.0
         _align(q, P, mem, heading_extra_index, nu, var0)
         magmem[MM_ALIGNED] = 1.0
+        flags[FLAG_FIELD_HEADING] = True
         return ALIGNED
     if dt <= 0.0:
         return code

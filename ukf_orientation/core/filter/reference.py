@@ -52,7 +52,12 @@ Step for one sample (``dt`` seconds after the previous one)
      body moving at metres per second (fast hand-held translation, a vehicle along its
      path) is not held to the spread of one that barely moves, a vehicle's still vertical
      keeps its tight constraint, and the velocity a tilt error builds — one that holds its
-     direction and grows — does not loosen the constraint that corrects it;
+     direction and grows — does not loosen the constraint that corrects it. Once a
+     magnetometer has set the heading (:data:`FLAG_FIELD_HEADING`), this update in motion
+     corrects the tilt only: its gain along the world vertical is removed and the
+     covariance follows in Joseph form (the field owns the heading; a zero mean velocity
+     read as a heading is wrong for a vehicle and weak for a hand, :mod:`.magnetometer`).
+     Without a magnetometer it is the full update, as it always was;
    * at rest, zero rate: the averaged gyro reads the bias (``rest_average_time``);
    * optionally (``gravity_direction_noise > 0``) the direction of ``accel − c`` against
      ``Rᵀ ẑ``, an unscented update on ``[δθ, δc]`` with sigma points redrawn from the
@@ -99,7 +104,8 @@ MEM_SIZE = 27
 FLAG_INIT = 0           # initialised
 FLAG_REST = 1           # at rest
 FLAG_CONING = 2         # MEM_INCREMENT holds the previous sample's rotation
-FLAG_SIZE = 3
+FLAG_FIELD_HEADING = 3  # the heading is the magnetometer's (set by its alignment)
+FLAG_SIZE = 4
 
 _NU = 9     # the sub-state of the prediction's unscented transform: δθ, δb, δs
 _I_V = 9    # first error index of the velocity
@@ -198,14 +204,24 @@ def process_noise_per_second(p: FilterParams, gyro_valid: bool = True,
                            np.full(3, p.accel_bias_walk ** 2)])
 
 
-def _linear_update(dx, P, i0: int, innovation, r) -> None:
+def _linear_update(dx, P, i0: int, innovation, r, keep_heading=None) -> None:
     """Kalman update with ``z = state[i0:i0+3] + n``, ``n ~ N(0, diag(r))`` (in place; ``r``
     a scalar or one variance per axis); ``innovation`` is ``z`` minus the prediction
-    before ``dx``."""
+    before ``dx``. With ``keep_heading`` (the world vertical in body axes, unit) the gain's
+    attitude part along it is removed, so the update cannot turn the heading, and the
+    covariance follows in Joseph form (valid for that gain)."""
     S = P[i0:i0 + 3, i0:i0 + 3] + np.diag(np.broadcast_to(np.asarray(r, dtype=float), 3))
-    K = np.linalg.solve(S, P[i0:i0 + 3, :]).T
-    dx += K @ (innovation - dx[i0:i0 + 3])
-    P -= K @ P[i0:i0 + 3, :]
+    Hp = P[i0:i0 + 3, :]
+    K = np.linalg.solve(S, Hp).T
+    if keep_heading is None:
+        dx += K @ (innovation - dx[i0:i0 + 3])
+        P -= K @ Hp
+    else:
+        u = np.asarray(keep_heading, dtype=float)
+        K[0:3] -= np.outer(u, u @ K[0:3])
+        dx += K @ (innovation - dx[i0:i0 + 3])
+        KH = K @ Hp
+        P += K @ S @ K.T - KH - KH.T
     P[:] = 0.5 * (P + P.T)
 
 
@@ -246,7 +262,8 @@ def step(q, x, P, mem, flags, dt: float, a, g, gyro_valid: bool, accel_valid: bo
     flags[FLAG_REST] = rest
     w, coning = _nominal_rate(mem, flags, x, dt, g, gyro_valid, p)
     qm, xm = _predict(q, x, P, dt, a, g, w, coning, gyro_valid, accel_valid, p)
-    dx = _updates(qm, xm, P, mem, dt, a, w, rest, accel_valid, p)
+    dx = _updates(qm, xm, P, mem, dt, a, w, rest, accel_valid, p,
+                  bool(flags[FLAG_FIELD_HEADING]))
     # ---- inject
     q[:] = quat.normalize(quat.multiply(qm, quat.from_rotvec(dx[0:3])))
     x[:] = xm + dx[3:]
@@ -339,10 +356,12 @@ def _predict(q, x, P, dt: float, a, g, w, coning, gyro_valid: bool, accel_valid:
 
 
 def _updates(qm, xm, P, mem, dt: float, a, w, rest: bool, accel_valid: bool,
-             p: FilterParams):
+             p: FilterParams, field_heading: bool = False):
     """The measurement updates of one step (``P`` in place); returns the error ``dx``:
     the velocity pseudo-measurement (zero, looser in motion), at rest the gyro bias from
-    the slow gyro average, and the gravity direction."""
+    the slow gyro average, and the gravity direction. With ``field_heading`` (a
+    magnetometer sets the heading) the velocity pseudo-measurement in motion does not
+    turn the heading."""
     dx = np.zeros(N_STATE)
     if accel_valid:
         if rest:
@@ -352,7 +371,9 @@ def _updates(qm, xm, P, mem, dt: float, a, w, rest: bool, accel_valid: bool,
             if p.velocity_adapt_time > 0.0:
                 spread = np.maximum(spread, adapted_spread(mem, p.velocity_persistent_max))
             var = spread + float(w @ w) * p.lever_arm ** 2
-        _linear_update(dx, P, _I_V, -xm[6:9], 2.0 * var * p.velocity_time / dt)
+        keep = (quat.rotate_inverse(qm, GRAVITY_DIR_WORLD) if field_heading and not rest
+                else None)
+        _linear_update(dx, P, _I_V, -xm[6:9], 2.0 * var * p.velocity_time / dt, keep)
     if rest:
         r = (p.gyro_noise_density ** 2 + 2.0 * p.rest_rate_noise ** 2 * p.rest_average_time) / dt
         _linear_update(dx, P, 3, mem[MEM_GYRO_SLOW:MEM_GYRO_SLOW + 3] - xm[0:3], r)

@@ -314,7 +314,7 @@ class OrientationUKF:
         w = self._buf_w
         w[:] = self.mem[ref.MEM_RATE:ref.MEM_RATE + 3]
         code = self._mag_update(self.q, self.P, self.mem, self.magmem,
-                               bool(self.flags[ref.FLAG_INIT]), float(self.mem[ref.MEM_STAMP]),
+                               self.flags, float(self.mem[ref.MEM_STAMP]),
                                w, float(stamp), m, ref.MEM_HEADING_EXTRA, self._mpvec)
         result = MAG_CODES[code]
         self.mag_counters[result.value] = self.mag_counters.get(result.value, 0) + 1

@@ -133,7 +133,7 @@ def test_a_tilted_motion_does_not_bend_heading():
 def test_the_magnetometer_update_does_not_change_the_inclination():
     """Each magnetometer update turns the attitude about the world vertical only, and
     leaves the tilt block of the covariance and every other state (the gyro bias too: the
-    field teaches the heading, not the bias) as they were (reference path: the same
+    field teaches the heading, not the bias, unless a disagreement lasts) as they were (reference path: the same
     function as the kernel's)."""
     traj = _tilt_swing(8.0)
     rec = sample_imu(traj, sensor("consumer"), seed=4)
@@ -189,6 +189,22 @@ def test_with_a_magnetometer_the_velocity_model_does_not_turn_the_heading():
     assert len(turned) > 20 and max(turned) > 1e-5, max(turned)
     f.reset()
     assert not f.flags[ref.FLAG_FIELD_HEADING]        # a reset: the next field sets it again
+
+
+@needs_kernel
+def test_a_lasting_disagreement_teaches_the_gyro_bias_about_the_vertical():
+    """A vehicle started while already moving (no first rest), a clean field: the 6-axis
+    part learns a wrong gyro bias about the vertical from its first tilt error and the
+    vehicle's accelerations, the carried heading runs off the field and the heading check
+    weakens the field as if disturbed. Once the disagreement has lasted (its 10 s mean
+    beyond the check's tolerance) the field teaches that bias, and the heading stays
+    bounded instead of running away (before: 48–87° over the last 20 s)."""
+    rec = sample_imu(motion("drive", 90.0, seed=2, rest=0.0), sensor("consumer"), seed=2)
+    ms = sample_mag(rec.ts, rec.orientation, MagSpec(), seed=2)
+    q = estimate(rec.ts, rec.accel, rec.gyro, mag=ms.mag)
+    err = _heading_error(q, rec.orientation)
+    assert err[rec.ts > 70.0].max() < 35.0, err[rec.ts > 70.0].max()
+    assert np.sqrt(np.mean(err[rec.ts > 10.0] ** 2)) < 25.0
 
 
 # ---------------------------------------------------------------- disturbances
@@ -409,6 +425,24 @@ def test_kernel_equals_reference_on_the_magnetometer_path():
     assert np.abs(ck - cr).max() < 1e-9 * np.abs(cr).max()
     assert nk.mag == nr.mag
     assert nk.mag.get("rejected", 0) > 0 and nk.mag.get("used", 0) > 0
+
+
+@needs_kernel
+def test_kernel_equals_reference_where_the_field_teaches_the_bias():
+    """The same on the vehicle started while moving, where a lasting disagreement lets the
+    field teach the gyro bias about the vertical (the vector state changes)."""
+    rec = sample_imu(motion("drive", 90.0, seed=2, rest=0.0), sensor("consumer"), seed=2)
+    ms = sample_mag(rec.ts, rec.orientation, MagSpec(), seed=2)
+    fk, fr = OrientationUKF(use_kernel=True), OrientationUKF(use_kernel=False)
+    taught = 0
+    for i in range(np.searchsorted(rec.ts, 50.0)):      # the field teaches from ~44 s
+        for f in (fk, fr):
+            f.update(rec.ts[i], rec.accel[i], rec.gyro[i])
+        x0 = fk.x.copy()
+        assert fk.update_mag(ms.ts[i], ms.mag[i]) == fr.update_mag(ms.ts[i], ms.mag[i])
+        taught += not np.array_equal(fk.x, x0)
+        assert np.abs(fk.q - fr.q).max() < 1e-9 and np.abs(fk.x - fr.x).max() < 1e-9, i
+    assert taught > 100
 
 
 # ---------------------------------------------------------------- parameters

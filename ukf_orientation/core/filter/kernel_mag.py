@@ -64,7 +64,7 @@ def _build(digest: str):
                 for k in range(3):
                     mv[k] = mags[j, k]
                     rate[k] = mem[kernel.MEM_RATE + k]
-                mag_codes[j] = mag.mag_update(q, P, mem, magmem, flags,
+                mag_codes[j] = mag.mag_update(q, x, P, mem, magmem, flags,
                                               mem[kernel.MEM_STAMP], rate, mag_ts[j], mv,
                                               kernel.MEM_HEADING_EXTRA, mprm)
                 j += 1

@@ -32,7 +32,19 @@ magnetometer's sample period) times the disturbance factor below. The Kalman gai
   bias learnt from them turns a place's field into a drift (on BROAD's twelve trials
   1.48° → 1.46° total without it at the old bias walk 2e-5, and 1.55° → 1.42° at the default
   ``gyro_bias_walk``; the translation trials 10 and 15 most). The gyro and the rests
-  keep the bias, the field the heading;
+  keep the bias, the field the heading — **unless the disagreement lasts**: when the
+  heading innovation averaged over :data:`SUSTAINED_TIME` (10 s) exceeds
+  ``mag_innovation_tolerance`` of its predicted spread (``σ_ν`` below), the heading the
+  gyro carries is wrong at a rate, not at a place, and the gain's gyro-bias part along
+  ``u`` is the Kalman one (computed with the sample's own variance
+  ``mag_heading_noise² / Δt``). Without it a wrong bias about the vertical — learnt by
+  the 6-axis part of a vehicle started while moving, or a bias that jumps — carried the
+  heading off the field faster than the weakened field pulled it back, and the heading
+  check, weakening the field further as the gap grew, let it run away (a simulated drive:
+  87° after 90 s, now within 5–27°; a 2 °/s bias step 39.6° → 25.7° heading RMS). On
+  BROAD's twelve trials it never holds long enough to change a figure, and the simulated
+  strong steel gains a little (2.17° → 2.11°); a bias so learnt from a lasting
+  disturbance can later tilt the body's other axes a little, as any bias error does;
 * the other way round, the 6-axis step leaves the heading to the field: once the field
   has set it (``FLAG_FIELD_HEADING`` of :mod:`.reference`, cleared by a reset), the
   velocity pseudo-measurement in motion corrects the tilt only (its gain along the world
@@ -188,6 +200,11 @@ REJECT_DEVIATION = 3.0
 #: Averaging time of the heading innovation the consistency check uses (s): the correlation
 #: time of an indoor field's direction along a path (see ``mag_heading_noise``).
 INNOVATION_TIME = 1.5
+#: Averaging time of the heading innovation that tells a lasting disagreement (s): when its
+#: mean over this time exceeds ``mag_innovation_tolerance`` of its predicted spread, the
+#: heading the gyro carries is taken to be wrong at a rate, and the field teaches the gyro
+#: bias about the vertical (the module text).
+SUSTAINED_TIME = 10.0
 #: A new hard-iron offset is used only if the sphere about it fits at least this much better
 #: (RMS misfit ratio) than the sphere about the offset in use: an offset must explain most
 #: of the misfit (a field that varies over the room leaves ~2 % that a spurious offset of
@@ -216,7 +233,8 @@ MM_RADIUS = 28       # radius of the last accepted fit (T)
 MM_INFLATE = 29      # 1: the hard iron moved, widen the heading's σ at the next update
 MM_INNOV = 30        # heading innovation averaged over INNOVATION_TIME (rad)
 MM_DIST = 31         # d² averaged over mag_disturbance_time (tolerances²)
-MAG_MEM_SIZE = 32
+MM_INNOV_LONG = 32   # heading innovation averaged over SUSTAINED_TIME (rad)
+MAG_MEM_SIZE = 33
 
 # --- result codes of :func:`mag_update`
 USED, ALIGNED, WEAKENED, REJECTED, STALE, NONFINITE, REJECTED_STAMP, LEARNING = range(8)
@@ -355,9 +373,10 @@ def _align(q, P, mem, heading_extra_index, phi, var0):
 
 
 @_jit
-def _heading_update(q, P, mem, heading_extra_index, nu, r, max_step, max_std):
+def _heading_update(q, x, P, mem, heading_extra_index, nu, r, max_step, max_std, rb):
     """The scalar heading update of the module text (in place); returns the heading
-    correction made (rad)."""
+    correction made (rad). With ``rb > 0`` (rad², a lasting disagreement) the gyro bias
+    about the vertical learns from it too, its gain computed with the variance ``rb``."""
     n = P.shape[0]
     u0, u1, u2 = _up(q)
     _unstash(P, mem, heading_extra_index, u0, u1, u2)
@@ -372,12 +391,18 @@ def _heading_update(q, P, mem, heading_extra_index, nu, r, max_step, max_std):
     if abs(step) > max_step:
         ka *= max_step / abs(step)
     k[0], k[1], k[2] = ka * u0, ka * u1, ka * u2
+    if rb > 0.0:
+        kb = (h[3] * u0 + h[4] * u1 + h[5] * u2) / (s0 + rb)
+        k[3], k[4], k[5] = kb * u0, kb * u1, kb * u2
     for i in range(n):                   # Joseph form, expanded
         for j in range(i, n):
             v = P[i, j] - k[i] * h[j] - h[i] * k[j] + s * k[i] * k[j]
             P[i, j] = v
             P[j, i] = v
     _rotate_q(q, k[0] * nu, k[1] * nu, k[2] * nu)
+    x[0] += k[3] * nu
+    x[1] += k[4] * nu
+    x[2] += k[5] * nu
     u0, u1, u2 = _up(q)
     v = _heading_var(P, u0, u1, u2)
     if v > max_std * max_std:
@@ -515,7 +540,7 @@ def mag_on_reset(magmem):
 
 
 @_jit
-def mag_update(q, P, mem, magmem, flags, filter_stamp, rate, stamp, m,
+def mag_update(q, x, P, mem, magmem, flags, filter_stamp, rate, stamp, m,
                heading_extra_index, mp):
     """One magnetometer sample ``m`` (T, body frame) taken at ``stamp`` (s) into the filter
     state (``q``, ``P``, ``mem``, ``flags`` of :mod:`.reference`, in place; the vector
@@ -583,6 +608,7 @@ def mag_update(q, P, mem, magmem, flags, filter_stamp, rate, stamp, m,
         magmem[MM_REJECT_TIME] = 0.0
         magmem[MM_DEVIATION] = 0.0
         magmem[MM_INNOV] = 0.0
+        magmem[MM_INNOV_LONG] = 0.0
         _align(q, P, mem, heading_extra_index, nu, var0)
         magmem[MM_ALIGNED] = 1.0
         flags[FLAG_FIELD_HEADING] = True
@@ -591,7 +617,12 @@ def mag_update(q, P, mem, magmem, flags, filter_stamp, rate, stamp, m,
     aligned = magmem[MM_ALIGNED] > 0.0
     if dt > 0.0:                         # the innovation, averaged
         magmem[MM_INNOV] += (1.0 - math.exp(-dt / INNOVATION_TIME)) * (nu - magmem[MM_INNOV])
+        magmem[MM_INNOV_LONG] += (1.0 - math.exp(-dt / SUSTAINED_TIME)) * (
+            nu - magmem[MM_INNOV_LONG])
     d2 = 0.0
+    u0, u1, u2 = _up(q)                  # the predicted spread of the averaged innovation
+    sv = math.sqrt(_heading_var(P, u0, u1, u2) + mem[heading_extra_index]
+                   + mp[M_NOISE] * mp[M_NOISE] / (2.0 * INNOVATION_TIME))
     code = LEARNING
     if phase == 1.0:                     # learning: the running mean, no check
         t = magmem[MM_LEARN_TIME] + dt
@@ -606,9 +637,6 @@ def mag_update(q, P, mem, magmem, flags, filter_stamp, rate, stamp, m,
         dd = (dip - magmem[MM_DIP]) / mp[M_DIP_TOL]
         d2 = dn * dn + dd * dd
         if aligned:                      # the heading the gyro carried, against the field's
-            u0, u1, u2 = _up(q)
-            sv = math.sqrt(_heading_var(P, u0, u1, u2) + mem[heading_extra_index]
-                           + mp[M_NOISE] * mp[M_NOISE] / (2.0 * INNOVATION_TIME))
             dh = magmem[MM_INNOV] / (mp[M_INNOV_TOL] * sv)
             d2 += dh * dh
         if dt > 0.0:                     # the memory of recent deviations
@@ -633,6 +661,7 @@ def mag_update(q, P, mem, magmem, flags, filter_stamp, rate, stamp, m,
     magmem[MM_DEVIATION] = math.sqrt(d2)
     if not aligned:                      # after a reset of the filter
         magmem[MM_INNOV] = 0.0
+        magmem[MM_INNOV_LONG] = 0.0
         _align(q, P, mem, heading_extra_index, nu, var0)
         magmem[MM_ALIGNED] = 1.0
         flags[FLAG_FIELD_HEADING] = True
@@ -642,6 +671,7 @@ def mag_update(q, P, mem, magmem, flags, filter_stamp, rate, stamp, m,
     if magmem[MM_INFLATE] > 0.0:         # a heading read with the old hard iron: as unsure
         magmem[MM_INFLATE] = 0.0         # as a first one, or as far off as the corrected
         magmem[MM_INNOV] = nu            # field says, and its disturbances forgotten
+        magmem[MM_INNOV_LONG] = 0.0
         magmem[MM_DIST] = 0.0
         u0, u1, u2 = _up(q)
         _unstash(P, mem, heading_extra_index, u0, u1, u2)
@@ -650,6 +680,9 @@ def mag_update(q, P, mem, magmem, flags, filter_stamp, rate, stamp, m,
         if v < target:
             _scale_heading(P, u0, u1, u2, math.sqrt(target / v))
     r = mp[M_NOISE] * mp[M_NOISE] / dt * (1.0 + d2 + magmem[MM_DIST])
-    _heading_update(q, P, mem, heading_extra_index, nu, r, mp[M_MAX_RATE] * dt,
-                    mp[M_HEAD_MAX])
+    rb = 0.0                             # a lasting disagreement: the gyro's rate is off
+    if abs(magmem[MM_INNOV_LONG]) > mp[M_INNOV_TOL] * sv:
+        rb = mp[M_NOISE] * mp[M_NOISE] / dt
+    _heading_update(q, x, P, mem, heading_extra_index, nu, r, mp[M_MAX_RATE] * dt,
+                    mp[M_HEAD_MAX], rb)
     return code

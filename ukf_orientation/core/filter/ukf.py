@@ -313,7 +313,7 @@ class OrientationUKF:
         m[0], m[1], m[2] = mag[0], mag[1], mag[2]
         w = self._buf_w
         w[:] = self.mem[ref.MEM_RATE:ref.MEM_RATE + 3]
-        code = self._mag_update(self.q, self.P, self.mem, self.magmem,
+        code = self._mag_update(self.q, self.x, self.P, self.mem, self.magmem,
                                self.flags, float(self.mem[ref.MEM_STAMP]),
                                w, float(stamp), m, ref.MEM_HEADING_EXTRA, self._mpvec)
         result = MAG_CODES[code]

@@ -130,6 +130,31 @@ def test_evaluate_scores_a_magnetometer_run_without_heading_alignment(mag_bags, 
     assert "WITHOUT heading alignment" not in text and "heading RMSE" not in text
 
 
+def test_evaluate_scores_an_estimate_with_an_absolute_heading(mag_bags, tmp_path, capfd):
+    """`estimate` with the magnetometer, then `evaluate --estimate --absolute-heading`:
+    the same figures as evaluate running the filter itself (no heading alignment); the
+    flag without --estimate is a one-line error."""
+    with_mag, _, _, _ = mag_bags
+    est, js_est, js_run = (tmp_path / n for n in ("mag.csv", "est.json", "run.json"))
+    assert cli_main(["estimate", str(with_mag), "-o", str(est)]) == 0
+    assert cli_main(["evaluate", str(with_mag), "--json", str(js_run)]) == 0
+    capfd.readouterr()
+    assert cli_main(["evaluate", str(with_mag), "--estimate", str(est), "--absolute-heading",
+                     "--json", str(js_est)]) == 0
+    text = capfd.readouterr().out
+    assert "WITHOUT heading alignment" in text and "heading RMSE (no alignment)" in text
+    doc, run = json.loads(js_est.read_text()), json.loads(js_run.read_text())
+    assert doc["heading_aligned"] is False
+    for k in ("heading", "total", "tilt"):
+        assert doc["metrics"][k] == pytest.approx(run["metrics"][k], abs=1e-6), k
+    assert cli_main(["evaluate", str(with_mag), "--estimate", str(est)]) == 0
+    assert "heading RMSE" not in capfd.readouterr().out           # aligned by default
+    capfd.readouterr()
+    assert cli_main(["evaluate", str(with_mag), "--absolute-heading"]) == 2
+    err = capfd.readouterr().err
+    assert "applies to --estimate" in err and len(err.strip().splitlines()) == 1, err
+
+
 @pytest.mark.parametrize("args, expect", [
     (["--mag-topic", "/nope"], "no topic /nope"),
     (["--mag-topic", "/imu/data_raw"], "not sensor_msgs/msg/MagneticField"),

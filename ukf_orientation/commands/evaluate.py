@@ -12,7 +12,9 @@ With a rosbag2 ``BAG``: the filter runs over its ``sensor_msgs/msg/Imu`` topic
 When the bag has a ``sensor_msgs/msg/MagneticField`` topic (``--mag-topic``; ``--no-mag``
 ignores it) the filter uses it, its heading is absolute (ENU, magnetic north along +y: the
 truth must be in that frame), and the row is scored **without** heading alignment; the
-output says so and adds the heading (BROAD's definition) and total RMSE.
+output says so and adds the heading (BROAD's definition) and total RMSE. An estimate CSV
+is scored with its heading aligned (a CSV does not say whether a magnetometer made it)
+unless ``--absolute-heading`` says its heading is absolute.
 
 Calibration, per set:
 
@@ -62,6 +64,10 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--estimate", metavar="est.csv", type=Path,
                    help="with a bag: score this estimate (stamp,qx,qy,qz,qw) instead of "
                         "running the filter")
+    p.add_argument("--absolute-heading", action="store_true",
+                   help="with --estimate: its heading is absolute (estimated with a "
+                        "magnetometer, ENU with magnetic north along +y): score it without "
+                        "heading alignment and print the heading and total RMSE")
     add_mag_args(p)
     p.add_argument("--sets", type=set_list, metavar="N,N,...",
                    help="only these sets (default: every set with Vicon)")
@@ -198,12 +204,16 @@ def run_bag(args: argparse.Namespace) -> int:
     check_outputs(args, [output(args.json, "JSON file", "metrics")],
                   reads=[args.data_root, args.estimate, args.calibration, args.params,
                          args.mag_calibration])
+    if args.absolute_heading and args.estimate is None:
+        raise CommandError("--absolute-heading applies to --estimate; when the filter runs, "
+                           "the bag's magnetometer decides (used: no heading alignment)")
     truth_topic, t_ns, t_q = read_orientations(args.data_root, args.truth_topic)
     mag = None
     if args.estimate is not None:
         if args.mag_topic is not None:
             raise CommandError("--mag-topic applies when the filter runs, not to "
-                               "--estimate (an estimate is scored with its heading aligned)")
+                               "--estimate (an estimate's heading is aligned, or absolute "
+                               "with --absolute-heading)")
         ts, q = read_estimate_csv(args.estimate)
         source, params = str(args.estimate), None
         resets = reset_points(ts, None, stamp_policy(args, profile_for(args, mat=False)))
@@ -213,7 +223,8 @@ def run_bag(args: argparse.Namespace) -> int:
         ts, source = stream.ts, f"{stream.topic} (filter)"
         notes = [f"filter: {n}" for n in filter_note_list(counters, params, resets, ts)]
     try:
-        m, scored = score_parts(ts, q, t_ns / 1e9, t_q, resets, align=mag is None)
+        absolute = mag is not None or args.absolute_heading
+        m, scored = score_parts(ts, q, t_ns / 1e9, t_q, resets, align=not absolute)
     except ValueError as exc:
         raise CommandError(f"{args.data_root}: {exc}") from None
     if args.estimate is not None and resets:
@@ -225,12 +236,16 @@ def run_bag(args: argparse.Namespace) -> int:
         scored.insert(0, "magnetometer used: heading absolute, scored WITHOUT heading "
                          "alignment (the truth's frame must be ENU with magnetic north "
                          "along +y)")
+    elif absolute:
+        scored.insert(0, "--absolute-heading: scored WITHOUT heading alignment (the "
+                         "estimate's and the truth's frames must both be ENU with magnetic "
+                         "north along +y)")
     print(f"estimate: {source}; ground truth: {truth_topic}")
     for note in notes + scored:
         print(f"note: {note}")
     print(format_table([(args.data_root.resolve().name or "bag", m)], first="bag"))
     print(f"inclination RMSE (tilt): {m['tilt']:.2f}°")
-    if mag is not None:
+    if absolute:
         print(f"heading RMSE (no alignment): {m['heading']:.2f}°; total RMSE (no "
               f"alignment): {m['total']:.2f}°")
     m["inclination"] = m["tilt"]
@@ -238,7 +253,7 @@ def run_bag(args: argparse.Namespace) -> int:
         doc = {"written_by": "ukf-orientation evaluate", "bag": str(args.data_root),
                "estimate": source, "truth_topic": truth_topic, "notes": notes + scored,
                "magnetometer": mag.topic if mag is not None else None,
-               "heading_aligned": mag is None,
+               "heading_aligned": not absolute,
                "metrics": m, "params": params.as_dict() if params else None}
         with atomic_open(args.json, "w") as fh:
             json.dump(doc, fh, indent=2)

@@ -19,7 +19,7 @@ from geometry_msgs.msg import QuaternionStamped
 from ..conversions.stamp import stamp_to_nanoseconds
 from ..core.atomic import partial_path
 from ..core.timestamps import format_nanoseconds
-from ._common import declare_table, qos_profile
+from ._common import declare_table, qos_profile, warn_unknown_parameters
 
 __all__ = ["OrientationRecorder", "CSV_HEADER", "csv_row", "ORIENTATION_RECORDER_PARAMETERS"]
 
@@ -50,6 +50,7 @@ class OrientationRecorder(rclpy.node.Node):
         if path is not None:
             table["path"] = (str(path), *table["path"][1:])
         p = declare_table(self, table, read_only=True)
+        warn_unknown_parameters(self)
         self.path = Path(p["path"])
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.partial_path = partial_path(self.path)    # this recorder's own

@@ -24,7 +24,7 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
 from ..conversions.msgtypes import MessageTypeError, message_class
 from ..core.errors import UkfOrientationError
-from ._common import NodeError, declare_table, qos_profile, run_node
+from ._common import NodeError, declare_table, qos_profile, run_node, warn_unknown_parameters
 
 __all__ = ["BagRecorder", "main", "RECORDER_PARAMETERS"]
 
@@ -79,6 +79,7 @@ class BagRecorder(rclpy.node.Node):
     def __init__(self, **kwargs):
         super().__init__("recorder", **kwargs)
         p = self.params = declare_table(self, RECORDER_PARAMETERS, read_only=True)
+        warn_unknown_parameters(self)
         topics = [t for t in p["topics"] if t]
         if not topics:
             raise NodeError("recorder: set 'topics' (e.g. -p topics:=\"[orientation, imu/data]\")")

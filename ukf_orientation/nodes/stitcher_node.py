@@ -53,7 +53,8 @@ from ..core.panorama.frame_pairing import OVERFLOW, FramePairing
 from ..core.panorama.kernel_loader import KernelLoader
 from ..core.panorama.projection import Panorama, PinholeCamera, ProjectionError
 from ..core.panorama.registration import IncrementalRegistration
-from ._common import FallbackSubscription, NodeError, declare, run_node
+from ._common import (FallbackSubscription, NodeError, declare, run_node,
+                      warn_unknown_parameters)
 
 __all__ = ["StitcherNode", "main"]
 
@@ -122,6 +123,7 @@ class StitcherNode(Node):
         super().__init__(node_name, **kwargs)
         self.counters: dict[str, int] = {k: 0 for k in COUNTERS}
         p = self._declare_parameters()
+        warn_unknown_parameters(self)     # a misspelt one would just not take effect
         self._kernels = None
         self._configure(p)
         # The numba loops from numba's disk cache; without one (the first start after an

@@ -186,6 +186,19 @@ def test_player_replays_a_bag_like_the_mat_files(ros, slice_bag):
     assert "imu/data_raw 400" in player.summary()
 
 
+def test_player_names_the_mat_parameters_a_bag_does_not_take(ros, slice_bag, capfd):
+    """start / max_samples / camera ... shape a .mat replay; with 'bag' they are ignored,
+    and one WARNING says so (the bag is still replayed whole)."""
+    bag, _ = slice_bag
+    capfd.readouterr()
+    player, _ = _play(ros, bag=str(bag), rate=0.0, start=1.0, max_samples=10, camera=False)
+    assert player.counts["imu/data_raw"] == N and player.counts["camera/image_raw"] == 6
+    warned = [ln for ln in "".join(capfd.readouterr()).splitlines() if "do not apply" in ln]
+    assert len(warned) == 1, warned
+    named = warned[0].split("ignored: ")[1].split(" (")[0].split(", ")
+    assert sorted(named) == ["camera", "max_samples", "start"], warned   # not rate, bag, ...
+
+
 def test_player_bag_rate_and_loop(ros, slice_bag):
     bag, r = slice_bag
     t0 = time.monotonic()

@@ -81,6 +81,12 @@ WAIT_TIMEOUT = 10.0
 #: Seconds between two "waiting for subscribers" lines.
 WAIT_LOG_PERIOD = 10.0
 
+#: Parameters of a .mat replay that a bag replay does not take (it warns when given).
+MAT_ONLY_PARAMETERS = ("set", "cam_file", "vicon_file", "camera", "ground_truth",
+                       "calibration_file", "rest_bias", "start", "duration", "max_samples",
+                       "imu_frame", "camera_frame", "ground_truth_frame",
+                       "angular_velocity_covariance", "linear_acceleration_covariance")
+
 #: name → (default, description, (lo, hi) or None). All read-only once the node runs.
 PLAYER_PARAMETERS = {
     "bag": ("", "rosbag2 bag (folder) to replay instead of .mat files (exclusive with "
@@ -359,6 +365,12 @@ class PlayerNode(rclpy.node.Node):
         if others:
             raise NodeError(f"player: 'bag' and {' and '.join(repr(k) for k in others)} "
                             f"are mutually exclusive: give one source")
+        given = getattr(self, "_parameter_overrides", {}) or {}
+        unused = [k for k in MAT_ONLY_PARAMETERS if k in given]
+        if unused:         # a bag is replayed whole, as recorded: say what is not taken
+            self.get_logger().warning(
+                f"player: with 'bag' these parameters do not apply and are ignored: "
+                f"{', '.join(unused)} (the bag is replayed whole, its messages as recorded)")
         bag = open_bag(p["bag"])
         self.playback = pb = BagPlayback(bag)
         self.source = str(bag.path)

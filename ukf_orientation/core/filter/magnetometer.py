@@ -543,8 +543,9 @@ def mag_on_reset(magmem):
 def mag_update(q, x, P, mem, magmem, flags, filter_stamp, rate, stamp, m,
                heading_extra_index, mp):
     """One magnetometer sample ``m`` (T, body frame) taken at ``stamp`` (s) into the filter
-    state (``q``, ``P``, ``mem``, ``flags`` of :mod:`.reference`, in place; the vector
-    states are not touched: the field teaches only the heading) whose last IMU
+    state (``q``, ``x``, ``P``, ``mem``, ``flags`` of :mod:`.reference`, in place; of the
+    vector states ``x`` only the gyro bias about the vertical may move, and only under a
+    lasting disagreement: otherwise the field teaches the heading alone) whose last IMU
     sample was at ``filter_stamp`` with body rate ``rate`` (rad/s); ``magmem``
     (:data:`MAG_MEM_SIZE`,) the magnetometer's memory, ``mp`` :func:`pack_mag_params`.
     Once the field has set the heading, ``flags[FLAG_FIELD_HEADING]`` tells the 6-axis

@@ -40,11 +40,17 @@ def _heading_error(q_est, q_true):
     return _deg(broad_errors(q_est, q_true)[1])
 
 
-def _recording(name="slow", duration=40.0, seed=1, spec=None, imu="calibrated"):
-    traj = motion(name, duration, seed=seed)
+def _recording(name="slow", duration=40.0, seed=1, spec=None, imu="calibrated", rest=3.0):
+    traj = motion(name, duration, seed=seed, rest=rest)
     rec = sample_imu(traj, sensor(imu), seed=seed)
     ms = sample_mag(rec.ts, rec.orientation, spec or MagSpec(), seed=seed)
     return rec, ms
+
+
+def _started_moving():
+    """A consumer IMU in a vehicle already moving when the filter starts (no first rest),
+    90 s, a clean field: where a wrong gyro bias about the vertical is learnt."""
+    return _recording("drive", 90.0, seed=2, imu="consumer", rest=0.0)
 
 
 def _tilt_swing(duration=40.0, yaw_deg=130.0):
@@ -163,8 +169,7 @@ def test_with_a_magnetometer_the_velocity_model_does_not_turn_the_heading():
     magnetometer the same update turns the heading, as it always did."""
     from ukf_orientation.core.filter import reference as ref
 
-    rec = sample_imu(motion("drive", 20.0, seed=2, rest=0.0), sensor("consumer"), seed=2)
-    ms = sample_mag(rec.ts, rec.orientation, MagSpec(), seed=2)
+    rec, ms = _recording("drive", 20.0, seed=2, imu="consumer", rest=0.0)
     f = OrientationUKF(use_kernel=False)
     assert not f.flags[ref.FLAG_FIELD_HEADING]
     turned = []
@@ -199,8 +204,7 @@ def test_a_lasting_disagreement_teaches_the_gyro_bias_about_the_vertical():
     weakens the field as if disturbed. Once the disagreement has lasted (its 10 s mean
     beyond the check's tolerance) the field teaches that bias, and the heading stays
     bounded instead of running away (before: 48–87° over the last 20 s)."""
-    rec = sample_imu(motion("drive", 90.0, seed=2, rest=0.0), sensor("consumer"), seed=2)
-    ms = sample_mag(rec.ts, rec.orientation, MagSpec(), seed=2)
+    rec, ms = _started_moving()
     q = estimate(rec.ts, rec.accel, rec.gyro, mag=ms.mag)
     err = _heading_error(q, rec.orientation)
     assert err[rec.ts > 70.0].max() < 35.0, err[rec.ts > 70.0].max()
@@ -431,8 +435,7 @@ def test_kernel_equals_reference_on_the_magnetometer_path():
 def test_kernel_equals_reference_where_the_field_teaches_the_bias():
     """The same on the vehicle started while moving, where a lasting disagreement lets the
     field teach the gyro bias about the vertical (the vector state changes)."""
-    rec = sample_imu(motion("drive", 90.0, seed=2, rest=0.0), sensor("consumer"), seed=2)
-    ms = sample_mag(rec.ts, rec.orientation, MagSpec(), seed=2)
+    rec, ms = _started_moving()
     fk, fr = OrientationUKF(use_kernel=True), OrientationUKF(use_kernel=False)
     taught = 0
     for i in range(np.searchsorted(rec.ts, 50.0)):      # the field teaches from ~44 s

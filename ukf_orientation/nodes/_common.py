@@ -22,7 +22,7 @@ from ..core.errors import UkfOrientationError
 
 __all__ = ["declare", "declare_table", "descriptor", "run_node", "NodeError",
            "parameter_error_text", "qos_profile",
-           "PUBLISHER_DEPTH", "warn_unknown_parameters"]
+           "PUBLISHER_DEPTH", "given_parameters", "warn_unknown_parameters"]
 
 
 class NodeError(UkfOrientationError):
@@ -79,6 +79,12 @@ def declare_table(node: Node, table: dict, *, read_only: bool = False) -> dict:
             for (name, default, _), prm in zip(specs, params)}
 
 
+def given_parameters(node: Node) -> dict:
+    """The parameters given to ``node`` at its start (``-p``, a parameters file, the
+    ``parameter_overrides`` argument), by name, declared or not."""
+    return getattr(node, "_parameter_overrides", {}) or {}
+
+
 def warn_unknown_parameters(node: Node, foreign: dict[str, str] | None = None) -> list[str]:
     """Log one WARNING naming the parameters given to ``node`` (``-p``, a parameters file)
     that it never declared — rclpy ignores them silently, so a misspelt or renamed one
@@ -86,7 +92,7 @@ def warn_unknown_parameters(node: Node, foreign: dict[str, str] | None = None) -
 
     ``foreign``: parameters of another package's node that this one stands in for (name →
     why it is not taken); each given one is named in one WARNING with its reason instead."""
-    given = getattr(node, "_parameter_overrides", {}) or {}
+    given = given_parameters(node)
     foreign = foreign or {}
     for name in sorted(n for n in given if n in foreign and not node.has_parameter(n)):
         node.get_logger().warning(f"ignoring parameter {name}: {foreign[name]}")

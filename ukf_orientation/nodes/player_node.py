@@ -67,8 +67,8 @@ from ..core.data.replay import IMU as _IMU
 from ..core.data.replay import VICON as _VICON
 from ..core.data.replay import load_replay
 from ._common import (
-    NodeError, declare_table, frame_id_problem, qos_profile, run_node, warn_unknown_parameters,
-    use_packaged_dds_profile,
+    NodeError, declare_table, frame_id_problem, given_parameters, qos_profile, run_node,
+    use_packaged_dds_profile, warn_unknown_parameters,
 )
 
 __all__ = ["PlayerNode", "main", "PLAYER_PARAMETERS", "TOPICS"]
@@ -365,7 +365,7 @@ class PlayerNode(rclpy.node.Node):
         if others:
             raise NodeError(f"player: 'bag' and {' and '.join(repr(k) for k in others)} "
                             f"are mutually exclusive: give one source")
-        given = getattr(self, "_parameter_overrides", {}) or {}
+        given = given_parameters(self)
         unused = [k for k in MAT_ONLY_PARAMETERS if k in given]
         if unused:         # a bag is replayed whole, as recorded: say what is not taken
             self.get_logger().warning(

@@ -400,9 +400,8 @@ def _heading_update(q, x, P, mem, heading_extra_index, nu, r, max_step, max_std,
             P[i, j] = v
             P[j, i] = v
     _rotate_q(q, k[0] * nu, k[1] * nu, k[2] * nu)
-    x[0] += k[3] * nu
-    x[1] += k[4] * nu
-    x[2] += k[5] * nu
+    for i in range(3):
+        x[i] += k[3 + i] * nu
     u0, u1, u2 = _up(q)
     v = _heading_var(P, u0, u1, u2)
     if v > max_std * max_std:

@@ -23,10 +23,11 @@ def test_kernel_reads_every_filter_parameter_by_name():
     every named index constant of the kernel points at its own name."""
     pytest.importorskip("numba")
     from ukf_orientation.core.filter import kernel as k
-    from ukf_orientation.core.filter.params import FilterParams
+    from ukf_orientation.core.filter.params import CAMERA_PARAMETERS, FilterParams
 
     derived = set(k._DERIVED)
-    assert set(k.PARAM_LAYOUT) - derived == set(PARAMETER_SPECS)
+    # The camera's parameters are read by core.filter.camera (numpy) from FilterParams.
+    assert set(k.PARAM_LAYOUT) - derived == set(PARAMETER_SPECS) - set(CAMERA_PARAMETERS)
     assert len(k.PARAM_LAYOUT) == len(set(k.PARAM_LAYOUT))
     p = FilterParams()
     vec = k.pack_params(p)

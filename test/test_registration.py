@@ -269,3 +269,23 @@ def test_the_incremental_reseed_passes_the_imus_seed_as_the_photometric_referenc
     err = np.degrees(quat.angle_between(np.array([r.q for r in results]), scene["truth"]))
     # After the jump no frame is off by the IMU's 10° (only by the uncorrected drift).
     assert err[n // 2:].max() < 3.0, err[n // 2:].max()
+
+
+def test_a_wrong_seed_does_not_bias_the_registration(scene):
+    """The filter's orientation is only the registration's starting guess (why fusing
+    the registration is not the filter hearing itself, docs/filter.md#camera): seeds wrong
+    by 1-2° about any axis converge to the rotation the true seed gives (within 5 % of the
+    seed's error: the view rendered at the seed and its features differ a little), and
+    the registered rotation is the image's, near the truth, whatever the seed."""
+    pano = stitch(scene, scene["truth"][:20])
+    k = 24
+    frame, truth = scene["frames"][k], scene["truth"][k]
+    ref = register_to_panorama(pano, frame, truth)
+    assert ref.status == Status.REFINED
+    for axis in ([1.0, 0, 0], [0, 1.0, 0], [0, 0, 1.0], [0.6, -0.6, 0.5]):
+        for deg in (1.0, 2.0):
+            off = quat.from_rotvec(np.radians(deg) * np.asarray(axis) / np.linalg.norm(axis))
+            res = register_to_panorama(pano, frame, quat.multiply(truth, off))
+            assert res.status == Status.REFINED, (axis, deg, res.reason)
+            assert np.degrees(quat.angle_between(res.q, ref.q)) < 0.05 * deg, (axis, deg)
+            assert np.degrees(quat.angle_between(res.q, truth)) < 0.1

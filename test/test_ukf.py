@@ -572,10 +572,12 @@ def test_every_parameter_has_an_effect():
                           - estimate(tf, af, 1.1 * gf, None, base)).max() > 1e-12
         return np.abs(estimate(ts, a, g, gv, p, accel_valid=av) - q0).max() > 1e-12
 
-    from ukf_orientation.core.filter.params import MAG_PARAMETERS
+    from ukf_orientation.core.filter.params import CAMERA_PARAMETERS, MAG_PARAMETERS
 
     for name, (default, lo, hi, _, _) in PARAMETER_SPECS.items():
-        if name in MAG_PARAMETERS:       # act on magnetometer samples only: test_mag_filter.py
+        # act on magnetometer samples / camera rotations only: test_mag_filter.py,
+        # test_camera_fusion.py
+        if name in MAG_PARAMETERS or name in CAMERA_PARAMETERS:
             continue
         v = getattr(base, name)
         if name == "mean_iterations":

@@ -15,7 +15,8 @@ from dataclasses import dataclass, fields, make_dataclass
 
 from ..errors import UkfOrientationError
 
-__all__ = ["FilterParams", "FilterParamError", "PARAMETER_SPECS", "MAG_PARAMETERS", "N_STATE",
+__all__ = ["FilterParams", "FilterParamError", "PARAMETER_SPECS", "MAG_PARAMETERS",
+           "CAMERA_PARAMETERS", "N_STATE",
            "STATE_LAYOUT", "markdown_table"]
 
 #: Dimension of the error state: attitude (3), gyro bias (3), gyro scale error (3),
@@ -203,6 +204,34 @@ PARAMETER_SPECS: dict[str, tuple[float, float, float, str, str]] = {
                               "the one in use"),
     "max_mag_bias": (1e-3, 0.0, 0.01, "T",
                      "bound on the hard-iron (magnetometer bias) estimate"),
+    # --- camera (used only when registered camera rotations are given; see
+    # :mod:`ukf_orientation.core.filter.camera`)
+    "camera_noise": (0.002, 1e-5, 1.0, "rad",
+                     "standard deviation per axis of a registered frame's rotation (the "
+                     "stitcher's registration to its panorama: about half a camera pixel, "
+                     "0.1° for a 320-pixel 60° frame)"),
+    "camera_gate": (5.0, 1.0, 1e3, "1 (standard deviations)",
+                    "Mahalanobis distance of a registered rotation from the filter's, in its "
+                    "predicted standard deviations, beyond which the frame is rejected "
+                    "(counted)"),
+    "camera_max_delay": (1.0, 0.0, 60.0, "s",
+                         "history kept for late camera rotations: one stamped up to this "
+                         "long before the newest IMU sample is applied at its own stamp and "
+                         "the IMU samples since are filtered again; an older one is counted "
+                         "as too old"),
+    "camera_map_tilt_noise": (0.05, 1e-4, 1.0, "rad",
+                              "tilt error of one accelerometer sample as a reading of the "
+                              "panorama's up (linear and centripetal acceleration of "
+                              "hand-held motion): the panorama frame's tilt is the weighted "
+                              "mean over the registered frames"),
+    "camera_extrinsic_std": (0.035, 0.0, 0.5, "rad",
+                             "prior standard deviation per axis of the error of the "
+                             "camera-IMU rotation the stitcher assumes (its camera_rpy), "
+                             "learnt from the rotations the gyro and the camera see between "
+                             "frames; 0: not learnt"),
+    "camera_time_offset": (0.0, -1.0, 1.0, "s",
+                           "camera clock minus IMU clock: a frame stamped t was taken at "
+                           "IMU time t - camera_time_offset"),
     # --- numerics and streams
     "max_dt": (0.1, 1e-3, 10.0, "s",
                "longest step integrated as is; a longer gap is integrated as max_dt and the "
@@ -215,6 +244,9 @@ _INTEGER = {"mean_iterations"}
 #: The parameters that act only on magnetometer samples (a 6-axis run ignores them).
 MAG_PARAMETERS = tuple(n for n in PARAMETER_SPECS if n.startswith("mag_")
                        or n in ("initial_mag_heading_std", "max_mag_bias"))
+
+#: The parameters that act only on camera rotations (a run without a camera ignores them).
+CAMERA_PARAMETERS = tuple(n for n in PARAMETER_SPECS if n.startswith("camera_"))
 
 
 def _cls():

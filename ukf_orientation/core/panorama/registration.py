@@ -63,6 +63,7 @@ __all__ = [
     "RegistrationConfig", "RegistrationResult", "Status", "IncrementalRegistration",
     "register_to_panorama", "render_panorama_view", "fit_rotation", "GlobalResult",
     "global_adjustment", "best_global_rotation", "rms_angle_after_alignment",
+    "rotation_variance",
 ]
 
 
@@ -135,6 +136,19 @@ class RegistrationResult:
     error_seed: float = math.nan
     error_refined: float = math.nan
     reason: str = ""
+
+
+#: Standard deviation (camera pixels) of a matched feature's position after RANSAC.
+FEATURE_PX = 0.5
+
+
+def rotation_variance(res: RegistrationResult, camera: PinholeCamera) -> float:
+    """Variance per axis (rad²) of a refined frame's rotation: the inliers' position noise
+    (:data:`FEATURE_PX`) as an angle, over their number (two coordinates each); NaN for a
+    frame that was not refined."""
+    if res.status != Status.REFINED or res.inliers <= 0:
+        return math.nan
+    return (FEATURE_PX / camera.fx) ** 2 / (0.5 * res.inliers)
 
 
 # --------------------------------------------------------------------------- geometry

@@ -1,0 +1,372 @@
+"""The camera as a measurement of the filter: a registered frame's rotation.
+
+The stitcher registers each frame to the panorama it composes and publishes the body's
+orientation in the **panorama's frame** ``p`` (body→panorama, ``R_pb``), computed with the
+camera–IMU rotation it assumes. This module turns that into a rotation measurement of
+the filter's body→world attitude::
+
+    R_wb = R_wp · R_pb · X
+
+* ``R_wp`` (:class:`PanoramaFrame`): the panorama's frame in the gravity-aligned world.
+  Its heading is a gauge, fixed when the first registered frame arrives (the filter's
+  heading then; the map has no heading of its own). Its tilt is learnt from the
+  accelerometer, independently of the filter's attitude: at each registered frame the
+  specific force ``a`` (body, the filter's accelerometer bias removed), mapped into the
+  panorama by the camera, ``R_pb X a``, reads the panorama's up; the weighted mean over
+  the frames (weights ``1 / (camera_map_tilt_noise² + (|a|/g − 1)²)``) is turned onto
+  the world's +z. Its covariance (world axes) is ``σ² / Σw`` on the two horizontal axes
+  and 0 about the vertical (the gauge).
+* ``X`` (:class:`CameraMounting`): the error of the stitcher's camera–IMU rotation, on
+  the body side. Between two registered frames the gyro sees the body turn by ``G``
+  (the filter's attitude just after the first frame's update and just before the
+  second's: gyro propagation only) and the camera by ``A = R_pb(1)ᵀ R_pb(2)``; then
+  ``log A = X log G``. ``X`` is the rotation that best maps the gyro's rotation vectors
+  onto the camera's (a weighted Kabsch fit with a prior ``camera_extrinsic_std`` towards
+  the identity); its covariance is the inverse of the fit's information. Rotation about
+  one axis only leaves the other directions at the prior: learnt where observable.
+* :func:`rotation_update`: the Kalman update of the filter's error state with the
+  measured attitude, innovation ``ν = log(q⁻¹ ⊗ q_meas)`` on the body side (the filter's
+  error convention, ``q_true = q ⊗ exp(δθ)``), noise ``camera_noise² I + Rᵀ Σ_map R +
+  Σ_X`` (body axes), a Mahalanobis gate at ``camera_gate`` standard deviations, the
+  covariance in Joseph form. The heading variance the cap kept aside is put back into
+  ``P`` first, so the gate sees the published uncertainty; the update reaches the biases
+  through their correlations with the attitude.
+
+Why this is not the filter hearing itself: the registration aligns the frame's image with
+the panorama's pixels; the filter's orientation is only where the search starts
+(``IncrementalRegistration`` seeds it with its carried correction, and a seed wrong by
+less than the search bound converges to the same rotation). The panorama's own frame is
+anchored once, by the first frame; its tilt comes from the accelerometer, not from the
+filter's attitude; ``X`` from the gyro's relative rotations, not from the filter's
+absolute one.
+
+Units: radians, seconds, m/s². Quaternions scalar-first ``(w, x, y, z)``; rotations
+body→world (``R_wb``), body→panorama (``R_pb``), panorama→world (``R_wp``).
+"""
+from __future__ import annotations
+
+import math
+from enum import Enum
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .. import quaternion as quat
+from . import reference as ref
+from .params import FilterParams
+
+__all__ = ["CameraResult", "CameraFusion", "PanoramaFrame", "CameraMounting",
+           "rotation_update"]
+
+_Z = np.array([0.0, 0.0, 1.0])
+
+
+class CameraResult(Enum):
+    """What the filter did with a registered camera rotation."""
+
+    USED = "used"                        # rotation update made
+    ANCHORED = "anchored"                # the first frame: it fixed the panorama's frame
+    ALIGNED = "aligned"                  # after a filter (re)start: heading set from it
+    REJECTED = "rejected"                # beyond camera_gate: an outlier, nothing changed
+    TOO_OLD = "too_old"                  # older than the history (camera_max_delay)
+    REJECTED_NONFINITE = "rejected_nonfinite"
+    DROPPED = "dropped"                  # left the queue unused (the filter was reset)
+
+
+def _skew(v: NDArray) -> NDArray:
+    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+
+
+def _rotation_between(a: NDArray, b: NDArray) -> NDArray:
+    """The smallest rotation matrix turning unit vector ``a`` onto unit vector ``b``."""
+    v = np.cross(a, b)
+    c = float(a @ b)
+    s = float(np.linalg.norm(v))
+    if s < 1e-15:
+        if c > 0.0:
+            return np.eye(3)
+        axis = np.cross(a, [1.0, 0.0, 0.0] if abs(a[0]) < 0.9 else [0.0, 1.0, 0.0])
+        return quat.to_matrix(quat.from_rotvec(math.pi * axis / np.linalg.norm(axis)))
+    k = _skew(v)
+    return np.eye(3) + k + k @ k * ((1.0 - c) / (s * s))
+
+
+class PanoramaFrame:
+    """The panorama's frame in the gravity-aligned world, ``R_wp`` (see the module text):
+    heading anchored by the first frame, tilt from the accelerometer."""
+
+    def __init__(self, tilt_noise: float) -> None:
+        self.tilt_noise = float(tilt_noise)
+        self.reset()
+
+    def reset(self) -> None:
+        self.anchored = False
+        self._r_wb0 = np.eye(3)
+        self._r_pb0 = np.eye(3)
+        self._t = np.zeros((3, 3, 3))       # Σ w R_pb[i, j] a[l]
+        self._wsum = 0.0
+        self.frames = 0
+
+    def anchor(self, r_wb: NDArray, r_pb: NDArray) -> None:
+        """Fix the gauge: the panorama's frame is where the filter (``r_wb``) put the body
+        when the camera saw it at ``r_pb``."""
+        self._r_wb0 = np.array(r_wb, dtype=float)
+        self._r_pb0 = np.array(r_pb, dtype=float)
+        self.anchored = True
+
+    def observe(self, r_pb: NDArray, accel: NDArray, gravity: float, share: float) -> None:
+        """One registered frame's specific force ``accel`` (m/s², body, bias removed);
+        ``share``: the fraction of an independent reading it is worth (the time since the
+        previous frame over the motion's correlation time, at most 1)."""
+        n = float(np.linalg.norm(accel))
+        if not n > 0.0 or not math.isfinite(n):
+            return
+        w = share / (self.tilt_noise ** 2 + (n / gravity - 1.0) ** 2)
+        self._t += w * np.einsum("ij,l->ijl", r_pb, np.asarray(accel, float) / n)
+        self._wsum += w
+        self.frames += 1
+
+    def rotation(self, x: NDArray) -> NDArray:
+        """``R_wp`` (3×3) for the mounting correction ``x``."""
+        r_wp0 = self._r_wb0 @ (self._r_pb0 @ x).T
+        if self._wsum <= 0.0:
+            return r_wp0
+        up_p = np.einsum("ijl,jl->i", self._t, x)
+        nrm = float(np.linalg.norm(up_p))
+        if not nrm > 0.0:
+            return r_wp0
+        v = r_wp0 @ (up_p / nrm)
+        return _rotation_between(v, _Z) @ r_wp0
+
+    def covariance(self) -> NDArray:
+        """Covariance (rad², world axes) of ``R_wp``: the tilt's, none about the vertical."""
+        var = 1.0 / self._wsum if self._wsum > 0.0 else 1.0
+        return np.diag([var, var, 0.0])
+
+    def tilt(self, x: NDArray) -> float:
+        """Angle (rad) between the panorama's up and the world's, ``R_wp``'s tilt."""
+        return float(math.acos(min(1.0, max(-1.0, float(self.rotation(x)[2, 2])))))
+
+
+class CameraMounting:
+    """The error ``X`` of the camera–IMU rotation the stitcher assumes (body side), learnt
+    from the rotations between frames (see the module text)."""
+
+    def __init__(self, prior_std: float) -> None:
+        self.prior_std = float(prior_std)
+        self.reset()
+
+    def reset(self) -> None:
+        lam = 0.0 if self.prior_std <= 0.0 else 1.0 / (2.0 * self.prior_std ** 2)
+        self._m = lam * np.eye(3)                       # Σ w a gᵀ + λ I
+        self._info = (np.eye(3) / self.prior_std ** 2 if self.prior_std > 0.0
+                      else np.full((3, 3), 0.0))
+        self.x = np.eye(3)
+        self.pairs = 0
+
+    @property
+    def learning(self) -> bool:
+        return self.prior_std > 0.0
+
+    def covariance(self) -> NDArray:
+        """Covariance (rad², body axes) of ``X``; 0 when it is not learnt."""
+        if not self.learning:
+            return np.zeros((3, 3))
+        return np.linalg.inv(self._info)
+
+    def observe(self, g: NDArray, a: NDArray, var: float) -> None:
+        """One pair of frames: the gyro's rotation vector ``g`` and the camera's ``a``
+        (rad, body axes at the first frame), ``var`` the variance of their difference."""
+        if not self.learning:
+            return
+        w = 1.0 / var
+        self._m += w * np.outer(a, g)
+        gg = float(g @ g)
+        self._info += w * (gg * np.eye(3) - np.outer(g, g))
+        u, _, vt = np.linalg.svd(self._m)
+        d = np.sign(np.linalg.det(u @ vt)) or 1.0
+        self.x = u @ np.diag([1.0, 1.0, d]) @ vt
+        self.pairs += 1
+
+    def error_deg(self) -> float:
+        """Angle (degrees) of the learnt correction."""
+        return math.degrees(float(np.linalg.norm(quat.to_rotvec(quat.from_matrix(self.x)))))
+
+
+def _unstash(q: NDArray, P: NDArray, mem: NDArray) -> None:
+    """The heading variance the cap kept aside (``MEM_HEADING_EXTRA``), back into ``P``."""
+    extra = float(mem[ref.MEM_HEADING_EXTRA])
+    if extra <= 0.0:
+        return
+    u = quat.rotate_inverse(q, _Z)
+    v = float(u @ P[0:3, 0:3] @ u)
+    f = math.sqrt((v + extra) / v) if v > 0.0 else 1.0
+    t = np.eye(P.shape[0])
+    t[0:3, 0:3] += (f - 1.0) * np.outer(u, u)
+    P[:] = t @ P @ t.T
+    mem[ref.MEM_HEADING_EXTRA] = 0.0
+
+
+def _set_heading(q: NDArray, P: NDArray, mem: NDArray, q_meas: NDArray, var: float) -> None:
+    """Turn ``q`` about the world vertical onto ``q_meas``'s heading and make the heading
+    independent of the rest of the state with variance ``var`` (after a filter start,
+    whose heading is 0 with no variance: it was relative, the panorama's is not)."""
+    d = quat.rotate(quat.multiply(q_meas, quat.conjugate(q)), [1.0, 0.0, 0.0])
+    phi = math.atan2(d[1], d[0]) if abs(d[2]) < 0.99 else 0.0
+    q[:] = quat.normalize(quat.multiply(quat.from_rotvec(phi * _Z), q))
+    u = quat.rotate_inverse(q, _Z)
+    t = np.eye(P.shape[0])
+    t[0:3, 0:3] -= np.outer(u, u)
+    P[:] = t @ P @ t.T
+    P[0:3, 0:3] += var * np.outer(u, u)
+    mem[ref.MEM_HEADING_EXTRA] = 0.0
+
+
+def rotation_update(q: NDArray, x: NDArray, P: NDArray, mem: NDArray, q_meas: NDArray,
+                    r_body: NDArray, p: FilterParams) -> tuple[bool, float]:
+    """The filter's update with a measured body→world attitude ``q_meas`` of noise
+    covariance ``r_body`` (rad², body axes), in place (see the module text). Returns
+    ``(used, distance)``: whether it passed the gate, and its Mahalanobis distance in
+    standard deviations. A rejected measurement changes nothing but the heading variance
+    the cap had kept aside, now in ``P`` (the published covariance is the same)."""
+    _unstash(q, P, mem)
+    nu = quat.to_rotvec(quat.multiply(quat.conjugate(q), q_meas))
+    s = P[0:3, 0:3] + r_body
+    sinv_nu = np.linalg.solve(s, nu)
+    dist = math.sqrt(max(float(nu @ sinv_nu), 0.0))
+    if not dist <= p.camera_gate:
+        mem[ref.MEM_HEADING_EXTRA] += ref.cap_heading(q, P, p.max_heading_std)
+        return False, dist
+    hp = P[0:3, :]
+    k = np.linalg.solve(s, hp).T
+    dx = k @ nu
+    kh = k @ hp
+    P += k @ s @ k.T - kh - kh.T
+    P[:] = 0.5 * (P + P.T)
+    q[:] = quat.normalize(quat.multiply(q, quat.from_rotvec(dx[0:3])))
+    x += dx[3:]
+    np.clip(x[3:6], -p.max_gyro_scale_error, p.max_gyro_scale_error, out=x[3:6])
+    np.clip(x[9:12], -p.max_accel_bias, p.max_accel_bias, out=x[9:12])
+    mem[ref.MEM_HEADING_EXTRA] += ref.cap_heading(q, P, p.max_heading_std)
+    return True, dist
+
+
+class CameraFusion:
+    """What the filter keeps for the camera: the panorama's frame, the mounting
+    correction, the previous registered frame (for the mounting) and the counters.
+
+    :meth:`fuse` applies one registered rotation to a filter state at the rotation's own
+    stamp (the caller, :class:`~.delayed.DelayedFilter`, restores that state first)."""
+
+    def __init__(self, params: FilterParams) -> None:
+        self.params = params
+        self.frame = PanoramaFrame(params.camera_map_tilt_noise)
+        self.mounting = CameraMounting(params.camera_extrinsic_std)
+        self.counters: dict[str, int] = {}
+        self.realign = True             # the filter's heading is not yet the panorama's
+        self._prev: tuple[float, NDArray, NDArray] | None = None   # t, q_post, R_pb
+        self.last_distance = math.nan
+        self._tilt_t = -math.inf
+
+    def reset(self) -> None:
+        """Forget the panorama (a new one: the stitcher started over)."""
+        self.frame.reset()
+        self.mounting.reset()
+        self.realign = True
+        self._prev = None
+        self._tilt_t = -math.inf
+
+    def filter_restarted(self) -> None:
+        """The filter started again (heading 0, relative): the next frame sets it."""
+        self.realign = True
+        self._prev = None
+
+    def count(self, result: CameraResult) -> CameraResult:
+        self.counters[result.value] = self.counters.get(result.value, 0) + 1
+        return result
+
+    def measurement(self, r_pb: NDArray) -> tuple[NDArray, NDArray]:
+        """The attitude the frame measures (quaternion) and the part of its covariance
+        that the panorama's frame and the mounting add, in world axes and body axes:
+        ``(q_meas, r_wp_world, r_x_body)``."""
+        x = self.mounting.x
+        r_wb = self.frame.rotation(x) @ r_pb @ x
+        return quat.normalize(quat.from_matrix(r_wb)), self.frame.covariance(), \
+            self.mounting.covariance()
+
+    def map_rotation(self) -> NDArray:
+        """``R_wp`` as a quaternion (panorama→world, scalar first)."""
+        return quat.normalize(quat.from_matrix(self.frame.rotation(self.mounting.x)))
+
+    def map_tilt(self) -> float:
+        """The panorama frame's tilt (rad) from the world's vertical."""
+        return self.frame.tilt(self.mounting.x)
+
+    def fuse(self, t: float, q: NDArray, x: NDArray, P: NDArray, mem: NDArray,
+             q_pb: NDArray, accel: NDArray | None,
+             variance: float = math.nan) -> CameraResult:
+        """One registered rotation ``q_pb`` (body→panorama) at stamp ``t``, against the
+        filter state ``(q, x, P, mem)`` at that stamp (in place); ``accel`` the specific
+        force there (m/s², body) or None; ``variance`` the registration's (rad² per axis,
+        at least ``camera_noise²``)."""
+        p = self.params
+        r_pb = quat.to_matrix(quat.normalize(q_pb))
+        if not self.frame.anchored:
+            self.frame.anchor(quat.to_matrix(q), r_pb)
+            self.realign = False
+            self._observe_tilt(t, r_pb, x, accel)
+            self._prev = (t, q.copy(), r_pb)
+            return self.count(CameraResult.ANCHORED)
+        q_meas, c_world, c_x = self.measurement(r_pb)
+        rq = quat.to_matrix(q)
+        var = p.camera_noise ** 2
+        if math.isfinite(variance) and variance > var:
+            var = variance
+        r_body = var * np.eye(3) + rq.T @ c_world @ rq + c_x
+        q_before = q.copy()
+        result = CameraResult.USED
+        if self.realign:
+            _set_heading(q, P, mem, q_meas, float(_Z @ (rq @ r_body @ rq.T) @ _Z))
+            result = CameraResult.ALIGNED
+        used, self.last_distance = rotation_update(q, x, P, mem, q_meas, r_body, p)
+        if not used and result is CameraResult.USED:
+            # An outlier teaches nothing: the frame's tilt and mounting are not kept, and
+            # the next frame pairs with the last one used.
+            return self.count(CameraResult.REJECTED)
+        self.realign = False
+        # What this frame teaches the panorama's frame and the mounting, for the next
+        # frames (this one was measured with what the frames before it taught).
+        if result is CameraResult.USED:
+            self._observe_mounting(t, q_before, r_pb)
+        self._observe_tilt(t, r_pb, x, accel)
+        self._prev = (t, q.copy(), r_pb)
+        return self.count(result)
+
+    def _observe_tilt(self, t: float, r_pb: NDArray, x: NDArray,
+                      accel: NDArray | None) -> None:
+        """The frame's reading of the panorama's up; readings closer together than the
+        body's velocity correlation time (``velocity_time``) share their weight (the
+        accelerations of a motion are correlated over it)."""
+        if accel is None:
+            return
+        last, self._tilt_t = self._tilt_t, t
+        share = min(1.0, max(0.0, t - last) / self.params.velocity_time)
+        self.frame.observe(r_pb, np.asarray(accel, float) - x[9:12], self.params.gravity,
+                           share)
+
+    def _observe_mounting(self, t: float, q: NDArray, r_pb: NDArray) -> None:
+        """The previous registered frame and this one: the gyro's rotation between the
+        filter's attitude just after that frame's update and just before this one's, the
+        camera's between the two registrations."""
+        prev = self._prev
+        if prev is None or not self.mounting.learning:
+            return
+        dt = t - prev[0]
+        if not 0.0 < dt <= 0.5:
+            return
+        g = quat.to_rotvec(quat.multiply(quat.conjugate(prev[1]), q))
+        a = quat.to_rotvec(quat.from_matrix(prev[2].T @ r_pb))
+        p = self.params
+        var = (2.0 * p.camera_noise ** 2 + p.gyro_noise_density ** 2 * dt
+               + p.gyro_rate_noise ** 2 * float(g @ g) / dt)
+        self.mounting.observe(g, a, var)

@@ -55,10 +55,12 @@ ukf:
     max_mag_bias: 0.001  # T, [0, 0.01]
     camera_noise: 0.002  # rad, [1e-05, 1]
     camera_gate: 5.0  # 1 (standard deviations), [1, 1000]
-    camera_max_delay: 1.0  # s, [0, 60]
+    camera_max_delay: 2.0  # s, [0, 60]
     camera_map_tilt_noise: 0.05  # rad, [0.0001, 1]
     camera_extrinsic_std: 0.035  # rad, [0, 0.5]
     camera_time_offset: 0.0  # s, [-1, 1]
+    camera_time_offset_std: 0.05  # s, [0, 1]
+    camera_time_noise: 0.003  # s, [0, 1]
     max_dt: 0.1  # s, [0.001, 10]
     mean_iterations: 5  # 1, [1, 50]
     fixed_frame: 'odom'

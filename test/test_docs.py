@@ -84,7 +84,7 @@ ROS_PACKAGES = {"rclpy", "rosidl_runtime_py", "sensor_msgs", "geometry_msgs", "s
 # The core's domains and which others each may import (the shared basics at core/ top —
 # quaternion, errors, atomic files, YAML numbers, timestamps — are open to all).
 DOMAIN_IMPORTS = {"filter": set(), "data": set(), "panorama": set(),
-                  "sim": {"data", "panorama", "filter"}}
+                  "sim": {"data", "panorama", "filter"}, "fusion": {"filter", "panorama"}}
 
 
 def _imports(path: Path, text: str | None = None) -> list[str]:

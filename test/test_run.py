@@ -18,6 +18,7 @@ from ros_helpers import (  # noqa: F401 (ros: a fixture)
 
 from ukf_orientation.cli import main as cli_main
 from ukf_orientation.conversions.imu import quaternion_from_msg
+from ukf_orientation.core import quaternion as quat
 from ukf_orientation.core.data.calibration import Calibration
 from ukf_orientation.core.data.datasets import get_set
 from ukf_orientation.core.filter.profiles import profile_params
@@ -313,11 +314,50 @@ def test_calibrated_run_equals_estimate_byte_for_byte(sim_root, tmp_path, monkey
     assert as_is.read_bytes() != ref.read_bytes()
     monkeypatch.setenv("ROS_DOMAIN_ID", PRIVATE_DOMAIN)
     out = tmp_path / "run"
+    # --no-camera: the set has a camera, whose registrations the ukf would fuse (the
+    # camera in the loop: test_camera_in_the_loop_run_is_estimate_of_the_set below)
     args = run_parser().parse_args(["run", str(sim_root), "--set", "1", "--out", str(out),
-                                    "--calibration", str(cal), "--timeout", "120"]
+                                    "--calibration", str(cal), "--timeout", "120",
+                                    "--no-camera"]
                                    + (["--processes"] if processes else []))
     assert args.func(args) == 0
     assert (out / "orientation.csv").read_bytes() == ref.read_bytes()
+
+
+@pytest.mark.parametrize("processes", [False, True], ids=["one-process", "processes"])
+def test_camera_in_the_loop_run_is_estimate_of_the_set(sim_root, tmp_path, monkeypatch,
+                                                     processes):
+    """By default the ukf fuses the stitcher's registrations (one process and across
+    processes): the run's stream is `estimate DATA --set 1`'s (the same code: the core's
+    DelayedFilter and IncrementalRegistration), to what the registrations' arrival order
+    changes (a frame fused a few samples later is the same update, but the samples published
+    in between had not heard it), and not the IMU alone's; every registration reached
+    the filter and none was too old."""
+    if processes and not os.access(Path(sys.executable).parent / "ukf", os.X_OK):
+        pytest.skip("console scripts not installed (make .venv)")
+    fused, alone = tmp_path / "fused.csv", tmp_path / "alone.csv"
+    assert cli_main(["estimate", str(sim_root), "--set", "1", "-o", str(fused)]) == 0
+    assert cli_main(["estimate", str(sim_root), "--set", "1", "--no-camera",
+                     "-o", str(alone)]) == 0
+    monkeypatch.setenv("ROS_DOMAIN_ID", PRIVATE_DOMAIN)
+    out = tmp_path / "run"
+    args = run_parser().parse_args(["run", str(sim_root), "--set", "1", "--out", str(out),
+                                    "--timeout", "120", "--record", str(tmp_path / "bag")]
+                                   + (["--processes"] if processes else []))
+    assert args.func(args) == 0
+    q_run, q_fused, q_alone = (_read_csv(p)[:, 1:] for p in (out / "orientation.csv",
+                                                                fused, alone))
+    d_fused = np.degrees(quat.angle_between(quat.from_xyzw(q_run), quat.from_xyzw(q_fused)))
+    d_alone = np.degrees(quat.angle_between(quat.from_xyzw(q_run), quat.from_xyzw(q_alone)))
+    rms = lambda d: float(np.sqrt(np.mean(d * d)))  # noqa: E731
+    assert np.median(d_fused) < 1e-6 and np.percentile(d_fused, 90) < 0.05, d_fused.max()
+    assert d_fused.max() < 0.5 and rms(d_alone) > 5 * rms(d_fused), (rms(d_alone),
+                                                                     rms(d_fused))
+    from rosbags.highlevel import AnyReader
+
+    with AnyReader([tmp_path / "bag"]) as reader:
+        counts = {c.topic: c.msgcount for c in reader.connections}
+    assert counts["/camera/registration"] > 0.9 * counts["/camera/orientation"] > 0
 
 
 def test_ukf_node_takes_gyro_scale_std_from_the_calibration_file(ros, tmp_path):

@@ -8,6 +8,12 @@ honoured; the generic defaults unless ``--profile`` names one). A bag's
 ignores it), is used as the ukf node uses ``imu/mag``: the heading is then absolute (ENU,
 magnetic north along +y).
 
+``INPUT`` may also be a data root (``imu/``, ``cam/``, ... folders) with ``--set N``: the
+set's ``imuRawN.mat``, and when the set has camera frames (``cam/camN.mat``) the camera in
+the loop, as ``run`` fuses it (:mod:`ukf_orientation.core.fusion`: each frame registered
+to the panorama composed so far and fused as a rotation at its stamp); ``--no-camera``
+for the IMU alone (then the same bytes as ``estimate imu/imuRawN.mat``).
+
 Writes a CSV with the header ``stamp,qx,qy,qz,qw``: one row per IMU sample (message),
 ``stamp`` the recording's own seconds (nine decimals: exact to the nanosecond), the body→world orientation in ROS order
 x, y, z, w (``%.9f``).
@@ -33,8 +39,14 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         description="Run the orientation UKF over an imuRawN.mat recording or a rosbag2 bag "
                     "of sensor_msgs/Imu and write the orientations as CSV "
                     "(stamp,qx,qy,qz,qw; body->world, ROS order).")
-    p.add_argument("input", metavar="IMU.mat|BAG", type=Path,
-                   help="raw IMU recording (imuRawN.mat) or a rosbag2 bag (folder)")
+    p.add_argument("input", metavar="IMU.mat|BAG|DATA_ROOT", type=Path,
+                   help="raw IMU recording (imuRawN.mat), a rosbag2 bag (folder), or a data "
+                        "root (imu/, cam/ folders) with --set")
+    p.add_argument("--set", type=int, default=None, metavar="N",
+                   help="with a data root: the set (its camera frames, when it has them, "
+                        "are fused as run fuses them)")
+    p.add_argument("--no-camera", action="store_true",
+                   help="with a data root: the IMU alone, even where the set has a camera")
     p.add_argument("--topic", metavar="TOPIC",
                    help="with a bag: the sensor_msgs/msg/Imu topic (default: the bag's only "
                         "or first Imu topic)")
@@ -69,7 +81,13 @@ def write_csv(path: Path, ts=None, q_wxyz=None, *, ns=None) -> None:
 
 def is_bag(path: Path) -> bool:
     """A rosbag2 bag is a folder (with metadata.yaml); a recording is a file."""
-    return Path(path).is_dir()
+    return Path(path).is_dir() and not is_data_root(path)
+
+
+def is_data_root(path: Path) -> bool:
+    """A data root is a folder with an ``imu/`` folder (and no bag's metadata.yaml)."""
+    p = Path(path)
+    return (p / "imu").is_dir() and not (p / "metadata.yaml").is_file()
 
 
 def estimate_bag(bag: Path, args: argparse.Namespace):
@@ -104,6 +122,11 @@ def run(args: argparse.Namespace) -> int:
 
     check_outputs(args, [output(args.output, "CSV file", "orientations")],
                   reads=[args.input, args.calibration, args.params, args.mag_calibration])
+    if is_data_root(args.input):
+        return _estimate_set(args)
+    if args.set is not None or args.no_camera:
+        raise CommandError("--set and --no-camera apply to a data root (a folder with "
+                           "imu/ and cam/); give the data root, or drop them")
     if is_bag(args.input):
         stream, q, counters, params, resets, mag = estimate_bag(args.input, args)
         write_csv(args.output, q_wxyz=q, ns=stream.ns.tolist())
@@ -131,4 +154,48 @@ def run(args: argparse.Namespace) -> int:
     write_csv(args.output, imu.ts, q)
     print(f"{args.output}: {len(imu)} orientations ({imu.ts[-1] - imu.ts[0]:.1f} s) "
           f"from {args.input.name}; calibration: {cal.source}{filter_notes(counters, params)}")
+    return 0
+
+
+def _estimate_set(args: argparse.Namespace) -> int:
+    """``estimate DATA_ROOT --set N``: the set's IMU, with its camera in the loop when it
+    has one (and not ``--no-camera``)."""
+    from ..core.data.datasets import DatasetError, get_set
+    from ..core.filter.ukf import params_for
+
+    if args.set is None:
+        raise CommandError(f"{args.input} is a data root: name the set with --set N")
+    if args.topic is not None or args.mag_topic is not None or args.no_mag \
+            or args.mag_calibration is not None:
+        raise CommandError("--topic, --mag-topic, --no-mag and --mag-calibration apply to "
+                           "bags; a data root's sets have no magnetometer")
+    try:
+        ds = get_set(args.input, args.set)
+        imu = ds.imu()
+    except DatasetError as exc:
+        raise CommandError(str(exc)) from None
+    profile = profile_for(args, mat=True)
+    params = load_params(args.params, profile)
+    policy = stamp_policy(args, profile)
+    cal = calibration_for(imu, load_calibration(args.calibration), args.rest_bias)
+    if args.no_camera or not ds.has_camera:
+        q, counters = run_filter(imu, cal, params, return_counters=True, policy=policy)
+        note = "" if not ds.has_camera else "; camera not used (--no-camera)"
+    else:
+        from ..core.fusion import estimate_with_camera
+        from ..core.panorama.projection import PinholeCamera
+
+        cam = ds.camera()
+        accel, gyro, frozen = cal.apply(imu.counts)
+        h, w = cam.frames.shape[1:3]
+        res = estimate_with_camera(imu.ts, accel, gyro, ~frozen, params_for(params, cal),
+                                   cam.ts, cam.frames, PinholeCamera.from_fov(w, h, 60.0))
+        q, counters = res.q, res.filter_counters
+        c = res.counters
+        note = (f"; camera: {len(cam.ts)} frames, {res.registration.get('refined', 0)} "
+                f"registered, {c.get('used', 0)} fused, {c.get('rejected', 0)} rejected")
+    write_csv(args.output, imu.ts, q)
+    print(f"{args.output}: {len(imu)} orientations ({imu.ts[-1] - imu.ts[0]:.1f} s) "
+          f"from {args.input.name} set {args.set}; calibration: {cal.source}{note}"
+          f"{filter_notes(counters, params)}")
     return 0

@@ -42,6 +42,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="replay speed: 1 real time, 0 as fast as the nodes take it (default)")
     p.add_argument("--out", type=Path, required=True, metavar="DIR",
                    help="output folder for orientation.csv (and panorama.png)")
+    p.add_argument("--no-camera", action="store_true",
+                   help="the ukf does not fuse the stitcher's registrations (use_camera "
+                        "false): the IMU alone, the panorama still stitched")
     p.add_argument("--processes", action="store_true",
                    help="run the nodes as separate processes over DDS instead of one executor")
     p.add_argument("--max-samples", type=int, default=0, metavar="K",
@@ -262,7 +265,10 @@ def _stitcher_class():
 
 def _ukf_parameters(args) -> dict:
     cal = getattr(args, "calibration", None)
-    return {"calibration_file": str(cal)} if cal is not None else {}
+    p = {"calibration_file": str(cal)} if cal is not None else {}
+    if getattr(args, "no_camera", False):
+        p["use_camera"] = False
+    return p
 
 
 def _player_parameters(args, root: Path, with_camera: tuple[int, int] | None = None) -> dict:
@@ -276,10 +282,17 @@ def _player_parameters(args, root: Path, with_camera: tuple[int, int] | None = N
 
 
 _RECORD_TYPES = {"orientation": "geometry_msgs/msg/QuaternionStamped",
-                 "imu/data": "sensor_msgs/msg/Imu", "panorama": "sensor_msgs/msg/Image"}
+                 "imu/data": "sensor_msgs/msg/Imu", "panorama": "sensor_msgs/msg/Image",
+                 "camera/orientation": "geometry_msgs/msg/QuaternionStamped",
+                 "camera/registration": "geometry_msgs/msg/PoseWithCovarianceStamped",
+                 "camera/map": "geometry_msgs/msg/QuaternionStamped"}
+
+#: What ``--record`` adds with a camera: the stitcher's orientations (the camera alone)
+#: and its registrations (what the filter fuses).
+_CAMERA_TOPICS = ["camera/orientation", "camera/registration"]
 
 
-def _bag_recorder(args, ctx):
+def _bag_recorder(args, ctx, with_camera=None):
     """The ``recorder`` node for ``--record`` (None without it)."""
     if args.record is None:
         return None
@@ -287,7 +300,8 @@ def _bag_recorder(args, ctx):
 
     from ..nodes.recorder_node import BagRecorder
 
-    topics = ["orientation", "imu/data"] + (["panorama"] if args.record_panorama else [])
+    topics = (["orientation", "imu/data"] + (_CAMERA_TOPICS if with_camera else [])
+              + (["panorama"] if args.record_panorama else []))
     return BagRecorder(context=ctx, parameter_overrides=[
         Parameter("topics", value=topics),
         Parameter("types", value=[_RECORD_TYPES[t] for t in topics]),
@@ -341,7 +355,7 @@ def _consumer_nodes(args, ctx, with_camera: tuple[int, int] | None, nodes: list)
     ukf = UkfNode(context=ctx, parameter_overrides=[
         Parameter(k, value=v) for k, v in _ukf_parameters(args).items()])
     nodes.append(ukf)
-    bag = _bag_recorder(args, ctx)
+    bag = _bag_recorder(args, ctx, with_camera)
     if bag is not None:
         nodes.append(bag)
     stitcher = None
@@ -674,7 +688,7 @@ def _run_processes(args, root: Path, with_camera: tuple[int, int] | None, n_imu:
     recorder = OrientationRecorder(args.out / "orientation.csv", context=ctx)
     executor.add_node(recorder)
     try:
-        bag = _bag_recorder(args, ctx)
+        bag = _bag_recorder(args, ctx, with_camera)
     except Exception:
         recorder.destroy_node()
         rclpy.try_shutdown(context=ctx)

@@ -35,7 +35,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import QuaternionStamped
+from geometry_msgs.msg import PoseWithCovarianceStamped, QuaternionStamped
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -43,16 +43,18 @@ from rcl_interfaces.msg import SetParametersResult
 from sensor_msgs.msg import Image
 from std_srvs.srv import Trigger
 
+from ..conversions.camera import registration_message
 from ..conversions.diagnostics import diagnostic_array, diagnostic_status
 from ..conversions.image import ImageConversionError, image_to_rgb, rgb_to_image
-from ..conversions.imu import quaternion_to_msg
+from ..conversions.imu import quaternion_from_msg, quaternion_to_msg
 from ..conversions.stamp import stamp_to_seconds
 from ..core import quaternion as quat
 from ..core.filter.health import stitcher_health
 from ..core.panorama.frame_pairing import OVERFLOW, FramePairing
 from ..core.panorama.kernel_loader import KernelLoader
 from ..core.panorama.projection import Panorama, PinholeCamera, ProjectionError
-from ..core.panorama.registration import IncrementalRegistration
+from ..core.panorama.level import LevelView
+from ..core.panorama.registration import IncrementalRegistration, Status, rotation_variance
 from ._common import (FallbackSubscription, NodeError, declare, run_node,
                       warn_unknown_parameters)
 
@@ -81,11 +83,16 @@ COUNTERS = (
     "orientation_resets",     # jump back in time: buffer cleared
     "panoramas_published",
     "panoramas_saved",
+    "registrations_published",  # refine: registered frames out on camera/registration
+    "map_rotations_received",   # camera/map: the panorama frame's rotation into the world
     "registration_refined",   # refine: the frame's orientation corrected from the image
     "registration_rejected",  # refine: a correction found but not trusted (IMU's kept)
     "registration_imu",       # refine: too little texture or overlap to register
 )
 
+
+#: frame_id of camera/registration: the panorama's own frame (composed in).
+PANORAMA_FRAME = "panorama"
 
 #: Most seconds the stitcher spends, once stopped, on the messages still queued.
 DRAIN_LIMIT = 10.0
@@ -197,6 +204,7 @@ class StitcherNode(Node):
                                         RESET_JUMP)
             self.registration = (IncrementalRegistration(self.panorama) if p["refine"]
                                  else None)
+            self.level = LevelView(p["canvas_width"], p["canvas_height"])
         except ProjectionError as exc:
             raise NodeError(str(exc)) from None
         if p["camera_qos"] not in ("reliable", "best_effort"):
@@ -244,6 +252,14 @@ class StitcherNode(Node):
             QuaternionStamped, "camera/orientation",
             QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
                        reliability=ReliabilityPolicy.RELIABLE))
+        # Each registered frame with its uncertainty: the ukf fuses it (a rotation
+        # measurement in the panorama's frame); the level panorama's rotation comes back.
+        self._registration_pub = self.create_publisher(
+            PoseWithCovarianceStamped, "camera/registration",
+            QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+                       reliability=ReliabilityPolicy.RELIABLE))
+        self._registration_msg = PoseWithCovarianceStamped()
+        self.create_subscription(QuaternionStamped, "camera/map", self._on_map, panorama_qos)
         self._orientation_sub = FallbackSubscription(
             self, QuaternionStamped, "orientation", self._on_orientation, orientation_qos,
             fallback=QoSProfile(history=HistoryPolicy.KEEP_ALL,
@@ -434,6 +450,16 @@ class StitcherNode(Node):
             self._stitch(item.frame, item.q, item.tag)
         self._dropped(dropped)
 
+    def _on_map(self, msg: QuaternionStamped) -> None:
+        """``camera/map``: the panorama frame's rotation into the gravity-aligned world
+        (panorama→world) the filter has learnt; the panorama is shown turned by it."""
+        q = quaternion_from_msg(msg.quaternion)
+        if not (np.isfinite(q).all() and float(q @ q) > 0.0):
+            return
+        self.counters["map_rotations_received"] += 1
+        self.level.set_rotation(q)
+        self._dirty = self._dirty or self.counters["frames_stitched"] > 0
+
     def _on_image(self, msg: Image, info: dict) -> None:
         self.counters["frames_received"] += 1
         sent = (info or {}).get("source_timestamp")
@@ -500,6 +526,7 @@ class StitcherNode(Node):
                            f"({self.counters['frames_too_old']} so far)")
 
     def _stitch(self, frame: np.ndarray, q: np.ndarray, stamp) -> None:
+        result = None
         try:
             if self.registration is not None:
                 result = self.registration.step(frame, q)
@@ -517,16 +544,27 @@ class StitcherNode(Node):
         msg.header.frame_id = self._world_frame
         quaternion_to_msg(q, msg.quaternion)
         self._camera_orientation_pub.publish(msg)
+        if result is not None and result.status == Status.REFINED:
+            self._registration_pub.publish(registration_message(
+                stamp, PANORAMA_FRAME, q, rotation_variance(result, self.camera),
+                self._registration_msg))
+            self.counters["registrations_published"] += 1
         self._last_stitched_stamp = stamp
         self._dirty = True
 
     # ------------------------------------------------------------------ outputs
 
+    @property
+    def image(self):
+        """The panorama as published and saved: the canvas, turned level by the rotation
+        ``camera/map`` last gave (as composed before one came)."""
+        return self.level.image(self.panorama.image)
+
     def publish_panorama(self) -> bool:
         """Publish the panorama if it changed since the last time; returns whether it did."""
         if not self._dirty:
             return False
-        msg = rgb_to_image(self.panorama.image, self._last_stitched_stamp, self._world_frame)
+        msg = rgb_to_image(self.image, self._last_stitched_stamp, self._world_frame)
         self._pub.publish(msg)
         self._dirty = False
         self.counters["panoramas_published"] += 1
@@ -541,7 +579,7 @@ class StitcherNode(Node):
         if problem:       # e.g. its folder was removed, or another file put there since
             raise NodeError(problem)
         target = Path(text).expanduser()
-        bgr = cv2.cvtColor(np.ascontiguousarray(self.panorama.image), cv2.COLOR_RGB2BGR)
+        bgr = cv2.cvtColor(np.ascontiguousarray(self.image), cv2.COLOR_RGB2BGR)
         from ..core.atomic import atomic_write_bytes
         from ..core.outputs import OutputError, encode_png
 

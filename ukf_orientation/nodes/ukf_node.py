@@ -24,19 +24,22 @@ from dataclasses import asdict
 import numpy as np
 import rclpy.node
 from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import QuaternionStamped
+from geometry_msgs.msg import PoseWithCovarianceStamped, QuaternionStamped
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
 from sensor_msgs.msg import Imu, MagneticField
 from std_srvs.srv import Trigger
 
+from ..conversions.camera import parse_registration
 from ..conversions.imu import parse_imu, quaternion_to_msg, set_orientation
 from ..conversions.mag import parse_magnetic_field
 from ..conversions.stamp import NS_PER_S
 from ..conversions.diagnostics import diagnostic_array, diagnostic_status
 from ..core.filter.health import filter_health
 from ..core.filter.input_checks import MagUnitsCheck, UnitsCheck
+from ..core.filter.camera import CameraResult
+from ..core.filter.delayed import DelayedFilter
 from ..core.filter.mag_stream import MagStream
 from ..core.filter.world_frame import WORLD_FRAMES, apply_rotation, output_rotation
 from ..core.filter.kernel_loader import KernelLoader, switch_backend
@@ -81,6 +84,13 @@ NODE_PARAMETERS = {
                    (-0.01, 0.01), False),
     "mag_bias_z": (0.0, "hard iron (T, body z) subtracted from every imu/mag sample",
                    (-0.01, 0.01), False),
+    "use_camera": (True, "subscribe camera/registration (geometry_msgs/"
+                   "PoseWithCovarianceStamped: the stitcher's registered frames, body→"
+                   "panorama with the registration's variance) and fuse each as a rotation "
+                   "measurement at its own stamp (late ones applied in the past and the IMU "
+                   "samples since filtered again); publishes camera/map, the panorama's "
+                   "rotation into the world. Without messages the filter is the IMU's, as "
+                   "with false; false: camera/registration is not subscribed", None, True),
     "mag_calibration_file": ("", "magnetometer calibration YAML (`ukf-orientation "
                              "calibrate-mag`: mag_bias T, mag_soft_iron 3x3), applied to "
                              "every imu/mag sample after mag_bias_x/y/z: soft_iron (m - "
@@ -190,6 +200,11 @@ class UkfNode(rclpy.node.Node):
         self.mag_rejected_header = 0
         self._mag_stream = MagStream()
         self._mag_units = MagUnitsCheck()
+        #: the filter with its history for late camera rotations (use_camera), else None;
+        #: ``_feed`` is what the IMU and magnetometer samples go to
+        self.camera = DelayedFilter(self.ukf) if bool(node_values["use_camera"]) else None
+        self._feed = self.camera if self.camera is not None else self.ukf
+        self.registrations_received = 0
 
         depth = int(node_values["qos_depth"])
         sub_qos = qos_profile(depth, reliable=bool(node_values["reliable"]))
@@ -218,6 +233,15 @@ class UkfNode(rclpy.node.Node):
                 what="a publisher offers BEST_EFFORT (sensor-data QoS) and this node "
                      "subscribed RELIABLE: re-subscribing BEST_EFFORT so that it is heard",
                 offers_enough=lambda q: q.reliability == ReliabilityPolicy.RELIABLE)
+        self._camera_sub = self._pub_map = None
+        if self.camera is not None:
+            self._camera_sub = self.create_subscription(
+                PoseWithCovarianceStamped, "camera/registration", self._on_registration,
+                qos_profile(depth, reliable=True))
+            map_qos = qos_profile(1)
+            map_qos.durability = DurabilityPolicy.TRANSIENT_LOCAL
+            self._pub_map = self.create_publisher(QuaternionStamped, "camera/map", map_qos)
+            self._map_msg = QuaternionStamped()
         self.manual_resets = 0
         period = float(node_values["diagnostics_period"])
         self._diag_pub = None
@@ -244,6 +268,8 @@ class UkfNode(rclpy.node.Node):
         else:
             backend = f"numpy reference backend ({self._kernel.error})"
         mag = f" + {self._mag_sub.topic_name}" if self._mag_sub is not None else ""
+        if self._camera_sub is not None:
+            mag += f" + {self._camera_sub.topic_name}"
         self.get_logger().info(
             f"ukf: {self._sub.topic_name}{mag} -> {self._pub_orientation.topic_name} "
             f"(frame '{self._fixed_frame}', {self._world_axes.upper()}), "
@@ -274,7 +300,7 @@ class UkfNode(rclpy.node.Node):
         self.destroy_timer(self._kernel_timer)
         self._kernel_timer = None
         if state:
-            self.ukf = switch_backend(self.ukf, use_kernel=True)
+            self._set_filter(switch_backend(self.ukf, use_kernel=True))
             self.get_logger().info(
                 f"numba kernel ready {time.monotonic() - self._t_start:.1f} s after the "
                 f"start (compiled in {self._kernel.compile_seconds:.1f} s by a child "
@@ -284,6 +310,14 @@ class UkfNode(rclpy.node.Node):
             self.get_logger().warning(
                 f"numba kernel not available ({self._kernel.error}): staying on the numpy "
                 f"reference (about 1 ms per sample)")
+
+    def _set_filter(self, ukf: OrientationUKF) -> None:
+        """Continue on ``ukf`` (another backend, new parameters): the camera's history
+        and the panorama's frame go on with it."""
+        self.ukf = ukf
+        if self.camera is not None:
+            self.camera.replace_filter(ukf)
+        self._feed = self.camera if self.camera is not None else ukf
 
     def _apply_calibration(self, path: str) -> None:
         """What a calibration file says about the filter (its ``gyro_scale_std``: see
@@ -336,7 +370,7 @@ class UkfNode(rclpy.node.Node):
         why = self._stamp_resets.check(t, last)
         if why is not None:
             self._time_jump_reset(why)
-        result = ukf.update(t, accel, gyro, gyro_valid, accel_valid)
+        result = self._feed.update(t, accel, gyro, gyro_valid, accel_valid)
         if not ukf.use_kernel:
             self.reference_samples += 1
         self._stamp_resets.record(result)
@@ -353,7 +387,7 @@ class UkfNode(rclpy.node.Node):
                 "filter covariance became unhealthy: re-initialised from this sample",
                 throttle_duration_sec=self._warn_period)
         if len(self._mag_stream):
-            for r in self._mag_stream.after_imu(ukf):
+            for r in self._mag_stream.after_imu(self._feed):
                 self._mag_result(r)
         # `orientation` always (its TRANSIENT_LOCAL history serves late subscribers);
         # imu/data only when someone listens (building it costs a message conversion).
@@ -393,9 +427,33 @@ class UkfNode(rclpy.node.Node):
         if not self._mag_units.done:
             for text in self._mag_units.observe(m):
                 self.get_logger().warning(f"{self._mag_sub.topic_name}: {text}")
-        result = self._mag_stream.offer(self.ukf, t, m)
+        result = self._mag_stream.offer(self._feed, t, m)
         if result is not None:
             self._mag_result(result)
+
+    def _on_registration(self, msg: PoseWithCovarianceStamped) -> None:
+        """One frame the stitcher registered to its panorama: fused at its stamp
+        (:class:`~ukf_orientation.core.filter.delayed.DelayedFilter`); the panorama's
+        rotation into the world goes out on camera/map."""
+        self.registrations_received += 1
+        stamp = msg.header.stamp
+        if stamp.sec < 0 or stamp.nanosec >= NS_PER_S:
+            self.get_logger().warning("rejected a camera/registration with an invalid stamp",
+                                      throttle_duration_sec=self._warn_period)
+            return
+        t, q_pb, var = parse_registration(msg)
+        self.camera.add_rotation(t, q_pb, var)
+        fusion = self.camera.fusion
+        if fusion.frame.anchored:
+            turn = output_rotation(
+                self._world_axes,
+                self._yaw_offset - (self._declination if self.ukf.heading_absolute else 0.0))
+            q, _ = apply_rotation(turn, fusion.map_rotation())
+            out = self._map_msg
+            out.header.stamp = stamp
+            out.header.frame_id = self._fixed_frame
+            quaternion_to_msg(q, out.quaternion)
+            self._pub_map.publish(out)
 
     def _mag_result(self, result: MagStepResult) -> None:
         why = _MAG_WARN.get(result)
@@ -409,7 +467,7 @@ class UkfNode(rclpy.node.Node):
         accelerometer, heading 0), as robot_localization's and imu_tools' users expect."""
         self.manual_resets += 1
         self._stamp_resets.reset()
-        self.ukf.reset()
+        self._feed.reset()
         self._mag_stream.clear()
         response.success = True
         response.message = (f"filter reset: re-initialised from the next imu/data_raw "
@@ -421,7 +479,7 @@ class UkfNode(rclpy.node.Node):
         self.time_jump_resets += 1
         self.get_logger().warning(f"{why}: filter reset ({self.time_jump_resets} so far)",
                                   throttle_duration_sec=self._warn_period)
-        self.ukf.reset()
+        self._feed.reset()
         self._mag_stream.clear()
 
     def _warn_rejected(self, result: StepResult, t: float, last: float | None) -> None:
@@ -477,7 +535,7 @@ class UkfNode(rclpy.node.Node):
         if not changes:
             return
         self._filter_params = FilterParams(**{**self._filter_params.as_dict(), **changes})
-        self.ukf = self.ukf.with_params(self._filter_params)
+        self._set_filter(self.ukf.with_params(self._filter_params))
         self.get_logger().info(
             "filter parameters changed (state kept): "
             + ", ".join(f"{k}={v}" for k, v in sorted(changes.items())))
@@ -504,6 +562,13 @@ class UkfNode(rclpy.node.Node):
             values.update({f"mag {k}": str(v) for k, v in self.mag_counters().items()})
             values["heading"] = ("absolute (magnetometer)" if self.ukf.heading_absolute
                                  else "relative (no magnetometer yet)")
+        if self.camera is not None:
+            values.update({f"camera {k}": str(v) for k, v in self.camera_counters().items()})
+            fusion = self.camera.fusion
+            if fusion.frame.anchored:
+                values["camera map tilt (deg)"] = f"{np.degrees(fusion.map_tilt()):.3f}"
+                values["camera mounting correction (deg)"] = (
+                    f"{fusion.mounting.error_deg():.3f}")
         self._diag_pub.publish(diagnostic_array(
             self.get_clock().now().to_msg(), [diagnostic_status(
                 f"{self.get_fully_qualified_name()}: orientation filter",
@@ -526,8 +591,21 @@ class UkfNode(rclpy.node.Node):
         d.update({r.value: self.ukf.mag_counters.get(r.value, 0) for r in MagStepResult})
         return d
 
+    def camera_counters(self) -> dict[str, int]:
+        """camera/registration messages: received, waiting for the IMU, and what the
+        filter did with them (used, anchored, aligned, rejected, too_old, ...:
+        :class:`~ukf_orientation.core.filter.camera.CameraResult`); ``late``: those
+        applied at a stamp before the newest IMU sample."""
+        d = {"received": self.registrations_received, "pending": self.camera.pending,
+             "late": self.camera.late}
+        d.update({r.value: self.camera.counters.get(r.value, 0) for r in CameraResult})
+        return d
+
     def summary(self) -> str:
         text = "ukf summary: " + ", ".join(f"{k} {v}" for k, v in self.counters().items())
+        if self.camera is not None and self.registrations_received:
+            text += "; camera: " + ", ".join(f"{k} {v}" for k, v in
+                                            self.camera_counters().items() if v)
         if self.mag_received:
             text += "; imu/mag: " + ", ".join(f"{k} {v}" for k, v in
                                              self.mag_counters().items() if v)

@@ -24,6 +24,13 @@ the filter's body→world attitude::
   onto the camera's (a weighted Kabsch fit with a prior ``camera_extrinsic_std`` towards
   the identity); its covariance is the inverse of the fit's information. Rotation about
   one axis only leaves the other directions at the prior: learnt where observable.
+* the camera's clock: a frame stamped ``t`` is taken at IMU time ``t − δ``; ``δ`` starts
+  at ``camera_time_offset`` and is learnt (a scalar Kalman filter, prior
+  ``camera_time_offset_std``) from how the innovations follow the rate: applied at
+  ``t − δ̂`` a frame taken at ``t − δ`` reads ``q ⊗ exp(ω (δ̂ − δ))``, so
+  ``ν ≈ ω (δ̂ − δ)``. The offset's variance and the stamp's
+  jitter (``camera_time_noise``) add ``(σ_δ² + σ_j²) ω ωᵀ`` to the measurement noise:
+  in fast turns the camera weighs less, as its timing then matters more.
 * :func:`rotation_update`: the Kalman update of the filter's error state with the
   measured attitude, innovation ``ν = log(q⁻¹ ⊗ q_meas)`` on the body side (the filter's
   error convention, ``q_true = q ⊗ exp(δθ)``), noise ``camera_noise² I + Rᵀ Σ_map R +
@@ -60,13 +67,20 @@ __all__ = ["CameraResult", "CameraFusion", "PanoramaFrame", "CameraMounting",
 
 _Z = np.array([0.0, 0.0, 1.0])
 
+#: Seconds of registered frames all beyond the gate after which the filter is taken to be
+#: wrong, not the camera (a frozen gyro, a saturated turn): its attitude is set from the
+#: next frame. The registrations are checked against the panorama's pixels; a run of them
+#: that agree with each other and not with the filter says the filter lost its way.
+REALIGN_TIME = 1.0
+
 
 class CameraResult(Enum):
     """What the filter did with a registered camera rotation."""
 
     USED = "used"                        # rotation update made
     ANCHORED = "anchored"                # the first frame: it fixed the panorama's frame
-    ALIGNED = "aligned"                  # after a filter (re)start: heading set from it
+    ALIGNED = "aligned"                  # after a filter (re)start: heading set from it;
+                                         # after REALIGN_TIME of rejections: attitude too
     REJECTED = "rejected"                # beyond camera_gate: an outlier, nothing changed
     TOO_OLD = "too_old"                  # older than the history (camera_max_delay)
     REJECTED_NONFINITE = "rejected_nonfinite"
@@ -222,6 +236,17 @@ def _set_heading(q: NDArray, P: NDArray, mem: NDArray, q_meas: NDArray, var: flo
     mem[ref.MEM_HEADING_EXTRA] = 0.0
 
 
+def _set_attitude(q: NDArray, P: NDArray, mem: NDArray, q_meas: NDArray,
+                  r_body: NDArray) -> None:
+    """The attitude set to ``q_meas``, independent of the rest of the state, with the
+    measurement's covariance ``r_body`` (body axes)."""
+    q[:] = quat.normalize(q_meas)
+    P[0:3, :] = 0.0
+    P[:, 0:3] = 0.0
+    P[0:3, 0:3] = 0.5 * (r_body + r_body.T)
+    mem[ref.MEM_HEADING_EXTRA] = 0.0
+
+
 def rotation_update(q: NDArray, x: NDArray, P: NDArray, mem: NDArray, q_meas: NDArray,
                     r_body: NDArray, p: FilterParams) -> tuple[bool, float]:
     """The filter's update with a measured body→world attitude ``q_meas`` of noise
@@ -263,6 +288,10 @@ class CameraFusion:
         self.frame = PanoramaFrame(params.camera_map_tilt_noise)
         self.mounting = CameraMounting(params.camera_extrinsic_std)
         self.counters: dict[str, int] = {}
+        #: the learnt camera clock offset (s, on top of camera_time_offset) and its variance
+        self.time_offset = 0.0
+        self.time_offset_var = params.camera_time_offset_std ** 2
+        self._rejected_since: float | None = None
         self.realign = True             # the filter's heading is not yet the panorama's
         self._prev: tuple[float, NDArray, NDArray] | None = None   # t, q_post, R_pb
         self.last_distance = math.nan
@@ -275,6 +304,8 @@ class CameraFusion:
         self.realign = True
         self._prev = None
         self._tilt_t = -math.inf
+        self.time_offset = 0.0
+        self.time_offset_var = self.params.camera_time_offset_std ** 2
 
     def filter_restarted(self) -> None:
         """The filter started again (heading 0, relative): the next frame sets it."""
@@ -304,11 +335,14 @@ class CameraFusion:
 
     def fuse(self, t: float, q: NDArray, x: NDArray, P: NDArray, mem: NDArray,
              q_pb: NDArray, accel: NDArray | None,
-             variance: float = math.nan) -> CameraResult:
+             variance: float = math.nan, rate: NDArray | None = None,
+             gyro_missing_at: float = -math.inf) -> CameraResult:
         """One registered rotation ``q_pb`` (body→panorama) at stamp ``t``, against the
         filter state ``(q, x, P, mem)`` at that stamp (in place); ``accel`` the specific
         force there (m/s², body) or None; ``variance`` the registration's (rad² per axis,
-        at least ``camera_noise²``)."""
+        at least ``camera_noise²``); ``rate`` the body rate there (rad/s), for the
+        camera clock; ``gyro_missing_at`` the stamp of the last IMU sample without a gyro
+        reading (the rotation since then is not the gyro's: no mounting pair)."""
         p = self.params
         r_pb = quat.to_matrix(quat.normalize(q_pb))
         if not self.frame.anchored:
@@ -323,24 +357,50 @@ class CameraFusion:
         if math.isfinite(variance) and variance > var:
             var = variance
         r_body = var * np.eye(3) + rq.T @ c_world @ rq + c_x
+        w = np.zeros(3) if rate is None else np.asarray(rate, float)
+        r_body += (self.time_offset_var + p.camera_time_noise ** 2) * np.outer(w, w)
         q_before = q.copy()
+        s_before = P[0:3, 0:3] + r_body
         result = CameraResult.USED
         if self.realign:
             _set_heading(q, P, mem, q_meas, float(_Z @ (rq @ r_body @ rq.T) @ _Z))
             result = CameraResult.ALIGNED
         used, self.last_distance = rotation_update(q, x, P, mem, q_meas, r_body, p)
         if not used and result is CameraResult.USED:
-            # An outlier teaches nothing: the frame's tilt and mounting are not kept, and
-            # the next frame pairs with the last one used.
-            return self.count(CameraResult.REJECTED)
+            if self._rejected_since is None:
+                self._rejected_since = t
+            if t - self._rejected_since < REALIGN_TIME:
+                # An outlier teaches nothing: the frame's tilt and mounting are not kept,
+                # and the next frame pairs with the last one used.
+                return self.count(CameraResult.REJECTED)
+            _set_attitude(q, P, mem, q_meas, r_body)
+            result = CameraResult.ALIGNED
+        self._rejected_since = None
         self.realign = False
         # What this frame teaches the panorama's frame and the mounting, for the next
         # frames (this one was measured with what the frames before it taught).
-        if result is CameraResult.USED:
+        if result is CameraResult.USED and not (self._prev is not None
+                                                and gyro_missing_at >= self._prev[0]):
             self._observe_mounting(t, q_before, r_pb)
+            self._observe_clock(q_before, q_meas, w, s_before)
         self._observe_tilt(t, r_pb, x, accel)
         self._prev = (t, q.copy(), r_pb)
         return self.count(result)
+
+    def _observe_clock(self, q: NDArray, q_meas: NDArray, w: NDArray, s: NDArray) -> None:
+        """The frame's timing: its innovation ``ν`` against ``ω ε`` (a frame ``ε`` late),
+        a scalar Kalman update of the learnt offset (``s``: the innovation's covariance
+        without the offset's own part)."""
+        v = self.time_offset_var
+        if not v > 0.0 or not float(w @ w) > 0.0:
+            return
+        nu = quat.to_rotvec(quat.multiply(quat.conjugate(q), q_meas))
+        s0 = s - v * np.outer(w, w)
+        hs = np.linalg.solve(s0, w)                 # S⁻¹ ω
+        info = float(w @ hs)                         # ωᵀ S⁻¹ ω
+        k = v / (1.0 + v * info)                     # (1/v + ωᵀS⁻¹ω)⁻¹
+        self.time_offset -= k * float(hs @ nu)      # ν ≈ ω (δ̂ − δ)
+        self.time_offset_var = k
 
     def _observe_tilt(self, t: float, r_pb: NDArray, x: NDArray,
                       accel: NDArray | None) -> None:
@@ -369,4 +429,6 @@ class CameraFusion:
         p = self.params
         var = (2.0 * p.camera_noise ** 2 + p.gyro_noise_density ** 2 * dt
                + p.gyro_rate_noise ** 2 * float(g @ g) / dt)
+        if float(np.sum((a - self.mounting.x @ g) ** 2)) > 25.0 * 3.0 * var:
+            return                        # not the gyro's rotation (beyond 5σ): skipped
         self.mounting.observe(g, a, var)

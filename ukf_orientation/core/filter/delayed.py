@@ -60,6 +60,7 @@ class DelayedFilter:
         self.replayed = 0
         #: rotations applied at a stamp before the newest input's
         self.late = 0
+        self._gyro_missing_at = -math.inf
 
     # ---- the filter's interface ---------------------------------------------------------
     @property
@@ -95,6 +96,8 @@ class DelayedFilter:
         if result is StepResult.REJECTED_DT or result is StepResult.REJECTED_NONFINITE:
             return result
         a = np.array(accel, dtype=float) if accel_valid else None
+        if not gyro_valid:
+            self._gyro_missing_at = float(ukf.mem[ref.MEM_STAMP])
         self._record(_IMU, float(ukf.mem[ref.MEM_STAMP]),
                      (stamp, np.array(accel, float), np.array(gyro, float),
                       bool(gyro_valid), bool(accel_valid), a))
@@ -118,7 +121,7 @@ class DelayedFilter:
         (rad²; ``camera_noise²`` is the floor). Applied at its stamp (its result), or
         queued until the IMU reaches it (None)."""
         q_pb = np.asarray(q_pb, dtype=float)
-        t = float(stamp) - self.ukf.params.camera_time_offset
+        t = float(stamp) - self.ukf.params.camera_time_offset - self.fusion.time_offset
         if not (math.isfinite(t) and q_pb.shape == (4,) and np.isfinite(q_pb).all()
                 and float(q_pb @ q_pb) > 0.0):
             return self.fusion.count(CameraResult.REJECTED_NONFINITE)
@@ -154,7 +157,8 @@ class DelayedFilter:
         # The rotation carried back to the input's stamp with the rate there (body side).
         w = ukf.mem[ref.MEM_RATE:ref.MEM_RATE + 3]
         q_at = quat.multiply(quat.normalize(q_pb), quat.from_rotvec(-w * (t - te)))
-        result = self.fusion.fuse(t, ukf.q, ukf.x, ukf.P, ukf.mem, q_at, accel, variance)
+        result = self.fusion.fuse(t, ukf.q, ukf.x, ukf.P, ukf.mem, q_at, accel, variance,
+                                  w.copy(), self._gyro_missing_at)
         if result is CameraResult.REJECTED or result is CameraResult.ANCHORED:
             self._restore(self._events[-1][3])
             return result

@@ -214,7 +214,7 @@ PARAMETER_SPECS: dict[str, tuple[float, float, float, str, str]] = {
                     "Mahalanobis distance of a registered rotation from the filter's, in its "
                     "predicted standard deviations, beyond which the frame is rejected "
                     "(counted)"),
-    "camera_max_delay": (1.0, 0.0, 60.0, "s",
+    "camera_max_delay": (2.0, 0.0, 60.0, "s",
                          "history kept for late camera rotations: one stamped up to this "
                          "long before the newest IMU sample is applied at its own stamp and "
                          "the IMU samples since are filtered again; an older one is counted "
@@ -230,8 +230,18 @@ PARAMETER_SPECS: dict[str, tuple[float, float, float, str, str]] = {
                              "learnt from the rotations the gyro and the camera see between "
                              "frames; 0: not learnt"),
     "camera_time_offset": (0.0, -1.0, 1.0, "s",
-                           "camera clock minus IMU clock: a frame stamped t was taken at "
-                           "IMU time t - camera_time_offset"),
+                           "camera clock minus IMU clock, as known: a frame stamped t was "
+                           "taken at IMU time t - camera_time_offset (the prior of the "
+                           "offset the filter learns)"),
+    "camera_time_offset_std": (0.05, 0.0, 1.0, "s",
+                               "prior standard deviation of that offset, learnt from how the "
+                               "registered rotations lag or lead the gyro while the body "
+                               "turns (an unsynchronised camera clock, a transport delay "
+                               "in the stamps); 0: not learnt"),
+    "camera_time_noise": (0.003, 0.0, 1.0, "s",
+                          "jitter of a frame's stamp (exposure, trigger, driver): the "
+                          "measurement's variance grows by (rate · jitter)² along the "
+                          "rotation axis"),
     # --- numerics and streams
     "max_dt": (0.1, 1e-3, 10.0, "s",
                "longest step integrated as is; a longer gap is integrated as max_dt and the "

@@ -1,0 +1,145 @@
+"""The camera in the loop: ``ukf-orientation run`` with defaults, fused against the IMU
+alone and against the camera alone (prints figures; asserts nothing).
+
+For each set of a data root with camera frames (default ``out/ese650-cam``: the real
+ESE650 IMU and Vicon of sets 1–6 with a camera rendered from the Vicon track, made by
+``make ese650-cam``), the whole pipeline runs twice as a user would run it:
+
+* **fused**: ``run DATA --set N --out DIR --record BAG`` (defaults: the ukf fuses the
+  stitcher's registrations);
+* **IMU alone**: the same with ``use_camera: false`` for the ukf (a parameters file);
+
+and the recorded ``orientation`` stream is scored against the Vicon truth, as is the
+stitcher's ``camera/orientation`` of the fused run (**camera alone**: the bound to reach).
+Figures (degrees, RMS over the Vicon samples inside the run):
+
+* the truth without its marker glitches (as the renderer took it); ``*_lag``: also with
+  Vicon's lag to the IMU clock removed (``calibration_fit.estimate_time_offset``: 23 ms
+  on sets 1–2, 2–7 ms on the others): the camera, rendered from Vicon, shares that lag,
+  the filter's output is at the IMU's time;
+* ``aligned``: after the one constant world rotation that best maps the stream onto the
+  truth (the panorama frame's and the Vicon's frames differ by one);
+* ``total`` / ``tilt``: with only the initial heading removed (first second), as
+  ``evaluate`` scores;
+
+Usage: ``.venv/bin/python benchmarks/bench_camera.py [DATA_ROOT] [--sets 1,2,...]
+[--json FILE]``. DDS discovery stays on this machine.
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+os.environ["ROS_STATIC_PEERS"] = ""
+os.environ.setdefault("ROS_DOMAIN_ID", "65")
+
+import numpy as np  # noqa: E402
+
+from ukf_orientation.core import quaternion as quat  # noqa: E402
+from ukf_orientation.core.data.datasets import get_set  # noqa: E402
+from ukf_orientation.core.data.evaluation import evaluate  # noqa: E402
+from ukf_orientation.core.data.calibration_fit import estimate_time_offset  # noqa: E402
+from ukf_orientation.core.panorama.registration import rms_angle_after_alignment  # noqa: E402
+# The renderer's own glitch filter: the camera was rendered from the Vicon track without
+# its marker glitches, and a glitch in the truth (15° on set 2 for 1 s) is no error of
+# either estimate.
+from ukf_orientation.core.sim.simulate import _deglitch  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+CLI = Path(sys.executable).with_name("ukf-orientation")
+
+
+def _read_topic(bag: Path, topic: str):
+    """(stamps s, quaternions w x y z) of a QuaternionStamped topic of ``bag``."""
+    from rosbags.highlevel import AnyReader
+
+    ts, qs = [], []
+    with AnyReader([bag]) as reader:
+        conns = [c for c in reader.connections if c.topic == topic]
+        for conn, _, raw in reader.messages(connections=conns):
+            m = reader.deserialize(raw, conn.msgtype)
+            ts.append(m.header.stamp.sec + m.header.stamp.nanosec * 1e-9)
+            o = m.quaternion
+            qs.append([o.w, o.x, o.y, o.z])
+    return np.asarray(ts), np.asarray(qs).reshape(-1, 4)
+
+
+def _run(data: Path, number: int, work: Path, camera: bool) -> tuple[Path, float]:
+    out = work / f"{'fused' if camera else 'imu'}{number}"
+    cmd = [str(CLI), "run", str(data), "--set", str(number), "--out", str(out),
+           "--record", str(out / "bag")]
+    if not camera:
+        params = work / "no_camera.yaml"
+        params.write_text("ukf:\n  ros__parameters:\n    use_camera: false\n")
+        cmd += ["--params-file", str(params)]
+    t0 = time.monotonic()
+    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    return out / "bag", time.monotonic() - t0
+
+
+def _scores(ts, qs, truth, lag: float = 0.0) -> dict:
+    """``truth``: (stamps, quaternions); ``lag``: seconds the truth's stamps are late."""
+    ok = np.isfinite(qs).all(axis=1)
+    ts, qs = ts[ok], qs[ok]
+    vt, vq = truth[0] - lag, truth[1]
+    inside = (vt >= ts[0]) & (vt <= ts[-1])
+    qe = quat.interpolate(ts, qs, vt[inside])
+    aligned, _, _ = rms_angle_after_alignment(qe, vq[inside])
+    m, _ = evaluate(ts, qs, vt, vq)
+    return {"aligned": aligned, "total": m.total, "tilt": m.tilt}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("data", nargs="?", type=Path, default=ROOT / "out" / "ese650-cam")
+    ap.add_argument("--sets", default="1,2,3,4,5,6")
+    ap.add_argument("--json", type=Path, default=None)
+    args = ap.parse_args(argv)
+    if not (args.data / "cam").is_dir():
+        print(f"no camera frames under {args.data}: make ese650-cam first")
+        return 2
+    rows = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        work = Path(tmp)
+        for n in (int(s) for s in args.sets.split(",")):
+            ds = get_set(args.data, n)
+            vicon = ds.vicon()
+            truth = _deglitch(vicon.ts, vicon.quats)
+            lag, _ = estimate_time_offset(ds.imu(), vicon)
+            bag_f, sec_f = _run(args.data, n, work, True)
+            bag_i, sec_i = _run(args.data, n, work, False)
+            fused = _read_topic(bag_f, "/orientation")
+            imu = _read_topic(bag_i, "/orientation")
+            cam = _read_topic(bag_f, "/camera/orientation")
+            rows[n] = {"imu": _scores(*imu, truth), "fused": _scores(*fused, truth),
+                       "camera": _scores(*cam, truth), "vicon_lag": lag,
+                       "imu_lag": _scores(*imu, truth, lag),
+                       "fused_lag": _scores(*fused, truth, lag),
+                       "seconds_fused": sec_f, "seconds_imu": sec_i}
+            r = rows[n]
+            print(f"set {n}: aligned imu {r['imu']['aligned']:.3f} fused "
+                  f"{r['fused']['aligned']:.3f} camera {r['camera']['aligned']:.3f} | total "
+                  f"imu {r['imu']['total']:.2f} fused {r['fused']['total']:.2f} | tilt imu "
+                  f"{r['imu']['tilt']:.2f} fused {r['fused']['tilt']:.2f} | {sec_f:.0f} s / "
+                  f"{sec_i:.0f} s", flush=True)
+    keys = [(a, b) for a in ("imu", "fused", "camera", "imu_lag", "fused_lag")
+            for b in ("aligned", "total", "tilt")]
+    mean = {f"{a} {b}": float(np.mean([r[a][b] for r in rows.values()])) for a, b in keys}
+    print("mean: " + ", ".join(f"{k} {v:.3f}" for k, v in mean.items()))
+    if args.json:
+        sys.path.insert(0, str(Path(__file__).parent))
+        from bench_real import write_json
+
+        write_json(args.json, {"sets": rows, "mean": mean})
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -159,6 +159,38 @@ def test_no_command_replaces_a_file_it_did_not_write_without_force(root, tmp_pat
             untouched=[cal])
 
 
+def test_the_profile_is_an_input_of_every_command_that_reads_it(root, tmp_path, capsys):
+    """Issue 28, item 1: ``--profile p.yaml -o p.yaml --force`` (or ``--json p.yaml``)
+    replaced the profile the command had just read: ``--profile FILE`` was not counted as
+    an input. Each command now refuses in one line and the profile is untouched."""
+    import shutil
+
+    from ukf_orientation.core.filter.profiles import find_profile
+
+    prof = tmp_path / "p.yaml"
+    shutil.copyfile(find_profile("ese650"), prof)
+    imu = root / "imu" / "imuRaw1.mat"
+    refused(capsys, ["estimate", imu, "--profile", prof, "-o", prof, "--force"],
+            "is an input", untouched=[prof])
+    refused(capsys, ["evaluate", root, "--profile", prof, "--json", prof, "--force"],
+            "is an input", untouched=[prof])
+    refused(capsys, ["stitch", root, "--set", "1", "--every", "30", "--canvas", "256x128",
+                     "--profile", prof, "--refined-orientations", prof, "-o",
+                     tmp_path / "pano.png", "--force"], "is an input", untouched=[prof])
+    # Another spelling of the same file (a link to it) is the same input.
+    link = tmp_path / "link.yaml"
+    link.symlink_to(prof)
+    refused(capsys, ["estimate", imu, "--profile", link, "-o", prof, "--force"],
+            "is an input", untouched=[prof])
+    # run: a profile sitting where the run writes orientation.csv.
+    out = tmp_path / "out"
+    out.mkdir()
+    csv = out / "orientation.csv"
+    shutil.copyfile(prof, csv)
+    refused(capsys, ["run", root, "--set", "1", "--out", out, "--profile", csv, "--force"],
+            "is an input", untouched=[csv])
+
+
 def test_no_output_is_replaced_through_a_symbolic_link(root, tmp_path, capsys):
     """A link at the output's path: writing would replace the link, and the file the user
     linked (here the simulator's texture) would silently stop being what it points to."""

@@ -157,6 +157,18 @@ def profile_for(args: argparse.Namespace, mat: bool) -> str | None:
     return MAT_PROFILE if mat else None
 
 
+def profile_file(args: argparse.Namespace) -> "Path | None":
+    """The file ``--profile`` names (a name resolved in the package's ``config`` folders,
+    or a path), or None (not given, or ``none``): an input of the command, which the output
+    policy never lets an output replace."""
+    from ..core.filter.profiles import NO_PROFILE, find_profile
+
+    chosen = getattr(args, "profile", None)
+    if chosen is None or str(chosen) == NO_PROFILE:
+        return None
+    return find_profile(chosen)
+
+
 def add_stamp_args(p: argparse.ArgumentParser) -> None:
     """``--reset-on-time-jump`` and ``--reset-after-rejected``: the ukf node's stamp policy
     (:mod:`ukf_orientation.core.filter.stamp_resets`), offline."""

@@ -21,7 +21,7 @@ from ._common import (
     CommandError, add_filter_args, add_force_arg, add_mag_args, add_stamp_args, bag_mag,
     calibration_for,
     check_outputs, estimate_stream, filter_notes, load_calibration, load_params, output,
-    profile_for, run_filter, stamp_policy,
+    profile_file, profile_for, run_filter, stamp_policy,
 )
 
 CSV_HEADER = "stamp,qx,qy,qz,qw"
@@ -103,7 +103,8 @@ def run(args: argparse.Namespace) -> int:
     from ..core.data.datasets import load_imu
 
     check_outputs(args, [output(args.output, "CSV file", "orientations")],
-                  reads=[args.input, args.calibration, args.params, args.mag_calibration])
+                  reads=[args.input, args.calibration, args.params, args.mag_calibration,
+                         profile_file(args)])
     if is_bag(args.input):
         stream, q, counters, params, resets, mag = estimate_bag(args.input, args)
         write_csv(args.output, q_wxyz=q, ns=stream.ns.tolist())

@@ -39,7 +39,8 @@ from ..core.atomic import atomic_open
 from ._common import (
     CommandError, add_filter_args, add_force_arg, add_mag_args, add_stamp_args,
     calibration_for,
-    check_outputs, filter_note_list, load_calibration, load_params, output, profile_for,
+    check_outputs, filter_note_list, load_calibration, load_params, output, profile_file,
+    profile_for,
     run_filter, set_list, stamp_policy, vicon_sets,
 )
 
@@ -203,7 +204,7 @@ def run_bag(args: argparse.Namespace) -> int:
                            "to a bag")
     check_outputs(args, [output(args.json, "JSON file", "metrics")],
                   reads=[args.data_root, args.estimate, args.calibration, args.params,
-                         args.mag_calibration])
+                         args.mag_calibration, profile_file(args)])
     if args.absolute_heading and args.estimate is None:
         raise CommandError("--absolute-heading applies to --estimate; when the filter runs, "
                            "the bag's magnetometer decides (used: no heading alignment)")
@@ -266,7 +267,7 @@ def _check_outputs(args, sets) -> None:
     any set is scored; ``DIR`` is created (with its parents) once nothing is refused."""
     from ..core.outputs import refuse_inputs
 
-    reads = [args.data_root, args.estimate, args.calibration, args.params]
+    reads = [args.data_root, args.estimate, args.calibration, args.params, profile_file(args)]
     outputs = [output(args.json, "JSON file", "metrics")]
     check_outputs(args, outputs, reads)
     if args.plots is None:

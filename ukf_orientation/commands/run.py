@@ -147,7 +147,7 @@ def _check_outputs(args, with_camera) -> None:
     from ..core.outputs import refuse_inputs
     from ._common import check_outputs
 
-    reads = [args.data_root, args.params_file, args.calibration]
+    reads = [args.data_root, args.calibration, *args.params_files]   # the profile too
     outputs = [o for o in _outputs(args, with_camera) if o is not None]
     if args.out.exists() and not args.out.is_dir():
         from ._common import CommandError

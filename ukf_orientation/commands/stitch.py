@@ -35,7 +35,7 @@ from pathlib import Path
 
 from ._common import (
     CommandError, add_filter_args, add_force_arg, calibration_for, check_outputs,
-    load_calibration, load_params, output, profile_for, run_filter,
+    load_calibration, load_params, output, profile_file, profile_for, run_filter,
 )
 
 from ._orientation_csv import CSV_HEADER, read_orientation_csv  # noqa: F401 (re-exported)
@@ -149,7 +149,8 @@ def run(args: argparse.Namespace) -> int:
     check_outputs(args, [output(args.output, "panorama PNG", "panorama"),
                          output(mask_path(args.output), "coverage mask", "coverage mask"),
                          output(args.refined_orientations, "orientation CSV", "orientations")],
-                  reads=[args.data_root, args.orientation, args.calibration, args.params])
+                  reads=[args.data_root, args.orientation, args.calibration, args.params,
+                         profile_file(args)])
     if not args.data_root.is_dir():
         raise CommandError(f"{args.data_root}: no such data directory")
     dataset = DataSet(args.data_root, args.set)

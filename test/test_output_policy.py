@@ -312,6 +312,50 @@ def test_run_keeps_foreign_files_and_logs_the_panorama_it_wrote(sim_sets_root, t
     assert cli_main(argv) == 0
 
 
+def test_run_checks_orientation_csv_again_when_it_writes_it(sim_sets_root, tmp_path, capfd):
+    """Issue 28, item 2: ``run --out DIR`` checked ``orientation.csv`` only at its start;
+    a file that appeared there during the run was replaced when the run completed. It is
+    now checked again at write time, as the panorama is: kept, the run fails in one line
+    naming it, and the orientations stay in the recorder's partial file. A real run (real
+    nodes in one process); the file is written as soon as the recorder's partial file
+    exists (the run has started, the replay of 3 s at rate 1 has not ended)."""
+    import threading
+    import time
+
+    from ukf_orientation.cli import main as cli_main
+
+    out = tmp_path / "out"
+    out.mkdir()
+    csv = out / "orientation.csv"
+    theirs = b"somebody's numbers, written during the run\n"
+    stop = threading.Event()
+
+    def put_file_there() -> None:
+        while not stop.is_set():
+            if any(out.glob(".orientation.*.partial.csv")):
+                csv.write_bytes(theirs)
+                return
+            time.sleep(0.001)              # polling for the condition, not a fixed wait
+
+    writer = threading.Thread(target=put_file_there, daemon=True)
+    writer.start()
+    try:
+        code = cli_main(["run", str(sim_sets_root), "--set", "1", "--out", str(out),
+                         "--max-samples", "300", "--rate", "1", "--timeout", "60"])
+    finally:
+        stop.set()
+        writer.join(5.0)
+    err = capfd.readouterr().err
+    assert code == 1, err
+    lines = [ln for ln in err.splitlines() if "error:" in ln]
+    assert len(lines) == 1 and "orientation.csv not written" in lines[0], err
+    assert "not written by ukf_orientation" in lines[0] and "Traceback" not in err, err
+    assert csv.read_bytes() == theirs
+    partial = list(out.glob(".orientation.*.partial.csv"))
+    assert len(partial) == 1 and partial[0].name in lines[0], err
+    assert len(partial[0].read_text().splitlines()) == 301      # header + every sample
+
+
 # ---- memory: refused up front with the figure -------------------------------------------
 
 def test_stitch_refuses_a_canvas_it_has_no_memory_for(sim_root, tmp_path):

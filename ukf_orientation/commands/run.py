@@ -317,6 +317,17 @@ def _report(out: Path, recorder, with_camera: tuple[int, int] | None, bag=None,
         print(text + (f" ({frames})" if frames else ""))
 
 
+def _finish_csv(args, recorder) -> str | None:
+    """``orientation.csv`` gets its name, the output policy checked again at write time
+    (a file that appeared there during the run is kept, the recording left under its
+    partial name); what went wrong, if anything."""
+    problem = recorder.finish(force=bool(args.force))
+    if problem is None:
+        return None
+    return (f"orientation.csv not written: {problem} (the {recorder.count} orientations "
+            f"are in {recorder.partial_path})")
+
+
 def _name_panorama(stitcher, png: Path) -> str | None:
     """The run completed: the in-process stitcher gets ``output_path`` (it had none, so
     that an interrupted run leaves no panorama that looks finished) and writes it when
@@ -419,7 +430,9 @@ def _run_in_process(args, root: Path, with_camera: tuple[int, int] | None) -> in
         if not ok:
             return _error(f"only {recorder.count} of {n_imu} orientations arrived (what "
                           f"arrived is in {recorder.partial_path})")
-        recorder.finish()
+        problem = _finish_csv(args, recorder)
+        if problem:
+            return _error(problem)
         png_before = _file_id(_panorama_png(args.out))
         problem = _name_panorama(stitcher, _panorama_png(args.out)) if stitcher else None
         while nodes:                # the stitcher writes its PNG when destroyed
@@ -694,9 +707,10 @@ def _run_processes(args, root: Path, with_camera: tuple[int, int] | None, n_imu:
             problem = run.stop(n_imu)
             if problem is None and named is not None:
                 problem = f"the panorama was not written: {named}"
+        if problem is None:
+            problem = _finish_csv(args, recorder)
         if problem is not None:
             return _error(problem)
-        recorder.finish()
         if "thread" in run.stitched:
             run.stitched["thread"].join(5.0)   # the stitcher's last line, logged as it ended
         _report(args.out, recorder, with_camera, bag, run.stitched.get("line"), png_before)

@@ -6,7 +6,8 @@ Columns ``stamp,qx,qy,qz,qw`` (stamp in seconds with nine decimals, exact, quate
 written under a partial name of its own (``.orientation.XXXXXXXX.partial.csv``) as messages
 come (memory stays bounded) and gets its name only
 from :meth:`OrientationRecorder.finish`, so an interrupted run never leaves a CSV that
-looks whole.
+looks whole; :meth:`~OrientationRecorder.finish` checks the output policy again then (a
+file someone put there during the run is not replaced).
 """
 from __future__ import annotations
 
@@ -71,12 +72,22 @@ class OrientationRecorder(rclpy.node.Node):
         if not self._file.closed:
             self._file.close()
 
-    def finish(self) -> Path:
-        """Close the file and give it its name: the recording is complete."""
+    def finish(self, force: bool = False) -> str | None:
+        """Close the file and give it its name: the recording is complete. The output
+        policy (:func:`~ukf_orientation.core.outputs.output_problem`) is checked again
+        here, at write time: a file that appeared at ``path`` during the run and that the
+        package did not write as orientations (or a link) is not replaced (unless
+        ``force``, never through a link); the recording then stays under its partial name
+        and the problem is returned (None: renamed)."""
+        from ..core.outputs import output_problem
+
         self.close()
+        problem = output_problem(self.path, "orientation CSV", "orientations", force=force)
+        if problem is not None:
+            return problem
         if self.partial_path.exists():
             os.replace(self.partial_path, self.path)
-        return self.path
+        return None
 
     def summary(self) -> str:
         return f"recorder: {self.count} orientations written to {self.path}"

@@ -248,6 +248,93 @@ def test_calibration_yaml(tmp_path, capsys, label, text, fragment):
     assert_cli_error(code, err, path.name, fragment)
 
 
+MAG_CAL = ("# ukf_orientation magnetometer calibration\nmag_bias: [1.0e-06, 0.0, 0.0]\n"
+           "mag_soft_iron: [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]\n"
+           "field_norm: 5.0e-05\nresidual: 0.004\ncoverage: 0.2\nsamples: 1500\n"
+           "source: bag /imu/mag\n")
+
+
+@pytest.fixture(scope="module")
+def small_mag_bag(tmp_path_factory):
+    """A 6 s simulated bag with an Imu and a MagneticField topic (rosbags' Writer)."""
+    from test_bags_mag import write_sim_bag
+
+    bag = tmp_path_factory.mktemp("magcal") / "bag"
+    write_sim_bag(bag, seconds=6.0)
+    return bag
+
+
+@pytest.mark.parametrize("key,value,expected", [
+    ("field_norm", "~", "a number > 0"),               # a TypeError traceback (issue 28)
+    ("samples", "many", "a whole number"),             # a ValueError traceback (issue 28)
+    ("samples", "2.5", "a whole number"),
+    ("residual", "[0.1]", "a number >= 0"),
+    ("coverage", "0.9", "[0, 1/3]"),
+    ("source", "[1, 2]", "a string"),
+    ("mag_bias", "~", "3 numbers"),
+    ("mag_bias", "['1e-6', 0, 0]", "3 numbers"),
+    ("mag_soft_iron", "[[1, 0], [0, 1]]", "3x3"),
+    ("mag_bais", "[0.0, 0.0, 0.0]", "unknown key"),
+])
+def test_magnetometer_calibration_yaml_every_key(tmp_path, capfd, small_mag_bag, key, value,
+                                                 expected):
+    """Every key of a magnetometer calibration: one line naming the file, the key and
+    what was expected, from ``estimate`` (exit 2) and from the ukf node (exit 1)."""
+    from ukf_orientation.nodes.ukf_node import main as ukf_main
+
+    lines = [ln for ln in MAG_CAL.splitlines() if not ln.startswith(f"{key}:")]
+    path = tmp_path / "mag.yaml"
+    path.write_text("\n".join(lines + [f"{key}: {value}"]) + "\n")
+    code = cli_main(["estimate", str(small_mag_bag), "--mag-calibration", str(path), "-o",
+                     str(tmp_path / "o.csv")])
+    err = capfd.readouterr().err
+    assert_cli_error(code, err, str(path), key, expected)
+    assert not (tmp_path / "o.csv").exists()
+    assert ukf_main(["ukf", "--ros-args", "-p", f"mag_calibration_file:={path}"]) == 1
+    text = "".join(capfd.readouterr())
+    errors = [ln for ln in text.splitlines() if "ERROR" in ln or "error" in ln]
+    assert "Traceback" not in text and len(errors) == 1, text
+    assert str(path) in errors[0] and key in errors[0] and expected in errors[0], text
+
+
+@pytest.mark.parametrize("key,value,expected", [
+    ("reset_on_time_jump", "many", "a number in [0, 1e9]"),      # named no file
+    ("reset_after_rejected", "~", "a whole number"),
+    ("velocity_std", "~", "must be a number in"),
+    ("mean_iterations", "many", "must be a number in"),
+])
+def test_a_profile_names_its_file_and_key(tmp_path, capsys, sim_root, key, value, expected):
+    """Every key of a profile a command reads: the file, the key, what was expected."""
+    profile = tmp_path / "prof.yaml"
+    profile.write_text(f"ukf:\n  ros__parameters:\n    {key}: {value}\n")
+    code, _, err = run_cli(capsys, "estimate", sim_root / "imu" / "imuRaw1.mat", "--profile",
+                           profile, "-o", tmp_path / "o.csv")
+    assert_cli_error(code, err, str(profile), f"'{key}'", expected)
+
+
+@pytest.mark.parametrize("section,key,value,expected", [
+    ("ukf", "reset_on_time_jump", "many", "a floating-point number"),  # rcl: no file named
+    ("ukf", "world_frame", "5", "a string"),
+    ("ukf", "velocity_std", "1", "a floating-point number"),         # rcl refuses an int
+    ("ukf", "use_mag", "'yes'", "true or false"),
+    ("player", "angular_velocity_covariance", "~", "a list of floating-point numbers"),
+    ("player", "rate", "-1.0", "in [0, 1000]"),
+    ("/**", "qos_depth", "x", "a whole number"),
+])
+def test_run_names_the_parameters_file_section_and_key(capsys, tmp_path, sim_root, section,
+                                                       key, value, expected):
+    """A parameters file given to ``run`` (``--params-file``, ``--profile``) whose value a
+    node would refuse: one line naming the file, the section, the key and the type or range,
+    before any node starts (rcl named neither the file nor the range)."""
+    for option in ("--params-file", "--profile"):
+        bad = tmp_path / f"p{option.strip('-')}.yaml"
+        bad.write_text(f"{section}:\n  ros__parameters:\n    {key}: {value}\n"
+                       + ("ukf:\n  ros__parameters: {}\n" if section != "ukf" else ""))
+        code, _, err = run_cli(capsys, "run", sim_root, "--out", tmp_path / "r", option, bad)
+        assert_cli_error(code, err, str(bad), section, f"'{key}'", expected)
+        assert not (tmp_path / "r" / "orientation.csv").exists()
+
+
 def test_calibration_numpy_vectors_still_accepted():
     cal = Calibration(gyro_bias=np.array([370.0, 371.0, 372.0]),
                       accel_bias=(np.float64(500.0), np.int64(501), 502))

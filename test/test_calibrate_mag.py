@@ -116,4 +116,4 @@ def test_a_bad_calibration_file_stops_the_node_in_one_line(tmp_path, capfd):
     bad.write_text("mag_bias: [1, 2]\n")
     assert ukf_main(["ukf", "--ros-args", "-p", f"mag_calibration_file:={bad}"]) == 1
     text = "".join(capfd.readouterr())
-    assert "mag_bias must be 3 numbers" in text and "Traceback" not in text
+    assert "'mag_bias' must be 3 numbers" in text and "Traceback" not in text

@@ -187,20 +187,26 @@ def stamp_policy(args: argparse.Namespace, profile: str | None):
     command: the options, else the ``ukf`` section of ``profile`` (the node's parameters
     ``reset_on_time_jump`` / ``reset_after_rejected``, as the node reads the same file),
     else the node's defaults."""
-    from ..core.filter.profiles import NO_PROFILE, load_profile
+    from ..core.filter.profiles import NO_PROFILE, find_profile, load_profile
     from ..core.filter.stamp_resets import AFTER_REJECTED, TIME_JUMP, StampResetPolicy
 
-    section = load_profile(profile) if profile not in (None, NO_PROFILE) else {}
+    has_profile = profile not in (None, NO_PROFILE)
+    section = load_profile(profile) if has_profile else {}
     jump = getattr(args, "reset_on_time_jump", None)
     after = getattr(args, "reset_after_rejected", None)
+    # Where a bad value came from: the option, or the profile's file (its key).
+    where = {name: (f"{find_profile(profile)}: ukf: parameter '{name}'"
+                    if given is None and has_profile else f"--{name.replace('_', '-')}")
+             for name, given in (("reset_on_time_jump", jump), ("reset_after_rejected", after))}
     jump = section.get("reset_on_time_jump", TIME_JUMP) if jump is None else jump
     after = section.get("reset_after_rejected", AFTER_REJECTED) if after is None else after
     if isinstance(jump, bool) or not isinstance(jump, (int, float)) or not (
             0.0 <= float(jump) <= 1e9):
-        raise CommandError(f"reset_on_time_jump must be in [0, 1e9] s, got {jump!r}")
+        raise CommandError(f"{where['reset_on_time_jump']} must be a number in [0, 1e9] s, "
+                           f"got {jump!r}")
     if isinstance(after, bool) or not isinstance(after, int) or not 0 <= after <= 1_000_000:
-        raise CommandError(f"reset_after_rejected must be a whole number in [0, 1000000], "
-                           f"got {after!r}")
+        raise CommandError(f"{where['reset_after_rejected']} must be a whole number in "
+                           f"[0, 1000000], got {after!r}")
     return StampResetPolicy(float(jump), int(after))
 
 

@@ -194,6 +194,7 @@ def _params_files(args) -> list[Path]:
     if name != NO_PROFILE:
         path = find_profile(name)
         profile_params(path)
+        check_parameters_file(path)
         files.append(path)
     if args.params_file is not None:
         check_parameters_file(args.params_file)
@@ -203,13 +204,16 @@ def _params_files(args) -> list[Path]:
 
 def check_parameters_file(path: Path) -> None:
     """A ROS 2 parameters file that rcl would refuse with a traceback — not YAML, not
-    ``node: {ros__parameters: {...}}`` — or whose ``ukf`` section holds filter parameters
-    that are wrong (type, range) fails here with one line naming the file."""
+    ``node: {ros__parameters: {...}}`` — or that holds a value a node of the run would
+    refuse (the type rcl declares, the range; the ukf node's, the player's and the
+    recorders' parameters, :func:`~ukf_orientation.core.parameter_files.check_section`)
+    fails here with one line naming the file, the section and the key."""
     from dataclasses import fields
 
     import yaml
 
     from ..core.filter.params import FilterParamError, FilterParams
+    from ..core.parameter_files import ParameterFileError, check_section
     from ..core.yaml_numbers import safe_load
     from ._common import CommandError
 
@@ -226,12 +230,34 @@ def check_parameters_file(path: Path) -> None:
         if not isinstance(params, dict):
             raise CommandError(f"{path}: section {node!r} must hold 'ros__parameters:' with a "
                                f"mapping of parameters")
+        for table in _parameter_tables(str(node).lstrip("/")):
+            try:
+                check_section(path, str(node), params, table)
+            except ParameterFileError as exc:
+                raise CommandError(str(exc)) from None
         if str(node).lstrip("/") in ("ukf", "**"):
             known = {f.name for f in fields(FilterParams)}
             try:
                 FilterParams(**{k: v for k, v in params.items() if k in known})
             except (FilterParamError, TypeError) as exc:
                 raise CommandError(f"{path}: {node}: {exc}") from None
+
+
+def _parameter_tables(node: str) -> list[dict]:
+    """The parameter tables (name → (default, description, range, ...)) of the run's
+    node called ``node`` (``**``: every one of them)."""
+    from ..core.filter.params import PARAMETER_SPECS
+    from ..nodes.orientation_recorder_node import ORIENTATION_RECORDER_PARAMETERS
+    from ..nodes.player_node import PLAYER_PARAMETERS
+    from ..nodes.recorder_node import RECORDER_PARAMETERS
+    from ..nodes.ukf_node import NODE_PARAMETERS
+
+    ukf = dict(NODE_PARAMETERS)
+    ukf.update({k: (d, text, (lo, hi)) for k, (d, lo, hi, _, text) in PARAMETER_SPECS.items()})
+    tables = {"ukf": ukf, "player": PLAYER_PARAMETERS, "recorder": RECORDER_PARAMETERS,
+              "orientation_recorder": ORIENTATION_RECORDER_PARAMETERS}
+    return list(tables.values()) if node == "**" else (
+        [tables[node]] if node in tables else [])
 
 
 def _camera_size(path: Path) -> tuple[int, int]:

@@ -132,27 +132,76 @@ class MagCalibration:
         if not isinstance(d, dict) or "mag_bias" not in d:
             raise MagCalibrationError(f"{path}: not a magnetometer calibration (needs "
                                       f"mag_bias [T] and mag_soft_iron 3x3)")
-        try:
-            bias = np.asarray(d["mag_bias"], dtype=np.float64)
-            soft = np.asarray(d.get("mag_soft_iron", np.eye(3).tolist()), dtype=np.float64)
-        except (TypeError, ValueError):
-            raise MagCalibrationError(f"{path}: mag_bias must be 3 numbers (T) and "
-                                      f"mag_soft_iron 3x3 numbers") from None
-        if bias.shape != (3,) or soft.shape != (3, 3):
-            raise MagCalibrationError(f"{path}: mag_bias must be 3 numbers (T) and "
-                                      f"mag_soft_iron 3x3, got shapes {bias.shape} and "
-                                      f"{soft.shape}")
-        if not (np.isfinite(bias).all() and np.isfinite(soft).all()):
-            raise MagCalibrationError(f"{path}: mag_bias and mag_soft_iron must be finite")
+        unknown = sorted(str(k) for k in d if k not in _FIELDS)
+        if unknown:
+            raise MagCalibrationError(f"{path}: unknown key(s) {', '.join(unknown)} (known: "
+                                      f"{', '.join(_FIELDS)})")
+        info = _informative_fields(path, d)
+        bias = _numbers(path, "mag_bias", d["mag_bias"], (3,),
+                        "3 numbers (T, body x, y, z)")
+        soft = _numbers(path, "mag_soft_iron", d.get("mag_soft_iron", np.eye(3).tolist()),
+                        (3, 3), "3 rows of 3 numbers (a 3x3 matrix)")
         if abs(np.linalg.det(soft)) < 1e-6:
             raise MagCalibrationError(f"{path}: mag_soft_iron is singular")
         if np.abs(bias).max() > 0.01:
             raise MagCalibrationError(f"{path}: mag_bias {bias.tolist()} is above 0.01 T: "
                                       f"is it in tesla?")
         return cls(tuple(map(float, bias)), tuple(tuple(map(float, r)) for r in soft),
-                   float(d.get("field_norm", math.nan)), float(d.get("residual", math.nan)),
-                   float(d.get("coverage", math.nan)), int(d.get("samples", 0) or 0),
-                   str(d.get("source", path)))
+                   **info)
+
+
+#: The keys of the file, in the order :meth:`MagCalibration.to_dict` writes them.
+_FIELDS = ("mag_bias", "mag_soft_iron", "field_norm", "residual", "coverage", "samples",
+           "source")
+#: The informative keys that are numbers: key → (what it is, lowest value, whole number).
+_NUMBERS = {"field_norm": ("a number > 0 (T, |m_cal| over the fit)", 0.0, False),
+            "residual": ("a number >= 0 (RMS of |m_cal| / field_norm - 1)", 0.0, False),
+            "coverage": ("a number in [0, 1/3] (the fit's direction coverage)", 0.0, False),
+            "samples": ("a whole number >= 0 (readings fitted)", 0, True)}
+
+
+def _numbers(path: Path, key: str, value, shape: tuple, expected: str) -> NDArray[np.float64]:
+    """``value`` as a finite array of ``shape``; :class:`MagCalibrationError` naming the
+    file, the key and ``expected`` otherwise (strings, booleans and nulls are not numbers,
+    though numpy would turn "1" or true into one)."""
+    def flat(v):
+        return [x for item in v for x in flat(item)] if isinstance(v, list) else [v]
+
+    items = flat(value) if isinstance(value, list) else None
+    ok = items is not None and all(
+        isinstance(x, (int, float)) and not isinstance(x, bool) for x in items)
+    arr = np.asarray(value, dtype=np.float64) if ok else None
+    if arr is None or arr.shape != shape or not np.isfinite(arr).all():
+        raise MagCalibrationError(f"{path}: '{key}' must be {expected}, finite, got "
+                                  f"{value!r}")
+    return arr
+
+
+def _informative_fields(path: Path, d: dict) -> dict:
+    """``field_norm``, ``residual``, ``coverage``, ``samples`` and ``source`` of a file's
+    mapping ``d`` as :class:`MagCalibration` takes them (absent: NaN, 0, the file's name);
+    :class:`MagCalibrationError` naming the file, the key and what was expected for a value
+    of another type or out of range (``field_norm: ~``, ``samples: many``)."""
+    out: dict = {"source": str(d.get("source", path))}
+    if not isinstance(d.get("source", ""), str):
+        raise MagCalibrationError(f"{path}: 'source' must be a string (what the calibration "
+                                  f"was fitted from), got {d['source']!r}")
+    for key, (expected, low, whole) in _NUMBERS.items():
+        if key not in d:
+            out[key] = 0 if whole else math.nan
+            continue
+        v = d[key]
+        ok = isinstance(v, int) if whole else isinstance(v, (int, float))
+        # NaN (.nan): not known, as save() writes a calibration that was not fitted.
+        ok = ok and not isinstance(v, bool) and (math.isnan(v) or (math.isfinite(v) and (
+            v > low if key == "field_norm" else v >= low)))
+        if key == "coverage" and ok:
+            ok = v <= 1.0 / 3.0 + 1e-9
+        if not ok:
+            raise MagCalibrationError(f"{path}: '{key}' must be {expected}, or left out; "
+                                      f"got {v!r}")
+        out[key] = int(v) if whole else float(v)
+    return out
 
 
 def fit_mag_calibration(m, *, source: str = "") -> MagCalibration:

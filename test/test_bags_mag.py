@@ -32,9 +32,12 @@ T0_NS = 1_700_000_000 * 10**9
 
 
 def write_sim_bag(path: Path, seconds: float = 30.0, *, with_mag: bool = True,
-                  seed: int = 5, mag_spec: MagSpec | None = None):
+                  seed: int = 5, mag_spec: MagSpec | None = None, mag_scale: float = 1.0,
+                  mag_topics: tuple[str, ...] = ("/imu/mag",)):
     """The simulated bag (see the module text); returns the recording and the
-    magnetometer samples."""
+    magnetometer samples. ``mag_scale``: the field written times this (1e6: a driver
+    that writes µT, ignoring REP 145); ``mag_topics``: the MagneticField topics, each
+    with the same samples."""
     from rosbags.rosbag2 import StoragePlugin, Writer
 
     rec = sample_imu(motion("slow", seconds, seed=seed), sensor("calibrated"), seed=seed)
@@ -68,18 +71,20 @@ def write_sim_bag(path: Path, seconds: float = 30.0, *, with_mag: bool = True,
         for j in range(ms.ts.size):
             ns = T0_NS + int(round(ms.ts[j] * 1e9)) + 3_000_000        # 3 ms after
             msgs.append((ns, "mag", T["sensor_msgs/msg/MagneticField"](
-                header=header(ns), magnetic_field=V3(*map(float, ms.mag[j])),
+                header=header(ns), magnetic_field=V3(*map(float, ms.mag[j] * mag_scale)),
                 magnetic_field_covariance=np.zeros(9))))
     msgs.sort(key=lambda m: m[0])
     types = {"imu": ("/imu/data_raw", "sensor_msgs/msg/Imu"),
-             "gt": ("/ground_truth/orientation", "geometry_msgs/msg/QuaternionStamped"),
-             "mag": ("/imu/mag", "sensor_msgs/msg/MagneticField")}
+             "gt": ("/ground_truth/orientation", "geometry_msgs/msg/QuaternionStamped")}
+    for i, name in enumerate(mag_topics if with_mag else ()):
+        types[f"mag{i}"] = (name, "sensor_msgs/msg/MagneticField")
     with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as w:
         conns = {k: w.add_connection(name, typ, typestore=ts,
                                      offered_qos_profiles=[offered_qos(depth=10)])
-                 for k, (name, typ) in types.items() if with_mag or k != "mag"}
+                 for k, (name, typ) in types.items()}
         for ns, kind, m in msgs:
-            w.write(conns[kind], ns + 1000, ts.serialize_cdr(m, types[kind][1]))
+            for k in ([kind] if kind != "mag" else [c for c in conns if c.startswith("mag")]):
+                w.write(conns[k], ns + 1000, ts.serialize_cdr(m, types[k][1]))
     return rec, ms
 
 
@@ -153,6 +158,18 @@ def test_evaluate_scores_an_estimate_with_an_absolute_heading(mag_bags, tmp_path
     assert cli_main(["evaluate", str(with_mag), "--absolute-heading"]) == 2
     err = capfd.readouterr().err
     assert "applies to --estimate" in err and len(err.strip().splitlines()) == 1, err
+
+
+def test_the_units_warning_names_the_magnetometer_topic(tmp_path, capfd):
+    """Issue 28, item 7: ``estimate`` on a bag whose field is in µT said "BAG
+    /imu/data_raw: the magnetic field's norm is 50 T …": the IMU's topic, not the
+    magnetometer's. One warning naming the magnetometer's topic."""
+    bag = tmp_path / "ut"
+    write_sim_bag(bag, seconds=6.0, mag_scale=1e6)
+    assert cli_main(["estimate", str(bag), "-o", str(tmp_path / "e.csv")]) == 0
+    warnings = [ln for ln in capfd.readouterr().err.splitlines() if "warning" in ln]
+    assert len(warnings) == 1 and "is it in µT?" in warnings[0], warnings
+    assert "ut /imu/mag:" in warnings[0] and "/imu/data_raw" not in warnings[0], warnings
 
 
 @pytest.mark.parametrize("args, expect", [

@@ -76,6 +76,22 @@ def test_estimate_and_the_node_take_the_calibration(iron_bag, tmp_path, capsys, 
     np.testing.assert_allclose(node._mag_cal.apply(ms.mag[0]), expected)
 
 
+def test_a_field_in_microtesla_is_refused_at_fit_time(tmp_path_factory, capfd):
+    """Issue 28, item 5: a bag whose driver writes the field in µT (ignoring REP 145):
+    calibrate-mag exited 0 with no units warning and wrote a calibration that every reader
+    then refused (mag_bias above 0.01 T). It is refused at fit time in one line naming the
+    topic and the unit, as the ukf node warns about the same readings; nothing written."""
+    bag = tmp_path_factory.mktemp("microtesla") / "ut"
+    write_sim_bag(bag, mag_spec=MagSpec(hard_iron=HARD, soft_iron=SOFT, rate_hz=50.0),
+                  mag_scale=1e6)
+    out = bag.parent / "mag.yaml"
+    code = cli_main(["calibrate-mag", str(bag), "-o", str(out)])
+    err = capfd.readouterr().err
+    assert code == 2 and len(err.strip().splitlines()) == 1 and "Traceback" not in err, err
+    assert "/imu/mag" in err and "is it in µT?" in err and "tesla (REP 145)" in err, err
+    assert not out.exists()
+
+
 def test_a_turn_about_one_axis_is_refused_in_one_line(tmp_path, capfd):
     t = np.linspace(0.0, 20.0, 1000)
     q = quat.from_euler(np.stack([0 * t + 0.1, 0 * t, t], 1))

@@ -268,6 +268,9 @@ def test_a_field_in_microtesla_and_madgwick_only_parameters_are_said_once(ros, c
     h.feed(stream(1.0, mag_scale=1e6))
     text = "".join(capfd.readouterr())
     assert text.count("is it in µT?") == 1, text
+    # It names the magnetometer's topic (issue 28, item 7: the node already did).
+    line = next(ln for ln in text.splitlines() if "is it in µT?" in ln)
+    assert "/imu/mag:" in line and "data_raw" not in line, line
     assert "ignoring parameter gain:" in text and "ignoring parameter publish_tf:" in text
     assert "does not have" not in text
     assert node.ukf.heading_absolute             # the heading still comes from the field

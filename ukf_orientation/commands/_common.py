@@ -275,14 +275,15 @@ def _increasing(mts) -> "np.ndarray":
 
 def estimate_stream(ts, accel, gyro, gyro_valid, params: "FilterParams", *,
                     accel_valid=None, policy=None, source: str | None = None,
-                    mag_ts=None, mag=None):
+                    mag_ts=None, mag=None, mag_source: str | None = None):
     """The filter over one stream as the ukf node runs it: where the stamp policy
     (``policy``, default the node's) says the node would reset, a fresh filter starts
     (:func:`~ukf_orientation.core.filter.stamp_resets.reset_points`). ``(orientations,
     counters summed over the parts, [(index, why), ...] of the resets)``. With ``source``
     (a name for the messages), units that cannot be right (an accelerometer in g, a gyro
     in deg/s: the node's detector, :mod:`ukf_orientation.core.filter.input_checks`) are
-    said on stderr, one warning line each.
+    said on stderr, one warning line each; ``mag_source`` names the magnetometer in its
+    units warning (default ``source``).
 
     ``mag`` ``(M, 3)`` T at ``mag_ts`` ``(M,)`` s (the same time base as ``ts``): the
     magnetometer (:func:`~ukf_orientation.core.filter.ukf.estimate`); each part gets the
@@ -322,7 +323,8 @@ def estimate_stream(ts, accel, gyro, gyro_valid, params: "FilterParams", *,
 
             problem = mag_norm_problem(float(np.median(np.linalg.norm(mag[:10], axis=1))))
             if problem:
-                print(f"ukf-orientation: warning: {source}: {problem}", file=sys.stderr)
+                print(f"ukf-orientation: warning: {mag_source or source}: {problem}",
+                      file=sys.stderr)
     resets = reset_points(ts, usable, policy)
     bounds = [0] + [i for i, _ in resets] + [n]
     q = np.empty((n, 4))

@@ -30,6 +30,41 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     return p
 
 
+def _refuse_other_units(bag: Path, stream) -> None:
+    """A field whose median norm is the Earth's in µT, gauss or mG, not in tesla (a driver
+    that ignores REP 145): refused in one line before the fit, since every reader refuses
+    the calibration it would give (``mag_bias`` above 0.01 T), as the ukf node warns about
+    the same readings (:func:`~ukf_orientation.core.filter.input_checks.mag_norm_unit`)."""
+    import numpy as np
+
+    from ..core.filter.input_checks import mag_norm_text, mag_norm_unit
+
+    norms = np.linalg.norm(stream.field, axis=1)
+    norms = norms[np.isfinite(norms)]
+    if norms.size == 0:
+        return
+    median = float(np.median(norms))
+    unit = mag_norm_unit(median)
+    if unit is not None:
+        raise CommandError(f"{bag.name} {stream.topic}: {mag_norm_text(median)}: is it in "
+                           f"{unit}? sensor_msgs/MagneticField is in tesla (REP 145) and a "
+                           f"calibration fitted to these readings would be refused by every "
+                           f"reader (mag_bias in T); record the field in tesla")
+
+
+def _check_fitted_norm(bag: Path, topic: str, norm: float) -> None:
+    """One warning when the calibrated field's norm is not the Earth's (a field disturbed
+    near steel or magnets during the rotation); the calibration is still written."""
+    import sys
+
+    from ..core.filter.input_checks import mag_norm_text, mag_norm_unit, mag_norm_problem
+
+    if mag_norm_problem(norm) is not None and mag_norm_unit(norm) is None:
+        print(f"ukf-orientation: warning: {bag.name} {topic}: after calibration "
+              f"{mag_norm_text(norm)}: a field disturbed near steel or magnets, or not in "
+              f"tesla; the calibration is written, check it", file=sys.stderr)
+
+
 def run(args: argparse.Namespace) -> int:
     import numpy as np
 
@@ -41,7 +76,9 @@ def run(args: argparse.Namespace) -> int:
     check_outputs(args, [output(args.output, "magnetometer calibration YAML",
                                 "magnetometer calibration")], reads=[args.bag])
     stream = read_mag(args.bag, args.mag_topic)
+    _refuse_other_units(args.bag, stream)
     cal = fit_mag_calibration(stream.field, source=f"{args.bag.name} {stream.topic}")
+    _check_fitted_norm(args.bag, stream.topic, cal.field_norm)
     cal.save(args.output)
     raw = np.linalg.norm(stream.field, axis=1)
     fixed = np.linalg.norm(cal.apply(stream.field), axis=1)

@@ -91,7 +91,7 @@ def estimate_bag(bag: Path, args: argparse.Namespace):
     mag, extra = None, {}
     if found is not None:
         mag, mag_ts = found
-        extra = dict(mag=mag.field, mag_ts=mag_ts)
+        extra = dict(mag=mag.field, mag_ts=mag_ts, mag_source=f"{Path(bag).name} {mag.topic}")
     q, counters, resets = estimate_stream(stream.relative_ts, stream.accel, stream.gyro,
                                           stream.gyro_valid, params,
                                           accel_valid=stream.accel_valid, policy=policy,

@@ -32,7 +32,8 @@ import math
 
 import numpy as np
 
-__all__ = ["UnitsCheck", "check_stream", "MagUnitsCheck", "mag_norm_problem", "MAG_NORM_RANGE", "MAX_PLAUSIBLE_RATE", "SPAN", "MIN_TURN",
+__all__ = ["UnitsCheck", "check_stream", "MagUnitsCheck", "mag_norm_problem", "mag_norm_unit", "mag_norm_text",
+           "MAG_UNITS", "MAG_NORM_RANGE", "MAX_PLAUSIBLE_RATE", "SPAN", "MIN_TURN",
            "MIN_WINDOWS", "DECISIVE", "MAX_SECONDS"]
 
 #: |ω| (rad/s) above which the gyro is taken to be in deg/s.
@@ -246,19 +247,41 @@ def check_stream(ts, accel, gyro, gyro_valid=None, accel_valid=None, *,
 MAG_NORM_RANGE = (20e-6, 70e-6)
 
 
+#: Units a driver may write the field in instead of tesla: (readings per tesla, name).
+MAG_UNITS = ((1e6, "µT"), (1e4, "gauss"), (1e7, "mG"))
+
+
+def mag_norm_unit(norm: float) -> str | None:
+    """The unit (:data:`MAG_UNITS`) in which a field of (median) norm ``norm`` (in what
+    its driver calls tesla) would be the Earth's, when it is not in tesla; else None."""
+    lo, hi = MAG_NORM_RANGE
+    if not math.isfinite(norm) or lo <= norm <= hi:
+        return None
+    for scale, unit in MAG_UNITS:
+        if lo * scale <= norm <= hi * scale:
+            return unit
+    return None
+
+
+def mag_norm_text(norm: float) -> str:
+    """``the magnetic field's norm is … T, outside the Earth's 20–70 µT``."""
+    lo, hi = MAG_NORM_RANGE
+    return (f"the magnetic field's norm is {norm:.3g} T, outside the Earth's {lo * 1e6:.0f}–"
+            f"{hi * 1e6:.0f} µT")
+
+
 def mag_norm_problem(norm: float) -> str | None:
     """Why a magnetometer whose field has the (median) norm ``norm`` (in what its driver
     calls tesla) looks uncalibrated or not in tesla (REP 145); None when it looks right."""
     lo, hi = MAG_NORM_RANGE
     if not math.isfinite(norm) or lo <= norm <= hi:
         return None
-    what = f"the magnetic field's norm is {norm:.3g} T, outside the Earth's {lo * 1e6:.0f}–" \
-           f"{hi * 1e6:.0f} µT"
-    for scale, unit in ((1e6, "µT"), (1e4, "gauss"), (1e7, "mG")):
-        if lo * scale <= norm <= hi * scale:
-            return (f"{what}: is it in {unit}? sensor_msgs/MagneticField is in tesla "
-                    f"(REP 145); the heading still works, the field's norm does not matter "
-                    f"to it, but the hard-iron limits are in T")
+    what = mag_norm_text(norm)
+    unit = mag_norm_unit(norm)
+    if unit is not None:
+        return (f"{what}: is it in {unit}? sensor_msgs/MagneticField is in tesla "
+                f"(REP 145); the heading still works, the field's norm does not matter "
+                f"to it, but the hard-iron limits are in T")
     return (f"{what}: an uncalibrated magnetometer (hard/soft iron: `ukf-orientation "
             f"calibrate-mag`), a field disturbed near steel or magnets, or not in tesla")
 

@@ -168,6 +168,47 @@ def test_late_early_out_of_order_and_too_old_samples_are_counted_not_fatal(ros, 
     assert "out of order" in text and "Traceback" not in text
 
 
+def test_a_sample_stamped_far_in_the_future_is_dropped_warned_and_counted(ros, capfd):
+    """Issue 28, item 6: an imu/mag message stamped 1000 s in the future waited in the
+    queue for ever, silently, and every sample after it queued behind it: the heading was
+    no longer corrected. It is dropped on arrival (more than MAX_AHEAD = 10 s after the
+    last IMU stamp), with one warning, counted as ``too_early`` in /diagnostics and in the
+    summary; the samples after it are used as before. Also one that came before any IMU
+    sample (checked at the first one)."""
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    node = ros.add(UkfNode, parameter_overrides=[Parameter("diagnostics_period", value=0.1),
+                                                 Parameter("warn_period", value=0.0)])
+    diags = []
+    ros.node("diag_listener").create_subscription(DiagnosticArray, "/diagnostics",
+                                                  diags.append, 10)
+    h = MagHarness(ros, {"ukf": node})
+    future = magnetic_field_message(seconds_to_nanoseconds(T0 + 1000.0), "imu_link", FIELD)
+    h.feed([future])                                   # before any IMU sample
+    msgs = stream(1.0)
+    h.feed(msgs)
+    c = node.mag_counters()
+    assert c["too_early"] == 1 and len(node._mag_stream) == 0, c
+    used = c["used"] + c["learning"] + c["aligned"]
+    h.feed([magnetic_field_message(seconds_to_nanoseconds(T0 + 1001.0), "imu_link", FIELD)])
+    more = stream(2.0)[len(msgs):]
+    h.feed(more)
+    c = node.mag_counters()
+    assert c["too_early"] == 2 and len(node._mag_stream) == 0, c
+    n_more = sum(isinstance(m, MagneticField) for m in more)
+    assert c["used"] + c["learning"] + c["aligned"] + c["weakened"] >= used + n_more - 1, c
+    text = "".join(capfd.readouterr())
+    warned = [ln for ln in text.splitlines() if "more than 10 s ahead" in ln]
+    assert len(warned) == 2 and "stamped 1000" in warned[1] and "Traceback" not in text, text
+    assert "too_early 2" in node.summary()
+
+    def reported() -> bool:
+        return any(v.key == "mag too_early" and v.value == "2"
+                   for d in diags for st in d.status for v in st.values)
+
+    assert ros.spin_until(reported, 10.0), diags[-1:] or "no /diagnostics"
+
+
 def test_a_silent_magnetometer_lets_the_heading_sigma_grow_and_nothing_else(ros, capfd):
     node = ros.add(UkfNode)
     h = MagHarness(ros, {"ukf": node})

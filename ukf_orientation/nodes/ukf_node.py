@@ -37,7 +37,7 @@ from ..conversions.stamp import NS_PER_S
 from ..conversions.diagnostics import diagnostic_array, diagnostic_status
 from ..core.filter.health import filter_health
 from ..core.filter.input_checks import MagUnitsCheck, UnitsCheck
-from ..core.filter.mag_stream import MagStream
+from ..core.filter.mag_stream import MAX_AHEAD, MagStream
 from ..core.filter.world_frame import WORLD_FRAMES, apply_rotation, output_rotation
 from ..core.filter.kernel_loader import KernelLoader, switch_backend
 from ..core.filter.stamp_resets import AFTER_REJECTED, TIME_JUMP, StampResetPolicy
@@ -353,8 +353,11 @@ class UkfNode(rclpy.node.Node):
                 "filter covariance became unhealthy: re-initialised from this sample",
                 throttle_duration_sec=self._warn_period)
         if len(self._mag_stream):
+            early = self._mag_stream.too_early
             for r in self._mag_stream.after_imu(ukf):
                 self._mag_result(r)
+            if self._mag_stream.too_early != early:
+                self._warn_too_early(None)
         # `orientation` always (its TRANSIENT_LOCAL history serves late subscribers);
         # imu/data only when someone listens (building it costs a message conversion).
         # In ENU without offsets the filter's quaternion as it is (bit for bit as before).
@@ -393,9 +396,22 @@ class UkfNode(rclpy.node.Node):
         if not self._mag_units.done:
             for text in self._mag_units.observe(m):
                 self.get_logger().warning(f"{self._mag_sub.topic_name}: {text}")
+        early = self._mag_stream.too_early
         result = self._mag_stream.offer(self.ukf, t, m)
         if result is not None:
             self._mag_result(result)
+        elif self._mag_stream.too_early != early:
+            self._warn_too_early(t)
+
+    def _warn_too_early(self, t: float | None) -> None:
+        """Magnetometer samples stamped more than MAX_AHEAD s after the last IMU stamp
+        were dropped (:class:`~ukf_orientation.core.filter.mag_stream.MagStream`)."""
+        ahead = (f" stamped {t - self.ukf.stamp:.3f} s after the last imu/data_raw sample"
+                 if t is not None and self.ukf.stamp is not None else "")
+        self.get_logger().warning(
+            f"an imu/mag sample{ahead} is more than {MAX_AHEAD:g} s ahead of imu/data_raw "
+            f"(a magnetometer on another clock?): dropped ({self._mag_stream.too_early} "
+            f"so far)", throttle_duration_sec=self._warn_period)
 
     def _mag_result(self, result: MagStepResult) -> None:
         why = _MAG_WARN.get(result)
@@ -522,7 +538,7 @@ class UkfNode(rclpy.node.Node):
         what the filter did with the others (used, aligned, weakened, rejected, stale, ...:
         :class:`~ukf_orientation.core.filter.ukf.MagStepResult`)."""
         d = {"received": self.mag_received, "rejected_header": self.mag_rejected_header,
-             "dropped": self._mag_stream.dropped}
+             "dropped": self._mag_stream.dropped, "too_early": self._mag_stream.too_early}
         d.update({r.value: self.ukf.mag_counters.get(r.value, 0) for r in MagStepResult})
         return d
 

@@ -11,7 +11,11 @@ magnetometer sample stamped in ``(ts[i-1], ts[i]]``) — whichever message arriv
   answers ``stale`` when it is more than ``mag_max_age`` old;
 * a sample stamped after it (it came early) waits in a queue of at most
   :data:`QUEUE_LENGTH` samples until an IMU sample reaches its stamp
-  (:meth:`MagStream.after_imu`); a full queue drops its oldest sample (counted).
+  (:meth:`MagStream.after_imu`); a full queue drops its oldest sample (counted);
+* a sample stamped more than :data:`MAX_AHEAD` seconds after the filter's last IMU stamp
+  (a magnetometer on another clock, a stamp 1000 s in the future) would wait for minutes,
+  or for ever: it is dropped and counted as ``too_early`` (:attr:`MagStream.too_early`),
+  on arrival, or for a sample that came before any IMU sample, at the first one.
 
 Out-of-order (``rejected_stamp``), non-finite and too-old (``stale``) samples are counted
 by the filter (``OrientationUKF.mag_counters``) and dropped; nothing raises. Stamps in
@@ -23,22 +27,29 @@ from collections import deque
 
 from .ukf import MagStepResult, OrientationUKF
 
-__all__ = ["MagStream", "QUEUE_LENGTH"]
+__all__ = ["MagStream", "QUEUE_LENGTH", "MAX_AHEAD"]
 
 #: Most magnetometer samples held while waiting for the IMU (10 s at 100 Hz).
 QUEUE_LENGTH = 1000
+#: Farthest a magnetometer sample may be stamped after the filter's last IMU stamp to
+#: wait for it, s (the queue's length in time at 100 Hz).
+MAX_AHEAD = 10.0
 
 
 class MagStream:
     """The queue between a magnetometer topic and the filter (see the module text).
 
     :attr:`dropped`: samples that left the queue unused (full queue, or :meth:`clear`
-    after a reset of the filter)."""
+    after a reset of the filter); :attr:`too_early`: samples stamped more than
+    ``max_ahead`` s after the filter's last IMU stamp, dropped."""
 
-    def __init__(self, maxlen: int = QUEUE_LENGTH) -> None:
+    def __init__(self, maxlen: int = QUEUE_LENGTH, max_ahead: float = MAX_AHEAD) -> None:
         self._queue: deque[tuple[float, tuple[float, float, float]]] = deque()
         self._maxlen = int(maxlen)
+        self._max_ahead = float(max_ahead)
+        self._unchecked = False          # samples queued before any IMU stamp
         self.dropped = 0
+        self.too_early = 0
 
     def __len__(self) -> int:
         return len(self._queue)
@@ -50,6 +61,10 @@ class MagStream:
         last = ukf.stamp
         if last is not None and not stamp > last:
             return ukf.update_mag(stamp, field)
+        if last is not None and stamp - last > self._max_ahead:
+            self.too_early += 1
+            return None
+        self._unchecked = self._unchecked or last is None
         if len(self._queue) >= self._maxlen:
             self._queue.popleft()
             self.dropped += 1
@@ -62,6 +77,12 @@ class MagStream:
         last = ukf.stamp
         out: list[MagStepResult] = []
         q = self._queue
+        if self._unchecked and last is not None:
+            self._unchecked = False
+            keep = [s for s in q if not s[0] - last > self._max_ahead]
+            self.too_early += len(q) - len(keep)
+            q.clear()
+            q.extend(keep)
         while q and last is not None and not q[0][0] > last:
             stamp, field = q.popleft()
             out.append(ukf.update_mag(stamp, field))
@@ -72,3 +93,4 @@ class MagStream:
         stream before it)."""
         self.dropped += len(self._queue)
         self._queue.clear()
+        self._unchecked = False

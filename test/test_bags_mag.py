@@ -172,6 +172,35 @@ def test_the_units_warning_names_the_magnetometer_topic(tmp_path, capfd):
     assert "ut /imu/mag:" in warnings[0] and "/imu/data_raw" not in warnings[0], warnings
 
 
+@pytest.mark.parametrize("options", [
+    ["--mag-calibration", "{cal}"], ["--no-mag"], ["--mag-topic", "/imu/mag"],
+    ["--topic", "/imu/data_raw"], ["--params", "{params}"], ["--rest-bias", "all"],
+    ["--no-mag", "--mag-calibration", "{cal}"]])
+def test_evaluate_estimate_refuses_the_options_of_the_filter(mag_bags, tmp_path, capfd,
+                                                             options):
+    """Issue 28, item 8: ``evaluate BAG --estimate CSV`` ignored ``--mag-calibration`` and
+    ``--no-mag`` silently (the filter does not run): every option that only acts on the
+    filter is refused in one line naming it; the profile and stamp options still apply."""
+    with_mag, _, _, _ = mag_bags
+    est = tmp_path / "est.csv"
+    assert cli_main(["estimate", str(with_mag), "-o", str(est)]) == 0
+    cal = tmp_path / "mag.yaml"
+    cal.write_text("mag_bias: [0.0, 0.0, 0.0]\n")
+    params = tmp_path / "params.yaml"
+    params.write_text("velocity_std: 0.3\n")
+    capfd.readouterr()
+    argv = [o.format(cal=cal, params=params) for o in options]
+    code = cli_main(["evaluate", str(with_mag), "--estimate", str(est), *argv])
+    err = capfd.readouterr().err
+    assert code == 2 and len(err.strip().splitlines()) == 1 and "Traceback" not in err, err
+    assert "not to --estimate" in err, err
+    for opt in (o for o in options if o.startswith("--")):
+        assert opt in err, (opt, err)
+    # What does apply to an estimate: the stamp policy and the profile.
+    assert cli_main(["evaluate", str(with_mag), "--estimate", str(est), "--profile", "none",
+                     "--reset-on-time-jump", "2"]) == 0
+
+
 @pytest.mark.parametrize("args, expect", [
     (["--mag-topic", "/nope"], "no topic /nope"),
     (["--mag-topic", "/imu/data_raw"], "not sensor_msgs/msg/MagneticField"),

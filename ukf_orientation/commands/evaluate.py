@@ -192,6 +192,26 @@ def score_parts(ts, q, true_ts, true_q, resets, *, align: bool = True):
     return out, notes
 
 
+#: The options of the filter run that an ``--estimate`` CSV makes moot: (attribute, the
+#: option, its value when not given).
+_FILTER_ONLY = (("topic", "--topic", None), ("mag_topic", "--mag-topic", None),
+                ("no_mag", "--no-mag", False), ("mag_calibration", "--mag-calibration", None),
+                ("calibration", "--calibration", None), ("params", "--params", None),
+                ("rest_bias", "--rest-bias", "gyro"))
+
+
+def _refuse_filter_options(args: argparse.Namespace) -> None:
+    """With ``--estimate`` the filter does not run: the options that only act on it are
+    refused in one line instead of being ignored (the profile and the stamp options still
+    apply: they decide where the estimate is scored in parts)."""
+    given = [opt for attr, opt, unset in _FILTER_ONLY if getattr(args, attr, unset) != unset]
+    if given:
+        raise CommandError(f"{', '.join(given)}: appl{'ies' if len(given) == 1 else 'y'} "
+                           f"when the filter runs, not to --estimate (the CSV is scored as "
+                           f"it is: its heading aligned, or absolute with "
+                           f"--absolute-heading); drop {'it' if len(given) == 1 else 'them'}")
+
+
 def run_bag(args: argparse.Namespace) -> int:
     """One row: the filter (or ``--estimate``) over the bag against its ground truth,
     under the ukf node's stamp policy (it says what it dropped)."""
@@ -208,13 +228,11 @@ def run_bag(args: argparse.Namespace) -> int:
     if args.absolute_heading and args.estimate is None:
         raise CommandError("--absolute-heading applies to --estimate; when the filter runs, "
                            "the bag's magnetometer decides (used: no heading alignment)")
+    if args.estimate is not None:
+        _refuse_filter_options(args)
     truth_topic, t_ns, t_q = read_orientations(args.data_root, args.truth_topic)
     mag = None
     if args.estimate is not None:
-        if args.mag_topic is not None:
-            raise CommandError("--mag-topic applies when the filter runs, not to "
-                               "--estimate (an estimate's heading is aligned, or absolute "
-                               "with --absolute-heading)")
         ts, q = read_estimate_csv(args.estimate)
         source, params = str(args.estimate), None
         resets = reset_points(ts, None, stamp_policy(args, profile_for(args, mat=False)))

@@ -160,6 +160,50 @@ def test_evaluate_scores_an_estimate_with_an_absolute_heading(mag_bags, tmp_path
     assert "applies to --estimate" in err and len(err.strip().splitlines()) == 1, err
 
 
+def _looped(src: Path, dst: Path, passes: int = 2) -> None:
+    """``src``'s messages written ``passes`` times one after the other (log times going
+    on, header stamps the same each pass: a bag that loops, whose stamps go back)."""
+    from ukf_orientation.bags import BagWriter, open_bag
+
+    with open_bag(src) as b:
+        msgs = [(topic, ns, bytes(data)) for topic, ns, data in b.messages()]
+        types = {t.name: t.msgtype for t in b.topics}
+    span = msgs[-1][1] - msgs[0][1] + 10_000_000
+    w = BagWriter(dst, "mcap")
+    conns = {name: w.add_topic(name, typ) for name, typ in types.items()}
+    for k in range(passes):
+        for topic, ns, data in msgs:
+            w.write(conns[topic], ns + k * span, data)
+    w.close()
+
+
+def test_magnetometer_counts_add_up_across_a_stamp_reset(tmp_path, capsys):
+    """Issue 28, item 9: across a stamp reset each part of the offline filter took every
+    magnetometer sample stamped within its IMU stamps, so a bag that loops counted its
+    samples twice ("1105 of 1000"; another case 720: samples in no part were not counted).
+    Each sample now belongs to one part, as the node receives it (the bag's log times):
+    the counts add up to the bag's samples, and the second pass is the estimate of that
+    pass alone, byte for byte."""
+    one, two = tmp_path / "one", tmp_path / "two"
+    _, ms = write_sim_bag(one, seconds=8.0)
+    _looped(one, two)
+    assert cli_main(["estimate", str(one), "-o", str(tmp_path / "one.csv")]) == 0
+    out_one = capsys.readouterr().out
+    assert cli_main(["estimate", str(two), "-o", str(tmp_path / "two.csv")]) == 0
+    out_two = capsys.readouterr().out
+    assert "1 reset(s)" in out_two, out_two
+
+    def counted(text: str) -> int:
+        return int(text.split("magnetometer: ")[1].split(" sample(s)")[0])
+
+    assert counted(out_one) == ms.ts.size, out_one
+    assert counted(out_two) == 2 * ms.ts.size, out_two
+    rows_one = (tmp_path / "one.csv").read_text().splitlines()
+    rows_two = (tmp_path / "two.csv").read_text().splitlines()
+    n = len(rows_one) - 1
+    assert rows_two[1 + n:] == rows_one[1:]                 # the second pass: a fresh filter
+
+
 def test_the_units_warning_names_the_magnetometer_topic(tmp_path, capfd):
     """Issue 28, item 7: ``estimate`` on a bag whose field is in µT said "BAG
     /imu/data_raw: the magnetic field's norm is 50 T …": the IMU's topic, not the

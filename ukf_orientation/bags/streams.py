@@ -14,7 +14,7 @@ The topic defaults to the bag's only (or first) topic of a suitable type.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field as dc_field
 from pathlib import Path
 
 import numpy as np
@@ -43,6 +43,8 @@ class ImuStream:
     gyro_valid: NDArray[np.bool_]       # False where angular_velocity_covariance[0] == -1
     accel_valid: NDArray[np.bool_]      # False where linear_acceleration_covariance[0] == -1
     frame_id: str
+    #: log (receive) times, integer nanoseconds: where each message sits in the bag
+    log_ns: NDArray[np.int64] = dc_field(default_factory=lambda: np.zeros(0, np.int64))
 
     @property
     def ts(self) -> NDArray[np.float64]:
@@ -86,15 +88,15 @@ def _stamp_ns(header, where: str) -> int:
 
 
 def _deserialized(bag: BagReader, store, name: str, msgtype: str, where: str):
-    """The messages of topic ``name`` deserialized as ``msgtype``, in bag order; a damaged
-    one is a :class:`BagError` naming ``where``."""
-    for _, _, data in bag.messages([name]):
+    """``(log time ns, message)`` of topic ``name`` deserialized as ``msgtype``, in bag
+    order; a damaged one is a :class:`BagError` naming ``where``."""
+    for _, log_ns, data in bag.messages([name]):
         try:
             m = store.deserialize_cdr(data, msgtype)
         except Exception as exc:  # noqa: BLE001 - a damaged message
             raise BagError(f"{where}: a message does not deserialize as {msgtype} "
                            f"({_one_line(exc)})") from None
-        yield m
+        yield log_ns, m
 
 
 def read_imu(path: str | Path, topic: str | None = None) -> ImuStream:
@@ -102,10 +104,11 @@ def read_imu(path: str | Path, topic: str | None = None) -> ImuStream:
     store = jazzy_typestore()
     with open_bag(path) as bag:
         name = pick_topic(bag, (IMU_TYPE,), topic, "IMU")
-        ns, acc, gyr, gv, av = [], [], [], [], []
+        ns, acc, gyr, gv, av, logs = [], [], [], [], [], []
         frame = ""
         where = f"{bag.path} {name}"
-        for m in _deserialized(bag, store, name, IMU_TYPE, where):
+        for log_ns, m in _deserialized(bag, store, name, IMU_TYPE, where):
+            logs.append(log_ns)
             ns.append(_stamp_ns(m.header, where))
             a, g = m.linear_acceleration, m.angular_velocity
             acc.append((a.x, a.y, a.z))
@@ -117,7 +120,7 @@ def read_imu(path: str | Path, topic: str | None = None) -> ImuStream:
             raise BagError(f"{where}: no messages on the IMU topic")
     return ImuStream(name, np.asarray(ns, dtype=np.int64), np.asarray(acc, dtype=np.float64),
                      np.asarray(gyr, dtype=np.float64), np.asarray(gv, dtype=np.bool_),
-                     np.asarray(av, dtype=np.bool_), frame)
+                     np.asarray(av, dtype=np.bool_), frame, np.asarray(logs, dtype=np.int64))
 
 
 def read_orientations(path: str | Path, topic: str | None = None
@@ -131,7 +134,7 @@ def read_orientations(path: str | Path, topic: str | None = None
         msgtype = next(t.msgtype for t in bag.topics if t.name == name)
         where = f"{bag.path} {name}"
         ns, qs = [], []
-        for m in _deserialized(bag, store, name, msgtype, where):
+        for _, m in _deserialized(bag, store, name, msgtype, where):
             q = m.quaternion if msgtype.endswith("QuaternionStamped") else m.pose.orientation
             ns.append(_stamp_ns(m.header, where))
             qs.append((q.w, q.x, q.y, q.z))
@@ -155,6 +158,8 @@ class MagStream:
     ns: NDArray[np.int64]               # header stamps, integer nanoseconds
     field: NDArray[np.float64]          # (M, 3) T, the sensor's frame
     frame_id: str
+    #: log (receive) times, integer nanoseconds: where each message sits in the bag
+    log_ns: NDArray[np.int64] = dc_field(default_factory=lambda: np.zeros(0, np.int64))
 
     def __len__(self) -> int:
         return int(self.ns.size)
@@ -175,9 +180,10 @@ def read_mag(path: str | Path, topic: str | None = None) -> MagStream:
     with open_bag(path) as bag:
         name = pick_topic(bag, (MAG_TYPE,), topic, "magnetometer")
         where = f"{bag.path} {name}"
-        ns, field = [], []
+        ns, field, logs = [], [], []
         frame = ""
-        for m in _deserialized(bag, store, name, MAG_TYPE, where):
+        for log_ns, m in _deserialized(bag, store, name, MAG_TYPE, where):
+            logs.append(log_ns)
             ns.append(_stamp_ns(m.header, where))
             f = m.magnetic_field
             field.append((f.x, f.y, f.z))
@@ -185,4 +191,5 @@ def read_mag(path: str | Path, topic: str | None = None) -> MagStream:
         if not ns:
             raise BagError(f"{where}: no messages on the magnetometer topic")
     return MagStream(name, np.asarray(ns, dtype=np.int64),
-                     np.asarray(field, dtype=np.float64).reshape(-1, 3), frame)
+                     np.asarray(field, dtype=np.float64).reshape(-1, 3), frame,
+                     np.asarray(logs, dtype=np.int64))

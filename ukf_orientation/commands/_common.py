@@ -273,9 +273,34 @@ def _increasing(mts) -> "np.ndarray":
     return keep
 
 
+def mag_parts(bounds: list[int], ts, mag_ts, mag_pos=None) -> "np.ndarray":
+    """``(M,)`` the part (between the stamp policy's resets, ``bounds`` = ``[0, r1, ...,
+    N]`` IMU indices) each magnetometer sample belongs to, each sample exactly one:
+
+    * ``mag_pos`` ``(M,)`` given (a bag: how many IMU messages were logged before each
+      magnetometer message): the part of the last IMU sample received before it, as the
+      ukf node feeds it to the filter it has then (one received before any IMU sample: the
+      first part);
+    * else by stamp (``mag_ts``, s, the IMU's ``ts`` time base): the first part whose IMU
+      stamps reach it (the last part for one after every IMU stamp)."""
+    import numpy as np
+
+    n_parts = len(bounds) - 1
+    mag_ts = np.asarray(mag_ts, dtype=np.float64)
+    starts = np.asarray(bounds[:-1])
+    if mag_pos is not None:
+        last_imu = np.maximum(np.asarray(mag_pos, dtype=np.int64) - 1, 0)
+        return np.searchsorted(starts, last_imu, side="right") - 1
+    ends = np.asarray([ts[b - 1] for b in bounds[1:]])
+    part = np.full(mag_ts.size, n_parts - 1, dtype=np.int64)
+    for k in range(n_parts - 1, -1, -1):        # the first part that reaches it wins
+        part[mag_ts <= ends[k]] = k
+    return part
+
+
 def estimate_stream(ts, accel, gyro, gyro_valid, params: "FilterParams", *,
                     accel_valid=None, policy=None, source: str | None = None,
-                    mag_ts=None, mag=None, mag_source: str | None = None):
+                    mag_ts=None, mag=None, mag_source: str | None = None, mag_pos=None):
     """The filter over one stream as the ukf node runs it: where the stamp policy
     (``policy``, default the node's) says the node would reset, a fresh filter starts
     (:func:`~ukf_orientation.core.filter.stamp_resets.reset_points`). ``(orientations,
@@ -286,9 +311,13 @@ def estimate_stream(ts, accel, gyro, gyro_valid, params: "FilterParams", *,
     units warning (default ``source``).
 
     ``mag`` ``(M, 3)`` T at ``mag_ts`` ``(M,)`` s (the same time base as ``ts``): the
-    magnetometer (:func:`~ukf_orientation.core.filter.ukf.estimate`); each part gets the
-    samples stamped from ``mag_max_age`` before its first IMU stamp to its last, those not
-    after every earlier one dropped (counted as ``rejected_stamp``), and the counters are a
+    magnetometer (:func:`~ukf_orientation.core.filter.ukf.estimate`); each sample belongs to
+    one part (:func:`mag_parts`: by ``mag_pos``, the number of IMU samples received before
+    it, as the node gets them; without it by its stamp), the part's filter gets those
+    stamped from ``mag_max_age`` before its first IMU stamp to its last, those not after
+    every earlier one dropped (counted as ``rejected_stamp``), those older counted as
+    ``stale`` and those newer as ``dropped`` (the node would have queued them), so that
+    every sample is counted once; the counters are a
     :class:`~ukf_orientation.core.filter.ukf.MagFilterCounters`."""
     from dataclasses import fields
 
@@ -329,16 +358,21 @@ def estimate_stream(ts, accel, gyro, gyro_valid, params: "FilterParams", *,
     bounds = [0] + [i for i, _ in resets] + [n]
     q = np.empty((n, 4))
     total = FilterCounters() if mag is None else MagFilterCounters()
-    for a, b in zip(bounds[:-1], bounds[1:]):
+    part_of = None if mag is None else mag_parts(bounds, ts, mag_ts, mag_pos)
+    for k, (a, b) in enumerate(zip(bounds[:-1], bounds[1:])):
         extra = {}
         if mag is not None:
-            inside = (mag_ts >= ts[a] - params.mag_max_age) & (mag_ts <= ts[b - 1])
-            idx = np.flatnonzero(inside)
+            idx = np.flatnonzero(part_of == k)
+            t_part = mag_ts[idx]
+            older = t_part < ts[a] - params.mag_max_age
+            newer = t_part > ts[b - 1]
+            idx = idx[~older & ~newer]
             keep = _increasing(mag_ts[idx])
             extra = dict(mag=mag[idx[keep]], mag_ts=mag_ts[idx[keep]])
-            if (~keep).any():
-                total.mag["rejected_stamp"] = (total.mag.get("rejected_stamp", 0)
-                                               + int((~keep).sum()))
+            for key, count in (("rejected_stamp", int((~keep).sum())),
+                               ("stale", int(older.sum())), ("dropped", int(newer.sum()))):
+                if count:
+                    total.mag[key] = total.mag.get(key, 0) + count
         q[a:b], c = estimate(ts[a:b], accel[a:b], gyro[a:b], gv[a:b], params,
                              accel_valid=av[a:b], return_counters=True, **extra)
         for f in fields(FilterCounters):

@@ -91,7 +91,13 @@ def estimate_bag(bag: Path, args: argparse.Namespace):
     mag, extra = None, {}
     if found is not None:
         mag, mag_ts = found
-        extra = dict(mag=mag.field, mag_ts=mag_ts, mag_source=f"{Path(bag).name} {mag.topic}")
+        import numpy as np
+
+        # Where each magnetometer message sits among the IMU's in the bag (log times):
+        # the filter it goes to across a reset, as the node receives them.
+        mag_pos = np.searchsorted(stream.log_ns, mag.log_ns, side="right")
+        extra = dict(mag=mag.field, mag_ts=mag_ts, mag_pos=mag_pos,
+                     mag_source=f"{Path(bag).name} {mag.topic}")
     q, counters, resets = estimate_stream(stream.relative_ts, stream.accel, stream.gyro,
                                           stream.gyro_valid, params,
                                           accel_valid=stream.accel_valid, policy=policy,

@@ -293,6 +293,27 @@ def test_ned_frame_and_heading_offsets_are_the_documented_rotations(ros, capfd):
     assert "deprecated" not in "".join(capfd.readouterr())
 
 
+def test_world_frame_is_read_in_any_case(ros, capfd):
+    """Issue 28, item 10: ``world_frame:=NED`` (upper case, as imu_filter_madgwick's users
+    write it) was taken as a frame id: ENU axes in frame 'NED', with a deprecation warning.
+    Any case names the axes: NED from the start, ``Nwu`` set at run time."""
+    nodes = {"ukf": ros.add(UkfNode), "up": ros.add(UkfNode, cli_args=[
+        "--ros-args", "-r", "__node:=ukf_up", "-r", "orientation:=up/orientation",
+        "-r", "imu/data:=up/imu/data", "-p", "world_frame:=NED"])}
+    h = MagHarness(ros, nodes)
+    msgs = stream(1.0)
+    h.feed(msgs[:50])
+    np.testing.assert_allclose(h.last("up")[0], quat.multiply(world_rotation("ned"),
+                                                              h.last()[0]), atol=1e-12)
+    assert h.out["up"][-1].header.frame_id == "odom"
+    assert nodes["up"].set_parameters([Parameter("world_frame", value="Nwu")])[0].successful
+    h.feed(msgs[50:])
+    np.testing.assert_allclose(h.last("up")[0], quat.multiply(world_rotation("nwu"),
+                                                              h.last()[0]), atol=1e-12)
+    assert h.out["up"][-1].header.frame_id == "odom"
+    assert "deprecated" not in "".join(capfd.readouterr())
+
+
 def test_world_frame_as_a_frame_id_still_works_with_a_deprecation_warning(ros, capfd):
     node = ros.add(UkfNode, parameter_overrides=[Parameter("world_frame", value="map")])
     h = MagHarness(ros, {"ukf": node})

@@ -38,7 +38,7 @@ from ..conversions.diagnostics import diagnostic_array, diagnostic_status
 from ..core.filter.health import filter_health
 from ..core.filter.input_checks import MagUnitsCheck, UnitsCheck
 from ..core.filter.mag_stream import MAX_AHEAD, MagStream
-from ..core.filter.world_frame import WORLD_FRAMES, apply_rotation, output_rotation
+from ..core.filter.world_frame import apply_rotation, output_rotation, world_axes
 from ..core.filter.kernel_loader import KernelLoader, switch_backend
 from ..core.filter.stamp_resets import AFTER_REJECTED, TIME_JUMP, StampResetPolicy
 from ..core.filter.ukf import MagStepResult, OrientationUKF, StepResult
@@ -60,7 +60,7 @@ NODE_PARAMETERS = {
                     "the heading is relative without a magnetometer", None, False),
     "world_frame": ("enu", "axes of the world the orientation is expressed in, as "
                     "imu_filter_madgwick: 'enu' (REP 103: x east, y north, z up), 'ned' (x "
-                    "north, y east, z down) or 'nwu'; the body frame is the IMU's in all "
+                    "north, y east, z down) or 'nwu', in any case; the body frame is the IMU's in all "
                     "three. Any other value is its old meaning, the frame_id: taken as "
                     "fixed_frame, with a deprecation warning", None, False),
     "use_mag": (True, "subscribe imu/mag (sensor_msgs/MagneticField, tesla, REP 145) and use "
@@ -150,7 +150,7 @@ class UkfNode(rclpy.node.Node):
         node_values = declare_table(self, NODE_PARAMETERS)
         for name in ("fixed_frame", "world_frame"):
             value = node_values[name]
-            problem = (None if name == "world_frame" and value in WORLD_FRAMES
+            problem = (None if name == "world_frame" and world_axes(value) is not None
                        else frame_id_problem(name, value))
             if problem:
                 raise NodeError(f"ukf: {problem}")
@@ -252,8 +252,9 @@ class UkfNode(rclpy.node.Node):
     def _set_world_frame(self, value: str) -> None:
         """``world_frame``: the axes (enu/ned/nwu), or — its meaning before issue 20 — the
         frame_id, then taken as ``fixed_frame`` with a deprecation warning."""
-        if value in WORLD_FRAMES:
-            self._world_axes = value
+        axes = world_axes(value)            # any case: world_frame:=NED is NED
+        if axes is not None:
+            self._world_axes = axes
             return
         self._fixed_frame = value
         self.get_logger().warning(
@@ -455,7 +456,7 @@ class UkfNode(rclpy.node.Node):
     def _validate_parameters(self, params) -> SetParametersResult:
         for p in params:
             if p.name == "fixed_frame" or (p.name == "world_frame"
-                                           and p.value not in WORLD_FRAMES):
+                                           and world_axes(p.value) is None):
                 problem = frame_id_problem(p.name, p.value)
                 if problem:
                     return SetParametersResult(successful=False, reason=problem)

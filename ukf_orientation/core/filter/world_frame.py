@@ -36,7 +36,7 @@ from numpy.typing import NDArray
 
 from .. import quaternion as quat
 
-__all__ = ["WORLD_FRAMES", "world_rotation", "yaw_rotation", "output_rotation",
+__all__ = ["WORLD_FRAMES", "world_axes", "world_rotation", "yaw_rotation", "output_rotation",
            "apply_rotation"]
 
 _H = math.sqrt(0.5)
@@ -49,9 +49,23 @@ WORLD_FRAMES: dict[str, tuple[float, float, float, float]] = {
 }
 
 
+def world_axes(value: object) -> str | None:
+    """The axes a ``world_frame`` value names, as a key of :data:`WORLD_FRAMES`, in any
+    case (``NED``, ``Ned`` and ``ned`` are NED: imu_filter_madgwick's users write either);
+    None when it names none (the node then takes it as a frame id)."""
+    if not isinstance(value, str):
+        return None
+    key = value.strip().lower()
+    return key if key in WORLD_FRAMES else None
+
+
 def world_rotation(name: str) -> NDArray[np.float64]:
-    """``W`` for ``name`` (``enu``, ``ned``, ``nwu``); KeyError for anything else."""
-    return np.array(WORLD_FRAMES[name], dtype=np.float64)
+    """``W`` for ``name`` (``enu``, ``ned``, ``nwu``, any case); KeyError for anything
+    else."""
+    axes = world_axes(name)
+    if axes is None:
+        raise KeyError(name)
+    return np.array(WORLD_FRAMES[axes], dtype=np.float64)
 
 
 def yaw_rotation(angle: float) -> NDArray[np.float64]:

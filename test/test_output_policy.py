@@ -191,6 +191,24 @@ def test_the_profile_is_an_input_of_every_command_that_reads_it(root, tmp_path, 
             "is an input", untouched=[csv])
 
 
+def test_the_refusal_names_each_kind_of_output_in_english(root, tmp_path, capsys):
+    """Issue 28, item 11: "was not written by ukf_orientation as a orientations" (and "as
+    a metrics"): each kind is now said as a noun with its article."""
+    from ukf_orientation.core.outputs import KINDS, output_problem
+
+    theirs = tmp_path / "theirs.csv"
+    theirs.write_text("somebody's numbers\n")
+    err = refused(capsys, ["estimate", root / "imu" / "imuRaw1.mat", "-o", theirs],
+                  untouched=[theirs])
+    assert "as an orientation CSV;" in err, err
+    for kind in KINDS:
+        text = output_problem(theirs, "output", kind)
+        phrase = text.split("written by ukf_orientation as ")[1].split(";")[0]
+        article, noun = phrase.split(" ", 1)
+        assert article == ("an" if noun[0] in "aeiouAEIOU" else "a"), text
+        assert noun.split()[-1] in ("PNG", "CSV", "JSON", "YAML"), text
+
+
 def test_no_output_is_replaced_through_a_symbolic_link(root, tmp_path, capsys):
     """A link at the output's path: writing would replace the link, and the file the user
     linked (here the simulator's texture) would silently stop being what it points to."""

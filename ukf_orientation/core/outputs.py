@@ -48,6 +48,11 @@ class OutputError(UkfOrientationError):
 #: The kinds of file the package writes (what :func:`written_as` recognises).
 KINDS = ("panorama", "coverage mask", "orientations", "metrics", "calibration", "plot",
          "magnetometer calibration")
+#: Each kind as the messages say it ("not written by ukf_orientation as …").
+KIND_PHRASES = {"panorama": "a panorama PNG", "coverage mask": "a coverage mask PNG",
+                "orientations": "an orientation CSV", "metrics": "a metrics JSON",
+                "calibration": "an IMU calibration YAML", "plot": "a plot PNG",
+                "magnetometer calibration": "a magnetometer calibration YAML"}
 #: The ``tEXt`` keyword of the package's PNGs; its text is the kind.
 PNG_KEYWORD = "ukf_orientation"
 #: ``written_by`` of the package's JSON documents starts with this.
@@ -174,7 +179,8 @@ def output_problem(path: str | os.PathLike, what: str, kind: str | None, *,
         return (f"{path}: is a symbolic link (to {os.readlink(path)}); an output never "
                 f"replaces a file through a link: give the file's own path or another name")
     if kind is not None and path.exists() and not force and not written_as(path, kind):
-        return (f"{path}: exists and was not written by ukf_orientation as a {kind}; "
+        return (f"{path}: exists and was not written by ukf_orientation as "
+                f"{KIND_PHRASES.get(kind, kind)}; "
                 f"{hint}, or write the {what} elsewhere")
     return None
 

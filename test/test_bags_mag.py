@@ -33,11 +33,13 @@ T0_NS = 1_700_000_000 * 10**9
 
 def write_sim_bag(path: Path, seconds: float = 30.0, *, with_mag: bool = True,
                   seed: int = 5, mag_spec: MagSpec | None = None, mag_scale: float = 1.0,
-                  mag_topics: tuple[str, ...] = ("/imu/mag",)):
+                  mag_topics: tuple[str, ...] = ("/imu/mag",),
+                  mag_type: str = "sensor_msgs/msg/MagneticField"):
     """The simulated bag (see the module text); returns the recording and the
     magnetometer samples. ``mag_scale``: the field written times this (1e6: a driver
     that writes µT, ignoring REP 145); ``mag_topics``: the MagneticField topics, each
-    with the same samples."""
+    with the same samples; ``mag_type``: their type (``geometry_msgs/msg/Vector3Stamped``:
+    a driver that publishes the field as a plain vector)."""
     from rosbags.rosbag2 import StoragePlugin, Writer
 
     rec = sample_imu(motion("slow", seconds, seed=seed), sensor("calibrated"), seed=seed)
@@ -70,14 +72,16 @@ def write_sim_bag(path: Path, seconds: float = 30.0, *, with_mag: bool = True,
     if with_mag:
         for j in range(ms.ts.size):
             ns = T0_NS + int(round(ms.ts[j] * 1e9)) + 3_000_000        # 3 ms after
+            v = V3(*map(float, ms.mag[j] * mag_scale))
             msgs.append((ns, "mag", T["sensor_msgs/msg/MagneticField"](
-                header=header(ns), magnetic_field=V3(*map(float, ms.mag[j] * mag_scale)),
-                magnetic_field_covariance=np.zeros(9))))
+                header=header(ns), magnetic_field=v, magnetic_field_covariance=np.zeros(9))
+                if mag_type.endswith("MagneticField") else T[mag_type](header=header(ns),
+                                                                       vector=v)))
     msgs.sort(key=lambda m: m[0])
     types = {"imu": ("/imu/data_raw", "sensor_msgs/msg/Imu"),
              "gt": ("/ground_truth/orientation", "geometry_msgs/msg/QuaternionStamped")}
     for i, name in enumerate(mag_topics if with_mag else ()):
-        types[f"mag{i}"] = (name, "sensor_msgs/msg/MagneticField")
+        types[f"mag{i}"] = (name, mag_type)
     with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as w:
         conns = {k: w.add_connection(name, typ, typestore=ts,
                                      offered_qos_profiles=[offered_qos(depth=10)])
@@ -202,6 +206,43 @@ def test_magnetometer_counts_add_up_across_a_stamp_reset(tmp_path, capsys):
     rows_two = (tmp_path / "two.csv").read_text().splitlines()
     n = len(rows_one) - 1
     assert rows_two[1 + n:] == rows_one[1:]                 # the second pass: a fresh filter
+
+
+def test_two_magnetometers_are_not_paired_silently(tmp_path, capfd):
+    """Issue 28, item 11: a bag with two MagneticField topics was paired with the first
+    one without a word. ``estimate`` and ``calibrate-mag`` now ask for ``--mag-topic`` in
+    one line naming both; with it, the topic given is used."""
+    bag = tmp_path / "two"
+    write_sim_bag(bag, seconds=6.0, mag_topics=("/imu/mag", "/mag2"))
+    for argv in (["estimate", str(bag), "-o", str(tmp_path / "e.csv")],
+                 ["calibrate-mag", str(bag), "-o", str(tmp_path / "m.yaml")]):
+        assert cli_main(argv) == 2
+        err = capfd.readouterr().err
+        assert len(err.strip().splitlines()) == 1 and "Traceback" not in err, err
+        assert "/imu/mag, /mag2" in err and "--mag-topic" in err, err
+    assert not (tmp_path / "e.csv").exists() and not (tmp_path / "m.yaml").exists()
+    assert cli_main(["estimate", str(bag), "--mag-topic", "/mag2", "-o",
+                     str(tmp_path / "e.csv")]) == 0
+    assert "+ /mag2" in capfd.readouterr().out
+
+
+def test_a_magnetometer_topic_of_another_type_is_said(tmp_path, capfd):
+    """Issue 28, item 11: an ``/imu/mag`` of another type (a Vector3Stamped) gave a 6-axis
+    run without a word. One warning names the topic and its type; the CSV is the 6-axis
+    one; ``--no-mag`` says so and is quiet."""
+    bag, plain = tmp_path / "vec", tmp_path / "plain"
+    write_sim_bag(bag, seconds=6.0, mag_type="geometry_msgs/msg/Vector3Stamped")
+    write_sim_bag(plain, seconds=6.0, with_mag=False)
+    assert cli_main(["estimate", str(bag), "-o", str(tmp_path / "v.csv")]) == 0
+    warnings = [ln for ln in capfd.readouterr().err.splitlines() if "warning" in ln]
+    assert len(warnings) == 1, warnings
+    assert "/imu/mag is geometry_msgs/msg/Vector3Stamped" in warnings[0], warnings
+    assert "6-axis" in warnings[0], warnings
+    assert cli_main(["estimate", str(plain), "-o", str(tmp_path / "p.csv")]) == 0
+    assert (tmp_path / "v.csv").read_bytes() == (tmp_path / "p.csv").read_bytes()
+    capfd.readouterr()
+    assert cli_main(["estimate", str(bag), "--no-mag", "-o", str(tmp_path / "n.csv")]) == 0
+    assert "warning" not in capfd.readouterr().err
 
 
 def test_the_units_warning_names_the_magnetometer_topic(tmp_path, capfd):

@@ -22,7 +22,7 @@ from numpy.typing import NDArray
 
 from . import BagError, BagReader, _one_line, jazzy_typestore, open_bag
 
-__all__ = ["ImuStream", "MagStream", "read_imu", "read_mag", "mag_topic",
+__all__ = ["ImuStream", "MagStream", "read_imu", "read_mag", "mag_topic", "mag_like_topics",
            "read_orientations", "IMU_TYPE", "MAG_TYPE", "ORIENTATION_TYPES", "pick_topic"]
 
 IMU_TYPE = "sensor_msgs/msg/Imu"
@@ -166,19 +166,41 @@ class MagStream:
 
 
 def mag_topic(path: str | Path, topic: str | None = None) -> str | None:
-    """``topic`` checked to be a MagneticField topic of the bag, or the bag's only/first
-    one; None when ``topic`` is None and the bag has none."""
+    """``topic`` checked to be a MagneticField topic of the bag, or the bag's only one;
+    None when ``topic`` is None and the bag has none. A bag with several and no ``topic``
+    is a :class:`BagError` asking for one (they were paired with the IMU silently, the
+    first one)."""
     with open_bag(path) as bag:
-        if topic is None and not any(t.msgtype == MAG_TYPE for t in bag.topics):
+        return _mag_topic(bag, topic)
+
+
+def _mag_topic(bag: BagReader, topic: str | None) -> str | None:
+    if topic is None:
+        names = [t.name for t in bag.topics if t.msgtype == MAG_TYPE]
+        if not names:
             return None
-        return pick_topic(bag, (MAG_TYPE,), topic, "magnetometer")
+        if len(names) > 1:
+            raise BagError(f"{bag.path}: {len(names)} {MAG_TYPE} topics "
+                           f"({', '.join(names)}): say which magnetometer to use with "
+                           f"--mag-topic")
+    return pick_topic(bag, (MAG_TYPE,), topic, "magnetometer")
+
+
+def mag_like_topics(path: str | Path) -> list[tuple[str, str]]:
+    """``(name, type)`` of the bag's topics named like a magnetometer (a last name part
+    with ``mag`` in it, e.g. ``/imu/mag``) that are not ``sensor_msgs/msg/MagneticField``:
+    what a user may have meant as the magnetometer."""
+    with open_bag(path) as bag:
+        return [(t.name, t.msgtype) for t in bag.topics if t.msgtype != MAG_TYPE
+                and "mag" in t.name.rstrip("/").rsplit("/", 1)[-1].lower()]
 
 
 def read_mag(path: str | Path, topic: str | None = None) -> MagStream:
-    """The MagneticField messages of ``topic`` (default: the bag's only/first one)."""
+    """The MagneticField messages of ``topic`` (default: the bag's only one; several:
+    :class:`BagError` asking for one, :func:`mag_topic`)."""
     store = jazzy_typestore()
     with open_bag(path) as bag:
-        name = pick_topic(bag, (MAG_TYPE,), topic, "magnetometer")
+        name = _mag_topic(bag, topic) or pick_topic(bag, (MAG_TYPE,), topic, "magnetometer")
         where = f"{bag.path} {name}"
         ns, field, logs = [], [], []
         frame = ""

@@ -214,8 +214,9 @@ def add_mag_args(p: argparse.ArgumentParser) -> None:
     """``--mag-topic`` and ``--no-mag`` (a bag's sensor_msgs/msg/MagneticField topic)."""
     p.add_argument("--mag-topic", metavar="TOPIC",
                    help="with a bag: the sensor_msgs/msg/MagneticField topic (tesla, REP "
-                        "145; default: the bag's only or first one, if it has one): the "
-                        "heading is then absolute, ENU with magnetic north along +y")
+                        "145; default: the bag's only one, if it has one; needed when it has "
+                        "several): the heading is then absolute, ENU with magnetic north "
+                        "along +y")
     p.add_argument("--no-mag", action="store_true",
                    help="with a bag: ignore its magnetometer topic (the 6-axis filter, "
                         "heading relative)")
@@ -242,6 +243,7 @@ def bag_mag(bag: Path, args: argparse.Namespace, imu_ns0: int):
         if cal_file is not None:
             raise CommandError(f"{bag}: --mag-calibration given, but the bag has no "
                                f"sensor_msgs/msg/MagneticField topic")
+        _say_mag_like_topics(bag)
         return None
     stream = read_mag(bag, topic)
     if cal_file is not None:
@@ -249,6 +251,19 @@ def bag_mag(bag: Path, args: argparse.Namespace, imu_ns0: int):
 
         stream.field = MagCalibration.load(cal_file).apply(stream.field)
     return stream, (stream.ns - imu_ns0) / 1e9
+
+
+def _say_mag_like_topics(bag: Path) -> None:
+    """One warning per topic named like a magnetometer that is not a MagneticField (a
+    ``/imu/mag`` of another type gave a 6-axis run without a word)."""
+    import sys
+
+    from ..bags.streams import MAG_TYPE, mag_like_topics
+
+    for name, msgtype in mag_like_topics(bag):
+        print(f"ukf-orientation: warning: {Path(bag).name}: topic {name} is {msgtype}, not "
+              f"{MAG_TYPE}: no magnetometer used (the 6-axis filter, heading relative); "
+              f"--no-mag says so and silences this", file=sys.stderr)
 
 
 def mag_note(counters) -> str | None:

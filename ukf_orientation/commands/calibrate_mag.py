@@ -23,7 +23,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                     "turned through all orientations, and write the calibration YAML.")
     p.add_argument("bag", metavar="BAG", type=Path, help="a rosbag2 bag (folder)")
     p.add_argument("--mag-topic", metavar="TOPIC",
-                   help="the sensor_msgs/msg/MagneticField topic (default: the only/first)")
+                   help="the sensor_msgs/msg/MagneticField topic (default: the only one; "
+                        "needed when the bag has several)")
     p.add_argument("-o", "--output", metavar="mag.yaml", type=Path, required=True,
                    help="magnetometer calibration YAML to write")
     add_force_arg(p)

@@ -539,6 +539,158 @@ def mag_on_reset(magmem):
 
 
 @_jit
+def _mag_dt(magmem, stamp, mp):
+    """The time since the previous magnetometer sample (s, at most ``max_dt``; 0 for the
+    first), the stamp remembered; −1 for a stamp that does not advance (nothing kept)."""
+    if magmem[MM_HAS_STAMP] > 0.0:
+        dt = stamp - magmem[MM_STAMP]
+        if not (dt > 0.0):
+            return -1.0
+        dt = min(dt, mp[M_MAX_DT])
+    else:
+        dt = 0.0
+    magmem[MM_STAMP] = stamp
+    magmem[MM_HAS_STAMP] = 1.0
+    return dt
+
+
+@_jit
+def _track_hard_iron(magmem, m0, m1, m2, dt, mp):
+    """The hard-iron fit with one more reading (T) over ``dt`` (s); an offset that moved by
+    more than the norm tolerance sends the field back to learning, its heading doubtful."""
+    ok, h0, h1, h2, rad = _fit_hard_iron(magmem, m0, m1, m2, dt, mp)
+    if ok:
+        d0 = h0 - magmem[MM_BIAS]
+        d1 = h1 - magmem[MM_BIAS + 1]
+        d2 = h2 - magmem[MM_BIAS + 2]
+        moved = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+        magmem[MM_BIAS], magmem[MM_BIAS + 1], magmem[MM_BIAS + 2] = h0, h1, h2
+        magmem[MM_BIAS_OK] = 1.0
+        magmem[MM_RADIUS] = rad
+        if magmem[MM_PHASE] > 0.0 and moved > mp[M_NORM_TOL] * magmem[MM_NORM]:
+            magmem[MM_PHASE] = 1.0           # the field seen anew: learn norm and dip
+            magmem[MM_LEARN_TIME] = 0.0
+            magmem[MM_REJECT_TIME] = 0.0
+            magmem[MM_INFLATE] = 1.0         # and the heading taken from it is doubtful
+
+
+@_jit
+def _field_in_world(q, magmem, rate, age, m0, m1, m2):
+    """The reading (T) without the hard iron, turned into the body at the filter's stamp
+    (``age`` s later, at body ``rate`` rad/s), then into the world: ``(ok, norm T, dip
+    rad, heading innovation rad)``; not ok without a horizontal field."""
+    b0 = m0 - magmem[MM_BIAS]
+    b1 = m1 - magmem[MM_BIAS + 1]
+    b2 = m2 - magmem[MM_BIAS + 2]
+    b0, b1, b2 = _turn(b0, b1, b2, -rate[0] * age, -rate[1] * age, -rate[2] * age)
+    w0, w1, w2 = _rotate(q, b0, b1, b2)
+    norm = math.sqrt(b0 * b0 + b1 * b1 + b2 * b2)
+    hor = math.sqrt(w0 * w0 + w1 * w1)
+    if not (norm > 0.0) or hor < 1e-3 * norm:
+        return False, norm, 0.0, 0.0
+    dip = math.atan2(-w2, hor)
+    nu = _wrap(0.5 * math.pi - math.atan2(w1, w0))
+    return True, norm, dip, nu
+
+
+@_jit
+def _set_heading(q, P, mem, magmem, flags, heading_extra_index, nu, var0):
+    """The heading taken from the field (innovation ``nu`` rad, variance ``var0`` rad²):
+    the filter's first field, or the first after a reset of the filter."""
+    magmem[MM_INNOV] = 0.0
+    magmem[MM_INNOV_LONG] = 0.0
+    _align(q, P, mem, heading_extra_index, nu, var0)
+    magmem[MM_ALIGNED] = 1.0
+    flags[FLAG_FIELD_HEADING] = True
+
+
+@_jit
+def _start_reference(magmem, norm, dip):
+    """The first field seen: the reference norm (T) and dip (rad) start from it."""
+    magmem[MM_NORM] = norm
+    magmem[MM_DIP] = dip
+    magmem[MM_PHASE] = 1.0
+    magmem[MM_LEARN_TIME] = 0.0
+    magmem[MM_REJECT_TIME] = 0.0
+    magmem[MM_DEVIATION] = 0.0
+
+
+@_jit
+def _innovation_spread(q, P, mem, magmem, heading_extra_index, nu, dt, mp):
+    """The heading innovation ``nu`` (rad) averaged over INNOVATION_TIME and
+    SUSTAINED_TIME, and the predicted spread of the short average (rad)."""
+    if dt > 0.0:
+        magmem[MM_INNOV] += (1.0 - math.exp(-dt / INNOVATION_TIME)) * (nu - magmem[MM_INNOV])
+        magmem[MM_INNOV_LONG] += (1.0 - math.exp(-dt / SUSTAINED_TIME)) * (
+            nu - magmem[MM_INNOV_LONG])
+    u0, u1, u2 = _up(q)
+    return math.sqrt(_heading_var(P, u0, u1, u2) + mem[heading_extra_index]
+                     + mp[M_NOISE] * mp[M_NOISE] / (2.0 * INNOVATION_TIME))
+
+
+@_jit
+def _learn_reference(magmem, norm, dip, dt, mp):
+    """Learning: the reference norm (T) and dip (rad) as the running mean, no check."""
+    t = magmem[MM_LEARN_TIME] + dt
+    magmem[MM_LEARN_TIME] = t
+    k = dt / t if t > 0.0 else 1.0
+    magmem[MM_NORM] += k * (norm - magmem[MM_NORM])
+    magmem[MM_DIP] += k * (dip - magmem[MM_DIP])
+    if t >= mp[M_LEARN]:
+        magmem[MM_PHASE] = 2.0
+
+
+@_jit
+def _check_field(magmem, norm, dip, dt, aligned, sv, mp):
+    """The learnt field against this one (norm T, dip rad) and, once aligned, the averaged
+    innovation against its spread ``sv`` (rad): ``(code, d²)``, the code USED, WEAKENED or
+    REJECTED (a lasting rejection: the field learnt anew); the reference follows the
+    samples used."""
+    dn = (norm / magmem[MM_NORM] - 1.0) / mp[M_NORM_TOL]
+    dd = (dip - magmem[MM_DIP]) / mp[M_DIP_TOL]
+    d2 = dn * dn + dd * dd
+    if aligned:                      # the heading the gyro carried, against the field's
+        dh = magmem[MM_INNOV] / (mp[M_INNOV_TOL] * sv)
+        d2 += dh * dh
+    if dt > 0.0:                     # the memory of recent deviations
+        magmem[MM_DIST] += (1.0 - math.exp(-dt / mp[M_DIST_T])) * (
+            min(d2, REJECT_DEVIATION * REJECT_DEVIATION) - magmem[MM_DIST])
+    if d2 > REJECT_DEVIATION * REJECT_DEVIATION:
+        magmem[MM_DEVIATION] = math.sqrt(d2)
+        magmem[MM_REJECT_TIME] += dt
+        if magmem[MM_REJECT_TIME] > mp[M_RELEARN]:     # a new field: learn it
+            magmem[MM_PHASE] = 1.0
+            magmem[MM_LEARN_TIME] = 0.0
+            magmem[MM_REJECT_TIME] = 0.0
+            magmem[MM_NORM] = norm
+            magmem[MM_DIP] = dip
+        return REJECTED, d2
+    magmem[MM_REJECT_TIME] = 0.0
+    code = USED if d2 < 1.0 else WEAKENED
+    # follow a field that changes slowly or from place to place (every sample used)
+    k = 1.0 - math.exp(-dt / mp[M_REF_T])
+    magmem[MM_NORM] += k * (norm - magmem[MM_NORM])
+    magmem[MM_DIP] += k * (dip - magmem[MM_DIP])
+    return code, d2
+
+
+@_jit
+def _widen_after_new_iron(q, P, mem, magmem, heading_extra_index, nu, var0):
+    """A heading read with the old hard iron: as unsure as a first one (``var0`` rad²), or
+    as far off as the corrected field says (``nu`` rad), its disturbances forgotten."""
+    magmem[MM_INFLATE] = 0.0
+    magmem[MM_INNOV] = nu
+    magmem[MM_INNOV_LONG] = 0.0
+    magmem[MM_DIST] = 0.0
+    u0, u1, u2 = _up(q)
+    _unstash(P, mem, heading_extra_index, u0, u1, u2)
+    v = _heading_var(P, u0, u1, u2)
+    target = max(var0, nu * nu)
+    if v < target:
+        _scale_heading(P, u0, u1, u2, math.sqrt(target / v))
+
+
+@_jit
 def mag_update(q, x, P, mem, magmem, flags, filter_stamp, rate, stamp, m,
                heading_extra_index, mp):
     """One magnetometer sample ``m`` (T, body frame) taken at ``stamp`` (s) into the filter
@@ -554,131 +706,41 @@ def mag_update(q, x, P, mem, magmem, flags, filter_stamp, rate, stamp, m,
     if not (math.isfinite(stamp) and math.isfinite(m0) and math.isfinite(m1)
             and math.isfinite(m2)):
         return NONFINITE
-    if magmem[MM_HAS_STAMP] > 0.0:
-        dt = stamp - magmem[MM_STAMP]
-        if not (dt > 0.0):
-            return REJECTED_STAMP
-        dt = min(dt, mp[M_MAX_DT])
-    else:
-        dt = 0.0
-    magmem[MM_STAMP] = stamp
-    magmem[MM_HAS_STAMP] = 1.0
-
-    # ---- hard iron (needs no attitude)
-    if dt > 0.0:
-        ok, h0, h1, h2, rad = _fit_hard_iron(magmem, m0, m1, m2, dt, mp)
-        if ok:
-            d0 = h0 - magmem[MM_BIAS]
-            d1 = h1 - magmem[MM_BIAS + 1]
-            d2 = h2 - magmem[MM_BIAS + 2]
-            moved = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
-            magmem[MM_BIAS], magmem[MM_BIAS + 1], magmem[MM_BIAS + 2] = h0, h1, h2
-            magmem[MM_BIAS_OK] = 1.0
-            magmem[MM_RADIUS] = rad
-            if magmem[MM_PHASE] > 0.0 and moved > mp[M_NORM_TOL] * magmem[MM_NORM]:
-                magmem[MM_PHASE] = 1.0           # the field seen anew: learn norm and dip
-                magmem[MM_LEARN_TIME] = 0.0
-                magmem[MM_REJECT_TIME] = 0.0
-                magmem[MM_INFLATE] = 1.0         # and the heading taken from it is doubtful
-
+    dt = _mag_dt(magmem, stamp, mp)
+    if dt < 0.0:
+        return REJECTED_STAMP
+    if dt > 0.0:                         # the hard iron (needs no attitude)
+        _track_hard_iron(magmem, m0, m1, m2, dt, mp)
     age = filter_stamp - stamp
     if not flags[FLAG_INIT] or not (abs(age) <= mp[M_MAX_AGE]):
         return STALE
-
-    # ---- the reading in the body at the filter's stamp, then in the world
-    b0 = m0 - magmem[MM_BIAS]
-    b1 = m1 - magmem[MM_BIAS + 1]
-    b2 = m2 - magmem[MM_BIAS + 2]
-    b0, b1, b2 = _turn(b0, b1, b2, -rate[0] * age, -rate[1] * age, -rate[2] * age)
-    w0, w1, w2 = _rotate(q, b0, b1, b2)
-    norm = math.sqrt(b0 * b0 + b1 * b1 + b2 * b2)
-    hor = math.sqrt(w0 * w0 + w1 * w1)
-    if not (norm > 0.0) or hor < 1e-3 * norm:
+    ok, norm, dip, nu = _field_in_world(q, magmem, rate, age, m0, m1, m2)
+    if not ok:
         return REJECTED
-    dip = math.atan2(-w2, hor)
-    nu = _wrap(0.5 * math.pi - math.atan2(w1, w0))
     var0 = mp[M_HEAD0] * mp[M_HEAD0]
-
     phase = magmem[MM_PHASE]
     if phase == 0.0:                     # the first field: the reference starts here
-        magmem[MM_NORM] = norm
-        magmem[MM_DIP] = dip
-        magmem[MM_PHASE] = 1.0
-        magmem[MM_LEARN_TIME] = 0.0
-        magmem[MM_REJECT_TIME] = 0.0
-        magmem[MM_DEVIATION] = 0.0
-        magmem[MM_INNOV] = 0.0
-        magmem[MM_INNOV_LONG] = 0.0
-        _align(q, P, mem, heading_extra_index, nu, var0)
-        magmem[MM_ALIGNED] = 1.0
-        flags[FLAG_FIELD_HEADING] = True
+        _start_reference(magmem, norm, dip)
+        _set_heading(q, P, mem, magmem, flags, heading_extra_index, nu, var0)
         return ALIGNED
-
     aligned = magmem[MM_ALIGNED] > 0.0
-    if dt > 0.0:                         # the innovation, averaged
-        magmem[MM_INNOV] += (1.0 - math.exp(-dt / INNOVATION_TIME)) * (nu - magmem[MM_INNOV])
-        magmem[MM_INNOV_LONG] += (1.0 - math.exp(-dt / SUSTAINED_TIME)) * (
-            nu - magmem[MM_INNOV_LONG])
+    sv = _innovation_spread(q, P, mem, magmem, heading_extra_index, nu, dt, mp)
     d2 = 0.0
-    u0, u1, u2 = _up(q)                  # the predicted spread of the averaged innovation
-    sv = math.sqrt(_heading_var(P, u0, u1, u2) + mem[heading_extra_index]
-                   + mp[M_NOISE] * mp[M_NOISE] / (2.0 * INNOVATION_TIME))
     code = LEARNING
-    if phase == 1.0:                     # learning: the running mean, no check
-        t = magmem[MM_LEARN_TIME] + dt
-        magmem[MM_LEARN_TIME] = t
-        k = dt / t if t > 0.0 else 1.0
-        magmem[MM_NORM] += k * (norm - magmem[MM_NORM])
-        magmem[MM_DIP] += k * (dip - magmem[MM_DIP])
-        if t >= mp[M_LEARN]:
-            magmem[MM_PHASE] = 2.0
+    if phase == 1.0:
+        _learn_reference(magmem, norm, dip, dt, mp)
     else:
-        dn = (norm / magmem[MM_NORM] - 1.0) / mp[M_NORM_TOL]
-        dd = (dip - magmem[MM_DIP]) / mp[M_DIP_TOL]
-        d2 = dn * dn + dd * dd
-        if aligned:                      # the heading the gyro carried, against the field's
-            dh = magmem[MM_INNOV] / (mp[M_INNOV_TOL] * sv)
-            d2 += dh * dh
-        if dt > 0.0:                     # the memory of recent deviations
-            magmem[MM_DIST] += (1.0 - math.exp(-dt / mp[M_DIST_T])) * (
-                min(d2, REJECT_DEVIATION * REJECT_DEVIATION) - magmem[MM_DIST])
-        if d2 > REJECT_DEVIATION * REJECT_DEVIATION:
-            magmem[MM_DEVIATION] = math.sqrt(d2)
-            magmem[MM_REJECT_TIME] += dt
-            if magmem[MM_REJECT_TIME] > mp[M_RELEARN]:     # a new field: learn it
-                magmem[MM_PHASE] = 1.0
-                magmem[MM_LEARN_TIME] = 0.0
-                magmem[MM_REJECT_TIME] = 0.0
-                magmem[MM_NORM] = norm
-                magmem[MM_DIP] = dip
+        code, d2 = _check_field(magmem, norm, dip, dt, aligned, sv, mp)
+        if code == REJECTED:
             return REJECTED
-        magmem[MM_REJECT_TIME] = 0.0
-        code = USED if d2 < 1.0 else WEAKENED
-        # follow a field that changes slowly or from place to place (every sample used)
-        k = 1.0 - math.exp(-dt / mp[M_REF_T])
-        magmem[MM_NORM] += k * (norm - magmem[MM_NORM])
-        magmem[MM_DIP] += k * (dip - magmem[MM_DIP])
     magmem[MM_DEVIATION] = math.sqrt(d2)
     if not aligned:                      # after a reset of the filter
-        magmem[MM_INNOV] = 0.0
-        magmem[MM_INNOV_LONG] = 0.0
-        _align(q, P, mem, heading_extra_index, nu, var0)
-        magmem[MM_ALIGNED] = 1.0
-        flags[FLAG_FIELD_HEADING] = True
+        _set_heading(q, P, mem, magmem, flags, heading_extra_index, nu, var0)
         return ALIGNED
     if dt <= 0.0:
         return code
-    if magmem[MM_INFLATE] > 0.0:         # a heading read with the old hard iron: as unsure
-        magmem[MM_INFLATE] = 0.0         # as a first one, or as far off as the corrected
-        magmem[MM_INNOV] = nu            # field says, and its disturbances forgotten
-        magmem[MM_INNOV_LONG] = 0.0
-        magmem[MM_DIST] = 0.0
-        u0, u1, u2 = _up(q)
-        _unstash(P, mem, heading_extra_index, u0, u1, u2)
-        v = _heading_var(P, u0, u1, u2)
-        target = max(var0, nu * nu)
-        if v < target:
-            _scale_heading(P, u0, u1, u2, math.sqrt(target / v))
+    if magmem[MM_INFLATE] > 0.0:
+        _widen_after_new_iron(q, P, mem, magmem, heading_extra_index, nu, var0)
     r = mp[M_NOISE] * mp[M_NOISE] / dt * (1.0 + d2 + magmem[MM_DIST])
     rb = 0.0                             # a lasting disagreement: the gyro's rate is off
     if abs(magmem[MM_INNOV_LONG]) > mp[M_INNOV_TOL] * sv:

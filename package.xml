@@ -25,6 +25,7 @@
   <exec_depend>python3-opencv</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-numba</exec_depend>
+  <exec_depend>python3-tqdm</exec_depend>
   <exec_depend>python3-zstandard</exec_depend>
   <!-- rosbags (bag I/O) has no rosdep key we rely on: `pip install rosbags`
        (requirements.txt pins it for a pip install). -->

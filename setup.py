@@ -47,6 +47,7 @@ setup(
         'matplotlib>=3.7',
         'numba>=0.58',
         'rosbags>=0.9',
+        'tqdm>=4.60',
     ],
     extras_require={
         'dev': [

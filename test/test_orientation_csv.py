@@ -76,3 +76,38 @@ def test_evaluate_names_a_bag_in_full(bag, tmp_path, capsys):
         assert lines[head].split()[0] == "bag" and lines[head + 1].split()[0] == name, out
         # the columns stay aligned under their headings
         assert lines[head].index("samples") + len("samples") == len(lines[head + 1].rstrip())
+
+
+def test_evaluate_and_pano_eval_say_which_side_they_count(sim_root, tmp_path, capsys):
+    """Issue 28, item 11: the same estimate against the same Vicon file was "5998
+    compared" in ``pano-eval --orientations --truth`` and "5999" samples in ``evaluate``,
+    with nothing to say why: evaluate scores at the truth's stamps (the estimate
+    interpolated), pano-eval at the orientations' (the truth interpolated; its orientations
+    are usually one per camera frame). Each now says which side it counts; the numbers are
+    those counts, computed here from the files."""
+    import json
+
+    import numpy as np
+
+    from ukf_orientation.commands.evaluate import read_estimate_csv
+    from ukf_orientation.core.data.datasets import load_vicon
+
+    est, js = tmp_path / "est.csv", tmp_path / "m.json"
+    vicon = sim_root / "vicon" / "viconRot1.mat"
+    assert cli_main(["estimate", str(sim_root / "imu" / "imuRaw1.mat"), "-o", str(est)]) == 0
+    code, out, err, _ = run_quietly(capsys, "evaluate", sim_root, "--json", js)
+    assert code == 0, err
+    assert "samples: the ground-truth samples scored (those stamped within the estimate's" \
+           in out, out
+    code, pano_out, err, _ = run_quietly(capsys, "pano-eval", sim_root / "texture.png",
+                                         sim_root / "texture.png", "--orientations", est,
+                                         "--truth", vicon)
+    assert code == 0, err
+    ts, _ = read_estimate_csv(est)
+    vt = load_vicon(vicon).ts
+    truth_n = int(((vt >= ts[0]) & (vt <= ts[-1])).sum())
+    est_n = int(((ts >= vt[0]) & (ts <= vt[-1])).sum())
+    assert json.loads(js.read_text())["sets"]["1"]["samples"] == truth_n
+    assert (f"{est_n} of its orientations compared (those stamped within the truth's span"
+            in pano_out), pano_out
+    assert truth_n != est_n              # two counts of one pair of files, each named

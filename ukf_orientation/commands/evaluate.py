@@ -45,6 +45,10 @@ from ._common import (
 )
 
 METRICS = ("roll", "pitch", "yaw", "total", "tilt")
+#: What the samples column counts (pano-eval --orientations counts the other side: the
+#: orientations, at their own stamps; the same estimate and truth give two numbers).
+SAMPLES_NOTE = ("samples: the ground-truth samples scored (those stamped within the "
+                "estimate's span; the estimate interpolated to them)")
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -264,6 +268,7 @@ def run_bag(args: argparse.Namespace) -> int:
         print(f"note: {note}")
     print(format_table([(args.data_root.resolve().name or "bag", m)], first="bag"))
     print(f"inclination RMSE (tilt): {m['tilt']:.2f}°")
+    print(SAMPLES_NOTE)
     if absolute:
         print(f"heading RMSE (no alignment): {m['heading']:.2f}°; total RMSE (no "
               f"alignment): {m['total']:.2f}°")
@@ -395,6 +400,7 @@ def run(args: argparse.Namespace) -> int:
     print(f"calibration: {description}; filter profile: {profile}")
     print(format_table(rows))
     print(f"inclination RMSE (the tilt column), mean over the sets: {mean['tilt']:.2f}°")
+    print(SAMPLES_NOTE)
     if in_sample:
         print("* in-sample: the calibration was fitted on this set")
     if args.json is not None:

@@ -155,7 +155,8 @@ def run(args: argparse.Namespace) -> int:
               f"{rot.inliers} agreeing on one rotation (8 needed); no global rotation found")
     if score is not None:
         print(f"orientations {score['orientations']} vs {score['truth']}: {score['compared']} "
-              f"compared, after the best global rotation ({score['global_rotation_deg']:.2f} "
+              f"of its orientations compared (those stamped within the truth's span; the "
+              f"truth interpolated to them), after the best global rotation ({score['global_rotation_deg']:.2f} "
               f"deg) RMS {score['rms_deg']:.3f} deg, median {score['median_deg']:.3f}, "
               f"max {score['max_deg']:.3f}")
     if args.json is not None:

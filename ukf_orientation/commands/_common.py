@@ -157,13 +157,14 @@ def profile_for(args: argparse.Namespace, mat: bool) -> str | None:
     return MAT_PROFILE if mat else None
 
 
-def profile_file(args: argparse.Namespace) -> "Path | None":
-    """The file ``--profile`` names (a name resolved in the package's ``config`` folders,
-    or a path), or None (not given, or ``none``): an input of the command, which the output
-    policy never lets an output replace."""
+def profile_file(args: argparse.Namespace, mat: bool = False) -> "Path | None":
+    """The file of the profile the command reads (:func:`profile_for`: ``--profile``, a
+    name resolved in the package's ``config`` folders or a path, else the ESE650 profile
+    for ``.mat`` recordings, ``mat``), or None (none, or ``none``): an input of the
+    command, which the output policy never lets an output replace."""
     from ..core.filter.profiles import NO_PROFILE, find_profile
 
-    chosen = getattr(args, "profile", None)
+    chosen = profile_for(args, mat)
     if chosen is None or str(chosen) == NO_PROFILE:
         return None
     return find_profile(chosen)

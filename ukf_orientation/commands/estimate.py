@@ -110,7 +110,7 @@ def run(args: argparse.Namespace) -> int:
 
     check_outputs(args, [output(args.output, "CSV file", "orientations")],
                   reads=[args.input, args.calibration, args.params, args.mag_calibration,
-                         profile_file(args)])
+                         profile_file(args, mat=not is_bag(args.input))])
     if is_bag(args.input):
         stream, q, counters, params, resets, mag = estimate_bag(args.input, args)
         write_csv(args.output, q_wxyz=q, ns=stream.ns.tolist())

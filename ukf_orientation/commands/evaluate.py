@@ -290,7 +290,8 @@ def _check_outputs(args, sets) -> None:
     any set is scored; ``DIR`` is created (with its parents) once nothing is refused."""
     from ..core.outputs import refuse_inputs
 
-    reads = [args.data_root, args.estimate, args.calibration, args.params, profile_file(args)]
+    reads = [args.data_root, args.estimate, args.calibration, args.params,
+             profile_file(args, mat=True)]
     outputs = [output(args.json, "JSON file", "metrics")]
     check_outputs(args, outputs, reads)
     if args.plots is None:

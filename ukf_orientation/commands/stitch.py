@@ -150,7 +150,7 @@ def run(args: argparse.Namespace) -> int:
                          output(mask_path(args.output), "coverage mask", "coverage mask"),
                          output(args.refined_orientations, "orientation CSV", "orientations")],
                   reads=[args.data_root, args.orientation, args.calibration, args.params,
-                         profile_file(args)])
+                         profile_file(args, mat=True)])
     if not args.data_root.is_dir():
         raise CommandError(f"{args.data_root}: no such data directory")
     dataset = DataSet(args.data_root, args.set)

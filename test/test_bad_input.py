@@ -335,6 +335,21 @@ def test_run_names_the_parameters_file_section_and_key(capsys, tmp_path, sim_roo
         assert not (tmp_path / "r" / "orientation.csv").exists()
 
 
+def test_the_ukf_node_names_the_parameters_file_rcl_refused(tmp_path, capfd):
+    """A parameters file given to the node itself (``--ros-args --params-file``) whose
+    value rcl refuses: rcl's message names the parameter and the type, not the file; the
+    node's one ERROR line now names the file too."""
+    from ukf_orientation.nodes.ukf_node import main as ukf_main
+
+    bad = tmp_path / "ukf_params.yaml"
+    bad.write_text("ukf:\n  ros__parameters:\n    world_frame: 5\n")
+    assert ukf_main(["ukf", "--ros-args", "--params-file", str(bad)]) == 1
+    text = "".join(capfd.readouterr())
+    errors = [ln for ln in text.splitlines() if "ERROR" in ln]
+    assert len(errors) == 1 and "Traceback" not in text, text
+    assert "world_frame" in errors[0] and f"(in {bad})" in errors[0], text
+
+
 def test_calibration_numpy_vectors_still_accepted():
     cal = Calibration(gyro_bias=np.array([370.0, 371.0, 372.0]),
                       accel_bias=(np.float64(500.0), np.int64(501), 502))

@@ -8,6 +8,7 @@ import signal
 import sys
 import threading
 import time
+from pathlib import Path
 from typing import Callable, Iterator
 
 import rclpy
@@ -203,6 +204,30 @@ def parameter_error_text(exc: BaseException) -> str:
     return text
 
 
+def _source_file(exc: BaseException, args) -> str:
+    """`` (in FILE)`` naming the ``--params-file`` that sets the parameter rcl refused
+    (its message names the parameter, not the file); empty when none does (``-p``)."""
+    import re
+
+    match = re.search(r"parameter '([^']+)'", str(exc))
+    argv = list(sys.argv if args is None else args)
+    files = [argv[i + 1] for i, a in enumerate(argv[:-1]) if a == "--params-file"]
+    if match is None or not files:
+        return ""
+    from ..core.yaml_numbers import safe_load
+
+    for f in files:
+        try:
+            data = safe_load(Path(f).read_text())
+        except Exception:  # noqa: BLE001 - rcl read it; a file we cannot is not the one
+            continue
+        sections = data.values() if isinstance(data, dict) else ()
+        if any(isinstance(s, dict) and isinstance(s.get("ros__parameters"), dict)
+               and match.group(1) in s["ros__parameters"] for s in sections):
+            return f" (in {f})"
+    return ""
+
+
 def frame_id_problem(name: str, value) -> str | None:
     """Why ``value`` cannot be the frame id parameter ``name`` (None: it can): empty or
     blank (a message with an empty frame_id cannot be placed in tf), or containing
@@ -318,7 +343,7 @@ def _run_node(factory: Callable[[], Node], args, name: str, stop: list[int]) -> 
         try:
             node = factory()
         except (UkfOrientationError, ParameterException) as exc:
-            logger.error(parameter_error_text(exc))
+            logger.error(parameter_error_text(exc) + _source_file(exc, args))
             return 1
         # The node's own logger name (a remapped node, a namespace: "ns.ukf_left"), without
         # /rosout: the summary is logged after the node is gone.

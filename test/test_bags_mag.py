@@ -32,9 +32,14 @@ T0_NS = 1_700_000_000 * 10**9
 
 
 def write_sim_bag(path: Path, seconds: float = 30.0, *, with_mag: bool = True,
-                  seed: int = 5, mag_spec: MagSpec | None = None):
+                  seed: int = 5, mag_spec: MagSpec | None = None, mag_scale: float = 1.0,
+                  mag_topics: tuple[str, ...] = ("/imu/mag",),
+                  mag_type: str = "sensor_msgs/msg/MagneticField"):
     """The simulated bag (see the module text); returns the recording and the
-    magnetometer samples."""
+    magnetometer samples. ``mag_scale``: the field written times this (1e6: a driver
+    that writes µT, ignoring REP 145); ``mag_topics``: the MagneticField topics, each
+    with the same samples; ``mag_type``: their type (``geometry_msgs/msg/Vector3Stamped``:
+    a driver that publishes the field as a plain vector)."""
     from rosbags.rosbag2 import StoragePlugin, Writer
 
     rec = sample_imu(motion("slow", seconds, seed=seed), sensor("calibrated"), seed=seed)
@@ -67,19 +72,23 @@ def write_sim_bag(path: Path, seconds: float = 30.0, *, with_mag: bool = True,
     if with_mag:
         for j in range(ms.ts.size):
             ns = T0_NS + int(round(ms.ts[j] * 1e9)) + 3_000_000        # 3 ms after
+            v = V3(*map(float, ms.mag[j] * mag_scale))
             msgs.append((ns, "mag", T["sensor_msgs/msg/MagneticField"](
-                header=header(ns), magnetic_field=V3(*map(float, ms.mag[j])),
-                magnetic_field_covariance=np.zeros(9))))
+                header=header(ns), magnetic_field=v, magnetic_field_covariance=np.zeros(9))
+                if mag_type.endswith("MagneticField") else T[mag_type](header=header(ns),
+                                                                       vector=v)))
     msgs.sort(key=lambda m: m[0])
     types = {"imu": ("/imu/data_raw", "sensor_msgs/msg/Imu"),
-             "gt": ("/ground_truth/orientation", "geometry_msgs/msg/QuaternionStamped"),
-             "mag": ("/imu/mag", "sensor_msgs/msg/MagneticField")}
+             "gt": ("/ground_truth/orientation", "geometry_msgs/msg/QuaternionStamped")}
+    for i, name in enumerate(mag_topics if with_mag else ()):
+        types[f"mag{i}"] = (name, mag_type)
     with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as w:
         conns = {k: w.add_connection(name, typ, typestore=ts,
                                      offered_qos_profiles=[offered_qos(depth=10)])
-                 for k, (name, typ) in types.items() if with_mag or k != "mag"}
+                 for k, (name, typ) in types.items()}
         for ns, kind, m in msgs:
-            w.write(conns[kind], ns + 1000, ts.serialize_cdr(m, types[kind][1]))
+            for k in ([kind] if kind != "mag" else [c for c in conns if c.startswith("mag")]):
+                w.write(conns[k], ns + 1000, ts.serialize_cdr(m, types[k][1]))
     return rec, ms
 
 
@@ -153,6 +162,128 @@ def test_evaluate_scores_an_estimate_with_an_absolute_heading(mag_bags, tmp_path
     assert cli_main(["evaluate", str(with_mag), "--absolute-heading"]) == 2
     err = capfd.readouterr().err
     assert "applies to --estimate" in err and len(err.strip().splitlines()) == 1, err
+
+
+def _looped(src: Path, dst: Path, passes: int = 2) -> None:
+    """``src``'s messages written ``passes`` times one after the other (log times going
+    on, header stamps the same each pass: a bag that loops, whose stamps go back)."""
+    from ukf_orientation.bags import BagWriter, open_bag
+
+    with open_bag(src) as b:
+        msgs = [(topic, ns, bytes(data)) for topic, ns, data in b.messages()]
+        types = {t.name: t.msgtype for t in b.topics}
+    span = msgs[-1][1] - msgs[0][1] + 10_000_000
+    w = BagWriter(dst, "mcap")
+    conns = {name: w.add_topic(name, typ) for name, typ in types.items()}
+    for k in range(passes):
+        for topic, ns, data in msgs:
+            w.write(conns[topic], ns + k * span, data)
+    w.close()
+
+
+def test_magnetometer_counts_add_up_across_a_stamp_reset(tmp_path, capsys):
+    """Issue 28, item 9: across a stamp reset each part of the offline filter took every
+    magnetometer sample stamped within its IMU stamps, so a bag that loops counted its
+    samples twice ("1105 of 1000"; another case 720: samples in no part were not counted).
+    Each sample now belongs to one part, as the node receives it (the bag's log times):
+    the counts add up to the bag's samples, and the second pass is the estimate of that
+    pass alone, byte for byte."""
+    one, two = tmp_path / "one", tmp_path / "two"
+    _, ms = write_sim_bag(one, seconds=8.0)
+    _looped(one, two)
+    assert cli_main(["estimate", str(one), "-o", str(tmp_path / "one.csv")]) == 0
+    out_one = capsys.readouterr().out
+    assert cli_main(["estimate", str(two), "-o", str(tmp_path / "two.csv")]) == 0
+    out_two = capsys.readouterr().out
+    assert "1 reset(s)" in out_two, out_two
+
+    def counted(text: str) -> int:
+        return int(text.split("magnetometer: ")[1].split(" sample(s)")[0])
+
+    assert counted(out_one) == ms.ts.size, out_one
+    assert counted(out_two) == 2 * ms.ts.size, out_two
+    rows_one = (tmp_path / "one.csv").read_text().splitlines()
+    rows_two = (tmp_path / "two.csv").read_text().splitlines()
+    n = len(rows_one) - 1
+    assert rows_two[1 + n:] == rows_one[1:]                 # the second pass: a fresh filter
+
+
+def test_two_magnetometers_are_not_paired_silently(tmp_path, capfd):
+    """Issue 28, item 11: a bag with two MagneticField topics was paired with the first
+    one without a word. ``estimate`` and ``calibrate-mag`` now ask for ``--mag-topic`` in
+    one line naming both; with it, the topic given is used."""
+    bag = tmp_path / "two"
+    write_sim_bag(bag, seconds=6.0, mag_topics=("/imu/mag", "/mag2"))
+    for argv in (["estimate", str(bag), "-o", str(tmp_path / "e.csv")],
+                 ["calibrate-mag", str(bag), "-o", str(tmp_path / "m.yaml")]):
+        assert cli_main(argv) == 2
+        err = capfd.readouterr().err
+        assert len(err.strip().splitlines()) == 1 and "Traceback" not in err, err
+        assert "/imu/mag, /mag2" in err and "--mag-topic" in err, err
+    assert not (tmp_path / "e.csv").exists() and not (tmp_path / "m.yaml").exists()
+    assert cli_main(["estimate", str(bag), "--mag-topic", "/mag2", "-o",
+                     str(tmp_path / "e.csv")]) == 0
+    assert "+ /mag2" in capfd.readouterr().out
+
+
+def test_a_magnetometer_topic_of_another_type_is_said(tmp_path, capfd):
+    """Issue 28, item 11: an ``/imu/mag`` of another type (a Vector3Stamped) gave a 6-axis
+    run without a word. One warning names the topic and its type; the CSV is the 6-axis
+    one; ``--no-mag`` says so and is quiet."""
+    bag, plain = tmp_path / "vec", tmp_path / "plain"
+    write_sim_bag(bag, seconds=6.0, mag_type="geometry_msgs/msg/Vector3Stamped")
+    write_sim_bag(plain, seconds=6.0, with_mag=False)
+    assert cli_main(["estimate", str(bag), "-o", str(tmp_path / "v.csv")]) == 0
+    warnings = [ln for ln in capfd.readouterr().err.splitlines() if "warning" in ln]
+    assert len(warnings) == 1, warnings
+    assert "/imu/mag is geometry_msgs/msg/Vector3Stamped" in warnings[0], warnings
+    assert "6-axis" in warnings[0], warnings
+    assert cli_main(["estimate", str(plain), "-o", str(tmp_path / "p.csv")]) == 0
+    assert (tmp_path / "v.csv").read_bytes() == (tmp_path / "p.csv").read_bytes()
+    capfd.readouterr()
+    assert cli_main(["estimate", str(bag), "--no-mag", "-o", str(tmp_path / "n.csv")]) == 0
+    assert "warning" not in capfd.readouterr().err
+
+
+def test_the_units_warning_names_the_magnetometer_topic(tmp_path, capfd):
+    """Issue 28, item 7: ``estimate`` on a bag whose field is in µT said "BAG
+    /imu/data_raw: the magnetic field's norm is 50 T …": the IMU's topic, not the
+    magnetometer's. One warning naming the magnetometer's topic."""
+    bag = tmp_path / "ut"
+    write_sim_bag(bag, seconds=6.0, mag_scale=1e6)
+    assert cli_main(["estimate", str(bag), "-o", str(tmp_path / "e.csv")]) == 0
+    warnings = [ln for ln in capfd.readouterr().err.splitlines() if "warning" in ln]
+    assert len(warnings) == 1 and "is it in µT?" in warnings[0], warnings
+    assert "ut /imu/mag:" in warnings[0] and "/imu/data_raw" not in warnings[0], warnings
+
+
+@pytest.mark.parametrize("options", [
+    ["--mag-calibration", "{cal}"], ["--no-mag"], ["--mag-topic", "/imu/mag"],
+    ["--topic", "/imu/data_raw"], ["--params", "{params}"], ["--rest-bias", "all"],
+    ["--no-mag", "--mag-calibration", "{cal}"]])
+def test_evaluate_estimate_refuses_the_options_of_the_filter(mag_bags, tmp_path, capfd,
+                                                             options):
+    """Issue 28, item 8: ``evaluate BAG --estimate CSV`` ignored ``--mag-calibration`` and
+    ``--no-mag`` silently (the filter does not run): every option that only acts on the
+    filter is refused in one line naming it; the profile and stamp options still apply."""
+    with_mag, _, _, _ = mag_bags
+    est = tmp_path / "est.csv"
+    assert cli_main(["estimate", str(with_mag), "-o", str(est)]) == 0
+    cal = tmp_path / "mag.yaml"
+    cal.write_text("mag_bias: [0.0, 0.0, 0.0]\n")
+    params = tmp_path / "params.yaml"
+    params.write_text("velocity_std: 0.3\n")
+    capfd.readouterr()
+    argv = [o.format(cal=cal, params=params) for o in options]
+    code = cli_main(["evaluate", str(with_mag), "--estimate", str(est), *argv])
+    err = capfd.readouterr().err
+    assert code == 2 and len(err.strip().splitlines()) == 1 and "Traceback" not in err, err
+    assert "not to --estimate" in err, err
+    for opt in (o for o in options if o.startswith("--")):
+        assert opt in err, (opt, err)
+    # What does apply to an estimate: the stamp policy and the profile.
+    assert cli_main(["evaluate", str(with_mag), "--estimate", str(est), "--profile", "none",
+                     "--reset-on-time-jump", "2"]) == 0
 
 
 @pytest.mark.parametrize("args, expect", [

@@ -159,6 +159,56 @@ def test_no_command_replaces_a_file_it_did_not_write_without_force(root, tmp_pat
             untouched=[cal])
 
 
+def test_the_profile_is_an_input_of_every_command_that_reads_it(root, tmp_path, capsys):
+    """Issue 28, item 1: ``--profile p.yaml -o p.yaml --force`` (or ``--json p.yaml``)
+    replaced the profile the command had just read: ``--profile FILE`` was not counted as
+    an input. Each command now refuses in one line and the profile is untouched."""
+    import shutil
+
+    from ukf_orientation.core.filter.profiles import find_profile
+
+    prof = tmp_path / "p.yaml"
+    shutil.copyfile(find_profile("ese650"), prof)
+    imu = root / "imu" / "imuRaw1.mat"
+    refused(capsys, ["estimate", imu, "--profile", prof, "-o", prof, "--force"],
+            "is an input", untouched=[prof])
+    refused(capsys, ["evaluate", root, "--profile", prof, "--json", prof, "--force"],
+            "is an input", untouched=[prof])
+    refused(capsys, ["stitch", root, "--set", "1", "--every", "30", "--canvas", "256x128",
+                     "--profile", prof, "--refined-orientations", prof, "-o",
+                     tmp_path / "pano.png", "--force"], "is an input", untouched=[prof])
+    # Another spelling of the same file (a link to it) is the same input.
+    link = tmp_path / "link.yaml"
+    link.symlink_to(prof)
+    refused(capsys, ["estimate", imu, "--profile", link, "-o", prof, "--force"],
+            "is an input", untouched=[prof])
+    # run: a profile sitting where the run writes orientation.csv.
+    out = tmp_path / "out"
+    out.mkdir()
+    csv = out / "orientation.csv"
+    shutil.copyfile(prof, csv)
+    refused(capsys, ["run", root, "--set", "1", "--out", out, "--profile", csv, "--force"],
+            "is an input", untouched=[csv])
+
+
+def test_the_refusal_names_each_kind_of_output_in_english(root, tmp_path, capsys):
+    """Issue 28, item 11: "was not written by ukf_orientation as a orientations" (and "as
+    a metrics"): each kind is now said as a noun with its article."""
+    from ukf_orientation.core.outputs import KINDS, output_problem
+
+    theirs = tmp_path / "theirs.csv"
+    theirs.write_text("somebody's numbers\n")
+    err = refused(capsys, ["estimate", root / "imu" / "imuRaw1.mat", "-o", theirs],
+                  untouched=[theirs])
+    assert "as an orientation CSV;" in err, err
+    for kind in KINDS:
+        text = output_problem(theirs, "output", kind)
+        phrase = text.split("written by ukf_orientation as ")[1].split(";")[0]
+        article, noun = phrase.split(" ", 1)
+        assert article == ("an" if noun[0] in "aeiouAEIOU" else "a"), text
+        assert noun.split()[-1] in ("PNG", "CSV", "JSON", "YAML"), text
+
+
 def test_no_output_is_replaced_through_a_symbolic_link(root, tmp_path, capsys):
     """A link at the output's path: writing would replace the link, and the file the user
     linked (here the simulator's texture) would silently stop being what it points to."""
@@ -278,6 +328,50 @@ def test_run_keeps_foreign_files_and_logs_the_panorama_it_wrote(sim_sets_root, t
     assert png_text(png).get("ukf_orientation") == "panorama"
     # Its own files are replaced by the next run without --force.
     assert cli_main(argv) == 0
+
+
+def test_run_checks_orientation_csv_again_when_it_writes_it(sim_sets_root, tmp_path, capfd):
+    """Issue 28, item 2: ``run --out DIR`` checked ``orientation.csv`` only at its start;
+    a file that appeared there during the run was replaced when the run completed. It is
+    now checked again at write time, as the panorama is: kept, the run fails in one line
+    naming it, and the orientations stay in the recorder's partial file. A real run (real
+    nodes in one process); the file is written as soon as the recorder's partial file
+    exists (the run has started, the replay of 3 s at rate 1 has not ended)."""
+    import threading
+    import time
+
+    from ukf_orientation.cli import main as cli_main
+
+    out = tmp_path / "out"
+    out.mkdir()
+    csv = out / "orientation.csv"
+    theirs = b"somebody's numbers, written during the run\n"
+    stop = threading.Event()
+
+    def put_file_there() -> None:
+        while not stop.is_set():
+            if any(out.glob(".orientation.*.partial.csv")):
+                csv.write_bytes(theirs)
+                return
+            time.sleep(0.001)              # polling for the condition, not a fixed wait
+
+    writer = threading.Thread(target=put_file_there, daemon=True)
+    writer.start()
+    try:
+        code = cli_main(["run", str(sim_sets_root), "--set", "1", "--out", str(out),
+                         "--max-samples", "300", "--rate", "1", "--timeout", "60"])
+    finally:
+        stop.set()
+        writer.join(5.0)
+    err = capfd.readouterr().err
+    assert code == 1, err
+    lines = [ln for ln in err.splitlines() if "error:" in ln]
+    assert len(lines) == 1 and "orientation.csv not written" in lines[0], err
+    assert "not written by ukf_orientation" in lines[0] and "Traceback" not in err, err
+    assert csv.read_bytes() == theirs
+    partial = list(out.glob(".orientation.*.partial.csv"))
+    assert len(partial) == 1 and partial[0].name in lines[0], err
+    assert len(partial[0].read_text().splitlines()) == 301      # header + every sample
 
 
 # ---- memory: refused up front with the figure -------------------------------------------

@@ -157,6 +157,19 @@ def profile_for(args: argparse.Namespace, mat: bool) -> str | None:
     return MAT_PROFILE if mat else None
 
 
+def profile_file(args: argparse.Namespace, mat: bool = False) -> "Path | None":
+    """The file of the profile the command reads (:func:`profile_for`: ``--profile``, a
+    name resolved in the package's ``config`` folders or a path, else the ESE650 profile
+    for ``.mat`` recordings, ``mat``), or None (none, or ``none``): an input of the
+    command, which the output policy never lets an output replace."""
+    from ..core.filter.profiles import NO_PROFILE, find_profile
+
+    chosen = profile_for(args, mat)
+    if chosen is None or str(chosen) == NO_PROFILE:
+        return None
+    return find_profile(chosen)
+
+
 def add_stamp_args(p: argparse.ArgumentParser) -> None:
     """``--reset-on-time-jump`` and ``--reset-after-rejected``: the ukf node's stamp policy
     (:mod:`ukf_orientation.core.filter.stamp_resets`), offline."""
@@ -175,20 +188,26 @@ def stamp_policy(args: argparse.Namespace, profile: str | None):
     command: the options, else the ``ukf`` section of ``profile`` (the node's parameters
     ``reset_on_time_jump`` / ``reset_after_rejected``, as the node reads the same file),
     else the node's defaults."""
-    from ..core.filter.profiles import NO_PROFILE, load_profile
+    from ..core.filter.profiles import NO_PROFILE, find_profile, load_profile
     from ..core.filter.stamp_resets import AFTER_REJECTED, TIME_JUMP, StampResetPolicy
 
-    section = load_profile(profile) if profile not in (None, NO_PROFILE) else {}
+    has_profile = profile not in (None, NO_PROFILE)
+    section = load_profile(profile) if has_profile else {}
     jump = getattr(args, "reset_on_time_jump", None)
     after = getattr(args, "reset_after_rejected", None)
+    # Where a bad value came from: the option, or the profile's file (its key).
+    where = {name: (f"{find_profile(profile)}: ukf: parameter '{name}'"
+                    if given is None and has_profile else f"--{name.replace('_', '-')}")
+             for name, given in (("reset_on_time_jump", jump), ("reset_after_rejected", after))}
     jump = section.get("reset_on_time_jump", TIME_JUMP) if jump is None else jump
     after = section.get("reset_after_rejected", AFTER_REJECTED) if after is None else after
     if isinstance(jump, bool) or not isinstance(jump, (int, float)) or not (
             0.0 <= float(jump) <= 1e9):
-        raise CommandError(f"reset_on_time_jump must be in [0, 1e9] s, got {jump!r}")
+        raise CommandError(f"{where['reset_on_time_jump']} must be a number in [0, 1e9] s, "
+                           f"got {jump!r}")
     if isinstance(after, bool) or not isinstance(after, int) or not 0 <= after <= 1_000_000:
-        raise CommandError(f"reset_after_rejected must be a whole number in [0, 1000000], "
-                           f"got {after!r}")
+        raise CommandError(f"{where['reset_after_rejected']} must be a whole number in "
+                           f"[0, 1000000], got {after!r}")
     return StampResetPolicy(float(jump), int(after))
 
 
@@ -196,8 +215,9 @@ def add_mag_args(p: argparse.ArgumentParser) -> None:
     """``--mag-topic`` and ``--no-mag`` (a bag's sensor_msgs/msg/MagneticField topic)."""
     p.add_argument("--mag-topic", metavar="TOPIC",
                    help="with a bag: the sensor_msgs/msg/MagneticField topic (tesla, REP "
-                        "145; default: the bag's only or first one, if it has one): the "
-                        "heading is then absolute, ENU with magnetic north along +y")
+                        "145; default: the bag's only one, if it has one; needed when it has "
+                        "several): the heading is then absolute, ENU with magnetic north "
+                        "along +y")
     p.add_argument("--no-mag", action="store_true",
                    help="with a bag: ignore its magnetometer topic (the 6-axis filter, "
                         "heading relative)")
@@ -224,6 +244,7 @@ def bag_mag(bag: Path, args: argparse.Namespace, imu_ns0: int):
         if cal_file is not None:
             raise CommandError(f"{bag}: --mag-calibration given, but the bag has no "
                                f"sensor_msgs/msg/MagneticField topic")
+        _say_mag_like_topics(bag)
         return None
     stream = read_mag(bag, topic)
     if cal_file is not None:
@@ -231,6 +252,19 @@ def bag_mag(bag: Path, args: argparse.Namespace, imu_ns0: int):
 
         stream.field = MagCalibration.load(cal_file).apply(stream.field)
     return stream, (stream.ns - imu_ns0) / 1e9
+
+
+def _say_mag_like_topics(bag: Path) -> None:
+    """One warning per topic named like a magnetometer that is not a MagneticField (a
+    ``/imu/mag`` of another type gave a 6-axis run without a word)."""
+    import sys
+
+    from ..bags.streams import MAG_TYPE, mag_like_topics
+
+    for name, msgtype in mag_like_topics(bag):
+        print(f"ukf-orientation: warning: {Path(bag).name}: topic {name} is {msgtype}, not "
+              f"{MAG_TYPE}: no magnetometer used (the 6-axis filter, heading relative); "
+              f"--no-mag says so and silences this", file=sys.stderr)
 
 
 def mag_note(counters) -> str | None:
@@ -255,21 +289,51 @@ def _increasing(mts) -> "np.ndarray":
     return keep
 
 
+def mag_parts(bounds: list[int], ts, mag_ts, mag_pos=None) -> "np.ndarray":
+    """``(M,)`` the part (between the stamp policy's resets, ``bounds`` = ``[0, r1, ...,
+    N]`` IMU indices) each magnetometer sample belongs to, each sample exactly one:
+
+    * ``mag_pos`` ``(M,)`` given (a bag: how many IMU messages were logged before each
+      magnetometer message): the part of the last IMU sample received before it, as the
+      ukf node feeds it to the filter it has then (one received before any IMU sample: the
+      first part);
+    * else by stamp (``mag_ts``, s, the IMU's ``ts`` time base): the first part whose IMU
+      stamps reach it (the last part for one after every IMU stamp)."""
+    import numpy as np
+
+    n_parts = len(bounds) - 1
+    mag_ts = np.asarray(mag_ts, dtype=np.float64)
+    starts = np.asarray(bounds[:-1])
+    if mag_pos is not None:
+        last_imu = np.maximum(np.asarray(mag_pos, dtype=np.int64) - 1, 0)
+        return np.searchsorted(starts, last_imu, side="right") - 1
+    ends = np.asarray([ts[b - 1] for b in bounds[1:]])
+    part = np.full(mag_ts.size, n_parts - 1, dtype=np.int64)
+    for k in range(n_parts - 1, -1, -1):        # the first part that reaches it wins
+        part[mag_ts <= ends[k]] = k
+    return part
+
+
 def estimate_stream(ts, accel, gyro, gyro_valid, params: "FilterParams", *,
                     accel_valid=None, policy=None, source: str | None = None,
-                    mag_ts=None, mag=None):
+                    mag_ts=None, mag=None, mag_source: str | None = None, mag_pos=None):
     """The filter over one stream as the ukf node runs it: where the stamp policy
     (``policy``, default the node's) says the node would reset, a fresh filter starts
     (:func:`~ukf_orientation.core.filter.stamp_resets.reset_points`). ``(orientations,
     counters summed over the parts, [(index, why), ...] of the resets)``. With ``source``
     (a name for the messages), units that cannot be right (an accelerometer in g, a gyro
     in deg/s: the node's detector, :mod:`ukf_orientation.core.filter.input_checks`) are
-    said on stderr, one warning line each.
+    said on stderr, one warning line each; ``mag_source`` names the magnetometer in its
+    units warning (default ``source``).
 
     ``mag`` ``(M, 3)`` T at ``mag_ts`` ``(M,)`` s (the same time base as ``ts``): the
-    magnetometer (:func:`~ukf_orientation.core.filter.ukf.estimate`); each part gets the
-    samples stamped from ``mag_max_age`` before its first IMU stamp to its last, those not
-    after every earlier one dropped (counted as ``rejected_stamp``), and the counters are a
+    magnetometer (:func:`~ukf_orientation.core.filter.ukf.estimate`); each sample belongs to
+    one part (:func:`mag_parts`: by ``mag_pos``, the number of IMU samples received before
+    it, as the node gets them; without it by its stamp), the part's filter gets those
+    stamped from ``mag_max_age`` before its first IMU stamp to its last, those not after
+    every earlier one dropped (counted as ``rejected_stamp``), those older counted as
+    ``stale`` and those newer as ``dropped`` (the node would have queued them), so that
+    every sample is counted once; the counters are a
     :class:`~ukf_orientation.core.filter.ukf.MagFilterCounters`."""
     from dataclasses import fields
 
@@ -304,21 +368,27 @@ def estimate_stream(ts, accel, gyro, gyro_valid, params: "FilterParams", *,
 
             problem = mag_norm_problem(float(np.median(np.linalg.norm(mag[:10], axis=1))))
             if problem:
-                print(f"ukf-orientation: warning: {source}: {problem}", file=sys.stderr)
+                print(f"ukf-orientation: warning: {mag_source or source}: {problem}",
+                      file=sys.stderr)
     resets = reset_points(ts, usable, policy)
     bounds = [0] + [i for i, _ in resets] + [n]
     q = np.empty((n, 4))
     total = FilterCounters() if mag is None else MagFilterCounters()
-    for a, b in zip(bounds[:-1], bounds[1:]):
+    part_of = None if mag is None else mag_parts(bounds, ts, mag_ts, mag_pos)
+    for k, (a, b) in enumerate(zip(bounds[:-1], bounds[1:])):
         extra = {}
         if mag is not None:
-            inside = (mag_ts >= ts[a] - params.mag_max_age) & (mag_ts <= ts[b - 1])
-            idx = np.flatnonzero(inside)
+            idx = np.flatnonzero(part_of == k)
+            t_part = mag_ts[idx]
+            older = t_part < ts[a] - params.mag_max_age
+            newer = t_part > ts[b - 1]
+            idx = idx[~older & ~newer]
             keep = _increasing(mag_ts[idx])
             extra = dict(mag=mag[idx[keep]], mag_ts=mag_ts[idx[keep]])
-            if (~keep).any():
-                total.mag["rejected_stamp"] = (total.mag.get("rejected_stamp", 0)
-                                               + int((~keep).sum()))
+            for key, count in (("rejected_stamp", int((~keep).sum())),
+                               ("stale", int(older.sum())), ("dropped", int(newer.sum()))):
+                if count:
+                    total.mag[key] = total.mag.get(key, 0) + count
         q[a:b], c = estimate(ts[a:b], accel[a:b], gyro[a:b], gv[a:b], params,
                              accel_valid=av[a:b], return_counters=True, **extra)
         for f in fields(FilterCounters):

@@ -27,7 +27,7 @@ from ._common import (
     CommandError, add_filter_args, add_force_arg, add_mag_args, add_stamp_args, bag_mag,
     calibration_for,
     check_outputs, estimate_stream, filter_notes, load_calibration, load_params, output,
-    profile_for, run_filter, stamp_policy,
+    profile_file, profile_for, run_filter, stamp_policy,
 )
 
 CSV_HEADER = "stamp,qx,qy,qz,qw"
@@ -109,7 +109,13 @@ def estimate_bag(bag: Path, args: argparse.Namespace):
     mag, extra = None, {}
     if found is not None:
         mag, mag_ts = found
-        extra = dict(mag=mag.field, mag_ts=mag_ts)
+        import numpy as np
+
+        # Where each magnetometer message sits among the IMU's in the bag (log times):
+        # the filter it goes to across a reset, as the node receives them.
+        mag_pos = np.searchsorted(stream.log_ns, mag.log_ns, side="right")
+        extra = dict(mag=mag.field, mag_ts=mag_ts, mag_pos=mag_pos,
+                     mag_source=f"{Path(bag).name} {mag.topic}")
     q, counters, resets = estimate_stream(stream.relative_ts, stream.accel, stream.gyro,
                                           stream.gyro_valid, params,
                                           accel_valid=stream.accel_valid, policy=policy,
@@ -121,7 +127,8 @@ def run(args: argparse.Namespace) -> int:
     from ..core.data.datasets import load_imu
 
     check_outputs(args, [output(args.output, "CSV file", "orientations")],
-                  reads=[args.input, args.calibration, args.params, args.mag_calibration])
+                  reads=[args.input, args.calibration, args.params, args.mag_calibration,
+                         profile_file(args, mat=not is_bag(args.input))])
     if is_data_root(args.input):
         return _estimate_set(args)
     if args.set is not None or args.no_camera:

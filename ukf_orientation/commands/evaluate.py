@@ -39,11 +39,16 @@ from ..core.atomic import atomic_open
 from ._common import (
     CommandError, add_filter_args, add_force_arg, add_mag_args, add_stamp_args,
     calibration_for,
-    check_outputs, filter_note_list, load_calibration, load_params, output, profile_for,
+    check_outputs, filter_note_list, load_calibration, load_params, output, profile_file,
+    profile_for,
     run_filter, set_list, stamp_policy, vicon_sets,
 )
 
 METRICS = ("roll", "pitch", "yaw", "total", "tilt")
+#: What the samples column counts (pano-eval --orientations counts the other side: the
+#: orientations, at their own stamps; the same estimate and truth give two numbers).
+SAMPLES_NOTE = ("samples: the ground-truth samples scored (those stamped within the "
+                "estimate's span; the estimate interpolated to them)")
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -191,6 +196,26 @@ def score_parts(ts, q, true_ts, true_q, resets, *, align: bool = True):
     return out, notes
 
 
+#: The options of the filter run that an ``--estimate`` CSV makes moot: (attribute, the
+#: option, its value when not given).
+_FILTER_ONLY = (("topic", "--topic", None), ("mag_topic", "--mag-topic", None),
+                ("no_mag", "--no-mag", False), ("mag_calibration", "--mag-calibration", None),
+                ("calibration", "--calibration", None), ("params", "--params", None),
+                ("rest_bias", "--rest-bias", "gyro"))
+
+
+def _refuse_filter_options(args: argparse.Namespace) -> None:
+    """With ``--estimate`` the filter does not run: the options that only act on it are
+    refused in one line instead of being ignored (the profile and the stamp options still
+    apply: they decide where the estimate is scored in parts)."""
+    given = [opt for attr, opt, unset in _FILTER_ONLY if getattr(args, attr, unset) != unset]
+    if given:
+        raise CommandError(f"{', '.join(given)}: appl{'ies' if len(given) == 1 else 'y'} "
+                           f"when the filter runs, not to --estimate (the CSV is scored as "
+                           f"it is: its heading aligned, or absolute with "
+                           f"--absolute-heading); drop {'it' if len(given) == 1 else 'them'}")
+
+
 def run_bag(args: argparse.Namespace) -> int:
     """One row: the filter (or ``--estimate``) over the bag against its ground truth,
     under the ukf node's stamp policy (it says what it dropped)."""
@@ -203,17 +228,15 @@ def run_bag(args: argparse.Namespace) -> int:
                            "to a bag")
     check_outputs(args, [output(args.json, "JSON file", "metrics")],
                   reads=[args.data_root, args.estimate, args.calibration, args.params,
-                         args.mag_calibration])
+                         args.mag_calibration, profile_file(args)])
     if args.absolute_heading and args.estimate is None:
         raise CommandError("--absolute-heading applies to --estimate; when the filter runs, "
                            "the bag's magnetometer decides (used: no heading alignment)")
+    if args.estimate is not None:
+        _refuse_filter_options(args)
     truth_topic, t_ns, t_q = read_orientations(args.data_root, args.truth_topic)
     mag = None
     if args.estimate is not None:
-        if args.mag_topic is not None:
-            raise CommandError("--mag-topic applies when the filter runs, not to "
-                               "--estimate (an estimate's heading is aligned, or absolute "
-                               "with --absolute-heading)")
         ts, q = read_estimate_csv(args.estimate)
         source, params = str(args.estimate), None
         resets = reset_points(ts, None, stamp_policy(args, profile_for(args, mat=False)))
@@ -245,6 +268,7 @@ def run_bag(args: argparse.Namespace) -> int:
         print(f"note: {note}")
     print(format_table([(args.data_root.resolve().name or "bag", m)], first="bag"))
     print(f"inclination RMSE (tilt): {m['tilt']:.2f}°")
+    print(SAMPLES_NOTE)
     if absolute:
         print(f"heading RMSE (no alignment): {m['heading']:.2f}°; total RMSE (no "
               f"alignment): {m['total']:.2f}°")
@@ -266,7 +290,8 @@ def _check_outputs(args, sets) -> None:
     any set is scored; ``DIR`` is created (with its parents) once nothing is refused."""
     from ..core.outputs import refuse_inputs
 
-    reads = [args.data_root, args.estimate, args.calibration, args.params]
+    reads = [args.data_root, args.estimate, args.calibration, args.params,
+             profile_file(args, mat=True)]
     outputs = [output(args.json, "JSON file", "metrics")]
     check_outputs(args, outputs, reads)
     if args.plots is None:
@@ -376,6 +401,7 @@ def run(args: argparse.Namespace) -> int:
     print(f"calibration: {description}; filter profile: {profile}")
     print(format_table(rows))
     print(f"inclination RMSE (the tilt column), mean over the sets: {mean['tilt']:.2f}°")
+    print(SAMPLES_NOTE)
     if in_sample:
         print("* in-sample: the calibration was fitted on this set")
     if args.json is not None:

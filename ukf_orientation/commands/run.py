@@ -150,7 +150,7 @@ def _check_outputs(args, with_camera) -> None:
     from ..core.outputs import refuse_inputs
     from ._common import check_outputs
 
-    reads = [args.data_root, args.params_file, args.calibration]
+    reads = [args.data_root, args.calibration, *args.params_files]   # the profile too
     outputs = [o for o in _outputs(args, with_camera) if o is not None]
     if args.out.exists() and not args.out.is_dir():
         from ._common import CommandError
@@ -197,6 +197,7 @@ def _params_files(args) -> list[Path]:
     if name != NO_PROFILE:
         path = find_profile(name)
         profile_params(path)
+        check_parameters_file(path)
         files.append(path)
     if args.params_file is not None:
         check_parameters_file(args.params_file)
@@ -206,13 +207,16 @@ def _params_files(args) -> list[Path]:
 
 def check_parameters_file(path: Path) -> None:
     """A ROS 2 parameters file that rcl would refuse with a traceback — not YAML, not
-    ``node: {ros__parameters: {...}}`` — or whose ``ukf`` section holds filter parameters
-    that are wrong (type, range) fails here with one line naming the file."""
+    ``node: {ros__parameters: {...}}`` — or that holds a value a node of the run would
+    refuse (the type rcl declares, the range; the ukf node's, the player's and the
+    recorders' parameters, :func:`~ukf_orientation.core.parameter_files.check_section`)
+    fails here with one line naming the file, the section and the key."""
     from dataclasses import fields
 
     import yaml
 
     from ..core.filter.params import FilterParamError, FilterParams
+    from ..core.parameter_files import ParameterFileError, check_section
     from ..core.yaml_numbers import safe_load
     from ._common import CommandError
 
@@ -229,12 +233,34 @@ def check_parameters_file(path: Path) -> None:
         if not isinstance(params, dict):
             raise CommandError(f"{path}: section {node!r} must hold 'ros__parameters:' with a "
                                f"mapping of parameters")
+        for table in _parameter_tables(str(node).lstrip("/")):
+            try:
+                check_section(path, str(node), params, table)
+            except ParameterFileError as exc:
+                raise CommandError(str(exc)) from None
         if str(node).lstrip("/") in ("ukf", "**"):
             known = {f.name for f in fields(FilterParams)}
             try:
                 FilterParams(**{k: v for k, v in params.items() if k in known})
             except (FilterParamError, TypeError) as exc:
                 raise CommandError(f"{path}: {node}: {exc}") from None
+
+
+def _parameter_tables(node: str) -> list[dict]:
+    """The parameter tables (name → (default, description, range, ...)) of the run's
+    node called ``node`` (``**``: every one of them)."""
+    from ..core.filter.params import PARAMETER_SPECS
+    from ..nodes.orientation_recorder_node import ORIENTATION_RECORDER_PARAMETERS
+    from ..nodes.player_node import PLAYER_PARAMETERS
+    from ..nodes.recorder_node import RECORDER_PARAMETERS
+    from ..nodes.ukf_node import NODE_PARAMETERS
+
+    ukf = dict(NODE_PARAMETERS)
+    ukf.update({k: (d, text, (lo, hi)) for k, (d, lo, hi, _, text) in PARAMETER_SPECS.items()})
+    tables = {"ukf": ukf, "player": PLAYER_PARAMETERS, "recorder": RECORDER_PARAMETERS,
+              "orientation_recorder": ORIENTATION_RECORDER_PARAMETERS}
+    return list(tables.values()) if node == "**" else (
+        [tables[node]] if node in tables else [])
 
 
 def _camera_size(path: Path) -> tuple[int, int]:
@@ -329,6 +355,17 @@ def _report(out: Path, recorder, with_camera: tuple[int, int] | None, bag=None,
         text = (f"panorama: {png}" if now is not None and now != png_before
                 else "no panorama written")
         print(text + (f" ({frames})" if frames else ""))
+
+
+def _finish_csv(args, recorder) -> str | None:
+    """``orientation.csv`` gets its name, the output policy checked again at write time
+    (a file that appeared there during the run is kept, the recording left under its
+    partial name); what went wrong, if anything."""
+    problem = recorder.finish(force=bool(args.force))
+    if problem is None:
+        return None
+    return (f"orientation.csv not written: {problem} (the {recorder.count} orientations "
+            f"are in {recorder.partial_path})")
 
 
 def _name_panorama(stitcher, png: Path) -> str | None:
@@ -433,7 +470,9 @@ def _run_in_process(args, root: Path, with_camera: tuple[int, int] | None) -> in
         if not ok:
             return _error(f"only {recorder.count} of {n_imu} orientations arrived (what "
                           f"arrived is in {recorder.partial_path})")
-        recorder.finish()
+        problem = _finish_csv(args, recorder)
+        if problem:
+            return _error(problem)
         png_before = _file_id(_panorama_png(args.out))
         problem = _name_panorama(stitcher, _panorama_png(args.out)) if stitcher else None
         while nodes:                # the stitcher writes its PNG when destroyed
@@ -708,9 +747,10 @@ def _run_processes(args, root: Path, with_camera: tuple[int, int] | None, n_imu:
             problem = run.stop(n_imu)
             if problem is None and named is not None:
                 problem = f"the panorama was not written: {named}"
+        if problem is None:
+            problem = _finish_csv(args, recorder)
         if problem is not None:
             return _error(problem)
-        recorder.finish()
         if "thread" in run.stitched:
             run.stitched["thread"].join(5.0)   # the stitcher's last line, logged as it ended
         _report(args.out, recorder, with_camera, bag, run.stitched.get("line"), png_before)

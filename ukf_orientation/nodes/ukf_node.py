@@ -40,8 +40,8 @@ from ..core.filter.health import filter_health
 from ..core.filter.input_checks import MagUnitsCheck, UnitsCheck
 from ..core.filter.camera import CameraResult
 from ..core.filter.delayed import DelayedFilter
-from ..core.filter.mag_stream import MagStream
-from ..core.filter.world_frame import WORLD_FRAMES, apply_rotation, output_rotation
+from ..core.filter.mag_stream import MAX_AHEAD, MagStream
+from ..core.filter.world_frame import apply_rotation, output_rotation, world_axes
 from ..core.filter.kernel_loader import KernelLoader, switch_backend
 from ..core.filter.stamp_resets import AFTER_REJECTED, TIME_JUMP, StampResetPolicy
 from ..core.filter.ukf import MagStepResult, OrientationUKF, StepResult
@@ -63,7 +63,7 @@ NODE_PARAMETERS = {
                     "the heading is relative without a magnetometer", None, False),
     "world_frame": ("enu", "axes of the world the orientation is expressed in, as "
                     "imu_filter_madgwick: 'enu' (REP 103: x east, y north, z up), 'ned' (x "
-                    "north, y east, z down) or 'nwu'; the body frame is the IMU's in all "
+                    "north, y east, z down) or 'nwu', in any case; the body frame is the IMU's in all "
                     "three. Any other value is its old meaning, the frame_id: taken as "
                     "fixed_frame, with a deprecation warning", None, False),
     "use_mag": (True, "subscribe imu/mag (sensor_msgs/MagneticField, tesla, REP 145) and use "
@@ -160,7 +160,7 @@ class UkfNode(rclpy.node.Node):
         node_values = declare_table(self, NODE_PARAMETERS)
         for name in ("fixed_frame", "world_frame"):
             value = node_values[name]
-            problem = (None if name == "world_frame" and value in WORLD_FRAMES
+            problem = (None if name == "world_frame" and world_axes(value) is not None
                        else frame_id_problem(name, value))
             if problem:
                 raise NodeError(f"ukf: {problem}")
@@ -278,8 +278,9 @@ class UkfNode(rclpy.node.Node):
     def _set_world_frame(self, value: str) -> None:
         """``world_frame``: the axes (enu/ned/nwu), or — its meaning before issue 20 — the
         frame_id, then taken as ``fixed_frame`` with a deprecation warning."""
-        if value in WORLD_FRAMES:
-            self._world_axes = value
+        axes = world_axes(value)            # any case: world_frame:=NED is NED
+        if axes is not None:
+            self._world_axes = axes
             return
         self._fixed_frame = value
         self.get_logger().warning(
@@ -387,8 +388,11 @@ class UkfNode(rclpy.node.Node):
                 "filter covariance became unhealthy: re-initialised from this sample",
                 throttle_duration_sec=self._warn_period)
         if len(self._mag_stream):
+            early = self._mag_stream.too_early
             for r in self._mag_stream.after_imu(self._feed):
                 self._mag_result(r)
+            if self._mag_stream.too_early != early:
+                self._warn_too_early(None)
         # `orientation` always (its TRANSIENT_LOCAL history serves late subscribers);
         # imu/data only when someone listens (building it costs a message conversion).
         # In ENU without offsets the filter's quaternion as it is (bit for bit as before).
@@ -427,9 +431,22 @@ class UkfNode(rclpy.node.Node):
         if not self._mag_units.done:
             for text in self._mag_units.observe(m):
                 self.get_logger().warning(f"{self._mag_sub.topic_name}: {text}")
+        early = self._mag_stream.too_early
         result = self._mag_stream.offer(self._feed, t, m)
         if result is not None:
             self._mag_result(result)
+        elif self._mag_stream.too_early != early:
+            self._warn_too_early(t)
+
+    def _warn_too_early(self, t: float | None) -> None:
+        """Magnetometer samples stamped more than MAX_AHEAD s after the last IMU stamp
+        were dropped (:class:`~ukf_orientation.core.filter.mag_stream.MagStream`)."""
+        ahead = (f" stamped {t - self.ukf.stamp:.3f} s after the last imu/data_raw sample"
+                 if t is not None and self.ukf.stamp is not None else "")
+        self.get_logger().warning(
+            f"an imu/mag sample{ahead} is more than {MAX_AHEAD:g} s ahead of imu/data_raw "
+            f"(a magnetometer on another clock?): dropped ({self._mag_stream.too_early} "
+            f"so far)", throttle_duration_sec=self._warn_period)
 
     def _on_registration(self, msg: PoseWithCovarianceStamped) -> None:
         """One frame the stitcher registered to its panorama: fused at its stamp
@@ -497,7 +514,7 @@ class UkfNode(rclpy.node.Node):
     def _validate_parameters(self, params) -> SetParametersResult:
         for p in params:
             if p.name == "fixed_frame" or (p.name == "world_frame"
-                                           and p.value not in WORLD_FRAMES):
+                                           and world_axes(p.value) is None):
                 problem = frame_id_problem(p.name, p.value)
                 if problem:
                     return SetParametersResult(successful=False, reason=problem)
@@ -587,7 +604,7 @@ class UkfNode(rclpy.node.Node):
         what the filter did with the others (used, aligned, weakened, rejected, stale, ...:
         :class:`~ukf_orientation.core.filter.ukf.MagStepResult`)."""
         d = {"received": self.mag_received, "rejected_header": self.mag_rejected_header,
-             "dropped": self._mag_stream.dropped}
+             "dropped": self._mag_stream.dropped, "too_early": self._mag_stream.too_early}
         d.update({r.value: self.ukf.mag_counters.get(r.value, 0) for r in MagStepResult})
         return d
 

@@ -293,6 +293,36 @@ def test_ned_frame_and_heading_offsets_are_the_documented_rotations(ros, capfd):
     assert "deprecated" not in "".join(capfd.readouterr())
 
 
+def test_a_magnetometer_publisher_of_another_type_is_said_once(ros, capfd):
+    """Issue 28, item 11, the node's side: a publisher on imu/mag of another type (a
+    driver's Vector3Stamped) delivered nothing and the node ran 6-axis without a word.
+    One warning names the topic, the publisher's type and the node's."""
+    from geometry_msgs.msg import Vector3Stamped
+
+    import rclpy
+    import rclpy.context
+
+    node = ros.add(UkfNode)
+    # Another participant (a driver's process): one participant cannot hold two types
+    # on one topic.
+    ctx = rclpy.context.Context()
+    rclpy.init(context=ctx)
+    try:
+        src = rclpy.create_node("vector_driver", context=ctx, namespace=ros.ns)
+        src.create_publisher(Vector3Stamped, "imu/mag", 10)
+        topic = node._mag_sub.topic_name
+        pair = (topic, "geometry_msgs/msg/Vector3Stamped")
+        assert ros.spin_until(lambda: pair in node._type_watch.warned, 10.0)
+        node._type_watch.check()                  # said once, however often it looks
+        src.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=ctx)
+    text = "".join(capfd.readouterr())
+    lines = [ln for ln in text.splitlines() if "offers geometry_msgs/msg/Vector3Stamped" in ln]
+    assert len(lines) == 1 and topic in lines[0], text
+    assert "sensor_msgs/msg/MagneticField" in lines[0] and "not received" in lines[0], text
+
+
 def test_world_frame_is_read_in_any_case(ros, capfd):
     """Issue 28, item 10: ``world_frame:=NED`` (upper case, as imu_filter_madgwick's users
     write it) was taken as a frame id: ENU axes in frame 'NED', with a deprecation warning.

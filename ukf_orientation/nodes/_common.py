@@ -196,6 +196,35 @@ class FallbackSubscription:
         self._node.destroy_subscription(old)
 
 
+class TypeWatch:
+    """Says once, per topic and type, when a publisher on one of a node's input topics
+    offers another message type than the node subscribes (e.g. an ``imu/mag``
+    ``geometry_msgs/msg/Vector3Stamped``): DDS then delivers nothing and the node would
+    run on without a word. The graph is looked at every ``period`` seconds (steady
+    clock). ``warned``: the ``(topic, type)`` pairs said."""
+
+    def __init__(self, node: Node, topics: dict[str, str], period: float = 1.0) -> None:
+        from rclpy.clock import Clock, ClockType
+
+        self._node, self._topics = node, dict(topics)
+        self.warned: set[tuple[str, str]] = set()
+        self._timer = node.create_timer(period, self.check,
+                                        clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def check(self) -> None:
+        for topic, expected in self._topics.items():
+            try:
+                infos = self._node.get_publishers_info_by_topic(topic)
+            except Exception:  # noqa: BLE001 - the graph query failed: next time
+                continue
+            for info in infos:
+                if info.topic_type != expected and (topic, info.topic_type) not in self.warned:
+                    self.warned.add((topic, info.topic_type))
+                    self._node.get_logger().warning(
+                        f"{topic}: a publisher ({info.node_name}) offers {info.topic_type}; "
+                        f"this node takes {expected}: its messages are not received")
+
+
 def parameter_error_text(exc: BaseException) -> str:
     """One line for a parameter exception (rclpy's messages can span lines)."""
     text = " ".join(str(exc).split()) or type(exc).__name__

@@ -44,7 +44,8 @@ from ..core.filter.stamp_resets import AFTER_REJECTED, TIME_JUMP, StampResetPoli
 from ..core.filter.ukf import MagStepResult, OrientationUKF, StepResult
 from ..core.filter.params import PARAMETER_SPECS, FilterParamError, FilterParams
 from ._common import (
-    PUBLISHER_DEPTH, FallbackSubscription, NodeError, declare_table, frame_id_problem,
+    PUBLISHER_DEPTH, FallbackSubscription, NodeError, TypeWatch, declare_table,
+    frame_id_problem,
     qos_profile, run_node, warn_unknown_parameters,
 )
 
@@ -227,6 +228,10 @@ class UkfNode(rclpy.node.Node):
             self._diag_t = time.monotonic()
             self.create_timer(period, self._publish_diagnostics,
                               clock=Clock(clock_type=ClockType.STEADY_TIME))
+        watched = {self._sub.topic_name: "sensor_msgs/msg/Imu"}
+        if self._mag_sub is not None:
+            watched[self._mag_sub.topic_name] = "sensor_msgs/msg/MagneticField"
+        self._type_watch = TypeWatch(self, watched)      # an imu/mag of another type
         self._units = UnitsCheck(gravity=self._filter_params.gravity, expect="this node")
         self._frame_id: str | None = None
         self.create_service(Trigger, "~/reset", self._on_reset)

@@ -13,7 +13,9 @@ and the recorded ``orientation`` stream is scored against the Vicon truth, as is
 stitcher's ``camera/orientation`` of the fused run (**camera alone**: the bound to reach).
 Figures (degrees, RMS over the Vicon samples inside the run):
 
-* the truth without its marker glitches (as the renderer took it); ``*_lag``: also with
+* the truth without its marker glitches (as the renderer took it, and where Vicon's
+  rotation disagrees with the gyro's by more than 3° over 0.1 s: :func:`_glitch_free`);
+  ``*_lag``: also with
   Vicon's lag to the IMU clock removed (``calibration_fit.estimate_time_offset``: 23 ms
   on sets 1–2, 2–7 ms on the others): the camera, rendered from Vicon, shares that lag,
   the filter's output is at the IMU's time;
@@ -84,6 +86,36 @@ def _run(data: Path, number: int, work: Path, camera: bool) -> tuple[Path, float
     return out / "bag", time.monotonic() - t0
 
 
+def _glitch_free(vicon, imu, lag: float) -> tuple[np.ndarray, np.ndarray]:
+    """The Vicon truth without its marker glitches: the renderer's filter
+    (``_deglitch``), then every sample within 0.5 s of one where Vicon's rotation over
+    0.1 s differs from the gyro's (calibrated, bias at rest removed; where the gyro is
+    valid) by more than 3° — a glitch of several frames (14° for 0.6 s on set 2 at 35 s)
+    that the camera, rendered from the same track, shows too. Neither estimate is scored
+    there."""
+    from ukf_orientation.core.data.calibration import Calibration
+
+    ts, qs = _deglitch(vicon.ts, vicon.quats)
+    cal = Calibration.from_rest(imu.counts, imu.ts)
+    _, gyro, frozen = cal.apply(imu.counts)
+    t = ts - lag
+    inside = (t >= imu.ts[0] + 0.05) & (t <= imu.ts[-1] - 0.05)
+    # the gyro's rotation over [t - 0.05, t + 0.05]: its rate integrated (magnitude)
+    rate = np.linalg.norm(gyro, axis=1)
+    cum = np.concatenate([[0.0], np.cumsum(0.5 * (rate[1:] + rate[:-1]) * np.diff(imu.ts))])
+    a = np.interp(t - 0.05, imu.ts, cum)
+    b = np.interp(t + 0.05, imu.ts, cum)
+    fz = np.interp(t, imu.ts, frozen.astype(float)) > 0.0
+    va = quat.interpolate(ts, qs, np.clip(ts - 0.05, ts[0], ts[-1]))
+    vb = quat.interpolate(ts, qs, np.clip(ts + 0.05, ts[0], ts[-1]))
+    seen = quat.angle_between(va, vb)
+    bad = inside & ~fz & (np.degrees(np.abs(seen - (b - a))) > 3.0)
+    near = np.zeros(ts.size, bool)
+    for k in np.flatnonzero(bad):
+        near |= np.abs(ts - ts[k]) < 0.5
+    return ts[~near], qs[~near]
+
+
 def _scores(ts, qs, truth, lag: float = 0.0) -> dict:
     """``truth``: (stamps, quaternions); ``lag``: seconds the truth's stamps are late."""
     ok = np.isfinite(qs).all(axis=1)
@@ -111,8 +143,8 @@ def main(argv=None) -> int:
         for n in (int(s) for s in args.sets.split(",")):
             ds = get_set(args.data, n)
             vicon = ds.vicon()
-            truth = _deglitch(vicon.ts, vicon.quats)
             lag, _ = estimate_time_offset(ds.imu(), vicon)
+            truth = _glitch_free(vicon, ds.imu(), lag)
             bag_f, sec_f = _run(args.data, n, work, True)
             bag_i, sec_i = _run(args.data, n, work, False)
             fused = _read_topic(bag_f, "/orientation")

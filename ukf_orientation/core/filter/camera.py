@@ -67,10 +67,13 @@ __all__ = ["CameraResult", "CameraFusion", "PanoramaFrame", "CameraMounting",
 
 _Z = np.array([0.0, 0.0, 1.0])
 
-#: Seconds of registered frames all beyond the gate after which the filter is taken to be
+#: Seconds of registered frames in a row beyond the gate, agreeing with each other (each
+#: innovation within the gate of the one before), after which the filter is taken to be
 #: wrong, not the camera (a frozen gyro, a saturated turn): its attitude is set from the
-#: next frame. The registrations are checked against the panorama's pixels; a run of them
-#: that agree with each other and not with the filter says the filter lost its way.
+#: frame. Each registration is checked against the panorama's pixels (inliers,
+#: ambiguity, photometric error); a lasting, self-consistent disagreement is the body's
+#: motion. Shorter runs stay rejected: a camera stream rendered from a motion-capture
+#: track that glitches for half a second (ESE650 set 2 at 35 s) is one.
 REALIGN_TIME = 1.0
 
 
@@ -291,7 +294,7 @@ class CameraFusion:
         #: the learnt camera clock offset (s, on top of camera_time_offset) and its variance
         self.time_offset = 0.0
         self.time_offset_var = params.camera_time_offset_std ** 2
-        self._rejected_since: float | None = None
+        self._rejected: list[tuple[float, NDArray]] = []  # a run of rejections: t, ν (world)
         self.realign = True             # the filter's heading is not yet the panorama's
         self._prev: tuple[float, NDArray, NDArray] | None = None   # t, q_post, R_pb
         self.last_distance = math.nan
@@ -367,15 +370,13 @@ class CameraFusion:
             result = CameraResult.ALIGNED
         used, self.last_distance = rotation_update(q, x, P, mem, q_meas, r_body, p)
         if not used and result is CameraResult.USED:
-            if self._rejected_since is None:
-                self._rejected_since = t
-            if t - self._rejected_since < REALIGN_TIME:
+            if not self._run_of_rejections(t, q, q_meas, r_body):
                 # An outlier teaches nothing: the frame's tilt and mounting are not kept,
                 # and the next frame pairs with the last one used.
                 return self.count(CameraResult.REJECTED)
             _set_attitude(q, P, mem, q_meas, r_body)
             result = CameraResult.ALIGNED
-        self._rejected_since = None
+        self._rejected.clear()
         self.realign = False
         # What this frame teaches the panorama's frame and the mounting, for the next
         # frames (this one was measured with what the frames before it taught).
@@ -386,6 +387,21 @@ class CameraFusion:
         self._observe_tilt(t, r_pb, x, accel)
         self._prev = (t, q.copy(), r_pb)
         return self.count(result)
+
+    def _run_of_rejections(self, t: float, q: NDArray, q_meas: NDArray,
+                           r_body: NDArray) -> bool:
+        """This rejected frame and the ones just before it: whether they have agreed with
+        each other for :data:`REALIGN_TIME` (the filter is off by what they all say: a
+        lasting disagreement, not an outlier)."""
+        nu_w = quat.rotate(q, quat.to_rotvec(quat.multiply(quat.conjugate(q), q_meas)))
+        if self._rejected:
+            rq = quat.to_matrix(q)
+            c = 2.0 * rq @ r_body @ rq.T
+            d = nu_w - self._rejected[-1][1]
+            if float(d @ np.linalg.solve(c, d)) > (3.0 * self.params.camera_gate) ** 2:
+                self._rejected.clear()          # they disagree: outliers, not a motion
+        self._rejected.append((t, nu_w))
+        return t - self._rejected[0][0] >= REALIGN_TIME
 
     def _observe_clock(self, q: NDArray, q_meas: NDArray, w: NDArray, s: NDArray) -> None:
         """The frame's timing: its innovation ``ν`` against ``ω ε`` (a frame ``ε`` late),

@@ -90,13 +90,84 @@ class CameraResult(Enum):
     DROPPED = "dropped"                  # left the queue unused (the filter was reset)
 
 
+# ---- scalar quaternion helpers (one rotation at a time: the vectorised ones of
+# core.quaternion cost tens of µs each on a single quaternion), scalar first
+
+def _qmul(a, b) -> NDArray:
+    """``a ⊗ b``."""
+    aw, ax, ay, az = a
+    bw, bx, by, bz = b
+    return np.array([aw * bw - ax * bx - ay * by - az * bz,
+                     aw * bx + ax * bw + ay * bz - az * by,
+                     aw * by - ax * bz + ay * bw + az * bx,
+                     aw * bz + ax * by - ay * bx + az * bw])
+
+
+def _qconj(q) -> NDArray:
+    return np.array([q[0], -q[1], -q[2], -q[3]])
+
+
+def _qexp(v) -> NDArray:
+    """Quaternion of rotation vector ``v`` (rad)."""
+    x, y, z = v
+    th = math.sqrt(x * x + y * y + z * z)
+    k = 0.5 - th * th / 48.0 if th < 1e-8 else math.sin(0.5 * th) / th
+    return np.array([math.cos(0.5 * th), k * x, k * y, k * z])
+
+
+def _qlog(q) -> NDArray:
+    """Rotation vector (rad, angle in [0, π]) of unit quaternion ``q``."""
+    w, x, y, z = q
+    if w < 0.0:
+        w, x, y, z = -w, -x, -y, -z
+    s = math.sqrt(x * x + y * y + z * z)
+    k = 2.0 / w if s < 1e-12 else 2.0 * math.atan2(s, min(w, 1.0)) / s
+    return np.array([k * x, k * y, k * z])
+
+
+def _q_from_m(r: NDArray) -> NDArray:
+    """Unit quaternion (w ≥ 0) of rotation matrix ``r`` (Shepperd's method)."""
+    t = r[0, 0] + r[1, 1] + r[2, 2]
+    if t > 0.0:
+        s = 2.0 * math.sqrt(1.0 + t)
+        q = [0.25 * s, (r[2, 1] - r[1, 2]) / s, (r[0, 2] - r[2, 0]) / s, (r[1, 0] - r[0, 1]) / s]
+    elif r[0, 0] > r[1, 1] and r[0, 0] > r[2, 2]:
+        s = 2.0 * math.sqrt(1.0 + r[0, 0] - r[1, 1] - r[2, 2])
+        q = [(r[2, 1] - r[1, 2]) / s, 0.25 * s, (r[0, 1] + r[1, 0]) / s, (r[0, 2] + r[2, 0]) / s]
+    elif r[1, 1] > r[2, 2]:
+        s = 2.0 * math.sqrt(1.0 + r[1, 1] - r[0, 0] - r[2, 2])
+        q = [(r[0, 2] - r[2, 0]) / s, (r[0, 1] + r[1, 0]) / s, 0.25 * s, (r[1, 2] + r[2, 1]) / s]
+    else:
+        s = 2.0 * math.sqrt(1.0 + r[2, 2] - r[0, 0] - r[1, 1])
+        q = [(r[1, 0] - r[0, 1]) / s, (r[0, 2] + r[2, 0]) / s, (r[1, 2] + r[2, 1]) / s, 0.25 * s]
+    q = np.array(q)
+    return _qnorm(-q if q[0] < 0.0 else q)
+
+
+def _qnorm(q) -> NDArray:
+    return np.asarray(q, dtype=float) / math.sqrt(float(np.dot(q, q)))
+
+
 def _skew(v: NDArray) -> NDArray:
     return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
 
 
+def _mat_log(r: NDArray) -> NDArray:
+    """Rotation vector (rad) of rotation matrix ``r`` (angles below π)."""
+    c = max(-1.0, min(1.0, 0.5 * (r[0, 0] + r[1, 1] + r[2, 2] - 1.0)))
+    th = math.acos(c)
+    v = np.array([r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1]])
+    if th < 1e-6:
+        return 0.5 * v
+    if th > math.pi - 1e-6:
+        return quat.to_rotvec(quat.from_matrix(r))
+    return (0.5 * th / math.sin(th)) * v
+
+
 def _rotation_between(a: NDArray, b: NDArray) -> NDArray:
     """The smallest rotation matrix turning unit vector ``a`` onto unit vector ``b``."""
-    v = np.cross(a, b)
+    v = np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2],
+                  a[0] * b[1] - a[1] * b[0]])
     c = float(a @ b)
     s = float(np.linalg.norm(v))
     if s < 1e-15:
@@ -215,7 +286,7 @@ def _unstash(q: NDArray, P: NDArray, mem: NDArray) -> None:
     extra = float(mem[ref.MEM_HEADING_EXTRA])
     if extra <= 0.0:
         return
-    u = quat.rotate_inverse(q, _Z)
+    u = quat.to_matrix(q)[2, :]               # the world's up in body axes: Rᵀ ẑ
     v = float(u @ P[0:3, 0:3] @ u)
     f = math.sqrt((v + extra) / v) if v > 0.0 else 1.0
     t = np.eye(P.shape[0])
@@ -258,7 +329,7 @@ def rotation_update(q: NDArray, x: NDArray, P: NDArray, mem: NDArray, q_meas: ND
     standard deviations. A rejected measurement changes nothing but the heading variance
     the cap had kept aside, now in ``P`` (the published covariance is the same)."""
     _unstash(q, P, mem)
-    nu = quat.to_rotvec(quat.multiply(quat.conjugate(q), q_meas))
+    nu = _qlog(_qmul(_qconj(q), q_meas))
     s = P[0:3, 0:3] + r_body
     sinv_nu = np.linalg.solve(s, nu)
     dist = math.sqrt(max(float(nu @ sinv_nu), 0.0))
@@ -271,7 +342,7 @@ def rotation_update(q: NDArray, x: NDArray, P: NDArray, mem: NDArray, q_meas: ND
     kh = k @ hp
     P += k @ s @ k.T - kh - kh.T
     P[:] = 0.5 * (P + P.T)
-    q[:] = quat.normalize(quat.multiply(q, quat.from_rotvec(dx[0:3])))
+    q[:] = _qnorm(_qmul(q, _qexp(dx[0:3])))
     x += dx[3:]
     np.clip(x[3:6], -p.max_gyro_scale_error, p.max_gyro_scale_error, out=x[3:6])
     np.clip(x[9:12], -p.max_accel_bias, p.max_accel_bias, out=x[9:12])
@@ -325,7 +396,7 @@ class CameraFusion:
         ``(q_meas, r_wp_world, r_x_body)``."""
         x = self.mounting.x
         r_wb = self.frame.rotation(x) @ r_pb @ x
-        return quat.normalize(quat.from_matrix(r_wb)), self.frame.covariance(), \
+        return _q_from_m(r_wb), self.frame.covariance(), \
             self.mounting.covariance()
 
     def map_rotation(self) -> NDArray:
@@ -393,7 +464,7 @@ class CameraFusion:
         """This rejected frame and the ones just before it: whether they have agreed with
         each other for :data:`REALIGN_TIME` (the filter is off by what they all say: a
         lasting disagreement, not an outlier)."""
-        nu_w = quat.rotate(q, quat.to_rotvec(quat.multiply(quat.conjugate(q), q_meas)))
+        nu_w = quat.to_matrix(q) @ _qlog(_qmul(_qconj(q), q_meas))
         if self._rejected:
             rq = quat.to_matrix(q)
             c = 2.0 * rq @ r_body @ rq.T
@@ -410,7 +481,7 @@ class CameraFusion:
         v = self.time_offset_var
         if not v > 0.0 or not float(w @ w) > 0.0:
             return
-        nu = quat.to_rotvec(quat.multiply(quat.conjugate(q), q_meas))
+        nu = _qlog(_qmul(_qconj(q), q_meas))
         s0 = s - v * np.outer(w, w)
         hs = np.linalg.solve(s0, w)                 # S⁻¹ ω
         info = float(w @ hs)                         # ωᵀ S⁻¹ ω
@@ -440,8 +511,8 @@ class CameraFusion:
         dt = t - prev[0]
         if not 0.0 < dt <= 0.5:
             return
-        g = quat.to_rotvec(quat.multiply(quat.conjugate(prev[1]), q))
-        a = quat.to_rotvec(quat.from_matrix(prev[2].T @ r_pb))
+        g = _qlog(_qmul(_qconj(prev[1]), q))
+        a = _mat_log(prev[2].T @ r_pb)
         p = self.params
         var = (2.0 * p.camera_noise ** 2 + p.gyro_noise_density ** 2 * dt
                + p.gyro_rate_noise ** 2 * float(g @ g) / dt)

@@ -32,7 +32,7 @@ from numpy.typing import NDArray
 
 from .. import quaternion as quat
 from . import reference as ref
-from .camera import CameraFusion, CameraResult
+from .camera import CameraFusion, CameraResult, _qexp, _qmul, _qnorm
 from .ukf import MagStepResult, OrientationUKF, StepResult
 
 __all__ = ["DelayedFilter", "QUEUE_LENGTH"]
@@ -156,7 +156,7 @@ class DelayedFilter:
         accel = self._accel_before(j)
         # The rotation carried back to the input's stamp with the rate there (body side).
         w = ukf.mem[ref.MEM_RATE:ref.MEM_RATE + 3]
-        q_at = quat.multiply(quat.normalize(q_pb), quat.from_rotvec(-w * (t - te)))
+        q_at = _qmul(_qnorm(q_pb), _qexp(-w * (t - te)))
         result = self.fusion.fuse(t, ukf.q, ukf.x, ukf.P, ukf.mem, q_at, accel, variance,
                                   w.copy(), self._gyro_missing_at)
         if result is CameraResult.REJECTED or result is CameraResult.ANCHORED:

@@ -9,7 +9,7 @@ import yaml
 from ukf_orientation.bags import BagWriter, jazzy_typestore, offered_qos, open_bag
 from ukf_orientation.bags.playback import BagPlayback, published_name
 from ukf_orientation.core.data.playback import (
-    ACK_WINDOW, FOLLOW_STALL, FollowState, ScheduleCursor, ack_window, due_ns,
+    ACK_WINDOW, FOLLOW_STALL, FollowState, FrameWindow, ScheduleCursor, ack_window, due_ns,
 )
 from ukf_orientation.core.data.replay import CAMERA, IMU, VICON
 
@@ -78,6 +78,52 @@ def test_follow_stalls_only_while_waiting_without_progress():
     assert not f.stalled(late + 1.0, waiting=True)
     f.heard(500, now=late + 10)
     assert not f.stalled(late + 100, waiting=True)    # caught up: nothing to wait for
+
+
+def test_cursor_says_whether_the_next_turn_holds_a_frame():
+    c = ScheduleCursor([0, 5, 10, 20, 30], [IMU, CAMERA, IMU, IMU, CAMERA])
+    assert not c.turn_holds(CAMERA)               # [0]
+    c.next_turn()
+    assert c.turn_holds(CAMERA) and c.position == 1   # [5, 10]: looked at, not taken
+    c.next_turn()
+    assert not c.turn_holds(CAMERA)               # [20]
+    c.next_turn()
+    assert c.turn_holds(CAMERA)                   # [30]: the rest
+    c.next_turn()
+    assert not c.turn_holds(CAMERA)               # at the end
+
+
+def test_frame_window_holds_the_frames_the_consumer_has_not_reached():
+    w = FrameWindow(frames=3, now=0.0)
+    assert not w.ahead() and w.caught_up()        # nothing sent
+    for ns in (100, 200, 300):
+        w.sent(ns, now=1.0)
+    assert w.ahead() and w.unheard == 3 and not w.caught_up()
+    w.heard(150, now=2.0)                         # the first frame stitched (a later stamp
+    assert w.unheard == 2 and not w.ahead()       # passes it: skipped frames do not hold)
+    assert w.ahead(2) and not w.ahead(3)
+    w.heard(300, now=3.0)
+    assert w.caught_up() and w.heard_ns == 300
+    w.sent(400, now=4.0)
+    w.heard(10_000, now=5.0)                      # newer than every frame sent: a stamp of
+    assert w.unheard == 1 and w.heard_ns == 300   # another pass, ignored
+    w.off = True
+    for ns in (500, 600, 700):
+        w.sent(ns, now=6.0)
+    assert not w.ahead()                          # given up: never holds the replay
+
+
+def test_frame_window_stalls_from_the_first_frame_not_reached():
+    w = FrameWindow(frames=1, now=0.0)
+    w.sent(100, now=50.0)                         # the clock starts with this frame
+    assert not w.stalled(50.0 + FOLLOW_STALL - 0.1, waiting=True)
+    assert not w.stalled(50.0 + FOLLOW_STALL + 0.1, waiting=False)
+    assert w.stalled(50.0 + FOLLOW_STALL + 0.1, waiting=True)
+    w.heard(100, now=60.0)
+    assert not w.stalled(1000.0, waiting=True)    # caught up: nothing to wait for
+    w.sent(200, now=70.0)
+    w.rewind(now=80.0)                            # a loop: the pass's frames forgotten
+    assert w.caught_up() and w.sent_ns is None and not w.stalled(1000.0, waiting=True)
 
 
 def _string(text: str) -> bytes:

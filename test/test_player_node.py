@@ -332,6 +332,44 @@ def test_rate0_follows_the_consumers_output_and_ends_after_it(ros, sim_root):
     assert not player.follow.off                     # and never gave up following
 
 
+def test_rate0_waits_for_the_stitchers_output_before_each_frame(ros, sim_root):
+    """follow_camera_topic: at rate 0 the player never has more than follow_camera_frames
+    frames out that the camera's consumer has not answered on `camera/orientation` (the
+    stitcher's output, one per frame stitched), the IMU waiting with them, and finishes
+    only once the last frame is answered. Without it a stitcher slower than the filter
+    fell behind (run --processes under load: 407 of 900 frames stitched, 115 too old)."""
+    consumer = ros.node("stitcher_like")
+    held: list = []
+    most = [0]
+    pub = consumer.create_publisher(QuaternionStamped, "camera/orientation", qos_profile(100))
+    consumer.create_subscription(Image, "camera/image_raw",
+                                 lambda m: held.append(m.header.stamp), qos_profile(0))
+    consumer.create_subscription(Imu, "imu/data_raw", lambda m: None, qos_profile(0))
+    player = ros.add(PlayerNode, parameter_overrides=[
+        Parameter("data_root", value=str(sim_root)), Parameter("rate", value=0.0),
+        Parameter("ground_truth", value=False), Parameter("max_samples", value=400),
+        Parameter("follow_camera_frames", value=4),
+        Parameter("wait_topics", value=["camera/image_raw"])])
+    assert ros.spin_until(lambda: pub.get_subscription_count() == 1, 10.0)
+    end = time.monotonic() + 60.0
+    while not player.finished.done() and time.monotonic() < end:
+        ros.executor.spin_once(timeout_sec=0.01)
+        most[0] = max(most[0], player.camera_follow.unheard)
+        draining = getattr(player, "_drain_start", None) is not None
+        if held and (player._parked or draining):       # answers only when waited for
+            msg = QuaternionStamped()
+            msg.header.stamp = held[-1]          # one answer passes every frame before it
+            msg.quaternion.w = 1.0
+            pub.publish(msg)
+            held.clear()
+    frames = player.counts["camera/image_raw"]
+    assert player.finished.done() and player.counts["imu/data_raw"] == 400
+    assert frames == 60                            # 4 s of a 15 fps camera
+    assert player.follow_waits > 0 and most[0] == 4, most   # it did wait, 4 frames out
+    assert player.camera_follow.caught_up()        # it ended after the last answer
+    assert not player.camera_follow.off
+
+
 def test_rate0_without_a_consumer_output_is_not_held_up(ros, sim_root):
     """No publisher on follow_topic (a recorder only): the replay runs as before."""
     player, sink, _ = play(ros, data_root=str(sim_root), rate=0.0, camera=False,

@@ -23,7 +23,9 @@ callbacks, so nothing queues up. Across processes a faster player runs ahead: th
 subscriber's RELIABLE KEEP_ALL queue (the ukf node's default) takes up to 5000 unread
 samples (Fast DDS's default resource limit), and what it refuses beyond that stays in the
 player's KEEP_LAST history (``qos_depth``, 10000) and is sent again, so nothing is lost
-unless a consumer falls behind by more than both together.
+unless a consumer falls behind by more than both together. At rate 0 the replay also waits
+for what its consumers make of it (:mod:`._follow`): the filter's ``orientation``
+(``follow_topic``) and the stitcher's ``camera/orientation`` (``follow_camera_topic``).
 
 The messages are built once, as serialized bytes, by
 :class:`~ukf_orientation.conversions.replay.ReplayMessages` (the same code
@@ -61,7 +63,7 @@ from ..conversions.replay import ACCEL_VAR as _ACCEL_VAR
 from ..conversions.replay import GYRO_VAR as _GYRO_VAR
 from ..conversions.replay import KIND_TOPIC, TOPICS, ReplayMessages
 from ..conversions.stamp import NS_PER_S, nanoseconds_to_stamp
-from ..core.data.playback import FOLLOW_STALL, FollowState, ScheduleCursor, ack_window, due_ns
+from ..core.data.playback import ScheduleCursor, ack_window, due_ns
 from ..core.data.replay import CAMERA as _CAMERA
 from ..core.data.replay import IMU as _IMU
 from ..core.data.replay import VICON as _VICON
@@ -70,6 +72,7 @@ from ._common import (
     NodeError, declare_table, frame_id_problem, given_parameters, qos_profile, run_node,
     use_packaged_dds_profile, warn_unknown_parameters,
 )
+from ._follow import Followers
 
 __all__ = ["PlayerNode", "main", "PLAYER_PARAMETERS", "TOPICS"]
 
@@ -158,6 +161,19 @@ PLAYER_PARAMETERS = {
                      "5 s: not followed any more (a warning). Empty: off", None),
     "follow_lead": (0.5, "rate 0 with follow_topic: most seconds of stamp time the "
                     "replay runs ahead of the consumers' output", (0.0, 3600.0)),
+    "follow_camera_topic": ("camera/orientation", "a geometry_msgs/QuaternionStamped "
+                            "output of the camera's consumer, one per frame it used, at "
+                            "the frame's stamp (the stitcher's camera/orientation). While "
+                            "it has a publisher: at rate 0 the replay (the IMU too) waits "
+                            "before a frame while follow_camera_frames frames sent are "
+                            "newer than the newest stamp heard on it, and at the end (any "
+                            "rate) it finishes only once that stamp has reached the last "
+                            "frame sent, so that no frame waits in a queue or is too old "
+                            "for the stitcher's estimates. No progress for 5 s: not "
+                            "followed any more (a warning). .mat replays only; empty: off",
+                            None),
+    "follow_camera_frames": (10, "rate 0 with follow_camera_topic: most camera frames sent "
+                             "that its output has not reached", (1, 1000)),
 }
 
 _PERIOD = 0.002               # timer period (s) when replaying at a speed > 0
@@ -214,54 +230,33 @@ class PlayerNode(rclpy.node.Node):
 
     # ---- following the consumers' output ------------------------------------------------
     def _setup_follow(self, p: dict) -> None:
-        """``follow_topic``: :attr:`follow` (a :class:`~ukf_orientation.core.data.playback.
-        FollowState`, None when not followed) and whether the fast tick is parked waiting
-        for the consumers.
-
-        The subscription lives on a hidden helper node that no executor spins: the newest
-        estimate (KEEP_LAST 1) is taken only when the replay might be too far ahead, at the
-        end and every 0.5 s. A callback for every estimate cost the one-process pipeline a
-        fifth of its throughput."""
-        self._follow_node = self._follow_sub = None
-        self.follow: FollowState | None = None
+        """``follow_topic`` and ``follow_camera_topic``: :attr:`follow` (the filter's
+        output, a :class:`~ukf_orientation.core.data.playback.FollowState`) and
+        :attr:`camera_follow` (the stitcher's, a :class:`~ukf_orientation.core.data.
+        playback.FrameWindow`), each None when not followed (:mod:`._follow`)."""
+        self._followers = self.follow = self.camera_follow = None
         self._parked = False
         self._park_timer = None
-        #: speed 0: times the replay waited for the consumers (follow_topic)
+        #: speed 0: times the replay waited for the consumers (follow_topic and the camera's)
         self.follow_waits = 0
-        topic = str(p["follow_topic"]).strip()
-        if not topic:
-            return
+        imu = str(p["follow_topic"]).strip()
         if self.playback is not None and self.playback.main_type != "sensor_msgs/msg/Imu":
-            return                  # stamps are read from the replayed Imu headers
-        self.follow = FollowState(int(float(p["follow_lead"]) * NS_PER_S),
-                                  now=time.monotonic())
-        self._follow_node = rclpy.create_node(
-            f"_{self.get_name()}_follow", context=self.context,
-            namespace=self.get_namespace(), enable_rosout=False,
-            start_parameter_services=False)
-        self._follow_sub = self._follow_node.create_subscription(
-            QuaternionStamped, topic, lambda _msg: None, qos_profile(1))
+            imu = ""                # stamps are read from the replayed Imu headers
+        cam = (str(p["follow_camera_topic"]).strip()
+               if self.playback is None and self._pub_cam is not None else "")
+        if not (imu or cam):
+            return
+        f = self._followers = Followers(self, imu, int(float(p["follow_lead"]) * NS_PER_S),
+                                        cam, int(p["follow_camera_frames"]))
+        self.follow, self.camera_follow = f.imu, f.camera
         self._follow_timer = self.create_timer(0.5, self._follow_check, clock=self._steady)
 
-    def _following(self) -> bool:
-        return (self.follow is not None and not self.follow.off
-                and self._follow_sub.get_publisher_count() > 0)
+    def _too_far_ahead(self, lead_ns: int, frames: int | None = None) -> bool:
+        f = self._followers
+        return f is not None and f.holds(lead_ns, frames, self._frame_next)
 
-    def _poll_follow(self) -> None:
-        """Take the newest estimate on follow_topic, if one came since the last take."""
-        sub = self._follow_sub
-        with sub.handle:
-            taken = sub.handle.take_message(sub.msg_type, sub.raw)
-        if taken is not None:
-            st = taken[0].header.stamp
-            self.follow.heard(st.sec * NS_PER_S + st.nanosec, time.monotonic())
-
-    def _too_far_ahead(self, lead_ns: int) -> bool:
-        f = self.follow
-        if f is None or not f.ahead_by_more_than(lead_ns):
-            return False            # what was heard already says enough: no take
-        self._poll_follow()
-        return f.ahead_by_more_than(lead_ns) and self._following()
+    def _frame_next(self) -> bool:
+        return self.cursor is not None and self.cursor.turn_holds(_CAMERA)
 
     def _park(self) -> None:
         """Speed 0: stop the fast tick until the consumers catch up (polled every 2 ms)."""
@@ -271,7 +266,9 @@ class PlayerNode(rclpy.node.Node):
         self._park_timer = self.create_timer(0.002, self._park_tick, clock=self._steady)
 
     def _park_tick(self) -> None:
-        if not self._too_far_ahead(self.follow.lead_ns // 2):
+        c = self.camera_follow
+        if not self._too_far_ahead(self.follow.lead_ns // 2 if self.follow else 0,
+                                   c.frames // 2 + 1 if c else None):
             self._unpark()          # caught up, or the consumer's publisher went away
 
     def _unpark(self) -> None:
@@ -283,27 +280,19 @@ class PlayerNode(rclpy.node.Node):
             self._timer.reset()
 
     def _follow_check(self) -> None:
-        """Every 0.5 s: give up following a topic that made no progress for FOLLOW_STALL s
-        while the replay waits for it."""
-        self._poll_follow()
-        f = self.follow
+        """Every 0.5 s: give up following an output that made no progress for
+        FOLLOW_STALL s while the replay waits for it."""
         waiting = self._parked or getattr(self, "_drain_start", None) is not None
-        if self._following() and f.stalled(time.monotonic(), waiting):
-            heard = ("nothing" if f.heard_ns is None
-                     else f"stamp {f.heard_ns / NS_PER_S:.6f}")
-            self.get_logger().warning(
-                f"{self._follow_sub.topic_name}: no progress for {FOLLOW_STALL:g} s (heard "
-                f"{heard}, sent {f.sent_ns / NS_PER_S:.6f}): not followed any more")
-            f.off = True
-            if self._parked:
-                self._unpark()
+        warnings = self._followers.check(waiting)
+        for w in warnings:
+            self.get_logger().warning(w)
+        if warnings and self._parked:
+            self._unpark()
 
     def _follow_done(self) -> bool:
-        """At the end: the consumers' output has reached the last IMU sample sent."""
-        if not self._following() or self.follow.sent_ns is None:
-            return True
-        self._poll_follow()
-        return self.follow.caught_up()
+        """At the end: the consumers' outputs have reached the last IMU sample and the
+        last camera frame sent."""
+        return self._followers is None or self._followers.done()
 
     # ---- .mat recordings ----------------------------------------------------------------
     def _setup_mat(self, p: dict) -> None:
@@ -555,7 +544,8 @@ class PlayerNode(rclpy.node.Node):
     def _publish_events(self, events: range) -> None:
         """Publish schedule events ``events``, preceded by one /clock at the newest stamp."""
         self._publish_clock(self.cursor.ns[events[-1]])
-        kinds, ns, follow = self.cursor.kind, self.cursor.ns, self.follow
+        kinds, ns, follow, cam = (self.cursor.kind, self.cursor.ns, self.follow,
+                                  self.camera_follow)
         for i in events:
             kind = kinds[i]
             pub = self._kind_pub[kind]
@@ -564,6 +554,8 @@ class PlayerNode(rclpy.node.Node):
             pub.publish(self._messages.event(i)[1])
             if kind == _IMU and follow is not None:
                 follow.sent(ns[i])
+            elif kind == _CAMERA and cam is not None:
+                cam.sent(ns[i], time.monotonic())
             self.counts[TOPICS[KIND_TOPIC[kind]]] += 1
             self._unacked[pub] = self._unacked.get(pub, 0) + 1
 
@@ -607,6 +599,8 @@ class PlayerNode(rclpy.node.Node):
                     return
             else:
                 self.cursor.rewind()
+                if self.camera_follow is not None:
+                    self.camera_follow.rewind(time.monotonic())
             self.get_logger().info(f"end of recording: looping (loop {self.loops})")
             return
         self._timer.cancel()
@@ -654,9 +648,9 @@ class PlayerNode(rclpy.node.Node):
     def destroy_node(self) -> None:
         if self.playback is not None:
             self.playback.close()
-        if getattr(self, "_follow_node", None) is not None:
-            self._follow_node.destroy_node()
-            self._follow_node = None
+        if getattr(self, "_followers", None) is not None:
+            self._followers.destroy()
+            self._followers = None
         super().destroy_node()
 
 

@@ -9,20 +9,24 @@
 * :func:`ack_window`: how many messages a publisher may send before it waits for their
   acknowledgement (speed 0, across processes);
 * :class:`FollowState`: following the consumers' output (the ``follow_topic``): how far
-  the replay runs ahead of it, when it stalled, when it has caught up at the end.
+  the replay runs ahead of it, when it stalled, when it has caught up at the end;
+* :class:`FrameWindow`: following the camera's consumer (``follow_camera_topic``, the
+  stitcher's ``camera/orientation``): how many frames sent it has not reached yet, so
+  that a rate-0 replay waits for it as for the filter.
 
 Stamps are integer nanoseconds; times of the steady clock are float seconds passed in by
 the caller (nothing here reads a clock).
 """
 from __future__ import annotations
 
+from collections import deque
 from typing import Sequence
 
 from ..timestamps import NS_PER_S
 from .replay import IMU
 
-__all__ = ["ScheduleCursor", "due_ns", "ack_window", "FollowState", "ACK_WINDOW",
-           "FOLLOW_STALL"]
+__all__ = ["ScheduleCursor", "due_ns", "ack_window", "FollowState", "FrameWindow",
+           "ACK_WINDOW", "FOLLOW_STALL"]
 
 #: speed 0: most messages a publisher sends before it waits for their acknowledgement
 ACK_WINDOW = 5000
@@ -83,6 +87,16 @@ class ScheduleCursor:
         self.position = j
         return range(i, j)
 
+    def turn_holds(self, kind: int) -> bool:
+        """Whether the next :meth:`next_turn` (not taken) holds an event of ``kind``."""
+        kinds, total, main = self.kind, self.total, self.main_kind
+        for j in range(self.position, total):
+            if kinds[j] == kind:
+                return True
+            if kinds[j] == main:
+                return False
+        return False
+
     def due(self, stamp_ns: float) -> range:
         """Paced: the events stamped at or before ``stamp_ns`` not published yet."""
         i = j = self.position
@@ -138,3 +152,70 @@ class FollowState:
         if self.sent_ns is None:
             return True
         return self.heard_ns is not None and self.heard_ns >= self.sent_ns
+
+
+class FrameWindow:
+    """The camera's consumer as a rate-0 replay follows it (``follow_camera_topic``): the
+    stitcher publishes one ``camera/orientation`` per frame it stitched, stamped with the
+    frame's stamp, and a frame counts as reached once a stamp at or after its own is
+    heard (frames the consumer skips or drops are passed by the next one it stitches).
+
+    :meth:`sent` records each frame published, :meth:`heard` the newest stamp taken from
+    the output (both at steady time ``now``); :meth:`ahead` is whether ``frames`` or more frames
+    sent are not reached yet (the replay then waits before its next frame). Every frame
+    waits for the estimate after its stamp, and the replay stops *before* a frame, after
+    every IMU sample stamped before it: the frames let through can always be stitched.
+    A stamp newer than every frame sent is not this pass's (a loop restarted the
+    stamps) and is ignored. ``off``: given up (:meth:`stalled` said so once)."""
+
+    def __init__(self, frames: int, now: float = 0.0):
+        self.frames = max(1, int(frames))
+        self._unheard: deque[int] = deque()
+        self.sent_ns: int | None = None
+        self.heard_ns: int | None = None
+        self.heard_at = now
+        self.off = False
+
+    @property
+    def unheard(self) -> int:
+        """Frames sent that the consumer's output has not reached yet."""
+        return len(self._unheard)
+
+    def sent(self, ns: int, now: float) -> None:
+        if not self._unheard:
+            self.heard_at = now     # a stall is counted from the first frame not reached
+        self._unheard.append(int(ns))
+        self.sent_ns = int(ns)
+
+    def heard(self, ns: int, now: float) -> None:
+        if self.sent_ns is None or ns > self.sent_ns:
+            return                  # not a frame of this pass
+        if ns != self.heard_ns:
+            self.heard_at = now
+        self.heard_ns = ns
+        q = self._unheard
+        while q and q[0] <= ns:
+            q.popleft()
+
+    def ahead(self, frames: int | None = None) -> bool:
+        """At least ``frames`` (default: the window) frames sent not reached (never once
+        given up)."""
+        return not self.off and len(self._unheard) >= (self.frames if frames is None
+                                                       else frames)
+
+    def stalled(self, now: float, waiting: bool, stall: float = FOLLOW_STALL) -> bool:
+        """While the replay waits for the consumer (``waiting``): frames not reached and
+        no progress for ``stall`` seconds (since the last stamp heard, or the first
+        frame not reached)."""
+        return (waiting and not self.off and bool(self._unheard)
+                and now - self.heard_at > stall)
+
+    def caught_up(self) -> bool:
+        """Every frame sent is reached (or none was sent)."""
+        return not self._unheard
+
+    def rewind(self, now: float) -> None:
+        """A loop: the frames of the pass that ended are not waited for any more."""
+        self._unheard.clear()
+        self.sent_ns = self.heard_ns = None
+        self.heard_at = now

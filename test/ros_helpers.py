@@ -80,6 +80,28 @@ class LineReader:
             return "".join(self.lines)
 
 
+class cpu_hog:
+    """A context manager: ``n`` child processes that busy-loop (each bounded to
+    ``seconds``, should the test never end) beside the code under test, killed and reaped
+    when it exits. On the 2-core development machine one hog takes a whole core."""
+
+    def __init__(self, n: int = 1, seconds: float = 600.0) -> None:
+        self.n, self.seconds = n, seconds
+        self.procs: list = []
+
+    def __enter__(self):
+        import subprocess
+        import sys
+
+        loop = ("import time\nend = time.monotonic() + %r\n"
+                "while time.monotonic() < end:\n    pass\n" % self.seconds)
+        self.procs = [subprocess.Popen([sys.executable, "-c", loop]) for _ in range(self.n)]
+        return self
+
+    def __exit__(self, *exc) -> None:
+        kill_leftovers(*self.procs)
+
+
 def catches(pid: int, signum: int) -> bool:
     """Whether process ``pid`` has a handler for ``signum`` installed (Linux
     ``/proc/PID/status`` SigCgt). Python installs none for SIGTERM, so for SIGTERM this

@@ -13,7 +13,7 @@ from geometry_msgs.msg import QuaternionStamped
 from rclpy.parameter import Parameter
 
 from ros_helpers import (  # noqa: F401 (ros: a fixture)
-    kill_leftovers, profile_overrides, ros, run_parser, stamp_s,
+    cpu_hog, kill_leftovers, profile_overrides, ros, run_parser, stamp_s,
 )
 
 from ukf_orientation.cli import main as cli_main
@@ -229,6 +229,86 @@ def test_run_processes_rate0_is_lossless_on_a_long_recording(sim_root, tmp_path,
     assert (np.diff(rows[:, 0]) > 0).all()
     text = "".join(capfd.readouterr())
     assert "gap of" not in text and "Traceback" not in text
+
+
+def _loaded_run(sim_root, tmp_path, params: str, *extra: str) -> int:
+    """``run --processes`` at rate 0 on the 12 s camera set (180 frames) beside a CPU hog,
+    the stitcher keeping 1 s of estimates (its default is 20 s: the lag that made the 60 s
+    demo's frames too old, on a set five times shorter) and ``params`` (more YAML); its
+    exit code."""
+    (tmp_path / "p.yaml").write_text(
+        "stitcher:\n  ros__parameters:\n    orientation_buffer_size: 100\n" + params)
+    args = run_parser().parse_args(["run", str(sim_root), "--set", "1", "--out",
+                                    str(tmp_path / "out"), "--processes", "--timeout", "300",
+                                    "--params-file", str(tmp_path / "p.yaml"), *extra])
+    with cpu_hog():
+        code = args.func(args)
+    return code
+
+
+def test_run_processes_beside_a_cpu_hog_stitches_every_frame(sim_root, tmp_path, monkeypatch,
+                                                             capfd):
+    """Issue 28: the README's `run --processes` on a busy machine stitched 407-741 of the
+    900 frames published (frames too old, frames still queued when the stitcher was
+    stopped) and exited 0; the player now paces the camera on the stitcher's
+    `camera/orientation` as it paces the IMU on the ukf's `orientation`."""
+    pytest.importorskip("ukf_orientation.nodes.stitcher_node")
+    monkeypatch.setenv("ROS_DOMAIN_ID", PRIVATE_DOMAIN)
+    code = _loaded_run(sim_root, tmp_path, "")
+    text = "".join(capfd.readouterr())
+    assert code == 0, text
+    assert "camera/image_raw 180" in text, text                  # the player's summary
+    assert "(stitched 180 of 180 frames" in text, text           # the stitcher's
+    assert "frames: 180 published, 180 stitched, 0 lost" in text, text
+    assert "Traceback" not in text
+
+
+@pytest.mark.parametrize("allow", [False, True], ids=["fails", "allowed"])
+def test_run_that_loses_frames_says_how_many_and_fails(sim_root, tmp_path, monkeypatch, capfd,
+                                                        allow):
+    """Frames lost (here: the camera not paced, follow_camera_topic off, so the stitcher
+    falls more than its 1 s of estimates behind the filter) are counted against the frames
+    published, in one line, and the run exits 1 unless --allow-frame-loss."""
+    import re
+
+    pytest.importorskip("ukf_orientation.nodes.stitcher_node")
+    monkeypatch.setenv("ROS_DOMAIN_ID", PRIVATE_DOMAIN)
+    code = _loaded_run(sim_root, tmp_path,
+                       "player:\n  ros__parameters:\n    follow_camera_topic: ''\n",
+                       *(["--allow-frame-loss"] if allow else []))
+    out, err = capfd.readouterr()
+    m = re.search(r"frames: 180 published, (\d+) stitched, (\d+) lost", out)
+    assert m and int(m.group(2)) > 0 and int(m.group(1)) + int(m.group(2)) == 180, out + err
+    line = re.search(r"ukf-orientation run: (error|warning): lost (\d+) of the 180 camera "
+                     r"frames the player published \(\d+ [a-z ]+[,)]", err)
+    assert line and line.group(2) == m.group(2), err
+    assert (code, line.group(1)) == ((0, "warning") if allow else (1, "error")), err
+    assert (tmp_path / "out" / "panorama.png").is_file()      # what was stitched is kept
+    assert "Traceback" not in out + err
+
+
+def test_frame_account_of_the_summary_lines():
+    """What `run --processes` reads from the player's and the stitcher's summary lines;
+    frames skipped on purpose (every_nth_frame) are not lost, all others are."""
+    from ukf_orientation.commands._frames import (
+        FrameAccount, published_frames, stitcher_counters,
+    )
+
+    assert published_frames("[player]: player summary: imu/data_raw 5998, camera/image_raw "
+                            "900, ground_truth/orientation 0, /clock 0, loops 0") == 900
+    assert published_frames("player summary: imu/data_raw 10, loops 0") is None
+    line = ("stitched 407 of 522 frames (71.0% of the panorama covered); registration: 396 "
+            "refined, 10 rejected, 1 left to the IMU; not stitched: {'frames_too_old': 115}")
+    a = FrameAccount(900, stitcher_counters(line))
+    assert a.lost == 493 and a.line() == "frames: 900 published, 407 stitched, 493 lost"
+    assert a.loss().startswith("lost 493 of the 900 camera frames the player published "
+                               "(115 too old for the buffered estimates, 378 never "
+                               "received by the stitcher)"), a.loss()
+    skip = FrameAccount(10, stitcher_counters(
+        "stitched 5 of 10 frames (3.0% of the panorama covered); not stitched: "
+        "{'frames_skipped': 5}"))
+    assert skip.lost == 0 and "5 skipped (every_nth_frame)" in skip.line()
+    assert stitcher_counters("no summary here") is None
 
 
 def test_sigterm_to_run_processes_stops_the_node_processes(sim_root, tmp_path):

@@ -12,6 +12,10 @@ the player then alternates with the filter and nothing queues up). ``--processes
 the console scripts as separate processes that talk over DDS (discovery limited to this
 machine); only the recorder stays in this process.
 
+Every camera frame the player published must be stitched (at rate 0 the player waits for
+the stitcher as for the filter); a run that lost frames says how many and exits 1 unless
+``--allow-frame-loss``.
+
 ``--record BAG`` also records the pipeline's outputs (``orientation``, ``imu/data``, and
 with ``--record-panorama`` the stitcher's ``panorama``) into a rosbag2 bag with the
 ``recorder`` node (in this process).
@@ -67,6 +71,10 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="with --record: record the stitcher's panorama topic too")
     p.add_argument("--record-storage", choices=("mcap", "sqlite3"), default="mcap",
                    help="storage of the --record bag (default mcap)")
+    p.add_argument("--allow-frame-loss", action="store_true",
+                   help="exit 0 even when camera frames the player published were not "
+                        "stitched (the loss is still reported); without it such a run "
+                        "fails, saying how many")
     from ._common import add_force_arg
 
     add_force_arg(p)
@@ -304,7 +312,7 @@ def _report(out: Path, recorder, with_camera: tuple[int, int] | None, bag=None,
     """The run's summary; ``frames``: the stitcher's account of the camera frames
     (``stitched X of Y frames ...; not stitched: {...}``), when known; ``png_before``:
     :func:`_file_id` of ``panorama.png`` before the run (a file left by an earlier run is
-    not this run's panorama)."""
+    not this run's panorama). The frames lost are :func:`_frames_lost`'s."""
     print(f"wrote {recorder.count} orientations to {recorder.path}")
     if bag is not None:
         print(f"recorded {bag.received} messages into {bag.path} ("
@@ -315,6 +323,29 @@ def _report(out: Path, recorder, with_camera: tuple[int, int] | None, bag=None,
         text = (f"panorama: {png}" if now is not None and now != png_before
                 else "no panorama written")
         print(text + (f" ({frames})" if frames else ""))
+
+
+def _frames_lost(args, published: int | None, counters: dict | None) -> int:
+    """After :func:`_report`: the frames the player published against those stitched
+    (:class:`~._frames.FrameAccount`), one line; 0, or 1 (an error line saying how many
+    were lost, or that they could not be counted) unless ``--allow-frame-loss`` (a
+    warning line then)."""
+    from ._frames import FrameAccount
+
+    if published is None or counters is None:
+        problem = ("could not count the camera frames: no summary line from the "
+                   + ("player" if published is None else "stitcher"))
+    else:
+        account = FrameAccount(published, counters)
+        print(account.line())
+        if not account.lost:
+            return 0
+        problem = account.loss()
+    if args.allow_frame_loss:
+        print(f"ukf-orientation run: warning: {problem} (accepted: --allow-frame-loss)",
+              file=sys.stderr)
+        return 0
+    return _error(f"{problem} (--allow-frame-loss accepts that)")
 
 
 def _name_panorama(stitcher, png: Path) -> str | None:
@@ -430,7 +461,10 @@ def _run_in_process(args, root: Path, with_camera: tuple[int, int] | None) -> in
             return _error(f"the panorama was not written: {problem}")
         _report(args.out, recorder, with_camera, bag,
                 stitcher.summary() if with_camera else None, png_before)
-        return 0
+        if not with_camera:
+            return 0
+        return _frames_lost(args, player.counts.get("camera/image_raw", 0),
+                            stitcher.counters)
     except (UkfOrientationError, ParameterException) as exc:   # a bad file or parameter
         raise CommandError(" ".join(str(exc).split())) from None
     except (KeyboardInterrupt, ExternalShutdownException):
@@ -469,9 +503,11 @@ def _ros_args(params: dict, params_files: list[Path]) -> list[str]:
 
 #: The stitcher's summary line (stitcher_node.StitcherNode.summary).
 _STITCHED = re.compile(r"(stitched \d+ of \d+ frames.*)$")
+#: The player's summary line (player_node.PlayerNode.summary).
+_PLAYED = re.compile(r"(player summary: .*)$")
 
 
-def _forward(stream, pattern: "re.Pattern") -> dict:
+def _forward(stream, pattern: "re.Pattern", name: str) -> dict:
     """Copy a child's stderr to ours line by line (a thread) and keep the last line
     matching ``pattern`` (``result["line"]``: its first group)."""
     import threading
@@ -486,7 +522,7 @@ def _forward(stream, pattern: "re.Pattern") -> dict:
                 result["line"] = m.group(1)
         stream.close()
 
-    result["thread"] = threading.Thread(target=pump, daemon=True, name="stitcher-stderr")
+    result["thread"] = threading.Thread(target=pump, daemon=True, name=f"{name}-stderr")
     result["thread"].start()
     return result
 
@@ -534,8 +570,10 @@ class _ProcessRun:
         self.ctx, self.executor, self.recorder, self.bag = ctx, executor, recorder, bag
         self.procs: dict[str, subprocess.Popen] = {}
         self.stitched: dict = {}
+        self.played: dict = {}
+        # (the summary lines counted, the player's and the stitcher's, are read on stderr)
         self.env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
-                        PYTHONUNBUFFERED="1")
+                        PYTHONUNBUFFERED="1", RCUTILS_LOGGING_USE_STDOUT="0")
         use_packaged_dds_profile(self.env)   # the player's rate-0 pacing: prompt acks
 
     def spin_until(self, condition, timeout: float) -> bool:
@@ -558,7 +596,7 @@ class _ProcessRun:
             self.procs["stitcher"] = proc = subprocess.Popen(
                 _command("stitcher") + _ros_args(stitcher, args.params_files), env=self.env,
                 preexec_fn=_die_with_parent, stderr=subprocess.PIPE, text=True)
-            self.stitched = _forward(proc.stderr, _STITCHED)
+            self.stitched = _forward(proc.stderr, _STITCHED, "stitcher")
 
     def wait_ready(self) -> str | None:
         """Until the consumers subscribe and publish to the recorders; else what failed."""
@@ -582,7 +620,8 @@ class _ProcessRun:
         self.procs["player"] = player = subprocess.Popen(
             _command("player") + _ros_args(_player_parameters(args, self.root, self.with_camera),
                                            args.params_files),
-            env=self.env, preexec_fn=_die_with_parent)
+            env=self.env, preexec_fn=_die_with_parent, stderr=subprocess.PIPE, text=True)
+        self.played = _forward(player.stderr, _PLAYED, "player")
         if not self.spin_until(lambda: player.poll() is not None,
                                max(0.0, deadline - time.monotonic())):
             return f"timed out after {args.timeout:g} s"
@@ -697,10 +736,16 @@ def _run_processes(args, root: Path, with_camera: tuple[int, int] | None, n_imu:
         if problem is not None:
             return _error(problem)
         recorder.finish()
-        if "thread" in run.stitched:
-            run.stitched["thread"].join(5.0)   # the stitcher's last line, logged as it ended
+        for forwarded in (run.played, run.stitched):
+            if "thread" in forwarded:
+                forwarded["thread"].join(5.0)   # the summary line, logged as it ended
         _report(args.out, recorder, with_camera, bag, run.stitched.get("line"), png_before)
-        return 0
+        if not with_camera:
+            return 0
+        from ._frames import published_frames, stitcher_counters
+
+        return _frames_lost(args, published_frames(run.played.get("line")),
+                            stitcher_counters(run.stitched.get("line")))
     except KeyboardInterrupt:
         return 130
     except _Terminated:

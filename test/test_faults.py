@@ -71,10 +71,20 @@ def sim_stream(sim_root):
 
 # ---- the ukf node restarted mid-stream ------------------------------------------------------
 def test_ukf_process_restarted_mid_stream_picks_the_stream_up(sim_stream):
+    """The feeder waits for its publisher to have *matched* each ukf process's
+    subscription (the matched event's total count: the killed process stays matched until
+    its lease runs out, and a new endpoint on the graph is not yet a match: samples sent
+    before the writer has matched a VOLATILE reader are never sent to it), and subscribes
+    `orientation` TRANSIENT_LOCAL: the ukf's writer may match this reader only after it
+    has filtered the first samples (DDS matches the two ends of a connection one after the
+    other), and those estimates then come from its history. It failed once with 399 of
+    400 on a busy machine."""
     _need("ukf")
     import rclpy
     import rclpy.context
+    from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
     from rclpy.executors import SingleThreadedExecutor
+    from rclpy.qos import DurabilityPolicy
 
     from ukf_orientation.conversions.imu import diagonal_covariance, imu_message
     from ukf_orientation.conversions.stamp import seconds_to_nanoseconds
@@ -92,9 +102,18 @@ def test_ukf_process_restarted_mid_stream_picks_the_stream_up(sim_stream):
     node = rclpy.create_node("feeder", namespace=ns, context=ctx)
     ex = SingleThreadedExecutor(context=ctx)
     ex.add_node(node)
-    pub = node.create_publisher(Imu, "imu/data_raw", qos_profile(10000))
+    matched = {"pub": 0, "sub": 0}       # matches ever made (a dead one is not undone)
+
+    def count(key):
+        return lambda status: matched.__setitem__(key, status.total_count)
+    pub = node.create_publisher(Imu, "imu/data_raw", qos_profile(10000),
+                                event_callbacks=PublisherEventCallbacks(matched=count("pub")))
     out: list[QuaternionStamped] = []
-    sub = node.create_subscription(QuaternionStamped, "orientation", out.append, qos_profile(0))
+    latched = qos_profile(0)
+    latched.durability = DurabilityPolicy.TRANSIENT_LOCAL
+    sub = node.create_subscription(QuaternionStamped, "orientation", out.append, latched,
+                                   event_callbacks=SubscriptionEventCallbacks(
+                                       matched=count("sub")))
 
     def start_ukf():
         return subprocess.Popen([str(BIN / "ukf"), "--ros-args", "-r", f"__ns:={ns}"], env=env,
@@ -107,28 +126,21 @@ def test_ukf_process_restarted_mid_stream_picks_the_stream_up(sim_stream):
             if i % 50 == 0:
                 ex.spin_once(timeout_sec=0.0)
 
-    def endpoints():
-        return {"sub": {bytes(i.endpoint_gid) for i in
-                        node.get_subscriptions_info_by_topic(f"{ns}/imu/data_raw")},
-                "pub": {bytes(i.endpoint_gid) for i in
-                        node.get_publishers_info_by_topic(f"{ns}/orientation")}}
-
     procs = []
     errs = []
     try:
         procs.append(start_ukf())
-        assert spin_until(ex, lambda: pub.get_subscription_count() == 1
-                          and sub.get_publisher_count() == 1, 30.0), "first ukf did not come up"
+        assert spin_until(ex, lambda: matched["pub"] >= 1 and matched["sub"] >= 1, 30.0), \
+            "first ukf did not come up"
         feed(0, 400)
         assert spin_until(ex, lambda: len(out) == 400, 20.0), len(out)
         # Killed without a word: DDS keeps the dead endpoints matched until their lease
-        # runs out, so the new process is recognised by its new endpoint ids.
-        old = endpoints()
+        # runs out, so the new process is recognised by a second match.
         procs[0].send_signal(signal.SIGKILL)
         procs[0].wait(10)
         feed(400, 500)                                   # nobody alive listens: lost
         procs.append(start_ukf())
-        assert spin_until(ex, lambda: all(endpoints()[k] - old[k] for k in old), 30.0), \
+        assert spin_until(ex, lambda: matched["pub"] >= 2 and matched["sub"] >= 2, 30.0), \
             "second ukf did not come up"
         feed(500, 900)
         assert spin_until(ex, lambda: len(out) == 800, 20.0), len(out)

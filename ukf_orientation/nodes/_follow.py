@@ -22,7 +22,12 @@ from ..core.data.playback import FOLLOW_STALL, FollowState, FrameWindow
 from ..core.timestamps import NS_PER_S
 from ._common import qos_profile
 
-__all__ = ["Followers"]
+__all__ = ["Followers", "CAMERA_END_QUIET"]
+
+#: At the end: seconds without a new stamp from the camera's consumer after which the
+#: frames it has not answered count as skipped or dropped by it (every_nth_frame), not as
+#: still on their way (whatever is still queued, a consumer stopped then drains itself).
+CAMERA_END_QUIET = 1.0
 
 
 class Followers:
@@ -41,6 +46,7 @@ class Followers:
             namespace=node.get_namespace(), enable_rosout=False,
             start_parameter_services=False)
         self._subs = {}
+        self._filter_done_at: float | None = None     # (done: the camera's quiet time)
         for what, topic in (("imu", imu_topic), ("camera", camera_topic)):
             if topic:
                 self._subs[what] = self._node.create_subscription(
@@ -106,13 +112,22 @@ class Followers:
         return warnings
 
     def done(self) -> bool:
-        """At the end: every output followed has reached the last message sent."""
-        for what in self._subs:
+        """At the end: every output followed has reached the last message sent (the
+        camera's: or it has been quiet for :data:`CAMERA_END_QUIET` s, counted from the
+        filter's catching up too: before that the stitcher may wait for estimates)."""
+        for what in self._subs:         # the filter's first
             state = self._state(what)
             if not self.following(what) or state.sent_ns is None:
                 continue
             self.poll(what)
             if not state.caught_up():
+                if what == "camera":
+                    now = time.monotonic()
+                    if self._filter_done_at is None:
+                        self._filter_done_at = now
+                    if (state.stalled(now, True, CAMERA_END_QUIET)
+                            and now - self._filter_done_at > CAMERA_END_QUIET):
+                        continue
                 return False
         return True
 

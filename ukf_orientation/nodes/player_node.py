@@ -168,8 +168,9 @@ PLAYER_PARAMETERS = {
                             "before a frame while follow_camera_frames frames sent are "
                             "newer than the newest stamp heard on it, and at the end (any "
                             "rate) it finishes only once that stamp has reached the last "
-                            "frame sent, so that no frame waits in a queue or is too old "
-                            "for the stitcher's estimates. No progress for 5 s: not "
+                            "frame sent (or, the filter done, after 1 s without a new one: "
+                            "frames skipped), so that no frame waits in a queue or is too "
+                            "old for the stitcher's estimates. No progress for 5 s: not "
                             "followed any more (a warning). .mat replays only; empty: off",
                             None),
     "follow_camera_frames": (10, "rate 0 with follow_camera_topic: most camera frames sent "

@@ -8,8 +8,9 @@ player and the ukf node read the sensor profile ``profile_file`` (default
 ``config/ese650.yaml``: the data root holds ESE650 recordings; ``config/ukf.yaml`` holds
 the generic defaults); the stitcher (``stitcher:=false`` to leave it out) writes
 ``<out>/panorama.png`` when it shuts down. Everything stops when the player has replayed the
-set: the player follows the ukf's ``orientation`` (its ``follow_topic``) and exits only
-once the filter has processed the last sample, also at ``rate:=0.0``. Unlike ``run``, nothing records ``orientation`` to CSV here: record the topic with
+set: the player follows the ukf's ``orientation`` (its ``follow_topic``) and the
+stitcher's ``camera/orientation`` (``follow_camera_topic``) and exits only once the filter
+has processed the last sample and the stitcher the last frame, also at ``rate:=0.0``. Unlike ``run``, nothing records ``orientation`` to CSV here: record the topic with
 ``ros2 bag record /orientation`` or use ``ukf-orientation run``. Numbers must be written as
 YAML numbers of the right type (``rate:=1.0``, not ``rate:=1``).
 

@@ -430,9 +430,17 @@ def test_camera_in_the_loop_run_is_estimate_of_the_set(sim_root, tmp_path, monke
     d_fused = np.degrees(quat.angle_between(quat.from_xyzw(q_run), quat.from_xyzw(q_fused)))
     d_alone = np.degrees(quat.angle_between(quat.from_xyzw(q_run), quat.from_xyzw(q_alone)))
     rms = lambda d: float(np.sqrt(np.mean(d * d)))  # noqa: E731
-    assert np.median(d_fused) < 1e-6 and np.percentile(d_fused, 90) < 0.05, d_fused.max()
-    assert d_fused.max() < 0.5 and rms(d_alone) > 5 * rms(d_fused), (rms(d_alone),
-                                                                     rms(d_fused))
+    if not processes:
+        # one executor: a registration arrives a few samples after its frame
+        assert np.median(d_fused) < 1e-6 and np.percentile(d_fused, 90) < 0.05, d_fused.max()
+        assert d_fused.max() < 0.5 and rms(d_alone) > 5 * rms(d_fused), (rms(d_alone),
+                                                                         rms(d_fused))
+    else:
+        # across processes at rate 0 the replay runs up to follow_camera_frames (10) frames
+        # ahead of the stitcher: what is published before a frame's registration arrives
+        # has not heard it (the stream is causal), so the two differ more, but the run's
+        # is still the fused one, not the IMU alone's
+        assert rms(d_alone) > 2 * rms(d_fused), (rms(d_alone), rms(d_fused))
     from rosbags.highlevel import AnyReader
 
     with AnyReader([tmp_path / "bag"]) as reader:

@@ -30,7 +30,6 @@ Usage: ``.venv/bin/python benchmarks/bench_camera.py [DATA_ROOT] [--sets 1,2,...
 from __future__ import annotations
 
 import argparse
-import math
 import os
 import subprocess
 import sys

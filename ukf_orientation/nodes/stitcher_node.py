@@ -32,7 +32,6 @@ import os
 import time
 from pathlib import Path
 
-import cv2
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseWithCovarianceStamped, QuaternionStamped
@@ -57,6 +56,7 @@ from ..core.panorama.level import LevelView
 from ..core.panorama.registration import IncrementalRegistration, Status, rotation_variance
 from ._common import (FallbackSubscription, NodeError, declare, run_node,
                       warn_unknown_parameters)
+from ._panorama_file import output_path_problem, write_panorama_png
 
 __all__ = ["StitcherNode", "main"]
 
@@ -96,30 +96,6 @@ PANORAMA_FRAME = "panorama"
 
 #: Most seconds the stitcher spends, once stopped, on the messages still queued.
 DRAIN_LIMIT = 10.0
-
-
-def output_path_problem(value, overwrite: bool = False) -> str | None:
-    """Why ``value`` cannot be the panorama's ``output_path`` (None: it can). Empty means
-    "no file"; otherwise a ``.png`` path whose folder exists (never created here, as the
-    command line's ``-o``: a typo must not make folders anywhere), that is not a symbolic
-    link, and where no file stands that ukf_orientation did not write as a panorama unless
-    ``overwrite`` (the package's output policy, :mod:`ukf_orientation.core.outputs`)."""
-    from ..core.outputs import output_problem
-
-    text = str(value)
-    if not text:
-        return None
-    path = Path(text).expanduser()
-    if path.suffix.lower() != ".png":
-        return f"output_path {text!r}: the panorama is written as PNG; name it *.png"
-    if path.is_dir():
-        return f"output_path {text!r} is a folder; give a file name ending in .png"
-    parent = path.parent if str(path.parent) else Path(".")
-    if not parent.is_dir():
-        return f"output_path {text!r}: folder {parent} does not exist"
-    problem = output_problem(path, "panorama", "panorama", force=overwrite,
-                             hint="set overwrite:=true to replace it")
-    return f"output_path {problem}" if problem else None
 
 
 class StitcherNode(Node):
@@ -572,25 +548,10 @@ class StitcherNode(Node):
 
     def save(self, path: str | os.PathLike | None = None) -> Path:
         """Write the panorama as a PNG (``output_path`` by default); returns the path."""
-        text = str(path if path is not None else self.output_path)
-        if not text:
-            raise NodeError("output_path is empty: no file to write")
-        problem = output_path_problem(text, self.overwrite)
-        if problem:       # e.g. its folder was removed, or another file put there since
-            raise NodeError(problem)
-        target = Path(text).expanduser()
-        bgr = cv2.cvtColor(np.ascontiguousarray(self.image), cv2.COLOR_RGB2BGR)
-        from ..core.atomic import atomic_write_bytes
-        from ..core.outputs import OutputError, encode_png
-
-        try:
-            data = encode_png(bgr, "panorama")      # marked: the package's panorama
-        except (cv2.error, OutputError) as exc:
-            raise NodeError(f"{target}: OpenCV could not write the PNG "
-                            f"({str(exc).strip().splitlines()[-1]})") from None
-        atomic_write_bytes(target, data)            # a PNG appears whole or not at all
+        target = write_panorama_png(path if path is not None else self.output_path,
+                                    self.image, self.overwrite)
         self.counters["panoramas_saved"] += 1
-        return target.resolve()
+        return target
 
     def _on_save(self, request, response):
         try:

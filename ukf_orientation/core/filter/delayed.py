@@ -30,7 +30,6 @@ from collections import deque
 import numpy as np
 from numpy.typing import NDArray
 
-from .. import quaternion as quat
 from . import reference as ref
 from .camera import CameraFusion, CameraResult, _qexp, _qmul, _qnorm
 from .ukf import MagStepResult, OrientationUKF, StepResult

@@ -157,3 +157,66 @@ def test_every_camera_parameter_has_an_effect(recording):
                  "camera_extrinsic_std": 0.0}.get(name, v * 10.0)
         q, _, _ = _run(r, replace(p, **{name: tries}), frames, delay=3, until=1100)
         assert np.abs(q - base).max() > 1e-9, name
+
+
+@pytest.fixture(scope="module")
+def rendered(tmp_path_factory):
+    """A simulated ESE650-like set (30 s) whose camera is mounted 1.9° off what the
+    stitcher assumes and whose clock runs 30 ms late; the filter with the camera in the
+    loop over it (images registered to the panorama, as `estimate DATA --set 1`)."""
+    from ukf_orientation.commands._common import calibration_for
+    from ukf_orientation.core.data.datasets import get_set
+    from ukf_orientation.core.filter.profiles import profile_params
+    from ukf_orientation.core.filter.ukf import params_for
+    from ukf_orientation.core.fusion import estimate_with_camera
+    from ukf_orientation.core.panorama.projection import PinholeCamera
+    from ukf_orientation.core.sim.simulate import SimulationConfig, simulate, write_set
+    from ukf_orientation.core.sim.texture import procedural_texture
+
+    mount = tuple(np.radians([1.2, -1.4, 0.6]))
+    cfg = SimulationConfig(duration=30.0, seed=3, rest=3.0, camera_mounting=mount,
+                           camera_time_offset=0.03)
+    root = tmp_path_factory.mktemp("rendered")
+    write_set(root, 1, simulate(cfg, texture=procedural_texture(1024, 512, seed=0)))
+    ds = get_set(root, 1)
+    imu, cam = ds.imu(), ds.camera()
+    cal = calibration_for(imu, None, "gyro")
+    a, g, frozen = cal.apply(imu.counts)
+    h, w = cam.frames.shape[1:3]
+    res = estimate_with_camera(imu.ts, a, g, ~frozen, params_for(profile_params("ese650"), cal),
+                               cam.ts, cam.frames, PinholeCamera.from_fov(w, h, 60.0))
+    return res, quat.from_euler(np.asarray(mount)), ds.vicon(), imu.ts
+
+
+def test_the_simulated_cameras_mounting_and_clock_are_learnt(rendered):
+    res, mount, vicon, ts = rendered
+    fusion = res.filter.fusion
+    residual = quat.angle_between(quat.multiply(mount, quat.from_matrix(fusion.mounting.x)),
+                                  quat.identity())
+    assert math.degrees(float(residual)) < 0.5        # from 1.94°
+    # the clock: 30 ms, learnt to within a sample (the filter's own time base is about a
+    # sample late: 4 ms on the same set with no offset)
+    assert abs(fusion.time_offset - 0.03) < 0.01, fusion.time_offset
+    assert res.counters.get(CameraResult.USED.value, 0) > 400
+    from ukf_orientation.core.panorama.registration import rms_angle_after_alignment
+    inside = (vicon.ts >= ts[0]) & (vicon.ts <= ts[-1])
+    qe = quat.interpolate(ts, res.q, vicon.ts[inside])
+    assert rms_angle_after_alignment(qe, vicon.quats[inside])[0] < 0.7
+
+
+def test_a_camera_that_starts_late_and_stops_shrinks_then_grows_the_covariance(recording):
+    """Frames only from 5 s to 20 s: the first one (late) anchors the panorama's frame,
+    the heading σ falls with the camera and grows again once it stops, the published
+    stream never jumps by more than the motion between two samples and a correction."""
+    r, p = recording
+    frames = [f for f in _frames(r) if 5.0 <= f[1] - r.ts[0] <= 20.0]
+    q, cov, f = _run(r, p, frames)
+    t = r.ts - r.ts[0]
+    sd = lambda k: math.degrees(math.sqrt(cov[k][2, 2]))  # noqa: E731
+    before, during = int(np.searchsorted(t, 4.9)), int(np.searchsorted(t, 19.9))
+    after = len(t) - 1
+    assert f.counters[CameraResult.ANCHORED.value] == 1
+    assert sd(during) < 0.3 * sd(before) and sd(after) > 2.0 * sd(during), (
+        sd(before), sd(during), sd(after))
+    step = np.degrees(quat.angle_between(q[1:], q[:-1]))
+    assert step.max() < 3.0

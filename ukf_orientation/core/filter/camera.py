@@ -13,8 +13,9 @@ the filter's body→world attitude::
   accelerometer, independently of the filter's attitude: at each registered frame the
   specific force ``a`` (body, the filter's accelerometer bias removed), mapped into the
   panorama by the camera, ``R_pb X a``, reads the panorama's up; the weighted mean over
-  the frames (weights ``1 / (camera_map_tilt_noise² + (|a|/g − 1)²)``) is turned onto
-  the world's +z. Its covariance (world axes) is ``σ² / Σw`` on the two horizontal axes
+  the frames (weights ``1 / (camera_map_tilt_noise² + (|a|/g − 1)²)``, frames within
+  ``velocity_time`` sharing one; the filter's own up at the anchoring frame the first
+  reading, weighted by its tilt variance then) is turned onto the world's +z. Its covariance (world axes) is ``σ² / Σw`` on the two horizontal axes
   and 0 about the vertical (the gauge).
 * ``X`` (:class:`CameraMounting`): the error of the stitcher's camera–IMU rotation, on
   the body side. Between two registered frames the gyro sees the body turn by ``G``
@@ -195,12 +196,17 @@ class PanoramaFrame:
         self._wsum = 0.0
         self.frames = 0
 
-    def anchor(self, r_wb: NDArray, r_pb: NDArray) -> None:
+    def anchor(self, r_wb: NDArray, r_pb: NDArray, tilt_var: float) -> None:
         """Fix the gauge: the panorama's frame is where the filter (``r_wb``) put the body
-        when the camera saw it at ``r_pb``."""
+        when the camera saw it at ``r_pb``; the filter's up then is the first reading of
+        the panorama's up, with the filter's tilt variance ``tilt_var`` (rad²): the
+        accelerometer's readings refine it from there (one reading alone is worse)."""
         self._r_wb0 = np.array(r_wb, dtype=float)
         self._r_pb0 = np.array(r_pb, dtype=float)
         self.anchored = True
+        w = 1.0 / max(float(tilt_var), 1e-12)
+        self._t += w * np.einsum("ij,l->ijl", self._r_pb0, self._r_wb0[2, :])
+        self._wsum += w
 
     def observe(self, r_pb: NDArray, accel: NDArray, gravity: float, share: float) -> None:
         """One registered frame's specific force ``accel`` (m/s², body, bias removed);
@@ -420,7 +426,9 @@ class CameraFusion:
         p = self.params
         r_pb = quat.to_matrix(quat.normalize(q_pb))
         if not self.frame.anchored:
-            self.frame.anchor(quat.to_matrix(q), r_pb)
+            rq = quat.to_matrix(q)
+            c = rq @ P[0:3, 0:3] @ rq.T
+            self.frame.anchor(rq, r_pb, 0.5 * (c[0, 0] + c[1, 1]))
             self.realign = False
             self._observe_tilt(t, r_pb, x, accel)
             self._prev = (t, q.copy(), r_pb)

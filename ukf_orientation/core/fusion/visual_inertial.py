@@ -45,24 +45,29 @@ class VisualInertialResult:
     filter_counters: object = None
     map_rotation: NDArray[np.float64] | None = None
     filter: DelayedFilter | None = None
+    cov: NDArray[np.float64] | None = None
 
 
 def estimate_with_camera(ts: NDArray, accel: NDArray, gyro: NDArray,
                          gyro_valid: NDArray | None, params: FilterParams,
                          frame_ts: NDArray, frames, camera: PinholeCamera, *,
                          canvas: tuple[int, int] = (1920, 960), camera_rotation=None,
-                         use_kernel: bool | None = None) -> VisualInertialResult:
+                         use_kernel: bool | None = None,
+                         covariance: bool = False) -> VisualInertialResult:
     """The fused estimate of a recording with camera frames (see the module text):
     IMU stamps ``ts`` ``(N,)``, ``accel``/``gyro`` ``(N, 3)``, ``gyro_valid`` ``(N,)``
     (None: all valid), ``frames`` indexable ``(F, H, W, 3)`` uint8 at ``frame_ts``
     ``(F,)`` (increasing), ``camera`` the pinhole model and ``camera_rotation`` the
-    camera-to-body rotation the stitcher assumes (its ``camera_rpy``)."""
+    camera-to-body rotation the stitcher assumes (its ``camera_rpy``). With
+    ``covariance`` the result's ``cov`` holds the published orientation covariance of
+    each sample ``(N, 3, 3)``, rad², world axes."""
     n = len(ts)
     gv = np.ones(n, bool) if gyro_valid is None else np.asarray(gyro_valid, bool)
     f = DelayedFilter(OrientationUKF(params, use_kernel=use_kernel))
     pano = Panorama(camera, *canvas, camera_rotation=camera_rotation)
     reg = IncrementalRegistration(pano)
     out = np.empty((n, 4))
+    cov = np.empty((n, 3, 3)) if covariance else None
     cam_q = np.full((len(frame_ts), 4), np.nan)
     k = 0
     while k < len(frame_ts) and frame_ts[k] < ts[0]:
@@ -70,6 +75,8 @@ def estimate_with_camera(ts: NDArray, accel: NDArray, gyro: NDArray,
     for i in range(n):
         f.update(float(ts[i]), accel[i], gyro[i], bool(gv[i]))
         out[i] = f.ukf.q
+        if cov is not None:
+            cov[i] = f.ukf.orientation_covariance()
         while k < len(frame_ts) and frame_ts[k] <= ts[i] and i > 0:
             t = float(frame_ts[k])
             w = 0.0 if ts[i] == ts[i - 1] else (t - ts[i - 1]) / (ts[i] - ts[i - 1])
@@ -83,4 +90,5 @@ def estimate_with_camera(ts: NDArray, accel: NDArray, gyro: NDArray,
     return VisualInertialResult(
         q=out, camera_q=cam_q, panorama=pano, counters=dict(fusion.counters),
         registration=dict(reg.counts), filter_counters=f.ukf.counters,
-        map_rotation=fusion.map_rotation() if fusion.frame.anchored else None, filter=f)
+        map_rotation=fusion.map_rotation() if fusion.frame.anchored else None, filter=f,
+        cov=cov)

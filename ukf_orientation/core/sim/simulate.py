@@ -590,6 +590,13 @@ class SimulationConfig:
     #: Exposure changes (stops): a per-frame gain within 2^±stops that steps every
     #: 0.5–2 s (:func:`exposure_gains`). 0: gain 1.
     exposure_stops: float = 0.0
+    #: The camera's rotation on the body that the stitcher is not told of (roll, pitch,
+    #: yaw in rad, body side: each frame is rendered at ``q_body ⊗ R(camera_mounting)``):
+    #: the error of its camera–IMU rotation the filter learns.
+    camera_mounting: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    #: Camera clock minus IMU clock (s): a frame stamped ``t`` shows the body at IMU time
+    #: ``t − camera_time_offset``.
+    camera_time_offset: float = 0.0
 
     def __post_init__(self) -> None:
         def bad(msg):
@@ -600,13 +607,18 @@ class SimulationConfig:
         for name, lo, hi in (("duration", 1.0, 3600.0), ("rest", 0.0, 600.0),
                              ("fps", 0.1, 120.0), ("vicon_rate", 1.0, 1000.0),
                              ("rest_tilt_deg", 0.0, 45.0), ("sway", 0.0, 1.0),
-                             ("vicon_lag", -1.0, 1.0), ("fov_deg", 1.0, 170.0)):
+                             ("vicon_lag", -1.0, 1.0), ("fov_deg", 1.0, 170.0),
+                             ("camera_time_offset", -1.0, 1.0)):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and lo <= v <= hi):
                 bad(f"{name} must be a number in [{lo:g}, {hi:g}], got {v!r}")
         if self.fault_length is not None and not (0.05 <= self.fault_length <= 30.0):
             bad(f"fault_length must be in [0.05, 30] s, got {self.fault_length!r}")
         _check_exposure_options(self.blur, self.exposure_stops, self.fps)
+        m = self.camera_mounting
+        if not (len(m) == 3 and all(isinstance(v, (int, float)) and math.isfinite(v)
+                                    and abs(v) <= 0.5 for v in m)):
+            bad(f"camera_mounting must be three angles in [-0.5, 0.5] rad, got {m!r}")
 
 
 @dataclass
@@ -833,8 +845,10 @@ def _simulate_vicon(cfg: SimulationConfig, trajectory: Trajectory, t0: float,
 def _simulate_camera(cfg: SimulationConfig, trajectory: Trajectory,
                      texture: NDArray[np.uint8], t0: float, rng, exposure_rng, say: ProgressFn,
                      progress: ProgressFn | None):
-    """Camera stamps (absolute s), frames (H, W, 3, K), the true orientation of each and
-    its gain (with ``cfg.blur`` and ``cfg.exposure_stops``, see :func:`render_camera`)."""
+    """Camera stamps (absolute s, the camera's clock), frames (H, W, 3, K), the true
+    orientation each was rendered at (the body's turned by ``cfg.camera_mounting``, at the
+    IMU time the frame was taken) and its gain (with ``cfg.blur`` and
+    ``cfg.exposure_stops``, see :func:`render_camera`)."""
     from ..panorama.projection import PinholeCamera
 
     camera = PinholeCamera.from_fov(cfg.image_width, cfg.image_height, cfg.fov_deg)
@@ -842,13 +856,18 @@ def _simulate_camera(cfg: SimulationConfig, trajectory: Trajectory,
     ct = camera_stamps(0.0, trajectory.duration, cfg.fps, rng)
     say(f"camera: rendering {ct.size} frames {camera.width}x{camera.height} at "
         f"{cfg.fps:g} fps" + _exposure_note(cfg.blur, cfg.exposure_stops))
-    cam_q = trajectory.orientation(ct)
-    samples = (exposure_orientations(trajectory.orientation, ct, cfg.blur, camera)
+    mount = quat.from_euler(np.asarray(cfg.camera_mounting, dtype=float))
+
+    def orientation(t):
+        q = trajectory.orientation(t)
+        return q if not np.any(cfg.camera_mounting) else quat.multiply(q, mount)
+    cam_q = orientation(ct)
+    samples = (exposure_orientations(orientation, ct, cfg.blur, camera)
                if cfg.blur > 0 else None)
     gains = exposure_gains(ct, cfg.exposure_stops, exposure_rng)
     frames = render_camera(renderer, cam_q, progress, samples=samples,
                            gains=gains if cfg.exposure_stops > 0 else None)
-    return t0 + ct, frames, cam_q, gains
+    return t0 + ct + cfg.camera_time_offset, frames, cam_q, gains
 
 
 def _exposure_note(blur: float, stops: float) -> str:

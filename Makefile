@@ -13,7 +13,7 @@ VENV := .venv
 STAMP := $(VENV)/.install.stamp
 DATA_ROOT ?= ../shared/data/ese650
 
-.PHONY: all .venv test demo bench sample-bag clean ese650-cam
+.PHONY: all .venv test demo bench sample-bag clean ese650-cam picture
 
 all: test
 
@@ -77,6 +77,13 @@ demo: .venv $(DEMO_DATA)/cam/cam1.mat
 
 bench: .venv
 	$(VENV)/bin/python benchmarks/bench_filter.py
+
+# The README's picture (docs/demo-panorama.png): the demo's panorama above the world it
+# shows, made from `make demo`'s outputs (run that first; this target runs it if needed).
+picture: .venv
+	@test -f $(DEMO_OUT)/panorama.png || $(MAKE) demo
+	$(VENV)/bin/python tools/demo_picture.py $(DEMO_OUT)/panorama.png \
+		$(DEMO_DATA)/texture.png docs/demo-panorama.png
 
 # The sample bag bags/sample: a 10 s simulated set (IMU, Vicon, 10 camera frames), converted.
 sample-bag: .venv

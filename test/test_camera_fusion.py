@@ -124,6 +124,9 @@ def test_a_frame_older_than_the_history_is_counted(recording):
     for i in range(300, 310):
         f.update(r.ts[i], r.accel[i], r.gyro[i])
     assert f.pending == 0 and f.counters[CameraResult.ANCHORED.value] == 1
+    # one on another clock (1000 s ahead) does not wait for ever: dropped and counted
+    assert f.add_rotation(float(r.ts[309]) + 1000.0, r.orientation[309]) \
+        is CameraResult.TOO_EARLY and f.pending == 0
 
 
 def test_a_mounting_wrong_by_two_degrees_is_learnt_back(recording):

@@ -148,6 +148,13 @@ _MAG_WARN = {MagStepResult.REJECTED_STAMP: "is not after the previous imu/mag sa
              MagStepResult.REJECTED_NONFINITE: "is not finite: dropped"}
 
 
+_CAMERA_WARN = {
+    CameraResult.TOO_OLD: "is older than the filter's history (camera_max_delay): dropped",
+    CameraResult.TOO_EARLY: "is more than 10 s after the last imu/data_raw stamp (a camera "
+                            "on another clock? camera_time_offset): dropped",
+    CameraResult.REJECTED_NONFINITE: "is not finite: dropped"}
+
+
 class UkfNode(rclpy.node.Node):
     """Thin wrapper of :class:`~ukf_orientation.core.filter.ukf.OrientationUKF`."""
 
@@ -464,7 +471,13 @@ class UkfNode(rclpy.node.Node):
                                       throttle_duration_sec=self._warn_period)
             return
         t, q_pb, var = parse_registration(msg)
-        self.camera.add_rotation(t, q_pb, var)
+        result = self.camera.add_rotation(t, q_pb, var)
+        why = _CAMERA_WARN.get(result)
+        if why is not None:
+            self.get_logger().warning(
+                f"a {self._camera_sub.topic_name} frame stamped {t:.3f} {why} "
+                f"({self.camera.counters.get(result.value, 0)} so far)",
+                throttle_duration_sec=self._warn_period)
         fusion = self.camera.fusion
         if fusion.frame.anchored:
             turn = output_rotation(

@@ -87,6 +87,7 @@ class CameraResult(Enum):
                                          # after REALIGN_TIME of rejections: attitude too
     REJECTED = "rejected"                # beyond camera_gate: an outlier, nothing changed
     TOO_OLD = "too_old"                  # older than the history (camera_max_delay)
+    TOO_EARLY = "too_early"              # stamped > MAX_AHEAD after the newest IMU sample
     REJECTED_NONFINITE = "rejected_nonfinite"
     DROPPED = "dropped"                  # left the queue unused (the filter was reset)
 

@@ -13,7 +13,8 @@ stays causal: what was published is not revised; the filter's present moves.
 * a rotation stamped after the newest IMU sample waits (at most :data:`QUEUE_LENGTH`)
   until an IMU sample reaches it;
 * one stamped before the history (older than ``camera_max_delay``, or before the
-  filter's last (re)start) is counted as ``too_old``;
+  filter's last (re)start) is counted as ``too_old``, one more than :data:`MAX_AHEAD`
+  after the newest IMU sample as ``too_early`` (another clock);
 * the filter's counters are not counted again by the re-filtering.
 
 Without camera rotations the filter's outputs are the bare :class:`~.ukf.OrientationUKF`'s,
@@ -34,10 +35,14 @@ from . import reference as ref
 from .camera import CameraFusion, CameraResult, _qexp, _qmul, _qnorm
 from .ukf import MagStepResult, OrientationUKF, StepResult
 
-__all__ = ["DelayedFilter", "QUEUE_LENGTH"]
+__all__ = ["DelayedFilter", "QUEUE_LENGTH", "MAX_AHEAD"]
 
 #: Most camera rotations held while waiting for the IMU to reach their stamps.
 QUEUE_LENGTH = 100
+
+#: Seconds a rotation may be stamped after the newest IMU sample and still wait for it;
+#: beyond, it is dropped and counted (``too_early``): a camera on another clock.
+MAX_AHEAD = 10.0
 
 _IMU = 0
 _MAG = 1
@@ -125,6 +130,8 @@ class DelayedFilter:
                 and float(q_pb @ q_pb) > 0.0):
             return self.fusion.count(CameraResult.REJECTED_NONFINITE)
         last = self.ukf.stamp
+        if last is not None and t - last > MAX_AHEAD:
+            return self.fusion.count(CameraResult.TOO_EARLY)
         if last is None or t > last:
             if len(self._pending) >= QUEUE_LENGTH:
                 self._pending.pop(0)

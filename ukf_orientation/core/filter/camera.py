@@ -150,10 +150,6 @@ def _qnorm(q) -> NDArray:
     return np.asarray(q, dtype=float) / math.sqrt(float(np.dot(q, q)))
 
 
-def _skew(v: NDArray) -> NDArray:
-    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
-
-
 def _mat_log(r: NDArray) -> NDArray:
     """Rotation vector (rad) of rotation matrix ``r`` (angles below π)."""
     c = max(-1.0, min(1.0, 0.5 * (r[0, 0] + r[1, 1] + r[2, 2] - 1.0)))
@@ -177,7 +173,7 @@ def _rotation_between(a: NDArray, b: NDArray) -> NDArray:
             return np.eye(3)
         axis = np.cross(a, [1.0, 0.0, 0.0] if abs(a[0]) < 0.9 else [0.0, 1.0, 0.0])
         return quat.to_matrix(quat.from_rotvec(math.pi * axis / np.linalg.norm(axis)))
-    k = _skew(v)
+    k = ref._skew(v)
     return np.eye(3) + k + k @ k * ((1.0 - c) / (s * s))
 
 
@@ -195,7 +191,6 @@ class PanoramaFrame:
         self._r_pb0 = np.eye(3)
         self._t = np.zeros((3, 3, 3))       # Σ w R_pb[i, j] a[l]
         self._wsum = 0.0
-        self.frames = 0
 
     def anchor(self, r_wb: NDArray, r_pb: NDArray, tilt_var: float) -> None:
         """Fix the gauge: the panorama's frame is where the filter (``r_wb``) put the body
@@ -219,7 +214,6 @@ class PanoramaFrame:
         w = share / (self.tilt_noise ** 2 + (n / gravity - 1.0) ** 2)
         self._t += w * np.einsum("ij,l->ijl", r_pb, np.asarray(accel, float) / n)
         self._wsum += w
-        self.frames += 1
 
     def rotation(self, x: NDArray) -> NDArray:
         """``R_wp`` (3×3) for the mounting correction ``x``."""
@@ -257,7 +251,6 @@ class CameraMounting:
         self._info = (np.eye(3) / self.prior_std ** 2 if self.prior_std > 0.0
                       else np.full((3, 3), 0.0))
         self.x = np.eye(3)
-        self.pairs = 0
 
     @property
     def learning(self) -> bool:
@@ -281,7 +274,6 @@ class CameraMounting:
         u, _, vt = np.linalg.svd(self._m)
         d = np.sign(np.linalg.det(u @ vt)) or 1.0
         self.x = u @ np.diag([1.0, 1.0, d]) @ vt
-        self.pairs += 1
 
     def error_deg(self) -> float:
         """Angle (degrees) of the learnt correction."""
@@ -377,16 +369,6 @@ class CameraFusion:
         self._prev: tuple[float, NDArray, NDArray] | None = None   # t, q_post, R_pb
         self.last_distance = math.nan
         self._tilt_t = -math.inf
-
-    def reset(self) -> None:
-        """Forget the panorama (a new one: the stitcher started over)."""
-        self.frame.reset()
-        self.mounting.reset()
-        self.realign = True
-        self._prev = None
-        self._tilt_t = -math.inf
-        self.time_offset = 0.0
-        self.time_offset_var = self.params.camera_time_offset_std ** 2
 
     def filter_restarted(self) -> None:
         """The filter started again (heading 0, relative): the next frame sets it."""

@@ -99,12 +99,11 @@ class DelayedFilter:
             self.fusion.filter_restarted()
         if result is StepResult.REJECTED_DT or result is StepResult.REJECTED_NONFINITE:
             return result
-        a = np.array(accel, dtype=float) if accel_valid else None
         if not gyro_valid:
             self._gyro_missing_at = float(ukf.mem[ref.MEM_STAMP])
         self._record(_IMU, float(ukf.mem[ref.MEM_STAMP]),
                      (stamp, np.array(accel, float), np.array(gyro, float),
-                      bool(gyro_valid), bool(accel_valid), a))
+                      bool(gyro_valid), bool(accel_valid)))
         if self._pending:
             self._apply_pending()
         return result
@@ -201,7 +200,7 @@ class DelayedFilter:
         for k in range(j, -1, -1):
             kind, _, inputs, _ = self._events[k]
             if kind == _IMU:
-                return inputs[5]
+                return inputs[1] if inputs[4] else None
         return None
 
     def _replay(self, start: int) -> None:
@@ -213,7 +212,7 @@ class DelayedFilter:
         for k in range(start, len(self._events)):
             kind, t, inputs, _ = self._events[k]
             if kind == _IMU:
-                stamp, a, g, gv, av, _ = inputs
+                stamp, a, g, gv, av = inputs
                 ukf.update(stamp, a, g, gv, av)
             else:
                 ukf.update_mag(inputs[0], inputs[1])

@@ -223,3 +223,40 @@ def test_a_camera_that_starts_late_and_stops_shrinks_then_grows_the_covariance(r
         sd(before), sd(during), sd(after))
     step = np.degrees(quat.angle_between(q[1:], q[:-1]))
     assert step.max() < 3.0
+
+
+class _WithoutCameraRate(DelayedFilter):
+    """The same filter, the gyro's outages bridged as without a camera (the rate decays)."""
+
+    def _camera_rate(self, stamp):
+        return None
+
+
+def test_a_missing_gyro_is_bridged_with_the_cameras_rate(recording):
+    """3 s of frozen gyro at about 100 °/s: between frames the filter carries the rate the
+    last two frames show instead of letting it decay to 0, so the published stream keeps
+    turning; the same run is bit for bit the same while the gyro is there."""
+    from ukf_orientation.core.panorama.registration import rms_angle_after_alignment
+
+    r, p = recording
+    t = r.ts - r.ts[0]
+    outage = (t >= 20.0) & (t < 23.0)
+
+    def run(cls):
+        f = cls(OrientationUKF(p))
+        frames = _frames(r)
+        out = np.empty((len(r.ts), 4))
+        for i in range(len(r.ts)):
+            f.update(r.ts[i], r.accel[i], r.gyro[i], not outage[i])
+            while frames and frames[0][0] + 1 <= i:        # a sample late
+                _, stamp, q = frames.pop(0)
+                f.add_rotation(stamp, q)
+            out[i] = f.ukf.q
+        return out
+
+    q_rate, q_decay = run(DelayedFilter), run(_WithoutCameraRate)
+    before = t < 20.0
+    assert np.array_equal(q_rate[before], q_decay[before])
+    rms = lambda q: math.sqrt(float(np.mean(  # noqa: E731
+        rms_angle_after_alignment(q, r.orientation)[2][outage] ** 2)))
+    assert rms(q_rate) < 0.5 * rms(q_decay), (rms(q_rate), rms(q_decay))

@@ -64,7 +64,7 @@ from . import reference as ref
 from .params import FilterParams
 
 __all__ = ["CameraResult", "CameraFusion", "PanoramaFrame", "CameraMounting",
-           "rotation_update"]
+           "rotation_update", "CAMERA_RATE_SPAN"]
 
 _Z = np.array([0.0, 0.0, 1.0])
 
@@ -76,6 +76,11 @@ _Z = np.array([0.0, 0.0, 1.0])
 #: motion. Shorter runs stay rejected: a camera stream rendered from a motion-capture
 #: track that glitches for half a second (ESE650 set 2 at 35 s) is one.
 REALIGN_TIME = 1.0
+
+#: Seconds over which two registered frames give the body's rate while the gyro is
+#: missing: the newer frame at most this long before the sample, the two at most this
+#: far apart (beyond, the rate decays as without a camera).
+CAMERA_RATE_SPAN = 0.3
 
 
 class CameraResult(Enum):
@@ -369,11 +374,14 @@ class CameraFusion:
         self._prev: tuple[float, NDArray, NDArray] | None = None   # t, q_post, R_pb
         self.last_distance = math.nan
         self._tilt_t = -math.inf
+        #: the attitudes the last used frames measured: (stamp, q_meas), by stamp
+        self._seen: list[tuple[float, NDArray]] = []
 
     def filter_restarted(self) -> None:
         """The filter started again (heading 0, relative): the next frame sets it."""
         self.realign = True
         self._prev = None
+        self._seen.clear()
 
     def count(self, result: CameraResult) -> CameraResult:
         self.counters[result.value] = self.counters.get(result.value, 0) + 1
@@ -440,6 +448,7 @@ class CameraFusion:
             result = CameraResult.ALIGNED
         self._rejected.clear()
         self.realign = False
+        self._remember(t, q_meas)
         # What this frame teaches the panorama's frame and the mounting, for the next
         # frames (this one was measured with what the frames before it taught).
         if result is CameraResult.USED and not (self._prev is not None
@@ -449,6 +458,33 @@ class CameraFusion:
         self._observe_tilt(t, r_pb, x, accel)
         self._prev = (t, q.copy(), r_pb)
         return self.count(result)
+
+    def _remember(self, t: float, q_meas: NDArray) -> None:
+        """Keep a used frame's measured attitude for :meth:`rate_at` (the last few, by
+        stamp: a late frame goes in its place)."""
+        seen = self._seen
+        k = len(seen)
+        while k > 0 and seen[k - 1][0] > t:
+            k -= 1
+        seen.insert(k, (t, np.array(q_meas, float)))
+        if len(seen) > 8:
+            del seen[0]
+
+    def rate_at(self, t: float) -> NDArray | None:
+        """The body's rate (rad/s, body axes) at stamp ``t`` as the camera saw it: the
+        rotation between the two last used frames stamped at or before ``t``, over their
+        interval; None unless both are within :data:`CAMERA_RATE_SPAN` (a stand-in for
+        a missing gyro sample, not a measurement of the filter)."""
+        seen = self._seen
+        k = len(seen)
+        while k > 0 and seen[k - 1][0] > t:
+            k -= 1
+        if k < 2:
+            return None
+        (t0, q0), (t1, q1) = seen[k - 2], seen[k - 1]
+        if not (t - t1 <= CAMERA_RATE_SPAN and 0.0 < t1 - t0 <= CAMERA_RATE_SPAN):
+            return None
+        return _qlog(_qmul(_qconj(q0), q1)) / (t1 - t0)
 
     def _run_of_rejections(self, t: float, q: NDArray, q_meas: NDArray,
                            r_body: NDArray) -> bool:

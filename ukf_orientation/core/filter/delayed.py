@@ -93,6 +93,8 @@ class DelayedFilter:
         """:meth:`.ukf.OrientationUKF.update`, kept in the history; then the queued
         rotations it reached."""
         ukf = self.ukf
+        if not gyro_valid:
+            self._camera_rate(stamp)
         result = ukf.update(stamp, accel, gyro, gyro_valid, accel_valid)
         if result in _STARTS:
             self._clear()
@@ -171,6 +173,25 @@ class DelayedFilter:
         self._replay(j + 1)
         return result
 
+    def _camera_rate(self, stamp: float) -> None:
+        """A gyro sample is missing: the rate the filter carries over it (which would
+        decay to 0 with ``missing_gyro_decay_time``) is the camera's, from the last two
+        used frames (:meth:`~.camera.CameraFusion.rate_at`), when there is one. The
+        attitude's random walk (``missing_gyro_noise``) is as without it."""
+        ukf = self.ukf
+        last = ukf.stamp
+        if last is None:
+            return
+        dt = float(stamp) - last
+        tau = ukf.params.missing_gyro_decay_time
+        if not (0.0 < dt <= ukf.params.max_dt and dt < 50.0 * tau):
+            return                          # (beyond 50 τ the carried rate is gone anyway)
+        w = self.fusion.rate_at(float(stamp))
+        if w is None:
+            return
+        # the filter decays the carried rate by exp(-dt/τ) before it uses it
+        ukf.mem[ref.MEM_RATE:ref.MEM_RATE + 3] = w * math.exp(dt / tau)
+
     # ---- the history ----------------------------------------------------------------------
     def _snapshot(self) -> tuple:
         f = self.ukf
@@ -213,6 +234,8 @@ class DelayedFilter:
             kind, t, inputs, _ = self._events[k]
             if kind == _IMU:
                 stamp, a, g, gv, av = inputs
+                if not gv:
+                    self._camera_rate(stamp)
                 ukf.update(stamp, a, g, gv, av)
             else:
                 ukf.update_mag(inputs[0], inputs[1])

@@ -60,8 +60,11 @@ GRID = {
     "missing_gyro_noise": [1.0, 2.0],
     "rest_velocity_std": [0.003, 0.01],
 }
-#: Held at these values: physical, not tuned.
-FIXED = {"gyro_scale_walk": 0.0}
+#: Held at these values: physical, not tuned. camera_map_tilt_floor: the board's
+#: accelerometer is calibrated level at rest while the board rests tilted by about 0.8°
+#: (the recordings' Vicon at rest; the simulator's rest_tilt_deg), and its datasheet
+#: scales are 1–2.4 % off: its up is off by about that much, whatever the average.
+FIXED = {"gyro_scale_walk": 0.0, "camera_map_tilt_floor": 0.012}
 HEADER = """Sensor profile of the ESE650 rig (10-bit IMU at ~100 Hz, datasheet sensitivities off by
 −8 / −5 / +3.5 % on the gyro axes, the gyro freezing now and then). A ROS 2 parameters file
 and nothing more: the ukf node takes it with --params-file, the launch file and

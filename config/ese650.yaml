@@ -47,3 +47,4 @@ ukf:
     rest_velocity_std: 0.003  # m/s
     max_dt: 0.1  # s
     mean_iterations: 5  # 1
+    camera_map_tilt_floor: 0.012  # rad

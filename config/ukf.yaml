@@ -57,6 +57,7 @@ ukf:
     camera_gate: 5.0  # 1 (standard deviations), [1, 1000]
     camera_max_delay: 2.0  # s, [0, 60]
     camera_map_tilt_noise: 0.05  # rad, [0.0001, 1]
+    camera_map_tilt_floor: 0.005  # rad, [0, 0.2]
     camera_extrinsic_std: 0.035  # rad, [0, 0.5]
     camera_time_offset: 0.0  # s, [-1, 1]
     camera_time_offset_std: 0.05  # s, [0, 1]

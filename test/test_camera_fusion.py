@@ -53,7 +53,7 @@ def _run(r, p, frames, delay=0, outlier=None, until=None):
                 q = quat.multiply(q, quat.from_rotvec([0.0, 0.0, math.radians(10.0)]))
             f.add_rotation(t, q)
         out[i] = f.ukf.q
-        cov[i] = f.ukf.orientation_covariance()
+        cov[i] = f.orientation_covariance()
     return out, cov, f
 
 
@@ -153,13 +153,17 @@ def test_no_camera_is_the_bare_filter_bit_for_bit(recording):
 def test_every_camera_parameter_has_an_effect(recording):
     r, p = recording
     frames = _frames(r, mounting=quat.from_rotvec(np.radians([1.0, -1.0, 0.5])))[:150]
-    base, _, _ = _run(r, p, frames, delay=3, until=1100)
+    base, base_cov, _ = _run(r, p, frames, delay=3, until=1100)
     for name in CAMERA_PARAMETERS:
         v = getattr(p, name)
         tries = {"camera_gate": 1.0, "camera_max_delay": 0.0, "camera_time_offset": 0.02,
                  "camera_extrinsic_std": 0.0}.get(name, v * 10.0)
-        q, _, _ = _run(r, replace(p, **{name: tries}), frames, delay=3, until=1100)
-        assert np.abs(q - base).max() > 1e-9, name
+        q, cov, _ = _run(r, replace(p, **{name: tries}), frames, delay=3, until=1100)
+        if name == "camera_map_tilt_floor":           # the published covariance only
+            assert np.array_equal(q, base)
+            assert np.abs(cov - base_cov).max() > 1e-9, name
+        else:
+            assert np.abs(q - base).max() > 1e-9, name
 
 
 @pytest.fixture(scope="module")
@@ -187,7 +191,8 @@ def rendered(tmp_path_factory):
     a, g, frozen = cal.apply(imu.counts)
     h, w = cam.frames.shape[1:3]
     res = estimate_with_camera(imu.ts, a, g, ~frozen, params_for(profile_params("ese650"), cal),
-                               cam.ts, cam.frames, PinholeCamera.from_fov(w, h, 60.0))
+                               cam.ts, cam.frames, PinholeCamera.from_fov(w, h, 60.0),
+                               covariance=True)
     return res, quat.from_euler(np.asarray(mount)), ds.vicon(), imu.ts
 
 
@@ -205,6 +210,23 @@ def test_the_simulated_cameras_mounting_and_clock_are_learnt(rendered):
     inside = (vicon.ts >= ts[0]) & (vicon.ts <= ts[-1])
     qe = quat.interpolate(ts, res.q, vicon.ts[inside])
     assert rms_angle_after_alignment(qe, vicon.quats[inside])[0] < 0.7
+
+
+def test_the_published_covariance_with_the_camera_tells_the_truth(rendered):
+    """NEES of the fused stream on the simulated ESE650-like set (camera mounted 1.9° off,
+    its clock 30 ms late, the board calibrated level while resting tilted by 0.8°): within
+    [0.5, 2] per axis on average. Without the panorama frame's tilt floor in the published
+    covariance (the frames' shared error, not averaged away) it is over-confident."""
+    from ukf_orientation.core.data.evaluation import attitude_nees
+
+    res, _, vicon, ts = rendered
+    m = (ts >= vicon.ts[0]) & (ts <= vicon.ts[-1])
+    truth = quat.interpolate(vicon.ts, vicon.quats, ts[m])
+    nees = float(np.mean(attitude_nees(res.q[m], res.cov[m], truth))) / 3.0
+    assert 0.5 <= nees <= 2.0, nees
+    floor = res.filter.fusion.published_covariance()
+    bare = float(np.mean(attitude_nees(res.q[m], res.cov[m] - floor, truth))) / 3.0
+    assert bare > 2.0, bare
 
 
 def test_a_camera_that_starts_late_and_stops_shrinks_then_grows_the_covariance(recording):

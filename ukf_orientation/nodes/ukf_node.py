@@ -418,10 +418,17 @@ class UkfNode(rclpy.node.Node):
         quaternion_to_msg(q, out.quaternion)
         self._pub_orientation.publish(out)
         if self._pub_imu.get_subscription_count():
-            _, cov = apply_rotation(turn, ukf.q, ukf.orientation_covariance())
+            _, cov = apply_rotation(turn, ukf.q, self._covariance())
             set_orientation(msg, q, cov)
             self._pub_imu.publish(msg)
         self.published += 1
+
+    def _covariance(self) -> np.ndarray:
+        """The orientation covariance to publish (rad², world axes): the filter's, with
+        what the camera's panorama frame adds when it is in the loop."""
+        if self.camera is not None:
+            return self.camera.orientation_covariance()
+        return self.ukf.orientation_covariance()
 
     def _on_mag(self, msg: MagneticField) -> None:
         """One imu/mag sample: hard iron (mag_bias_*) removed, fed by its stamp
@@ -581,7 +588,7 @@ class UkfNode(rclpy.node.Node):
         dt = max(t - self._diag_t, 1e-9)
         input_hz = (now["received"] - self._diag_before["received"]) / dt
         initialised = self.ukf.stamp is not None
-        std = np.degrees(np.sqrt(np.maximum(np.diag(self.ukf.orientation_covariance()), 0.0))
+        std = np.degrees(np.sqrt(np.maximum(np.diag(self._covariance()), 0.0))
                          ) if initialised else np.full(3, np.nan)
         level, message = filter_health(now, self._diag_before,
                                        tilt_std_deg=float(np.hypot(std[0], std[1]))

@@ -396,6 +396,17 @@ class CameraFusion:
         return _q_from_m(r_wb), self.frame.covariance(), \
             self.mounting.covariance()
 
+    def published_covariance(self) -> NDArray:
+        """What the published orientation covariance (rad², world axes) carries on top of
+        the filter's once the camera is in the loop: the panorama frame's tilt floor
+        (``camera_map_tilt_floor``) on the horizontal axes. The frames all share that
+        error, so it is not weighted into each update (the filter's covariance would
+        average it away), and the attitude they give inherits it."""
+        if not self.frame.anchored:
+            return np.zeros((3, 3))
+        v = self.params.camera_map_tilt_floor ** 2
+        return np.diag([v, v, 0.0])
+
     def map_rotation(self) -> NDArray:
         """``R_wp`` as a quaternion (panorama→world, scalar first)."""
         return quat.normalize(quat.from_matrix(self.frame.rotation(self.mounting.x)))

@@ -141,6 +141,13 @@ class DelayedFilter:
             return None
         return self._apply(t, q_pb, variance)
 
+    def orientation_covariance(self) -> NDArray:
+        """The published orientation covariance (rad², world axes): the filter's
+        (:meth:`.ukf.OrientationUKF.orientation_covariance`) and, with the camera in the
+        loop, what the panorama's frame adds
+        (:meth:`~.camera.CameraFusion.published_covariance`)."""
+        return self.ukf.orientation_covariance() + self.fusion.published_covariance()
+
     @property
     def pending(self) -> int:
         """Rotations waiting for the IMU to reach their stamps."""

@@ -224,6 +224,13 @@ PARAMETER_SPECS: dict[str, tuple[float, float, float, str, str]] = {
                               "panorama's up (linear and centripetal acceleration of "
                               "hand-held motion): the panorama frame's tilt is the weighted "
                               "mean over the registered frames"),
+    "camera_map_tilt_floor": (0.005, 0.0, 0.2, "rad",
+                              "systematic error of the accelerometer's up that no average "
+                              "over frames removes (its calibration: a board calibrated "
+                              "level at rest while resting tilted; axis misalignment): the "
+                              "panorama frame's tilt is never known better, and the "
+                              "published covariance carries it once (a bias shared by every "
+                              "frame, not weighted into each)"),
     "camera_extrinsic_std": (0.035, 0.0, 0.5, "rad",
                              "prior standard deviation per axis of the error of the "
                              "camera-IMU rotation the stitcher assumes (its camera_rpy), "

@@ -76,7 +76,7 @@ def estimate_with_camera(ts: NDArray, accel: NDArray, gyro: NDArray,
         f.update(float(ts[i]), accel[i], gyro[i], bool(gv[i]))
         out[i] = f.ukf.q
         if cov is not None:
-            cov[i] = f.ukf.orientation_covariance()
+            cov[i] = f.orientation_covariance()
         while k < len(frame_ts) and frame_ts[k] <= ts[i] and i > 0:
             t = float(frame_ts[k])
             w = 0.0 if ts[i] == ts[i - 1] else (t - ts[i - 1]) / (ts[i] - ts[i - 1])

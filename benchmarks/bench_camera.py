@@ -23,6 +23,11 @@ Figures (degrees, RMS over the Vicon samples inside the run):
   truth (the panorama frame's and the Vicon's frames differ by one);
 * ``total`` / ``tilt``: with only the initial heading removed (first second), as
   ``evaluate`` scores;
+* ``aligned2``: after one constant world rotation *and* one constant body rotation
+  (``two_sided_alignment``): the IMU's axes and the Vicon markers' differ by 0.5–0.9° on
+  this board, which the camera (rendered in the markers' frame) does not share and no
+  estimate of the IMU's attitude can remove; ``tilt_body``: the tilt with that body
+  rotation removed (``body_deg`` its angle);
 
 Usage: ``.venv/bin/python benchmarks/bench_camera.py [DATA_ROOT] [--sets 1,2,...]
 [--json FILE]``. DDS discovery stays on this machine.
@@ -45,7 +50,7 @@ import numpy as np  # noqa: E402
 
 from ukf_orientation.core import quaternion as quat  # noqa: E402
 from ukf_orientation.core.data.datasets import get_set  # noqa: E402
-from ukf_orientation.core.data.evaluation import evaluate  # noqa: E402
+from ukf_orientation.core.data.evaluation import evaluate, two_sided_alignment  # noqa: E402
 from ukf_orientation.core.data.calibration_fit import estimate_time_offset  # noqa: E402
 from ukf_orientation.core.panorama.registration import rms_angle_after_alignment  # noqa: E402
 # The renderer's own glitch filter: the camera was rendered from the Vicon track without
@@ -115,6 +120,26 @@ def _glitch_free(vicon, imu, lag: float) -> tuple[np.ndarray, np.ndarray]:
     return ts[~near], qs[~near]
 
 
+def _truth_jitter(truth, imu, lag: float) -> tuple[float, float]:
+    """How far the truth's step between consecutive samples is from the gyro's over the
+    same interval (degrees per step, median and 90th percentile; datasheet scales, bias at
+    rest): the motion capture's own noise, which a camera rendered from it shares and a
+    filter following the gyro does not."""
+    from ukf_orientation.core.data.calibration import Calibration
+
+    ts, qs = truth
+    t = ts - lag
+    _, gyro, frozen = Calibration.from_rest(imu.counts, imu.ts).apply(imu.counts)
+    d = np.diff(t)
+    mid = 0.5 * (t[1:] + t[:-1])
+    ok = (d > 0.0) & (d < 0.03) & (mid > imu.ts[0]) & (mid < imu.ts[-1]) & ~(
+        np.interp(mid, imu.ts, frozen.astype(float)) > 0.0)
+    step = quat.to_rotvec(quat.multiply(quat.conjugate(qs[:-1]), qs[1:]))
+    g = np.stack([np.interp(mid, imu.ts, gyro[:, c]) for c in range(3)], axis=1)
+    e = np.degrees(np.linalg.norm(step - g * d[:, None], axis=1))[ok]
+    return float(np.median(e)), float(np.percentile(e, 90))
+
+
 def _scores(ts, qs, truth, lag: float = 0.0) -> dict:
     """``truth``: (stamps, quaternions); ``lag``: seconds the truth's stamps are late."""
     ok = np.isfinite(qs).all(axis=1)
@@ -124,7 +149,12 @@ def _scores(ts, qs, truth, lag: float = 0.0) -> dict:
     qe = quat.interpolate(ts, qs, vt[inside])
     aligned, _, _ = rms_angle_after_alignment(qe, vq[inside])
     m, _ = evaluate(ts, qs, vt, vq)
-    return {"aligned": aligned, "total": m.total, "tilt": m.tilt}
+    _, body, ang = two_sided_alignment(qe, vq[inside])
+    mb, _ = evaluate(ts, quat.multiply(qs, body), vt, vq)
+    return {"aligned": aligned, "total": m.total, "tilt": m.tilt,
+            "aligned2": float(np.degrees(np.sqrt(np.mean(ang ** 2)))),
+            "tilt_body": mb.tilt,
+            "body_deg": float(np.degrees(quat.angle_between(body, quat.identity())))}
 
 
 def main(argv=None) -> int:
@@ -153,15 +183,20 @@ def main(argv=None) -> int:
                        "camera": _scores(*cam, truth), "vicon_lag": lag,
                        "imu_lag": _scores(*imu, truth, lag),
                        "fused_lag": _scores(*fused, truth, lag),
-                       "seconds_fused": sec_f, "seconds_imu": sec_i}
+                       "seconds_fused": sec_f, "seconds_imu": sec_i,
+                       "truth_jitter_deg": _truth_jitter(truth, ds.imu(), lag)}
             r = rows[n]
             print(f"set {n}: aligned imu {r['imu']['aligned']:.3f} fused "
                   f"{r['fused']['aligned']:.3f} camera {r['camera']['aligned']:.3f} | total "
                   f"imu {r['imu']['total']:.2f} fused {r['fused']['total']:.2f} | tilt imu "
-                  f"{r['imu']['tilt']:.2f} fused {r['fused']['tilt']:.2f} | {sec_f:.0f} s / "
+                  f"{r['imu']['tilt']:.2f} fused {r['fused']['tilt']:.2f} | two-sided, lag "
+                  f"removed: fused {r['fused_lag']['aligned2']:.3f} (body "
+                  f"{r['fused_lag']['body_deg']:.2f}°) | Vicon step noise "
+                  f"{r['truth_jitter_deg'][0]:.2f}/{r['truth_jitter_deg'][1]:.2f}° | "
+                  f"{sec_f:.0f} s / "
                   f"{sec_i:.0f} s", flush=True)
     keys = [(a, b) for a in ("imu", "fused", "camera", "imu_lag", "fused_lag")
-            for b in ("aligned", "total", "tilt")]
+            for b in ("aligned", "total", "tilt", "aligned2", "tilt_body", "body_deg")]
     mean = {f"{a} {b}": float(np.mean([r[a][b] for r in rows.values()])) for a, b in keys}
     print("mean: " + ", ".join(f"{k} {v:.3f}" for k, v in mean.items()))
     if args.json:

@@ -100,3 +100,23 @@ def test_inclination_nees_of_honest_gaussian_errors_averages_two():
                           quat.multiply(_about([0, 0, 1], 25.0), q_true))
     nees = inclination_nees(q_est, cov, q_true)
     assert abs(nees.mean() - 2.0) < 0.06
+
+
+def test_two_sided_alignment_finds_both_constant_rotations():
+    """An estimate off by a world rotation G (12°) and a body rotation M (0.8°) of a moving
+    body, plus 0.05° of noise: both are found, and what is left is the noise."""
+    from ukf_orientation.core.data.evaluation import two_sided_alignment
+
+    rng = np.random.default_rng(4)
+    t = np.linspace(0.0, 20.0, 2000)
+    truth = quat.from_rotvec(np.stack([0.6 * np.sin(0.7 * t), 0.4 * np.cos(0.5 * t),
+                                       1.3 * t], axis=1))
+    g = quat.from_rotvec([0.1, -0.15, 0.05])
+    m = quat.from_rotvec(np.radians([0.5, -0.6, 0.2]))
+    noise = quat.from_rotvec(rng.normal(0.0, np.radians(0.05) / np.sqrt(3), (t.size, 3)))
+    est = quat.multiply(quat.multiply(quat.conjugate(g), quat.multiply(truth, noise)),
+                        quat.conjugate(m))
+    g_fit, m_fit, ang = two_sided_alignment(est, truth)
+    assert np.degrees(quat.angle_between(g_fit, g)) < 0.01
+    assert np.degrees(quat.angle_between(m_fit, m)) < 0.01
+    assert np.degrees(np.sqrt(np.mean(ang ** 2))) < 0.06

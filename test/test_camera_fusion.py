@@ -153,17 +153,13 @@ def test_no_camera_is_the_bare_filter_bit_for_bit(recording):
 def test_every_camera_parameter_has_an_effect(recording):
     r, p = recording
     frames = _frames(r, mounting=quat.from_rotvec(np.radians([1.0, -1.0, 0.5])))[:150]
-    base, base_cov, _ = _run(r, p, frames, delay=3, until=1100)
+    base, _, _ = _run(r, p, frames, delay=3, until=1100)
     for name in CAMERA_PARAMETERS:
         v = getattr(p, name)
         tries = {"camera_gate": 1.0, "camera_max_delay": 0.0, "camera_time_offset": 0.02,
                  "camera_extrinsic_std": 0.0}.get(name, v * 10.0)
-        q, cov, _ = _run(r, replace(p, **{name: tries}), frames, delay=3, until=1100)
-        if name == "camera_map_tilt_floor":           # the published covariance only
-            assert np.array_equal(q, base)
-            assert np.abs(cov - base_cov).max() > 1e-9, name
-        else:
-            assert np.abs(q - base).max() > 1e-9, name
+        q, _, _ = _run(r, replace(p, **{name: tries}), frames, delay=3, until=1100)
+        assert np.abs(q - base).max() > 1e-9, name
 
 
 @pytest.fixture(scope="module")
@@ -215,18 +211,21 @@ def test_the_simulated_cameras_mounting_and_clock_are_learnt(rendered):
 def test_the_published_covariance_with_the_camera_tells_the_truth(rendered):
     """NEES of the fused stream on the simulated ESE650-like set (camera mounted 1.9° off,
     its clock 30 ms late, the board calibrated level while resting tilted by 0.8°): within
-    [0.5, 2] per axis on average. Without the panorama frame's tilt floor in the published
-    covariance (the frames' shared error, not averaged away) it is over-confident."""
-    from ukf_orientation.core.data.evaluation import attitude_nees
+    [0.5, 2] per axis on average. The panorama's up is learnt together with the
+    accelerometer's body-fixed error, so the tilt the frames share is small (it was 0.53°
+    with the accelerometer's up taken as it is, NEES/3 4.5) and the published covariance
+    carries what is left of it."""
+    from ukf_orientation.core.data.evaluation import align_heading, attitude_nees
 
     res, _, vicon, ts = rendered
     m = (ts >= vicon.ts[0]) & (ts <= vicon.ts[-1])
     truth = quat.interpolate(vicon.ts, vicon.quats, ts[m])
     nees = float(np.mean(attitude_nees(res.q[m], res.cov[m], truth))) / 3.0
     assert 0.5 <= nees <= 2.0, nees
-    floor = res.filter.fusion.published_covariance()
-    bare = float(np.mean(attitude_nees(res.q[m], res.cov[m] - floor, truth))) / 3.0
-    assert bare > 2.0, bare
+    q = align_heading(res.q[m], truth, 100)
+    e = quat.to_rotvec(quat.multiply(truth, quat.conjugate(q)))    # world axes
+    shared_tilt = math.degrees(float(np.linalg.norm(e[:, 0:2].mean(axis=0))))
+    assert shared_tilt < 0.4, shared_tilt
 
 
 def test_a_camera_that_starts_late_and_stops_shrinks_then_grows_the_covariance(recording):

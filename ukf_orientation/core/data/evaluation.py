@@ -29,7 +29,8 @@ from numpy.typing import NDArray
 from .. import quaternion as quat
 
 __all__ = ["Metrics", "align_heading", "evaluate", "pooled", "tilt_angle", "attitude_nees",
-           "BroadMetrics", "broad_errors", "broad_metrics", "inclination_nees"]
+           "BroadMetrics", "broad_errors", "broad_metrics", "inclination_nees",
+           "two_sided_alignment"]
 
 
 @dataclass(frozen=True)
@@ -128,6 +129,48 @@ def evaluate(est_ts: NDArray, est_q: NDArray, true_ts: NDArray, true_q: NDArray,
                 tilt=rms(tilt), samples=int(t.size))
     return m, {"t": t, "rpy_est": rpy_e, "rpy_true": rpy_t, "total": total, "tilt": tilt,
                "heading": broad_errors(qe, qt)[1]}
+
+
+def _best_left(q_est: NDArray, q_true: NDArray) -> NDArray:
+    """The rotation ``G`` with ``G ⊗ q_est ≈ q_true`` (chordal least squares: the principal
+    eigenvector of ``Σ g gᵀ``, ``g = q_true ⊗ q_est⁻¹``)."""
+    g = quat.normalize(quat.multiply(q_true, quat.conjugate(q_est)))
+    vals, vecs = np.linalg.eigh(g.T @ g)
+    return quat.canonical(vecs[:, int(np.argmax(vals))])
+
+
+def two_sided_alignment(q_est: NDArray, q_true: NDArray, iterations: int = 10,
+                        ) -> tuple[NDArray, NDArray, NDArray]:
+    """``(G, M, angles)``: the constant world rotation ``G`` and body rotation ``M`` that
+    best map ``q_est`` onto ``q_true`` (``G ⊗ q_est ⊗ M ≈ q_true``, body→world,
+    scalar-first; least squares in the angles: ``G`` from :func:`_best_left`, then
+    Gauss–Newton on both) and the angles (rad) left per sample. ``G`` is the two world
+    frames' difference (a panorama's, a motion capture's); ``M`` the two body frames' (the
+    IMU's axes and the markers' are never quite the same: 0.5–0.9° on the ESE650 board),
+    which no estimator of the IMU's attitude can remove and a camera rendered in the
+    markers' frame does not have. ``M`` is observable only if the body turns about more
+    than one axis; otherwise its unobservable part stays at the identity."""
+    q_est = np.asarray(q_est, dtype=np.float64)
+    q_true = np.asarray(q_true, dtype=np.float64)
+    g = _best_left(q_est, q_true)
+    m = np.array([1.0, 0.0, 0.0, 0.0])
+    for _ in range(max(0, int(iterations))):
+        a = quat.multiply(quat.multiply(g, q_est), m)
+        # body-side error e = log(q_true⁻¹ ⊗ a); exp(δg) ⊗ a ⊗ exp(δm) =
+        # a ⊗ exp(Rᵀ δg) ⊗ exp(δm), so e moves by Rᵀ δg + δm to first order (R: a's
+        # rotation matrix): the (δg, δm) that cancel e in least squares
+        e = quat.to_rotvec(quat.multiply(quat.conjugate(q_true), a))
+        r_t = np.transpose(quat.to_matrix(a), (0, 2, 1))          # Rᵀ per sample
+        jac = np.concatenate([r_t, np.broadcast_to(np.eye(3), r_t.shape)], axis=2)
+        jtj = np.einsum("nki,nkj->ij", jac, jac)
+        jte = np.einsum("nki,nk->i", jac, e)
+        step = -np.linalg.lstsq(jtj, jte, rcond=1e-9)[0]
+        g = quat.normalize(quat.multiply(quat.from_rotvec(step[0:3]), g))
+        m = quat.normalize(quat.multiply(m, quat.from_rotvec(step[3:6])))
+        if float(step @ step) < 1e-20:
+            break
+    ang = quat.angle_between(quat.multiply(quat.multiply(g, q_est), m), q_true)
+    return quat.canonical(g), quat.canonical(m), ang
 
 
 # ---- the BROAD dataset's metrics -------------------------------------------------------------

@@ -11,12 +11,16 @@ the filter's body→world attitude::
   Its heading is a gauge, fixed when the first registered frame arrives (the filter's
   heading then; the map has no heading of its own). Its tilt is learnt from the
   accelerometer, independently of the filter's attitude: at each registered frame the
-  specific force ``a`` (body, the filter's accelerometer bias removed), mapped into the
-  panorama by the camera, ``R_pb X a``, reads the panorama's up; the weighted mean over
-  the frames (weights ``1 / (camera_map_tilt_noise² + (|a|/g − 1)²)``, frames within
+  unit specific force ``a`` (body, the filter's accelerometer bias removed) is a reading
+  ``a = (R_pb X)ᵀ u + b + n`` of the panorama's up ``u`` (panorama axes), ``b`` the
+  accelerometer's body-fixed error of direction (prior ``camera_map_tilt_floor``), ``n``
+  its noise (weights ``1 / (camera_map_tilt_noise² + (|a|/g − 1)²)``, frames within
   ``velocity_time`` sharing one; the filter's own up at the anchoring frame the first
-  reading, weighted by its tilt variance then) is turned onto the world's +z. Its covariance (world axes) is ``σ² / Σw`` on the two horizontal axes
-  and 0 about the vertical (the gauge).
+  reading, weighted by its tilt variance then). Linear least squares in ``(u, b)``
+  separates the two as the body turns; ``u`` is turned onto the world's +z. The
+  covariance of its noise part (``σ² / Σw`` on the two horizontal axes, world, 0 about
+  the vertical: the gauge) goes into each frame's measurement noise, the whole (``b``'s
+  part included, shared by every frame) into the published covariance once.
 * ``X`` (:class:`CameraMounting`): the error of the stitcher's camera–IMU rotation, on
   the body side. Between two registered frames the gyro sees the body turn by ``G``
   (the filter's attitude just after the first frame's update and just before the
@@ -184,10 +188,21 @@ def _rotation_between(a: NDArray, b: NDArray) -> NDArray:
 
 class PanoramaFrame:
     """The panorama's frame in the gravity-aligned world, ``R_wp`` (see the module text):
-    heading anchored by the first frame, tilt from the accelerometer."""
+    heading anchored by the first frame, tilt from the accelerometer.
 
-    def __init__(self, tilt_noise: float) -> None:
+    Each reading is a unit specific force ``a`` (body) at the camera's ``R_pb``; with the
+    mounting correction ``X``, ``a = (R_pb X)ᵀ u + b + n``: ``u`` the panorama's up
+    (panorama axes), ``b`` the accelerometer's body-fixed error of direction (its
+    calibration: a board calibrated level at rest while resting tilted, axis
+    misalignment; in units of g, prior ``tilt_floor`` per axis) and ``n`` the reading's
+    noise (``tilt_noise``, plus the linear acceleration). Both are linear unknowns: the
+    weighted least squares over the readings separates them as the body turns (``b`` turns
+    with the body, ``u`` does not); with little rotation ``b`` stays at its prior and the
+    tilt's covariance keeps it (:meth:`covariance`)."""
+
+    def __init__(self, tilt_noise: float, tilt_floor: float = 0.0) -> None:
         self.tilt_noise = float(tilt_noise)
+        self.tilt_floor = float(tilt_floor)
         self.reset()
 
     def reset(self) -> None:
@@ -195,7 +210,17 @@ class PanoramaFrame:
         self._r_wb0 = np.eye(3)
         self._r_pb0 = np.eye(3)
         self._t = np.zeros((3, 3, 3))       # Σ w R_pb[i, j] a[l]
+        self._sr = np.zeros((3, 3))         # Σ w R_pb
+        self._sa = np.zeros(3)              # Σ w a
         self._wsum = 0.0
+        self._cache: tuple | None = None
+
+    def _add(self, w: float, r_pb: NDArray, a: NDArray) -> None:
+        self._t += w * np.einsum("ij,l->ijl", r_pb, a)
+        self._sr += w * r_pb
+        self._sa += w * a
+        self._wsum += w
+        self._cache = None
 
     def anchor(self, r_wb: NDArray, r_pb: NDArray, tilt_var: float) -> None:
         """Fix the gauge: the panorama's frame is where the filter (``r_wb``) put the body
@@ -205,9 +230,7 @@ class PanoramaFrame:
         self._r_wb0 = np.array(r_wb, dtype=float)
         self._r_pb0 = np.array(r_pb, dtype=float)
         self.anchored = True
-        w = 1.0 / max(float(tilt_var), 1e-12)
-        self._t += w * np.einsum("ij,l->ijl", self._r_pb0, self._r_wb0[2, :])
-        self._wsum += w
+        self._add(1.0 / max(float(tilt_var), 1e-12), self._r_pb0, self._r_wb0[2, :])
 
     def observe(self, r_pb: NDArray, accel: NDArray, gravity: float, share: float) -> None:
         """One registered frame's specific force ``accel`` (m/s², body, bias removed);
@@ -217,25 +240,66 @@ class PanoramaFrame:
         if not n > 0.0 or not math.isfinite(n):
             return
         w = share / (self.tilt_noise ** 2 + (n / gravity - 1.0) ** 2)
-        self._t += w * np.einsum("ij,l->ijl", r_pb, np.asarray(accel, float) / n)
-        self._wsum += w
+        self._add(w, np.asarray(r_pb, float), np.asarray(accel, float) / n)
+
+    def _solve(self, x: NDArray) -> tuple[NDArray, NDArray]:
+        """``(u, C_u)``: the panorama's up (unit, panorama axes) and its covariance (the
+        least squares' ``u`` block) for the mounting correction ``x``."""
+        key = x.tobytes()
+        if self._cache is not None and self._cache[0] == key:
+            return self._cache[1], self._cache[2]
+        n = np.zeros((6, 6))
+        n[0:3, 0:3] = self._wsum * np.eye(3)
+        n[0:3, 3:6] = self._sr @ x
+        n[3:6, 0:3] = n[0:3, 3:6].T
+        n[3:6, 3:6] = self._wsum * np.eye(3)
+        r = np.empty(6)
+        r[0:3] = np.einsum("ijl,jl->i", self._t, x)
+        r[3:6] = self._sa
+        if self.tilt_floor > 0.0:
+            n[3:6, 3:6] += np.eye(3) / self.tilt_floor ** 2
+            cov = np.linalg.inv(n)
+            sol = cov @ r
+        else:                                   # no body-fixed error: u alone
+            cov = np.zeros((6, 6))
+            cov[0:3, 0:3] = np.eye(3) / self._wsum
+            sol = np.concatenate([r[0:3] / self._wsum, np.zeros(3)])
+        u = sol[0:3]
+        nrm = float(np.linalg.norm(u))
+        u = u / nrm if nrm > 0.0 else u
+        self._cache = (key, u, cov[0:3, 0:3])
+        return u, cov[0:3, 0:3]
 
     def rotation(self, x: NDArray) -> NDArray:
         """``R_wp`` (3×3) for the mounting correction ``x``."""
         r_wp0 = self._r_wb0 @ (self._r_pb0 @ x).T
         if self._wsum <= 0.0:
             return r_wp0
-        up_p = np.einsum("ijl,jl->i", self._t, x)
-        nrm = float(np.linalg.norm(up_p))
-        if not nrm > 0.0:
+        up_p, _ = self._solve(x)
+        if not float(up_p @ up_p) > 0.0:
             return r_wp0
-        v = r_wp0 @ (up_p / nrm)
+        v = r_wp0 @ up_p
         return _rotation_between(v, _Z) @ r_wp0
 
-    def covariance(self) -> NDArray:
-        """Covariance (rad², world axes) of ``R_wp``: the tilt's, none about the vertical."""
+    def noise_covariance(self) -> NDArray:
+        """The tilt's covariance (rad², world axes) from the readings' noise alone
+        (``1 / Σw`` on the two horizontal axes, none about the vertical): what one frame's
+        measurement inherits as its own."""
         var = 1.0 / self._wsum if self._wsum > 0.0 else 1.0
         return np.diag([var, var, 0.0])
+
+    def covariance(self, x: NDArray) -> NDArray:
+        """The tilt's covariance (rad², world axes), the accelerometer's body-fixed error
+        included (the least squares' ``u`` block turned into the world, its vertical
+        removed: the heading is the gauge, the up's length is not a rotation)."""
+        if self._wsum <= 0.0:
+            return np.diag([1.0, 1.0, 0.0])
+        _, c = self._solve(x)
+        r = self.rotation(x)
+        cw = r @ c @ r.T
+        cw[2, :] = 0.0
+        cw[:, 2] = 0.0
+        return cw
 
     def tilt(self, x: NDArray) -> float:
         """Angle (rad) between the panorama's up and the world's, ``R_wp``'s tilt."""
@@ -363,7 +427,8 @@ class CameraFusion:
 
     def __init__(self, params: FilterParams) -> None:
         self.params = params
-        self.frame = PanoramaFrame(params.camera_map_tilt_noise)
+        self.frame = PanoramaFrame(params.camera_map_tilt_noise,
+                                   params.camera_map_tilt_floor)
         self.mounting = CameraMounting(params.camera_extrinsic_std)
         self.counters: dict[str, int] = {}
         #: the learnt camera clock offset (s, on top of camera_time_offset) and its variance
@@ -393,19 +458,19 @@ class CameraFusion:
         ``(q_meas, r_wp_world, r_x_body)``."""
         x = self.mounting.x
         r_wb = self.frame.rotation(x) @ r_pb @ x
-        return _q_from_m(r_wb), self.frame.covariance(), \
+        return _q_from_m(r_wb), self.frame.noise_covariance(), \
             self.mounting.covariance()
 
     def published_covariance(self) -> NDArray:
         """What the published orientation covariance (rad², world axes) carries on top of
-        the filter's once the camera is in the loop: the panorama frame's tilt floor
-        (``camera_map_tilt_floor``) on the horizontal axes. The frames all share that
-        error, so it is not weighted into each update (the filter's covariance would
-        average it away), and the attitude they give inherits it."""
+        the filter's once the camera is in the loop: the panorama frame's tilt covariance,
+        the accelerometer's body-fixed error included (:meth:`PanoramaFrame.covariance`).
+        The frames all share that error, so only its noise part is weighted into each
+        update (the filter's covariance would average the rest away), and the attitude
+        they give inherits it."""
         if not self.frame.anchored:
             return np.zeros((3, 3))
-        v = self.params.camera_map_tilt_floor ** 2
-        return np.diag([v, v, 0.0])
+        return self.frame.covariance(self.mounting.x)
 
     def map_rotation(self) -> NDArray:
         """``R_wp`` as a quaternion (panorama→world, scalar first)."""

@@ -225,12 +225,13 @@ PARAMETER_SPECS: dict[str, tuple[float, float, float, str, str]] = {
                               "hand-held motion): the panorama frame's tilt is the weighted "
                               "mean over the registered frames"),
     "camera_map_tilt_floor": (0.005, 0.0, 0.2, "rad",
-                              "systematic error of the accelerometer's up that no average "
-                              "over frames removes (its calibration: a board calibrated "
-                              "level at rest while resting tilted; axis misalignment): the "
-                              "panorama frame's tilt is never known better, and the "
-                              "published covariance carries it once (a bias shared by every "
-                              "frame, not weighted into each)"),
+                              "prior standard deviation per axis of the accelerometer's "
+                              "body-fixed error of direction (its calibration: a board "
+                              "calibrated level at rest while resting tilted; axis "
+                              "misalignment), learnt with the panorama's up as the body "
+                              "turns; what is left of it is shared by every frame and the "
+                              "published covariance carries it; 0: the accelerometer's up "
+                              "taken as it is"),
     "camera_extrinsic_std": (0.035, 0.0, 0.5, "rad",
                              "prior standard deviation per axis of the error of the "
                              "camera-IMU rotation the stitcher assumes (its camera_rpy), "

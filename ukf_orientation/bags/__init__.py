@@ -4,6 +4,9 @@
 * :func:`open_bag` → :class:`BagReader`: checks a bag before anything is replayed and turns
   every way a bag can be broken (not a bag, no ``metadata.yaml``, a truncated or corrupt
   storage file, no messages) into one :class:`BagError` line;
+* :meth:`BagReader.read_topics`: every message of some topics in one pass, as one buffer
+  per topic (:class:`RawMessages`, what :mod:`ukf_orientation.conversions.cdr_decode`
+  decodes);
 * :class:`BagWriter`: a new bag, one topic per :meth:`~BagWriter.add_topic` with its
   offered QoS (:func:`offered_qos`) and the message definition from the Jazzy typestore;
   it holds the writers' lock on its storage file until closed (:mod:`.locking`: a bag
@@ -17,10 +20,13 @@ import functools
 from pathlib import Path
 from typing import Iterator, NamedTuple, Sequence
 
+import numpy as np
+from numpy.typing import NDArray
+
 from ..core.errors import UkfOrientationError
 
-__all__ = ["BagError", "STORAGES", "BagReader", "BagWriter", "BagTopic", "open_bag",
-           "offered_qos", "jazzy_typestore", "INFINITE"]
+__all__ = ["BagError", "STORAGES", "BagReader", "BagWriter", "BagTopic", "RawMessages",
+           "open_bag", "offered_qos", "jazzy_typestore", "INFINITE"]
 
 #: Storage plugins, the default first.
 STORAGES = ("mcap", "sqlite3")
@@ -72,6 +78,24 @@ class BagTopic(NamedTuple):
     qos: list
 
 
+class RawMessages(NamedTuple):
+    """The serialized messages of one topic in log-time order: message ``i`` is
+    ``buffer[offsets[i]:offsets[i] + sizes[i]]``, logged at ``log_ns[i]`` (int64 ns)."""
+
+    buffer: bytes
+    offsets: NDArray[np.int64]
+    sizes: NDArray[np.int64]
+    log_ns: NDArray[np.int64]
+
+    def __len__(self) -> int:
+        return int(self.offsets.size)
+
+    def message(self, i: int) -> bytes:
+        """The bytes of message ``i``."""
+        o = int(self.offsets[i])
+        return self.buffer[o:o + int(self.sizes[i])]
+
+
 class BagReader:
     """An opened, checked bag (use :func:`open_bag`). Iterate :meth:`messages` (any number
     of times); :meth:`close` at the end (or use it as a context manager)."""
@@ -121,6 +145,23 @@ class BagReader:
                            f"metadata.yaml lists {listed} ({', '.join(differ)}): the bag is "
                            f"damaged (ukf-orientation bag-reindex rebuilds it from what is "
                            f"there)")
+
+    def read_topics(self, topics: Sequence[str]) -> dict[str, RawMessages]:
+        """Every message of ``topics`` in one pass over the bag, per topic in log-time
+        order (the order of :meth:`messages`), with the same checks and the same
+        :class:`BagError` as :meth:`messages`."""
+        from ..conversions.cdr_decode import concatenate
+
+        data: dict[str, list] = {t: [] for t in topics}
+        logs: dict[str, list] = {t: [] for t in topics}
+        for topic, ns, raw in self.messages(list(topics)):
+            data[topic].append(raw)
+            logs[topic].append(ns)
+        out = {}
+        for t in topics:
+            buf, offsets, sizes = concatenate(data.pop(t))
+            out[t] = RawMessages(buf, offsets, sizes, np.asarray(logs[t], dtype=np.int64))
+        return out
 
     def close(self) -> None:
         try:

@@ -1,5 +1,12 @@
-"""Read an IMU stream and a ground-truth orientation stream out of a rosbag2 bag as numpy
-arrays (``rosbags`` deserialisation, no rclpy).
+"""Read an IMU stream, a magnetometer stream and a ground-truth orientation stream out of a
+rosbag2 bag as numpy arrays (no rclpy).
+
+* :func:`read_streams`: the topics a command needs (IMU, magnetometer, ground truth) in
+  **one pass** over an opened bag (:meth:`~ukf_orientation.bags.BagReader.read_topics`),
+  each decoded straight from its CDR bytes into arrays
+  (:func:`~ukf_orientation.conversions.cdr_decode.decode_stamped`), rosbags' general
+  deserialiser for any message that does not have the fixed layout (big-endian CDR, an
+  odd size): the same arrays, the same errors, as deserialising every message;
 
 * :func:`read_imu`: ``sensor_msgs/msg/Imu`` → :class:`ImuStream`. Stamps come from the
   message headers (integer nanoseconds), units are SI as REP 145 says (rad/s, m/s²), the
@@ -10,7 +17,9 @@ arrays (``rosbags`` deserialisation, no rclpy).
 * :func:`read_mag`: ``sensor_msgs/msg/MagneticField`` → :class:`MagStream` (tesla, the
   sensor's frame, REP 145; stamps from the headers); :func:`mag_topic` finds the topic.
 
-The topic defaults to the bag's only (or first) topic of a suitable type.
+The topic defaults to the bag's only (or first) topic of a suitable type. The ``read_*``
+functions open the bag for one stream; a command that needs several opens it once and
+calls :func:`read_streams`.
 """
 from __future__ import annotations
 
@@ -22,8 +31,9 @@ from numpy.typing import NDArray
 
 from . import BagError, BagReader, _one_line, jazzy_typestore, open_bag
 
-__all__ = ["ImuStream", "MagStream", "read_imu", "read_mag", "mag_topic", "mag_like_topics",
-           "read_orientations", "IMU_TYPE", "MAG_TYPE", "ORIENTATION_TYPES", "pick_topic"]
+__all__ = ["ImuStream", "MagStream", "BagStreams", "read_streams", "read_imu", "read_mag",
+           "mag_topic", "choose_mag_topic", "mag_like_topics", "read_orientations",
+           "IMU_TYPE", "MAG_TYPE", "ORIENTATION_TYPES", "pick_topic"]
 
 IMU_TYPE = "sensor_msgs/msg/Imu"
 MAG_TYPE = "sensor_msgs/msg/MagneticField"
@@ -80,47 +90,112 @@ def pick_topic(bag: BagReader, types: tuple[str, ...], topic: str | None, what: 
     return offered[0].name
 
 
-def _stamp_ns(header, where: str) -> int:
-    sec, nsec = int(header.stamp.sec), int(header.stamp.nanosec)
-    if not (0 <= nsec < _NS):
-        raise BagError(f"{where}: a header stamp has nanosec {nsec} (must be 0 .. 999999999)")
-    return sec * _NS + nsec
+# Columns of the float64 blocks (cdr_decode.LAYOUTS) that the streams use.
+_IMU_COLUMNS = (25, 26, 27, 13, 14, 15, 16, 28)   # accel xyz, gyro xyz, their covariance[0]
+_MAG_COLUMNS = (0, 1, 2)                          # the field xyz
+_QUAT_COLUMNS = {"geometry_msgs/msg/QuaternionStamped": (3, 0, 1, 2),   # w x y z
+                 "geometry_msgs/msg/PoseStamped": (6, 3, 4, 5)}
 
 
-def _deserialized(bag: BagReader, store, name: str, msgtype: str, where: str):
-    """``(log time ns, message)`` of topic ``name`` deserialized as ``msgtype``, in bag
-    order; a damaged one is a :class:`BagError` naming ``where``."""
-    for _, log_ns, data in bag.messages([name]):
-        try:
-            m = store.deserialize_cdr(data, msgtype)
-        except Exception as exc:  # noqa: BLE001 - a damaged message
-            raise BagError(f"{where}: a message does not deserialize as {msgtype} "
-                           f"({_one_line(exc)})") from None
-        yield log_ns, m
+@dataclass
+class _Decoded:
+    ns: NDArray[np.int64]               # header stamps, integer nanoseconds
+    values: NDArray[np.float64]         # (N, C) the columns asked for
+    frame_id: str                       # the first non-empty header.frame_id
+    log_ns: NDArray[np.int64]
+
+
+def _decode(raw, msgtype: str, columns, where: str) -> _Decoded:
+    """The messages ``raw`` (:class:`~ukf_orientation.bags.RawMessages`) of ``msgtype``:
+    stamps, the float64 ``columns`` and the first non-empty frame_id, as deserialising each
+    one with rosbags would give them; the first message that does not deserialize, or
+    whose stamp has an impossible nanosec, is a :class:`BagError` naming ``where``."""
+    from ..conversions.cdr_decode import LAYOUTS, decode_stamped, flatten
+
+    block = decode_stamped(raw.buffer, raw.offsets, raw.sizes, LAYOUTS[msgtype], columns)
+    sec, nsec, values = block.sec, block.nanosec, block.values
+    frame_ids: dict[int, str] = {}          # of the messages rosbags decoded
+    failed = None
+    slow = np.flatnonzero(~block.ok)
+    if slow.size:
+        store = jazzy_typestore()
+        cols = list(columns)
+        for i in slow.tolist():
+            try:
+                m = store.deserialize_cdr(raw.message(i), msgtype)
+            except Exception as exc:  # noqa: BLE001 - a damaged message
+                failed = (i, f"{where}: a message does not deserialize as {msgtype} "
+                             f"({_one_line(exc)})")
+                break
+            sec[i], nsec[i] = int(m.header.stamp.sec), int(m.header.stamp.nanosec)
+            flat = flatten(m, msgtype)
+            values[i] = [flat[c] for c in cols]
+            frame_ids[i] = m.header.frame_id
+    bad = np.flatnonzero((nsec < 0) | (nsec >= _NS))
+    if bad.size and (failed is None or bad[0] < failed[0]):
+        raise BagError(f"{where}: a header stamp has nanosec {int(nsec[bad[0]])} (must be "
+                       f"0 .. 999999999)")
+    if failed is not None:
+        raise BagError(failed[1])
+    return _Decoded(sec * _NS + nsec, values, _first_frame(block, frame_ids), raw.log_ns)
+
+
+def _first_frame(block, frame_ids: dict[int, str]) -> str:
+    """The first non-empty frame_id in message order (``frame = frame or frame_id``)."""
+    nonempty = [k for k, f in enumerate(block.frames) if f]
+    fast = np.flatnonzero(np.isin(block.frame, nonempty)) if nonempty else np.zeros(0, int)
+    best = (int(fast[0]), block.frames[int(block.frame[fast[0]])]) if fast.size else None
+    for i, f in frame_ids.items():
+        if f and (best is None or i < best[0]):
+            best = (i, f)
+    return best[1] if best else ""
+
+
+@dataclass
+class BagStreams:
+    """What :func:`read_streams` read in its one pass (None: not asked for)."""
+
+    imu: "ImuStream | None" = None
+    mag: "MagStream | None" = None
+    #: ``(topic, stamps ns, (N, 4) quaternions w, x, y, z)`` (see :func:`read_orientations`)
+    truth: tuple | None = None
+
+
+def read_streams(bag: BagReader, *, imu: str | None = None, mag: str | None = None,
+                 truth: str | None = None) -> BagStreams:
+    """The topics named (already chosen: :func:`pick_topic`, :func:`choose_mag_topic`)
+    read in one pass over ``bag``: ``imu`` (``sensor_msgs/msg/Imu``) as an
+    :class:`ImuStream`, ``mag`` (``sensor_msgs/msg/MagneticField``) as a
+    :class:`MagStream`, ``truth`` (QuaternionStamped or PoseStamped) as
+    :func:`read_orientations` returns it."""
+    names = [t for t in (imu, mag, truth) if t is not None]
+    raw = bag.read_topics(list(dict.fromkeys(names)))
+    out = BagStreams()
+    if imu is not None:
+        where = f"{bag.path} {imu}"
+        d = _decode(raw[imu], IMU_TYPE, _IMU_COLUMNS, where)
+        if not d.ns.size:
+            raise BagError(f"{where}: no messages on the IMU topic")
+        v = d.values
+        out.imu = ImuStream(imu, d.ns, np.ascontiguousarray(v[:, 0:3]),
+                            np.ascontiguousarray(v[:, 3:6]), v[:, 6] != _NO_DATA,
+                            v[:, 7] != _NO_DATA, d.frame_id, d.log_ns)
+    if mag is not None:
+        where = f"{bag.path} {mag}"
+        d = _decode(raw[mag], MAG_TYPE, _MAG_COLUMNS, where)
+        if not d.ns.size:
+            raise BagError(f"{where}: no messages on the magnetometer topic")
+        out.mag = MagStream(mag, d.ns, d.values.reshape(-1, 3), d.frame_id, d.log_ns)
+    if truth is not None:
+        out.truth = _orientations(bag, truth, raw[truth])
+    return out
 
 
 def read_imu(path: str | Path, topic: str | None = None) -> ImuStream:
     """The Imu messages of ``topic`` (default: the bag's only/first Imu topic)."""
-    store = jazzy_typestore()
     with open_bag(path) as bag:
         name = pick_topic(bag, (IMU_TYPE,), topic, "IMU")
-        ns, acc, gyr, gv, av, logs = [], [], [], [], [], []
-        frame = ""
-        where = f"{bag.path} {name}"
-        for log_ns, m in _deserialized(bag, store, name, IMU_TYPE, where):
-            logs.append(log_ns)
-            ns.append(_stamp_ns(m.header, where))
-            a, g = m.linear_acceleration, m.angular_velocity
-            acc.append((a.x, a.y, a.z))
-            gyr.append((g.x, g.y, g.z))
-            gv.append(float(m.angular_velocity_covariance[0]) != _NO_DATA)
-            av.append(float(m.linear_acceleration_covariance[0]) != _NO_DATA)
-            frame = frame or m.header.frame_id
-        if not ns:
-            raise BagError(f"{where}: no messages on the IMU topic")
-    return ImuStream(name, np.asarray(ns, dtype=np.int64), np.asarray(acc, dtype=np.float64),
-                     np.asarray(gyr, dtype=np.float64), np.asarray(gv, dtype=np.bool_),
-                     np.asarray(av, dtype=np.bool_), frame, np.asarray(logs, dtype=np.int64))
+        return read_streams(bag, imu=name).imu
 
 
 def read_orientations(path: str | Path, topic: str | None = None
@@ -128,20 +203,18 @@ def read_orientations(path: str | Path, topic: str | None = None
     """``(topic, stamps ns, (N, 4) quaternions w, x, y, z)`` of a QuaternionStamped or
     PoseStamped topic (default: the bag's only/first one). Messages whose quaternion is
     not finite or far from unit length are dropped."""
-    store = jazzy_typestore()
     with open_bag(path) as bag:
         name = pick_topic(bag, ORIENTATION_TYPES, topic, "ground-truth orientation")
-        msgtype = next(t.msgtype for t in bag.topics if t.name == name)
-        where = f"{bag.path} {name}"
-        ns, qs = [], []
-        for _, m in _deserialized(bag, store, name, msgtype, where):
-            q = m.quaternion if msgtype.endswith("QuaternionStamped") else m.pose.orientation
-            ns.append(_stamp_ns(m.header, where))
-            qs.append((q.w, q.x, q.y, q.z))
-    if not ns:
+        return read_streams(bag, truth=name).truth
+
+
+def _orientations(bag: BagReader, name: str, raw):
+    msgtype = next(t.msgtype for t in bag.topics if t.name == name)
+    where = f"{bag.path} {name}"
+    d = _decode(raw, msgtype, _QUAT_COLUMNS[msgtype], where)
+    if not d.ns.size:
         raise BagError(f"{where}: no messages on the ground-truth topic")
-    ns_a = np.asarray(ns, dtype=np.int64)
-    q_a = np.asarray(qs, dtype=np.float64)
+    ns_a, q_a = d.ns, d.values
     norm = np.linalg.norm(q_a, axis=1)
     ok = np.isfinite(q_a).all(axis=1) & (np.abs(norm - 1.0) < 1e-3)
     if ok.sum() < 2:
@@ -166,15 +239,16 @@ class MagStream:
 
 
 def mag_topic(path: str | Path, topic: str | None = None) -> str | None:
+    """:func:`choose_mag_topic` of the bag at ``path``."""
+    with open_bag(path) as bag:
+        return choose_mag_topic(bag, topic)
+
+
+def choose_mag_topic(bag: BagReader, topic: str | None) -> str | None:
     """``topic`` checked to be a MagneticField topic of the bag, or the bag's only one;
     None when ``topic`` is None and the bag has none. A bag with several and no ``topic``
     is a :class:`BagError` asking for one (they were paired with the IMU silently, the
     first one)."""
-    with open_bag(path) as bag:
-        return _mag_topic(bag, topic)
-
-
-def _mag_topic(bag: BagReader, topic: str | None) -> str | None:
     if topic is None:
         names = [t.name for t in bag.topics if t.msgtype == MAG_TYPE]
         if not names:
@@ -186,32 +260,21 @@ def _mag_topic(bag: BagReader, topic: str | None) -> str | None:
     return pick_topic(bag, (MAG_TYPE,), topic, "magnetometer")
 
 
-def mag_like_topics(path: str | Path) -> list[tuple[str, str]]:
+def mag_like_topics(bag: str | Path | BagReader) -> list[tuple[str, str]]:
     """``(name, type)`` of the bag's topics named like a magnetometer (a last name part
     with ``mag`` in it, e.g. ``/imu/mag``) that are not ``sensor_msgs/msg/MagneticField``:
-    what a user may have meant as the magnetometer."""
-    with open_bag(path) as bag:
-        return [(t.name, t.msgtype) for t in bag.topics if t.msgtype != MAG_TYPE
-                and "mag" in t.name.rstrip("/").rsplit("/", 1)[-1].lower()]
+    what a user may have meant as the magnetometer. ``bag``: a path or an opened bag."""
+    if not isinstance(bag, BagReader):
+        with open_bag(bag) as opened:
+            return mag_like_topics(opened)
+    return [(t.name, t.msgtype) for t in bag.topics if t.msgtype != MAG_TYPE
+            and "mag" in t.name.rstrip("/").rsplit("/", 1)[-1].lower()]
 
 
 def read_mag(path: str | Path, topic: str | None = None) -> MagStream:
     """The MagneticField messages of ``topic`` (default: the bag's only one; several:
-    :class:`BagError` asking for one, :func:`mag_topic`)."""
-    store = jazzy_typestore()
+    :class:`BagError` asking for one, :func:`choose_mag_topic`)."""
     with open_bag(path) as bag:
-        name = _mag_topic(bag, topic) or pick_topic(bag, (MAG_TYPE,), topic, "magnetometer")
-        where = f"{bag.path} {name}"
-        ns, field, logs = [], [], []
-        frame = ""
-        for log_ns, m in _deserialized(bag, store, name, MAG_TYPE, where):
-            logs.append(log_ns)
-            ns.append(_stamp_ns(m.header, where))
-            f = m.magnetic_field
-            field.append((f.x, f.y, f.z))
-            frame = frame or m.header.frame_id
-        if not ns:
-            raise BagError(f"{where}: no messages on the magnetometer topic")
-    return MagStream(name, np.asarray(ns, dtype=np.int64),
-                     np.asarray(field, dtype=np.float64).reshape(-1, 3), frame,
-                     np.asarray(logs, dtype=np.int64))
+        name = choose_mag_topic(bag, topic) or pick_topic(bag, (MAG_TYPE,), topic,
+                                                          "magnetometer")
+        return read_streams(bag, mag=name).mag

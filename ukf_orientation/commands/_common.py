@@ -227,11 +227,11 @@ def add_mag_args(p: argparse.ArgumentParser) -> None:
                         "bag's magnetometer readings")
 
 
-def bag_mag(bag: Path, args: argparse.Namespace, imu_ns0: int):
-    """The magnetometer of a bag for the filter: ``(stream, stamps in seconds relative to
-    the IMU's first stamp ``imu_ns0``)``, or None (``--no-mag``, or no MagneticField topic
-    and no ``--mag-topic``)."""
-    from ..bags.streams import mag_topic, read_mag
+def bag_mag_topic(bag: "BagReader", args: argparse.Namespace) -> str | None:
+    """The magnetometer topic of the opened ``bag`` for the filter, or None (``--no-mag``,
+    or no MagneticField topic and no ``--mag-topic``: then a warning for each topic named
+    like a magnetometer that is not one)."""
+    from ..bags.streams import choose_mag_topic
 
     topic = getattr(args, "mag_topic", None)
     cal_file = getattr(args, "mag_calibration", None)
@@ -240,13 +240,19 @@ def bag_mag(bag: Path, args: argparse.Namespace, imu_ns0: int):
             raise CommandError("--mag-topic / --mag-calibration and --no-mag exclude each "
                                "other")
         return None
-    if mag_topic(bag, topic) is None:
+    name = choose_mag_topic(bag, topic)
+    if name is None:
         if cal_file is not None:
-            raise CommandError(f"{bag}: --mag-calibration given, but the bag has no "
+            raise CommandError(f"{bag.path}: --mag-calibration given, but the bag has no "
                                f"sensor_msgs/msg/MagneticField topic")
         _say_mag_like_topics(bag)
-        return None
-    stream = read_mag(bag, topic)
+    return name
+
+
+def bag_mag(stream: "MagStream", args: argparse.Namespace, imu_ns0: int):
+    """The magnetometer of a bag for the filter: ``(stream`` with ``--mag-calibration``
+    applied``, stamps in seconds relative to the IMU's first stamp ``imu_ns0``)``."""
+    cal_file = getattr(args, "mag_calibration", None)
     if cal_file is not None:
         from ..core.data.mag_calibration import MagCalibration
 
@@ -254,7 +260,7 @@ def bag_mag(bag: Path, args: argparse.Namespace, imu_ns0: int):
     return stream, (stream.ns - imu_ns0) / 1e9
 
 
-def _say_mag_like_topics(bag: Path) -> None:
+def _say_mag_like_topics(bag: "BagReader") -> None:
     """One warning per topic named like a magnetometer that is not a MagneticField (a
     ``/imu/mag`` of another type gave a 6-axis run without a word)."""
     import sys
@@ -262,8 +268,8 @@ def _say_mag_like_topics(bag: Path) -> None:
     from ..bags.streams import MAG_TYPE, mag_like_topics
 
     for name, msgtype in mag_like_topics(bag):
-        print(f"ukf-orientation: warning: {Path(bag).name}: topic {name} is {msgtype}, not "
-              f"{MAG_TYPE}: no magnetometer used (the 6-axis filter, heading relative); "
+        print(f"ukf-orientation: warning: {Path(bag.path).name}: topic {name} is {msgtype}, "
+              f"not {MAG_TYPE}: no magnetometer used (the 6-axis filter, heading relative); "
               f"--no-mag says so and silences this", file=sys.stderr)
 
 

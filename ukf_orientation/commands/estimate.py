@@ -25,6 +25,7 @@ from pathlib import Path
 
 from ._common import (
     CommandError, add_filter_args, add_force_arg, add_mag_args, add_stamp_args, bag_mag,
+    bag_mag_topic,
     calibration_for,
     check_outputs, estimate_stream, filter_notes, load_calibration, load_params, output,
     profile_file, profile_for, run_filter, stamp_policy,
@@ -90,13 +91,16 @@ def is_data_root(path: Path) -> bool:
     return (p / "imu").is_dir() and not (p / "metadata.yaml").is_file()
 
 
-def estimate_bag(bag: Path, args: argparse.Namespace):
+def estimate_bag(bag: Path, args: argparse.Namespace, *, truth: bool = False):
     """``(stream, orientations, counters, params, resets, mag)`` for a bag input (``mag``:
-    the :class:`~ukf_orientation.bags.streams.MagStream` used, or None). The filter
-    sees the header stamps relative to the first one, from integer nanoseconds (float
-    seconds at the ROS epoch have only 0.24 µs steps), and starts over where the ukf node
-    would (``resets``: ``[(index, why), ...]``, :func:`estimate_stream`)."""
-    from ..bags.streams import read_imu
+    the :class:`~ukf_orientation.bags.streams.MagStream` used, or None); with ``truth``
+    also the ground truth (``args.truth_topic``, :func:`~ukf_orientation.bags.streams.
+    read_orientations`) read in the same pass, last. The bag is opened and read once. The
+    filter sees the header stamps relative to the first one, from integer nanoseconds
+    (float seconds at the ROS epoch have only 0.24 µs steps), and starts over where the ukf
+    node would (``resets``: ``[(index, why), ...]``, :func:`estimate_stream`)."""
+    from ..bags import open_bag
+    from ..bags.streams import IMU_TYPE, ORIENTATION_TYPES, pick_topic, read_streams
 
     if args.calibration is not None:
         raise CommandError("--calibration applies to raw .mat recordings; a bag's "
@@ -104,11 +108,16 @@ def estimate_bag(bag: Path, args: argparse.Namespace):
     profile = profile_for(args, mat=False)
     params = load_params(args.params, profile)
     policy = stamp_policy(args, profile)
-    stream = read_imu(bag, args.topic)
-    found = bag_mag(bag, args, int(stream.ns[0]))
+    with open_bag(bag) as opened:
+        truth_name = (pick_topic(opened, ORIENTATION_TYPES, args.truth_topic,
+                                 "ground-truth orientation") if truth else None)
+        imu_name = pick_topic(opened, (IMU_TYPE,), args.topic, "IMU")
+        got = read_streams(opened, imu=imu_name, mag=bag_mag_topic(opened, args),
+                           truth=truth_name)
+    stream = got.imu
     mag, extra = None, {}
-    if found is not None:
-        mag, mag_ts = found
+    if got.mag is not None:
+        mag, mag_ts = bag_mag(got.mag, args, int(stream.ns[0]))
         import numpy as np
 
         # Where each magnetometer message sits among the IMU's in the bag (log times):
@@ -120,7 +129,8 @@ def estimate_bag(bag: Path, args: argparse.Namespace):
                                           stream.gyro_valid, params,
                                           accel_valid=stream.accel_valid, policy=policy,
                                           source=f"{Path(bag).name} {stream.topic}", **extra)
-    return stream, q, counters, params, resets, mag
+    out = stream, q, counters, params, resets, mag
+    return out + (got.truth,) if truth else out
 
 
 def run(args: argparse.Namespace) -> int:

@@ -234,15 +234,18 @@ def run_bag(args: argparse.Namespace) -> int:
                            "the bag's magnetometer decides (used: no heading alignment)")
     if args.estimate is not None:
         _refuse_filter_options(args)
-    truth_topic, t_ns, t_q = read_orientations(args.data_root, args.truth_topic)
     mag = None
     if args.estimate is not None:
+        truth_topic, t_ns, t_q = read_orientations(args.data_root, args.truth_topic)
         ts, q = read_estimate_csv(args.estimate)
         source, params = str(args.estimate), None
         resets = reset_points(ts, None, stamp_policy(args, profile_for(args, mat=False)))
         notes = []
     else:
-        stream, q, counters, params, resets, mag = estimate_bag(args.data_root, args)
+        # One read of the bag: the IMU, its magnetometer and the ground truth together.
+        stream, q, counters, params, resets, mag, truth = estimate_bag(args.data_root, args,
+                                                                       truth=True)
+        truth_topic, t_ns, t_q = truth
         ts, source = stream.ts, f"{stream.topic} (filter)"
         notes = [f"filter: {n}" for n in filter_note_list(counters, params, resets, ts)]
     try:

@@ -259,3 +259,90 @@ def test_estimate_opens_the_bag_once(tmp_path, monkeypatch):
     opened.clear()
     cli_main(["evaluate", str(tmp_path / "bag")])
     assert len(opened) == 1, opened
+
+
+# ---- the mcap read chunk by chunk (bags/mcap_chunks) against rosbags' iterator ----------
+
+def _both(bag_path: Path, topics=None):
+    """``(chunked, rosbags)`` read_topics of the bag; the chunked path must apply."""
+    with open_bag(bag_path) as bag:
+        topics = topics or [t.name for t in bag.topics]
+        chunked = bag._read_chunked(topics)
+        assert chunked is not None, "the chunked read did not apply"
+        return chunked, bag.read_topics(topics, chunked=False)
+
+
+def _same(a, b):
+    assert a.keys() == b.keys()
+    for t in a:
+        assert len(a[t]) == len(b[t]), t
+        np.testing.assert_array_equal(a[t].log_ns, b[t].log_ns)
+        assert [a[t].message(i) for i in range(len(a[t]))] == \
+            [b[t].message(i) for i in range(len(b[t]))], t
+
+
+def test_chunked_read_is_rosbags_order_with_ties_and_unsorted_chunks(tmp_path):
+    """Many chunks (BagWriter.flush closes one), log times out of order inside a chunk and
+    equal across chunks, a camera-sized topic beside the IMU's (its chunks copied out, not
+    kept whole): the same messages in the same order as rosbags' iterator gives them."""
+    from ukf_orientation.bags import BagWriter
+
+    ts = jazzy_typestore()
+    rng = np.random.default_rng(8)
+    with BagWriter(tmp_path / "bag", "mcap") as w:
+        imu = w.add_topic("/imu/data_raw", IMU)
+        mag = w.add_topic("/imu/mag", MAG)
+        img = w.add_topic("/camera/image_raw", "sensor_msgs/msg/Image")
+        frame = bytes(ts.serialize_cdr(ts.types["sensor_msgs/msg/Image"](
+            header=ts.types["std_msgs/msg/Header"](
+                stamp=ts.types["builtin_interfaces/msg/Time"](sec=1, nanosec=0),
+                frame_id="cam"), height=100, width=100, encoding="rgb8", is_bigendian=0,
+            step=300, data=rng.integers(0, 256, 30000, dtype=np.uint8)),
+            "sensor_msgs/msg/Image"))
+        for i in range(600):
+            t = 10**9 + 10**7 * (i // 3)                  # three messages per log time
+            if i % 5 == 0:
+                t += 5 * 10**6                           # then one out of order
+            m = _message(ts.types, IMU, t, "imu", _values(rng, 37))
+            w.write(imu, t, ts.serialize_cdr(m, IMU))
+            if i % 4 == 0:
+                w.write(mag, t, ts.serialize_cdr(_message(ts.types, MAG, t, "imu",
+                                                          _values(rng, 12)), MAG))
+            if i % 50 == 0:
+                w.write(img, t, frame)
+            if i % 37 == 36:
+                w.flush()                                # a chunk ends here
+    chunked, slow = _both(tmp_path / "bag")
+    _same(chunked, slow)
+    assert len(chunked["/imu/data_raw"]) == 600 and len(chunked["/camera/image_raw"]) == 12
+    # The IMU and the magnetometer alone: the frames' bytes are not in their buffer.
+    chunked, slow = _both(tmp_path / "bag", ["/imu/data_raw", "/imu/mag"])
+    _same(chunked, slow)
+    assert len(chunked["/imu/data_raw"].buffer) < 600 * 400 + 150 * 200
+
+
+def test_chunked_read_of_the_sample_and_a_bag_rosbags_wrote(repo_root, tmp_path):
+    _same(*_both(repo_root / "bags" / "sample"))
+    _write_bag(tmp_path / "bag", "mcap", {"/imu": IMU, "/mag": MAG, "/q": QS}, 400, seed=9)
+    _same(*_both(tmp_path / "bag"))
+
+
+def test_a_changed_byte_in_a_chunk_is_rosbags_error(repo_root, tmp_path, capsys):
+    """A chunk whose CRC does not match: the chunked read leaves it to rosbags, whose error
+    ``estimate`` says in one line, as before."""
+    import shutil
+
+    bag = tmp_path / "bag"
+    shutil.copytree(repo_root / "bags" / "sample", bag)
+    (f,) = bag.glob("*.mcap")
+    data = bytearray(f.read_bytes())
+    at = data.find(b"imu_link", len(data) // 3)
+    data[at] ^= 0x20
+    f.write_bytes(bytes(data))
+    with open_bag(bag) as b:
+        assert b._read_chunked(["/imu/data_raw"]) is None
+        with pytest.raises(Exception) as slow:
+            b.read_topics(["/imu/data_raw"], chunked=False)
+    assert cli_main(["estimate", str(bag), "--no-mag", "-o", str(tmp_path / "e.csv")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "damaged" in err[-1] and str(slow.value) in err[-1], err

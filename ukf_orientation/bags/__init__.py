@@ -135,8 +135,11 @@ class BagReader:
             raise
         except Exception as exc:  # noqa: BLE001 - any reader failure is the bag's fault
             raise BagError(f"{self.path}: the bag is damaged ({_one_line(exc)})") from None
-        # Read to the end: the storage must hold what metadata.yaml lists (a player waiting
-        # for the rest would wait forever; a summary would contradict itself).
+        self._check_counts(seen, topics)
+
+    def _check_counts(self, seen: dict[str, int], topics: Sequence[str] | None) -> None:
+        """Read to the end: the storage must hold what metadata.yaml lists (a player waiting
+        for the rest would wait forever; a summary would contradict itself)."""
         differ = [f"{t.name} {seen.get(t.name, 0)} of {t.count}" for t in self.topics
                   if (topics is None or t.name in topics) and seen.get(t.name, 0) != t.count]
         if differ:
@@ -146,10 +149,18 @@ class BagReader:
                            f"damaged (ukf-orientation bag-reindex rebuilds it from what is "
                            f"there)")
 
-    def read_topics(self, topics: Sequence[str]) -> dict[str, RawMessages]:
-        """Every message of ``topics`` in one pass over the bag, per topic in log-time
-        order (the order of :meth:`messages`), with the same checks and the same
-        :class:`BagError` as :meth:`messages`."""
+    def read_topics(self, topics: Sequence[str], *, chunked: bool = True
+                    ) -> dict[str, RawMessages]:
+        """Every message of ``topics`` in one pass over the bag, per topic in the order of
+        :meth:`messages`, with the same checks and the same :class:`BagError` as
+        :meth:`messages`. An indexed mcap bag is read chunk by chunk straight into the
+        buffers (:mod:`.mcap_chunks`, ``chunked``; False, or anything else: through
+        rosbags' message iterator, one message at a time)."""
+        topics = list(dict.fromkeys(topics))
+        if chunked:
+            got = self._read_chunked(topics)
+            if got is not None:
+                return got
         from ..conversions.cdr_decode import concatenate
 
         data: dict[str, list] = {t: [] for t in topics}
@@ -161,6 +172,23 @@ class BagReader:
         for t in topics:
             buf, offsets, sizes = concatenate(data.pop(t))
             out[t] = RawMessages(buf, offsets, sizes, np.asarray(logs[t], dtype=np.int64))
+        return out
+
+    def _read_chunked(self, topics: list[str]) -> dict[str, RawMessages] | None:
+        """:func:`.mcap_chunks.read_chunked`, checked like :meth:`messages`; None where it
+        does not apply or meets anything unexpected (rosbags' iterator then reads the bag
+        and says what is wrong in its words)."""
+        from .mcap_chunks import read_chunked
+
+        conns = [c for c in self._reader.connections if c.topic in topics]
+        try:
+            got = read_chunked(self._reader, conns)
+        except Exception:  # noqa: BLE001 - rosbags' own read says what it is
+            return None
+        if got is None:
+            return None
+        out = {t: RawMessages(*got[t]) for t in topics}
+        self._check_counts({t: len(r) for t, r in out.items()}, topics)
         return out
 
     def close(self) -> None:

@@ -67,17 +67,17 @@ def write_csv(path: Path, ts=None, q_wxyz=None, *, ns=None) -> None:
     import numpy as np
 
     from ..core import quaternion as quat
-    from ..core.timestamps import format_nanoseconds, seconds_to_nanoseconds
+    from ..core.atomic import atomic_open
+    from ..core.text_rows import format_rows
+    from ..core.timestamps import seconds_to_nanoseconds
 
     if ns is None:
         ns = [seconds_to_nanoseconds(t) for t in np.asarray(ts, dtype=np.float64)]
-    xyzw = quat.to_xyzw(q_wxyz)
-    from ..core.atomic import atomic_open
-
+    # All rows at once, the same text as f"{format_nanoseconds(n)},{x:.9f},...\n" each.
+    text = format_rows(np.asarray(ns, dtype=np.int64), quat.to_xyzw(q_wxyz))
     with atomic_open(path, "w", newline="") as fh:
         fh.write(CSV_HEADER + "\n")
-        fh.writelines(f"{format_nanoseconds(n)},{x:.9f},{y:.9f},{z:.9f},{w:.9f}\n"
-                      for n, (x, y, z, w) in zip(ns, xyzw.tolist()))
+        fh.write(text)
 
 
 def is_bag(path: Path) -> bool:
@@ -146,7 +146,7 @@ def run(args: argparse.Namespace) -> int:
                            "imu/ and cam/); give the data root, or drop them")
     if is_bag(args.input):
         stream, q, counters, params, resets, mag = estimate_bag(args.input, args)
-        write_csv(args.output, q_wxyz=q, ns=stream.ns.tolist())
+        write_csv(args.output, q_wxyz=q, ns=stream.ns)
         with_mag = f" + {mag.topic}" if mag is not None else ""
         print(f"{args.output}: {len(stream)} orientations "
               f"({(stream.ns[-1] - stream.ns[0]) / 1e9:.1f} s) from {args.input.name} "

@@ -232,14 +232,24 @@ def check_stream(ts, accel, gyro, gyro_valid=None, accel_valid=None, *,
     n = ts.size
     gv = np.ones(n, bool) if gyro_valid is None else np.asarray(gyro_valid, bool)
     av = np.ones(n, bool) if accel_valid is None else np.asarray(accel_valid, bool)
-    a = np.asarray(accel, dtype=np.float64).reshape(n, 3).tolist()
-    g = np.asarray(gyro, dtype=np.float64).reshape(n, 3).tolist()
+    a = np.asarray(accel, dtype=np.float64).reshape(n, 3)
+    g = np.asarray(gyro, dtype=np.float64).reshape(n, 3)
     out: list[str] = []
-    for i, t in enumerate(ts.tolist()):
-        if check.done:
-            break
-        out += check.observe(a[i], g[i], bool(gv[i]), bool(av[i]), t)
+    # In blocks: the check is done after seconds of samples, so an hour's recording is not
+    # turned into Python floats whole (0.5 s for 360,000 samples) to look at its start.
+    for s in range(0, n, _BLOCK):
+        e = min(n, s + _BLOCK)
+        ab, gb, tb = a[s:e].tolist(), g[s:e].tolist(), ts[s:e].tolist()
+        gvb, avb = gv[s:e].tolist(), av[s:e].tolist()
+        for i, t in enumerate(tb):
+            if check.done:
+                return out
+            out += check.observe(ab[i], gb[i], gvb[i], avb[i], t)
     return out
+
+
+#: Samples :func:`check_stream` converts at a time.
+_BLOCK = 4096
 
 
 #: The Earth's field is 25–65 µT at the surface; a calibrated magnetometer in tesla reads

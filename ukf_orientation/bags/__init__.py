@@ -82,7 +82,7 @@ class RawMessages(NamedTuple):
     """The serialized messages of one topic in log-time order: message ``i`` is
     ``buffer[offsets[i]:offsets[i] + sizes[i]]``, logged at ``log_ns[i]`` (int64 ns)."""
 
-    buffer: bytes
+    buffer: bytes | NDArray[np.uint8]
     offsets: NDArray[np.int64]
     sizes: NDArray[np.int64]
     log_ns: NDArray[np.int64]
@@ -93,7 +93,7 @@ class RawMessages(NamedTuple):
     def message(self, i: int) -> bytes:
         """The bytes of message ``i``."""
         o = int(self.offsets[i])
-        return self.buffer[o:o + int(self.sizes[i])]
+        return bytes(memoryview(self.buffer)[o:o + int(self.sizes[i])])
 
 
 class BagReader:

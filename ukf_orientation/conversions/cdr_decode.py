@@ -76,10 +76,35 @@ def concatenate(messages: Sequence[bytes | memoryview]) -> tuple[bytes, NDArray[
     return b"".join(messages), offsets, sizes
 
 
+def _stride(starts: NDArray[np.int64]) -> int | None:
+    """The constant step between ``starts`` (messages of one size one after the other, as
+    in most bags), or None."""
+    if starts.size < 2:
+        return None
+    d = np.diff(starts)
+    step = int(d[0])
+    return step if step > 0 and bool((d == step).all()) else None
+
+
+def _strided(u8: NDArray[np.uint8], starts: NDArray[np.int64], width: int, dtype="u1"
+             ) -> NDArray | None:
+    """A view of ``width`` bytes at each of ``starts`` as ``(n, width / itemsize)`` of
+    ``dtype``, without copying, where ``starts`` advance by one step; else None."""
+    step = _stride(starts)
+    if step is None or int(starts[-1]) + width > u8.size:
+        return None
+    dt = np.dtype(dtype)
+    return np.ndarray((starts.size, width // dt.itemsize), dtype=dt, buffer=u8,
+                      offset=int(starts[0]), strides=(step, dt.itemsize))
+
+
 def _gather(u8: NDArray[np.uint8], starts: NDArray[np.int64], width: int) -> NDArray[np.uint8]:
     """``(n, width)`` bytes: ``width`` bytes from each of ``starts``."""
     if width == 0 or starts.size == 0:
         return np.zeros((starts.size, width), dtype=np.uint8)
+    view = _strided(u8, starts, width)
+    if view is not None:
+        return view
     return u8[starts[:, None] + np.arange(width, dtype=np.int64)]
 
 
@@ -90,6 +115,11 @@ def _float64_columns(buf, u8, starts: NDArray[np.int64], cols: NDArray[np.int64]
     buffer, so that each value is one element gather (not eight byte gathers)."""
     out = np.empty((starts.size, cols.size), dtype=np.float64)
     if starts.size == 0 or cols.size == 0:
+        return out
+    width = 8 * (int(cols.max()) + 1)
+    view = _strided(u8, starts, width, "<f8")
+    if view is not None:
+        out[:] = view[:, cols]
         return out
     phase = starts % 8
     for a in np.unique(phase).tolist():
@@ -117,8 +147,12 @@ def _frames(u8: NDArray[np.uint8], offsets: NDArray[np.int64], length: NDArray[n
             firsts.append((int(rows[0]), b""))
         else:
             raw = _gather(u8, offsets[rows] + _HEAD, int(L) - 1)
-            uniq, first, inverse = np.unique(raw, axis=0, return_index=True,
-                                             return_inverse=True)
+            if (raw == raw[0]).all():               # one frame_id (the usual bag)
+                uniq, first = raw[:1], np.zeros(1, dtype=np.int64)
+                inverse = np.zeros(rows.size, dtype=np.int64)
+            else:
+                uniq, first, inverse = np.unique(raw, axis=0, return_index=True,
+                                                 return_inverse=True)
             firsts += [(int(rows[f]), u.tobytes()) for f, u in zip(first.tolist(), uniq)]
         groups.append((rows, inverse.reshape(-1), base))
     # Number the strings by first appearance (what "the first frame_id" means).

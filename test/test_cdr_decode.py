@@ -281,11 +281,17 @@ def _same(a, b):
             [b[t].message(i) for i in range(len(b[t]))], t
 
 
-def test_chunked_read_is_rosbags_order_with_ties_and_unsorted_chunks(tmp_path):
+@pytest.mark.parametrize("reserve", ["up front", "pieces"])
+def test_chunked_read_is_rosbags_order_with_ties_and_unsorted_chunks(tmp_path, monkeypatch,
+                                                                     reserve):
     """Many chunks (BagWriter.flush closes one), log times out of order inside a chunk and
     equal across chunks, a camera-sized topic beside the IMU's (its chunks copied out, not
-    kept whole): the same messages in the same order as rosbags' iterator gives them."""
-    from ukf_orientation.bags import BagWriter
+    kept whole): the same messages in the same order as rosbags' iterator gives them; with
+    the buffer reserved up front and (a bag beyond the reserve) joined from pieces."""
+    from ukf_orientation.bags import BagWriter, mcap_chunks
+
+    if reserve == "pieces":
+        monkeypatch.setattr(mcap_chunks, "_RESERVE_MAX", 0)
 
     ts = jazzy_typestore()
     rng = np.random.default_rng(8)

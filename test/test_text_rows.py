@@ -73,3 +73,56 @@ def test_empty_and_one_row():
     assert format_rows([5], [[0.25, -0.5, 1e-12, -1e-12]]) == format_row(5, [0.25, -0.5, 1e-12,
                                                                              -1e-12])
     assert format_row(-1_500_000_000, [0.5]) == "-1.500000000,0.500000000\n"
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.lists(st.floats(min_value=-9e9, max_value=9e9, width=64), min_size=1,
+                max_size=60))
+def test_seconds_to_nanoseconds_array_is_the_scalar_function(ts):
+    from ukf_orientation.core.timestamps import (seconds_to_nanoseconds,
+                                                 seconds_to_nanoseconds_array)
+
+    got = seconds_to_nanoseconds_array(ts)
+    assert got.dtype == np.int64
+    assert got.tolist() == [seconds_to_nanoseconds(t) for t in ts]
+
+
+def test_seconds_to_nanoseconds_array_edges():
+    import pytest
+
+    from ukf_orientation.core.timestamps import (seconds_to_nanoseconds,
+                                                 seconds_to_nanoseconds_array)
+
+    ts = [0.0, -0.0, 0.5e-9, 1.5e-9, 2.5e-9, -0.5e-9, 1.9999999999, -1.9999999999, 5e-324,
+          1.7e9 + 0.0049999995, 9.1e9]                    # the last: the scalar path
+    assert seconds_to_nanoseconds_array(ts).tolist() == [seconds_to_nanoseconds(t) for t in ts]
+    with pytest.raises(ValueError):
+        seconds_to_nanoseconds_array([1.0, float("nan")])
+    with pytest.raises(OverflowError):
+        seconds_to_nanoseconds_array([1e12])
+
+
+def test_write_csv_is_the_row_by_row_text(tmp_path):
+    """estimate's CSV writer: float stamps, integer stamps, and stamps past int64
+    nanoseconds (row by row then), each the text written one row at a time before."""
+    from ukf_orientation.commands.estimate import CSV_HEADER, write_csv
+    from ukf_orientation.core.timestamps import seconds_to_nanoseconds
+
+    rng = np.random.default_rng(2)
+    q = rng.normal(size=(500, 4))
+    q /= np.linalg.norm(q, axis=1)[:, None]
+    xyzw = np.concatenate([q[:, 1:], q[:, :1]], axis=1)
+    for ts in (1.7e9 + 0.01 * np.arange(500) + rng.uniform(0, 1e-3, 500),
+               np.linspace(1e11, 1e11 + 5, 500)):
+        write_csv(tmp_path / "a.csv", ts, q)
+        ns = [seconds_to_nanoseconds(t) for t in ts]
+        assert (tmp_path / "a.csv").read_text() == CSV_HEADER + "\n" + _plain_big(ns, xyzw)
+    ns = (1_700_000_000 * 10**9 + 10**7 * np.arange(500)).tolist()
+    write_csv(tmp_path / "b.csv", q_wxyz=q, ns=ns)
+    assert (tmp_path / "b.csv").read_text() == CSV_HEADER + "\n" + _plain(ns, xyzw)
+
+
+def _plain_big(ns, values) -> str:
+    """:func:`_plain` for stamps as Python ints of any size."""
+    return "".join(f"{format_nanoseconds(n)}," + ",".join(f"{v:.9f}" for v in row) + "\n"
+                   for n, row in zip(ns, np.asarray(values).tolist()))

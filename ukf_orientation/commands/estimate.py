@@ -68,13 +68,19 @@ def write_csv(path: Path, ts=None, q_wxyz=None, *, ns=None) -> None:
 
     from ..core import quaternion as quat
     from ..core.atomic import atomic_open
-    from ..core.text_rows import format_rows
-    from ..core.timestamps import seconds_to_nanoseconds
+    from ..core.text_rows import format_row, format_rows
+    from ..core.timestamps import seconds_to_nanoseconds, seconds_to_nanoseconds_array
 
-    if ns is None:
-        ns = [seconds_to_nanoseconds(t) for t in np.asarray(ts, dtype=np.float64)]
-    # All rows at once, the same text as f"{format_nanoseconds(n)},{x:.9f},...\n" each.
-    text = format_rows(np.asarray(ns, dtype=np.int64), quat.to_xyzw(q_wxyz))
+    xyzw = quat.to_xyzw(q_wxyz)
+    try:
+        if ns is None:
+            ns = seconds_to_nanoseconds_array(ts)
+        # All rows at once, the same text as f"{format_nanoseconds(n)},{x:.9f},...\n" each.
+        text = format_rows(np.asarray(ns, dtype=np.int64), xyzw)
+    except OverflowError:       # stamps past int64 nanoseconds (2262): row by row
+        if ns is None:
+            ns = [seconds_to_nanoseconds(t) for t in np.asarray(ts, dtype=np.float64)]
+        text = "".join(format_row(n, row) for n, row in zip(ns, xyzw.tolist()))
     with atomic_open(path, "w", newline="") as fh:
         fh.write(CSV_HEADER + "\n")
         fh.write(text)

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import math
 
-__all__ = ["NS_PER_S", "seconds_to_nanoseconds", "format_nanoseconds"]
+__all__ = ["NS_PER_S", "seconds_to_nanoseconds", "seconds_to_nanoseconds_array",
+           "format_nanoseconds"]
 
 NS_PER_S = 1_000_000_000
 
@@ -20,6 +21,24 @@ def seconds_to_nanoseconds(t: float) -> int:
     sec = math.floor(t)
     ns = int(round((t - sec) * NS_PER_S))
     return int(sec) * NS_PER_S + ns
+
+
+def seconds_to_nanoseconds_array(ts) -> "np.ndarray":
+    """:func:`seconds_to_nanoseconds` of every element of ``ts`` (int64), the same integers:
+    the whole seconds split off (exact), the rest times 10⁹ in float64 and rounded half to
+    even (``round`` and ``np.rint`` alike). A non-finite stamp raises ValueError as
+    there; with a stamp beyond ±9·10⁹ s all go through the scalar function (OverflowError
+    past int64 nanoseconds, the year 2262)."""
+    import numpy as np
+
+    t = np.asarray(ts, dtype=np.float64).reshape(-1)
+    finite = np.isfinite(t)
+    if not finite.all():
+        seconds_to_nanoseconds(float(t[np.flatnonzero(~finite)[0]]))   # raises
+    if t.size and float(np.abs(t).max()) >= 9e9:
+        return np.array([seconds_to_nanoseconds(x) for x in t.tolist()], dtype=np.int64)
+    sec = np.floor(t)
+    return sec.astype(np.int64) * NS_PER_S + np.rint((t - sec) * NS_PER_S).astype(np.int64)
 
 
 def format_nanoseconds(ns: int) -> str:

@@ -171,6 +171,8 @@ def read_streams(bag: BagReader, *, imu: str | None = None, mag: str | None = No
     names = [t for t in (imu, mag, truth) if t is not None]
     raw = bag.read_topics(list(dict.fromkeys(names)))
     out = BagStreams()
+    if truth is not None:           # first: what evaluate said first when it read it alone
+        out.truth = _orientations(bag, truth, raw[truth])
     if imu is not None:
         where = f"{bag.path} {imu}"
         d = _decode(raw[imu], IMU_TYPE, _IMU_COLUMNS, where)
@@ -186,8 +188,6 @@ def read_streams(bag: BagReader, *, imu: str | None = None, mag: str | None = No
         if not d.ns.size:
             raise BagError(f"{where}: no messages on the magnetometer topic")
         out.mag = MagStream(mag, d.ns, d.values.reshape(-1, 3), d.frame_id, d.log_ns)
-    if truth is not None:
-        out.truth = _orientations(bag, truth, raw[truth])
     return out
 
 

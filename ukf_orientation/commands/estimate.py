@@ -101,7 +101,7 @@ def estimate_bag(bag: Path, args: argparse.Namespace, *, truth: bool = False):
     """``(stream, orientations, counters, params, resets, mag)`` for a bag input (``mag``:
     the :class:`~ukf_orientation.bags.streams.MagStream` used, or None); with ``truth``
     also the ground truth (``args.truth_topic``, :func:`~ukf_orientation.bags.streams.
-    read_orientations`) read in the same pass, last. The bag is opened and read once. The
+    read_orientations`) read in the same pass. The bag is opened and read once. The
     filter sees the header stamps relative to the first one, from integer nanoseconds
     (float seconds at the ROS epoch have only 0.24 µs steps), and starts over where the ukf
     node would (``resets``: ``[(index, why), ...]``, :func:`estimate_stream`)."""

@@ -4,6 +4,9 @@
 * :func:`open_bag` → :class:`BagReader`: checks a bag before anything is replayed and turns
   every way a bag can be broken (not a bag, no ``metadata.yaml``, a truncated or corrupt
   storage file, no messages) into one :class:`BagError` line;
+* :meth:`BagReader.read_topics`: every message of some topics in one pass, as one buffer
+  per topic (:class:`RawMessages`, what :mod:`ukf_orientation.conversions.cdr_decode`
+  decodes);
 * :class:`BagWriter`: a new bag, one topic per :meth:`~BagWriter.add_topic` with its
   offered QoS (:func:`offered_qos`) and the message definition from the Jazzy typestore;
   it holds the writers' lock on its storage file until closed (:mod:`.locking`: a bag
@@ -17,10 +20,13 @@ import functools
 from pathlib import Path
 from typing import Iterator, NamedTuple, Sequence
 
+import numpy as np
+from numpy.typing import NDArray
+
 from ..core.errors import UkfOrientationError
 
-__all__ = ["BagError", "STORAGES", "BagReader", "BagWriter", "BagTopic", "open_bag",
-           "offered_qos", "jazzy_typestore", "INFINITE"]
+__all__ = ["BagError", "STORAGES", "BagReader", "BagWriter", "BagTopic", "RawMessages",
+           "open_bag", "offered_qos", "jazzy_typestore", "INFINITE"]
 
 #: Storage plugins, the default first.
 STORAGES = ("mcap", "sqlite3")
@@ -72,6 +78,24 @@ class BagTopic(NamedTuple):
     qos: list
 
 
+class RawMessages(NamedTuple):
+    """The serialized messages of one topic in log-time order: message ``i`` is
+    ``buffer[offsets[i]:offsets[i] + sizes[i]]``, logged at ``log_ns[i]`` (int64 ns)."""
+
+    buffer: bytes | NDArray[np.uint8]
+    offsets: NDArray[np.int64]
+    sizes: NDArray[np.int64]
+    log_ns: NDArray[np.int64]
+
+    def __len__(self) -> int:
+        return int(self.offsets.size)
+
+    def message(self, i: int) -> bytes:
+        """The bytes of message ``i``."""
+        o = int(self.offsets[i])
+        return bytes(memoryview(self.buffer)[o:o + int(self.sizes[i])])
+
+
 class BagReader:
     """An opened, checked bag (use :func:`open_bag`). Iterate :meth:`messages` (any number
     of times); :meth:`close` at the end (or use it as a context manager)."""
@@ -111,8 +135,11 @@ class BagReader:
             raise
         except Exception as exc:  # noqa: BLE001 - any reader failure is the bag's fault
             raise BagError(f"{self.path}: the bag is damaged ({_one_line(exc)})") from None
-        # Read to the end: the storage must hold what metadata.yaml lists (a player waiting
-        # for the rest would wait forever; a summary would contradict itself).
+        self._check_counts(seen, topics)
+
+    def _check_counts(self, seen: dict[str, int], topics: Sequence[str] | None) -> None:
+        """Read to the end: the storage must hold what metadata.yaml lists (a player waiting
+        for the rest would wait forever; a summary would contradict itself)."""
         differ = [f"{t.name} {seen.get(t.name, 0)} of {t.count}" for t in self.topics
                   if (topics is None or t.name in topics) and seen.get(t.name, 0) != t.count]
         if differ:
@@ -121,6 +148,48 @@ class BagReader:
                            f"metadata.yaml lists {listed} ({', '.join(differ)}): the bag is "
                            f"damaged (ukf-orientation bag-reindex rebuilds it from what is "
                            f"there)")
+
+    def read_topics(self, topics: Sequence[str], *, chunked: bool = True
+                    ) -> dict[str, RawMessages]:
+        """Every message of ``topics`` in one pass over the bag, per topic in the order of
+        :meth:`messages`, with the same checks and the same :class:`BagError` as
+        :meth:`messages`. An indexed mcap bag is read chunk by chunk straight into the
+        buffers (:mod:`.mcap_chunks`, ``chunked``; False, or anything else: through
+        rosbags' message iterator, one message at a time)."""
+        topics = list(dict.fromkeys(topics))
+        if chunked:
+            got = self._read_chunked(topics)
+            if got is not None:
+                return got
+        from ..conversions.cdr_decode import concatenate
+
+        data: dict[str, list] = {t: [] for t in topics}
+        logs: dict[str, list] = {t: [] for t in topics}
+        for topic, ns, raw in self.messages(list(topics)):
+            data[topic].append(raw)
+            logs[topic].append(ns)
+        out = {}
+        for t in topics:
+            buf, offsets, sizes = concatenate(data.pop(t))
+            out[t] = RawMessages(buf, offsets, sizes, np.asarray(logs[t], dtype=np.int64))
+        return out
+
+    def _read_chunked(self, topics: list[str]) -> dict[str, RawMessages] | None:
+        """:func:`.mcap_chunks.read_chunked`, checked like :meth:`messages`; None where it
+        does not apply or meets anything unexpected (rosbags' iterator then reads the bag
+        and says what is wrong in its words)."""
+        from .mcap_chunks import read_chunked
+
+        conns = [c for c in self._reader.connections if c.topic in topics]
+        try:
+            got = read_chunked(self._reader, conns)
+        except Exception:  # noqa: BLE001 - rosbags' own read says what it is
+            return None
+        if got is None:
+            return None
+        out = {t: RawMessages(*got[t]) for t in topics}
+        self._check_counts({t: len(r) for t, r in out.items()}, topics)
+        return out
 
     def close(self) -> None:
         try:

@@ -25,6 +25,7 @@ from pathlib import Path
 
 from ._common import (
     CommandError, add_filter_args, add_force_arg, add_mag_args, add_stamp_args, bag_mag,
+    bag_mag_topic,
     calibration_for,
     check_outputs, estimate_stream, filter_notes, load_calibration, load_params, output,
     profile_file, profile_for, run_filter, stamp_policy,
@@ -66,17 +67,23 @@ def write_csv(path: Path, ts=None, q_wxyz=None, *, ns=None) -> None:
     import numpy as np
 
     from ..core import quaternion as quat
-    from ..core.timestamps import format_nanoseconds, seconds_to_nanoseconds
-
-    if ns is None:
-        ns = [seconds_to_nanoseconds(t) for t in np.asarray(ts, dtype=np.float64)]
-    xyzw = quat.to_xyzw(q_wxyz)
     from ..core.atomic import atomic_open
+    from ..core.text_rows import format_row, format_rows
+    from ..core.timestamps import seconds_to_nanoseconds, seconds_to_nanoseconds_array
 
+    xyzw = quat.to_xyzw(q_wxyz)
+    try:
+        if ns is None:
+            ns = seconds_to_nanoseconds_array(ts)
+        # All rows at once, the same text as f"{format_nanoseconds(n)},{x:.9f},...\n" each.
+        text = format_rows(np.asarray(ns, dtype=np.int64), xyzw)
+    except OverflowError:       # stamps past int64 nanoseconds (2262): row by row
+        if ns is None:
+            ns = [seconds_to_nanoseconds(t) for t in np.asarray(ts, dtype=np.float64)]
+        text = "".join(format_row(n, row) for n, row in zip(ns, xyzw.tolist()))
     with atomic_open(path, "w", newline="") as fh:
         fh.write(CSV_HEADER + "\n")
-        fh.writelines(f"{format_nanoseconds(n)},{x:.9f},{y:.9f},{z:.9f},{w:.9f}\n"
-                      for n, (x, y, z, w) in zip(ns, xyzw.tolist()))
+        fh.write(text)
 
 
 def is_bag(path: Path) -> bool:
@@ -90,13 +97,16 @@ def is_data_root(path: Path) -> bool:
     return (p / "imu").is_dir() and not (p / "metadata.yaml").is_file()
 
 
-def estimate_bag(bag: Path, args: argparse.Namespace):
+def estimate_bag(bag: Path, args: argparse.Namespace, *, truth: bool = False):
     """``(stream, orientations, counters, params, resets, mag)`` for a bag input (``mag``:
-    the :class:`~ukf_orientation.bags.streams.MagStream` used, or None). The filter
-    sees the header stamps relative to the first one, from integer nanoseconds (float
-    seconds at the ROS epoch have only 0.24 µs steps), and starts over where the ukf node
-    would (``resets``: ``[(index, why), ...]``, :func:`estimate_stream`)."""
-    from ..bags.streams import read_imu
+    the :class:`~ukf_orientation.bags.streams.MagStream` used, or None); with ``truth``
+    also the ground truth (``args.truth_topic``, :func:`~ukf_orientation.bags.streams.
+    read_orientations`) read in the same pass. The bag is opened and read once. The
+    filter sees the header stamps relative to the first one, from integer nanoseconds
+    (float seconds at the ROS epoch have only 0.24 µs steps), and starts over where the ukf
+    node would (``resets``: ``[(index, why), ...]``, :func:`estimate_stream`)."""
+    from ..bags import open_bag
+    from ..bags.streams import IMU_TYPE, ORIENTATION_TYPES, pick_topic, read_streams
 
     if args.calibration is not None:
         raise CommandError("--calibration applies to raw .mat recordings; a bag's "
@@ -104,11 +114,16 @@ def estimate_bag(bag: Path, args: argparse.Namespace):
     profile = profile_for(args, mat=False)
     params = load_params(args.params, profile)
     policy = stamp_policy(args, profile)
-    stream = read_imu(bag, args.topic)
-    found = bag_mag(bag, args, int(stream.ns[0]))
+    with open_bag(bag) as opened:
+        truth_name = (pick_topic(opened, ORIENTATION_TYPES, args.truth_topic,
+                                 "ground-truth orientation") if truth else None)
+        imu_name = pick_topic(opened, (IMU_TYPE,), args.topic, "IMU")
+        got = read_streams(opened, imu=imu_name, mag=bag_mag_topic(opened, args),
+                           truth=truth_name)
+    stream = got.imu
     mag, extra = None, {}
-    if found is not None:
-        mag, mag_ts = found
+    if got.mag is not None:
+        mag, mag_ts = bag_mag(got.mag, args, int(stream.ns[0]))
         import numpy as np
 
         # Where each magnetometer message sits among the IMU's in the bag (log times):
@@ -120,7 +135,8 @@ def estimate_bag(bag: Path, args: argparse.Namespace):
                                           stream.gyro_valid, params,
                                           accel_valid=stream.accel_valid, policy=policy,
                                           source=f"{Path(bag).name} {stream.topic}", **extra)
-    return stream, q, counters, params, resets, mag
+    out = stream, q, counters, params, resets, mag
+    return out + (got.truth,) if truth else out
 
 
 def run(args: argparse.Namespace) -> int:
@@ -136,7 +152,7 @@ def run(args: argparse.Namespace) -> int:
                            "imu/ and cam/); give the data root, or drop them")
     if is_bag(args.input):
         stream, q, counters, params, resets, mag = estimate_bag(args.input, args)
-        write_csv(args.output, q_wxyz=q, ns=stream.ns.tolist())
+        write_csv(args.output, q_wxyz=q, ns=stream.ns)
         with_mag = f" + {mag.topic}" if mag is not None else ""
         print(f"{args.output}: {len(stream)} orientations "
               f"({(stream.ns[-1] - stream.ns[0]) / 1e9:.1f} s) from {args.input.name} "

@@ -315,3 +315,16 @@ def test_the_player_replays_the_magnetometer_on_imu_mag(ros, mag_bags):
         ms.mag[:n_mag])
     assert got[0].header.frame_id == "imu_link"
     assert player.counts["imu/mag"] == n_mag and player.counts["imu/data_raw"] == n_imu
+
+
+def test_only_topics_named_like_a_magnetometer_are_taken_for_one():
+    """``/camera/image_raw`` has "mag" in it ("image") and drew the warning on every bag
+    with a camera; words starting with "mag" are what names a magnetometer."""
+    from ukf_orientation.bags.streams import named_like_magnetometer
+
+    for name in ("/imu/mag", "/mag", "/imu/mag_raw", "/imu/magnetic_field", "/imuMag",
+                 "/sensors/mag0", "/imu/Magnetometer/"):
+        assert named_like_magnetometer(name), name
+    for name in ("/camera/image_raw", "/image", "/imu/data_raw", "/camera/imageMag_x/raw",
+                 "/imag", "/omega"):
+        assert not named_like_magnetometer(name), name

@@ -23,6 +23,8 @@ calls :func:`read_streams`.
 """
 from __future__ import annotations
 
+import re
+
 from dataclasses import dataclass, field as dc_field
 from pathlib import Path
 
@@ -260,15 +262,25 @@ def choose_mag_topic(bag: BagReader, topic: str | None) -> str | None:
     return pick_topic(bag, (MAG_TYPE,), topic, "magnetometer")
 
 
+def named_like_magnetometer(topic: str) -> bool:
+    """Whether the last part of ``topic`` has a word starting with ``mag`` (words split at
+    ``_``, ``-``, digits' edges and camelCase): ``/imu/mag``, ``/mag_raw``,
+    ``/imu/magnetic_field``, ``/imuMag``; not ``/camera/image_raw``."""
+    last = topic.rstrip("/").rsplit("/", 1)[-1]
+    words = re.split(r"[^A-Za-z]+|(?<=[a-z])(?=[A-Z])", last)
+    return any(w.lower().startswith("mag") for w in words)
+
+
 def mag_like_topics(bag: str | Path | BagReader) -> list[tuple[str, str]]:
-    """``(name, type)`` of the bag's topics named like a magnetometer (a last name part
-    with ``mag`` in it, e.g. ``/imu/mag``) that are not ``sensor_msgs/msg/MagneticField``:
-    what a user may have meant as the magnetometer. ``bag``: a path or an opened bag."""
+    """``(name, type)`` of the bag's topics named like a magnetometer
+    (:func:`named_like_magnetometer`, e.g. ``/imu/mag``) that are not
+    ``sensor_msgs/msg/MagneticField``: what a user may have meant as the magnetometer.
+    ``bag``: a path or an opened bag."""
     if not isinstance(bag, BagReader):
         with open_bag(bag) as opened:
             return mag_like_topics(opened)
     return [(t.name, t.msgtype) for t in bag.topics if t.msgtype != MAG_TYPE
-            and "mag" in t.name.rstrip("/").rsplit("/", 1)[-1].lower()]
+            and named_like_magnetometer(t.name)]
 
 
 def read_mag(path: str | Path, topic: str | None = None) -> MagStream:

@@ -36,6 +36,13 @@ $(STAMP): requirements.txt setup.py setup.cfg package.xml Makefile
 	$(VENV)/bin/pip install --no-build-isolation --use-pep517 --no-deps \
 		--config-settings editable_mode=compat -e .
 	$(VENV)/bin/pip check
+	# The numba kernels compiled now, into their __pycache__ (10-30 s once): a node's or a
+	# command's first start then loads them in a fraction of a second instead of
+	# compiling them (the nodes would filter with the numpy path meanwhile).
+	$(VENV)/bin/python -m ukf_orientation.core.jit_cache \
+		ukf_orientation.core.filter.kernel_loader:compile_kernel
+	$(VENV)/bin/python -m ukf_orientation.core.jit_cache \
+		ukf_orientation.core.panorama.kernel_loader:compile_kernels
 	touch $@
 
 test: .venv

@@ -13,7 +13,7 @@ VENV := .venv
 STAMP := $(VENV)/.install.stamp
 DATA_ROOT ?= ../shared/data/ese650
 
-.PHONY: all .venv test demo bench sample-bag clean ese650-cam picture
+.PHONY: all .venv test demo bench sample-bag clean ese650-cam picture board-calibration
 
 all: test
 
@@ -40,6 +40,16 @@ $(STAMP): requirements.txt setup.py setup.cfg package.xml Makefile
 
 test: .venv
 	$(VENV)/bin/python -m pytest -q test
+
+# The ESE650 board's calibration (config/ese650_calibration.yaml, which the ese650 profile
+# names): `calibrate` fitted on the public IMU + Vicon sets 1-6 under DATA_ROOT; the file's
+# header names the command and the recordings, its fitted_on their fingerprints.
+BOARD_SETS := 1,2,3,4,5,6
+
+board-calibration: .venv
+	@test -d "$(DATA_ROOT)/vicon" || { echo "no $(DATA_ROOT)/vicon: set DATA_ROOT=..."; exit 2; }
+	$(VENV)/bin/ukf-orientation calibrate $(DATA_ROOT) --sets $(BOARD_SETS) \
+		-o config/ese650_calibration.yaml
 
 # The embedded default data: a simulated set (IMU + Vicon + camera, 60 s, with one
 # frozen-gyro fault), made once by `ukf-orientation simulate` (deterministic: seed 1).

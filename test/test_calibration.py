@@ -1,6 +1,7 @@
 """Calibration (datasheet, rest biases, YAML, frozen gyro) and the factory fit against
 Vicon (ukf_orientation.core.data.calibration_fit). No rclpy."""
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -346,3 +347,40 @@ def test_rest_bias_modes_are_one_list():
     assert cli_modes == REST_BIAS_MODES
     with pytest.raises(CalibrationError, match="rest_bias must be one of"):
         calibration_for(None, np.zeros((6, 10)), np.arange(10) * 0.01, "sometimes")
+
+
+def test_the_fit_names_the_recordings_it_was_fitted_on(sim_sets_root):
+    """fitted_on: each set's label and its recording's fingerprint (of its stamps and
+    counts), which a copy under another name keeps and another recording does not share."""
+    sets = [ds.get_set(sim_sets_root, n) for n in (3, 4)]
+    cal = fit_calibration([(s.imu(), s.vicon()) for s in sets])
+    assert cal.source == "factory (sets 3, 4)"
+    assert cal.fitted_on == tuple((str(s.number), s.imu().fingerprint()) for s in sets)
+    other = ds.get_set(sim_sets_root, 5).imu()
+    assert cal.fitted_on_recording(other.fingerprint()) is None
+    assert cal.fitted_on_recording(sets[1].imu().fingerprint()) == "4"
+    imu = sets[0].imu()
+    assert ds.ImuRecording(path=imu.path.with_name("elsewhere.mat"), ts=imu.ts,
+                           counts=imu.counts).fingerprint() == imu.fingerprint()
+    changed = imu.counts.copy()
+    changed[100, 3] += 1.0
+    assert ds.ImuRecording(path=imu.path, ts=imu.ts, counts=changed).fingerprint() \
+        != imu.fingerprint()
+
+
+def test_fitted_on_round_trips_and_is_checked(tmp_path):
+    cal = replace(Calibration.datasheet(), source="factory (sets 1, 2)",
+                  fitted_on={"1": "00aa", 2: "11bb"})
+    assert cal.fitted_on == (("1", "00aa"), ("2", "11bb"))
+    assert cal.fitted_on_recording("11bb") == "2" and cal.fitted_on_recording("ff") is None
+    cal.save(tmp_path / "c.yaml")
+    assert Calibration.load(tmp_path / "c.yaml") == cal
+    # a calibration without it writes none (the datasheet's file as before)
+    assert "fitted_on" not in Calibration.datasheet().to_dict()
+    for bad in ({"1": 3}, "abc", {"1": ""}, [("1",)]):
+        with pytest.raises(CalibrationError, match="fitted_on"):
+            replace(Calibration.datasheet(), fitted_on=bad)
+    (tmp_path / "bad.yaml").write_text(
+        (tmp_path / "c.yaml").read_text().replace("'2': 11bb", "'2': [1, 2]"))
+    with pytest.raises(CalibrationError, match="bad.yaml.*fitted_on"):
+        Calibration.load(tmp_path / "bad.yaml")

@@ -2,8 +2,10 @@
 
 Fits per-axis bias and signed scale of the gyro and the accelerometer against the Vicon
 sets under DATA_ROOT (see :mod:`ukf_orientation.core.data.calibration_fit`), writes them as a
-calibration YAML (``--calibration`` of ``estimate``/``evaluate``) and prints the values,
-their ratio to the datasheet and the per-axis residuals.
+calibration YAML (``--calibration`` of ``estimate``/``evaluate``; the comment lines name
+the command and the recordings, ``fitted_on`` their fingerprints) and prints the values,
+their ratio to the datasheet and the per-axis residuals. The ESE650 board's own
+``config/ese650_calibration.yaml`` is written this way (``make board-calibration``).
 """
 from __future__ import annotations
 
@@ -63,6 +65,30 @@ def format_report(fit) -> str:
     return "\n".join(lines)
 
 
+def file_header(args: argparse.Namespace, sets) -> str:
+    """The comment lines of the written file: the command that wrote it and the
+    recordings it was fitted on (their fingerprints are ``fitted_on``), so that the fit
+    can be made again."""
+    root = Path(args.data_root)
+
+    def rel(path: Path) -> str:
+        try:
+            return str(path.relative_to(root))
+        except ValueError:
+            return str(path)
+
+    numbers = ",".join(str(s.number) for s in sets)
+    return "\n".join([
+        "",
+        f"Written by: ukf-orientation calibrate {args.data_root} --sets {numbers} "
+        f"-o {args.output}",
+        f"Fitted on these {len(sets)} recordings (IMU + Vicon, under {args.data_root}):",
+        *[f"  set {s.number}: {rel(s.imu_path)} + {rel(s.vicon_path)}" for s in sets],
+        "fitted_on: each recording's fingerprint (of its stamps and counts); `evaluate`",
+        "marks the scores of these recordings in-sample, whatever their files are called.",
+        ""])
+
+
 def run(args: argparse.Namespace) -> int:
     from ..core.data.calibration_fit import fit_calibration_report
 
@@ -70,7 +96,7 @@ def run(args: argparse.Namespace) -> int:
                   reads=[args.data_root])
     sets = vicon_sets(args.data_root, args.sets)
     fit = fit_calibration_report([(s.imu(), s.vicon()) for s in sets])
-    fit.calibration.save(args.output)
+    fit.calibration.save(args.output, header=file_header(args, sets))
     print(format_report(fit))
     print(f"wrote {args.output}")
     return 0

@@ -79,6 +79,20 @@ def _vec3(name: str, value: object) -> tuple[float, float, float]:
     return (float(arr[0]), float(arr[1]), float(arr[2]))
 
 
+def _fitted_on(value: object) -> tuple[tuple[str, str], ...]:
+    """``fitted_on`` as ``((label, fingerprint), ...)``, from a mapping or pairs."""
+    items = value.items() if isinstance(value, dict) else value
+    try:
+        pairs = tuple((k, v) for k, v in items)
+    except (TypeError, ValueError):
+        pairs = None
+    if pairs is None or not all(isinstance(k, (str, int)) and not isinstance(k, bool)
+                                and isinstance(v, str) and v for k, v in pairs):
+        raise CalibrationError(f"'fitted_on' must map set labels to recording fingerprints "
+                               f"(strings), got {value!r}")
+    return tuple((str(k), v) for k, v in pairs)
+
+
 @dataclass(frozen=True)
 class Calibration:
     """Per-axis bias (counts) and signed scale (SI per count) of both sensors, body x, y, z.
@@ -87,7 +101,12 @@ class Calibration:
     ``gyro_scale_std`` is how well the gyro scales are known (relative, 1σ); when set, the
     filter starts its gyro-scale-error state with that uncertainty instead of
     ``FilterParams.initial_scale_std`` (see :func:`ukf_orientation.core.filter.ukf.params_for`).
-    ``None`` (the datasheet) leaves the filter's default.
+    ``None`` (the datasheet) leaves the filter's default. ``fitted_on`` names the
+    recordings a fitted calibration was fitted on (``calibrate`` writes it): ``(set label,
+    fingerprint)`` pairs, the fingerprint of each IMU recording's content
+    (:meth:`~ukf_orientation.core.data.datasets.ImuRecording.fingerprint`), so that a
+    score on one of them is known to be in-sample whatever its file is called; empty for
+    a calibration not fitted on recordings (a YAML mapping ``label: fingerprint``).
     """
 
     accel_bias: tuple[float, float, float] = _TYPICAL_ACCEL_BIAS
@@ -98,8 +117,10 @@ class Calibration:
     gyro_freeze_tolerance: float = 1.5
     gyro_scale_std: float | None = None
     source: str = "datasheet"
+    fitted_on: tuple[tuple[str, str], ...] = ()
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "fitted_on", _fitted_on(self.fitted_on))
         for name in ("accel_bias", "accel_scale", "gyro_bias", "gyro_scale", "gyro_freeze"):
             object.__setattr__(self, name, _vec3(name, getattr(self, name)))
         for name in ("accel_scale", "gyro_scale"):
@@ -186,8 +207,21 @@ class Calibration:
 
     # ---- YAML -------------------------------------------------------------------------
     def to_dict(self) -> dict:
+        """The YAML fields (``fitted_on`` only when there is one: as a mapping)."""
         d = asdict(self)
-        return {k: (list(v) if isinstance(v, tuple) else v) for k, v in d.items()}
+        fitted = d.pop("fitted_on")
+        out = {k: (list(v) if isinstance(v, tuple) else v) for k, v in d.items()}
+        if fitted:
+            out["fitted_on"] = {k: v for k, v in fitted}
+        return out
+
+    def fitted_on_recording(self, fingerprint: str) -> str | None:
+        """The set label under which this calibration was fitted on the recording of
+        ``fingerprint``, or None (not fitted on it, or no ``fitted_on`` known)."""
+        for label, fp in self.fitted_on:
+            if fp == fingerprint:
+                return label
+        return None
 
     @classmethod
     def from_dict(cls, d: object, where: str = "calibration") -> "Calibration":
@@ -209,11 +243,13 @@ class Calibration:
         except (TypeError, ValueError) as exc:
             raise CalibrationError(f"{where}: {exc}") from None
 
-    def save(self, path: str | Path) -> None:
+    def save(self, path: str | Path, header: str = "") -> None:
+        """Write the YAML file; ``header``: more comment lines after the first two."""
         import yaml
 
         text = ("# ukf_orientation IMU calibration: bias in raw counts, signed scale in SI per\n"
                 "# count (m/s² and rad/s), body axes x, y, z. See ukf_orientation.core.data.calibration.\n")
+        text += "".join(f"# {ln}\n" if ln else "#\n" for ln in header.splitlines())
         text += yaml.safe_dump(self.to_dict(), sort_keys=False)
         from ..atomic import atomic_open
 

@@ -135,13 +135,16 @@ def set_label(imu: ImuRecording) -> str:
     return m.group(1) if m and Path(imu.path).stem.startswith("imuRaw") else Path(imu.path).stem
 
 
-_FACTORY_RE = re.compile(r"^factory \(sets ([^)]*)\)")
+_FACTORY_RE = re.compile(r"factory \(sets ([^)]*)\)")
 
 
 def factory_sets(cal: Calibration) -> list[str] | None:
-    """The set labels a factory calibration was fitted on (from its ``source``), or None
-    if ``cal`` is not a factory calibration."""
-    m = _FACTORY_RE.match(cal.source)
+    """The set labels a factory calibration was fitted on (``fitted_on``, else from its
+    ``source``: a file written before ``fitted_on`` existed), or None if ``cal`` is not a
+    factory calibration."""
+    if cal.fitted_on:
+        return [label for label, _ in cal.fitted_on]
+    m = _FACTORY_RE.search(cal.source)
     if not m:
         return None
     return [s.strip() for s in m.group(1).split(",") if s.strip()]
@@ -486,7 +489,8 @@ def fit_calibration_report(sets: list[tuple[ImuRecording, ViconRecording]],
     a_cal, a_res, a_res_ds, n_accel, per_set = _fit_accel(prepared, opt, base, a_cal, notes)
     labels = [p.label for p in prepared]
     cal = replace(a_cal, gyro_scale_std=FACTORY_GYRO_SCALE_STD,
-                  source=f"factory (sets {', '.join(labels)})")
+                  source=f"factory (sets {', '.join(labels)})",
+                  fitted_on=tuple((p.label, p.imu.fingerprint()) for p in prepared))
     set_fits = tuple(
         SetFit(label=p.label, time_offset=p.offset, offset_correlation=p.corr,
                gyro_bias=tuple(float(v) for v in gyro.bias_sets[i]),

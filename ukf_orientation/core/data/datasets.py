@@ -54,6 +54,16 @@ class ImuRecording:
     def __len__(self) -> int:
         return int(self.ts.size)
 
+    def fingerprint(self) -> str:
+        """What identifies this recording whatever its file is called: the first 16 hex
+        digits of the SHA-256 of its stamps and counts (float64, in sample order)."""
+        import hashlib
+
+        h = hashlib.sha256()
+        h.update(np.ascontiguousarray(self.ts, dtype=np.float64).tobytes())
+        h.update(np.ascontiguousarray(self.counts, dtype=np.float64).tobytes())
+        return h.hexdigest()[:16]
+
 
 @dataclass(frozen=True)
 class ViconRecording:

@@ -1,6 +1,7 @@
 #!/bin/sh
 # Regenerate the sample bag bags/sample from the package's own embedded default data: a
-# short simulated set (IMU + Vicon + a few camera frames), converted with `convert`.
+# short simulated set (IMU + Vicon + a few camera frames), converted with `convert` (the IMU
+# calibrated as the player does under the ese650 profile: the board's calibration).
 #
 #   bags/make_sample.sh              simulated: seed 1, 10 s, camera at 1 fps (~3.5 MB)
 #   bags/make_sample.sh DATA_ROOT N  any data root and set instead (e.g. a real recording)

@@ -22,7 +22,9 @@ next to the in-sample ones.
         [--rounds 2] [--leave-one-out] [--write]
 
 ``--write`` writes the in-sample result to config/ese650.yaml (every filter parameter, so
-that the generic defaults can change without moving the profile). A few minutes a round;
+that the generic defaults can change without moving the profile; the player's covariances
+and the board's calibration, ``calibration_file: ese650_calibration.yaml`` in the player's
+and the ukf node's sections, as :func:`profile_text` writes them). A few minutes a round;
 ``--leave-one-out`` six times that.
 """
 from __future__ import annotations
@@ -40,7 +42,8 @@ from ukf_orientation.core.data import calibration_fit as cf
 from ukf_orientation.core.data.calibration import Calibration
 from ukf_orientation.core.data.datasets import find_sets
 from ukf_orientation.core.data.evaluation import evaluate
-from ukf_orientation.core.filter.profiles import load_profile, parameters_file_text
+from ukf_orientation.core.filter.profiles import (MAT_CALIBRATION, load_profile,
+                                                  parameters_file_text)
 from ukf_orientation.core.filter.ukf import estimate, params_for
 from ukf_orientation.core.filter.params import PARAMETER_SPECS, FilterParams
 
@@ -69,10 +72,30 @@ HEADER = """Sensor profile of the ESE650 rig (10-bit IMU at ~100 Hz, datasheet s
 −8 / −5 / +3.5 % on the gyro axes, the gyro freezing now and then). A ROS 2 parameters file
 and nothing more: the ukf node takes it with --params-file, the launch file and
 `ukf-orientation run` pass it to the nodes, and every command that reads ESE650 .mat
-recordings (estimate, evaluate, stitch, run) applies it unless --profile says otherwise.
+recordings (estimate, evaluate, stitch, run) applies it unless --profile says otherwise;
+convert takes its calibration. calibration_file names the board's calibration,
+config/ese650_calibration.yaml (fitted on the public sets 1–6 by `make
+board-calibration`): the player calibrates the raw counts with it (the gyro bias
+re-measured at rest, rest_bias gyro), the ukf node takes its gyro_scale_std;
+`--calibration datasheet` (calibration_file: datasheet) runs without it.
 Written by benchmarks/tune_profile.py (real sets 1–6 and the simulated ESE650-like board);
 it lists every filter parameter, so the generic defaults can change without moving it.
 See docs/filter.md."""
+CALIBRATION_COMMENT = "config/ese650_calibration.yaml, the board's"
+
+
+def profile_text(best: dict) -> str:
+    """The text of config/ese650.yaml for the filter parameters ``best``: the player's
+    section (the board's calibration, the per-sample covariances) and the ukf node's
+    (``best``, the board's calibration), with :data:`HEADER` and each parameter's unit."""
+    comments = {k: PARAMETER_SPECS[k][3] for k in best}
+    comments["calibration_file"] = CALIBRATION_COMMENT
+    player = {"calibration_file": MAT_CALIBRATION,
+              "angular_velocity_covariance": [GYRO_VAR] * 3,
+              "linear_acceleration_covariance": [ACCEL_VAR] * 3}
+    return parameters_file_text({"player": player,
+                                 "ukf": {**best, "calibration_file": MAT_CALIBRATION}},
+                                HEADER, comments)
 
 
 def real_sets(root: Path):
@@ -157,11 +180,8 @@ def main() -> int:
         rows.append(("mean", d.mean(axis=0), hd, f.mean(axis=0), hf))
         print(_table(rows))
     if args.write:
-        comments = {k: PARAMETER_SPECS[k][3] for k in best}
-        player = {"angular_velocity_covariance": [GYRO_VAR] * 3,
-                  "linear_acceleration_covariance": [ACCEL_VAR] * 3}
         path = REPO / "config" / "ese650.yaml"
-        path.write_text(parameters_file_text({"player": player, "ukf": best}, HEADER, comments))
+        path.write_text(profile_text(best))
         print(f"wrote {path}")
     return 0
 

@@ -2,12 +2,18 @@
 # −8 / −5 / +3.5 % on the gyro axes, the gyro freezing now and then). A ROS 2 parameters file
 # and nothing more: the ukf node takes it with --params-file, the launch file and
 # `ukf-orientation run` pass it to the nodes, and every command that reads ESE650 .mat
-# recordings (estimate, evaluate, stitch, run) applies it unless --profile says otherwise.
+# recordings (estimate, evaluate, stitch, run) applies it unless --profile says otherwise;
+# convert takes its calibration. calibration_file names the board's calibration,
+# config/ese650_calibration.yaml (fitted on the public sets 1–6 by `make
+# board-calibration`): the player calibrates the raw counts with it (the gyro bias
+# re-measured at rest, rest_bias gyro), the ukf node takes its gyro_scale_std;
+# `--calibration datasheet` (calibration_file: datasheet) runs without it.
 # Written by benchmarks/tune_profile.py (real sets 1–6 and the simulated ESE650-like board);
 # it lists every filter parameter, so the generic defaults can change without moving it.
 # See docs/filter.md.
 player:
   ros__parameters:
+    calibration_file: 'ese650_calibration.yaml'  # config/ese650_calibration.yaml, the board's
     angular_velocity_covariance: [0.00011, 0.00011, 0.00011]
     linear_acceleration_covariance: [0.0015, 0.0015, 0.0015]
 ukf:
@@ -48,3 +54,4 @@ ukf:
     max_dt: 0.1  # s
     mean_iterations: 5  # 1
     camera_map_tilt_floor: 0.012  # rad
+    calibration_file: 'ese650_calibration.yaml'  # config/ese650_calibration.yaml, the board's

@@ -6,8 +6,10 @@
 Starts the three console scripts as separate processes (like ``run --processes``); the
 player and the ukf node read the sensor profile ``profile_file`` (default
 ``config/ese650.yaml``: the data root holds ESE650 recordings; ``config/ukf.yaml`` holds
-the generic defaults); the stitcher (``stitcher:=false`` to leave it out) writes
-``<out>/panorama.png`` when it shuts down. Everything stops when the player has replayed the
+the generic defaults) and the calibration it names (the ese650 profile's: the board's
+``config/ese650_calibration.yaml``), unless ``calibration_file:=FILE`` (or
+``calibration_file:=datasheet``) names another for both; the stitcher
+(``stitcher:=false`` to leave it out) writes ``<out>/panorama.png`` when it shuts down. Everything stops when the player has replayed the
 set: the player follows the ukf's ``orientation`` (its ``follow_topic``) and the
 stitcher's ``camera/orientation`` (``follow_camera_topic``) and exits only once the filter
 has processed the last sample and the stitcher the last frame, also at ``rate:=0.0``. Unlike ``run``, nothing records ``orientation`` to CSV here: record the topic with
@@ -27,8 +29,39 @@ from launch.actions import (DeclareLaunchArgument, EmitEvent, LogInfo, OpaqueFun
 from launch.conditions import IfCondition, UnlessCondition
 from launch.event_handlers import OnProcessExit
 from launch.events import Shutdown
+from launch.substitution import Substitution
 from launch.substitutions import LaunchConfiguration, PathJoinSubstitution
 from launch_ros.actions import Node
+
+
+class _CalibrationFile(Substitution):
+    """``calibration_file:=`` when given (a file, a bare name of the package's config
+    folders, or ``datasheet``), else the ``calibration_file`` of ``node``'s section of the
+    ``profile_file`` (the ese650 profile's: ese650_calibration.yaml), else '' (none): the
+    launch argument left empty does not override what the profile names."""
+
+    def __init__(self, node: str):
+        super().__init__()
+        self._node = node
+
+    def describe(self) -> str:
+        return f"calibration_file of {self._node} (the launch argument, else the profile's)"
+
+    def perform(self, context) -> str:
+        given = LaunchConfiguration('calibration_file').perform(context)
+        if given:
+            return given
+        import yaml
+
+        try:
+            with open(LaunchConfiguration('profile_file').perform(context)) as fh:
+                data = yaml.safe_load(fh)
+        except (OSError, yaml.YAMLError):
+            return ''                   # the nodes say what is wrong with the profile
+        section = data.get(self._node) if isinstance(data, dict) else None
+        params = section.get('ros__parameters') if isinstance(section, dict) else None
+        value = params.get('calibration_file') if isinstance(params, dict) else None
+        return value if isinstance(value, str) else ''
 
 
 def _make_out_folder(context):
@@ -68,7 +101,7 @@ def generate_launch_description():
     use_sim_time = LaunchConfiguration('use_sim_time')
 
     profile_file = LaunchConfiguration('profile_file')
-    calibration_file = LaunchConfiguration('calibration_file')
+
     def player(with_stitcher: bool):
         # With the stitcher: wait for its camera subscription too, so that it gets the
         # first frames. The player follows the ukf's `orientation` (its follow_topic) and
@@ -83,14 +116,14 @@ def generate_launch_description():
                 'rate': rate,
                 'wait_for_subscribers': 1,
                 'wait_topics': ['camera/image_raw'] if with_stitcher else [''],
-                'calibration_file': calibration_file,
+                'calibration_file': _CalibrationFile('player'),
                 'rest_bias': LaunchConfiguration('rest_bias'),
             }])
     players = [player(True), player(False)]
     ukf = Node(
         package='ukf_orientation', executable='ukf', name='ukf', output='screen',
         parameters=[profile_file, {'use_sim_time': use_sim_time,
-                                   'calibration_file': calibration_file}])
+                                   'calibration_file': _CalibrationFile('ukf')}])
     stitcher = Node(
         package='ukf_orientation', executable='stitcher', name='stitcher', output='screen',
         condition=IfCondition(LaunchConfiguration('stitcher')),
@@ -106,11 +139,13 @@ def generate_launch_description():
                                           'player and the ukf node'),
         DeclareLaunchArgument('calibration_file', default_value='',
                               description='calibration YAML for the player and the ukf node '
-                                          '(as estimate --calibration); empty: datasheet + '
-                                          'rest biases'),
+                                          '(as estimate --calibration); empty: the one the '
+                                          "profile names (ese650: the board's "
+                                          "ese650_calibration.yaml); 'datasheet': datasheet "
+                                          'scales + rest biases'),
         DeclareLaunchArgument('rest_bias', default_value='gyro',
-                              description='with calibration_file: biases re-measured at rest '
-                                          '(gyro, all, none), as --rest-bias'),
+                              description='with a calibration file: biases re-measured at '
+                                          'rest (gyro, all, none), as --rest-bias'),
         DeclareLaunchArgument('rate', default_value='1.0',
                               description='replay speed (1.0 real time, 0.0 as fast as possible)'),
         DeclareLaunchArgument('out', default_value='.', description='folder for panorama.png'),

@@ -33,6 +33,9 @@ from test_player_node import Sink
 
 PRIVATE_DOMAIN = str(100 + os.getpid() % 40)
 START, N = 8.4, 400          # a slice of set 1 with frozen-gyro samples
+#: What `convert` calibrates with by default: the player's calibration under the ese650
+#: profile (the board's file), as `run` and the launch file start the player.
+CONVERT_CALIBRATION = "ese650_calibration.yaml"
 
 
 def _camera_root(src: Path, root: Path, frames: int = 6) -> Path:
@@ -64,7 +67,8 @@ def slice_bag(camroot, tmp_path_factory):
     out = tmp_path_factory.mktemp("bags") / "slice"
     assert cli_main(["convert", str(camroot), "--set", "1", "-o", str(out), "--start",
                      str(START), "--max-samples", str(N)]) == 0
-    return out, load_replay(data_root=camroot, set=1, start=START, max_samples=N)
+    return out, load_replay(data_root=camroot, set=1, start=START, max_samples=N,
+                            calibration_file=CONVERT_CALIBRATION)
 
 
 # ---- convert ------------------------------------------------------------------------------
@@ -297,7 +301,8 @@ def test_mat_to_bag_to_ukf_equals_mat_to_ukf(ros, either_root, tmp_path):
     out = tmp_path / "rt"
     assert cli_main(["convert", str(data_root), "--set", "1", "-o", str(out),
                      "--max-samples", "1500"]) == 0
-    t_mat, q_mat = _ukf_stream(ros, data_root=str(data_root), set=1, max_samples=1500)
+    t_mat, q_mat = _ukf_stream(ros, data_root=str(data_root), set=1, max_samples=1500,
+                               calibration_file=CONVERT_CALIBRATION)
     t_bag, q_bag = _ukf_stream(ros, bag=str(out))
     assert len(t_mat) == len(t_bag) == 1500
     np.testing.assert_array_equal(t_mat, t_bag)
@@ -337,7 +342,8 @@ def imu_vicon_bag(sim_sets_root, tmp_path_factory):
     out = tmp_path_factory.mktemp("bags") / "imu_vicon"
     assert cli_main(["convert", str(sim_sets_root), "--set", "1", "-o", str(out), "--start",
                      str(START), "--max-samples", str(N)]) == 0
-    return out, load_replay(data_root=sim_sets_root, set=1, start=START, max_samples=N)
+    return out, load_replay(data_root=sim_sets_root, set=1, start=START, max_samples=N,
+                            calibration_file=CONVERT_CALIBRATION)
 
 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])

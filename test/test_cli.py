@@ -69,7 +69,11 @@ def test_help_lists_subcommands(capsys):
 def test_estimate_writes_csv(capsys, short_imu, tmp_path):
     imu_path, ts = short_imu
     out_csv = tmp_path / "est.csv"
-    code, out, err = run_main(capsys, "estimate", imu_path, "-o", out_csv)
+    # --calibration datasheet: the level check below is that policy's (both biases from the
+    # rest, the accelerometer's assuming the body level there); the default, the board's
+    # calibration, keeps its fitted accelerometer bias and shows the rest's true tilt.
+    code, out, err = run_main(capsys, "estimate", imu_path, "--calibration", "datasheet",
+                              "-o", out_csv)
     assert code == 0, err
     header, rows = read_csv(out_csv)
     assert header == "stamp,qx,qy,qz,qw"
@@ -167,7 +171,11 @@ def test_evaluate_set3_json_and_plots(capsys, sim_sets_root, tmp_path):
         assert math.isfinite(m[k]) and 0.0 <= m[k] < 30.0
     assert m["samples"] > 3000
     assert doc["mean"]["total"] == pytest.approx(m["total"])
-    assert doc["calibration"].startswith("datasheet")
+    # the default: the ese650 profile's board calibration, fitted on the public sets 1-6,
+    # not on this simulated set 3 (fingerprints differ): scored held out, no "*"
+    assert doc["calibration"].startswith("factory (sets 1, 2, 3, 4, 5, 6) from the "
+                                         "package's ese650_calibration.yaml")
+    assert doc["in_sample"] == [] and "held out" in out and "3*" not in out
     # two decimals in the table, equal to the JSON
     row3 = table[1].split()
     assert row3[4] == f"{m['total']:.2f}"

@@ -154,7 +154,11 @@ def test_a_saturated_or_dead_sensor_is_said_not_estimated_silently(tmp_path, cap
     code, _, err = run_cli(capsys, "estimate", imu, "-o", tmp_path / "e.csv")
     assert code == 0
     assert "warning" in err and fragment in err and "imuRaw1.mat" in err, err
-    assert err.count("\n") == 6                          # one line per channel
+    lines = err.splitlines()
+    assert sum(fragment in ln for ln in lines) == 6, err   # one line per channel
+    # (with the board's calibration a dead accelerometer at mid-scale reads 0.15 g, not
+    # the 1 g a bias re-levelled at rest made of it: the units check says so, one line)
+    assert len(lines) <= 7 and all(ln.startswith("ukf-orientation: warning: ") for ln in lines)
 
 
 def test_a_gyro_flagged_frozen_everywhere_is_said(root, tmp_path, capsys):

@@ -204,6 +204,8 @@ def test_at_rate_0_the_player_waits_for_its_consumers_as_long_as_they_start(
     (["-p", "rate:=-1.0"], "rate"),
     (["-p", "imu_file:=/nonexistent.mat", "-p",
       "linear_acceleration_covariance:=[1.0, -2.0, 3.0]"], "variances"),
+    (["-p", "data_root:=/nonexistent/ese650", "-p", "calibration_file:=no_such_board.yaml"],
+     "no_such_board.yaml: no such calibration file"),
 ])
 def test_bad_parameters_exit_1_with_one_error_line(capfd, params, expect):
     assert player_main(["player", "--ros-args", *params]) == 1
@@ -251,6 +253,32 @@ def test_calibration_file_is_used(ros, sim_sets_root, set1, tmp_path):
     got = np.array([[m.angular_velocity.x, m.angular_velocity.y, m.angular_velocity.z]
                     for m in sink.msgs["imu"]])
     np.testing.assert_array_equal(got, gyro)
+
+
+def test_calibration_file_by_name_and_datasheet(ros, sim_sets_root, set1, repo_root):
+    """calibration_file as the ese650 profile gives it, a bare name found in the package's
+    config folders (the board's file, the gyro bias re-measured at rest), and 'datasheet'
+    (= empty: the datasheet scales with both rest biases)."""
+    from ukf_orientation.core.data.calibration_fit import factory_then_rest
+
+    s, imu, _, _ = set1
+    player, sink, _ = play(ros, data_root=str(sim_sets_root), rate=0.0, max_samples=50,
+                           calibration_file="ese650_calibration.yaml")
+    board = factory_then_rest(Calibration.load(repo_root / "config" / "ese650_calibration.yaml"),
+                              imu.counts, imu.ts)
+    got_cal = player.calibration
+    assert "from the package's ese650_calibration.yaml + rest gyro bias" in got_cal.source
+    assert (got_cal.gyro_scale, got_cal.gyro_bias, got_cal.accel_scale, got_cal.accel_bias) \
+        == (board.gyro_scale, board.gyro_bias, board.accel_scale, board.accel_bias)
+    _, gyro, _ = board.apply(imu.counts[:50])
+    got = np.array([[m.angular_velocity.x, m.angular_velocity.y, m.angular_velocity.z]
+                    for m in sink.msgs["imu"]])
+    np.testing.assert_array_equal(got, gyro)
+    rest = Calibration.from_rest(imu.counts, imu.ts)
+    for value in ("datasheet", ""):
+        player, sink, _ = play(ros, data_root=str(sim_sets_root), rate=0.0, max_samples=50,
+                               calibration_file=value)
+        assert player.calibration == rest, value
 
 
 def test_wait_topics_waits_for_the_camera_subscriber_too(ros, sim_sets_root, set1, tmp_path):

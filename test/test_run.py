@@ -23,7 +23,8 @@ from ukf_orientation.core.data.calibration import Calibration
 from ukf_orientation.core.data.datasets import get_set
 from ukf_orientation.core.filter.profiles import profile_params
 from ukf_orientation.core.timestamps import format_nanoseconds, seconds_to_nanoseconds
-from ukf_orientation.core.filter.ukf import estimate
+from ukf_orientation.core.data.calibration_fit import factory_then_rest
+from ukf_orientation.core.filter.ukf import estimate, params_for
 from ukf_orientation.nodes._common import qos_profile
 from ukf_orientation.nodes.player_node import PlayerNode
 from ukf_orientation.nodes.ukf_node import UkfNode
@@ -33,12 +34,24 @@ from ukf_orientation.nodes.ukf_node import UkfNode
 PRIVATE_DOMAIN = str(150 + os.getpid() % 80)
 
 
+#: The board's calibration, which the ese650 profile names for the player and the ukf node.
+BOARD = Path(__file__).resolve().parents[1] / "config" / "ese650_calibration.yaml"
+
+
+def _board(imu) -> Calibration:
+    """The player's calibration of ``imu`` under the ese650 profile: the board's file with
+    the gyro bias re-measured over the rest (rest_bias gyro)."""
+    return factory_then_rest(Calibration.load(BOARD), imu.counts, imu.ts)
+
+
 def _core_estimate(root):
-    """What the core's ``estimate`` gives on set 1 with the player's calibration and mask."""
+    """What the core's ``estimate`` gives on set 1 with the calibration and mask the
+    player gives it under the ese650 profile (the board's calibration) and the filter
+    parameters the ukf node has from the same profile (its gyro_scale_std the file's)."""
     imu = get_set(root, 1).imu()
-    cal = Calibration.from_rest(imu.counts, imu.ts)
+    cal = _board(imu)
     a, g, frozen = cal.apply(imu.counts)
-    return imu.ts, estimate(imu.ts, a, g, ~frozen, profile_params("ese650"))
+    return imu.ts, estimate(imu.ts, a, g, ~frozen, params_for(profile_params("ese650"), cal))
 
 
 @pytest.fixture(scope="module")
@@ -62,7 +75,7 @@ def test_node_stream_equals_core_estimate_and_loses_nothing(ros, stream_root):
     sub = sink.create_subscription(QuaternionStamped, "orientation", got.append, qos_profile(0))
     ukf = ros.add(UkfNode, parameter_overrides=profile_overrides())   # what `run` gives it
     assert ros.spin_until(lambda: sub.get_publisher_count() > 0)
-    player = ros.add(PlayerNode, parameter_overrides=[
+    player = ros.add(PlayerNode, parameter_overrides=profile_overrides(node="player") + [
         Parameter("data_root", value=str(data_root)), Parameter("set", value=1),
         Parameter("rate", value=0.0)])
     ros.executor.spin_until_future_complete(player.finished, timeout_sec=60)
@@ -124,10 +137,29 @@ def test_run_command_in_one_process(sim_sets_root, core_estimate, tmp_path, monk
                                     str(tmp_path / "out2"), "--max-samples", "1500",
                                     "--params-file", str(repo_root / "config" / "ukf.yaml")])
     assert args.func(args) == 0
+    # (ukf.yaml names no calibration for the ukf node: calibration_file '' there overrides
+    # the profile's, so the generic gyro_scale_std; the player keeps the profile's board
+    # calibration, ukf.yaml having no player section)
     imu = get_set(sim_sets_root, 1).imu()
-    a, g, frozen = Calibration.from_rest(imu.counts, imu.ts).apply(imu.counts)
+    a, g, frozen = _board(imu).apply(imu.counts)
     _check_csv(tmp_path / "out2" / "orientation.csv", (imu.ts, estimate(imu.ts, a, g, ~frozen)),
                1500)
+
+
+def test_run_with_the_datasheet_calibration_is_the_old_default(sim_sets_root, tmp_path,
+                                                              monkeypatch):
+    """`run --calibration datasheet`: both nodes get calibration_file 'datasheet' — the
+    player's datasheet scales with both rest biases, the ukf node's gyro_scale_std the
+    profile's — the stream the default gave before the board's calibration."""
+    monkeypatch.setenv("ROS_DOMAIN_ID", PRIVATE_DOMAIN)
+    args = run_parser().parse_args(["run", str(sim_sets_root), "--set", "1", "--out",
+                                    str(tmp_path / "out"), "--max-samples", "1500",
+                                    "--calibration", "datasheet"])
+    assert args.func(args) == 0
+    imu = get_set(sim_sets_root, 1).imu()
+    a, g, frozen = Calibration.from_rest(imu.counts, imu.ts).apply(imu.counts)
+    _check_csv(tmp_path / "out" / "orientation.csv",
+               (imu.ts, estimate(imu.ts, a, g, ~frozen, profile_params("ese650"))), 1500)
 
 
 def test_run_command_errors_are_one_line(sim_sets_root, tmp_path, capsys):
@@ -453,3 +485,14 @@ def test_ukf_node_takes_gyro_scale_std_from_the_calibration_file(ros, tmp_path):
     node = ros.add(UkfNode, parameter_overrides=[Parameter("calibration_file", value=str(cal))])
     assert node.get_parameter("gyro_scale_std").value == pytest.approx(0.002)
     assert node.ukf.params.gyro_scale_std == pytest.approx(0.002)
+
+
+def test_ukf_node_finds_the_boards_calibration_by_name(ros):
+    """calibration_file as the ese650 profile gives it: a bare name of the package's config
+    folders (the board's gyro_scale_std 0.005); 'datasheet': none, the profile's 0.08."""
+    node = ros.add(UkfNode, parameter_overrides=profile_overrides())
+    assert node.get_parameter("calibration_file").value == "ese650_calibration.yaml"
+    assert node.ukf.params.gyro_scale_std == pytest.approx(0.005)
+    node = ros.add(UkfNode, parameter_overrides=profile_overrides() + [
+        Parameter("calibration_file", value="datasheet")])
+    assert node.ukf.params.gyro_scale_std == profile_params("ese650").gyro_scale_std == 0.08

@@ -49,26 +49,34 @@ REST_BIAS_MODES = ("gyro", "all", "none")
 
 
 def add_filter_args(p: argparse.ArgumentParser) -> None:
-    """``--calibration``, ``--rest-bias`` / ``--no-rest-bias`` and ``--params``."""
+    """``--calibration``, ``--rest-bias`` / ``--no-rest-bias``, ``--profile`` and
+    ``--params``."""
     p.add_argument(
-        "--calibration", metavar="FILE", type=Path,
-        help="calibration YAML (from `ukf-orientation calibrate` or written by hand). "
-             "Default: datasheet scales with both biases measured over the recording's "
-             "initial rest period (accelerometer assuming the body is level there).")
+        "--calibration", metavar="FILE|datasheet", type=Path,
+        help="calibration YAML of a .mat recording (from `ukf-orientation calibrate` or "
+             "written by hand; a bare file name is also looked up in the package's config "
+             "folders). Default: the one the profile names, for the ese650 profile the "
+             "board's config/ese650_calibration.yaml (fitted on the public sets 1-6). "
+             "'datasheet': the datasheet scales with both biases measured over the "
+             "recording's initial rest period (accelerometer assuming the body is level "
+             "there), which is also what --profile none uses.")
     p.add_argument(
         "--rest-bias", choices=REST_BIAS_MODES, default="gyro",
-        help="with --calibration: re-measure biases over the recording's initial rest "
-             "period. 'gyro' (the default) replaces only the gyro "
-             "bias, which drifts a little between recordings, and keeps the file's scales "
-             "and accelerometer bias; 'all' also replaces the accelerometer bias assuming "
-             "the body is level at rest (Calibration.from_rest); 'none' uses the file as is.")
+        help="with a calibration file (the profile's or --calibration): re-measure biases "
+             "over the recording's initial rest period. 'gyro' (the default) replaces only "
+             "the gyro bias, which drifts a little between recordings, and keeps the file's "
+             "scales and accelerometer bias; 'all' also replaces the accelerometer bias "
+             "assuming the body is level at rest (Calibration.from_rest); 'none' uses the "
+             "file as is.")
     p.add_argument("--no-rest-bias", dest="rest_bias", action="store_const", const="none",
                    help="same as --rest-bias none")
     p.add_argument(
         "--profile", metavar="NAME|FILE", default=None,
         help="sensor profile (a ROS 2 parameters file, config/NAME.yaml) whose 'ukf' "
-             "section sets the filter parameters. Default: 'ese650' for .mat recordings, "
-             "the generic defaults for bags; 'none' for the generic defaults always.")
+             "section sets the filter parameters and whose 'player' section's "
+             "calibration_file is the default calibration of .mat recordings. Default: "
+             "'ese650' for .mat recordings, the generic defaults for bags; 'none' for the "
+             "generic defaults (and, on a .mat recording, the datasheet calibration).")
     p.add_argument(
         "--params", metavar="FILE", type=Path,
         help="YAML mapping of filter parameters (FilterParams field names) overriding the "
@@ -130,10 +138,65 @@ def load_params(path: Path | None, profile: str | None = None) -> "FilterParams"
 
 
 # ---- calibration ---------------------------------------------------------------------
-def load_calibration(path: Path | None) -> "Calibration | None":
-    from ..core.data.calibration import Calibration
+def _calibration_call(fn, args: argparse.Namespace, profile: str | None):
+    """``fn`` (a :mod:`~ukf_orientation.core.data.calibration_files` function) on the
+    calibration the command uses: ``--calibration`` when given, else the one ``profile``
+    names; an error of the profile's names the profile."""
+    from ..core.data.calibration import CalibrationError
+    from ..core.filter.profiles import profile_calibration
 
-    return None if path is None else Calibration.load(path)
+    given = getattr(args, "calibration", None)
+    if given is not None:
+        return fn(given)
+    name = profile_calibration(profile)
+    try:
+        return fn(name)
+    except CalibrationError as exc:
+        raise CalibrationError(
+            f"the {profile} profile's calibration_file {name!r}: {exc}; --calibration FILE "
+            f"or --calibration datasheet runs without it") from None
+
+
+def chosen_calibration(args: argparse.Namespace,
+                       profile: str | None) -> "Calibration | None":
+    """The calibration file a command applies to raw ``.mat`` recordings, loaded, or None
+    for the datasheet: ``--calibration`` (a file, a bare file name of the package's
+    ``config`` folders, or ``datasheet``), else the one the ``profile`` names (its
+    ``player`` section's ``calibration_file``: the ``ese650`` profile's is the board's
+    ``ese650_calibration.yaml``), else None. A missing or bad file raises
+    :class:`~ukf_orientation.core.data.calibration.CalibrationError` (one line; for the
+    profile's, naming the profile)."""
+    from ..core.data.calibration_files import load_named_calibration
+
+    return _calibration_call(load_named_calibration, args, profile)
+
+
+def bag_params(args: argparse.Namespace, profile: str | None) -> "FilterParams":
+    """The filter parameters of a bag's calibrated samples, as the ukf node takes them
+    from the same profile: :func:`load_params`, then the ``gyro_scale_std`` of the
+    calibration the profile's ``ukf`` section names (its ``calibration_file``: what the
+    samples were calibrated with), as the node's ``calibration_file`` does."""
+    from ..core.data.calibration import CalibrationError
+    from ..core.data.calibration_files import load_named_calibration
+    from ..core.filter.profiles import profile_calibration
+    from ..core.filter.ukf import params_for
+
+    params = load_params(getattr(args, "params", None), profile)
+    name = profile_calibration(profile, "ukf")
+    try:
+        cal = load_named_calibration(name)
+    except CalibrationError as exc:
+        raise CalibrationError(f"the {profile} profile's ukf calibration_file {name!r}: "
+                               f"{exc}") from None
+    return params if cal is None else params_for(params, cal)
+
+
+def calibration_path(args: argparse.Namespace, profile: str | None) -> "Path | None":
+    """The file :func:`chosen_calibration` reads (None: the datasheet): an input of the
+    command, which the output policy never lets an output replace."""
+    from ..core.data.calibration_files import find_calibration
+
+    return _calibration_call(find_calibration, args, profile)
 
 
 def calibration_for(imu: "ImuRecording", cal: "Calibration | None",

@@ -3,7 +3,10 @@
 ``ukf-orientation convert DATA_ROOT --set N -o BAG [--storage mcap|sqlite3]`` writes what
 the ``player`` node publishes for that set, built by the same code
 (:mod:`ukf_orientation.conversions.replay`): ``imu/data_raw`` (``sensor_msgs/msg/Imu``,
-calibrated like the player, frozen-gyro samples with angular_velocity_covariance[0] = -1),
+calibrated like the player with the ``ese650`` profile, as ``run`` and the launch file
+start it: the board's ``config/ese650_calibration.yaml`` with the gyro bias re-measured
+at rest, unless ``--calibration``; frozen-gyro samples with
+angular_velocity_covariance[0] = -1),
 ``camera/image_raw`` (``sensor_msgs/msg/Image`` rgb8, one frame at a time) and
 ``ground_truth/orientation`` (``geometry_msgs/msg/QuaternionStamped``), with the player's
 stamps, frames and covariances. The log time of each message is its stamp; each topic
@@ -33,12 +36,14 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="the bag to create (a folder; must not exist)")
     p.add_argument("--storage", choices=("mcap", "sqlite3"), default="mcap",
                    help="storage plugin (default mcap, as ROS 2 Jazzy)")
-    p.add_argument("--calibration", type=Path, default=None, metavar="FILE",
-                   help="calibration YAML, like the player's calibration_file (default: "
-                        "datasheet scales with biases from the initial rest period)")
+    p.add_argument("--calibration", type=Path, default=None, metavar="FILE|datasheet",
+                   help="calibration YAML, like the player's calibration_file (default: the "
+                        "ese650 profile's, the board's ese650_calibration.yaml; "
+                        "'datasheet': datasheet scales with biases from the initial rest "
+                        "period)")
     p.add_argument("--rest-bias", choices=REST_BIAS_MODES, default="gyro",
-                   help="with --calibration: biases re-measured over the initial rest period, "
-                        "as in estimate (default gyro; 'none': the file as is)")
+                   help="with a calibration file: biases re-measured over the initial rest "
+                        "period, as in estimate (default gyro; 'none': the file as is)")
     p.add_argument("--start", type=float, default=0.0, metavar="S",
                    help="seconds of the recording to skip (default 0)")
     p.add_argument("--duration", type=float, default=0.0, metavar="S",
@@ -114,11 +119,15 @@ def run(args: argparse.Namespace) -> int:
         raise CommandError("--start and --duration must be >= 0")
     if args.output.exists():
         raise BagError(f"{args.output}: exists already (a bag is never overwritten)")
-    check_output(args.output, "bag", reads=[args.data_root, args.calibration])
-    if args.calibration is not None and not args.calibration.is_file():
-        raise CommandError(f"{args.calibration}: no such calibration file")
+    from ..core.filter.profiles import MAT_PROFILE
+    from ._common import calibration_path
+
+    # The player's calibration under the ese650 profile (run, the launch file), unless
+    # --calibration: a file, a bare name of the package's config folders, or datasheet.
+    cal_path = calibration_path(args, MAT_PROFILE)
+    check_output(args.output, "bag", reads=[args.data_root, cal_path])
     replay = load_replay(data_root=args.data_root, set=args.set,
-                         calibration_file=args.calibration or "",
+                         calibration_file=cal_path or "",
                          rest_bias=args.rest_bias,
                          camera=not args.no_camera, ground_truth=not args.no_ground_truth,
                          start=args.start, duration=args.duration,

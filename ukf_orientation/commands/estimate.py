@@ -1,7 +1,9 @@
 """``ukf-orientation estimate INPUT -o est.csv``: run the filter over one recording.
 
 ``INPUT`` is an ESE650 ``imuRawN.mat`` (raw counts, calibrated here; the ``ese650``
-profile by default) or a rosbag2 bag (mcap or sqlite3) holding ``sensor_msgs/msg/Imu``
+profile by default, and the calibration it names: the board's
+``config/ese650_calibration.yaml`` with the gyro bias re-measured over the recording's rest;
+``--calibration datasheet`` for the datasheet scales) or a rosbag2 bag (mcap or sqlite3) holding ``sensor_msgs/msg/Imu``
 (SI units as REP 145 says, stamps from the message headers, the ``-1`` covariance markers
 honoured; the generic defaults unless ``--profile`` names one). A bag's
 ``sensor_msgs/msg/MagneticField`` topic, when it has one (``--mag-topic``; ``--no-mag``
@@ -25,9 +27,9 @@ from pathlib import Path
 
 from ._common import (
     CommandError, add_filter_args, add_force_arg, add_mag_args, add_stamp_args, bag_mag,
-    bag_mag_topic,
-    calibration_for,
-    check_outputs, estimate_stream, filter_notes, load_calibration, load_params, output,
+    bag_mag_topic, bag_params,
+    calibration_for, calibration_path, chosen_calibration,
+    check_outputs, estimate_stream, filter_notes, load_params, output,
     profile_file, profile_for, run_filter, stamp_policy,
 )
 
@@ -112,7 +114,7 @@ def estimate_bag(bag: Path, args: argparse.Namespace, *, truth: bool = False):
         raise CommandError("--calibration applies to raw .mat recordings; a bag's "
                            "sensor_msgs/Imu is already in SI units")
     profile = profile_for(args, mat=False)
-    params = load_params(args.params, profile)
+    params = bag_params(args, profile)
     policy = stamp_policy(args, profile)
     with open_bag(bag) as opened:
         truth_name = (pick_topic(opened, ORIENTATION_TYPES, args.truth_topic,
@@ -142,9 +144,11 @@ def estimate_bag(bag: Path, args: argparse.Namespace, *, truth: bool = False):
 def run(args: argparse.Namespace) -> int:
     from ..core.data.datasets import load_imu
 
+    mat = not is_bag(args.input)
     check_outputs(args, [output(args.output, "CSV file", "orientations")],
-                  reads=[args.input, args.calibration, args.params, args.mag_calibration,
-                         profile_file(args, mat=not is_bag(args.input))])
+                  reads=[args.input, args.params, args.mag_calibration,
+                         calibration_path(args, profile_for(args, mat=True)) if mat
+                         else args.calibration, profile_file(args, mat=mat)])
     if is_data_root(args.input):
         return _estimate_set(args)
     if args.set is not None or args.no_camera:
@@ -170,7 +174,7 @@ def run(args: argparse.Namespace) -> int:
     profile = profile_for(args, mat=True)
     params = load_params(args.params, profile)
     policy = stamp_policy(args, profile)
-    cal_file = load_calibration(args.calibration)
+    cal_file = chosen_calibration(args, profile)
     imu = load_imu(args.input)
     cal = calibration_for(imu, cal_file, args.rest_bias)
     q, counters = run_filter(imu, cal, params, return_counters=True, policy=policy)
@@ -200,7 +204,7 @@ def _estimate_set(args: argparse.Namespace) -> int:
     profile = profile_for(args, mat=True)
     params = load_params(args.params, profile)
     policy = stamp_policy(args, profile)
-    cal = calibration_for(imu, load_calibration(args.calibration), args.rest_bias)
+    cal = calibration_for(imu, chosen_calibration(args, profile), args.rest_bias)
     if args.no_camera or not ds.has_camera:
         q, counters = run_filter(imu, cal, params, return_counters=True, policy=policy)
         note = "" if not ds.has_camera else "; camera not used (--no-camera)"

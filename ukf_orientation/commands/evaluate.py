@@ -18,15 +18,21 @@ unless ``--absolute-heading`` says its heading is absolute.
 
 Calibration, per set:
 
-* default: datasheet scales + both rest biases measured on that recording;
-* ``--calibration FILE``: the file, with the gyro bias re-measured over the recording's
-  rest period (``--rest-bias``, default ``gyro``). A *factory* calibration (fitted by
-  ``calibrate``) scores the sets it was fitted on in-sample: such rows are marked ``*``,
+* default: the calibration the profile names (the ``ese650`` profile's: the board's
+  ``config/ese650_calibration.yaml``, fitted on the public sets 1–6), with the gyro bias
+  re-measured over the recording's rest period (``--rest-bias``, default ``gyro``);
+* ``--calibration FILE``: that file, the same way;
+* ``--calibration datasheet`` (or ``--profile none``): datasheet scales + both rest biases
+  measured on that recording;
+* a *factory* calibration (fitted by ``calibrate``, the board's included) scores the
+  recordings it was fitted on in-sample: it names them by content (``fitted_on``: each
+  recording's fingerprint, whatever its file is called now), such rows are marked ``*``,
   listed under ``in_sample`` in the JSON and a warning is printed — use
-  ``--leave-one-out`` for a fair score;
+  ``--leave-one-out`` for a held-out score;
 * ``--leave-one-out``: for each set N, a factory calibration fitted on all the *other*
-  Vicon sets under DATA_ROOT scores set N (out-of-sample, as a user calibrating once with
-  one motion-capture session and then recording new data).
+  Vicon sets under DATA_ROOT scores set N (held out, as a user calibrating once with
+  one motion-capture session and then recording new data); the profile's calibration is
+  not used.
 """
 from __future__ import annotations
 
@@ -39,8 +45,8 @@ from ..core.atomic import atomic_open
 from ._common import (
     CommandError, add_filter_args, add_force_arg, add_mag_args, add_stamp_args,
     calibration_for,
-    check_outputs, filter_note_list, load_calibration, load_params, output, profile_file,
-    profile_for,
+    calibration_path, check_outputs, chosen_calibration, filter_note_list, load_params,
+    output, profile_file, profile_for,
     run_filter, set_list, stamp_policy, vicon_sets,
 )
 
@@ -56,8 +62,10 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         "evaluate", help="score the filter against Vicon ground truth",
         description="Run the filter on every set with Vicon under DATA_ROOT and print RMS "
                     "errors in degrees (heading aligned over the first second).",
-        epilog="A factory --calibration scores the sets it was fitted on in-sample (rows "
-               "marked *); --leave-one-out fits one on the other sets for each set instead.")
+        epilog="A factory calibration (the ese650 profile's board calibration, the default, "
+               "or a --calibration from `calibrate`) scores the recordings it was fitted on "
+               "in-sample (rows marked *); --leave-one-out fits one on the other sets for "
+               "each set instead (held out); --calibration datasheet uses none.")
     p.add_argument("data_root", metavar="DATA_ROOT|BAG", type=Path,
                    help="folder with imu/imuRawN.mat and vicon/viconRotN.mat, or a rosbag2 "
                         "bag with an Imu and a ground-truth orientation topic")
@@ -80,7 +88,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     add_stamp_args(p)
     p.add_argument("--leave-one-out", action="store_true",
                    help="score each set with a factory calibration fitted on the other "
-                        "Vicon sets under DATA_ROOT (not with --calibration)")
+                        "Vicon sets under DATA_ROOT: held-out figures (instead of the "
+                        "profile's calibration; not with --calibration)")
     p.add_argument("--plots", metavar="DIR", type=Path,
                    help="write one PNG per set (roll/pitch/yaw vs time, estimate and Vicon)")
     p.add_argument("--json", metavar="FILE", type=Path, help="write the metrics as JSON")
@@ -288,12 +297,12 @@ def run_bag(args: argparse.Namespace) -> int:
     return 0
 
 
-def _check_outputs(args, sets) -> None:
+def _check_outputs(args, sets, cal_path) -> None:
     """The JSON and the plots (``DIR/setN.png`` per set) against the output policy before
     any set is scored; ``DIR`` is created (with its parents) once nothing is refused."""
     from ..core.outputs import refuse_inputs
 
-    reads = [args.data_root, args.estimate, args.calibration, args.params,
+    reads = [args.data_root, args.estimate, cal_path, args.params,
              profile_file(args, mat=True)]
     outputs = [output(args.json, "JSON file", "metrics")]
     check_outputs(args, outputs, reads)
@@ -309,25 +318,35 @@ def _check_outputs(args, sets) -> None:
     check_outputs(args, outputs, reads)
 
 
-def _in_sample(args, sets, cal_file) -> list[int]:
-    """The sets the calibration file was fitted on (a warning says so)."""
+def fitted_on(cal, imu, number: int) -> bool:
+    """Whether the factory calibration ``cal`` was fitted on this recording (``imu``, set
+    ``number``): by the recording's fingerprint when ``cal`` names its recordings
+    (``fitted_on``), else by the set labels of its ``source`` (a file written before
+    ``fitted_on`` existed)."""
     from ..core.data.calibration_fit import factory_sets
 
-    fitted_on = factory_sets(cal_file) if cal_file is not None else None
-    if fitted_on is None:
-        return []
-    in_sample = [s.number for s in sets if str(s.number) in fitted_on]
-    if in_sample:
-        print(f"ukf-orientation: warning: {args.calibration} was fitted on sets "
-              f"{', '.join(fitted_on)}; set(s) {', '.join(map(str, in_sample))} are "
-              f"scored in-sample (marked *); use --leave-one-out for a fair score",
-              file=sys.stderr)
-    return in_sample
+    if cal is None:
+        return False
+    if cal.fitted_on:
+        return cal.fitted_on_recording(imu.fingerprint()) is not None
+    return str(number) in (factory_sets(cal) or [])
 
 
-def _score_sets(args, sets, cal_file, params, in_sample: list[int]):
-    """The filter over each set against its Vicon: table rows, metrics and calibration
-    source per set (a plot each with ``--plots``)."""
+def _in_sample_warning(name, cal_file, in_sample: list[int]) -> None:
+    """One warning line: the calibration ``name`` scores these sets in-sample."""
+    from ..core.data.calibration_fit import factory_sets
+
+    print(f"ukf-orientation: warning: {name} was fitted on set(s) "
+          f"{', '.join(factory_sets(cal_file) or [])}: set(s) "
+          f"{', '.join(map(str, in_sample))} here are those recordings and are scored "
+          f"in-sample (marked *); --leave-one-out gives held-out figures",
+          file=sys.stderr)
+
+
+def _score_sets(args, sets, cal_file, params):
+    """The filter over each set against its Vicon: table rows, metrics, calibration
+    source per set and the sets scored in-sample (the calibration was fitted on their
+    recording: :func:`fitted_on`; a plot each with ``--plots``)."""
     from ..core.data.calibration_fit import fit_calibration
     from ..core.data.evaluation import evaluate
 
@@ -341,13 +360,15 @@ def _score_sets(args, sets, cal_file, params, in_sample: list[int]):
             loaded[s.number] = (s.imu(), s.vicon())
         return loaded[s.number]
 
-    rows, per_set, sources = [], {}, {}
+    rows, per_set, sources, in_sample = [], {}, {}, []
     for s in sets:
         imu, vicon = recordings(s)
         if args.leave_one_out:
             base = fit_calibration([recordings(o) for o in all_vicon if o.number != s.number])
         else:
             base = cal_file
+        if fitted_on(base, imu, s.number):
+            in_sample.append(s.number)
         cal = calibration_for(imu, base, args.rest_bias)
         q = run_filter(imu, cal, params)
         try:
@@ -362,16 +383,18 @@ def _score_sets(args, sets, cal_file, params, in_sample: list[int]):
         if args.plots is not None:
             write_plot(args.plots / f"set{s.number}.png",
                        f"set {s.number}: {cal.source}", series)
-    return rows, per_set, sources
+    return rows, per_set, sources, in_sample
 
 
-def _calibration_description(args, cal_file) -> str:
+def _calibration_description(args, cal_file, profile) -> str:
     if args.leave_one_out:
         description = "leave-one-out factory calibration"
     elif cal_file is None:
         description = "datasheet + rest biases"
     else:
         description = cal_file.source
+        if args.calibration is None:
+            description += f" (named by the {profile} profile)"
     if cal_file is not None or args.leave_one_out:
         description += {"gyro": " + rest gyro bias", "all": " + rest biases",
                         "none": ""}[args.rest_bias]
@@ -392,27 +415,43 @@ def run(args: argparse.Namespace) -> int:
         raise CommandError("--leave-one-out fits its own calibrations; drop --calibration")
     profile = args.profile if args.profile is not None else MAT_PROFILE
     params = load_params(args.params, profile)
-    cal_file = load_calibration(args.calibration)
+    # --leave-one-out fits its own: the profile's calibration is neither read nor used.
+    cal_path = None if args.leave_one_out else calibration_path(args, profile)
+    cal_file = None if args.leave_one_out else chosen_calibration(args, profile)
     sets = vicon_sets(args.data_root, args.sets)
-    _check_outputs(args, sets)
-    in_sample = _in_sample(args, sets, cal_file)
-    rows, per_set, sources = _score_sets(args, sets, cal_file, params, in_sample)
+    _check_outputs(args, sets, cal_path)
+    rows, per_set, sources, in_sample = _score_sets(args, sets, cal_file, params)
+    if in_sample and args.leave_one_out:      # one recording under two set numbers
+        print(f"ukf-orientation: warning: set(s) {', '.join(map(str, in_sample))}: the same "
+              f"recording is among the other sets too, so its leave-one-out calibration was "
+              f"fitted on it: scored in-sample (marked *)", file=sys.stderr)
+    elif in_sample:
+        name = (str(args.calibration) if args.calibration is not None
+                else f"the {profile} profile's calibration {cal_path}")
+        _in_sample_warning(name, cal_file, in_sample)
     mean = mean_metrics(list(per_set.values()))
     mean["inclination"] = mean["tilt"]
-    rows.append(("mean", mean))
-    description = _calibration_description(args, cal_file)
+    rows.append(("mean*" if in_sample else "mean", mean))
+    description = _calibration_description(args, cal_file, profile)
     print(f"calibration: {description}; filter profile: {profile}")
     print(format_table(rows))
     print(f"inclination RMSE (the tilt column), mean over the sets: {mean['tilt']:.2f}°")
     print(SAMPLES_NOTE)
     if in_sample:
-        print("* in-sample: the calibration was fitted on this set")
+        held = [n for n in per_set if n not in in_sample]
+        print(f"* in-sample: the calibration was fitted on this recording (the mean "
+              f"includes {len(in_sample)} such set(s)"
+              + (f"; held out: set(s) {', '.join(map(str, held))}" if held else "")
+              + "); --leave-one-out gives held-out figures")
+    elif not args.leave_one_out and cal_file is not None and cal_file.fitted_on:
+        print("held out: the calibration was fitted on none of these recordings")
     if args.json is not None:
         doc = {
             "written_by": "ukf-orientation evaluate",
             "sets": {str(n): m for n, m in per_set.items()},
             "mean": mean,
             "calibration": description,
+            "calibration_file": None if cal_path is None else str(cal_path),
             "set_calibrations": {str(n): src for n, src in sources.items()},
             "in_sample": in_sample,
             "rest_bias": args.rest_bias if (cal_file is not None or args.leave_one_out)

@@ -57,13 +57,16 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="sensor profile (a ROS 2 parameters file) given to the nodes before "
                         "--params-file; default 'ese650' (the data root holds ESE650 .mat "
                         "recordings); 'none' for the generic defaults")
-    p.add_argument("--calibration", type=Path, default=None, metavar="FILE",
+    p.add_argument("--calibration", type=Path, default=None, metavar="FILE|datasheet",
                    help="calibration YAML for the player (calibration_file) and the ukf node "
-                        "(its gyro_scale_std), as in estimate; default: datasheet scales "
-                        "with biases from the initial rest period")
-    p.add_argument("--rest-bias", choices=REST_BIAS_MODES, default="gyro",
-                   help="with --calibration: biases re-measured over the initial rest period "
-                        "(the player's rest_bias), as in estimate (default gyro)")
+                        "(its gyro_scale_std), as in estimate; default: the one the profile "
+                        "names (the ese650 profile's: the board's ese650_calibration.yaml); "
+                        "'datasheet': datasheet scales with biases from the initial rest "
+                        "period (also what --profile none gives)")
+    p.add_argument("--rest-bias", choices=REST_BIAS_MODES, default=None,
+                   help="with a calibration file (the profile's or --calibration): biases "
+                        "re-measured over the initial rest period (the player's rest_bias), "
+                        "as in estimate (default: the player's, gyro)")
     p.add_argument("--params-file", type=Path, default=None, metavar="YAML",
                    help="ROS 2 parameters file for the nodes (e.g. config/ukf.yaml)")
     p.add_argument("--timeout", type=float, default=3600.0, metavar="S",
@@ -104,14 +107,8 @@ def run(args: argparse.Namespace) -> int:
         raise CommandError(f"--max-samples must be >= 0, got {args.max_samples}")
     if args.params_file is not None and not args.params_file.is_file():
         raise CommandError(f"{args.params_file}: no such parameters file")
-    if args.calibration is not None:
-        from ..core.data.calibration import Calibration
-
-        if not args.calibration.is_file():
-            raise CommandError(f"{args.calibration}: no such calibration file")
-        Calibration.load(args.calibration)      # a bad file: one line, before any node
-        args.calibration = args.calibration.resolve()
     args.params_files = _params_files(args)
+    args.calibration_read = _check_calibration(args)
     if args.record_panorama and args.record is None:
         raise CommandError("--record-panorama needs --record BAG")
     if args.record is not None and args.record.exists():
@@ -158,7 +155,7 @@ def _check_outputs(args, with_camera) -> None:
     from ..core.outputs import refuse_inputs
     from ._common import check_outputs
 
-    reads = [args.data_root, args.calibration, *args.params_files]   # the profile too
+    reads = [args.data_root, args.calibration_read, *args.params_files]   # the profile too
     outputs = [o for o in _outputs(args, with_camera) if o is not None]
     if args.out.exists() and not args.out.is_dir():
         from ._common import CommandError
@@ -194,6 +191,33 @@ def _warm_kernels(camera: bool) -> None:
         from ..core.panorama.projection import Panorama, PinholeCamera
 
         Panorama(PinholeCamera.from_fov(32, 24, 60.0), 64, 32).warm_up()
+
+
+def _check_calibration(args) -> Path | None:
+    """The calibration the nodes will read, checked before any node starts (a missing or
+    bad file: one line): ``--calibration`` (a file, a bare name of the package's config
+    folders, or ``datasheet``), which then goes to both nodes as an absolute path or
+    ``datasheet`` (``args.calibration``), else the ones the profile names (its player's
+    and its ukf node's ``calibration_file``). Returns the player's file (None: the
+    datasheet), an input of the run."""
+    from ..core.data.calibration import CalibrationError
+    from ..core.data.calibration_files import DATASHEET, load_named_calibration
+    from ..core.filter.profiles import MAT_PROFILE, profile_calibration
+    from ._common import calibration_path, chosen_calibration
+
+    profile = args.profile if args.profile is not None else MAT_PROFILE
+    chosen_calibration(args, profile)
+    path = calibration_path(args, profile)
+    if args.calibration is not None:
+        args.calibration = path.resolve() if path is not None else DATASHEET
+        return path
+    name = profile_calibration(profile, "ukf")
+    try:
+        load_named_calibration(name)
+    except CalibrationError as exc:
+        raise CalibrationError(f"the {profile} profile's ukf calibration_file {name!r}: "
+                               f"{exc}") from None
+    return path
 
 
 def _params_files(args) -> list[Path]:
@@ -309,7 +333,9 @@ def _player_parameters(args, root: Path, with_camera: tuple[int, int] | None = N
     p = {"data_root": str(root), "set": int(args.set), "rate": float(args.rate),
          "max_samples": int(args.max_samples), "wait_for_subscribers": 1}
     if getattr(args, "calibration", None) is not None:
-        p.update(calibration_file=str(args.calibration), rest_bias=args.rest_bias)
+        p["calibration_file"] = str(args.calibration)
+    if getattr(args, "rest_bias", None) is not None:
+        p["rest_bias"] = args.rest_bias
     if with_camera:      # the stitcher must hear the first frames too
         p["wait_topics"] = ["camera/image_raw"]
     return p

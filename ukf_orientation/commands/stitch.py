@@ -8,7 +8,8 @@ stamp interpolated by slerp from
   ROS order x, y, z, w), as ``ukf-orientation estimate`` and ``run`` write it;
 * ``--vicon``: the set's Vicon ground truth (``vicon/viconRotN.mat``);
 * neither: the filter, run here on the set's IMU recording as ``estimate`` runs it
-  (``--calibration``, ``--rest-bias``, ``--params`` as there).
+  (``--calibration``, ``--rest-bias``, ``--profile``, ``--params`` as there: by default
+  the ``ese650`` profile and the board calibration it names).
 
 Frames stamped outside the orientations' time span are skipped and counted. Writes the
 panorama PNG and, next to it, ``<name>_mask.png``: 255 where the canvas is covered
@@ -34,8 +35,9 @@ import time
 from pathlib import Path
 
 from ._common import (
-    CommandError, add_filter_args, add_force_arg, calibration_for, check_outputs,
-    load_calibration, load_params, output, profile_file, profile_for, run_filter,
+    CommandError, add_filter_args, add_force_arg, calibration_for, calibration_path,
+    check_outputs, chosen_calibration, load_params, output, profile_file, profile_for,
+    run_filter,
 )
 
 from ._orientation_csv import CSV_HEADER, read_orientation_csv  # noqa: F401 (re-exported)
@@ -126,8 +128,9 @@ def _orientations(args, dataset):
     if not dataset.imu_path.is_file():
         raise CommandError(f"{dataset.imu_path}: no such file (needed to run the filter; "
                            f"or give --orientation or --vicon)")
-    params = load_params(args.params, profile_for(args, mat=True))
-    cal_file = load_calibration(args.calibration)
+    profile = profile_for(args, mat=True)
+    params = load_params(args.params, profile)
+    cal_file = chosen_calibration(args, profile)
     imu = dataset.imu()
     cal = calibration_for(imu, cal_file, args.rest_bias)
     q = run_filter(imu, cal, params)
@@ -149,8 +152,10 @@ def run(args: argparse.Namespace) -> int:
     check_outputs(args, [output(args.output, "panorama PNG", "panorama"),
                          output(mask_path(args.output), "coverage mask", "coverage mask"),
                          output(args.refined_orientations, "orientation CSV", "orientations")],
-                  reads=[args.data_root, args.orientation, args.calibration, args.params,
-                         profile_file(args, mat=True)])
+                  reads=[args.data_root, args.orientation, args.params,
+                         profile_file(args, mat=True),
+                         args.calibration if args.orientation is not None or args.vicon
+                         else calibration_path(args, profile_for(args, mat=True))])
     if not args.data_root.is_dir():
         raise CommandError(f"{args.data_root}: no such data directory")
     dataset = DataSet(args.data_root, args.set)

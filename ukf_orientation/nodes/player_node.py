@@ -103,10 +103,12 @@ PLAYER_PARAMETERS = {
     "vicon_file": ("", "explicit viconRotN.mat (with imu_file; empty: no ground truth)", None),
     "camera": (True, "publish camera frames when the set has them", None),
     "ground_truth": (True, "publish Vicon orientations when the set has them", None),
-    "calibration_file": ("", "calibration YAML (ukf_orientation.core.data.calibration); empty: "
-                         "datasheet scales with biases from the initial rest period. Give "
-                         "the ukf node the same file (its gyro_scale_std)", None),
-    "rest_bias": ("gyro", "with calibration_file, biases re-measured over the recording's "
+    "calibration_file": ("", "calibration YAML (ukf_orientation.core.data.calibration), or "
+                         "a bare file name of the package's config folders (the ese650 "
+                         "profile gives ese650_calibration.yaml, the board's); empty or "
+                         "'datasheet': datasheet scales with biases from the initial rest "
+                         "period. Give the ukf node the same file (its gyro_scale_std)", None),
+    "rest_bias": ("gyro", "with a calibration file, biases re-measured over the recording's "
                   "initial rest period, as the command line's --rest-bias: 'gyro' (the gyro "
                   "bias only), 'all' (the accelerometer's too, assuming the body is level), "
                   "'none' (the file as is)", None),

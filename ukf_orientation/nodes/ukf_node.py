@@ -104,10 +104,12 @@ NODE_PARAMETERS = {
                   "filter queues instead of dropping: lossless at rate 0, also across "
                   "processes); the publishers keep the last 10000", (0, 100000), True),
     "calibration_file": ("", "the calibration YAML the IMU's samples were calibrated with "
-                         "(the player's calibration_file): a gyro_scale_std stated there "
-                         "sets gyro_scale_std (and raises max_gyro_scale_error to it), as "
-                         "`ukf-orientation estimate --calibration` does; empty: none",
-                         None, True),
+                         "(the player's calibration_file; a bare file name is also looked "
+                         "up in the package's config folders: the ese650 profile gives "
+                         "ese650_calibration.yaml): a gyro_scale_std stated there sets "
+                         "gyro_scale_std (and raises max_gyro_scale_error to it), as "
+                         "`ukf-orientation estimate --calibration` does; empty or "
+                         "'datasheet': none", None, True),
     "reset_on_time_jump": (TIME_JUMP, "reset the filter when a stamp goes back by more than this "
                            "many seconds (a bag that loops); smaller steps back are rejected",
                            (0.0, 1.0e9), False),
@@ -336,14 +338,14 @@ class UkfNode(rclpy.node.Node):
         """What a calibration file says about the filter (its ``gyro_scale_std``: see
         :func:`~ukf_orientation.core.filter.ukf.params_for`), set as the node's own parameters so
         that ``ros2 param get`` shows the values in use."""
-        if not path:
-            return
         from rclpy.parameter import Parameter
 
-        from ..core.data.calibration import Calibration
+        from ..core.data.calibration_files import load_named_calibration
         from ..core.filter.ukf import params_for
 
-        cal = Calibration.load(path)          # CalibrationError: one line from run_node
+        cal = load_named_calibration(path)    # CalibrationError: one line from run_node
+        if cal is None:                        # empty or 'datasheet'
+            return
         adjusted = params_for(self._filter_params, cal)
         if adjusted == self._filter_params:
             return

@@ -1,9 +1,11 @@
 """What a replay of one recording publishes, in time order: loaded once, shared by the
 ``player`` node and ``ukf-orientation convert`` (so the two cannot drift apart).
 
-:func:`load_replay` loads the IMU (calibrated: datasheet scales with rest biases, or a
-calibration file with the gyro bias re-measured over the initial rest period, as the
-command line does: :func:`~ukf_orientation.core.data.calibration_fit.calibration_for`), the
+:func:`load_replay` loads the IMU (calibrated: a calibration file with the gyro bias
+re-measured over the initial rest period, or with no file (``""`` or ``datasheet``) the
+datasheet scales with rest biases, as the command line does:
+:func:`~ukf_orientation.core.data.calibration_fit.calibration_for`; the file's name as
+:func:`~ukf_orientation.core.data.calibration_files.find_calibration` resolves it), the
 Vicon and the camera recording of a set (or explicit files), cuts the ``start`` / ``duration`` / ``max_samples`` slice and merges the streams
 into one schedule sorted by stamp (IMU first at equal stamps, then Vicon, then camera).
 Camera frames stay one ``(K, H, W, 3)`` view of the loaded array; nothing is converted to
@@ -19,6 +21,7 @@ import numpy as np
 
 from .calibration import Calibration, sensor_warnings
 from .calibration_fit import calibration_for
+from .calibration_files import load_named_calibration
 from .datasets import get_set, load_camera, load_imu, load_vicon
 from ..errors import UkfOrientationError
 from ..timestamps import seconds_to_nanoseconds
@@ -99,6 +102,7 @@ def load_replay(*, data_root: str | Path = "", set: int = 1, imu_file: str | Pat
     """Load and slice one recording (see the module docstring); raises
     :class:`ReplayError` / :class:`~ukf_orientation.core.data.datasets.DatasetError` /
     :class:`~ukf_orientation.core.data.calibration.CalibrationError` with one-line messages."""
+    file_cal = load_named_calibration(calibration_file)     # a bad name: said first
     if imu_file:
         imu_path = Path(imu_file)
         cam_path = Path(cam_file) if cam_file else None
@@ -115,8 +119,7 @@ def load_replay(*, data_root: str | Path = "", set: int = 1, imu_file: str | Pat
     if not ground_truth:
         vicon_path = None
     imu = load_imu(imu_path)
-    cal = calibration_for(Calibration.load(calibration_file) if calibration_file else None,
-                          imu.counts, imu.ts, rest_bias)
+    cal = calibration_for(file_cal, imu.counts, imu.ts, rest_bias)
     accel, gyro, frozen = cal.apply(imu.counts)
     warnings = sensor_warnings(imu.counts, frozen)
 

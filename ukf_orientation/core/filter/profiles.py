@@ -6,7 +6,10 @@ ukf node takes it with ``--ros-args --params-file``, the launch file and ``run``
 to the nodes, and the command line reads its ``ukf`` section (filter parameters) and its
 ``player`` section (message covariances). Everything that reads ESE650 ``.mat``
 recordings applies :data:`MAT_PROFILE` unless told otherwise; a bag or a live driver gets
-the generic defaults (:class:`~.params.FilterParams`) unless a profile is named.
+the generic defaults (:class:`~.params.FilterParams`) unless a profile is named. A board's
+profile also names the board's calibration (``calibration_file`` of its ``player`` and
+``ukf`` sections: :func:`profile_calibration`), which the raw recordings are calibrated
+with unless ``--calibration`` says otherwise.
 
 Profiles are found by name in the package's ``config`` folder wherever it is installed
 (a source checkout or editable install, a pip install's ``share/ukf_orientation/config``,
@@ -15,21 +18,25 @@ a colcon install's share folder); a path to a file works too.
 from __future__ import annotations
 
 import os
-import sys
 from dataclasses import fields, replace
 from pathlib import Path
 
+from ..config_dirs import config_dirs
 from ..errors import UkfOrientationError
 from .params import FilterParamError, FilterParams
 
-__all__ = ["ProfileError", "MAT_PROFILE", "NO_PROFILE", "profile_dirs", "find_profile",
-           "load_profile", "profile_params", "available_profiles", "parameters_file_text"]
+__all__ = ["ProfileError", "MAT_PROFILE", "NO_PROFILE", "MAT_CALIBRATION", "profile_dirs",
+           "find_profile", "load_profile", "profile_params", "profile_calibration",
+           "available_profiles", "parameters_file_text"]
 
 #: The profile applied to ESE650 ``.mat`` recordings by default.
 MAT_PROFILE = "ese650"
 #: The name that asks for the generic defaults.
 NO_PROFILE = "none"
-_PACKAGE = "ukf_orientation"
+#: The board calibration the :data:`MAT_PROFILE` names (``calibration_file`` of its
+#: ``player`` and ``ukf`` sections), a file of the package's ``config`` folders fitted by
+#: ``make board-calibration``.
+MAT_CALIBRATION = "ese650_calibration.yaml"
 
 
 class ProfileError(UkfOrientationError):
@@ -37,18 +44,9 @@ class ProfileError(UkfOrientationError):
 
 
 def profile_dirs() -> list[Path]:
-    """Folders searched for ``<name>.yaml``, in order."""
-    dirs = [Path(__file__).resolve().parents[3] / "config"]           # source / editable
-    dirs.append(Path(sys.prefix) / "share" / _PACKAGE / "config")       # pip install
-    for prefix in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep):
-        if prefix:
-            dirs.append(Path(prefix) / "share" / _PACKAGE / "config")   # colcon install
-    seen, out = set(), []
-    for d in dirs:
-        if d not in seen:
-            seen.add(d)
-            out.append(d)
-    return out
+    """Folders searched for ``<name>.yaml``, in order (the package's ``config`` folders:
+    :func:`~ukf_orientation.core.config_dirs.config_dirs`)."""
+    return config_dirs()
 
 
 def available_profiles() -> list[str]:
@@ -130,6 +128,25 @@ def profile_params(name: str | os.PathLike | None,
         raise ProfileError(f"{path}: {exc}") from None
     except TypeError as exc:
         raise ProfileError(f"{path}: {exc}") from None
+
+
+def profile_calibration(name: str | os.PathLike | None, node: str = "player") -> str | None:
+    """The calibration the profile ``name`` names for its board: the ``calibration_file``
+    of its ``node`` section (``player``: what the raw recordings are calibrated with;
+    ``ukf``: what the filter's samples were calibrated with, whose ``gyro_scale_std`` it
+    takes) — a calibration YAML, a bare file name of the package's ``config`` folders, or
+    ``datasheet`` (see :mod:`ukf_orientation.core.data.calibration_files`) — or None
+    (``none``, no profile, or a profile that names none)."""
+    if name is None or str(name) == NO_PROFILE:
+        return None
+    path = find_profile(name)
+    value = load_profile(path, node).get("calibration_file")
+    if value is None or value == "":
+        return None
+    if not isinstance(value, str):
+        raise ProfileError(f"{path}: '{node}: calibration_file' must be a string (a "
+                           f"calibration file name), got {value!r}")
+    return value
 
 
 def _yaml_value(v) -> str:

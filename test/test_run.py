@@ -200,10 +200,18 @@ def test_run_processes_with_camera_writes_the_panorama(sim_sets_root, core_estim
 
 def test_run_processes_rate0_is_lossless_on_a_long_recording(sim_root, tmp_path, monkeypatch,
                                                              capfd):
-    """30,000 samples at rate 0 across processes: the player ran ahead of the filter, its
-    KEEP_LAST history overwrote what the ukf had not taken yet, and run said nothing (a
-    9.4 min set gave 36,651 of 56,450). Now the player waits for acknowledgements and run
-    checks that every sample came back."""
+    """A recording longer than the buffers between the processes, at rate 0: the player ran
+    ahead of the filter, its KEEP_LAST history overwrote what the ukf had not taken yet, and
+    run said nothing (a 9.4 min set gave 36,651 of 56,450). Now the player waits for
+    acknowledgements and run checks that every sample came back.
+
+    What is lost without the pacing is what lies beyond the ukf's KEEP_ALL queue (5000
+    samples, Fast DDS's default) plus the player's history (``qos_depth``): with its
+    default 10000 that took 30,000 samples (half of them beyond the buffers; 9,142 were
+    lost with the pacing taken out of the player). The player's history here is 1000
+    (its acknowledgement window 500, the same code): 12,000 samples are as far beyond
+    the buffers (half of them; 2,135-3,485 lost in three runs without the pacing) in
+    40 % of the samples."""
     import scipy.io
 
     bin_dir = Path(sys.executable).parent
@@ -211,22 +219,24 @@ def test_run_processes_rate0_is_lossless_on_a_long_recording(sim_root, tmp_path,
         if not os.access(bin_dir / name, os.X_OK):
             pytest.skip(f"console script {bin_dir / name} not installed (make .venv)")
     src = get_set(sim_root, 1).imu()
-    k = 25
+    k = 10
     span = src.ts[-1] - src.ts[0] + np.median(np.diff(src.ts))
     ts = np.concatenate([src.ts + i * span for i in range(k)])
     counts = np.tile(src.counts, (k, 1))
     (tmp_path / "long" / "imu").mkdir(parents=True)
     scipy.io.savemat(tmp_path / "long" / "imu" / "imuRaw1.mat",
                      {"vals": counts.T.astype(np.uint16), "ts": ts[None, :]})
+    (tmp_path / "p.yaml").write_text("player:\n  ros__parameters:\n    qos_depth: 1000\n")
     monkeypatch.setenv("ROS_DOMAIN_ID", PRIVATE_DOMAIN)
     out = tmp_path / "out"
     args = run_parser().parse_args(["run", str(tmp_path / "long"), "--set", "1", "--out",
-                                    str(out), "--processes", "--timeout", "900"])
-    # (--timeout: a bound for a hang, not a speed: 54 s on a quiet machine, and 120 s
-    # were not enough for 27,678 of the samples with both cores busy)
+                                    str(out), "--processes", "--timeout", "900",
+                                    "--params-file", str(tmp_path / "p.yaml")])
+    # (--timeout: a bound for a hang, not a speed: 30,000 samples took 54 s on a quiet
+    # machine, and 120 s were not enough for 27,678 of them with both cores busy)
     assert args.func(args) == 0
     rows = np.loadtxt(out / "orientation.csv", delimiter=",", skiprows=1)
-    assert len(rows) == len(ts) == 30000
+    assert len(rows) == len(ts) == 12000
     assert (np.diff(rows[:, 0]) > 0).all()
     text = "".join(capfd.readouterr())
     assert "gap of" not in text and "Traceback" not in text

@@ -383,24 +383,33 @@ def _factory_calibration(path: Path) -> Path:
     return path
 
 
+@pytest.fixture(scope="module")
+def calibrated_estimates(sim_root, tmp_path_factory):
+    """The factory calibration, and what `estimate --calibration` writes with it on the
+    camera set's IMU: as the CLI does by default, and with the file's biases as they are
+    (``--rest-bias none``). Made once for both runs below (they only read them)."""
+    d = tmp_path_factory.mktemp("calibrated")
+    cal = _factory_calibration(d / "factory.yaml")
+    imu_mat = get_set(sim_root, 1).imu_path
+    ref, as_is = d / "estimate.csv", d / "as_is.csv"
+    assert cli_main(["estimate", str(imu_mat), "--calibration", str(cal), "-o", str(ref)]) == 0
+    assert cli_main(["estimate", str(imu_mat), "--calibration", str(cal), "--rest-bias",
+                     "none", "-o", str(as_is)]) == 0
+    return cal, ref, as_is
+
+
 @pytest.mark.parametrize("processes", [False, True], ids=["one-process", "processes"])
 def test_calibrated_run_equals_estimate_byte_for_byte(sim_root, tmp_path, monkeypatch,
-                                                     processes):
+                                                     processes, calibrated_estimates):
     """A factory calibration through player → ukf gave 5.13 / 1.52 where `estimate` gave
     4.37 / 1.50: the node never applied gyro_scale_std, the player used the file's gyro
     bias as it was, `run` had no --calibration. Now `run --calibration` (one process and
     across processes) writes exactly the bytes `estimate --calibration` writes."""
     if processes and not os.access(Path(sys.executable).parent / "ukf", os.X_OK):
         pytest.skip("console scripts not installed (make .venv)")
-    cal = _factory_calibration(tmp_path / "factory.yaml")
-    imu_mat = get_set(sim_root, 1).imu_path
-    ref = tmp_path / "estimate.csv"
-    assert cli_main(["estimate", str(imu_mat), "--calibration", str(cal), "-o", str(ref)]) == 0
+    cal, ref, as_is = calibrated_estimates
     # The two policies the nodes must share matter here: the file as is, or the file's
     # gyro_scale_std left out, gives other numbers.
-    as_is = tmp_path / "as_is.csv"
-    assert cli_main(["estimate", str(imu_mat), "--calibration", str(cal), "--rest-bias",
-                     "none", "-o", str(as_is)]) == 0
     assert as_is.read_bytes() != ref.read_bytes()
     monkeypatch.setenv("ROS_DOMAIN_ID", PRIVATE_DOMAIN)
     out = tmp_path / "run"
@@ -414,9 +423,22 @@ def test_calibrated_run_equals_estimate_byte_for_byte(sim_root, tmp_path, monkey
     assert (out / "orientation.csv").read_bytes() == ref.read_bytes()
 
 
+@pytest.fixture(scope="module")
+def set_estimates(sim_root, tmp_path_factory):
+    """`estimate DATA --set 1` of the camera set with the camera in the loop (its default)
+    and with ``--no-camera`` (the IMU alone); made once for both runs below, which only
+    read them."""
+    d = tmp_path_factory.mktemp("set_estimates")
+    fused, alone = d / "fused.csv", d / "alone.csv"
+    assert cli_main(["estimate", str(sim_root), "--set", "1", "-o", str(fused)]) == 0
+    assert cli_main(["estimate", str(sim_root), "--set", "1", "--no-camera",
+                     "-o", str(alone)]) == 0
+    return fused, alone
+
+
 @pytest.mark.parametrize("processes", [False, True], ids=["one-process", "processes"])
 def test_camera_in_the_loop_run_is_estimate_of_the_set(sim_root, tmp_path, monkeypatch,
-                                                     processes):
+                                                     processes, set_estimates):
     """By default the ukf fuses the stitcher's registrations (one process and across
     processes): the run's stream is `estimate DATA --set 1`'s (the same code: the core's
     DelayedFilter and IncrementalRegistration), to what the registrations' arrival order
@@ -425,10 +447,7 @@ def test_camera_in_the_loop_run_is_estimate_of_the_set(sim_root, tmp_path, monke
     the filter and none was too old."""
     if processes and not os.access(Path(sys.executable).parent / "ukf", os.X_OK):
         pytest.skip("console scripts not installed (make .venv)")
-    fused, alone = tmp_path / "fused.csv", tmp_path / "alone.csv"
-    assert cli_main(["estimate", str(sim_root), "--set", "1", "-o", str(fused)]) == 0
-    assert cli_main(["estimate", str(sim_root), "--set", "1", "--no-camera",
-                     "-o", str(alone)]) == 0
+    fused, alone = set_estimates
     monkeypatch.setenv("ROS_DOMAIN_ID", PRIVATE_DOMAIN)
     out = tmp_path / "run"
     args = run_parser().parse_args(["run", str(sim_root), "--set", "1", "--out", str(out),

@@ -328,6 +328,8 @@ def test_sigterm_to_run_processes_stops_the_node_processes(sim_root, tmp_path):
     import subprocess
     import time
 
+    from ros_helpers import LineReader, alive
+
     exe = Path(sys.executable).parent / "ukf-orientation"
     if not os.access(exe, os.X_OK):
         pytest.skip("console script ukf-orientation not installed (make .venv)")
@@ -335,17 +337,19 @@ def test_sigterm_to_run_processes_stops_the_node_processes(sim_root, tmp_path):
     proc = subprocess.Popen([str(exe), "run", str(sim_root), "--set", "1", "--out",
                              str(tmp_path / "out"), "--processes", "--rate", "0.5"], env=env,
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    log = LineReader(proc)
     children: list[int] = []
     try:
-        end = time.monotonic() + 60.0
-        while time.monotonic() < end and len(children) < 3:   # ukf, stitcher, player
-            time.sleep(0.5)
-            out = subprocess.run(["pgrep", "-P", str(proc.pid)], capture_output=True, text=True)
-            children = [int(x) for x in out.stdout.split()]
-        assert len(children) >= 3, children
-        time.sleep(2.0)
+        # Mid-run: the player (started once the ukf and the stitcher subscribe) has begun
+        # its replay, 24 s long at rate 0.5 (it used to be a fixed 2 s after the three
+        # processes existed).
+        assert log.wait_for(r"player: starting the replay", 60.0), log.text(0.1)
+        out = subprocess.run(["pgrep", "-P", str(proc.pid)], capture_output=True, text=True)
+        children = [int(x) for x in out.stdout.split()]
+        assert len(children) >= 3, children               # ukf, stitcher, player
         proc.send_signal(signal.SIGTERM)
-        text, _ = proc.communicate(timeout=60)
+        proc.wait(60)
+        text = log.text()
     finally:
         kill_leftovers(proc)
     assert proc.returncode == 128 + signal.SIGTERM, text
@@ -354,17 +358,14 @@ def test_sigterm_to_run_processes_stops_the_node_processes(sim_root, tmp_path):
     assert not (tmp_path / "out" / "orientation.csv").exists()
     assert list((tmp_path / "out").glob(".orientation.*.partial.csv"))
     assert not (tmp_path / "out" / "panorama.png").exists()
-    time.sleep(1.0)
-    alive = []
-    for pid in children:
-        try:
-            os.kill(pid, 0)
-            alive.append(pid)
-        except ProcessLookupError:
-            pass
-    for pid in alive:                                      # do not leave them to the next test
+    # Gone once run has ended (polled: a process left running is still there after 10 s).
+    end = time.monotonic() + 10.0
+    while any(alive(pid) for pid in children) and time.monotonic() < end:
+        time.sleep(0.02)
+    left = [pid for pid in children if alive(pid)]
+    for pid in left:                                       # do not leave them to the next test
         os.kill(pid, signal.SIGKILL)
-    assert not alive, f"node processes still running after run ended: {alive}"
+    assert not left, f"node processes still running after run ended: {left}"
 
 
 # ---- the calibrated pipeline -------------------------------------------------------------

@@ -274,28 +274,45 @@ def test_run_processes_beside_a_cpu_hog_stitches_every_frame(sim_root, tmp_path,
     assert "Traceback" not in text
 
 
-@pytest.mark.parametrize("allow", [False, True], ids=["fails", "allowed"])
-def test_run_that_loses_frames_says_how_many_and_fails(sim_root, tmp_path, monkeypatch, capfd,
-                                                        allow):
+def test_run_that_loses_frames_says_how_many_and_fails(sim_root, tmp_path, monkeypatch, capfd):
     """Frames lost (here: the camera not paced, follow_camera_topic off, so the stitcher
     falls more than its 1 s of estimates behind the filter) are counted against the frames
-    published, in one line, and the run exits 1 unless --allow-frame-loss."""
+    published, in one line, and the run exits 1 unless --allow-frame-loss: then the same
+    line is a warning and the exit 0 (what run decides from the summary lines of this very
+    run, with that option; a second loaded run, which only repeated the replay, was
+    the test of it)."""
     import re
+
+    from ukf_orientation.commands._frames import published_frames, stitcher_counters
+    from ukf_orientation.commands.run import _PLAYED, _STITCHED, _frames_lost
 
     pytest.importorskip("ukf_orientation.nodes.stitcher_node")
     monkeypatch.setenv("ROS_DOMAIN_ID", PRIVATE_DOMAIN)
     code = _loaded_run(sim_root, tmp_path,
-                       "player:\n  ros__parameters:\n    follow_camera_topic: ''\n",
-                       *(["--allow-frame-loss"] if allow else []))
+                       "player:\n  ros__parameters:\n    follow_camera_topic: ''\n")
     out, err = capfd.readouterr()
     m = re.search(r"frames: 180 published, (\d+) stitched, (\d+) lost", out)
     assert m and int(m.group(2)) > 0 and int(m.group(1)) + int(m.group(2)) == 180, out + err
-    line = re.search(r"ukf-orientation run: (error|warning): lost (\d+) of the 180 camera "
-                     r"frames the player published \(\d+ [a-z ]+[,)]", err)
+    loss = (r"ukf-orientation run: (error|warning): lost (\d+) of the 180 camera frames the "
+            r"player published \(\d+ [a-z ]+[,)]")
+    line = re.search(loss, err)
     assert line and line.group(2) == m.group(2), err
-    assert (code, line.group(1)) == ((0, "warning") if allow else (1, "error")), err
+    assert (code, line.group(1)) == (1, "error"), err
     assert (tmp_path / "out" / "panorama.png").is_file()      # what was stitched is kept
     assert "Traceback" not in out + err
+    # --allow-frame-loss, on this run's own summary lines (run reads them from the player's
+    # and the stitcher's stderr, which it forwards into its own)
+    played = [p.group(1) for p in map(_PLAYED.search, err.splitlines()) if p]
+    stitched = [p.group(1) for p in map(_STITCHED.search, err.splitlines()) if p]
+    allowed = run_parser().parse_args(["run", str(sim_root), "--out", str(tmp_path / "out"),
+                                       "--allow-frame-loss"])
+    assert _frames_lost(allowed, published_frames(played[-1]),
+                        stitcher_counters(stitched[-1])) == 0
+    out, err = capfd.readouterr()
+    assert m.group(0) in out, out
+    line = re.search(loss, err)
+    assert line and line.group(1) == "warning" and line.group(2) == m.group(2), err
+    assert "(accepted: --allow-frame-loss)" in err, err
 
 
 def test_frame_account_of_the_summary_lines():

@@ -377,18 +377,28 @@ def test_no_magnetometer_samples_change_nothing():
 
 
 @needs_kernel
-def test_no_magnetometer_is_byte_identical_to_mains_filter(tmp_path):
+def test_no_magnetometer_is_byte_identical_to_mains_filter(tmp_path, request):
     """``estimate`` without a magnetometer gives the bytes the filter of the commit before
     the magnetometer (dc0b946, main when this branch was made) gives on the same arrays
-    with the same parameters (its defaults)."""
+    with the same parameters (its defaults).
+
+    That commit's package is extracted into pytest's cache directory
+    (``.pytest_cache/d/``; ``tmp_path`` without the cache plugin) with its numba cache
+    beside it: the first run compiles its kernel (20-30 s), later runs load it, as the
+    package's own kernel is loaded from its ``__pycache__``. Numba recompiles whenever the
+    source, numba's version or the CPU differ, so what runs is always that commit's
+    filter compiled here."""
     base = "dc0b946"
     try:
         blob = subprocess.run(["git", "-C", str(ROOT), "archive", base, "ukf_orientation"],
                               check=True, capture_output=True, timeout=60).stdout
     except (OSError, subprocess.SubprocessError):
         pytest.skip(f"commit {base} is not in this clone's history")
+    cache = getattr(request.config, "cache", None)
+    keep = cache.mkdir(f"old-filter-{base}") if cache is not None else tmp_path
     with tarfile.open(fileobj=io.BytesIO(blob)) as tar:
-        tar.extractall(tmp_path / "old", filter="data")
+        # the same path every run (numba's cache is keyed by the source file's path)
+        tar.extractall(keep / "old", filter="data")
     ts, a, g = _six_axis_arrays()
     np.savez(tmp_path / "in.npz", ts=ts, a=a, g=g)
     # dc0b946's defaults (gyro_bias_walk was 2e-5 then), given explicitly to both
@@ -397,8 +407,7 @@ def test_no_magnetometer_is_byte_identical_to_mains_filter(tmp_path):
             "d = np.load(sys.argv[1]); q, c = estimate(d['ts'], d['a'], d['g'], "
             "params=FilterParams(gyro_bias_walk=2e-5), covariance=True); "
             "np.save(sys.argv[2], q); np.save(sys.argv[3], c)")
-    env = dict(os.environ, PYTHONPATH=str(tmp_path / "old"),
-               NUMBA_CACHE_DIR=str(tmp_path / "numba"))
+    env = dict(os.environ, PYTHONPATH=str(keep / "old"), NUMBA_CACHE_DIR=str(keep / "numba"))
     subprocess.run([sys.executable, "-c", code, str(tmp_path / "in.npz"),
                     str(tmp_path / "q.npy"), str(tmp_path / "c.npy")], check=True, env=env,
                    timeout=600)

@@ -297,11 +297,14 @@ def test_player_killed_mid_run_leaves_a_readable_bag(repo_root, tmp_path):
 # ---- the recorder itself killed; bag-reindex ---------------------------------------------------
 @pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
 def test_recorder_killed_keeps_all_but_the_last_second_and_bag_reindex_recovers_it(
-        repo_root, tmp_path, storage):
+        repo_root, tmp_path, storage, capsys):
     """SIGKILL to the recorder: sqlite3 kept 0 messages (one open transaction), mcap had no
     metadata.yaml and no index. Now the recorder commits every second and ``bag-reindex``
-    rebuilds the bag from what its storage holds."""
-    _need("recorder", "player", "ukf-orientation")
+    rebuilds the bag from what its storage holds (the command line in-process, as in
+    test_bag_reindex: the processes here are the recorder, killed, and the player)."""
+    from ukf_orientation.cli import main as cli_main
+
+    _need("recorder", "player")
     from rosbags.rosbag2 import Reader
 
     bag = repo_root / "bags" / "sample"
@@ -328,10 +331,11 @@ def test_recorder_killed_keeps_all_but_the_last_second_and_bag_reindex_recovers_
         kill_leftovers(rec, player)
     assert rec.returncode == -signal.SIGKILL
     assert not (out / "metadata.yaml").exists()
-    proc = subprocess.run([str(BIN / "ukf-orientation"), "bag-reindex", str(out)], env=env,
-                          capture_output=True, text=True, timeout=60)
-    assert proc.returncode == 0, proc.stderr
-    assert "rebuilt" in proc.stdout and "Traceback" not in proc.stderr
+    capsys.readouterr()
+    code = cli_main(["bag-reindex", str(out)])
+    stdout, stderr = capsys.readouterr()
+    assert code == 0, stderr
+    assert "rebuilt" in stdout and "Traceback" not in stderr
     assert list(out.glob("*.orig"))                           # the damaged file is kept
     with Reader(out) as r:
         imu = [bytes(d) for c, _, d in r.messages() if c.topic == "/imu/data_raw"]
@@ -344,9 +348,8 @@ def test_recorder_killed_keeps_all_but_the_last_second_and_bag_reindex_recovers_
     assert committed <= len(imu) < len(sent), (committed, len(imu))
     assert imu == sent[:len(imu)]
     # Running it again on the now readable bag changes nothing.
-    again = subprocess.run([str(BIN / "ukf-orientation"), "bag-reindex", str(out)], env=env,
-                           capture_output=True, text=True, timeout=60)
-    assert again.returncode == 0 and "nothing to do" in again.stdout
+    assert cli_main(["bag-reindex", str(out)]) == 0
+    assert "nothing to do" in capsys.readouterr().out
 
 
 # ---- Ctrl-C at any moment ------------------------------------------------------------------

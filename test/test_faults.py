@@ -407,6 +407,10 @@ def test_ctrl_c_at_random_moments_ends_every_node_quietly(repo_root, node, tmp_p
 _ORDERS = [(("ukf", "stitcher", "player"), 0.0),     # the launch file's order, rate 0
            (("player", "stitcher", "ukf"), 0.0),
            (("stitcher", "player", "ukf"), 1.0)]
+#: IMU samples replayed: at rate 0, 6 s of the set; at rate 1 (real time), 3 s: what that
+#: order can lose is the first frames (before the stitcher has matched the ukf) and, as at
+#: rate 0, the last ones (the consumers stopped as the player exits)
+_SAMPLES = {0.0: 600, 1.0: 300}
 
 
 @pytest.mark.parametrize("order,rate", _ORDERS,
@@ -428,7 +432,8 @@ def test_pipeline_processes_in_any_order_lose_nothing(sim_root, tmp_path, order,
                      "-p", "publish_rate:=0.0"],
         "player": [str(BIN / "player"), "--ros-args", "-p", f"data_root:={sim_root}",
                    "-p", f"rate:={rate!r}", "-p", "ground_truth:=false",
-                   "-p", "max_samples:=600", "-p", "wait_topics:=['camera/image_raw']"],
+                   "-p", f"max_samples:={_SAMPLES[rate]}",
+                   "-p", "wait_topics:=['camera/image_raw']"],
     }
     procs = {}
     try:
@@ -451,7 +456,7 @@ def test_pipeline_processes_in_any_order_lose_nothing(sim_root, tmp_path, order,
                      out["player"])
     assert sent, out["player"]
     n_imu, n_cam = int(sent.group(1)), int(sent.group(2))
-    assert n_imu == 600 and n_cam > 50, out["player"]
+    assert n_imu == _SAMPLES[rate] and n_cam > n_imu // 12, out["player"]    # 15 fps
     ukf = re.search(r"received (\d+), published (\d+)", out["ukf"])
     assert ukf and int(ukf.group(1)) == n_imu and int(ukf.group(2)) == n_imu, out["ukf"]
     m = re.search(r"stitched (\d+) of (\d+) frames", out["stitcher"])

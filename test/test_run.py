@@ -143,25 +143,6 @@ def test_run_command_errors_are_one_line(sim_sets_root, tmp_path, capsys):
         assert err.startswith("ukf-orientation: error:"), err
 
 
-def test_run_processes_console_scripts_over_dds(sim_sets_root, core_estimate, tmp_path,
-                                               monkeypatch, capfd):
-    """player and ukf as separate processes (the venv's console scripts), recorder here."""
-    bin_dir = Path(sys.executable).parent
-    for name in ("player", "ukf"):
-        if not os.access(bin_dir / name, os.X_OK):
-            pytest.skip(f"console script {bin_dir / name} not installed (make .venv)")
-    monkeypatch.setenv("ROS_DOMAIN_ID", PRIVATE_DOMAIN)
-    args = run_parser().parse_args(["run", str(sim_sets_root), "--set", "1", "--out",
-                                    str(tmp_path / "out"), "--max-samples", "1500",
-                                    "--processes", "--timeout", "60"])
-    assert args.func(args) == 0
-    _check_csv(tmp_path / "out" / "orientation.csv", core_estimate, 1500)
-    out = capfd.readouterr()
-    text = out.out + out.err
-    assert "player summary: imu/data_raw 1500" in text          # logged by the player process
-    assert "Traceback" not in text
-
-
 def _camera_set(src: Path, root: Path, frames: int = 20) -> Path:
     """A data root with set 1's IMU and Vicon of ``src`` (symlinked) and synthetic 320×240 frames."""
     import scipy.io
@@ -191,7 +172,9 @@ def test_run_processes_with_camera_writes_the_panorama(sim_sets_root, core_estim
     png = tmp_path / "out" / "panorama.png"
     assert png.is_file() and png.stat().st_size > 0
     text = "".join(capfd.readouterr())
-    assert "camera/image_raw 20" in text and "Traceback" not in text
+    # logged by the player process
+    assert "player summary: imu/data_raw 1500, camera/image_raw 20" in text, text
+    assert "Traceback" not in text
     # run's own summary accounts for the frames (the stitcher runs in another process)
     assert "(stitched 20 of 20 frames" in text, text
     # The stitcher process logs the file under its final name (it said .panorama.partial.png)
@@ -238,7 +221,10 @@ def test_run_processes_rate0_is_lossless_on_a_long_recording(sim_root, tmp_path,
     rows = np.loadtxt(out / "orientation.csv", delimiter=",", skiprows=1)
     assert len(rows) == len(ts) == 12000
     assert (np.diff(rows[:, 0]) > 0).all()
+    # player and ukf as console scripts, no camera: the core's numbers
+    _check_csv(out / "orientation.csv", _core_estimate(tmp_path / "long"), 12000)
     text = "".join(capfd.readouterr())
+    assert "player summary: imu/data_raw 12000, camera/image_raw 0" in text, text
     assert "gap of" not in text and "Traceback" not in text
 
 

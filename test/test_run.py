@@ -4,6 +4,7 @@ and as separate processes (console scripts over DDS on a private domain)."""
 from __future__ import annotations
 
 import os
+import re
 import sys
 from pathlib import Path
 
@@ -267,7 +268,6 @@ def test_run_that_loses_frames_says_how_many_and_fails(sim_root, tmp_path, monke
     line is a warning and the exit 0 (what run decides from the summary lines of this very
     run, with that option; a second loaded run, which only repeated the replay, was
     the test of it)."""
-    import re
 
     from ukf_orientation.commands._frames import published_frames, stitcher_counters
     from ukf_orientation.commands.run import _PLAYED, _STITCHED, _frames_lost
@@ -389,42 +389,55 @@ def _factory_calibration(path: Path) -> Path:
 
 @pytest.fixture(scope="module")
 def calibrated_estimates(sim_root, tmp_path_factory):
-    """The factory calibration, and what `estimate --calibration` writes with it on the
-    camera set's IMU: as the CLI does by default, and with the file's biases as they are
+    """A data root with the camera set's IMU and Vicon files (symlinked; no camera: the
+    claim is about the IMU stream, and stitching its 180 frames cost a run most of its
+    time), the factory calibration, and what `estimate --calibration` writes with it on
+    that IMU: as the CLI does by default, and with the file's biases as they are
     (``--rest-bias none``). Made once for both runs below (they only read them)."""
     d = tmp_path_factory.mktemp("calibrated")
+    root = d / "data"
+    for sub, name in (("imu", "imuRaw1.mat"), ("vicon", "viconRot1.mat")):
+        (root / sub).mkdir(parents=True)
+        (root / sub / name).symlink_to(sim_root / sub / name)
     cal = _factory_calibration(d / "factory.yaml")
-    imu_mat = get_set(sim_root, 1).imu_path
+    imu_mat = get_set(root, 1).imu_path
     ref, as_is = d / "estimate.csv", d / "as_is.csv"
     assert cli_main(["estimate", str(imu_mat), "--calibration", str(cal), "-o", str(ref)]) == 0
     assert cli_main(["estimate", str(imu_mat), "--calibration", str(cal), "--rest-bias",
                      "none", "-o", str(as_is)]) == 0
-    return cal, ref, as_is
+    return root, cal, ref, as_is
 
 
 @pytest.mark.parametrize("processes", [False, True], ids=["one-process", "processes"])
-def test_calibrated_run_equals_estimate_byte_for_byte(sim_root, tmp_path, monkeypatch,
-                                                     processes, calibrated_estimates):
+def test_calibrated_run_equals_estimate_byte_for_byte(tmp_path, monkeypatch, capfd, processes,
+                                                     calibrated_estimates):
     """A factory calibration through player → ukf gave 5.13 / 1.52 where `estimate` gave
     4.37 / 1.50: the node never applied gyro_scale_std, the player used the file's gyro
     bias as it was, `run` had no --calibration. Now `run --calibration` (one process and
     across processes) writes exactly the bytes `estimate --calibration` writes."""
     if processes and not os.access(Path(sys.executable).parent / "ukf", os.X_OK):
         pytest.skip("console scripts not installed (make .venv)")
-    cal, ref, as_is = calibrated_estimates
+    root, cal, ref, as_is = calibrated_estimates
     # The two policies the nodes must share matter here: the file as is, or the file's
     # gyro_scale_std left out, gives other numbers.
     assert as_is.read_bytes() != ref.read_bytes()
     monkeypatch.setenv("ROS_DOMAIN_ID", PRIVATE_DOMAIN)
     out = tmp_path / "run"
-    # --no-camera: the set has a camera, whose registrations the ukf would fuse (the
-    # camera in the loop: test_camera_in_the_loop_run_is_estimate_of_the_set below)
-    args = run_parser().parse_args(["run", str(sim_root), "--set", "1", "--out", str(out),
+    # --no-camera: the ukf must not fuse registrations (with a camera it would: the camera
+    # in the loop, test_camera_in_the_loop_run_is_estimate_of_the_set below). The data
+    # root has no camera, so that is checked where run decides it: the ukf it starts
+    # (here or as a process) does not subscribe camera/registration; that such a ukf is
+    # the IMU alone bit for bit with registrations sent to it is test_ukf_node_camera's.
+    args = run_parser().parse_args(["run", str(root), "--set", "1", "--out", str(out),
                                     "--calibration", str(cal), "--timeout", "120",
                                     "--no-camera"]
                                    + (["--processes"] if processes else []))
     assert args.func(args) == 0
     assert (out / "orientation.csv").read_bytes() == ref.read_bytes()
+    text = "".join(capfd.readouterr())
+    inputs = re.search(r"\bukf: (/\S+(?: \+ /\S+)*) -> ", text)      # the ukf's start line
+    assert inputs and "/imu/data_raw" in inputs.group(1), text
+    assert "camera/registration" not in inputs.group(1), inputs.group(0)
 
 
 @pytest.fixture(scope="module")

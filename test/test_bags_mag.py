@@ -298,8 +298,11 @@ def test_magnetometer_options_errors_are_one_line(mag_bags, tmp_path, capfd, arg
     assert len(err.strip().splitlines()) == 1, err
 
 
-def test_the_player_replays_the_magnetometer_on_imu_mag(ros, mag_bags):
-    with_mag, _, rec, ms = mag_bags
+def test_the_player_replays_the_magnetometer_on_imu_mag(ros, tmp_path):
+    # A 6 s bag of its own (the module's is 30 s, for the heading's convergence; what is
+    # replayed does not depend on the length)
+    with_mag = tmp_path / "with_mag"
+    rec, ms = write_sim_bag(with_mag, seconds=6.0)
     n_imu, n_mag = rec.ts.size, ms.ts.size
     sink = Sink(ros)
     got: list[MagneticField] = []

@@ -304,7 +304,9 @@ def test_mat_to_bag_to_ukf_equals_mat_to_ukf(ros, either_root, tmp_path):
     assert np.abs(q_mat - q_bag).max() <= 1e-12
 
 
-@pytest.mark.parametrize("rate", [0.0, 1.0])
+# rate 0 and a paced replay (the same timer code at any speed > 0; 4 rather than real
+# time: the slice's 4 s in 1 s, the IMU at 400 Hz)
+@pytest.mark.parametrize("rate", [0.0, 4.0])
 def test_messages_in_equal_messages_recorded(ros, slice_bag, tmp_path, rate):
     bag, _ = slice_bag
     rec = ros.add(BagRecorder, parameter_overrides=[

@@ -230,14 +230,17 @@ def test_run_processes_rate0_is_lossless_on_a_long_recording(sim_root, tmp_path,
 
 
 def _loaded_run(sim_root, tmp_path, params: str, *extra: str) -> int:
-    """``run --processes`` at rate 0 on the 12 s camera set (180 frames) beside a CPU hog,
-    the stitcher keeping 1 s of estimates (its default is 20 s: the lag that made the 60 s
-    demo's frames too old, on a set five times shorter) and ``params`` (more YAML); its
-    exit code."""
+    """``run --processes`` at rate 0 on the first 6 s of the 12 s camera set (90 frames)
+    beside a CPU hog, the stitcher keeping 1 s of estimates (its default is 20 s: the lag
+    that made the 60 s demo's frames too old, on a set ten times shorter) and ``params``
+    (more YAML); its exit code. (The whole set's 180 frames took 5 s more to stitch;
+    without the camera's pacing 52-67 of these 90 were lost in six runs, 83-97 of the
+    180: the test below.)"""
     (tmp_path / "p.yaml").write_text(
         "stitcher:\n  ros__parameters:\n    orientation_buffer_size: 100\n" + params)
     args = run_parser().parse_args(["run", str(sim_root), "--set", "1", "--out",
                                     str(tmp_path / "out"), "--processes", "--timeout", "300",
+                                    "--max-samples", "600",
                                     "--params-file", str(tmp_path / "p.yaml"), *extra])
     with cpu_hog():
         code = args.func(args)
@@ -255,9 +258,9 @@ def test_run_processes_beside_a_cpu_hog_stitches_every_frame(sim_root, tmp_path,
     code = _loaded_run(sim_root, tmp_path, "")
     text = "".join(capfd.readouterr())
     assert code == 0, text
-    assert "camera/image_raw 180" in text, text                  # the player's summary
-    assert "(stitched 180 of 180 frames" in text, text           # the stitcher's
-    assert "frames: 180 published, 180 stitched, 0 lost" in text, text
+    assert "camera/image_raw 90" in text, text                  # the player's summary
+    assert "(stitched 90 of 90 frames" in text, text           # the stitcher's
+    assert "frames: 90 published, 90 stitched, 0 lost" in text, text
     assert "Traceback" not in text
 
 
@@ -277,9 +280,9 @@ def test_run_that_loses_frames_says_how_many_and_fails(sim_root, tmp_path, monke
     code = _loaded_run(sim_root, tmp_path,
                        "player:\n  ros__parameters:\n    follow_camera_topic: ''\n")
     out, err = capfd.readouterr()
-    m = re.search(r"frames: 180 published, (\d+) stitched, (\d+) lost", out)
-    assert m and int(m.group(2)) > 0 and int(m.group(1)) + int(m.group(2)) == 180, out + err
-    loss = (r"ukf-orientation run: (error|warning): lost (\d+) of the 180 camera frames the "
+    m = re.search(r"frames: 90 published, (\d+) stitched, (\d+) lost", out)
+    assert m and int(m.group(2)) > 0 and int(m.group(1)) + int(m.group(2)) == 90, out + err
+    loss = (r"ukf-orientation run: (error|warning): lost (\d+) of the 90 camera frames the "
             r"player published \(\d+ [a-z ]+[,)]")
     line = re.search(loss, err)
     assert line and line.group(2) == m.group(2), err

@@ -443,11 +443,22 @@ def test_kernel_equals_reference_on_the_magnetometer_path():
 @needs_kernel
 def test_kernel_equals_reference_where_the_field_teaches_the_bias():
     """The same on the vehicle started while moving, where a lasting disagreement lets the
-    field teach the gyro bias about the vertical (the vector state changes)."""
+    field teach the gyro bias about the vertical (the vector state changes). The kernel
+    alone runs the first 30 s; the reference takes its whole state there (switch_backend,
+    as the ukf node does when its kernel becomes ready) and both run on through the
+    disagreement's last 10 s and the teaching (its first 30 s were 60 % of this test's
+    time; kernel = reference on the magnetometer path from the start is the test above)."""
+    from ukf_orientation.core.filter.kernel_loader import switch_backend
+
     rec, ms = _started_moving()
-    fk, fr = OrientationUKF(use_kernel=True), OrientationUKF(use_kernel=False)
+    fk = OrientationUKF(use_kernel=True)
+    i0 = int(np.searchsorted(rec.ts, 30.0))
+    for i in range(i0):
+        fk.update(rec.ts[i], rec.accel[i], rec.gyro[i])
+        fk.update_mag(ms.ts[i], ms.mag[i])
+    fr = switch_backend(fk, use_kernel=False)
     taught = 0
-    for i in range(np.searchsorted(rec.ts, 50.0)):      # the field teaches from ~44 s
+    for i in range(i0, np.searchsorted(rec.ts, 50.0)):      # the field teaches from ~44 s
         for f in (fk, fr):
             f.update(rec.ts[i], rec.accel[i], rec.gyro[i])
         x0 = fk.x.copy()

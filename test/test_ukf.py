@@ -180,7 +180,10 @@ def _stream(kind: str, seed: int = 0):
 @pytest.mark.parametrize("kind", ["rest", "fast", "translation", "gaps", "missing", "no-gyro"])
 @pytest.mark.parametrize("gravity", [0.0, 0.02], ids=["velocity", "with-gravity-update"])
 def test_kernel_equals_reference_on_synthetic_streams(kind, gravity):
-    ts, a, g, gv, av = _stream(kind)
+    """The first 9 s of each stream (the last event is at 8.2 s): the numpy reference's
+    every branch and line that its whole 12 s run (coverage.py, branch mode) reaches, at
+    three quarters of the reference's time, this file's largest share."""
+    ts, a, g, gv, av = (x[:900] for x in _stream(kind))
     p = FilterParams(gravity_direction_noise=gravity)
     q_k, c_k, n_k = estimate(ts, a, g, gv, p, accel_valid=av, use_kernel=True,
                              covariance=True, return_counters=True)

@@ -297,11 +297,14 @@ def test_player_killed_mid_run_leaves_a_readable_bag(repo_root, tmp_path):
 # ---- the recorder itself killed; bag-reindex ---------------------------------------------------
 @pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
 def test_recorder_killed_keeps_all_but_the_last_second_and_bag_reindex_recovers_it(
-        repo_root, tmp_path, storage):
+        repo_root, tmp_path, storage, capsys):
     """SIGKILL to the recorder: sqlite3 kept 0 messages (one open transaction), mcap had no
     metadata.yaml and no index. Now the recorder commits every second and ``bag-reindex``
-    rebuilds the bag from what its storage holds."""
-    _need("recorder", "player", "ukf-orientation")
+    rebuilds the bag from what its storage holds (the command line in-process, as in
+    test_bag_reindex: the processes here are the recorder, killed, and the player)."""
+    from ukf_orientation.cli import main as cli_main
+
+    _need("recorder", "player")
     from rosbags.rosbag2 import Reader
 
     bag = repo_root / "bags" / "sample"
@@ -328,10 +331,11 @@ def test_recorder_killed_keeps_all_but_the_last_second_and_bag_reindex_recovers_
         kill_leftovers(rec, player)
     assert rec.returncode == -signal.SIGKILL
     assert not (out / "metadata.yaml").exists()
-    proc = subprocess.run([str(BIN / "ukf-orientation"), "bag-reindex", str(out)], env=env,
-                          capture_output=True, text=True, timeout=60)
-    assert proc.returncode == 0, proc.stderr
-    assert "rebuilt" in proc.stdout and "Traceback" not in proc.stderr
+    capsys.readouterr()
+    code = cli_main(["bag-reindex", str(out)])
+    stdout, stderr = capsys.readouterr()
+    assert code == 0, stderr
+    assert "rebuilt" in stdout and "Traceback" not in stderr
     assert list(out.glob("*.orig"))                           # the damaged file is kept
     with Reader(out) as r:
         imu = [bytes(d) for c, _, d in r.messages() if c.topic == "/imu/data_raw"]
@@ -344,9 +348,8 @@ def test_recorder_killed_keeps_all_but_the_last_second_and_bag_reindex_recovers_
     assert committed <= len(imu) < len(sent), (committed, len(imu))
     assert imu == sent[:len(imu)]
     # Running it again on the now readable bag changes nothing.
-    again = subprocess.run([str(BIN / "ukf-orientation"), "bag-reindex", str(out)], env=env,
-                           capture_output=True, text=True, timeout=60)
-    assert again.returncode == 0 and "nothing to do" in again.stdout
+    assert cli_main(["bag-reindex", str(out)]) == 0
+    assert "nothing to do" in capsys.readouterr().out
 
 
 # ---- Ctrl-C at any moment ------------------------------------------------------------------
@@ -404,6 +407,10 @@ def test_ctrl_c_at_random_moments_ends_every_node_quietly(repo_root, node, tmp_p
 _ORDERS = [(("ukf", "stitcher", "player"), 0.0),     # the launch file's order, rate 0
            (("player", "stitcher", "ukf"), 0.0),
            (("stitcher", "player", "ukf"), 1.0)]
+#: IMU samples replayed: at rate 0, 6 s of the set; at rate 1 (real time), 3 s: what that
+#: order can lose is the first frames (before the stitcher has matched the ukf) and, as at
+#: rate 0, the last ones (the consumers stopped as the player exits)
+_SAMPLES = {0.0: 600, 1.0: 300}
 
 
 @pytest.mark.parametrize("order,rate", _ORDERS,
@@ -425,7 +432,8 @@ def test_pipeline_processes_in_any_order_lose_nothing(sim_root, tmp_path, order,
                      "-p", "publish_rate:=0.0"],
         "player": [str(BIN / "player"), "--ros-args", "-p", f"data_root:={sim_root}",
                    "-p", f"rate:={rate!r}", "-p", "ground_truth:=false",
-                   "-p", "max_samples:=600", "-p", "wait_topics:=['camera/image_raw']"],
+                   "-p", f"max_samples:={_SAMPLES[rate]}",
+                   "-p", "wait_topics:=['camera/image_raw']"],
     }
     procs = {}
     try:
@@ -448,7 +456,7 @@ def test_pipeline_processes_in_any_order_lose_nothing(sim_root, tmp_path, order,
                      out["player"])
     assert sent, out["player"]
     n_imu, n_cam = int(sent.group(1)), int(sent.group(2))
-    assert n_imu == 600 and n_cam > 50, out["player"]
+    assert n_imu == _SAMPLES[rate] and n_cam > n_imu // 12, out["player"]    # 15 fps
     ukf = re.search(r"received (\d+), published (\d+)", out["ukf"])
     assert ukf and int(ukf.group(1)) == n_imu and int(ukf.group(2)) == n_imu, out["ukf"]
     m = re.search(r"stitched (\d+) of (\d+) frames", out["stitcher"])

@@ -4,6 +4,7 @@ and as separate processes (console scripts over DDS on a private domain)."""
 from __future__ import annotations
 
 import os
+import re
 import sys
 from pathlib import Path
 
@@ -175,25 +176,6 @@ def test_run_command_errors_are_one_line(sim_sets_root, tmp_path, capsys):
         assert err.startswith("ukf-orientation: error:"), err
 
 
-def test_run_processes_console_scripts_over_dds(sim_sets_root, core_estimate, tmp_path,
-                                               monkeypatch, capfd):
-    """player and ukf as separate processes (the venv's console scripts), recorder here."""
-    bin_dir = Path(sys.executable).parent
-    for name in ("player", "ukf"):
-        if not os.access(bin_dir / name, os.X_OK):
-            pytest.skip(f"console script {bin_dir / name} not installed (make .venv)")
-    monkeypatch.setenv("ROS_DOMAIN_ID", PRIVATE_DOMAIN)
-    args = run_parser().parse_args(["run", str(sim_sets_root), "--set", "1", "--out",
-                                    str(tmp_path / "out"), "--max-samples", "1500",
-                                    "--processes", "--timeout", "60"])
-    assert args.func(args) == 0
-    _check_csv(tmp_path / "out" / "orientation.csv", core_estimate, 1500)
-    out = capfd.readouterr()
-    text = out.out + out.err
-    assert "player summary: imu/data_raw 1500" in text          # logged by the player process
-    assert "Traceback" not in text
-
-
 def _camera_set(src: Path, root: Path, frames: int = 20) -> Path:
     """A data root with set 1's IMU and Vicon of ``src`` (symlinked) and synthetic 320×240 frames."""
     import scipy.io
@@ -223,7 +205,9 @@ def test_run_processes_with_camera_writes_the_panorama(sim_sets_root, core_estim
     png = tmp_path / "out" / "panorama.png"
     assert png.is_file() and png.stat().st_size > 0
     text = "".join(capfd.readouterr())
-    assert "camera/image_raw 20" in text and "Traceback" not in text
+    # logged by the player process
+    assert "player summary: imu/data_raw 1500, camera/image_raw 20" in text, text
+    assert "Traceback" not in text
     # run's own summary accounts for the frames (the stitcher runs in another process)
     assert "(stitched 20 of 20 frames" in text, text
     # The stitcher process logs the file under its final name (it said .panorama.partial.png)
@@ -232,10 +216,18 @@ def test_run_processes_with_camera_writes_the_panorama(sim_sets_root, core_estim
 
 def test_run_processes_rate0_is_lossless_on_a_long_recording(sim_root, tmp_path, monkeypatch,
                                                              capfd):
-    """30,000 samples at rate 0 across processes: the player ran ahead of the filter, its
-    KEEP_LAST history overwrote what the ukf had not taken yet, and run said nothing (a
-    9.4 min set gave 36,651 of 56,450). Now the player waits for acknowledgements and run
-    checks that every sample came back."""
+    """A recording longer than the buffers between the processes, at rate 0: the player ran
+    ahead of the filter, its KEEP_LAST history overwrote what the ukf had not taken yet, and
+    run said nothing (a 9.4 min set gave 36,651 of 56,450). Now the player waits for
+    acknowledgements and run checks that every sample came back.
+
+    What is lost without the pacing is what lies beyond the ukf's KEEP_ALL queue (5000
+    samples, Fast DDS's default) plus the player's history (``qos_depth``): with its
+    default 10000 that took 30,000 samples (half of them beyond the buffers; 9,142 were
+    lost with the pacing taken out of the player). The player's history here is 1000
+    (its acknowledgement window 500, the same code): 12,000 samples are as far beyond
+    the buffers (half of them; 2,135-3,485 lost in three runs without the pacing) in
+    40 % of the samples."""
     import scipy.io
 
     bin_dir = Path(sys.executable).parent
@@ -243,36 +235,44 @@ def test_run_processes_rate0_is_lossless_on_a_long_recording(sim_root, tmp_path,
         if not os.access(bin_dir / name, os.X_OK):
             pytest.skip(f"console script {bin_dir / name} not installed (make .venv)")
     src = get_set(sim_root, 1).imu()
-    k = 25
+    k = 10
     span = src.ts[-1] - src.ts[0] + np.median(np.diff(src.ts))
     ts = np.concatenate([src.ts + i * span for i in range(k)])
     counts = np.tile(src.counts, (k, 1))
     (tmp_path / "long" / "imu").mkdir(parents=True)
     scipy.io.savemat(tmp_path / "long" / "imu" / "imuRaw1.mat",
                      {"vals": counts.T.astype(np.uint16), "ts": ts[None, :]})
+    (tmp_path / "p.yaml").write_text("player:\n  ros__parameters:\n    qos_depth: 1000\n")
     monkeypatch.setenv("ROS_DOMAIN_ID", PRIVATE_DOMAIN)
     out = tmp_path / "out"
     args = run_parser().parse_args(["run", str(tmp_path / "long"), "--set", "1", "--out",
-                                    str(out), "--processes", "--timeout", "900"])
-    # (--timeout: a bound for a hang, not a speed: 54 s on a quiet machine, and 120 s
-    # were not enough for 27,678 of the samples with both cores busy)
+                                    str(out), "--processes", "--timeout", "900",
+                                    "--params-file", str(tmp_path / "p.yaml")])
+    # (--timeout: a bound for a hang, not a speed: 30,000 samples took 54 s on a quiet
+    # machine, and 120 s were not enough for 27,678 of them with both cores busy)
     assert args.func(args) == 0
     rows = np.loadtxt(out / "orientation.csv", delimiter=",", skiprows=1)
-    assert len(rows) == len(ts) == 30000
+    assert len(rows) == len(ts) == 12000
     assert (np.diff(rows[:, 0]) > 0).all()
+    # player and ukf as console scripts, no camera: the core's numbers
+    _check_csv(out / "orientation.csv", _core_estimate(tmp_path / "long"), 12000)
     text = "".join(capfd.readouterr())
+    assert "player summary: imu/data_raw 12000, camera/image_raw 0" in text, text
     assert "gap of" not in text and "Traceback" not in text
 
 
 def _loaded_run(sim_root, tmp_path, params: str, *extra: str) -> int:
-    """``run --processes`` at rate 0 on the 12 s camera set (180 frames) beside a CPU hog,
-    the stitcher keeping 1 s of estimates (its default is 20 s: the lag that made the 60 s
-    demo's frames too old, on a set five times shorter) and ``params`` (more YAML); its
-    exit code."""
+    """``run --processes`` at rate 0 on the first 6 s of the 12 s camera set (90 frames)
+    beside a CPU hog, the stitcher keeping 1 s of estimates (its default is 20 s: the lag
+    that made the 60 s demo's frames too old, on a set ten times shorter) and ``params``
+    (more YAML); its exit code. (The whole set's 180 frames took 5 s more to stitch;
+    without the camera's pacing 52-67 of these 90 were lost in six runs, 83-97 of the
+    180: the test below.)"""
     (tmp_path / "p.yaml").write_text(
         "stitcher:\n  ros__parameters:\n    orientation_buffer_size: 100\n" + params)
     args = run_parser().parse_args(["run", str(sim_root), "--set", "1", "--out",
                                     str(tmp_path / "out"), "--processes", "--timeout", "300",
+                                    "--max-samples", "600",
                                     "--params-file", str(tmp_path / "p.yaml"), *extra])
     with cpu_hog():
         code = args.func(args)
@@ -290,34 +290,50 @@ def test_run_processes_beside_a_cpu_hog_stitches_every_frame(sim_root, tmp_path,
     code = _loaded_run(sim_root, tmp_path, "")
     text = "".join(capfd.readouterr())
     assert code == 0, text
-    assert "camera/image_raw 180" in text, text                  # the player's summary
-    assert "(stitched 180 of 180 frames" in text, text           # the stitcher's
-    assert "frames: 180 published, 180 stitched, 0 lost" in text, text
+    assert "camera/image_raw 90" in text, text                  # the player's summary
+    assert "(stitched 90 of 90 frames" in text, text           # the stitcher's
+    assert "frames: 90 published, 90 stitched, 0 lost" in text, text
     assert "Traceback" not in text
 
 
-@pytest.mark.parametrize("allow", [False, True], ids=["fails", "allowed"])
-def test_run_that_loses_frames_says_how_many_and_fails(sim_root, tmp_path, monkeypatch, capfd,
-                                                        allow):
+def test_run_that_loses_frames_says_how_many_and_fails(sim_root, tmp_path, monkeypatch, capfd):
     """Frames lost (here: the camera not paced, follow_camera_topic off, so the stitcher
     falls more than its 1 s of estimates behind the filter) are counted against the frames
-    published, in one line, and the run exits 1 unless --allow-frame-loss."""
-    import re
+    published, in one line, and the run exits 1 unless --allow-frame-loss: then the same
+    line is a warning and the exit 0 (what run decides from the summary lines of this very
+    run, with that option; a second loaded run, which only repeated the replay, was
+    the test of it)."""
+
+    from ukf_orientation.commands._frames import published_frames, stitcher_counters
+    from ukf_orientation.commands.run import _PLAYED, _STITCHED, _frames_lost
 
     pytest.importorskip("ukf_orientation.nodes.stitcher_node")
     monkeypatch.setenv("ROS_DOMAIN_ID", PRIVATE_DOMAIN)
     code = _loaded_run(sim_root, tmp_path,
-                       "player:\n  ros__parameters:\n    follow_camera_topic: ''\n",
-                       *(["--allow-frame-loss"] if allow else []))
+                       "player:\n  ros__parameters:\n    follow_camera_topic: ''\n")
     out, err = capfd.readouterr()
-    m = re.search(r"frames: 180 published, (\d+) stitched, (\d+) lost", out)
-    assert m and int(m.group(2)) > 0 and int(m.group(1)) + int(m.group(2)) == 180, out + err
-    line = re.search(r"ukf-orientation run: (error|warning): lost (\d+) of the 180 camera "
-                     r"frames the player published \(\d+ [a-z ]+[,)]", err)
+    m = re.search(r"frames: 90 published, (\d+) stitched, (\d+) lost", out)
+    assert m and int(m.group(2)) > 0 and int(m.group(1)) + int(m.group(2)) == 90, out + err
+    loss = (r"ukf-orientation run: (error|warning): lost (\d+) of the 90 camera frames the "
+            r"player published \(\d+ [a-z ]+[,)]")
+    line = re.search(loss, err)
     assert line and line.group(2) == m.group(2), err
-    assert (code, line.group(1)) == ((0, "warning") if allow else (1, "error")), err
+    assert (code, line.group(1)) == (1, "error"), err
     assert (tmp_path / "out" / "panorama.png").is_file()      # what was stitched is kept
     assert "Traceback" not in out + err
+    # --allow-frame-loss, on this run's own summary lines (run reads them from the player's
+    # and the stitcher's stderr, which it forwards into its own)
+    played = [p.group(1) for p in map(_PLAYED.search, err.splitlines()) if p]
+    stitched = [p.group(1) for p in map(_STITCHED.search, err.splitlines()) if p]
+    allowed = run_parser().parse_args(["run", str(sim_root), "--out", str(tmp_path / "out"),
+                                       "--allow-frame-loss"])
+    assert _frames_lost(allowed, published_frames(played[-1]),
+                        stitcher_counters(stitched[-1])) == 0
+    out, err = capfd.readouterr()
+    assert m.group(0) in out, out
+    line = re.search(loss, err)
+    assert line and line.group(1) == "warning" and line.group(2) == m.group(2), err
+    assert "(accepted: --allow-frame-loss)" in err, err
 
 
 def test_frame_account_of_the_summary_lines():
@@ -350,6 +366,8 @@ def test_sigterm_to_run_processes_stops_the_node_processes(sim_root, tmp_path):
     import subprocess
     import time
 
+    from ros_helpers import LineReader, alive
+
     exe = Path(sys.executable).parent / "ukf-orientation"
     if not os.access(exe, os.X_OK):
         pytest.skip("console script ukf-orientation not installed (make .venv)")
@@ -357,17 +375,19 @@ def test_sigterm_to_run_processes_stops_the_node_processes(sim_root, tmp_path):
     proc = subprocess.Popen([str(exe), "run", str(sim_root), "--set", "1", "--out",
                              str(tmp_path / "out"), "--processes", "--rate", "0.5"], env=env,
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    log = LineReader(proc)
     children: list[int] = []
     try:
-        end = time.monotonic() + 60.0
-        while time.monotonic() < end and len(children) < 3:   # ukf, stitcher, player
-            time.sleep(0.5)
-            out = subprocess.run(["pgrep", "-P", str(proc.pid)], capture_output=True, text=True)
-            children = [int(x) for x in out.stdout.split()]
-        assert len(children) >= 3, children
-        time.sleep(2.0)
+        # Mid-run: the player (started once the ukf and the stitcher subscribe) has begun
+        # its replay, 24 s long at rate 0.5 (it used to be a fixed 2 s after the three
+        # processes existed).
+        assert log.wait_for(r"player: starting the replay", 60.0), log.text(0.1)
+        out = subprocess.run(["pgrep", "-P", str(proc.pid)], capture_output=True, text=True)
+        children = [int(x) for x in out.stdout.split()]
+        assert len(children) >= 3, children               # ukf, stitcher, player
         proc.send_signal(signal.SIGTERM)
-        text, _ = proc.communicate(timeout=60)
+        proc.wait(60)
+        text = log.text()
     finally:
         kill_leftovers(proc)
     assert proc.returncode == 128 + signal.SIGTERM, text
@@ -376,17 +396,14 @@ def test_sigterm_to_run_processes_stops_the_node_processes(sim_root, tmp_path):
     assert not (tmp_path / "out" / "orientation.csv").exists()
     assert list((tmp_path / "out").glob(".orientation.*.partial.csv"))
     assert not (tmp_path / "out" / "panorama.png").exists()
-    time.sleep(1.0)
-    alive = []
-    for pid in children:
-        try:
-            os.kill(pid, 0)
-            alive.append(pid)
-        except ProcessLookupError:
-            pass
-    for pid in alive:                                      # do not leave them to the next test
+    # Gone once run has ended (polled: a process left running is still there after 10 s).
+    end = time.monotonic() + 10.0
+    while any(alive(pid) for pid in children) and time.monotonic() < end:
+        time.sleep(0.02)
+    left = [pid for pid in children if alive(pid)]
+    for pid in left:                                       # do not leave them to the next test
         os.kill(pid, signal.SIGKILL)
-    assert not alive, f"node processes still running after run ended: {alive}"
+    assert not left, f"node processes still running after run ended: {left}"
 
 
 # ---- the calibrated pipeline -------------------------------------------------------------
@@ -405,40 +422,75 @@ def _factory_calibration(path: Path) -> Path:
     return path
 
 
+@pytest.fixture(scope="module")
+def calibrated_estimates(sim_root, tmp_path_factory):
+    """A data root with the camera set's IMU and Vicon files (symlinked; no camera: the
+    claim is about the IMU stream, and stitching its 180 frames cost a run most of its
+    time), the factory calibration, and what `estimate --calibration` writes with it on
+    that IMU: as the CLI does by default, and with the file's biases as they are
+    (``--rest-bias none``). Made once for both runs below (they only read them)."""
+    d = tmp_path_factory.mktemp("calibrated")
+    root = d / "data"
+    for sub, name in (("imu", "imuRaw1.mat"), ("vicon", "viconRot1.mat")):
+        (root / sub).mkdir(parents=True)
+        (root / sub / name).symlink_to(sim_root / sub / name)
+    cal = _factory_calibration(d / "factory.yaml")
+    imu_mat = get_set(root, 1).imu_path
+    ref, as_is = d / "estimate.csv", d / "as_is.csv"
+    assert cli_main(["estimate", str(imu_mat), "--calibration", str(cal), "-o", str(ref)]) == 0
+    assert cli_main(["estimate", str(imu_mat), "--calibration", str(cal), "--rest-bias",
+                     "none", "-o", str(as_is)]) == 0
+    return root, cal, ref, as_is
+
+
 @pytest.mark.parametrize("processes", [False, True], ids=["one-process", "processes"])
-def test_calibrated_run_equals_estimate_byte_for_byte(sim_root, tmp_path, monkeypatch,
-                                                     processes):
+def test_calibrated_run_equals_estimate_byte_for_byte(tmp_path, monkeypatch, capfd, processes,
+                                                     calibrated_estimates):
     """A factory calibration through player → ukf gave 5.13 / 1.52 where `estimate` gave
     4.37 / 1.50: the node never applied gyro_scale_std, the player used the file's gyro
     bias as it was, `run` had no --calibration. Now `run --calibration` (one process and
     across processes) writes exactly the bytes `estimate --calibration` writes."""
     if processes and not os.access(Path(sys.executable).parent / "ukf", os.X_OK):
         pytest.skip("console scripts not installed (make .venv)")
-    cal = _factory_calibration(tmp_path / "factory.yaml")
-    imu_mat = get_set(sim_root, 1).imu_path
-    ref = tmp_path / "estimate.csv"
-    assert cli_main(["estimate", str(imu_mat), "--calibration", str(cal), "-o", str(ref)]) == 0
+    root, cal, ref, as_is = calibrated_estimates
     # The two policies the nodes must share matter here: the file as is, or the file's
     # gyro_scale_std left out, gives other numbers.
-    as_is = tmp_path / "as_is.csv"
-    assert cli_main(["estimate", str(imu_mat), "--calibration", str(cal), "--rest-bias",
-                     "none", "-o", str(as_is)]) == 0
     assert as_is.read_bytes() != ref.read_bytes()
     monkeypatch.setenv("ROS_DOMAIN_ID", PRIVATE_DOMAIN)
     out = tmp_path / "run"
-    # --no-camera: the set has a camera, whose registrations the ukf would fuse (the
-    # camera in the loop: test_camera_in_the_loop_run_is_estimate_of_the_set below)
-    args = run_parser().parse_args(["run", str(sim_root), "--set", "1", "--out", str(out),
+    # --no-camera: the ukf must not fuse registrations (with a camera it would: the camera
+    # in the loop, test_camera_in_the_loop_run_is_estimate_of_the_set below). The data
+    # root has no camera, so that is checked where run decides it: the ukf it starts
+    # (here or as a process) does not subscribe camera/registration; that such a ukf is
+    # the IMU alone bit for bit with registrations sent to it is test_ukf_node_camera's.
+    args = run_parser().parse_args(["run", str(root), "--set", "1", "--out", str(out),
                                     "--calibration", str(cal), "--timeout", "120",
                                     "--no-camera"]
                                    + (["--processes"] if processes else []))
     assert args.func(args) == 0
     assert (out / "orientation.csv").read_bytes() == ref.read_bytes()
+    text = "".join(capfd.readouterr())
+    inputs = re.search(r"\bukf: (/\S+(?: \+ /\S+)*) -> ", text)      # the ukf's start line
+    assert inputs and "/imu/data_raw" in inputs.group(1), text
+    assert "camera/registration" not in inputs.group(1), inputs.group(0)
+
+
+@pytest.fixture(scope="module")
+def set_estimates(sim_root, tmp_path_factory):
+    """`estimate DATA --set 1` of the camera set with the camera in the loop (its default)
+    and with ``--no-camera`` (the IMU alone); made once for both runs below, which only
+    read them."""
+    d = tmp_path_factory.mktemp("set_estimates")
+    fused, alone = d / "fused.csv", d / "alone.csv"
+    assert cli_main(["estimate", str(sim_root), "--set", "1", "-o", str(fused)]) == 0
+    assert cli_main(["estimate", str(sim_root), "--set", "1", "--no-camera",
+                     "-o", str(alone)]) == 0
+    return fused, alone
 
 
 @pytest.mark.parametrize("processes", [False, True], ids=["one-process", "processes"])
 def test_camera_in_the_loop_run_is_estimate_of_the_set(sim_root, tmp_path, monkeypatch,
-                                                     processes):
+                                                     processes, set_estimates):
     """By default the ukf fuses the stitcher's registrations (one process and across
     processes): the run's stream is `estimate DATA --set 1`'s (the same code: the core's
     DelayedFilter and IncrementalRegistration), to what the registrations' arrival order
@@ -447,10 +499,7 @@ def test_camera_in_the_loop_run_is_estimate_of_the_set(sim_root, tmp_path, monke
     the filter and none was too old."""
     if processes and not os.access(Path(sys.executable).parent / "ukf", os.X_OK):
         pytest.skip("console scripts not installed (make .venv)")
-    fused, alone = tmp_path / "fused.csv", tmp_path / "alone.csv"
-    assert cli_main(["estimate", str(sim_root), "--set", "1", "-o", str(fused)]) == 0
-    assert cli_main(["estimate", str(sim_root), "--set", "1", "--no-camera",
-                     "-o", str(alone)]) == 0
+    fused, alone = set_estimates
     monkeypatch.setenv("ROS_DOMAIN_ID", PRIVATE_DOMAIN)
     out = tmp_path / "run"
     args = run_parser().parse_args(["run", str(sim_root), "--set", "1", "--out", str(out),

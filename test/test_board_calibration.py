@@ -27,22 +27,10 @@ from ukf_orientation.core.filter.profiles import (
     MAT_CALIBRATION, find_profile, profile_calibration, profile_params)
 from ukf_orientation.core.filter.ukf import estimate, params_for
 
+from test_cli import assert_one_line_error, run_main
+
 ROOT = Path(__file__).resolve().parents[1]
 BOARD = ROOT / "config" / MAT_CALIBRATION
-
-
-def run_main(capsys, *argv):
-    code = main([str(a) for a in argv])
-    out, err = capsys.readouterr()
-    return code, out, err
-
-
-def assert_one_line_error(code, err, *fragments):
-    assert code == 2, err
-    lines = err.splitlines()
-    assert len(lines) == 1 and lines[0].startswith("ukf-orientation: error: "), err
-    for f in fragments:
-        assert f in lines[0], (f, err)
 
 
 def core_csv(path: Path, imu, cal: Calibration, params: FilterParams) -> bytes:

@@ -23,6 +23,7 @@ __all__ = [
     "identity", "normalize", "conjugate", "multiply", "rotate", "rotate_inverse",
     "from_rotvec", "to_rotvec", "to_matrix", "from_matrix", "to_euler", "from_euler",
     "angle_between", "slerp", "interpolate", "canonical", "to_xyzw", "from_xyzw",
+    "best_left_rotation",
 ]
 
 Array = NDArray[np.float64]
@@ -198,6 +199,15 @@ def angle_between(a: ArrayLike, b: ArrayLike) -> Array:
     """Geodesic angle (radians, in [0, π]) between rotations; sign-invariant (q ≡ -q)."""
     d = np.abs(np.sum(normalize(a) * normalize(b), axis=-1))
     return 2.0 * np.arccos(np.clip(d, 0.0, 1.0))
+
+
+def best_left_rotation(q_a: ArrayLike, q_b: ArrayLike) -> Array:
+    """The one rotation ``G`` that best maps the quaternions ``q_a`` ``(N, 4)`` onto
+    ``q_b`` from the left (``G ⊗ q_a ≈ q_b``; chordal least squares: the principal
+    eigenvector of ``Σ g gᵀ`` over ``g = q_b ⊗ q_a⁻¹``), with ``w >= 0``."""
+    g = normalize(multiply(_asq(q_b), conjugate(q_a)))
+    vals, vecs = np.linalg.eigh(g.T @ g)
+    return canonical(vecs[:, int(np.argmax(vals))])
 
 
 def slerp(a: ArrayLike, b: ArrayLike, t: ArrayLike) -> Array:

@@ -131,19 +131,12 @@ def evaluate(est_ts: NDArray, est_q: NDArray, true_ts: NDArray, true_q: NDArray,
                "heading": broad_errors(qe, qt)[1]}
 
 
-def _best_left(q_est: NDArray, q_true: NDArray) -> NDArray:
-    """The rotation ``G`` with ``G ⊗ q_est ≈ q_true`` (chordal least squares: the principal
-    eigenvector of ``Σ g gᵀ``, ``g = q_true ⊗ q_est⁻¹``)."""
-    g = quat.normalize(quat.multiply(q_true, quat.conjugate(q_est)))
-    vals, vecs = np.linalg.eigh(g.T @ g)
-    return quat.canonical(vecs[:, int(np.argmax(vals))])
-
-
 def two_sided_alignment(q_est: NDArray, q_true: NDArray, iterations: int = 10,
                         ) -> tuple[NDArray, NDArray, NDArray]:
     """``(G, M, angles)``: the constant world rotation ``G`` and body rotation ``M`` that
     best map ``q_est`` onto ``q_true`` (``G ⊗ q_est ⊗ M ≈ q_true``, body→world,
-    scalar-first; least squares in the angles: ``G`` from :func:`_best_left`, then
+    scalar-first; least squares in the angles: ``G`` from
+    :func:`~ukf_orientation.core.quaternion.best_left_rotation`, then
     Gauss–Newton on both) and the angles (rad) left per sample. ``G`` is the two world
     frames' difference (a panorama's, a motion capture's); ``M`` the two body frames' (the
     IMU's axes and the markers' are never quite the same: 0.5–0.9° on the ESE650 board),
@@ -152,7 +145,7 @@ def two_sided_alignment(q_est: NDArray, q_true: NDArray, iterations: int = 10,
     than one axis; otherwise its unobservable part stays at the identity."""
     q_est = np.asarray(q_est, dtype=np.float64)
     q_true = np.asarray(q_true, dtype=np.float64)
-    g = _best_left(q_est, q_true)
+    g = quat.best_left_rotation(q_est, q_true)
     m = np.array([1.0, 0.0, 0.0, 0.0])
     for _ in range(max(0, int(iterations))):
         a = quat.multiply(quat.multiply(g, q_est), m)

@@ -57,6 +57,7 @@ body→world (``R_wb``), body→panorama (``R_pb``), panorama→world (``R_wp``)
 """
 from __future__ import annotations
 
+import bisect
 import math
 from enum import Enum
 
@@ -214,13 +215,14 @@ class PanoramaFrame:
         self._sa = np.zeros(3)              # Σ w a
         self._wsum = 0.0
         self._cache: tuple | None = None
+        self._cov_cache: tuple | None = None
 
     def _add(self, w: float, r_pb: NDArray, a: NDArray) -> None:
         self._t += w * np.einsum("ij,l->ijl", r_pb, a)
         self._sr += w * r_pb
         self._sa += w * a
         self._wsum += w
-        self._cache = None
+        self._cache = self._cov_cache = None
 
     def anchor(self, r_wb: NDArray, r_pb: NDArray, tilt_var: float) -> None:
         """Fix the gauge: the panorama's frame is where the filter (``r_wb``) put the body
@@ -294,12 +296,16 @@ class PanoramaFrame:
         removed: the heading is the gauge, the up's length is not a rotation)."""
         if self._wsum <= 0.0:
             return np.diag([1.0, 1.0, 0.0])
+        key = x.tobytes()
+        if self._cov_cache is not None and self._cov_cache[0] == key:
+            return self._cov_cache[1].copy()     # (published with every sample)
         _, c = self._solve(x)
         r = self.rotation(x)
         cw = r @ c @ r.T
         cw[2, :] = 0.0
         cw[:, 2] = 0.0
-        return cw
+        self._cov_cache = (key, cw)
+        return cw.copy()
 
     def tilt(self, x: NDArray) -> float:
         """Angle (rad) between the panorama's up and the world's, ``R_wp``'s tilt."""
@@ -539,12 +545,13 @@ class CameraFusion:
         """Keep a used frame's measured attitude for :meth:`rate_at` (the last few, by
         stamp: a late frame goes in its place)."""
         seen = self._seen
-        k = len(seen)
-        while k > 0 and seen[k - 1][0] > t:
-            k -= 1
-        seen.insert(k, (t, np.array(q_meas, float)))
+        seen.insert(self._seen_until(t), (t, np.array(q_meas, float)))
         if len(seen) > 8:
             del seen[0]
+
+    def _seen_until(self, t: float) -> int:
+        """How many of the kept frames are stamped at or before ``t``."""
+        return bisect.bisect_right(self._seen, t, key=lambda e: e[0])
 
     def rate_at(self, t: float) -> NDArray | None:
         """The body's rate (rad/s, body axes) at stamp ``t`` as the camera saw it: the
@@ -552,9 +559,7 @@ class CameraFusion:
         interval; None unless both are within :data:`CAMERA_RATE_SPAN` (a stand-in for
         a missing gyro sample, not a measurement of the filter)."""
         seen = self._seen
-        k = len(seen)
-        while k > 0 and seen[k - 1][0] > t:
-            k -= 1
+        k = self._seen_until(t)
         if k < 2:
             return None
         (t0, q0), (t1, q1) = seen[k - 2], seen[k - 1]

@@ -955,13 +955,9 @@ def _solve_spd(a, b: NDArray, blocks: NDArray) -> tuple[NDArray, int]:
 
 def best_global_rotation(q_est: ArrayLike, q_truth: ArrayLike) -> NDArray[np.float64]:
     """The world rotation ``G`` (scalar-first quaternion) that best maps ``q_est`` onto
-    ``q_truth`` (``G ⊗ q_est ≈ q_truth``; chordal least squares: the principal
-    eigenvector of ``Σ g gᵀ`` over ``g = q_truth ⊗ q_est⁻¹``)."""
-    g = quat.multiply(np.asarray(q_truth, float), quat.conjugate(np.asarray(q_est, float)))
-    g = quat.normalize(g)
-    vals, vecs = np.linalg.eigh(g.T @ g)
-    best = vecs[:, int(np.argmax(vals))]
-    return quat.canonical(best)
+    ``q_truth`` (``G ⊗ q_est ≈ q_truth``; chordal least squares,
+    :func:`~ukf_orientation.core.quaternion.best_left_rotation`)."""
+    return quat.best_left_rotation(np.asarray(q_est, float), np.asarray(q_truth, float))
 
 
 def rms_angle_after_alignment(q_est: ArrayLike, q_truth: ArrayLike,

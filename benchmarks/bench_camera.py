@@ -29,8 +29,13 @@ Figures (degrees, RMS over the Vicon samples inside the run):
   estimate of the IMU's attitude can remove; ``tilt_body``: the tilt with that body
   rotation removed (``body_deg`` its angle);
 
+``--cost``: instead, the cost of the camera in the filter on one core (no images: a
+simulated consumer IMU, 20 s of slow motion, a frame every 1/15 s given some samples
+late): a camera update with its re-filtering (median, p95) and an IMU sample with the
+history beside the bare filter's, at 100 Hz and 1 kHz.
+
 Usage: ``.venv/bin/python benchmarks/bench_camera.py [DATA_ROOT] [--sets 1,2,...]
-[--json FILE]``. DDS discovery stays on this machine.
+[--json FILE] [--cost]``. DDS discovery stays on this machine.
 """
 from __future__ import annotations
 
@@ -157,12 +162,50 @@ def _scores(ts, qs, truth, lag: float = 0.0) -> dict:
             "body_deg": float(np.degrees(quat.angle_between(body, quat.identity())))}
 
 
+def cost() -> None:
+    """Print the camera's cost in the filter (see the module text)."""
+    from ukf_orientation.core.filter.delayed import DelayedFilter
+    from ukf_orientation.core.filter.ukf import OrientationUKF
+    from ukf_orientation.core.sim.motions import motion
+    from ukf_orientation.core.sim.sensors import filter_params_for, sample_imu, sensor
+
+    p = filter_params_for(sensor("consumer"))
+    for rate, delay in ((100, 5), (100, 20), (1000, 50)):
+        r = sample_imu(motion("slow", 20.0, seed=1), sensor("consumer", float(rate)), seed=1)
+        f, bare = DelayedFilter(OrientationUKF(p)), OrientationUKF(p)
+        every = rate // 15
+        cam_t, imu_t, bare_t, pending = [], [], [], []
+        for i in range(len(r.ts)):
+            t0 = time.perf_counter()
+            f.update(r.ts[i], r.accel[i], r.gyro[i])
+            imu_t.append(time.perf_counter() - t0)
+            t0 = time.perf_counter()
+            bare.update(r.ts[i], r.accel[i], r.gyro[i])
+            bare_t.append(time.perf_counter() - t0)
+            if i % every == 3:
+                pending.append((i + delay, r.ts[i], r.orientation[i]))
+            while pending and pending[0][0] <= i:
+                _, t, q = pending.pop(0)
+                t0 = time.perf_counter()
+                f.add_rotation(t, q)
+                cam_t.append(time.perf_counter() - t0)
+        print(f"{rate} Hz, frames {delay} samples late: camera update median "
+              f"{1e3 * np.median(cam_t):.2f} ms, p95 {1e3 * np.percentile(cam_t, 95):.2f} ms; "
+              f"IMU sample {1e6 * np.median(imu_t):.1f} µs (bare filter "
+              f"{1e6 * np.median(bare_t):.1f} µs)", flush=True)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("data", nargs="?", type=Path, default=ROOT / "out" / "ese650-cam")
     ap.add_argument("--sets", default="1,2,3,4,5,6")
     ap.add_argument("--json", type=Path, default=None)
+    ap.add_argument("--cost", action="store_true",
+                    help="only the camera's cost in the filter (no data needed)")
     args = ap.parse_args(argv)
+    if args.cost:
+        cost()
+        return 0
     if not (args.data / "cam").is_dir():
         print(f"no camera frames under {args.data}: make ese650-cam first")
         return 2

@@ -16,13 +16,14 @@ import rclpy.logging
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from ..core.errors import UkfOrientationError
 
 __all__ = ["declare", "declare_table", "descriptor", "run_node", "NodeError",
-           "parameter_error_text", "qos_profile",
+           "parameter_error_text", "qos_profile", "create_input", "create_output",
            "PUBLISHER_DEPTH", "given_parameters", "warn_unknown_parameters"]
 
 
@@ -126,6 +127,54 @@ def qos_profile(depth: int, reliable: bool = True) -> QoSProfile:
                                              else ReliabilityPolicy.BEST_EFFORT))
 
 
+def create_output(node: Node, msg_type, topic: str, qos: QoSProfile | int):
+    """``node.create_publisher`` without the two QoS event handlers rclpy gives every
+    publisher by default (a warning for an *incompatible QoS* request, one for an
+    *incompatible type*). Each handler is a waitable that a ``SingleThreadedExecutor``
+    adds to its wait set on every turn: two per publisher cost the nodes a tenth of their
+    throughput at rate 0 (docs/nodes.md, node benchmark). Nothing is lost by it: an
+    incompatible QoS is reported on the subscriber's side too, where rclpy's and rclcpp's
+    default handlers warn the user whose subscription hears nothing, and the
+    incompatible-type event never fires on this middleware (a type mismatch simply does
+    not match; :class:`TypeWatch` looks at the graph for the ukf's inputs)."""
+    return node.create_publisher(msg_type, topic, qos, event_callbacks=_NO_PUBLISHER_EVENTS)
+
+
+def create_input(node: Node, msg_type, topic: str, callback, qos: QoSProfile | int, *,
+                 incompatible_qos: Callable | None = None, raw: bool = False):
+    """``node.create_subscription`` with one QoS event handler: ``incompatible_qos`` (a
+    publisher that offers less than ``qos`` asks), by default rclpy's warning, the same
+    words. Not the *incompatible type* handler rclpy adds by default: that event never
+    fires on this middleware (see :func:`create_output`), and every handler costs each
+    executor turn."""
+    made = []
+    if incompatible_qos is None:
+        incompatible_qos = _warn_incompatible_qos(node, made)
+    sub = node.create_subscription(
+        msg_type, topic, callback, qos, raw=raw,
+        event_callbacks=SubscriptionEventCallbacks(incompatible_qos=incompatible_qos,
+                                                   use_default_callbacks=False))
+    made.append(sub)
+    return sub
+
+
+def _warn_incompatible_qos(node: Node, made: list) -> Callable:
+    """rclpy's default incompatible-QoS warning, naming the resolved topic
+    (``made[0]``: the subscription, once created)."""
+    from rclpy.qos import qos_policy_name_from_kind
+
+    def warn(event) -> None:
+        node.get_logger().warning(
+            f"New publisher discovered on topic '{made[0].topic_name}', offering "
+            f"incompatible QoS. No messages will be received from it. Last incompatible "
+            f"policy: {qos_policy_name_from_kind(event.last_policy_kind)}")
+    return warn
+
+
+#: the publisher event callbacks of :func:`create_output` (none: no event handlers)
+_NO_PUBLISHER_EVENTS = PublisherEventCallbacks(use_default_callbacks=False)
+
+
 class FallbackSubscription:
     """A subscription that gives up a QoS requirement once, by itself, when a publisher
     offers less (an *incompatible QoS* event): with ``qos`` RELIABLE a BEST_EFFORT
@@ -158,11 +207,8 @@ class FallbackSubscription:
         self.sub = self._create(qos)
 
     def _create(self, qos: QoSProfile):
-        from rclpy.event_handler import SubscriptionEventCallbacks
-
-        return self._node.create_subscription(
-            self._type, self._topic, self._callback, qos, raw=self._raw,
-            event_callbacks=SubscriptionEventCallbacks(incompatible_qos=self._incompatible))
+        return create_input(self._node, self._type, self._topic, self._callback, qos,
+                            incompatible_qos=self._incompatible, raw=self._raw)
 
     @property
     def topic_name(self) -> str:

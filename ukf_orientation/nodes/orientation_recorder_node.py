@@ -20,7 +20,7 @@ from geometry_msgs.msg import QuaternionStamped
 from ..conversions.stamp import stamp_to_nanoseconds
 from ..core.atomic import partial_path
 from ..core.timestamps import format_nanoseconds
-from ._common import declare_table, qos_profile, warn_unknown_parameters
+from ._common import create_input, declare_table, qos_profile, warn_unknown_parameters
 
 __all__ = ["OrientationRecorder", "CSV_HEADER", "csv_row", "ORIENTATION_RECORDER_PARAMETERS"]
 
@@ -58,9 +58,8 @@ class OrientationRecorder(rclpy.node.Node):
         self._file = self.partial_path.open("w", encoding="utf-8", newline="")
         self._file.write(CSV_HEADER)
         self.count = 0
-        self.sub = self.create_subscription(
-            QuaternionStamped, "orientation", self._on_orientation,
-            qos_profile(int(p["qos_depth"])))
+        self.sub = create_input(self, QuaternionStamped, "orientation", self._on_orientation,
+                                qos_profile(int(p["qos_depth"])))
 
     def _on_orientation(self, msg: QuaternionStamped) -> None:
         q = msg.quaternion

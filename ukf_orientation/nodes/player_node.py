@@ -69,8 +69,8 @@ from ..core.data.replay import IMU as _IMU
 from ..core.data.replay import VICON as _VICON
 from ..core.data.replay import load_replay
 from ._common import (
-    NodeError, declare_table, frame_id_problem, given_parameters, qos_profile, run_node,
-    use_packaged_dds_profile, warn_unknown_parameters,
+    NodeError, create_output, declare_table, frame_id_problem, given_parameters, qos_profile,
+    run_node, use_packaged_dds_profile, warn_unknown_parameters,
 )
 from ._follow import Followers
 
@@ -209,8 +209,8 @@ class PlayerNode(rclpy.node.Node):
         else:
             self._setup_mat(p)
         if p["publish_clock"] and self._pub_clock is None:
-            self._pub_clock = self.create_publisher(ClockMsg, TOPICS["clock"],
-                                                    qos_profile(int(p["qos_depth"])))
+            self._pub_clock = create_output(self, ClockMsg, TOPICS["clock"],
+                                            qos_profile(int(p["qos_depth"])))
             self.counts.setdefault(TOPICS["clock"], 0)
 
         wait = int(p["wait_for_subscribers"])
@@ -323,14 +323,14 @@ class PlayerNode(rclpy.node.Node):
             ground_truth_frame=p["ground_truth_frame"], gyro_cov=gyro_cov,
             accel_cov=accel_cov)
         qos = qos_profile(int(p["qos_depth"]))
-        self._pub_imu = self.create_publisher(Imu, TOPICS["imu"], qos)
+        self._pub_imu = create_output(self, Imu, TOPICS["imu"], qos)
         self._pub_cam = self._pub_gt = None
         if r.cam is not None:
-            self._pub_cam = self.create_publisher(
-                Image, TOPICS["camera"], qos_profile(int(p["image_qos_depth"])))
+            self._pub_cam = create_output(
+                self, Image, TOPICS["camera"], qos_profile(int(p["image_qos_depth"])))
         if r.gt is not None:
-            self._pub_gt = self.create_publisher(QuaternionStamped, TOPICS["ground_truth"],
-                                                 qos)
+            self._pub_gt = create_output(self, QuaternionStamped, TOPICS["ground_truth"],
+                                         qos)
         #: event kind → its publisher
         self._kind_pub = {_IMU: self._pub_imu, _VICON: self._pub_gt, _CAMERA: self._pub_cam}
         self.counts = {TOPICS[k]: 0 for k in ("imu", "camera", "ground_truth", "clock")}
@@ -378,8 +378,8 @@ class PlayerNode(rclpy.node.Node):
                     qos.reliability = ReliabilityPolicy.BEST_EFFORT
                 if t.transient_local:
                     qos.durability = DurabilityPolicy.TRANSIENT_LOCAL
-                self._pubs[t.topic] = self.create_publisher(message_class(t.msgtype),
-                                                            t.name, qos)
+                self._pubs[t.topic] = create_output(self, message_class(t.msgtype),
+                                                    t.name, qos)
                 self.counts[t.name] = 0
         except MessageTypeError as exc:
             pb.close()

@@ -24,7 +24,8 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
 from ..conversions.msgtypes import MessageTypeError, message_class
 from ..core.errors import UkfOrientationError
-from ._common import NodeError, declare_table, qos_profile, run_node, warn_unknown_parameters
+from ._common import (NodeError, create_input, declare_table, qos_profile, run_node,
+                      warn_unknown_parameters)
 
 __all__ = ["BagRecorder", "main", "RECORDER_PARAMETERS"]
 
@@ -133,8 +134,8 @@ class BagRecorder(rclpy.node.Node):
 
     def _subscribe(self, topic: str, typ: str, cls, qos: QoSProfile) -> None:
         self._types[topic] = typ
-        self.subs[topic] = self.create_subscription(
-            cls, topic, lambda data, t=topic: self._on_message(t, data), qos, raw=True)
+        self.subs[topic] = create_input(
+            self, cls, topic, lambda data, t=topic: self._on_message(t, data), qos, raw=True)
 
     def _discover(self) -> None:
         graph = dict(self.get_topic_names_and_types())

@@ -54,8 +54,8 @@ from ..core.panorama.kernel_loader import KernelLoader
 from ..core.panorama.projection import Panorama, PinholeCamera, ProjectionError
 from ..core.panorama.level import LevelView
 from ..core.panorama.registration import IncrementalRegistration, Status, rotation_variance
-from ._common import (FallbackSubscription, NodeError, declare, run_node,
-                      warn_unknown_parameters)
+from ._common import (FallbackSubscription, NodeError, create_input, create_output, declare,
+                      run_node, warn_unknown_parameters)
 from ._panorama_file import output_path_problem, write_panorama_png
 
 __all__ = ["StitcherNode", "main"]
@@ -220,22 +220,22 @@ class StitcherNode(Node):
         panorama_qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                                   reliability=ReliabilityPolicy.RELIABLE,
                                   durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        self._pub = self.create_publisher(Image, "panorama", panorama_qos)
+        self._pub = create_output(self, Image, "panorama", panorama_qos)
         # The orientation each stitched frame was composed at (after registration with
         # refine): the camera's view of the body's orientation, for a consumer that fuses
         # it (visual-inertial heading) or records it.
-        self._camera_orientation_pub = self.create_publisher(
-            QuaternionStamped, "camera/orientation",
+        self._camera_orientation_pub = create_output(
+            self, QuaternionStamped, "camera/orientation",
             QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
                        reliability=ReliabilityPolicy.RELIABLE))
         # Each registered frame with its uncertainty: the ukf fuses it (a rotation
         # measurement in the panorama's frame); the level panorama's rotation comes back.
-        self._registration_pub = self.create_publisher(
-            PoseWithCovarianceStamped, "camera/registration",
+        self._registration_pub = create_output(
+            self, PoseWithCovarianceStamped, "camera/registration",
             QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
                        reliability=ReliabilityPolicy.RELIABLE))
         self._registration_msg = PoseWithCovarianceStamped()
-        self.create_subscription(QuaternionStamped, "camera/map", self._on_map, panorama_qos)
+        create_input(self, QuaternionStamped, "camera/map", self._on_map, panorama_qos)
         self._orientation_sub = FallbackSubscription(
             self, QuaternionStamped, "orientation", self._on_orientation, orientation_qos,
             fallback=QoSProfile(history=HistoryPolicy.KEEP_ALL,
@@ -260,7 +260,7 @@ class StitcherNode(Node):
                                                clock=Clock(clock_type=ClockType.STEADY_TIME))
         self._diag_pub = None
         if p["diagnostics_period"] > 0.0:
-            self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+            self._diag_pub = create_output(self, DiagnosticArray, "/diagnostics", 10)
             self._diag_before = dict(self.counters)
             self.create_timer(p["diagnostics_period"], self._publish_diagnostics,
                               clock=Clock(clock_type=ClockType.STEADY_TIME))
@@ -286,8 +286,8 @@ class StitcherNode(Node):
             return
         self._camera_timer.cancel()
         self.destroy_timer(self._camera_timer)
-        self._camera_sub = self.create_subscription(Image, "camera/image_raw", self._on_image,
-                                                    self._camera_qos)
+        self._camera_sub = create_input(self, Image, "camera/image_raw", self._on_image,
+                                        self._camera_qos)
         self.get_logger().info(f"{self._orientation_sub.topic_name} has a publisher: "
                                f"subscribed {self._camera_sub.topic_name}")
 

@@ -47,9 +47,8 @@ from ..core.filter.stamp_resets import AFTER_REJECTED, TIME_JUMP, StampResetPoli
 from ..core.filter.ukf import MagStepResult, OrientationUKF, StepResult
 from ..core.filter.params import PARAMETER_SPECS, FilterParamError, FilterParams
 from ._common import (
-    PUBLISHER_DEPTH, FallbackSubscription, NodeError, TypeWatch, declare_table,
-    frame_id_problem,
-    qos_profile, run_node, warn_unknown_parameters,
+    PUBLISHER_DEPTH, FallbackSubscription, NodeError, TypeWatch, create_input, create_output,
+    declare_table, frame_id_problem, qos_profile, run_node, warn_unknown_parameters,
 )
 
 __all__ = ["UkfNode", "main", "NODE_PARAMETERS", "MADGWICK_IGNORED"]
@@ -225,9 +224,9 @@ class UkfNode(rclpy.node.Node):
         # accepted sample is published on it, listened to or not, to fill that history.
         orientation_qos = qos_profile(PUBLISHER_DEPTH)
         orientation_qos.durability = DurabilityPolicy.TRANSIENT_LOCAL
-        self._pub_orientation = self.create_publisher(QuaternionStamped, "orientation",
-                                                      orientation_qos)
-        self._pub_imu = self.create_publisher(Imu, "imu/data", pub_qos)
+        self._pub_orientation = create_output(self, QuaternionStamped, "orientation",
+                                              orientation_qos)
+        self._pub_imu = create_output(self, Imu, "imu/data", pub_qos)
         self._sub = FallbackSubscription(
             self, Imu, "imu/data_raw", self._on_imu, sub_qos,
             fallback=qos_profile(depth, reliable=False), warn_period=self._warn_period,
@@ -245,18 +244,18 @@ class UkfNode(rclpy.node.Node):
                 offers_enough=lambda q: q.reliability == ReliabilityPolicy.RELIABLE)
         self._camera_sub = self._pub_map = None
         if self.camera is not None:
-            self._camera_sub = self.create_subscription(
-                PoseWithCovarianceStamped, "camera/registration", self._on_registration,
-                qos_profile(depth, reliable=True))
+            self._camera_sub = create_input(
+                self, PoseWithCovarianceStamped, "camera/registration",
+                self._on_registration, qos_profile(depth, reliable=True))
             map_qos = qos_profile(1)
             map_qos.durability = DurabilityPolicy.TRANSIENT_LOCAL
-            self._pub_map = self.create_publisher(QuaternionStamped, "camera/map", map_qos)
+            self._pub_map = create_output(self, QuaternionStamped, "camera/map", map_qos)
             self._map_msg = QuaternionStamped()
         self.manual_resets = 0
         period = float(node_values["diagnostics_period"])
         self._diag_pub = None
         if period > 0:
-            self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+            self._diag_pub = create_output(self, DiagnosticArray, "/diagnostics", 10)
             self._diag_before = self.counters()
             self._diag_t = time.monotonic()
             self.create_timer(period, self._publish_diagnostics,

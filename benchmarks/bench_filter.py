@@ -51,9 +51,10 @@ sys.path.insert(0, str(HERE))
 
 import peers as peerlib  # noqa: E402
 
+from ukf_orientation.core import quaternion as quat  # noqa: E402
 from ukf_orientation.core.data.calibration import Calibration  # noqa: E402
 from ukf_orientation.core.data.datasets import find_sets  # noqa: E402
-from ukf_orientation.core.data.evaluation import evaluate  # noqa: E402
+from ukf_orientation.core.data.evaluation import evaluate, tilt_mounting  # noqa: E402
 from ukf_orientation.core.filter.ukf import (  # noqa: E402
     OrientationUKF, estimate, initial_attitude, params_for)
 from ukf_orientation.core.filter.profiles import profile_params  # noqa: E402
@@ -116,8 +117,22 @@ def _score(task):
             return key, params, cal_key, {"error": f"set {d.number}: {err}"}, \
                 time.perf_counter() - t0
         m, _ = evaluate(d.ts, q, d.vicon_ts, d.vicon_q)
-        per_set[d.number] = m.as_dict()
+        per_set[d.number] = {**m.as_dict(), **mounting_removed(d, q)}
     return key, params, cal_key, per_set, time.perf_counter() - t0
+
+
+def mounting_removed(d: SetData, q: np.ndarray) -> dict:
+    """``tilt_body``: the tilt RMS (degrees, as ``evaluate``) once one constant body-side
+    rotation is removed, and ``body_deg`` its angle: the IMU's axes and the Vicon markers'
+    are not the same, so that part of the accelerometer–Vicon disagreement shows as what
+    it is, not as filter error. The rotation is fitted on the gravity directions alone
+    (``evaluation.tilt_mounting``), so a heading error does not pull it."""
+    inside = (d.vicon_ts >= d.ts[0]) & (d.vicon_ts <= d.ts[-1])
+    qe = quat.interpolate(d.ts, q, d.vicon_ts[inside])
+    body = tilt_mounting(qe, d.vicon_q[inside])
+    mb, _ = evaluate(d.ts, quat.multiply(q, body), d.vicon_ts, d.vicon_q)
+    return {"tilt_body": mb.tilt,
+            "body_deg": float(np.degrees(quat.angle_between(body, quat.identity())))}
 
 
 def _failed(per_set: dict) -> bool:
@@ -164,6 +179,29 @@ def accuracy_table(rows: list[tuple[str, str, dict]], numbers: list[int]) -> str
         mean = {"total": _mean(per, "total"), "tilt": _mean(per, "tilt")}
         body.append([label, ptxt] + [cell(per[n]) for n in numbers] + [f"**{cell(mean)}**"])
     return md_table(header, body, "ll" + "r" * (len(numbers) + 1))
+
+
+def mounting_table(rows: list[tuple[str, str, dict]], numbers: list[int]) -> str:
+    """rows as :func:`accuracy_table` → cells 'tilt → tilt with the mounting removed
+    (its angle)', degrees."""
+    header = ["filter"] + [f"set {n}" for n in numbers] + ["**mean**"]
+    body = []
+    for label, _, per in rows:
+        if _failed(per):
+            continue
+        cells = [f"{per[n]['tilt']:.2f} → {per[n]['tilt_body']:.2f} "
+                 f"({per[n]['body_deg']:.1f}°)" for n in numbers]
+        body.append([label] + cells + [f"**{_mean(per, 'tilt'):.2f} → "
+                                       f"{_mean(per, 'tilt_body'):.2f}**"])
+    return md_table(header, body, "l" + "r" * (len(numbers) + 1))
+
+
+MOUNTING_NOTE = (
+    "Tilt RMS in degrees as above, then with one constant mounting rotation (body side) "
+    "removed, its angle in brackets (`evaluation.tilt_mounting`: fitted on the gravity "
+    "directions alone, so a heading error does not pull it): the IMU's axes and the Vicon "
+    "markers' differ on this board, so part of every filter's tilt is the "
+    "accelerometer–Vicon disagreement (1.1–1.4° at rest), not filter error.")
 
 
 def flag_peer_wins(rows, numbers) -> list[str]:
@@ -248,6 +286,8 @@ def section_accuracy(args, numbers, out, printing=True):
               "between true and estimated gravity direction), initial heading removed, "
               "sets 1–6.\n")
         print(table + "\n")
+        print(MOUNTING_NOTE + "\n")
+        print(mounting_table(rows, numbers) + "\n")
         print(_notes_common(args))
         print("### Peer tuning grids (scored on the same sets 1–6)\n")
         print(grid_table + "\n")
@@ -261,7 +301,8 @@ def section_accuracy(args, numbers, out, printing=True):
     out["accuracy"] = {
         "calibration": "datasheet + rest biases",
         "rows": [{"filter": label, "params": ptxt, "per_set": per,
-                  "mean_total": _mean(per, "total"), "mean_tilt": _mean(per, "tilt")}
+                  "mean_total": _mean(per, "total"), "mean_tilt": _mean(per, "tilt"),
+                  "mean_tilt_body": _mean(per, "tilt_body")}
                  for label, ptxt, per in rows],
         "grids": grid_json, "grid_edges": edge_notes, "peer_wins": wins,
         "wall_s": wall, "cpu_s": cpu}
@@ -351,6 +392,8 @@ def section_factory(args, sets, numbers, tuned, out):
           f"(`fit_calibration`), then applied to set N via {how}. Same metrics as above; "
           "peers keep the gains tuned above (on all six sets, including N).\n")
     print(table + "\n")
+    print(MOUNTING_NOTE + "\n")
+    print(mounting_table(rows, numbers) + "\n")
     print(f"- The row '{relevel_label}' uses `Calibration.from_rest(counts, ts, "
           "base=fitted)` instead, which also replaces the fitted accelerometer bias by the "
           "'level at rest' one.")
@@ -364,7 +407,8 @@ def section_factory(args, sets, numbers, tuned, out):
     out["factory"] = {
         "method": how, "folds": folds,
         "rows": [{"filter": label, "params": ptxt, "per_set": per,
-                  "mean_total": _mean(per, "total"), "mean_tilt": _mean(per, "tilt")}
+                  "mean_total": _mean(per, "total"), "mean_tilt": _mean(per, "tilt"),
+                  "mean_tilt_body": _mean(per, "tilt_body")}
                  for label, ptxt, per in rows],
         "peer_wins": wins, "fit_wall_s": fit_wall, "wall_s": wall}
 

@@ -548,24 +548,28 @@ def section_ese650(args, out: dict) -> list | None:
             if k in _PEERS:
                 lab = _PEERS[k].label + (" (tuned)" if _PEERS[k].tuned else "")
                 vals[k] = by_label[lab]["mean_tilt"]
-        totals = {OURS: by_label[bf.OURS_LABEL]["mean_total"]}
+        totals = {OURS: by_label[bf.OURS_LABEL]["mean_total"],
+                  "tilt_body": by_label[bf.OURS_LABEL]["mean_tilt_body"]}
         rows.append((title, vals, totals))
     wall = time.perf_counter() - t0
     cpu = _cpu() - c0
     lines = ["#### ESE650 sets 1–6 (as `bench_filter.py` scores them)", "",
-             md_table(["calibration", "ours (`ese650` profile)"]
+             md_table(["calibration", "ours (`ese650` profile)", "ours, the mounting removed"]
                       + [_PEERS[k].label for k in PEER_KEYS if k in _PEERS],
-                      [[t] + [_fmt(v[OURS])] + [_fmt(v[k]) for k in PEER_KEYS if k in v]
-                       for t, v, _ in rows]),
+                      [[t] + [_fmt(v[OURS]), _fmt(tt["tilt_body"])]
+                       + [_fmt(v[k]) for k in PEER_KEYS if k in v] for t, v, tt in rows]),
              "", "Tilt (inclination) RMS in degrees, initial heading removed, mean over sets "
              "1–6; the peers at the grid point with the best mean total on these sets "
-             "(bench_filter's choice; the factory rows keep the datasheet rows' points)"
+             "(bench_filter's choice; the factory rows keep the datasheet rows' points); "
+             "*the mounting removed*: after one constant body-side rotation fitted on the "
+             "gravity directions (`evaluation.tilt_mounting`: the IMU's axes against the "
+             "Vicon markers')"
              + (", quick grids" if args.quick else "") + f". _{ESE650_SOURCE}._", "",
              f"_{wall:.0f} s wall, {cpu:.0f} s CPU._"]
     text = "\n".join(lines)
     print(text + "\n")
     out["ese650"] = {"rows": [{"calibration": t, "mean_tilt": v, "mean_total": tt}
-                              for t, v, tt in rows], "bench_filter": res,
+                              for t, v, tt in rows],  # tt: ours' total and tilt_body "bench_filter": res,
                      "bench_filter_log": log.getvalue(), "wall_s": wall, "cpu_s": cpu,
                      "text": text}
     return rows

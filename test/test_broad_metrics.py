@@ -120,3 +120,28 @@ def test_two_sided_alignment_finds_both_constant_rotations():
     assert np.degrees(quat.angle_between(g_fit, g)) < 0.01
     assert np.degrees(quat.angle_between(m_fit, m)) < 0.01
     assert np.degrees(np.sqrt(np.mean(ang ** 2))) < 0.06
+
+
+def test_tilt_mounting_is_found_through_gravity_and_ignores_heading():
+    """A tilting body whose estimate is off by a body rotation M (1.1°, the ESE650
+    accelerometer–Vicon disagreement) and drifts in heading by 20° (a 6-D filter): the
+    tilt fit finds M and leaves the tilt at the noise, though the heading error is large
+    (the fit of the total angle would let the heading pull it)."""
+    from ukf_orientation.core.data.evaluation import tilt_angle, tilt_mounting
+
+    rng = np.random.default_rng(5)
+    t = np.linspace(0.0, 20.0, 2000)
+    truth = quat.from_rotvec(np.stack([0.6 * np.sin(0.7 * t), 0.4 * np.cos(0.5 * t),
+                                       1.3 * t], axis=1))
+    m = quat.from_rotvec(np.radians([0.8, -0.7, 0.2]))
+    drift = quat.from_rotvec(np.stack([0 * t, 0 * t, np.radians(1.0) * t], axis=1))
+    noise = quat.from_rotvec(rng.normal(0.0, np.radians(0.05) / np.sqrt(3), (t.size, 3)))
+    est = quat.multiply(quat.multiply(drift, quat.multiply(truth, noise)), quat.conjugate(m))
+    assert np.degrees(np.sqrt(np.mean(tilt_angle(est, truth) ** 2))) > 0.9
+    fit = tilt_mounting(est, truth)
+    fixed = np.degrees(np.sqrt(np.mean(tilt_angle(quat.multiply(est, fit), truth) ** 2)))
+    assert fixed < 0.06
+    # the part of M about the body's mean up is not seen by gravity: compare the tilt parts
+    up = np.array([0.0, 0.0, 1.0])
+    assert np.degrees(np.arccos(np.clip(quat.rotate(fit, up) @ quat.rotate(m, up), -1, 1))) \
+        < 0.02

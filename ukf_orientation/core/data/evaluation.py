@@ -30,7 +30,7 @@ from .. import quaternion as quat
 
 __all__ = ["Metrics", "align_heading", "evaluate", "pooled", "tilt_angle", "attitude_nees",
            "BroadMetrics", "broad_errors", "broad_metrics", "inclination_nees",
-           "two_sided_alignment"]
+           "two_sided_alignment", "tilt_mounting"]
 
 
 @dataclass(frozen=True)
@@ -99,6 +99,25 @@ def tilt_angle(q_a: NDArray, q_b: NDArray) -> NDArray:
     ga = quat.rotate_inverse(q_a, up)
     gb = quat.rotate_inverse(q_b, up)
     return np.arccos(np.clip(np.sum(ga * gb, axis=-1), -1.0, 1.0))
+
+
+def tilt_mounting(q_est: NDArray, q_true: NDArray) -> NDArray:
+    """The constant body-side rotation ``M`` (a quaternion, scalar first) that best maps the
+    estimate's gravity directions onto the truth's, in the body: ``q_est ⊗ M`` has the
+    least squared tilt error against ``q_true`` over the samples (both ``(N, 4)``,
+    body→world, at the same instants). It is the mounting between the estimator's body
+    axes and the truth's (an IMU's and the motion-capture markers'), seen through gravity
+    alone, so a heading error does not pull it (as it would the total angle's fit,
+    :func:`two_sided_alignment`). Wahba's problem on the body-frame up vectors (Kabsch,
+    by SVD); its rotation about the mean up direction is set only by how much the body
+    tilts (near zero for a body that stays level)."""
+    up = np.array([0.0, 0.0, 1.0])
+    a = quat.rotate_inverse(np.asarray(q_est, float), up)      # the estimate's up, body
+    b = quat.rotate_inverse(np.asarray(q_true, float), up)     # the truth's up, body
+    u, _, vt = np.linalg.svd(a.T @ b)
+    d = np.sign(np.linalg.det(u @ vt)) or 1.0
+    r = u @ np.diag([1.0, 1.0, d]) @ vt        # r minimises Σ |rᵀ a − b|²: Mᵀ a ≈ b
+    return quat.normalize(quat.from_matrix(r))
 
 
 def evaluate(est_ts: NDArray, est_q: NDArray, true_ts: NDArray, true_q: NDArray, *,

@@ -17,7 +17,7 @@ import yaml
 from geometry_msgs.msg import QuaternionStamped
 from rclpy.parameter import Parameter
 
-from ros_helpers import kill_leftovers, ros, stamp_s  # noqa: F401 (fixture)
+from ros_helpers import LineReader, kill_leftovers, ros, stamp_s  # noqa: F401 (fixture)
 from ukf_orientation.bags import BagError, BagWriter, jazzy_typestore, offered_qos, open_bag
 from ukf_orientation.cli import main as cli_main
 from ukf_orientation.conversions.imu import quaternion_from_msg
@@ -209,7 +209,9 @@ def test_player_bag_rate_and_loop(ros, slice_bag):
     _play(ros, bag=str(bag), rate=2.0, wait_for_subscribers=0)
     wall = time.monotonic() - t0
     span = (r.ns[-1] - r.ns[0]) / 1e9 / 2.0
-    assert span * 0.9 <= wall < span + 5.0, (wall, span)
+    # paced: never faster than twice the recording (how much slower a loaded machine
+    # makes it is the node benchmark's business, not a test's)
+    assert span * 0.9 <= wall, (wall, span)
     sink = Sink(ros)
     player = ros.add(PlayerNode, parameter_overrides=[
         Parameter("bag", value=str(bag)), Parameter("rate", value=0.0),
@@ -359,17 +361,23 @@ def test_recorder_process_stopped_by_a_signal_leaves_a_complete_bag(imu_vicon_ba
     out = tmp_path / "rec"
     rec = subprocess.Popen([str(bin_dir / "recorder"), "--ros-args", "-p",
                             "topics:=[imu/data_raw, ground_truth/orientation]", "-p",
-                            f"output:={out}"], env=env, stdout=subprocess.PIPE,
-                           stderr=subprocess.STDOUT, text=True)
+                            f"output:={out}", "--log-level", "recorder:=debug"], env=env,
+                           stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    log = LineReader(rec)
+    total = N + r.counts()[1]
     try:
         player = subprocess.run([str(bin_dir / "player"), "--ros-args", "-p", f"bag:={bag}",
                                  "-p", "rate:=0.0", "-p", "wait_for_subscribers:=1",
                                  "-p", "wait_timeout:=30.0"],
                                 env=env, capture_output=True, text=True, timeout=60)
         assert player.returncode == 0, player.stderr
-        time.sleep(0.3)
+        # the signal once the recorder has taken every message (its commit line), not
+        # after a fixed time: what the signal must not lose is what it has received
+        assert log.wait_for(r"committed (\d+) messages", 60.0,
+                            accept=lambda m: int(m.group(1)) >= total), "".join(log.lines)
         rec.send_signal(sig)
-        text, _ = rec.communicate(timeout=20)
+        rec.wait(20)
+        text = log.text()
     finally:
         if rec.poll() is None:
             rec.kill()

@@ -274,7 +274,6 @@ def test_player_killed_mid_run_leaves_a_readable_bag(repo_root, tmp_path):
                                 accept=lambda m: int(m.group(1)) >= 100), rec_log.text(0.1)
         player.send_signal(signal.SIGKILL)
         player.wait(10)
-        time.sleep(0.5)
         rec.send_signal(signal.SIGINT)
         rec.wait(20)
         text = rec_log.text()

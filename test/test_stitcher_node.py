@@ -457,7 +457,7 @@ def test_console_script_writes_the_png_and_exits_quietly_on_ctrl_c(ros_context, 
                    what="the stitcher process")
         for t in (1.0, 1.5):
             feeder.ori.publish(orientation_msg(t))
-        time.sleep(0.3)  # no feedback from the other process but the panorama topic
+        # (a frame that arrives before the estimates around it waits for them)
         feeder.img.publish(frame_msg(1.25))
         spin_until(ex, lambda: feeder.panoramas, timeout=10.0, what="a panorama")
         proc.send_signal(signal.SIGINT)

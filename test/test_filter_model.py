@@ -116,3 +116,35 @@ def test_gyro_scale_holds_its_prior_where_it_cannot_be_observed(profile):
     assert f.P[8, 8] <= prior * (1.0 + 1e-9)
     assert f.P[8, 8] >= 0.98 * prior
     assert abs(f.gyro_scale_error[2]) < 0.05 * params.gyro_scale_std
+
+
+def test_the_boards_scales_hold_the_heading_over_the_simulated_boards_sweeps(tmp_path):
+    """Issue 29: the simulated ESE650-like board (its gyro scales −8.2 / −5.2 / +3.5 % off
+    the datasheet's, as the real board's) doing the recordings' yaw sweeps at several
+    elevations for 150 s, estimated with the `ese650` profile as `estimate` does: from the
+    board's calibration (config/ese650_calibration.yaml, fitted on the real sets 1–6) the
+    error is that of the simulation's own true calibration (what is left is the gyro
+    bias's, which no scale removes); from the datasheet's it is half again larger, the
+    heading growing sweep after sweep."""
+    from ukf_orientation.commands._common import calibration_for
+    from ukf_orientation.core.data.calibration import Calibration
+    from ukf_orientation.core.data.calibration_files import load_named_calibration
+    from ukf_orientation.core.data.datasets import get_set
+    from ukf_orientation.core.data.evaluation import evaluate
+    from ukf_orientation.core.filter.ukf import params_for
+    from ukf_orientation.core.sim.simulate import SimulationConfig, simulate, write_set
+
+    write_set(tmp_path, 5, simulate(SimulationConfig(duration=150.0, seed=5, camera=False)))
+    ds = get_set(tmp_path, 5)
+    imu, vicon = ds.imu(), ds.vicon()
+    cals = {"true": Calibration.load(tmp_path / "truth" / "calib5.yaml"),
+            "board": load_named_calibration("ese650_calibration.yaml"), "datasheet": None}
+    total = {}
+    for name, base in cals.items():
+        cal = (calibration_for(imu, base, "gyro") if base is not None
+               else Calibration.from_rest(imu.counts, imu.ts))
+        a, g, frozen = cal.apply(imu.counts)
+        q = estimate(imu.ts, a, g, ~frozen, params_for(profile_params("ese650"), cal))
+        total[name] = evaluate(imu.ts, q, vicon.ts, vicon.quats)[0].total
+    assert total["board"] <= 1.1 * total["true"], total
+    assert total["datasheet"] >= 1.5 * total["board"], total

@@ -320,6 +320,8 @@ def test_a_profile_names_its_file_and_key(tmp_path, capsys, sim_root, key, value
     ("player", "angular_velocity_covariance", "~", "a list of floating-point numbers"),
     ("player", "rate", "-1.0", "in [0, 1000]"),
     ("/**", "qos_depth", "x", "a whole number"),
+    ("stitcher", "canvas_width", "4", "in [8, 16384]"),       # was not checked before the run
+    ("stitcher", "refine", "'no'", "true or false"),
 ])
 def test_run_names_the_parameters_file_section_and_key(capsys, tmp_path, sim_root, section,
                                                        key, value, expected):

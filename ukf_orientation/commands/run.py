@@ -283,14 +283,14 @@ def _parameter_tables(node: str) -> list[dict]:
     node called ``node`` (``**``: every one of them)."""
     from ..core.filter.params import PARAMETER_SPECS
     from ..nodes.orientation_recorder_node import ORIENTATION_RECORDER_PARAMETERS
-    from ..nodes.player_node import PLAYER_PARAMETERS
+    from ..nodes.parameter_tables import NODE_PARAMETERS, PLAYER_PARAMETERS, STITCHER_PARAMETERS
     from ..nodes.recorder_node import RECORDER_PARAMETERS
-    from ..nodes.ukf_node import NODE_PARAMETERS
 
     ukf = dict(NODE_PARAMETERS)
     ukf.update({k: (d, text, (lo, hi)) for k, (d, lo, hi, _, text) in PARAMETER_SPECS.items()})
     tables = {"ukf": ukf, "player": PLAYER_PARAMETERS, "recorder": RECORDER_PARAMETERS,
-              "orientation_recorder": ORIENTATION_RECORDER_PARAMETERS}
+              "orientation_recorder": ORIENTATION_RECORDER_PARAMETERS,
+              "stitcher": STITCHER_PARAMETERS}
     return list(tables.values()) if node == "**" else (
         [tables[node]] if node in tables else [])
 

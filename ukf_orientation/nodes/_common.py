@@ -69,13 +69,16 @@ def declare_table(node: Node, table: dict, *, read_only: bool = False) -> dict:
     """Declare a node's parameters from its table in one ``declare_parameters`` call (the
     ros2/examples idiom), each with its description and range; returns name → value.
 
-    ``table``: name → ``(default, description, (lo, hi) or None[, read_only])``; the
-    fourth field, when given, overrides ``read_only``."""
+    ``table``: name → ``(default, description, (lo, hi) or None[, read_only[,
+    constraints]])``; the fourth field, when given, overrides ``read_only``; the fifth is
+    the descriptor's ``additional_constraints`` text."""
     specs = []
-    for name, (default, text, rng, *ro) in table.items():
+    for name, (default, text, rng, *more) in table.items():
         lo, hi = rng if rng else (None, None)
+        ro = more[0] if more else read_only
+        constraints = more[1] if len(more) > 1 else ""
         specs.append((name, default, descriptor(name, default, text, lo=lo, hi=hi,
-                                                read_only=ro[0] if ro else read_only)))
+                                                read_only=ro, constraints=constraints)))
     params = node.declare_parameters("", specs)
     return {name: _value(prm.value, default)
             for (name, default, _), prm in zip(specs, params)}

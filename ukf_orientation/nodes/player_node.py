@@ -59,8 +59,6 @@ from sensor_msgs.msg import Image, Imu
 from ..conversions.cdr import header_stamp_ns
 from ..conversions.imu import diagonal_covariance
 from ..conversions.msgtypes import MessageTypeError, message_class
-from ..conversions.replay import ACCEL_VAR as _ACCEL_VAR
-from ..conversions.replay import GYRO_VAR as _GYRO_VAR
 from ..conversions.replay import KIND_TOPIC, TOPICS, ReplayMessages
 from ..conversions.stamp import NS_PER_S, nanoseconds_to_stamp
 from ..core.data.playback import ScheduleCursor, ack_window, due_ns
@@ -73,6 +71,7 @@ from ._common import (
     run_node, use_packaged_dds_profile, warn_unknown_parameters,
 )
 from ._follow import Followers
+from .parameter_tables import MAT_ONLY_PARAMETERS, PLAYER_PARAMETERS
 
 __all__ = ["PlayerNode", "main", "PLAYER_PARAMETERS", "TOPICS"]
 
@@ -83,101 +82,6 @@ RATE0_WAIT_TIMEOUT = 600.0
 WAIT_TIMEOUT = 10.0
 #: Seconds between two "waiting for subscribers" lines.
 WAIT_LOG_PERIOD = 10.0
-
-#: Parameters of a .mat replay that a bag replay does not take (it warns when given).
-MAT_ONLY_PARAMETERS = ("set", "cam_file", "vicon_file", "camera", "ground_truth",
-                       "calibration_file", "rest_bias", "start", "duration", "max_samples",
-                       "imu_frame", "camera_frame", "ground_truth_frame",
-                       "angular_velocity_covariance", "linear_acceleration_covariance")
-
-#: name → (default, description, (lo, hi) or None). All read-only once the node runs.
-PLAYER_PARAMETERS = {
-    "bag": ("", "rosbag2 bag (folder) to replay instead of .mat files (exclusive with "
-            "data_root / imu_file; only rate, loop, publish_clock, qos_depth, "
-            "image_qos_depth, drain_timeout and the waiting parameters apply)", None),
-    "data_root": ("", "data root holding imu/imuRawN.mat, vicon/viconRotN.mat, cam/camN.mat "
-                  "(used with 'set' when imu_file is empty)", None),
-    "set": (1, "number N of the data set under data_root", (0, 1000000)),
-    "imu_file": ("", "explicit imuRawN.mat (overrides data_root/set)", None),
-    "cam_file": ("", "explicit camN.mat (with imu_file; empty: no camera)", None),
-    "vicon_file": ("", "explicit viconRotN.mat (with imu_file; empty: no ground truth)", None),
-    "camera": (True, "publish camera frames when the set has them", None),
-    "ground_truth": (True, "publish Vicon orientations when the set has them", None),
-    "calibration_file": ("", "calibration YAML (ukf_orientation.core.data.calibration), or "
-                         "a bare file name of the package's config folders (the ese650 "
-                         "profile gives ese650_calibration.yaml, the board's); empty or "
-                         "'datasheet': datasheet scales with biases from the initial rest "
-                         "period. Give the ukf node the same file (its gyro_scale_std)", None),
-    "rest_bias": ("gyro", "with a calibration file, biases re-measured over the recording's "
-                  "initial rest period, as the command line's --rest-bias: 'gyro' (the gyro "
-                  "bias only), 'all' (the accelerometer's too, assuming the body is level), "
-                  "'none' (the file as is)", None),
-    "rate": (1.0, "replay speed: 1.0 real time, 5.0 five times faster, 0 as fast as the "
-             "subscribers take it (one message per executor turn, after they are matched)",
-             (0.0, 1000.0)),
-    "loop": (False, "start again from the beginning at the end (stamps jump back)", None),
-    "start": (0.0, "seconds of the recording to skip at the beginning", (0.0, 1.0e6)),
-    "duration": (0.0, "seconds of the recording to replay after 'start' (0: to the end)",
-                 (0.0, 1.0e6)),
-    "max_samples": (0, "replay at most this many IMU samples (0: all); the other streams "
-                    "stop at the last IMU stamp", (0, 100000000)),
-    "imu_frame": ("imu_link", "frame_id of imu/data_raw (the body frame: x forward, y left, "
-                  "z up)", None),
-    "camera_frame": ("camera_optical_frame", "frame_id of camera/image_raw; an optical "
-                     "frame (x right, y down, z forward) as sensor_msgs/Image requires; the "
-                     "camera looks along body x", None),
-    "ground_truth_frame": ("vicon", "frame_id of ground_truth/orientation: the Vicon world "
-                           "frame (z up; heading differs from the ukf's world_frame)", None),
-    "angular_velocity_covariance": ([_GYRO_VAR] * 3, "diagonal of the gyro covariance, "
-                                    "(rad/s)², body x, y, z", None),
-    "linear_acceleration_covariance": ([_ACCEL_VAR] * 3, "diagonal of the accelerometer "
-                                       "covariance, (m/s²)², body x, y, z", None),
-    "publish_clock": (True, "publish /clock from the recording time", None),
-    "qos_depth": (10000, "KEEP_LAST depth of imu/data_raw, ground_truth/orientation and "
-                  "/clock (all RELIABLE): how far a subscriber may fall behind at rate 0, beyond "
-                  "its own queue, without losing a message", (1, 1000000)),
-    "drain_timeout": (60.0, "at the end, wait up to this many seconds for every reliable "
-                      "subscriber to acknowledge the last messages before finishing",
-                      (0.0, 3600.0)),
-    "image_qos_depth": (100, "KEEP_LAST depth of camera/image_raw (RELIABLE)", (1, 1000)),
-    "wait_for_subscribers": (-1, "wait until imu/data_raw has this many matched subscribers "
-                             "before starting (a bag: every topic of it but /clock when > 0; "
-                             "its main topic with the default), at most wait_timeout; -1: 1 "
-                             "(at any rate: samples sent before a filter started in another "
-                             "process has matched are lost); 0: start at once", (-1, 1000)),
-    "wait_topics": ([""], "more topics (names as published, e.g. camera/image_raw) that must "
-                    "each have wait_for_subscribers subscribers before starting, so that "
-                    "their first messages are not missed", None),
-    "wait_timeout": (-1.0, "give up waiting for subscribers after this many seconds and "
-                     "start anyway (with a warning); -1: 600 s at rate 0 (the consumers the "
-                     "replay paces to are waited for as long as they take to start: a "
-                     "filter whose kernel is not compiled yet, a machine under load), 10 s "
-                     "at a rate above 0", (-1.0, 86400.0)),
-    "follow_topic": ("orientation", "a geometry_msgs/QuaternionStamped output of the "
-                     "consumers (the ukf node's orientation). While it has a publisher: at "
-                     "rate 0 the player stays at most follow_lead seconds of stamp time ahead "
-                     "of the newest stamp heard on it, and at the end (any rate) it finishes "
-                     "only once that stamp has reached the last IMU sample's, so that "
-                     "whatever ends the replay when the player exits (ros2 launch) ends it "
-                     "after the filter has processed everything. No progress on it for "
-                     "5 s: not followed any more (a warning). Empty: off", None),
-    "follow_lead": (0.5, "rate 0 with follow_topic: most seconds of stamp time the "
-                    "replay runs ahead of the consumers' output", (0.0, 3600.0)),
-    "follow_camera_topic": ("camera/orientation", "a geometry_msgs/QuaternionStamped "
-                            "output of the camera's consumer, one per frame it used, at "
-                            "the frame's stamp (the stitcher's camera/orientation). While "
-                            "it has a publisher: at rate 0 the replay (the IMU too) waits "
-                            "before a frame while follow_camera_frames frames sent are "
-                            "newer than the newest stamp heard on it, and at the end (any "
-                            "rate) it finishes only once that stamp has reached the last "
-                            "frame sent (or, the filter done, after 1 s without a new one: "
-                            "frames skipped), so that no frame waits in a queue or is too "
-                            "old for the stitcher's estimates. No progress for 5 s: not "
-                            "followed any more (a warning). .mat replays only; empty: off",
-                            None),
-    "follow_camera_frames": (10, "rate 0 with follow_camera_topic: most camera frames sent "
-                             "that its output has not reached", (1, 1000)),
-}
 
 _PERIOD = 0.002               # timer period (s) when replaying at a speed > 0
 

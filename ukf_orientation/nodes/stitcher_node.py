@@ -54,9 +54,10 @@ from ..core.panorama.kernel_loader import KernelLoader
 from ..core.panorama.projection import Panorama, PinholeCamera, ProjectionError
 from ..core.panorama.level import LevelView
 from ..core.panorama.registration import IncrementalRegistration, Status, rotation_variance
-from ._common import (FallbackSubscription, NodeError, create_input, create_output, declare,
-                      run_node, warn_unknown_parameters)
+from ._common import (FallbackSubscription, NodeError, create_input, create_output,
+                      declare_table, run_node, warn_unknown_parameters)
 from ._panorama_file import output_path_problem, write_panorama_png
+from .parameter_tables import STITCHER_PARAMETERS
 
 __all__ = ["StitcherNode", "main"]
 
@@ -105,7 +106,7 @@ class StitcherNode(Node):
     def __init__(self, node_name: str = "stitcher", **kwargs) -> None:
         super().__init__(node_name, **kwargs)
         self.counters: dict[str, int] = {k: 0 for k in COUNTERS}
-        p = self._declare_parameters()
+        p = declare_table(self, STITCHER_PARAMETERS)
         warn_unknown_parameters(self)     # a misspelt one would just not take effect
         self._kernels = None
         self._configure(p)
@@ -292,75 +293,6 @@ class StitcherNode(Node):
                                f"subscribed {self._camera_sub.topic_name}")
 
     # ------------------------------------------------------------------ parameters
-
-    def _declare_parameters(self) -> dict:
-        n = self
-        return {
-            "canvas_width": declare(n, "canvas_width", 1920, "Panorama width (pixels, 360 deg "
-                                    "of longitude).", lo=8, hi=16384, read_only=True),
-            "canvas_height": declare(n, "canvas_height", 960, "Panorama height (pixels, 180 "
-                                     "deg of latitude; 2:1 is square pixels).", lo=4,
-                                     hi=8192, read_only=True),
-            "image_width": declare(n, "image_width", 320, "Expected camera image width "
-                                   "(pixels); other sizes are counted and skipped.", lo=2,
-                                   hi=16384, read_only=True),
-            "image_height": declare(n, "image_height", 240, "Expected camera image height "
-                                    "(pixels).", lo=2, hi=16384, read_only=True),
-            "fov_deg": declare(n, "fov_deg", 60.0, "Horizontal field of view (deg) of the "
-                               "pinhole camera; used when fx is 0.", lo=1.0, hi=170.0,
-                               read_only=True),
-            "fx": declare(n, "fx", 0.0, "Focal length x (pixels); 0 = from fov_deg.", lo=0.0,
-                          hi=1e6, read_only=True),
-            "fy": declare(n, "fy", 0.0, "Focal length y (pixels); 0 = fx.", lo=0.0, hi=1e6,
-                          read_only=True),
-            "cx": declare(n, "cx", 0.0, "Principal point x (pixels, pixel centres at "
-                          "integers); 0 = image_width/2 - 0.5.", lo=-1e5, hi=1e5,
-                          read_only=True),
-            "cy": declare(n, "cy", 0.0, "Principal point y (pixels); 0 = image_height/2 - "
-                          "0.5.", lo=-1e5, hi=1e5, read_only=True),
-            "camera_rpy": declare(n, "camera_rpy", [0.0, 0.0, 0.0], "Camera-to-body "
-                                  "rotation as roll, pitch, yaw (rad, ZYX) of the camera "
-                                  "link (x forward) in the body frame; 0 = camera looks "
-                                  "along body x.", read_only=True,
-                                  constraints="three finite numbers"),
-            "camera_qos": declare(n, "camera_qos", "reliable", "Reliability of the camera "
-                                  "subscription: reliable or best_effort (for sensor-data "
-                                  "publishers).", read_only=True,
-                                  constraints="reliable | best_effort"),
-            "feather": declare(n, "feather", True, "Centre-weighted blending (else a plain "
-                               "mean of the frames).", read_only=True),
-            "every_nth_frame": declare(n, "every_nth_frame", 1, "Stitch every Nth received "
-                                       "frame (1 = all).", lo=1, hi=10000),
-            "output_path": declare(n, "output_path", "panorama.png", "PNG written by ~/save "
-                                   "and at shutdown; empty = none."),
-            "overwrite": declare(n, "overwrite", False, "Replace a file at output_path that "
-                                 "ukf_orientation did not write as a panorama (a panorama "
-                                 "it wrote is always replaced; a symbolic link never)."),
-            "publish_rate": declare(n, "publish_rate", 1.0, "Rate (Hz of wall-clock time, "
-                                    "even with use_sim_time) of publishing the panorama "
-                                    "when it changed; 0 = never.",
-                                    lo=0.0, hi=100.0, read_only=True),
-            "max_pending": declare(n, "max_pending", 30, "Most frames waiting for their "
-                                   "orientation (a frame waits until the estimate after its "
-                                   "stamp arrives, however long: this bounds the memory); "
-                                   "the oldest is dropped beyond.", lo=1, hi=10000),
-            "diagnostics_period": declare(n, "diagnostics_period", 1.0, "Seconds (steady "
-                                          "clock) between two /diagnostics reports (the "
-                                          "counters, coverage, frames dropped since the "
-                                          "last one as WARN); 0: none.", lo=0.0, hi=3600.0,
-                                          read_only=True),
-            "refine": declare(n, "refine", True, "Register each frame to the panorama "
-                              "composed so far (seeded by the orientation; a correction "
-                              "is used only when confident, and carried to the next "
-                              "frames): a sharp panorama from a drifting IMU, about 8 ms "
-                              "per 320x240 frame. false: every frame at its interpolated "
-                              "orientation. The orientations used go out on "
-                              "camera/orientation either way.", read_only=True),
-            "orientation_buffer_size": declare(n, "orientation_buffer_size", 2000,
-                                               "Orientation estimates kept for lookup "
-                                               "(20 s at 100 Hz).", lo=2, hi=10_000_000,
-                                               read_only=True),
-        }
 
     @staticmethod
     def _vector(value, name: str) -> np.ndarray:

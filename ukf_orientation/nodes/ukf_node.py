@@ -43,84 +43,16 @@ from ..core.filter.delayed import DelayedFilter
 from ..core.filter.mag_stream import MAX_AHEAD, MagStream
 from ..core.filter.world_frame import apply_rotation, output_rotation, world_axes
 from ..core.filter.kernel_loader import KernelLoader, switch_backend
-from ..core.filter.stamp_resets import AFTER_REJECTED, TIME_JUMP, StampResetPolicy
+from ..core.filter.stamp_resets import StampResetPolicy
 from ..core.filter.ukf import MagStepResult, OrientationUKF, StepResult
 from ..core.filter.params import PARAMETER_SPECS, FilterParamError, FilterParams
+from .parameter_tables import NODE_PARAMETERS
 from ._common import (
     PUBLISHER_DEPTH, FallbackSubscription, NodeError, TypeWatch, create_input, create_output,
     declare_table, frame_id_problem, qos_profile, run_node, warn_unknown_parameters,
 )
 
 __all__ = ["UkfNode", "main", "NODE_PARAMETERS", "MADGWICK_IGNORED"]
-
-_PI = 3.141592653589793
-
-#: The node's own parameters (besides every FilterParams field):
-#: name → (default, description, (lo, hi) or None, read_only).
-NODE_PARAMETERS = {
-    "fixed_frame": ("odom", "frame_id of the published orientation (imu_filter_madgwick's "
-                    "fixed_frame): the fixed world frame; 'odom' (REP 105) by default, as "
-                    "the heading is relative without a magnetometer", None, False),
-    "world_frame": ("enu", "axes of the world the orientation is expressed in, as "
-                    "imu_filter_madgwick: 'enu' (REP 103: x east, y north, z up), 'ned' (x "
-                    "north, y east, z down) or 'nwu', in any case; the body frame is the IMU's in all "
-                    "three. Any other value is its old meaning, the frame_id: taken as "
-                    "fixed_frame, with a deprecation warning", None, False),
-    "use_mag": (True, "subscribe imu/mag (sensor_msgs/MagneticField, tesla, REP 145) and use "
-                "it once messages arrive: absolute heading, magnetic north along +y in "
-                "ENU (without messages the 6-axis filter, as with false); false: imu/mag "
-                "is not subscribed", None, True),
-    "declination": (0.0, "magnetic declination (rad, east positive): the published heading "
-                    "is turned to true north by it while the heading is absolute "
-                    "(magnetometer used); ENU yaw = magnetic yaw - declination", (-_PI, _PI),
-                    False),
-    "yaw_offset": (0.0, "rotation (rad) about the ENU up axis applied to the published "
-                   "orientation (imu_filter_madgwick's yaw_offset): ENU yaw = filter yaw + "
-                   "yaw_offset - declination", (-_PI, _PI), False),
-    "mag_bias_x": (0.0, "hard iron (T, body x) subtracted from every imu/mag sample before "
-                   "the filter (imu_filter_madgwick's mag_bias_x); the filter learns what is "
-                   "left of it on rotation", (-0.01, 0.01), False),
-    "mag_bias_y": (0.0, "hard iron (T, body y) subtracted from every imu/mag sample",
-                   (-0.01, 0.01), False),
-    "mag_bias_z": (0.0, "hard iron (T, body z) subtracted from every imu/mag sample",
-                   (-0.01, 0.01), False),
-    "use_camera": (True, "subscribe camera/registration (geometry_msgs/"
-                   "PoseWithCovarianceStamped: the stitcher's registered frames, body→"
-                   "panorama with the registration's variance) and fuse each as a rotation "
-                   "measurement at its own stamp (late ones applied in the past and the IMU "
-                   "samples since filtered again); publishes camera/map, the panorama's "
-                   "rotation into the world. Without messages the filter is the IMU's, as "
-                   "with false; false: camera/registration is not subscribed", None, True),
-    "mag_calibration_file": ("", "magnetometer calibration YAML (`ukf-orientation "
-                             "calibrate-mag`: mag_bias T, mag_soft_iron 3x3), applied to "
-                             "every imu/mag sample after mag_bias_x/y/z: soft_iron (m - "
-                             "mag_bias); empty: none", None, True),
-    "reliable": (True, "subscribe imu/data_raw with RELIABLE QoS (keeps a rate-0 replay "
-                 "lossless); a BEST_EFFORT publisher (the sensor-data QoS of most IMU "
-                 "drivers) is noticed and the node re-subscribes BEST_EFFORT by itself; "
-                 "false: BEST_EFFORT from the start", None, True),
-    "qos_depth": (0, "history depth of the imu/data_raw subscription; 0: KEEP_ALL (a lagging "
-                  "filter queues instead of dropping: lossless at rate 0, also across "
-                  "processes); the publishers keep the last 10000", (0, 100000), True),
-    "calibration_file": ("", "the calibration YAML the IMU's samples were calibrated with "
-                         "(the player's calibration_file; a bare file name is also looked "
-                         "up in the package's config folders: the ese650 profile gives "
-                         "ese650_calibration.yaml): a gyro_scale_std stated there sets "
-                         "gyro_scale_std (and raises max_gyro_scale_error to it), as "
-                         "`ukf-orientation estimate --calibration` does; empty or "
-                         "'datasheet': none", None, True),
-    "reset_on_time_jump": (TIME_JUMP, "reset the filter when a stamp goes back by more than this "
-                           "many seconds (a bag that loops); smaller steps back are rejected",
-                           (0.0, 1.0e9), False),
-    "reset_after_rejected": (AFTER_REJECTED, "reset the filter after this many consecutive samples "
-                             "whose stamps do not advance (e.g. a bag shorter than "
-                             "reset_on_time_jump that loops); 0: never", (0, 1000000), False),
-    "warn_period": (5.0, "minimum seconds between two warnings of the same kind (throttle)",
-                    (0.0, 3600.0), False),
-    "diagnostics_period": (1.0, "seconds (steady clock) between two /diagnostics reports "
-                           "(input rate, counters, gyro bias, attitude 1σ, a level with a "
-                           "sentence); 0: none", (0.0, 3600.0), True),
-}
 
 _REJECTED = (StepResult.REJECTED_NONFINITE, StepResult.REJECTED_DT)
 

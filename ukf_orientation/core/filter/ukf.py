@@ -412,7 +412,8 @@ def estimate(ts: NDArray[np.float64], accel: NDArray[np.float64], gyro: NDArray[
              gyro_valid: NDArray[np.bool_] | None = None, params: FilterParams | None = None,
              *, accel_valid: NDArray[np.bool_] | None = None, use_kernel: bool | None = None,
              return_counters: bool = False, covariance: bool = False,
-             mag: NDArray[np.float64] | None = None, mag_ts: NDArray[np.float64] | None = None):
+             mag: NDArray[np.float64] | None = None, mag_ts: NDArray[np.float64] | None = None,
+             start: "OrientationUKF | None" = None):
     """Run the streaming filter over a whole recording; ``(N, 4)`` orientations, one per
     sample (body→world, scalar-first). Rejected samples repeat the previous estimate.
 
@@ -425,12 +426,17 @@ def estimate(ts: NDArray[np.float64], accel: NDArray[np.float64], gyro: NDArray[
     seconds (non-decreasing; default: the IMU's stamps, ``M = N``). After IMU sample ``i``
     the magnetometer samples stamped up to ``ts[i]`` are used (:meth:`OrientationUKF.
     update_mag`), so ``orientations[i]`` includes them. Without ``mag`` this is the
-    6-axis filter, bit for bit."""
+    6-axis filter, bit for bit.
+
+    ``start``: a filter to continue (its state is changed in place; ``params`` and
+    ``use_kernel`` are then its own), e.g. one started from a given state (the smoother's
+    backward pass, :mod:`.smoother`); default a fresh one."""
     if mag is not None:
         return _estimate_with_mag(ts, accel, gyro, gyro_valid, params, accel_valid,
-                                  use_kernel, return_counters, covariance, mag, mag_ts)
+                                  use_kernel, return_counters, covariance, mag, mag_ts,
+                                  start)
     n, ts, accel, gyro, gv, av = _input_arrays(ts, accel, gyro, gyro_valid, accel_valid)
-    f = OrientationUKF(params, use_kernel=use_kernel)
+    f = OrientationUKF(params, use_kernel=use_kernel) if start is None else start
     out = np.empty((n, 4))
     cov = np.empty((n, 3, 3)) if covariance else np.empty((0, 3, 3))
     if f.use_kernel:
@@ -486,7 +492,7 @@ def _input_arrays(ts, accel, gyro, gyro_valid, accel_valid):
 
 
 def _estimate_with_mag(ts, accel, gyro, gyro_valid, params, accel_valid, use_kernel,
-                       return_counters, covariance, mag, mag_ts):
+                       return_counters, covariance, mag, mag_ts, start=None):
     """:func:`estimate` with magnetometer samples (see there)."""
     n, ts, accel, gyro, gv, av = _input_arrays(ts, accel, gyro, gyro_valid, accel_valid)
     mag = np.ascontiguousarray(mag, dtype=np.float64)
@@ -498,7 +504,7 @@ def _estimate_with_mag(ts, accel, gyro, gyro_valid, params, accel_valid, use_ker
                          f"({mag.shape[0]}), got shape {mts.shape}")
     if mts.size > 1 and not bool(np.all(np.diff(mts) >= 0)):
         raise ValueError("mag_ts must be non-decreasing")
-    f = OrientationUKF(params, use_kernel=use_kernel)
+    f = OrientationUKF(params, use_kernel=use_kernel) if start is None else start
     f.counters = MagFilterCounters()
     out = np.empty((n, 4))
     cov = np.empty((n, 3, 3)) if covariance else np.empty((0, 3, 3))

@@ -1,0 +1,179 @@
+"""Offline smoothing: the recording seen both ways (a two-filter, forward–backward smoother).
+
+:func:`smooth` runs the streaming filter (:func:`~.ukf.estimate`, unchanged) forward, as
+the ukf node does, then the same filter over the recording reversed in time, and fuses
+the two per sample on the attitude error:
+
+* **backward pass.** Stamps reversed and negated (so that they increase), the gyro
+  negated (the body turns the other way when time runs backward) and shifted by one
+  sample (the forward step ``k-1 → k`` integrates ``gyro[k]`` over ``(t[k-1], t[k]]``,
+  so the backward step ``k → k-1`` uses the same ``gyro[k]``), the accelerometer and the
+  magnetometer as they are. Velocity and gyro bias change sign in that filter; it learns
+  them itself from its own (zero) prior. Only the samples the forward pass used are fed
+  (rejected ones — non-finite, stamps that did not advance — stay rejected); frozen gyro
+  and missing accelerometer samples stay marked, gaps are gaps both ways.
+* **start of the backward pass.** Its filter initialises on the last sample as the
+  forward one does on the first, then takes the forward's final attitude as its mean —
+  only the mean: its covariance is the filter's own initial one (tilt
+  ``initial_tilt_std``, heading held) and its biases start at zero. So without an
+  absolute heading (6-axis) the backward pass is in the forward's heading gauge, and a
+  recording that ends in motion does not start it from a tilt read off one shaken
+  accelerometer sample.
+* **little information counted twice.** The backward estimate fused at sample ``k`` is
+  the backward filter's state after sample ``k+1`` (what samples ``k+1 .. N-1`` say),
+  carried to ``k`` with the forward pass's rotation between the two samples; the forward
+  estimate at ``k`` holds samples ``0 .. k``. What the two share is the backward's
+  starting mean (weighted as the initial prior, not with the forward's confidence) and
+  the bias priors, so the fusion is the plain two-filter one. At the last sample nothing
+  is after it: the smoothed estimate *is* the forward one.
+* **magnetometer.** Each pass learns the field itself. Where both passes set the heading
+  from the field, a pass's estimates before its first magnetometer sample (the forward's
+  before the first field sample, the backward's after the last) are given an unknown
+  heading (:data:`UNKNOWN_HEADING_VAR`): their heading is the filter's start, not north.
+* **fusion** in the axes both covariances are in: the published ones,
+  ``q_true ≈ exp(e) ⊗ q`` with ``e`` a rotation vector about the fixed world axes (rad,
+  :meth:`~.ukf.OrientationUKF.orientation_covariance`): ``e = log(q_b ⊗ q_f⁻¹)``,
+  ``K = C_f (C_f + C_b)⁻¹``, ``q_s = exp(K e) ⊗ q_f``, ``C_s = C_f − K C_f``.
+
+Memory: each pass keeps one quaternion and one 3×3 covariance per sample (104 bytes), the
+fusion works in blocks. Quaternions scalar-first ``(w, x, y, z)``, body→world.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .. import quaternion as quat
+from .params import FilterParams
+from .ukf import OrientationUKF, _input_arrays, estimate
+
+__all__ = ["SmoothResult", "smooth", "fuse", "used_samples"]
+
+#: heading variance (rad²) of a pass before its first magnetometer sample in a run whose
+#: heading is absolute (its heading is then its own zero, not north's)
+UNKNOWN_HEADING_VAR = 1e4
+
+#: samples fused at once (bounds the temporaries of the fusion: ~1 kB each)
+BLOCK = 65536
+
+
+@dataclass
+class SmoothResult:
+    """What :func:`smooth` gives: ``q`` ``(N, 4)`` smoothed orientations (w, x, y, z,
+    body→world), ``cov`` ``(N, 3, 3)`` their covariances (rad², world axes), ``q_forward``
+    / ``cov_forward`` the forward (causal) pass's, ``counters`` the forward pass's
+    :class:`~.ukf.FilterCounters`."""
+
+    q: NDArray[np.float64]
+    cov: NDArray[np.float64]
+    q_forward: NDArray[np.float64]
+    cov_forward: NDArray[np.float64]
+    counters: object
+    #: with ``keep_backward``: the backward pass's ``(q, cov)`` at the used samples
+    backward: tuple | None = None
+
+
+def used_samples(ts, accel, gyro, gyro_valid, accel_valid) -> NDArray[np.bool_]:
+    """``(N,)`` the samples the filter uses (initialises on or updates with): finite
+    (the sensors marked missing aside) and stamped after every usable sample before
+    them — the others it rejects and repeats the previous estimate for."""
+    finite = (np.isfinite(ts) & (~accel_valid | np.isfinite(accel).all(axis=1))
+              & (~gyro_valid | np.isfinite(gyro).all(axis=1)))
+    t = np.where(finite, ts, -np.inf)
+    before = np.maximum.accumulate(np.concatenate([[-np.inf], t[:-1]]))
+    return finite & (t > before)
+
+
+def fuse(q_f, C_f, q_b, C_b) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Two independent estimates of the same orientations fused: ``(q, C)``. ``q_f``,
+    ``q_b`` ``(M, 4)`` (w, x, y, z), ``C_f``, ``C_b`` ``(M, 3, 3)`` rad², world axes
+    (``q_true ≈ exp(e) ⊗ q``)."""
+    e = quat.to_rotvec(quat.multiply(q_b, quat.conjugate(q_f)))
+    S = C_f + C_b
+    # K = C_f S^-1  (S, C_f symmetric): K^T = S^-1 C_f
+    K = np.swapaxes(np.linalg.solve(S, C_f), 1, 2)
+    dq = np.einsum("mij,mj->mi", K, e)
+    q = quat.normalize(quat.multiply(quat.from_rotvec(dq), q_f))
+    C = C_f - K @ C_f
+    C = 0.5 * (C + np.swapaxes(C, 1, 2))
+    return q, C
+
+
+def _backward(ts, accel, gyro_b, gv_b, av, params, use_kernel, q_end, mag, mag_ts):
+    """The backward pass over the used samples (``ts`` ... in reverse order, ``gyro_b``
+    already negated and shifted): ``(q, cov, counters)`` in that order reversed back (the
+    forward order). Its filter starts at the last sample from the forward's final
+    attitude ``q_end`` — only the mean, with the filter's own initial covariance and
+    zero biases (starting from the forward's biases too measured no better on the
+    simulator and would count more of the forward's information twice)."""
+    f = OrientationUKF(params, use_kernel=use_kernel)
+    f.update(-float(ts[0]), accel[0], gyro_b[0], bool(gv_b[0]), bool(av[0]))
+    f.q[:] = q_end
+    m = ts.size
+    q_b = np.empty((m, 4))
+    C_b = np.empty((m, 3, 3))
+    q_b[0] = f.q
+    C_b[0] = f.orientation_covariance()
+    extra = {}
+    if mag is not None:
+        extra = dict(mag=mag[::-1].copy(), mag_ts=-mag_ts[::-1])
+    q_b[1:], C_b[1:], counters = estimate(-ts[1:], accel[1:], gyro_b[1:], gv_b[1:], None,
+                                          accel_valid=av[1:], return_counters=True,
+                                          covariance=True, start=f, **extra)
+    return q_b[::-1], C_b[::-1].copy(), counters
+
+
+def smooth(ts, accel, gyro, gyro_valid=None, params: FilterParams | None = None, *,
+           accel_valid=None, mag=None, mag_ts=None,
+           use_kernel: bool | None = None, keep_backward: bool = False) -> SmoothResult:
+    """The smoothed orientations of one recording (one part between stamp resets): see
+    the module. Arguments as :func:`~.ukf.estimate` (stamps s, accel m/s², gyro rad/s,
+    body frame; ``mag`` ``(M, 3)`` T at ``mag_ts`` s)."""
+    n, ts, accel, gyro, gv, av = _input_arrays(ts, accel, gyro, gyro_valid, accel_valid)
+    extra = {}
+    if mag is not None:
+        mag = np.ascontiguousarray(mag, dtype=np.float64).reshape(-1, 3)
+        mts = ts if mag_ts is None else np.ascontiguousarray(mag_ts, dtype=np.float64)
+        extra = dict(mag=mag, mag_ts=mts)
+    fwd = OrientationUKF(params, use_kernel=use_kernel)
+    q_f, C_f, counters = estimate(ts, accel, gyro, gv, accel_valid=av, return_counters=True,
+                                  covariance=True, start=fwd, **extra)
+    C_f0 = C_f
+    keep = used_samples(ts, accel, gyro, gv, av)
+    idx = np.flatnonzero(keep)
+    m = idx.size
+    if m < 2:
+        return SmoothResult(q_f.copy(), C_f.copy(), q_f, C_f0, counters)
+    r = idx[::-1]
+    gb = np.empty((m, 3))
+    gb[0] = -gyro[r[0]]
+    gb[1:] = -gyro[r[:-1]]
+    gvb = np.concatenate([gv[r[:1]], gv[r[:-1]]])
+    q_b, C_b, bcounters = _backward(ts[r], accel[r], gb, gvb, av[r], params, use_kernel,
+                                    q_f[idx[-1]], mag, extra.get("mag_ts"))
+    del gb, gvb
+    absolute = all(getattr(c, "mag", {}).get("aligned", 0) for c in (counters, bcounters))
+    if absolute:                # before its first field sample a pass's heading is its own
+        mts = extra["mag_ts"]
+        t_used = ts[idx]
+        C_f = C_f.copy()
+        C_f[idx[t_used < mts.min()], 2, 2] += UNKNOWN_HEADING_VAR
+        C_b[t_used > mts.max(), 2, 2] += UNKNOWN_HEADING_VAR
+    q_s = q_f.copy()
+    C_s = C_f0.copy()
+    for a in range(0, m - 1, BLOCK):
+        b = min(a + BLOCK, m - 1)
+        i0, i1 = idx[a:b], idx[a + 1:b + 1]
+        # the backward estimate after sample i1, carried to i0 by the forward's rotation
+        step = quat.multiply(quat.conjugate(q_f[i1]), q_f[i0])
+        q_bp = quat.multiply(q_b[a + 1:b + 1], step)
+        q_s[i0], C_s[i0] = fuse(q_f[i0], C_f[i0], q_bp, C_b[a + 1:b + 1])
+    if m < n:                   # a rejected sample repeats the one before it, as forward
+        last = np.maximum.accumulate(np.where(keep, np.arange(n), -1))
+        rep = ~keep & (last >= 0)
+        q_s[rep] = q_s[last[rep]]
+        C_s[rep] = C_s[last[rep]]
+    return SmoothResult(q_s, C_s, q_f, C_f0, counters,
+                        (idx, q_b, C_b) if keep_backward else None)

@@ -233,6 +233,16 @@ def profile_file(args: argparse.Namespace, mat: bool = False) -> "Path | None":
     return find_profile(chosen)
 
 
+def add_smooth_arg(p: argparse.ArgumentParser) -> None:
+    """``--smooth``: the offline (forward–backward) estimate."""
+    p.add_argument("--smooth", action="store_true",
+                   help="offline: the forward filter, then the same filter backward in time "
+                        "over the recording, the two fused per sample (a two-filter "
+                        "smoother; the last sample is the forward estimate). Each part "
+                        "between stamp resets is smoothed on its own; the ukf node stays "
+                        "causal")
+
+
 def add_stamp_args(p: argparse.ArgumentParser) -> None:
     """``--reset-on-time-jump`` and ``--reset-after-rejected``: the ukf node's stamp policy
     (:mod:`ukf_orientation.core.filter.stamp_resets`), offline."""
@@ -385,7 +395,8 @@ def mag_parts(bounds: list[int], ts, mag_ts, mag_pos=None) -> "np.ndarray":
 
 def estimate_stream(ts, accel, gyro, gyro_valid, params: "FilterParams", *,
                     accel_valid=None, policy=None, source: str | None = None,
-                    mag_ts=None, mag=None, mag_source: str | None = None, mag_pos=None):
+                    mag_ts=None, mag=None, mag_source: str | None = None, mag_pos=None,
+                    smooth: bool = False, covariance: bool = False):
     """The filter over one stream as the ukf node runs it: where the stamp policy
     (``policy``, default the node's) says the node would reset, a fresh filter starts
     (:func:`~ukf_orientation.core.filter.stamp_resets.reset_points`). ``(orientations,
@@ -403,7 +414,12 @@ def estimate_stream(ts, accel, gyro, gyro_valid, params: "FilterParams", *,
     every earlier one dropped (counted as ``rejected_stamp``), those older counted as
     ``stale`` and those newer as ``dropped`` (the node would have queued them), so that
     every sample is counted once; the counters are a
-    :class:`~ukf_orientation.core.filter.ukf.MagFilterCounters`."""
+    :class:`~ukf_orientation.core.filter.ukf.MagFilterCounters`.
+
+    ``smooth``: each part smoothed (:func:`~ukf_orientation.core.filter.smoother.smooth`:
+    the forward filter, then a backward one, fused; the counters are the forward's);
+    ``covariance``: also the ``(N, 3, 3)`` orientation covariances (rad², world axes; the
+    smoothed ones with ``smooth``), returned fourth."""
     from dataclasses import fields
 
     import numpy as np
@@ -442,6 +458,7 @@ def estimate_stream(ts, accel, gyro, gyro_valid, params: "FilterParams", *,
     resets = reset_points(ts, usable, policy)
     bounds = [0] + [i for i, _ in resets] + [n]
     q = np.empty((n, 4))
+    cov = np.empty((n, 3, 3)) if covariance else None
     total = FilterCounters() if mag is None else MagFilterCounters()
     part_of = None if mag is None else mag_parts(bounds, ts, mag_ts, mag_pos)
     for k, (a, b) in enumerate(zip(bounds[:-1], bounds[1:])):
@@ -458,20 +475,37 @@ def estimate_stream(ts, accel, gyro, gyro_valid, params: "FilterParams", *,
                                ("stale", int(older.sum())), ("dropped", int(newer.sum()))):
                 if count:
                     total.mag[key] = total.mag.get(key, 0) + count
-        q[a:b], c = estimate(ts[a:b], accel[a:b], gyro[a:b], gv[a:b], params,
-                             accel_valid=av[a:b], return_counters=True, **extra)
+        if smooth:
+            from ..core.filter.smoother import smooth as smoothed
+
+            res = smoothed(ts[a:b], accel[a:b], gyro[a:b], gv[a:b], params,
+                           accel_valid=av[a:b], **extra)
+            q[a:b], c = res.q, res.counters
+            if covariance:
+                cov[a:b] = res.cov
+            del res
+        elif covariance:
+            q[a:b], cov[a:b], c = estimate(ts[a:b], accel[a:b], gyro[a:b], gv[a:b], params,
+                                           accel_valid=av[a:b], return_counters=True,
+                                           covariance=True, **extra)
+        else:
+            q[a:b], c = estimate(ts[a:b], accel[a:b], gyro[a:b], gv[a:b], params,
+                                 accel_valid=av[a:b], return_counters=True, **extra)
         for f in fields(FilterCounters):
             setattr(total, f.name, getattr(total, f.name) + getattr(c, f.name))
         for k, v in getattr(c, "mag", {}).items():
             total.mag[k] = total.mag.get(k, 0) + v
-    return q, total, resets
+    return (q, total, resets) + ((cov,) if covariance else ())
 
 
 def run_filter(imu: "ImuRecording", cal: "Calibration",
-               params: "FilterParams", *, return_counters: bool = False, policy=None):
+               params: "FilterParams", *, return_counters: bool = False, policy=None,
+               smooth: bool = False, covariance: bool = False):
     """``(N, 4)`` body→world quaternions (w, x, y, z), one per IMU sample (with
-    ``return_counters``: and the filter's counters). The stamp policy as everywhere
-    (:func:`estimate_stream`; a ``.mat`` recording's stamps increase, so it never resets)."""
+    ``return_counters``: and the filter's counters; with ``covariance``: then the
+    ``(N, 3, 3)`` covariances, :func:`estimate_stream`). The stamp policy as everywhere
+    (:func:`estimate_stream`; a ``.mat`` recording's stamps increase, so it never resets);
+    ``smooth``: the smoothed estimate."""
     from ..core.filter.ukf import params_for
 
     import sys
@@ -481,9 +515,12 @@ def run_filter(imu: "ImuRecording", cal: "Calibration",
     accel, gyro, frozen = cal.apply(imu.counts)
     for w in sensor_warnings(imu.counts, frozen):
         print(f"ukf-orientation: warning: {imu.path.name}: {w}", file=sys.stderr)
-    q, counters, _ = estimate_stream(imu.ts, accel, gyro, ~frozen, params_for(params, cal),
-                                     policy=policy, source=imu.path.name)
-    return (q, counters) if return_counters else q
+    q, counters, _, *cov = estimate_stream(imu.ts, accel, gyro, ~frozen,
+                                           params_for(params, cal), policy=policy,
+                                           source=imu.path.name, smooth=smooth,
+                                           covariance=covariance)
+    out = (q,) + ((counters,) if return_counters else ()) + tuple(cov)
+    return out[0] if len(out) == 1 else out
 
 
 def reset_notes(resets, ts=None) -> list[str]:

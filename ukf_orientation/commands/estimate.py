@@ -18,7 +18,13 @@ for the IMU alone (then the same bytes as ``estimate imu/imuRawN.mat``).
 
 Writes a CSV with the header ``stamp,qx,qy,qz,qw``: one row per IMU sample (message),
 ``stamp`` the recording's own seconds (nine decimals: exact to the nanosecond), the body→world orientation in ROS order
-x, y, z, w (``%.9f``).
+x, y, z, w (``%.9f``). ``--covariance`` adds the nine columns ``cov_xx ... cov_zz`` (row
+major): the 3×3 covariance of the orientation error as a rotation vector about the world
+axes, rad² (``%.9f``), as ``sensor_msgs/Imu`` carries it.
+
+``--smooth``: the offline estimate (:mod:`ukf_orientation.core.filter.smoother`: the
+forward filter, the same filter backward in time, the two fused per sample); without it
+the causal one, as the ukf node publishes it.
 """
 from __future__ import annotations
 
@@ -26,7 +32,8 @@ import argparse
 from pathlib import Path
 
 from ._common import (
-    CommandError, add_filter_args, add_force_arg, add_mag_args, add_stamp_args, bag_mag,
+    CommandError, add_filter_args, add_force_arg, add_mag_args, add_smooth_arg,
+    add_stamp_args, bag_mag,
     bag_mag_topic, bag_params,
     calibration_for, calibration_path, chosen_calibration,
     check_outputs, estimate_stream, filter_notes, load_params, output,
@@ -34,6 +41,8 @@ from ._common import (
 )
 
 CSV_HEADER = "stamp,qx,qy,qz,qw"
+#: the header with ``--covariance``: the 3×3 orientation covariance, row major, rad²
+COV_HEADER = CSV_HEADER + "," + ",".join(f"cov_{r}{c}" for r in "xyz" for c in "xyz")
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -56,16 +65,22 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     add_mag_args(p)
     add_filter_args(p)
     add_stamp_args(p)
+    add_smooth_arg(p)
+    p.add_argument("--covariance", action="store_true",
+                   help="add the orientation covariance columns cov_xx..cov_zz (3x3, row "
+                        "major, rad^2, rotation vector about the world axes; the smoothed "
+                        "one with --smooth)")
     p.add_argument("-o", "--output", metavar="est.csv", type=Path, required=True,
                    help="CSV file to write")
     add_force_arg(p)
     return p
 
 
-def write_csv(path: Path, ts=None, q_wxyz=None, *, ns=None) -> None:
+def write_csv(path: Path, ts=None, q_wxyz=None, *, ns=None, cov=None) -> None:
     """Write ``stamp,qx,qy,qz,qw`` rows (quaternions given scalar-first). Stamps: ``ns``
     (integer nanoseconds, exact) or ``ts`` (float seconds, rounded to the nanosecond);
-    written with nine decimals."""
+    written with nine decimals. ``cov`` ``(N, 3, 3)`` rad²: nine more columns
+    (:data:`COV_HEADER`)."""
     import numpy as np
 
     from ..core import quaternion as quat
@@ -74,6 +89,10 @@ def write_csv(path: Path, ts=None, q_wxyz=None, *, ns=None) -> None:
     from ..core.timestamps import seconds_to_nanoseconds, seconds_to_nanoseconds_array
 
     xyzw = quat.to_xyzw(q_wxyz)
+    header = CSV_HEADER
+    if cov is not None:
+        xyzw = np.concatenate([xyzw, np.asarray(cov, dtype=np.float64).reshape(-1, 9)], axis=1)
+        header = COV_HEADER
     try:
         if ns is None:
             ns = seconds_to_nanoseconds_array(ts)
@@ -84,7 +103,7 @@ def write_csv(path: Path, ts=None, q_wxyz=None, *, ns=None) -> None:
             ns = [seconds_to_nanoseconds(t) for t in np.asarray(ts, dtype=np.float64)]
         text = "".join(format_row(n, row) for n, row in zip(ns, xyzw.tolist()))
     with atomic_open(path, "w", newline="") as fh:
-        fh.write(CSV_HEADER + "\n")
+        fh.write(header + "\n")
         fh.write(text)
 
 
@@ -99,14 +118,16 @@ def is_data_root(path: Path) -> bool:
     return (p / "imu").is_dir() and not (p / "metadata.yaml").is_file()
 
 
-def estimate_bag(bag: Path, args: argparse.Namespace, *, truth: bool = False):
+def estimate_bag(bag: Path, args: argparse.Namespace, *, truth: bool = False,
+                 covariance: bool = False):
     """``(stream, orientations, counters, params, resets, mag)`` for a bag input (``mag``:
     the :class:`~ukf_orientation.bags.streams.MagStream` used, or None); with ``truth``
     also the ground truth (``args.truth_topic``, :func:`~ukf_orientation.bags.streams.
     read_orientations`) read in the same pass. The bag is opened and read once. The
     filter sees the header stamps relative to the first one, from integer nanoseconds
     (float seconds at the ROS epoch have only 0.24 µs steps), and starts over where the ukf
-    node would (``resets``: ``[(index, why), ...]``, :func:`estimate_stream`)."""
+    node would (``resets``: ``[(index, why), ...]``, :func:`estimate_stream`). Smoothed
+    with ``args.smooth``; with ``covariance`` the ``(N, 3, 3)`` covariances come last."""
     from ..bags import open_bag
     from ..bags.streams import IMU_TYPE, ORIENTATION_TYPES, pick_topic, read_streams
 
@@ -133,12 +154,13 @@ def estimate_bag(bag: Path, args: argparse.Namespace, *, truth: bool = False):
         mag_pos = np.searchsorted(stream.log_ns, mag.log_ns, side="right")
         extra = dict(mag=mag.field, mag_ts=mag_ts, mag_pos=mag_pos,
                      mag_source=f"{Path(bag).name} {mag.topic}")
-    q, counters, resets = estimate_stream(stream.relative_ts, stream.accel, stream.gyro,
-                                          stream.gyro_valid, params,
-                                          accel_valid=stream.accel_valid, policy=policy,
-                                          source=f"{Path(bag).name} {stream.topic}", **extra)
-    out = stream, q, counters, params, resets, mag
-    return out + (got.truth,) if truth else out
+    q, counters, resets, *cov = estimate_stream(
+        stream.relative_ts, stream.accel, stream.gyro, stream.gyro_valid, params,
+        accel_valid=stream.accel_valid, policy=policy,
+        source=f"{Path(bag).name} {stream.topic}", smooth=bool(getattr(args, "smooth", False)),
+        covariance=covariance, **extra)
+    out = (stream, q, counters, params, resets, mag) + ((got.truth,) if truth else ())
+    return out + tuple(cov)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -155,12 +177,14 @@ def run(args: argparse.Namespace) -> int:
         raise CommandError("--set and --no-camera apply to a data root (a folder with "
                            "imu/ and cam/); give the data root, or drop them")
     if is_bag(args.input):
-        stream, q, counters, params, resets, mag = estimate_bag(args.input, args)
-        write_csv(args.output, q_wxyz=q, ns=stream.ns)
+        stream, q, counters, params, resets, mag, *cov = estimate_bag(
+            args.input, args, covariance=args.covariance)
+        write_csv(args.output, q_wxyz=q, ns=stream.ns, cov=cov[0] if cov else None)
         with_mag = f" + {mag.topic}" if mag is not None else ""
         print(f"{args.output}: {len(stream)} orientations "
               f"({(stream.ns[-1] - stream.ns[0]) / 1e9:.1f} s) from {args.input.name} "
-              f"{stream.topic}{with_mag}{filter_notes(counters, params, resets, stream.ts)}")
+              f"{stream.topic}{with_mag}{_smoothed(args)}"
+              f"{filter_notes(counters, params, resets, stream.ts)}")
         return 0
     if args.input.suffix in (".mcap", ".db3"):
         raise CommandError(f"{args.input}: is a bag's storage file; give the bag's folder "
@@ -177,11 +201,18 @@ def run(args: argparse.Namespace) -> int:
     cal_file = chosen_calibration(args, profile)
     imu = load_imu(args.input)
     cal = calibration_for(imu, cal_file, args.rest_bias)
-    q, counters = run_filter(imu, cal, params, return_counters=True, policy=policy)
-    write_csv(args.output, imu.ts, q)
+    q, counters, *cov = run_filter(imu, cal, params, return_counters=True, policy=policy,
+                                   smooth=args.smooth, covariance=args.covariance)
+    write_csv(args.output, imu.ts, q, cov=cov[0] if cov else None)
     print(f"{args.output}: {len(imu)} orientations ({imu.ts[-1] - imu.ts[0]:.1f} s) "
-          f"from {args.input.name}; calibration: {cal.source}{filter_notes(counters, params)}")
+          f"from {args.input.name}{_smoothed(args)}; calibration: {cal.source}"
+          f"{filter_notes(counters, params)}")
     return 0
+
+
+def _smoothed(args: argparse.Namespace) -> str:
+    """The summary line's word for ``--smooth``."""
+    return " (smoothed: forward and backward)" if args.smooth else ""
 
 
 def _estimate_set(args: argparse.Namespace) -> int:
@@ -205,9 +236,16 @@ def _estimate_set(args: argparse.Namespace) -> int:
     params = load_params(args.params, profile)
     policy = stamp_policy(args, profile)
     cal = calibration_for(imu, chosen_calibration(args, profile), args.rest_bias)
+    cov = None
     if args.no_camera or not ds.has_camera:
-        q, counters = run_filter(imu, cal, params, return_counters=True, policy=policy)
+        q, counters, *cov = run_filter(imu, cal, params, return_counters=True, policy=policy,
+                                       smooth=args.smooth, covariance=args.covariance)
+        cov = cov[0] if cov else None
         note = "" if not ds.has_camera else "; camera not used (--no-camera)"
+    elif args.smooth or args.covariance:
+        raise CommandError(f"set {args.set} has camera frames: --smooth and --covariance "
+                           f"are not available with the camera in the loop yet; add "
+                           f"--no-camera for the IMU alone")
     else:
         from ..core.fusion import estimate_with_camera
         from ..core.panorama.projection import PinholeCamera
@@ -221,8 +259,9 @@ def _estimate_set(args: argparse.Namespace) -> int:
         c = res.counters
         note = (f"; camera: {len(cam.ts)} frames, {res.registration.get('refined', 0)} "
                 f"registered, {c.get('used', 0)} fused, {c.get('rejected', 0)} rejected")
-    write_csv(args.output, imu.ts, q)
+    write_csv(args.output, imu.ts, q, cov=cov)
     print(f"{args.output}: {len(imu)} orientations ({imu.ts[-1] - imu.ts[0]:.1f} s) "
-          f"from {args.input.name} set {args.set}; calibration: {cal.source}{note}"
+          f"from {args.input.name} set {args.set}{_smoothed(args)}; calibration: "
+          f"{cal.source}{note}"
           f"{filter_notes(counters, params)}")
     return 0

@@ -43,7 +43,8 @@ from pathlib import Path
 
 from ..core.atomic import atomic_open
 from ._common import (
-    CommandError, add_filter_args, add_force_arg, add_mag_args, add_stamp_args,
+    CommandError, add_filter_args, add_force_arg, add_mag_args, add_smooth_arg,
+    add_stamp_args,
     calibration_for,
     calibration_path, check_outputs, chosen_calibration, filter_note_list, load_params,
     output, profile_file, profile_for,
@@ -86,6 +87,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="only these sets (default: every set with Vicon)")
     add_filter_args(p)
     add_stamp_args(p)
+    add_smooth_arg(p)
     p.add_argument("--leave-one-out", action="store_true",
                    help="score each set with a factory calibration fitted on the other "
                         "Vicon sets under DATA_ROOT: held-out figures (instead of the "
@@ -210,7 +212,7 @@ def score_parts(ts, q, true_ts, true_q, resets, *, align: bool = True):
 _FILTER_ONLY = (("topic", "--topic", None), ("mag_topic", "--mag-topic", None),
                 ("no_mag", "--no-mag", False), ("mag_calibration", "--mag-calibration", None),
                 ("calibration", "--calibration", None), ("params", "--params", None),
-                ("rest_bias", "--rest-bias", "gyro"))
+                ("rest_bias", "--rest-bias", "gyro"), ("smooth", "--smooth", False))
 
 
 def _refuse_filter_options(args: argparse.Namespace) -> None:
@@ -255,7 +257,8 @@ def run_bag(args: argparse.Namespace) -> int:
         stream, q, counters, params, resets, mag, truth = estimate_bag(args.data_root, args,
                                                                        truth=True)
         truth_topic, t_ns, t_q = truth
-        ts, source = stream.ts, f"{stream.topic} (filter)"
+        ts = stream.ts
+        source = f"{stream.topic} ({'smoothed' if args.smooth else 'filter'})"
         notes = [f"filter: {n}" for n in filter_note_list(counters, params, resets, ts)]
     try:
         absolute = mag is not None or args.absolute_heading
@@ -267,7 +270,8 @@ def run_bag(args: argparse.Namespace) -> int:
 
         notes += reset_notes(resets, ts)
     if mag is not None:
-        source = f"{stream.topic} + {mag.topic} (filter with the magnetometer)"
+        how = "smoothed" if args.smooth else "filter"
+        source = f"{stream.topic} + {mag.topic} ({how} with the magnetometer)"
         scored.insert(0, "magnetometer used: heading absolute, scored WITHOUT heading "
                          "alignment (the truth's frame must be ENU with magnetic north "
                          "along +y)")
@@ -370,7 +374,7 @@ def _score_sets(args, sets, cal_file, params):
         if fitted_on(base, imu, s.number):
             in_sample.append(s.number)
         cal = calibration_for(imu, base, args.rest_bias)
-        q = run_filter(imu, cal, params)
+        q = run_filter(imu, cal, params, smooth=args.smooth)
         try:
             metrics, series = evaluate(imu.ts, q, vicon.ts, vicon.quats)
         except ValueError as exc:
@@ -433,7 +437,8 @@ def run(args: argparse.Namespace) -> int:
     mean["inclination"] = mean["tilt"]
     rows.append(("mean*" if in_sample else "mean", mean))
     description = _calibration_description(args, cal_file, profile)
-    print(f"calibration: {description}; filter profile: {profile}")
+    print(f"calibration: {description}; filter profile: {profile}"
+          f"{'; smoothed (forward and backward)' if args.smooth else ''}")
     print(format_table(rows))
     print(f"inclination RMSE (the tilt column), mean over the sets: {mean['tilt']:.2f}°")
     print(SAMPLES_NOTE)

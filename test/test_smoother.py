@@ -228,3 +228,22 @@ def test_estimate_smooth_refuses_the_camera(sim_root, tmp_path, capsys):
     code, _, err = run_main(capsys, "estimate", sim_root, "--set", "1", "--smooth",
                             "-o", tmp_path / "x.csv")
     assert_one_line_error(code, err, "--no-camera")
+
+
+def test_a_covariance_csv_reads_as_the_orientations(sim_root, tmp_path, capsys):
+    """The other commands read ``estimate --covariance``'s file by its first five
+    columns: the same orientations as the plain file."""
+    from ukf_orientation.commands._orientation_csv import read_orientation_csv
+
+    mat = sim_root / "imu" / "imuRaw1.mat"
+    assert run_main(capsys, "estimate", mat, "-o", tmp_path / "a.csv")[0] == 0
+    assert run_main(capsys, "estimate", mat, "-o", tmp_path / "b.csv", "--covariance")[0] == 0
+    ts_a, q_a = read_orientation_csv(tmp_path / "a.csv")
+    ts_b, q_b = read_orientation_csv(tmp_path / "b.csv")
+    assert np.array_equal(ts_a, ts_b) and np.array_equal(q_a, q_b)
+    text = (tmp_path / "b.csv").read_text().splitlines()
+    (tmp_path / "c.csv").write_text("\n".join([text[0]] + [r.rsplit(",", 1)[0]
+                                                            for r in text[1:]]) + "\n")
+    from ukf_orientation.commands._common import CommandError
+    with pytest.raises(CommandError, match="rows of 14 numbers"):
+        read_orientation_csv(tmp_path / "c.csv")

@@ -10,9 +10,12 @@ from pathlib import Path
 
 from ._common import CommandError
 
-__all__ = ["CSV_HEADER", "read_orientation_csv"]
+__all__ = ["CSV_HEADER", "COV_HEADER", "read_orientation_csv"]
 
 CSV_HEADER = "stamp,qx,qy,qz,qw"
+#: ``estimate --covariance``'s header: nine covariance columns after the quaternion (read
+#: here as the five-column file: the covariances are not used)
+COV_HEADER = CSV_HEADER + "," + ",".join(f"cov_{r}{c}" for r in "xyz" for c in "xyz")
 
 
 def read_orientation_csv(path: Path, *, increasing: bool = True):
@@ -33,7 +36,9 @@ def read_orientation_csv(path: Path, *, increasing: bool = True):
             body = fh.read()
     except (OSError, UnicodeDecodeError) as exc:
         raise CommandError(f"{path}: cannot read the orientation file ({exc})") from None
-    if header.replace(" ", "") != CSV_HEADER:
+    header = header.replace(" ", "")
+    width = 14 if header == COV_HEADER else 5
+    if header not in (CSV_HEADER, COV_HEADER):
         raise CommandError(
             f"{path}: expected the header '{CSV_HEADER}' (as `ukf-orientation estimate` "
             f"writes), got {header[:60]!r}")
@@ -43,9 +48,10 @@ def read_orientation_csv(path: Path, *, increasing: bool = True):
         rows = np.loadtxt(body.splitlines(), delimiter=",", ndmin=2)
     except ValueError as exc:
         raise CommandError(f"{path}: not a numeric CSV ({str(exc).splitlines()[0]})") from None
-    if rows.shape[1] != 5:
-        raise CommandError(f"{path}: expected rows of 5 numbers (stamp,qx,qy,qz,qw), got "
+    if rows.shape[1] != width:
+        raise CommandError(f"{path}: expected rows of {width} numbers ({header}), got "
                            f"{rows.shape[0]} rows of {rows.shape[1]}")
+    rows = rows[:, :5]
     if rows.shape[0] < 2:
         raise CommandError(f"{path}: need at least 2 orientations to interpolate, got "
                            f"{rows.shape[0]}")

@@ -39,10 +39,9 @@ from ._common import (
     check_outputs, estimate_stream, filter_notes, load_params, output,
     profile_file, profile_for, run_filter, stamp_policy,
 )
+from ._orientation_csv import COV_HEADER  # the header with --covariance
 
 CSV_HEADER = "stamp,qx,qy,qz,qw"
-#: the header with ``--covariance``: the 3×3 orientation covariance, row major, rad²
-COV_HEADER = CSV_HEADER + "," + ",".join(f"cov_{r}{c}" for r in "xyz" for c in "xyz")
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:

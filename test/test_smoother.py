@@ -247,3 +247,27 @@ def test_a_covariance_csv_reads_as_the_orientations(sim_root, tmp_path, capsys):
     from ukf_orientation.commands._common import CommandError
     with pytest.raises(CommandError, match="rows of 14 numbers"):
         read_orientation_csv(tmp_path / "c.csv")
+
+
+def test_estimate_bag_smooth_with_the_magnetometer(tmp_path, capsys):
+    """A simulated bag with its magnetometer (9-D): ``estimate BAG --smooth`` is closer
+    to the truth than the causal run (total error, no heading alignment), its last row
+    is the causal one's, and ``evaluate BAG --smooth`` says it smoothed."""
+    from test_bags_mag import write_sim_bag
+
+    bag = tmp_path / "bag"
+    rec, _ = write_sim_bag(bag, 30.0)
+    plain, sm = tmp_path / "a.csv", tmp_path / "b.csv"
+    assert run_main(capsys, "estimate", bag, "-o", plain)[0] == 0
+    code, out, _ = run_main(capsys, "estimate", bag, "-o", sm, "--smooth")
+    assert code == 0 and "smoothed" in out and "magnetometer" in out
+    a, b = plain.read_text().splitlines(), sm.read_text().splitlines()
+    assert a[-1] == b[-1] and a[1] != b[1]
+    from ukf_orientation.commands._orientation_csv import read_orientation_csv
+
+    _, q_a = read_orientation_csv(plain)
+    _, q_b = read_orientation_csv(sm)
+    err = [_rms(np.linalg.norm(_errors(q, rec.orientation), axis=1)) for q in (q_a, q_b)]
+    assert err[1] < err[0], err
+    code, out, _ = run_main(capsys, "evaluate", bag, "--smooth")
+    assert code == 0 and "smoothed with the magnetometer" in out

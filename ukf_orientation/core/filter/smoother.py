@@ -5,13 +5,14 @@ the ukf node does, then the same filter over the recording reversed in time, and
 the two per sample on the attitude error:
 
 * **backward pass.** Stamps reversed and negated (so that they increase), the gyro
-  negated (the body turns the other way when time runs backward) and shifted by one
-  sample (the forward step ``k-1 → k`` integrates ``gyro[k]`` over ``(t[k-1], t[k]]``,
-  so the backward step ``k → k-1`` uses the same ``gyro[k]``), the accelerometer and the
-  magnetometer as they are. Velocity and gyro bias change sign in that filter; it learns
-  them itself from its own (zero) prior. Only the samples the forward pass used are fed
-  (rejected ones — non-finite, stamps that did not advance — stay rejected); frozen gyro
-  and missing accelerometer samples stay marked, gaps are gaps both ways.
+  negated (the body turns the other way when time runs backward), the accelerometer and
+  the magnetometer as they are. The forward step ``k-1 → k`` integrates the readings of
+  sample ``k``, which cover ``(t[k-1], t[k]]``; so the backward step ``k → k-1`` gets the
+  same sample's gyro and accelerometer (both shifted by one sample against the stamps,
+  ``accel_timing`` mirrored). Velocity and gyro bias change sign in that filter; it
+  learns them itself from its own (zero) prior. Only the samples the forward pass used
+  are fed (rejected ones — non-finite, stamps that did not advance — stay rejected);
+  frozen gyro and missing accelerometer samples stay marked, gaps are gaps both ways.
 * **start of the backward pass.** Its filter initialises on the last sample as the
   forward one does on the first, then takes the forward's final attitude as its mean —
   only the mean: its covariance is the filter's own initial one (tilt
@@ -19,13 +20,12 @@ the two per sample on the attitude error:
   absolute heading (6-axis) the backward pass is in the forward's heading gauge, and a
   recording that ends in motion does not start it from a tilt read off one shaken
   accelerometer sample.
-* **little information counted twice.** The backward estimate fused at sample ``k`` is
-  the backward filter's state after sample ``k+1`` (what samples ``k+1 .. N-1`` say),
-  carried to ``k`` with the forward pass's rotation between the two samples; the forward
-  estimate at ``k`` holds samples ``0 .. k``. What the two share is the backward's
-  starting mean (weighted as the initial prior, not with the forward's confidence) and
-  the bias priors, so the fusion is the plain two-filter one. At the last sample nothing
-  is after it: the smoothed estimate *is* the forward one.
+* **little information counted twice.** The backward estimate at the stamp of sample
+  ``k`` holds the readings of samples ``k+1 .. N-1`` (those of the intervals after
+  ``t[k]``), the forward one those of ``0 .. k``: disjoint. What the two share is the
+  backward's starting mean (weighted as the initial prior, not with the forward's
+  confidence) and the bias priors, so the fusion is the plain two-filter one. At the last
+  sample nothing is after it: the smoothed estimate *is* the forward one.
 * **magnetometer.** Each pass learns the field itself. Where both passes set the heading
   from the field, a pass's estimates before its first magnetometer sample (the forward's
   before the first field sample, the backward's after the last) are given an unknown
@@ -40,7 +40,7 @@ fusion works in blocks. Quaternions scalar-first ``(w, x, y, z)``, body→world.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -118,7 +118,10 @@ def _backward(ts, accel, gyro_b, gv_b, av, params, use_kernel, q_end, mag, mag_t
     C_b[0] = f.orientation_covariance()
     extra = {}
     if mag is not None:
-        extra = dict(mag=mag[::-1].copy(), mag_ts=-mag_ts[::-1])
+        # A field sample stamped at an IMU stamp t[k] is in the forward estimate at k; the
+        # backward one at k holds only what comes after t[k]: one ulp later in reversed
+        # time, it is used at the next backward sample (turned there by the rate).
+        extra = dict(mag=mag[::-1].copy(), mag_ts=np.nextafter(-mag_ts[::-1], np.inf))
     q_b[1:], C_b[1:], counters = estimate(-ts[1:], accel[1:], gyro_b[1:], gv_b[1:], None,
                                           accel_valid=av[1:], return_counters=True,
                                           covariance=True, start=f, **extra)
@@ -151,9 +154,15 @@ def smooth(ts, accel, gyro, gyro_valid=None, params: FilterParams | None = None,
     gb[0] = -gyro[r[0]]
     gb[1:] = -gyro[r[:-1]]
     gvb = np.concatenate([gv[r[:1]], gv[r[:-1]]])
-    q_b, C_b, bcounters = _backward(ts[r], accel[r], gb, gvb, av[r], params, use_kernel,
+    # the accelerometer shifted as the gyro: the reading of the interval (t[k], t[k+1]]
+    # is accel[k+1]; its place in the interval is mirrored
+    ab = np.concatenate([accel[r[:1]], accel[r[:-1]]])
+    avb = np.concatenate([av[r[:1]], av[r[:-1]]])
+    pb = params if params is not None else FilterParams()
+    pb = replace(pb, accel_timing=1.0 - pb.accel_timing)
+    q_b, C_b, bcounters = _backward(ts[r], ab, gb, gvb, avb, pb, use_kernel,
                                     q_f[idx[-1]], mag, extra.get("mag_ts"))
-    del gb, gvb
+    del gb, gvb, ab, avb
     absolute = all(getattr(c, "mag", {}).get("aligned", 0) for c in (counters, bcounters))
     if absolute:                # before its first field sample a pass's heading is its own
         mts = extra["mag_ts"]
@@ -165,11 +174,8 @@ def smooth(ts, accel, gyro, gyro_valid=None, params: FilterParams | None = None,
     C_s = C_f0.copy()
     for a in range(0, m - 1, BLOCK):
         b = min(a + BLOCK, m - 1)
-        i0, i1 = idx[a:b], idx[a + 1:b + 1]
-        # the backward estimate after sample i1, carried to i0 by the forward's rotation
-        step = quat.multiply(quat.conjugate(q_f[i1]), q_f[i0])
-        q_bp = quat.multiply(q_b[a + 1:b + 1], step)
-        q_s[i0], C_s[i0] = fuse(q_f[i0], C_f[i0], q_bp, C_b[a + 1:b + 1])
+        i0 = idx[a:b]
+        q_s[i0], C_s[i0] = fuse(q_f[i0], C_f[i0], q_b[a:b], C_b[a:b])
     if m < n:                   # a rejected sample repeats the one before it, as forward
         last = np.maximum.accumulate(np.where(keep, np.arange(n), -1))
         rep = ~keep & (last >= 0)

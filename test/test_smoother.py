@@ -225,12 +225,27 @@ def test_evaluate_smooth_on_a_data_root(sim_sets_root, capsys):
     assert tilt(out_s) < tilt(out)
 
 
-def test_estimate_smooth_refuses_the_camera(sim_root, tmp_path, capsys):
-    from test_cli import assert_one_line_error
+def test_estimate_smooth_with_the_camera_in_the_loop(sim_root, tmp_path, capsys):
+    """A set with camera frames: the forward pass fuses the camera, the backward one is
+    the IMU alone; the last row is the causal camera run's, the tilt closer to Vicon."""
+    from ukf_orientation.commands._orientation_csv import read_orientation_csv
+    from ukf_orientation.core.data.datasets import get_set
 
-    code, _, err = run_main(capsys, "estimate", sim_root, "--set", "1", "--smooth",
-                            "-o", tmp_path / "x.csv")
-    assert_one_line_error(code, err, "--no-camera")
+    plain, sm = tmp_path / "a.csv", tmp_path / "b.csv"
+    code, out, _ = run_main(capsys, "estimate", sim_root, "--set", "1", "-o", plain)
+    assert code == 0 and "camera:" in out
+    code, out, _ = run_main(capsys, "estimate", sim_root, "--set", "1", "--smooth",
+                            "--covariance", "-o", sm)
+    assert code == 0 and "camera:" in out and "smoothed" in out
+    a, b = plain.read_text().splitlines(), sm.read_text().splitlines()
+    assert ",".join(b[-1].split(",")[:5]) == a[-1] and len(a) == len(b)
+    vicon = get_set(sim_root, 1).vicon()
+    tilts = []
+    for path in (plain, sm):
+        ts, q = read_orientation_csv(path)
+        q_true = quat.interpolate(vicon.ts, vicon.quats, ts)
+        tilts.append(_rms(_tilt_deg(q, q_true)))
+    assert tilts[1] < tilts[0], tilts
 
 
 def test_a_covariance_csv_reads_as_the_orientations(sim_root, tmp_path, capsys):

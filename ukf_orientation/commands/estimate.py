@@ -241,10 +241,6 @@ def _estimate_set(args: argparse.Namespace) -> int:
                                        smooth=args.smooth, covariance=args.covariance)
         cov = cov[0] if cov else None
         note = "" if not ds.has_camera else "; camera not used (--no-camera)"
-    elif args.smooth or args.covariance:
-        raise CommandError(f"set {args.set} has camera frames: --smooth and --covariance "
-                           f"are not available with the camera in the loop yet; add "
-                           f"--no-camera for the IMU alone")
     else:
         from ..core.fusion import estimate_with_camera
         from ..core.panorama.projection import PinholeCamera
@@ -252,9 +248,18 @@ def _estimate_set(args: argparse.Namespace) -> int:
         cam = ds.camera()
         accel, gyro, frozen = cal.apply(imu.counts)
         h, w = cam.frames.shape[1:3]
-        res = estimate_with_camera(imu.ts, accel, gyro, ~frozen, params_for(params, cal),
-                                   cam.ts, cam.frames, PinholeCamera.from_fov(w, h, 60.0))
-        q, counters = res.q, res.filter_counters
+        fparams = params_for(params, cal)
+        res = estimate_with_camera(imu.ts, accel, gyro, ~frozen, fparams, cam.ts, cam.frames,
+                                   PinholeCamera.from_fov(w, h, 60.0),
+                                   covariance=args.smooth or args.covariance)
+        q, counters, cov = res.q, res.filter_counters, res.cov
+        if args.smooth:     # the camera in the forward pass, the IMU alone backward
+            from ..core.filter.smoother import smooth_forward
+
+            sm = smooth_forward(imu.ts, accel, gyro, ~frozen, fparams, q, cov, counters)
+            q, cov = sm.q, sm.cov
+        if not args.covariance:
+            cov = None
         c = res.counters
         note = (f"; camera: {len(cam.ts)} frames, {res.registration.get('refined', 0)} "
                 f"registered, {c.get('used', 0)} fused, {c.get('rejected', 0)} rejected")

@@ -49,7 +49,7 @@ from .. import quaternion as quat
 from .params import FilterParams
 from .ukf import OrientationUKF, _input_arrays, estimate
 
-__all__ = ["SmoothResult", "smooth", "fuse", "used_samples"]
+__all__ = ["SmoothResult", "smooth", "smooth_forward", "fuse", "used_samples"]
 
 #: heading variance (rad²) of a pass before its first magnetometer sample in a run whose
 #: heading is absolute (its heading is then its own zero, not north's)
@@ -143,6 +143,25 @@ def smooth(ts, accel, gyro, gyro_valid=None, params: FilterParams | None = None,
     fwd = OrientationUKF(params, use_kernel=use_kernel)
     q_f, C_f, counters = estimate(ts, accel, gyro, gv, accel_valid=av, return_counters=True,
                                   covariance=True, start=fwd, **extra)
+    return smooth_forward(ts, accel, gyro, gv, params, q_f, C_f, counters, accel_valid=av,
+                          use_kernel=use_kernel, keep_backward=keep_backward, **extra)
+
+
+def smooth_forward(ts, accel, gyro, gyro_valid, params: FilterParams | None, q_f, C_f,
+                   counters, *, accel_valid=None, mag=None, mag_ts=None,
+                   use_kernel: bool | None = None,
+                   keep_backward: bool = False) -> SmoothResult:
+    """:func:`smooth` given the forward pass's estimate ``q_f`` ``(N, 4)`` and published
+    covariances ``C_f`` ``(N, 3, 3)`` (rad², world axes) and its ``counters``: the
+    backward pass (IMU and magnetometer) and the fusion. The forward pass may have fused
+    more than the backward one sees (the camera: :func:`ukf_orientation.core.fusion.
+    estimate_with_camera`), which then reaches the smoothed estimate through it."""
+    n, ts, accel, gyro, gv, av = _input_arrays(ts, accel, gyro, gyro_valid, accel_valid)
+    extra = {}
+    if mag is not None:
+        mag = np.ascontiguousarray(mag, dtype=np.float64).reshape(-1, 3)
+        mts = ts if mag_ts is None else np.ascontiguousarray(mag_ts, dtype=np.float64)
+        extra = dict(mag=mag, mag_ts=mts)
     C_f0 = C_f
     keep = used_samples(ts, accel, gyro, gv, av)
     idx = np.flatnonzero(keep)

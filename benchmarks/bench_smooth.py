@@ -62,7 +62,14 @@ def _vqf(ts, accel, gyro, mag_ut, offline: bool) -> dict:
 def section_broad(args, out: dict) -> None:
     rows = []
     p = FilterParams()
-    for path in broad.trial_paths(args.broad):
+    paths = broad.trial_paths(args.broad)
+    first = broad.load_trial(paths[0])          # numba's kernels loaded before any timing
+    w = slice(0, 200)
+    a0, g0 = (np.ascontiguousarray(x[w], dtype=np.float64) for x in (first.accel, first.gyro))
+    for extra in ({}, dict(mag=np.asarray(first.mag[w], dtype=np.float64) * 1e-6)):
+        estimate(first.ts[w], a0, g0, None, p, **extra)
+        smooth(first.ts[w], a0, g0, None, p, **extra)
+    for path in paths:
         t = broad.load_trial(path)
         ts = t.ts
         accel = np.ascontiguousarray(t.accel, dtype=np.float64)

@@ -16,6 +16,10 @@ output says so and adds the heading (BROAD's definition) and total RMSE. An esti
 is scored with its heading aligned (a CSV does not say whether a magnetometer made it)
 unless ``--absolute-heading`` says its heading is absolute.
 
+``--smooth`` scores the offline estimate instead of the causal one (sets and bags alike:
+:mod:`ukf_orientation.core.filter.smoother`, the forward filter and the same filter
+backward in time fused per sample); not with ``--estimate``.
+
 Calibration, per set:
 
 * default: the calibration the profile names (the ``ese650`` profile's: the board's

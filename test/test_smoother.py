@@ -289,3 +289,7 @@ def test_estimate_bag_smooth_with_the_magnetometer(tmp_path, capsys):
     assert err[1] < err[0], err
     code, out, _ = run_main(capsys, "evaluate", bag, "--smooth")
     assert code == 0 and "smoothed with the magnetometer" in out
+    from test_cli import assert_one_line_error
+
+    code, _, err = run_main(capsys, "evaluate", bag, "--estimate", sm, "--smooth")
+    assert_one_line_error(code, err, "--smooth", "--estimate")

@@ -293,3 +293,18 @@ def test_estimate_bag_smooth_with_the_magnetometer(tmp_path, capsys):
 
     code, _, err = run_main(capsys, "evaluate", bag, "--estimate", sm, "--smooth")
     assert_one_line_error(code, err, "--smooth", "--estimate")
+
+
+def test_stitch_smooth_seeds_the_panorama_with_the_smoothed_estimate(sim_root, tmp_path,
+                                                                     capsys):
+    """``stitch --smooth`` (the seed of ``--register`` / ``--refine`` too) runs the
+    smoother; with ``--vicon`` it is refused in one line."""
+    from test_cli import assert_one_line_error
+
+    code, out, err = run_main(capsys, "stitch", sim_root, "--set", "1", "--smooth",
+                              "-o", tmp_path / "p.png")
+    assert code == 0, err
+    assert "smoothed filter" in out + err
+    code, _, err = run_main(capsys, "stitch", sim_root, "--set", "1", "--smooth", "--vicon",
+                            "-o", tmp_path / "q.png")
+    assert_one_line_error(code, err, "--smooth")

@@ -35,7 +35,8 @@ import time
 from pathlib import Path
 
 from ._common import (
-    CommandError, add_filter_args, add_force_arg, calibration_for, calibration_path,
+    CommandError, add_filter_args, add_force_arg, add_smooth_arg, calibration_for,
+    calibration_path,
     check_outputs, chosen_calibration, load_params, output, profile_file, profile_for,
     run_filter,
 )
@@ -102,6 +103,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="write the orientation used for each stitched frame as CSV "
                         "(stamp,qx,qy,qz,qw)")
     add_filter_args(p)
+    add_smooth_arg(p)
     p.add_argument("-o", "--output", metavar="pano.png", type=Path, required=True,
                    help="panorama PNG to write (the mask goes next to it as *_mask.png)")
     add_force_arg(p)
@@ -116,6 +118,9 @@ def mask_path(pano: Path) -> Path:
 
 def _orientations(args, dataset):
     """``(ts, q_wxyz, description)`` of the orientation source."""
+    if args.smooth and (args.orientation is not None or args.vicon):
+        raise CommandError("--smooth applies when stitch runs the filter; with "
+                           "--orientation or --vicon drop it")
     if args.orientation is not None:
         ts, q = read_orientation_csv(args.orientation)
         return ts, q, f"{args.orientation}"
@@ -133,8 +138,9 @@ def _orientations(args, dataset):
     cal_file = chosen_calibration(args, profile)
     imu = dataset.imu()
     cal = calibration_for(imu, cal_file, args.rest_bias)
-    q = run_filter(imu, cal, params)
-    return imu.ts, q, f"the filter on {dataset.imu_path.name} (calibration: {cal.source})"
+    q = run_filter(imu, cal, params, smooth=args.smooth)
+    how = "the smoothed filter" if args.smooth else "the filter"
+    return imu.ts, q, f"{how} on {dataset.imu_path.name} (calibration: {cal.source})"
 
 
 def run(args: argparse.Namespace) -> int:

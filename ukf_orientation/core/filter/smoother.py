@@ -55,7 +55,7 @@ __all__ = ["SmoothResult", "smooth", "smooth_forward", "fuse", "used_samples"]
 #: heading is absolute (its heading is then its own zero, not north's)
 UNKNOWN_HEADING_VAR = 1e4
 
-#: samples fused at once (bounds the temporaries of the fusion: ~1 kB each)
+#: samples fused at once (bounds the fusion's temporaries: ~0.2 kB a sample)
 BLOCK = 65536
 
 

@@ -75,18 +75,34 @@ def test_6d_smoothed_beats_forward_where_the_bias_is_learnt_late(run6):
     assert _rms(sm) < 0.9 * _rms(fwd)
 
 
-def test_9d_smoothed_beats_forward_where_the_field_fixes_the_heading_later(run9):
-    rec, _, _, res = run9
+def test_9d_smoothed_beats_forward_where_the_field_fixes_the_heading_later():
+    """A magnetometer that starts 15 s after the IMU: the forward pass's heading is its
+    own zero until then, the backward pass's is north's all the way back, and the smoothed
+    estimate takes it there; from the forward's first field sample on the heading is the
+    forward's (only the tilt is smoothed)."""
+    rec, p = _run()
+    ms = sample_mag(rec.ts, rec.orientation, MagSpec(rate_hz=50.0), seed=1)
+    late = ms.ts >= rec.ts[0] + 15.0
+    res = smooth(rec.ts, rec.accel, rec.gyro, None, p, mag=ms.mag[late], mag_ts=ms.ts[late])
     fwd = np.degrees(np.linalg.norm(_errors(res.q_forward, rec.orientation), axis=1))
     sm = np.degrees(np.linalg.norm(_errors(res.q, rec.orientation), axis=1))
-    early = rec.ts < rec.ts[0] + 10.0             # the field (norm, dip) still being learnt
-    assert _rms(sm[early]) < 0.9 * _rms(fwd[early])
-    first = rec.ts < rec.ts[0] + 3.0              # before the field is learnt at all
-    assert _rms(sm[first]) < 0.5 * _rms(fwd[first])
-    # (over the whole run the two are within 1 %: a heading offset both passes share)
-    assert _rms(sm) < 1.05 * _rms(fwd)
-    # the heading is absolute in both passes: no turn about the vertical left over
-    assert abs(np.degrees(np.mean(_errors(res.q, rec.orientation)[:, 2]))) < 2.0
+    before = rec.ts < rec.ts[0] + 14.0
+    assert _rms(sm[before]) < 0.3 * _rms(fwd[before])
+    assert _rms(sm) < 0.5 * _rms(fwd)
+    # the heading north's along the smoothed stream (the forward's there is its start's,
+    # tens of degrees off): a few degrees left, what the backward pass carries back
+    assert abs(np.degrees(np.mean(_errors(res.q, rec.orientation)[before, 2]))) < 5.0
+    assert abs(np.degrees(np.mean(_errors(res.q_forward, rec.orientation)[before, 2]))) > 10.0
+
+
+def test_9d_smoothed_tilt_beats_forward_and_total_holds(run9):
+    """The field from the start: the tilt smoothed, the heading the forward's (moved only
+    by what the tilt tells of it, through the forward's own correlations)."""
+    rec, _, _, res = run9
+    fwd, sm = _tilt_deg(res.q_forward, rec.orientation), _tilt_deg(res.q, rec.orientation)
+    assert _rms(sm) < 0.9 * _rms(fwd)
+    tot = lambda q: np.degrees(np.linalg.norm(_errors(q, rec.orientation), axis=1))  # noqa: E731
+    assert _rms(tot(res.q)) < 1.05 * _rms(tot(res.q_forward))
 
 
 def test_smoothed_covariance_is_honest_on_simulated_runs():

@@ -30,6 +30,11 @@ the two per sample on the attitude error:
   from the field, a pass's estimates before its first magnetometer sample (the forward's
   before the first field sample, the backward's after the last) are given an unknown
   heading (:data:`UNKNOWN_HEADING_VAR`): their heading is the filter's start, not north.
+  From the forward pass's first field sample on, the heading is the forward's and only
+  the tilt is smoothed: the backward pass's heading under a disturbed field was worse
+  than the forward's without its covariance saying so (BROAD's magnet trials), so it is
+  used only where the forward pass has no heading of its own (a magnetometer that starts
+  late).
 * **fusion** in the axes both covariances are in: the published ones,
   ``q_true ≈ exp(e) ⊗ q`` with ``e`` a rotation vector about the fixed world axes (rad,
   :meth:`~.ukf.OrientationUKF.orientation_covariance`): ``e = log(q_b ⊗ q_f⁻¹)``,
@@ -189,6 +194,12 @@ def smooth_forward(ts, accel, gyro, gyro_valid, params: FilterParams | None, q_f
         C_f = C_f.copy()
         C_f[idx[t_used < mts.min()], 2, 2] += UNKNOWN_HEADING_VAR
         C_b[t_used > mts.max(), 2, 2] += UNKNOWN_HEADING_VAR
+        # Once the forward pass has the field, the heading stays the forward's (the
+        # backward one counts for the tilt): under a disturbed field the backward pass's
+        # heading was worse than the forward's and its covariance did not say so (BROAD's
+        # magnet trials 30-36: 2.2-3.3 deg total against 1.5-1.9 causal, the 9-D mean
+        # 1.55 against 1.31); the backward heading is used where the forward has none.
+        C_b[t_used >= mts.min(), 2, 2] += UNKNOWN_HEADING_VAR
     q_s = q_f.copy()
     C_s = C_f0.copy()
     for a in range(0, m - 1, BLOCK):

@@ -5,9 +5,35 @@ Canvas convention (the same as :mod:`.projection` and the panorama): the centre 
 ``(cos φ cos λ, cos φ sin λ, sin φ)`` with ``λ = π − 2π (u + 0.5) / W`` and
 ``φ = π/2 − π (v + 0.5) / H`` (world z up; the top row looks up).
 
-:func:`procedural_texture` evaluates the world as a function of that 3-D unit direction,
+:func:`procedural_texture` evaluates a world as a function of that 3-D unit direction,
 so it has no seam at ±180° and no singularity at the poles by construction, and the same
-world comes out at any size (only sampled more or less finely). It is made of
+world comes out at any size (only sampled more or less finely). Two worlds
+(:data:`WORLDS`):
+
+``"horizon"`` (the default, :data:`DEFAULT_WORLD`): a landscape whose up is plain to the
+eye, so that a tilted or misregistered panorama shows at a glance:
+
+* a **sky** above elevation 0: a gradient from the horizon's colour to the zenith's,
+  clouds (a smooth random field in five octaves, periods 4.5–72°, cut into bands of
+  growing opacity), small puffs all over it (a finer field, periods 2–4.5°, thresholded:
+  blobs of 1–2°, white on the clear sky, grey on the dense clouds) and a faint grain;
+* a **ground** below: fields (a random field in five octaves cut into bands of the
+  ground's palette), shade, a grain, a haze towards the horizon, and
+  :data:`HORIZON_STONES` stones and bushes (discs of radius 0.25–1.6°, at least 1° below
+  the horizon);
+* low distant **hills** just above the horizon (a seamless profile over longitude, up
+  to a few degrees, partly sunk below it);
+* :data:`HORIZON_STRUCTURES` upright **structures** standing on the horizon, grouped in
+  a few towns: buildings (2–14° wide, 2.5–24° tall) with windows (lit, dark or
+  reflecting, at random) and a roof, some with a spire; striped towers (15–40° tall)
+  with a mast; poles (4–14°), most with a crossbar. Their vertical edges are columns of
+  the canvas, their bases on the horizon row.
+
+The sky and the ground cycle through a few palettes with the seed (seed 0: a clear day
+over a meadow); every colour is jittered per seed.
+
+``"circles"`` (the default before the horizon world; every texture it made before is
+made again, byte for byte):
 
 * colour **regions**: a smooth random field on the sphere (a sum of random 3-D plane waves
   in several octaves) cut into bands of palette colours with soft edges;
@@ -16,10 +42,10 @@ world comes out at any size (only sampled more or less finely). It is made of
 * sharp **features** independent of latitude and longitude: discs and rings of random
   radius and colour at random places on the sphere.
 
-Every edge has the same angular width, ``edge_deg`` (default: 0.45°, and never less than
-1.5 texture pixels, so a small texture is anti-aliased instead of jagged): sharp enough
-that a misalignment of one 1920-wide canvas pixel (0.19°) costs PSNR, smooth enough that
-a camera of 5.3 pixels per degree (320 px over 60°) samples it without aliasing.
+In both, every edge has the same angular width, ``edge_deg`` (default: 0.45°, and never
+less than 1.5 texture pixels, so a small texture is anti-aliased instead of jagged): sharp
+enough that a misalignment of one 1920-wide canvas pixel (0.19°) costs PSNR, smooth enough
+that a camera of 5.3 pixels per degree (320 px over 60°) samples it without aliasing.
 
 :func:`load_texture` reads a user's image instead (anything OpenCV reads).
 """
@@ -35,10 +61,14 @@ from numpy.typing import NDArray
 from ..errors import UkfOrientationError
 
 __all__ = ["TextureError", "TextureWarning", "procedural_texture", "load_texture",
-           "save_texture", "texture_directions", "DEFAULT_SIZE"]
+           "save_texture", "texture_directions", "DEFAULT_SIZE", "WORLDS", "DEFAULT_WORLD",
+           "HORIZON_STONES", "HORIZON_STRUCTURES"]
 
 #: Default procedural texture size (width, height).
 DEFAULT_SIZE = (4096, 2048)
+#: The procedural worlds, by name, and the default one.
+WORLDS = ("horizon", "circles")
+DEFAULT_WORLD = "horizon"
 #: Largest texture side accepted (memory: a 16384×8192 RGB texture is 400 MB).
 MAX_SIDE = 16384
 
@@ -180,19 +210,43 @@ def _palette(rng: np.random.Generator, n: int) -> NDArray[np.float32]:
 # --------------------------------------------------------------------------- the texture
 
 def procedural_texture(width: int = DEFAULT_SIZE[0], height: int = DEFAULT_SIZE[1],
-                       seed: int = 0, *, edge_deg: float | None = None,
-                       features: int = 2400) -> NDArray[np.uint8]:
+                       seed: int = 0, *, world: str = DEFAULT_WORLD,
+                       edge_deg: float | None = None, features: int | None = None,
+                       structures: int | None = None) -> NDArray[np.uint8]:
     """A seamless procedural world, ``(height, width, 3)`` uint8 RGB (see the module text).
 
+    ``world``: ``"horizon"`` (the default: sky, ground, structures on the horizon) or
+    ``"circles"`` (colour regions strewn with discs and rings, the default before).
     ``seed`` picks the world (numpy ``Generator``); ``edge_deg`` the angular width of every
-    edge (default ``max(0.45°, 1.5 pixels)``); ``features`` the number of discs and rings.
-    The same ``seed`` gives the same world at every size.
+    edge (default ``max(0.45°, 1.5 pixels)``); ``features`` the number of discs and rings
+    (circles, default 2400) or of stones on the ground (horizon, default
+    :data:`HORIZON_STONES`; 0 also leaves out the sky's puffs and the grain: a smooth
+    world); ``structures`` the number of upright structures standing on the horizon
+    (horizon only, default :data:`HORIZON_STRUCTURES`). The same ``seed`` gives the same
+    world at every size.
     """
     width, height = _check_size(width, height)
+    if world not in WORLDS:
+        raise TextureError(f"world must be one of {', '.join(WORLDS)}, got {world!r}")
     px_deg = 360.0 / width
     edge = math.radians(max(0.45, 1.5 * px_deg) if edge_deg is None else float(edge_deg))
     if not (math.isfinite(edge) and edge > 0):
         raise TextureError(f"edge_deg must be > 0, got {edge_deg!r}")
+    for name, value in (("features", features), ("structures", structures)):
+        if value is not None and (int(value) != value or value < 0):
+            raise TextureError(f"{name} must be a whole number >= 0, got {value!r}")
+    if world == "horizon":
+        return _horizon_world(width, height, seed, edge,
+                              HORIZON_STONES if features is None else int(features),
+                              HORIZON_STRUCTURES if structures is None else int(structures))
+    if structures:
+        raise TextureError("structures: only the horizon world has them")
+    return _circles_world(width, height, seed, edge, 2400 if features is None else int(features))
+
+
+def _circles_world(width: int, height: int, seed: int, edge: float,
+                   features: int) -> NDArray[np.uint8]:
+    """The circles world (see the module text): regions, shade, grain, discs and rings."""
     rng = np.random.default_rng(seed)
 
     # Smooth fields (periods >= ~8°) on a coarse grid, the grain (periods down to ~1.5°) on
@@ -295,6 +349,429 @@ def _draw_features(img: NDArray[np.float32], feat: dict[str, NDArray], edge: flo
         block = img[rows][:, cols]
         block += (col - block) * alpha[..., None]
         img[rows, cols] = block
+
+
+# --------------------------------------------------------------------------- the horizon world
+
+#: Defaults of the horizon world: stones on the ground, structures on the horizon.
+HORIZON_STONES = 3000
+HORIZON_STRUCTURES = 90
+
+#: Skies (zenith, horizon) and grounds (field colours) the horizon world picks from, RGB.
+_SKIES = (
+    ((38, 86, 168), (160, 190, 226)),      # clear day
+    ((58, 90, 160), (214, 186, 150)),      # late afternoon
+    ((76, 112, 170), (176, 188, 206)),     # hazy
+    ((48, 58, 124), (220, 146, 96)),       # evening
+)
+_GROUNDS = (
+    ((86, 124, 52), (128, 154, 62), (60, 92, 42), (152, 130, 74), (178, 162, 96),
+     (108, 82, 50), (138, 150, 82)),                                      # meadow
+    ((156, 112, 54), (116, 78, 42), (80, 98, 46), (186, 152, 86), (134, 60, 38),
+     (96, 70, 48), (168, 134, 72)),                                       # autumn
+    ((196, 168, 120), (168, 134, 92), (142, 102, 70), (214, 192, 148), (118, 96, 74),
+     (182, 120, 80), (156, 150, 128)),                                    # arid
+)
+#: Facade and window colours of the buildings.
+_FACADES = ((150, 150, 146), (152, 72, 52), (202, 182, 142), (52, 70, 92), (226, 224, 216),
+            (64, 118, 120), (118, 104, 96), (180, 120, 90))
+_WINDOWS = ((238, 214, 132), (30, 38, 56), (124, 154, 194), (204, 202, 190), (70, 80, 96))
+_STRIPES = (((196, 40, 36), (236, 234, 228)), ((30, 30, 34), (230, 190, 40)),
+            ((222, 222, 218), (60, 72, 90)))
+
+
+def _jitter(rng: np.random.Generator, colours, spread: float = 0.08) -> NDArray[np.float32]:
+    c = np.asarray(colours, np.float32)
+    return np.clip(c * rng.uniform(1 - spread, 1 + spread, c.shape), 0, 255).astype(np.float32)
+
+
+def _bands(field: NDArray, grad: NDArray, levels: float, edge: float):
+    """A field cut into bands, ``levels`` per unit: the band below and above every pixel
+    and the blend between them (an edge of angular width ``edge`` wherever it crosses a
+    band boundary; ``grad``: the field's gradient magnitude per radian)."""
+    s = field * np.float32(levels)
+    g = np.maximum(np.abs(grad) * np.float32(levels), np.float32(1e-3))
+    m = np.round(s)
+    alpha = _smoothstep((s - m) / (g * np.float32(edge)))
+    idx = m.astype(np.int64)
+    return idx - 1, idx, alpha
+
+
+class _Ridge:
+    """A seamless profile over longitude: ``Σ a_j cos(j λ + ϕ_j)``, unit variance, and its
+    derivative."""
+
+    def __init__(self, rng: np.random.Generator, harmonics: int, slope: float) -> None:
+        j = np.arange(1, harmonics + 1, dtype=np.float64)
+        a = j ** -slope * rng.uniform(0.5, 1.0, harmonics)
+        self.j, self.a = j, a / math.sqrt(0.5 * float(np.sum(a * a)))
+        self.phase = rng.uniform(0, 2 * np.pi, harmonics)
+
+    def evaluate(self, lam: NDArray) -> tuple[NDArray, NDArray]:
+        arg = lam[:, None] * self.j[None, :] + self.phase[None, :]
+        return np.cos(arg) @ self.a, -(np.sin(arg) @ (self.a * self.j))
+
+
+def _horizon_world(width: int, height: int, seed: int, edge: float, stones: int,
+                   structures: int) -> NDArray[np.uint8]:
+    """The horizon world (see the module text): sky with clouds, ground with fields and
+    stones, distant hills and upright structures standing on the horizon."""
+    # One stream per part: fewer stones or structures leave the rest of the world as it is.
+    r_sky, r_ground, r_grain, r_stones, r_struct = (
+        np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(5))
+
+    # The sky and the ground cycle through their kinds with the seed (seed 0: a clear
+    # day over a meadow), every colour jittered.
+    zenith, horizon = _jitter(r_sky, _SKIES[seed % len(_SKIES)], 0.06)
+    clouds = _Waves(r_sky, [5.0, 10.0, 20.0, 40.0, 80.0], 6, slope=0.8)
+    cloud_shade = _Waves(r_sky, [4.0, 9.0, 20.0], 4)
+    cloud_levels = 2.2
+    # Opacity of each cloud band (band m of the field): clear up to m0, solid 3.5 bands on.
+    m0 = r_sky.uniform(-2.2, -1.2)
+    cloud_rgb = _jitter(r_sky, (248, 248, 250), 0.02)
+    hills = _Ridge(r_sky, 48, 1.1)
+    hill_height, hill_base = math.radians(r_sky.uniform(1.8, 2.8)), r_sky.uniform(0.1, 0.5)
+
+    ground_palette = _jitter(r_ground, _GROUNDS[seed % len(_GROUNDS)])
+    mean = ground_palette.mean(axis=0)
+    ground_palette = np.clip(mean + 1.6 * (ground_palette - mean), 0, 255)    # more contrast
+    fields = _Waves(r_ground, [3.0, 6.0, 12.0, 24.0, 48.0], 6, slope=1.0)
+    ground_shade = _Waves(r_ground, [4.0, 9.0, 20.0], 5)
+    ground_levels = 2.4
+    hill_rgb = 0.55 * horizon + 0.45 * 0.6 * ground_palette.mean(axis=0)
+
+    grain = _Waves(r_grain, [100.0, 140.0, 190.0], 4, slope=0.5)
+    # Small puffs all over the sky (periods 2.1-4.5°: blobs of about 1-2°, the corners a
+    # registration needs; a sky of smooth clouds alone leaves it nothing to hold on to at
+    # 50-60° up), denser where a smooth field says so.
+    puffs = _Waves(r_sky, [80.0, 120.0, 170.0], 4, slope=0.5)
+    puff_density = _Waves(r_sky, [6.0, 12.0], 4)
+    puff_shadow = _jitter(r_sky, (112, 120, 142), 0.04)
+
+    pad = 3
+    coarse_w = min(width, 512)
+    coarse_h = max(4, int(round(coarse_w * height / width)))
+    dc = _grid_directions(coarse_w, coarse_h, pad)
+    f_cl, g_cl = clouds.evaluate(dc, gradient=True)
+    f_fi, g_fi = fields.evaluate(dc, gradient=True)
+    # Grids of 3 channels (cv2.remap takes at most 4).
+    coarse = (np.stack([f_cl, g_cl, cloud_shade.evaluate(dc)[0]], -1),
+              np.stack([f_fi, g_fi, ground_shade.evaluate(dc)[0]], -1),
+              np.stack([puff_density.evaluate(dc)[0]] * 3, -1))
+    fine_w = min(width, 1024)                         # periods >= 1.9°: >= 5 samples
+    fine_h = max(4, int(round(fine_w * height / width)))
+    df = _grid_directions(fine_w, fine_h, pad)
+    fine = np.zeros(df.shape, np.float32)             # grain, puffs, their gradient
+    upper = df.shape[0] // 2 + pad + 2                # the puffs only above the horizon
+    if stones:
+        fine[..., 0] = grain.evaluate(df)[0]
+        fine[:upper, :, 1], fine[:upper, :, 2] = puffs.evaluate(df[:upper], gradient=True)
+    else:                                             # features=0: a smooth world
+        fine[..., 1] = -1e3
+    del dc, df
+
+    lam, phi = _angles(width, height)
+    ridge, dridge = hills.evaluate(lam)
+    hill_top = (hill_height * (ridge - hill_base)).astype(np.float32)      # may dip below 0
+    hill_slope = (hill_height * dridge).astype(np.float32)
+    top_hill = float(hill_top.max()) + edge
+    # Sky side (a = 1) above the horizon, ground (a = 0) below, blended over the strip
+    # between: the sky side of the strip stays in ``img`` (structures are painted on it),
+    # the ground side waits in ``strip_ground`` until everything else is drawn.
+    a_row = _smoothstep((phi / edge).astype(np.float32))
+    strip = np.flatnonzero((a_row > 0) & (a_row < 1))
+    strip_ground = np.empty((strip.size, width, 3), np.float32)
+    floor_row = int(np.flatnonzero(a_row > 0)[-1])     # the last row with a sky side
+
+    def sky(cl, fi, pd, f, g, ph):
+        t = np.sqrt(np.clip(np.sin(ph), 0.0, 1.0))[:, None, None]
+        base = horizon + (zenith - horizon) * t
+        lo, hi, alpha = _bands(cl[..., 0], cl[..., 1], cloud_levels, edge)
+        op_lo = np.clip((lo - m0) / 3.5, 0.0, 1.0).astype(np.float32)
+        op_hi = np.clip((hi - m0) / 3.5, 0.0, 1.0).astype(np.float32)
+        op = (op_lo + (op_hi - op_lo) * alpha)[..., None]
+        cloud = cloud_rgb * (np.float32(0.86) + np.float32(0.07)
+                             * np.clip(cl[..., 2], -2, 2))[..., None]
+        cloud += (puff_shadow - cloud) * (np.float32(0.35) * (1 - t))   # greyer far away
+        out = base + (cloud - base) * op
+        pa = _smoothstep((f[..., 1] - (np.float32(0.55) - np.float32(0.5) * pd[..., 0]))
+                         / (np.maximum(np.abs(f[..., 2]), np.float32(1e-3)) * np.float32(edge)))
+        # White puffs where the sky under them is dark, grey ones where it is pale (dense
+        # clouds, the sky near the horizon): always in contrast.
+        lum = out @ np.array([0.299, 0.587, 0.114], np.float32)
+        puff = cloud_rgb + (puff_shadow - cloud_rgb) * _smoothstep((lum - 160) / 25)[..., None]
+        out += (puff - out) * pa[..., None]
+        out += np.float32(7.0) * g
+        low = ph < top_hill                               # the rows the hills reach
+        if low.any():
+            k = int(np.argmax(low))                       # rows are ordered: top first
+            cos_p = np.cos(ph[k:])[:, None]
+            width_h = np.float32(edge) * np.sqrt(1 + (hill_slope[None, :] / cos_p) ** 2)
+            hm = _smoothstep((hill_top[None, :] - ph[k:, None]) / width_h)[..., None]
+            hill = hill_rgb * (np.float32(0.92) + np.float32(0.08)
+                               * np.clip(fi[k:, :, 2], -2, 2))[..., None] + np.float32(6.0) * g[k:]
+            out[k:] += (hill - out[k:]) * hm
+        return out
+
+    def ground(fi, g, ph):
+        lo, hi, alpha = _bands(fi[..., 0], fi[..., 1], ground_levels, edge)
+        k = len(ground_palette)
+        p_lo, p_hi = ground_palette[lo % k], ground_palette[hi % k]
+        out = p_lo + (p_hi - p_lo) * alpha[..., None]
+        out *= (np.float32(0.85) + np.float32(0.15) * np.clip(fi[..., 2], -2, 2))[..., None]
+        out += np.float32(14.0) * g
+        # Haze towards the horizon: the far ground fades into the horizon's colour.
+        haze = np.float32(0.2) * np.exp(np.minimum(ph, 0) / np.float32(math.radians(6)))
+        out += (horizon - out) * haze[:, None, None]
+        return out
+
+    img = np.empty((height, width, 3), np.float32)
+    step = max(1, (1 << 21) // width)           # ~2 M pixels per block
+    for r0 in range(0, height, step):
+        r1 = min(height, r0 + step)
+        rows = slice(r0, r1)
+        ph = phi[rows].astype(np.float32)
+        a = a_row[rows]
+        cl, fi, pd = (_upsample(grid, pad, width, height, rows) for grid in coarse)
+        f = _upsample(fine, pad, width, height, rows)
+        g = f[..., 0:1]
+        n_sky = int(np.count_nonzero(a > 0))            # rows are ordered: sky first
+        n_ground = int(np.count_nonzero(a < 1))
+        if n_sky:
+            img[r0:r0 + n_sky] = sky(cl[:n_sky], fi[:n_sky], pd[:n_sky], f[:n_sky], g[:n_sky],
+                                     ph[:n_sky])
+        if n_ground:
+            k0 = ph.size - n_ground
+            out = ground(fi[k0:], g[k0:], ph[k0:])
+            rs = np.arange(r0 + k0, r1)
+            in_strip = a_row[rs] > 0
+            img[rs[~in_strip]] = out[~in_strip]
+            strip_ground[np.searchsorted(strip, rs[in_strip])] = out[in_strip]
+        del cl, fi, pd, f, g
+
+    _draw_discs(img, _stones(r_stones, stones, ground_palette, edge), edge)
+    for s in _structures(r_struct, structures):
+        _draw_structure(img, s, edge, floor_row)
+    if strip.size:
+        a = a_row[strip][:, None, None]
+        img[strip] = strip_ground + (img[strip] - strip_ground) * a
+    np.clip(img, 0.0, 255.0, out=img)
+    np.rint(img, out=img)
+    return img.astype(np.uint8)
+
+
+def _draw_discs(img: NDArray[np.float32], feat: dict[str, NDArray], edge: float) -> None:
+    """Paint small discs (``feat`` as :func:`_features` gives them, rings left out) into
+    ``img`` in order, later ones on top: :func:`_draw_features` in float32, the angle
+    from the centre taken as the chord ``2 sin(d/2)`` (short of ``d`` by ``d³/24``:
+    under 0.001° within 3°), each inside its bounding box (a view of ``img`` unless it
+    crosses the seam or reaches a pole)."""
+    height, width = img.shape[:2]
+    lam, phi = _angles(width, height)
+    cos_l, sin_l = np.cos(lam).astype(np.float32), np.sin(lam).astype(np.float32)
+    cos_p, sin_p = np.cos(phi).astype(np.float32), np.sin(phi).astype(np.float32)
+    f_edge = np.float32(1.0 / edge)
+    for c, r, col in zip(feat["centre"], feat["radius"], feat["colour"]):
+        reach = r + edge
+        phi_c = math.asin(max(-1.0, min(1.0, c[2])))
+        lam_c = math.atan2(c[1], c[0])
+        p_hi, p_lo = phi_c + reach, phi_c - reach
+        v0 = max(0, int(math.floor((np.pi / 2 - p_hi) * height / np.pi - 0.5)) - 1)
+        v1 = min(height - 1, int(math.ceil((np.pi / 2 - p_lo) * height / np.pi - 0.5)) + 1)
+        if p_hi >= np.pi / 2 or p_lo <= -np.pi / 2:
+            c0, c1 = 0, width - 1
+        else:
+            dl = math.asin(min(1.0, math.sin(reach) / max(1e-12, math.cos(max(abs(p_hi), abs(p_lo))))))
+            u_c = (np.pi - lam_c) * width / (2 * np.pi) - 0.5
+            half = dl * width / (2 * np.pi)
+            c0, c1 = int(math.floor(u_c - half)) - 1, int(math.ceil(u_c + half)) + 1
+            if c1 - c0 + 1 >= width:
+                c0, c1 = 0, width - 1
+        rows = slice(v0, v1 + 1)
+        cols = slice(c0, c1 + 1) if 0 <= c0 and c1 < width else np.arange(c0, c1 + 1) % width
+        cx, cy, cz = (np.float32(x) for x in c)
+        horiz = cos_l[cols] * cx + sin_l[cols] * cy
+        dot = cos_p[rows, None] * horiz[None, :] + sin_p[rows, None] * cz
+        chord = np.sqrt(np.maximum(np.float32(2) - np.float32(2) * dot, np.float32(0)))
+        alpha = _smoothstep((np.float32(r) - chord) * f_edge)
+        if isinstance(cols, slice):
+            block = img[rows, cols]                       # a view: painted in place
+            block += (col - block) * alpha[..., None]
+        else:
+            block = img[rows][:, cols]
+            block += (col - block) * alpha[..., None]
+            img[rows, cols] = block
+
+
+def _stones(rng: np.random.Generator, n: int, palette: NDArray[np.float32],
+            edge: float) -> dict[str, NDArray]:
+    """Stones and bushes on the ground: discs (in the format of :func:`_features`) whose
+    every point is at least 1° below the horizon."""
+    radius = np.radians(np.exp(rng.uniform(np.log(0.25), np.log(1.6), n)))
+    z_max = -np.sin(radius + edge + np.radians(1.0))
+    z = rng.uniform(-1.0, 1.0, n) * (1 + z_max) * 0.5 + (z_max - 1) * 0.5
+    lam = rng.uniform(-np.pi, np.pi, n)
+    c = np.sqrt(1 - z * z)
+    centre = np.stack([c * np.cos(lam), c * np.sin(lam), z], -1)
+    # Bushes and dark stones (the field's colour, darker), grey stones, pale sand.
+    base = palette[rng.integers(len(palette), size=n)]
+    kind = rng.uniform(size=n)[:, None]
+    grey = rng.uniform(185, 245, (n, 1)) * np.array([1.0, 0.98, 0.94])
+    colour = np.where(kind < 0.55, base * rng.uniform(0.1, 0.35, (n, 1)),
+                      np.where(kind < 0.85, grey, 0.3 * base + 0.7 * np.array([238.0, 228.0, 200.0])))
+    return {"centre": centre, "radius": radius, "width": np.zeros(n),
+            "colour": colour.astype(np.float32)}
+
+
+def _structures(rng: np.random.Generator, n: int) -> list[dict]:
+    """Upright structures standing on the horizon: buildings with windows, striped towers,
+    poles. Angles in radians; ``lam`` the centre's longitude, ``half`` the half width,
+    ``top`` the elevation of the top. Drawn in the order given (big ones first)."""
+    towns = rng.uniform(-np.pi, np.pi, 4)
+    out = []
+    for _ in range(n):
+        kind = rng.choice(["building", "tower", "pole"], p=[0.56, 0.12, 0.32])
+        if rng.uniform() < 0.65:
+            lam = towns[rng.integers(4)] + rng.normal(0, math.radians(14))
+        else:
+            lam = rng.uniform(-np.pi, np.pi)
+        s = {"kind": kind, "lam": float(lam)}
+        if kind == "building":
+            half = math.radians(math.exp(rng.uniform(math.log(1.0), math.log(7.0))))
+            top = math.radians(math.exp(rng.uniform(math.log(2.5), math.log(24.0))))
+            pitch_x = math.radians(rng.uniform(1.1, 2.0))
+            pitch_y = math.radians(rng.uniform(1.1, 2.0))
+            nx = max(1, int((2 * half - math.radians(0.8)) / pitch_x))
+            ny = max(0, int((top - math.radians(1.4)) / pitch_y))
+            lit = rng.uniform(0.1, 0.7)
+            states = np.where(rng.uniform(size=(ny, nx)) < lit, 0,
+                              rng.integers(1, len(_WINDOWS), size=(ny, nx)))
+            # Irregular windows (a regular grid is a repeated pattern a registration can
+            # confuse): every column and floor shifted a little, every window its own
+            # size, some bricked up (size 0).
+            size = np.stack([rng.uniform(0.35, 0.75, (ny, nx)), rng.uniform(0.4, 0.75, (ny, nx))], -1)
+            size[rng.uniform(size=(ny, nx)) < 0.12] = 0.0
+            s.update(half=half, top=top, facade=_jitter(rng, _FACADES[rng.integers(len(_FACADES))]),
+                     pitch=(pitch_x, pitch_y), size=size.astype(np.float32),
+                     shift=(rng.uniform(-0.12, 0.12, nx).astype(np.float32),
+                            rng.uniform(-0.1, 0.1, ny).astype(np.float32)),
+                     windows=np.asarray(_WINDOWS, np.float32)[states]
+                     * rng.uniform(0.85, 1.1, (ny, nx, 1)).astype(np.float32),
+                     roof=math.radians(rng.uniform(0.4, 1.0)),
+                     spire=(math.radians(rng.uniform(0.35, 0.6)), math.radians(rng.uniform(2, 6)))
+                     if rng.uniform() < 0.25 else None)
+        elif kind == "tower":
+            half = math.radians(rng.uniform(0.5, 1.4))
+            top = math.radians(rng.uniform(15.0, 40.0))
+            bounds = np.cumsum(np.radians(rng.uniform(0.9, 3.5, 40)))
+            pair = _STRIPES[rng.integers(len(_STRIPES))]
+            s.update(half=half, top=top, stripes=bounds[bounds < top - math.radians(0.5)],
+                     colours=_jitter(rng, pair, 0.05))
+        else:
+            half = math.radians(rng.uniform(0.28, 0.45))
+            top = math.radians(rng.uniform(4.0, 14.0))
+            s.update(half=half, top=top, colour=_jitter(rng, (54, 46, 40), 0.3),
+                     bar=math.radians(rng.uniform(1.0, 2.2)) if rng.uniform() < 0.6 else None)
+        out.append(s)
+    out.sort(key=lambda s: -s["half"] * s["top"])
+    return out
+
+
+def _rect_box(img: NDArray, lam_c: float, half: float, top: float, edge: float,
+              floor_row: int):
+    """Rows and columns of the canvas around a structure of half width ``half`` at
+    longitude ``lam_c``, from row ``floor_row`` (the last one with a sky side: the horizon
+    strip) up to elevation ``top``; and per row / column: the elevation, the horizontal
+    angle from the centre (λ, wrapped) and cos φ."""
+    height, width = img.shape[:2]
+    v0 = max(0, int(math.floor((np.pi / 2 - (top + edge)) * height / np.pi - 0.5)) - 1)
+    reach = half + 2 * edge / math.cos(min(1.5, top + edge))
+    u_c = (np.pi - lam_c) * width / (2 * np.pi) - 0.5
+    c0 = int(math.floor(u_c - reach * width / (2 * np.pi))) - 1
+    c1 = int(math.ceil(u_c + reach * width / (2 * np.pi))) + 1
+    cols = np.arange(c0, c1 + 1) % width if c1 - c0 + 1 < width else np.arange(width)
+    rows = np.arange(v0, min(floor_row, height - 1) + 1)
+    lam, phi = _angles(width, height)
+    dl = (lam[cols] - lam_c + np.pi) % (2 * np.pi) - np.pi
+    ph = phi[rows]
+    return rows, cols, ph.astype(np.float32), dl.astype(np.float32), np.cos(ph).astype(np.float32)
+
+
+def _paint(img: NDArray, rows, cols, alpha: NDArray, colour) -> None:
+    block = img[rows[:, None], cols[None, :]]
+    block += (np.asarray(colour, np.float32) - block) * alpha[..., None]
+    img[rows[:, None], cols[None, :]] = block
+
+
+def _draw_structure(img: NDArray[np.float32], s: dict, edge: float, floor_row: int) -> None:
+    """Paint one structure (see :func:`_structures`), opaque, standing on the horizon."""
+    top = s["top"] + {"building": s["spire"][1] if s.get("spire") else 0.0,
+                      "tower": math.radians(3.0)}.get(s["kind"], 0.0)
+    rows, cols, ph, dl, cos_p = _rect_box(img, s["lam"], max(s["half"], s.get("bar") or 0.0),
+                                         top, edge, floor_row)
+    fe = np.float32(1.0 / edge)
+    x = np.abs(dl)[None, :] * cos_p[:, None]            # horizontal angle from the axis
+
+    def rect(half, y0, y1):
+        """Alpha of an upright rectangle: |x| < half (scaled with cos φ), y0 < φ < y1."""
+        h = np.float32(half) * cos_p[:, None]
+        ax = _smoothstep((h - x) * fe)
+        ay = _smoothstep((np.float32(y1) - ph) * fe)
+        if y0 is not None:
+            ay = ay * _smoothstep((ph - np.float32(y0)) * fe)
+        return ax * ay[:, None]
+
+    body = rect(s["half"], None, s["top"])
+    if s["kind"] == "building":
+        block = img[rows[:, None], cols[None, :]]
+        facade = s["facade"]
+        colour = np.broadcast_to(facade, block.shape).copy()
+        win = s["windows"]
+        ny, nx = win.shape[:2]
+        if ny:
+            px, py = s["pitch"]
+            # Window cells: nx columns centred on the axis, ny rows from 0.7° up.
+            u = np.broadcast_to((dl[None, :] + np.float32(nx * px / 2)) / np.float32(px), x.shape)
+            v = ((ph - np.float32(math.radians(0.7))) / np.float32(py))[:, None]
+            i = np.floor(u).astype(np.int64)
+            j = np.broadcast_to(np.floor(v).astype(np.int64), x.shape)
+            fu, fv = u - i, np.broadcast_to(v, x.shape) - j
+            inside = (i >= 0) & (i < nx) & (j >= 0) & (j < ny)
+            ic, jc = np.clip(i, 0, nx - 1), np.clip(j, 0, ny - 1)
+            size = s["size"][jc, ic]
+            sx, sy = s["shift"]
+            dx = (size[..., 0] / 2 - np.abs(fu - np.float32(0.5) - sx[ic])) * np.float32(px) * cos_p[:, None]
+            dy = (size[..., 1] / 2 - np.abs(fv - np.float32(0.5) - sy[jc])) * np.float32(py)
+            wa = _smoothstep(dx * fe) * _smoothstep(dy * fe) * inside
+            wc = win[jc, ic]
+            colour += (wc - colour) * wa[..., None]
+        roof = rect(s["half"] + math.radians(0.15), s["top"] - s["roof"], s["top"])
+        colour += (facade * np.float32(0.6) - colour) * roof[..., None]
+        block += (colour - block) * body[..., None]
+        img[rows[:, None], cols[None, :]] = block
+        if s["spire"] is not None:
+            w, h = s["spire"]
+            _paint(img, rows, cols, rect(w / 2, s["top"] - edge, s["top"] + h),
+                   facade * np.float32(0.5))
+    elif s["kind"] == "tower":
+        c0, c1 = s["colours"]
+        block = img[rows[:, None], cols[None, :]]
+        # Stripes: colour c0, then every boundary switches to the other colour.
+        t = np.zeros(ph.shape, np.float32)
+        sign = 1.0
+        for b in s["stripes"]:
+            t += np.float32(sign) * _smoothstep((ph - np.float32(b)) * fe)
+            sign = -sign
+        colour = c0 + (c1 - c0) * t[:, None, None]
+        block += (colour - block) * body[..., None]
+        img[rows[:, None], cols[None, :]] = block
+        _paint(img, rows, cols, rect(s["half"] * 0.35, s["top"] - edge, s["top"] + math.radians(3)),
+               c0 * np.float32(0.5))
+    else:
+        _paint(img, rows, cols, body, s["colour"])
+        if s["bar"] is not None:
+            _paint(img, rows, cols, rect(s["bar"], s["top"] - math.radians(1.2),
+                                         s["top"] - math.radians(0.7)), s["colour"])
 
 
 # --------------------------------------------------------------------------- user images

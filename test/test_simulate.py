@@ -20,7 +20,7 @@ from ukf_orientation.core.sim.simulate import (
     DEFAULT_T0, FREEZE_COUNTS, SimulationConfig, SimulationError, from_vicon,
     simulate,
 )
-from ukf_orientation.core.sim.texture import load_texture, procedural_texture
+from ukf_orientation.core.sim.texture import WORLDS, load_texture, procedural_texture
 from ukf_orientation.core.filter.ukf import estimate
 
 FAULT = (15.0, 2.0)          # start (s from the start), length
@@ -428,8 +428,36 @@ def test_cli_writes_the_layout(capsys, tmp_path):
     assert "     2 " in out and "     3 " in out
 
 
+def test_cli_world(capsys, tmp_path):
+    """``--world`` picks the procedural world (the horizon by default; the circles world,
+    the default before, by name), and a root keeps the world it has."""
+    from ukf_orientation.commands.simulate import WORLDS as CLI_WORLDS
+
+    assert CLI_WORLDS == WORLDS                # named there without importing numpy
+    args = ("--duration", 5, "--rest", 2, "--texture-size", "64x32", "--fps", 1)
+    code, out, err = run_main(capsys, "simulate", tmp_path / "a", *args)
+    assert code == 0, err
+    assert "procedural horizon world 64x32, seed 0" in out
+    assert np.array_equal(load_texture(tmp_path / "a" / "texture.png"),
+                          procedural_texture(64, 32, 0, world="horizon"))
+    code, out, err = run_main(capsys, "simulate", tmp_path / "b", *args, "--world", "circles",
+                              "--texture-seed", 3)
+    assert code == 0, err
+    assert "procedural circles world 64x32, seed 3" in out
+    assert np.array_equal(load_texture(tmp_path / "b" / "texture.png"),
+                          procedural_texture(64, 32, 3, world="circles"))
+    # the horizon root refuses the circles world before any work
+    code, _, err = run_main(capsys, "simulate", tmp_path / "a", "--set", 2, *args,
+                            "--world", "circles")
+    assert code == 2 and "different texture" in err
+    assert not (tmp_path / "a" / "imu" / "imuRaw2.mat").exists()
+
+
 @pytest.mark.parametrize("argv, fragment", [
     (["--camera-only"], "--from-vicon"),
+    (["--world", "moon"], "--world"),
+    (["--world", "circles", "--texture", "missing.png"], "--world"),
+    (["--no-camera", "--world", "circles"], "--no-camera"),
     (["--texture-size", "10x5"], "--texture-size"),
     (["--texture-size", "big"], "WIDTHxHEIGHT"),
     (["--fps", "0"], "--fps"),

@@ -28,6 +28,10 @@ from ._common import CommandError
 
 __all__ = ["add_parser", "run", "texture_size"]
 
+#: ``core.sim.texture.WORLDS``, named here so that parsing imports no numpy (a test holds
+#: them equal).
+WORLDS = ("horizon", "circles")
+
 
 def texture_size(text: str) -> tuple[int, int]:
     """argparse type of ``--texture-size``: ``"4096x2048"`` → ``(4096, 2048)``."""
@@ -72,11 +76,15 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                         "resized to 2:1 if needed). Default: the procedural world")
     p.add_argument("--texture-size", type=texture_size, default=None, metavar="WxH",
                    help="size of the procedural world (default 4096x2048; without --texture, "
-                        "--texture-size and --texture-seed an OUT_ROOT that already has a "
-                        "texture.png keeps it)")
+                        "--texture-size, --world and --texture-seed an OUT_ROOT that already "
+                        "has a texture.png keeps it)")
+    p.add_argument("--world", choices=WORLDS, default=None,
+                   help="which procedural world: 'horizon' (sky, ground and structures on the "
+                        "horizon; the default) or 'circles' (colour regions strewn with discs "
+                        "and rings, the default before)")
     p.add_argument("--texture-seed", type=int, default=None, metavar="K",
-                   help="which procedural world (default 0; independent of --seed so the sets "
-                        "of one root see the same world)")
+                   help="seed of the procedural world (default 0; independent of --seed so "
+                        "the sets of one root see the same world)")
     p.add_argument("--fault", action="store_true",
                    help="freeze the gyro (all three channels stuck, 1-3 s) once while moving")
     p.add_argument("--fault-at", type=float, default=None, metavar="SEC",
@@ -132,10 +140,13 @@ def _check(args: argparse.Namespace) -> None:
         raise CommandError("--camera-only writes no IMU file: drop --fault/--fault-at/--fault-length")
     if args.camera_only and args.duration is not None:
         raise CommandError("--camera-only covers the whole recording: drop --duration")
-    if args.no_camera and (args.texture is not None or args.texture_size is not None):
-        raise CommandError("--texture/--texture-size have no effect with --no-camera")
+    if args.no_camera and (args.texture is not None or args.texture_size is not None
+                           or args.world is not None):
+        raise CommandError("--texture/--texture-size/--world have no effect with --no-camera")
     if args.texture is not None and args.texture_size is not None:
         raise CommandError("give either --texture IMG or --texture-size WxH, not both")
+    if args.texture is not None and args.world is not None:
+        raise CommandError("give either --texture IMG or --world NAME, not both")
     for name in ("set", "seed", "texture_seed"):
         v = getattr(args, name)
         if v is not None and v < 0:
@@ -164,7 +175,7 @@ def _check(args: argparse.Namespace) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from ..core.sim import simulate as sim_core
-    from ..core.sim.texture import DEFAULT_SIZE, load_texture, procedural_texture
+    from ..core.sim.texture import DEFAULT_SIZE, DEFAULT_WORLD, load_texture, procedural_texture
 
     _check(args)
     t_start = time.monotonic()
@@ -197,7 +208,7 @@ def run(args: argparse.Namespace) -> int:
     texture = None
     existing = args.out_root / "texture.png"
     reuse = (args.texture is None and args.texture_size is None and args.texture_seed is None
-             and existing.is_file())
+             and args.world is None and existing.is_file())
     if not args.no_camera:
         if reuse:
             texture = load_texture(existing)
@@ -213,8 +224,9 @@ def run(args: argparse.Namespace) -> int:
         else:
             w, h = args.texture_size or DEFAULT_SIZE
             tseed = args.texture_seed or 0
-            texture = procedural_texture(w, h, tseed)
-            say(f"texture: procedural world {w}x{h}, seed {tseed}")
+            world = args.world or DEFAULT_WORLD
+            texture = procedural_texture(w, h, tseed, world=world)
+            say(f"texture: procedural {world} world {w}x{h}, seed {tseed}")
         if existing.is_file():
             sim_core.write_texture(args.out_root, texture)   # raises if another world is there
 

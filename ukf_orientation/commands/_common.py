@@ -480,17 +480,14 @@ def estimate_stream(ts, accel, gyro, gyro_valid, params: "FilterParams", *,
 
             res = smoothed(ts[a:b], accel[a:b], gyro[a:b], gv[a:b], params,
                            accel_valid=av[a:b], **extra)
-            q[a:b], c = res.q, res.counters
-            if covariance:
-                cov[a:b] = res.cov
-            del res
-        elif covariance:
-            q[a:b], cov[a:b], c = estimate(ts[a:b], accel[a:b], gyro[a:b], gv[a:b], params,
-                                           accel_valid=av[a:b], return_counters=True,
-                                           covariance=True, **extra)
+            got = (res.q, res.cov, res.counters)
         else:
-            q[a:b], c = estimate(ts[a:b], accel[a:b], gyro[a:b], gv[a:b], params,
-                                 accel_valid=av[a:b], return_counters=True, **extra)
+            got = estimate(ts[a:b], accel[a:b], gyro[a:b], gv[a:b], params,
+                           accel_valid=av[a:b], return_counters=True,
+                           covariance=covariance, **extra)
+        q[a:b], c = got[0], got[-1]
+        if covariance:
+            cov[a:b] = got[1]
         for f in fields(FilterCounters):
             setattr(total, f.name, getattr(total, f.name) + getattr(c, f.name))
         for k, v in getattr(c, "mag", {}).items():

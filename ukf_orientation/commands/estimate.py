@@ -39,9 +39,7 @@ from ._common import (
     check_outputs, estimate_stream, filter_notes, load_params, output,
     profile_file, profile_for, run_filter, stamp_policy,
 )
-from ._orientation_csv import COV_HEADER  # the header with --covariance
-
-CSV_HEADER = "stamp,qx,qy,qz,qw"
+from ._orientation_csv import COV_HEADER, CSV_HEADER  # (COV_HEADER: with --covariance)
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:

@@ -134,8 +134,9 @@ def create_output(node: Node, msg_type, topic: str, qos: QoSProfile | int):
     """``node.create_publisher`` without the two QoS event handlers rclpy gives every
     publisher by default (a warning for an *incompatible QoS* request, one for an
     *incompatible type*). Each handler is a waitable that a ``SingleThreadedExecutor``
-    adds to its wait set on every turn: two per publisher cost the nodes a tenth of their
-    throughput at rate 0 (docs/nodes.md, node benchmark). Nothing is lost by it: an
+    adds to its wait set on every turn: without them the rate-0 pipeline carries about a
+    quarter more messages a second (0.70 → 0.83× a bare relay; docs/nodes.md, node
+    benchmark). Nothing is lost by it: an
     incompatible QoS is reported on the subscriber's side too, where rclpy's and rclcpp's
     default handlers warn the user whose subscription hears nothing, and the
     incompatible-type event never fires on this middleware (a type mismatch simply does

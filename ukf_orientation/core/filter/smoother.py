@@ -133,6 +133,15 @@ def _backward(ts, accel, gyro_b, gv_b, av, params, use_kernel, q_end, mag, mag_t
     return q_b[::-1], C_b[::-1].copy(), counters
 
 
+def _mag_inputs(ts, mag, mag_ts) -> dict:
+    """``mag`` / ``mag_ts`` as :func:`~.ukf.estimate` takes them (float64 arrays, the
+    IMU's stamps when ``mag_ts`` is None), or ``{}`` without a magnetometer."""
+    if mag is None:
+        return {}
+    mts = ts if mag_ts is None else np.ascontiguousarray(mag_ts, dtype=np.float64)
+    return dict(mag=np.ascontiguousarray(mag, dtype=np.float64).reshape(-1, 3), mag_ts=mts)
+
+
 def smooth(ts, accel, gyro, gyro_valid=None, params: FilterParams | None = None, *,
            accel_valid=None, mag=None, mag_ts=None,
            use_kernel: bool | None = None, keep_backward: bool = False) -> SmoothResult:
@@ -140,11 +149,7 @@ def smooth(ts, accel, gyro, gyro_valid=None, params: FilterParams | None = None,
     the module. Arguments as :func:`~.ukf.estimate` (stamps s, accel m/s², gyro rad/s,
     body frame; ``mag`` ``(M, 3)`` T at ``mag_ts`` s)."""
     n, ts, accel, gyro, gv, av = _input_arrays(ts, accel, gyro, gyro_valid, accel_valid)
-    extra = {}
-    if mag is not None:
-        mag = np.ascontiguousarray(mag, dtype=np.float64).reshape(-1, 3)
-        mts = ts if mag_ts is None else np.ascontiguousarray(mag_ts, dtype=np.float64)
-        extra = dict(mag=mag, mag_ts=mts)
+    extra = _mag_inputs(ts, mag, mag_ts)
     fwd = OrientationUKF(params, use_kernel=use_kernel)
     q_f, C_f, counters = estimate(ts, accel, gyro, gv, accel_valid=av, return_counters=True,
                                   covariance=True, start=fwd, **extra)
@@ -162,11 +167,7 @@ def smooth_forward(ts, accel, gyro, gyro_valid, params: FilterParams | None, q_f
     more than the backward one sees (the camera: :func:`ukf_orientation.core.fusion.
     estimate_with_camera`), which then reaches the smoothed estimate through it."""
     n, ts, accel, gyro, gv, av = _input_arrays(ts, accel, gyro, gyro_valid, accel_valid)
-    extra = {}
-    if mag is not None:
-        mag = np.ascontiguousarray(mag, dtype=np.float64).reshape(-1, 3)
-        mts = ts if mag_ts is None else np.ascontiguousarray(mag_ts, dtype=np.float64)
-        extra = dict(mag=mag, mag_ts=mts)
+    extra = _mag_inputs(ts, mag, mag_ts)
     C_f0 = C_f
     keep = used_samples(ts, accel, gyro, gv, av)
     idx = np.flatnonzero(keep)

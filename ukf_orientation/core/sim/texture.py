@@ -313,6 +313,29 @@ def _features(rng: np.random.Generator, n: int) -> dict[str, NDArray]:
     return {"centre": centre, "radius": radius, "width": width, "colour": colour}
 
 
+def _cap_box(c, reach: float, width: int, height: int) -> tuple[int, int, int, int]:
+    """The canvas box ``(v0, v1, c0, c1)`` (inclusive rows and columns, one pixel of
+    margin) of a spherical cap of angular radius ``reach`` (rad) about the unit vector
+    ``c``. The columns may run past the seam (``c0 < 0`` or ``c1 >= width``: take them
+    modulo ``width``); a cap that reaches a pole or spans the whole width is
+    ``0 .. width - 1``."""
+    phi_c = math.asin(max(-1.0, min(1.0, c[2])))
+    lam_c = math.atan2(c[1], c[0])
+    p_hi, p_lo = phi_c + reach, phi_c - reach
+    v0 = max(0, int(math.floor((np.pi / 2 - p_hi) * height / np.pi - 0.5)) - 1)
+    v1 = min(height - 1, int(math.ceil((np.pi / 2 - p_lo) * height / np.pi - 0.5)) + 1)
+    if p_hi >= np.pi / 2 or p_lo <= -np.pi / 2:
+        return v0, v1, 0, width - 1
+    dl = math.asin(min(1.0, math.sin(reach) / max(1e-12, math.cos(max(abs(p_hi),
+                                                                       abs(p_lo))))))
+    u_c = (np.pi - lam_c) * width / (2 * np.pi) - 0.5
+    half = dl * width / (2 * np.pi)
+    c0, c1 = int(math.floor(u_c - half)) - 1, int(math.ceil(u_c + half)) + 1
+    if c1 - c0 + 1 >= width:
+        return v0, v1, 0, width - 1
+    return v0, v1, c0, c1
+
+
 def _draw_features(img: NDArray[np.float32], feat: dict[str, NDArray], edge: float) -> None:
     """Paint the discs and rings into ``img`` (in order, later ones on top), each only
     inside its bounding box on the canvas (split at the seam, full width at a pole)."""
@@ -322,20 +345,8 @@ def _draw_features(img: NDArray[np.float32], feat: dict[str, NDArray], edge: flo
     cos_p, sin_p = np.cos(phi), np.sin(phi)
     f_edge = np.float32(1.0 / edge)
     for c, r, w, col in zip(feat["centre"], feat["radius"], feat["width"], feat["colour"]):
-        reach = r + edge                       # farthest angle any paint reaches
-        phi_c = math.asin(max(-1.0, min(1.0, c[2])))
-        lam_c = math.atan2(c[1], c[0])
-        p_hi, p_lo = phi_c + reach, phi_c - reach
-        v0 = max(0, int(math.floor((np.pi / 2 - p_hi) * height / np.pi - 0.5)) - 1)
-        v1 = min(height - 1, int(math.ceil((np.pi / 2 - p_lo) * height / np.pi - 0.5)) + 1)
-        if p_hi >= np.pi / 2 or p_lo <= -np.pi / 2:
-            cols = np.arange(width)
-        else:
-            dl = math.asin(min(1.0, math.sin(reach) / max(1e-12, math.cos(max(abs(p_hi), abs(p_lo))))))
-            u_c = (np.pi - lam_c) * width / (2 * np.pi) - 0.5
-            half = dl * width / (2 * np.pi)
-            c0, c1 = int(math.floor(u_c - half)) - 1, int(math.ceil(u_c + half)) + 1
-            cols = np.arange(c0, c1 + 1) % width if c1 - c0 + 1 < width else np.arange(width)
+        v0, v1, c0, c1 = _cap_box(c, r + edge, width, height)
+        cols = np.arange(c0, c1 + 1) % width
         rows = slice(v0, v1 + 1)
         horiz = cos_l[cols] * c[0] + sin_l[cols] * c[1]
         dot = cos_p[rows, None] * horiz[None, :] + sin_p[rows, None] * c[2]
@@ -572,21 +583,7 @@ def _draw_discs(img: NDArray[np.float32], feat: dict[str, NDArray], edge: float)
     cos_p, sin_p = np.cos(phi).astype(np.float32), np.sin(phi).astype(np.float32)
     f_edge = np.float32(1.0 / edge)
     for c, r, col in zip(feat["centre"], feat["radius"], feat["colour"]):
-        reach = r + edge
-        phi_c = math.asin(max(-1.0, min(1.0, c[2])))
-        lam_c = math.atan2(c[1], c[0])
-        p_hi, p_lo = phi_c + reach, phi_c - reach
-        v0 = max(0, int(math.floor((np.pi / 2 - p_hi) * height / np.pi - 0.5)) - 1)
-        v1 = min(height - 1, int(math.ceil((np.pi / 2 - p_lo) * height / np.pi - 0.5)) + 1)
-        if p_hi >= np.pi / 2 or p_lo <= -np.pi / 2:
-            c0, c1 = 0, width - 1
-        else:
-            dl = math.asin(min(1.0, math.sin(reach) / max(1e-12, math.cos(max(abs(p_hi), abs(p_lo))))))
-            u_c = (np.pi - lam_c) * width / (2 * np.pi) - 0.5
-            half = dl * width / (2 * np.pi)
-            c0, c1 = int(math.floor(u_c - half)) - 1, int(math.ceil(u_c + half)) + 1
-            if c1 - c0 + 1 >= width:
-                c0, c1 = 0, width - 1
+        v0, v1, c0, c1 = _cap_box(c, r + edge, width, height)
         rows = slice(v0, v1 + 1)
         cols = slice(c0, c1 + 1) if 0 <= c0 and c1 < width else np.arange(c0, c1 + 1) % width
         cx, cy, cz = (np.float32(x) for x in c)
